@@ -1,0 +1,237 @@
+"""The nonlinear quadrotor plant of the SIL harness, built in CasADi.
+
+State (17): ``[x y z  vx vy vz  phi theta psi  p q r  f1 f2 f3 f4  soc]``
+
+- position and velocity in the inertial frame (z up), paper (17)-(19) with drag k_d^L and an
+  external force (wind) ``F_ext``;
+- ZYX Euler angles with the exact kinematics ``eta_dot = W(eta) gamma`` (inverse of R_R, (9));
+- body rates with Euler's equation (12): ``I gamma_dot = tau - gamma x (I gamma) - mu - k_d^R gamma``
+  with the rotor gyroscopic moment ``mu = I_R gamma x e3 * omega_Gamma`` ((15), (20)-(22));
+- four rotor thrusts with a first-order lag ``motor_tau`` towards ``clip(F1 * PWM * (V/V_nom)^kappa,
+  0, thrust_max)``, where ``F1 = 1 / (4 T_m[0,0])`` (PWM 1.0 ~ 5.11 N at ``V_nom = battery_v_full``)
+  and ``kappa = sim.battery_thrust_exponent`` (thrust ~ omega^2 ~ V^2 at fixed duty);
+- battery state of charge: the current is ``I = c * sum f_i^1.5`` (momentum theory), with ``c``
+  chosen so that hover draws ``sim.hover_current``; the terminal voltage is
+  ``V = V_oc(soc) - R_int I`` with ``V_oc`` linear from ``battery_v_cutoff`` (soc 0) to
+  ``battery_v_full`` (soc 1).
+
+Input (7): ``[PWM1..PWM4, Fx, Fy, Fz]``.
+
+The mixer (thrusts -> U1..U4) is the inverse of the PWM map T_m scaled by F1, so it is
+consistent with T_m by construction (arm lengths 0.1068 / 0.0879 m; note that T_m implies a yaw
+coefficient of 0.00953 m, not the ``vehicle.yaw_coefficient`` 0.01234 m: the plant follows T_m).
+Motor layout of T_m: M1 rear-right, M2 front-right, M3 rear-left, M4 front-left; M1 and M4 spin
+clockwise seen from above.
+
+The plant uses ``vehicle.inertia`` (physically consistent), not ``model_inertia``.
+Integration: a CasADi-built fixed-step RK4 ``Function`` with step ``sim.physics_dt``; ``Plant.run``
+integrates many steps with one call of a cached ``mapaccum``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from mpcgen.config import Config, SimSettings, Vehicle
+
+NX = 17
+NU = 7
+IDX_POS = slice(0, 3)
+IDX_VEL = slice(3, 6)
+IDX_ATT = slice(6, 9)
+IDX_RATE = slice(9, 12)
+IDX_THRUST = slice(12, 16)
+IDX_SOC = 16
+# rotor spin directions (+1 counter-clockwise seen from above): M1, M4 clockwise
+SPIN = np.array([-1.0, 1.0, 1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Numbers the plant is built from (derived from ``[vehicle]`` and ``[sim]``)."""
+
+    mass: float
+    g: float
+    inertia: np.ndarray  # (3,)
+    drag_linear: np.ndarray
+    drag_angular: np.ndarray
+    rotor_inertia: float
+    lift_constant: float
+    motor_tau: float
+    thrust_max: float
+    T_m: np.ndarray  # (4, 4): PWM = T_m @ U
+    F1: float  # N per unit PWM per motor at V_nom
+    mixer: np.ndarray  # (4, 4): U = mixer @ f
+    v_full: float
+    v_cutoff: float
+    r_internal: float
+    capacity_ah: float
+    v_nom: float
+    thrust_exponent: float
+    current_coeff: float  # A / N^1.5 per motor
+
+    @classmethod
+    def from_config(cls, vehicle: Vehicle, sim: SimSettings) -> "PlantParams":
+        T_m = np.array(vehicle.pwm_map, dtype=float)
+        F1 = 1.0 / (4.0 * T_m[0, 0])
+        mixer = np.linalg.inv(T_m) / F1  # U = T_m^-1 PWM = T_m^-1 f / F1
+        f_hover = vehicle.mass * vehicle.g / 4.0
+        c = sim.hover_current / (4.0 * f_hover**1.5)
+        return cls(
+            mass=vehicle.mass, g=vehicle.g, inertia=np.array(vehicle.inertia, float),
+            drag_linear=np.array(vehicle.drag_linear, float),
+            drag_angular=np.array(vehicle.drag_angular, float),
+            rotor_inertia=vehicle.rotor_inertia, lift_constant=vehicle.lift_constant,
+            motor_tau=vehicle.motor_tau, thrust_max=vehicle.thrust_max, T_m=T_m, F1=F1,
+            mixer=mixer, v_full=vehicle.battery_v_full, v_cutoff=vehicle.battery_v_cutoff,
+            r_internal=vehicle.battery_r_internal, capacity_ah=vehicle.battery_capacity_ah,
+            v_nom=vehicle.battery_v_full, thrust_exponent=sim.battery_thrust_exponent,
+            current_coeff=c,
+        )
+
+
+def _rotation(phi, theta, psi):
+    """R_L of (7) (body -> inertial), as CasADi expressions."""
+    cf, sf = ca.cos(phi), ca.sin(phi)
+    ct, st = ca.cos(theta), ca.sin(theta)
+    cp, sp = ca.cos(psi), ca.sin(psi)
+    return ca.vertcat(
+        ca.horzcat(cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf),
+        ca.horzcat(sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
+        ca.horzcat(-st, ct * sf, ct * cf),
+    )
+
+
+def battery_expr(P: PlantParams, f, soc):
+    """Battery current (A) and terminal voltage (V) for rotor thrusts ``f`` (CasADi or numpy)."""
+    fpos = ca.fmax(f, 0) if isinstance(f, (ca.SX, ca.MX)) else np.maximum(f, 0.0)
+    if isinstance(f, (ca.SX, ca.MX)):
+        current = P.current_coeff * ca.sum1(fpos * ca.sqrt(fpos + 1e-9))
+    else:
+        current = P.current_coeff * float(np.sum(fpos * np.sqrt(fpos + 1e-9)))
+    v_oc = P.v_cutoff + (P.v_full - P.v_cutoff) * soc
+    return current, v_oc - P.r_internal * current
+
+
+def dynamics(P: PlantParams) -> ca.Function:
+    """Continuous-time right-hand side ``xdot = f(x, u)`` as a CasADi SX Function."""
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    vel = x[3:6]
+    phi, theta, psi = x[6], x[7], x[8]
+    om = x[9:12]
+    f = x[12:16]
+    soc = x[16]
+    pwm = u[0:4]
+    fext = u[4:7]
+
+    current, volt = battery_expr(P, f, soc)
+    f_ss = ca.fmin(ca.fmax(P.F1 * pwm * (volt / P.v_nom) ** P.thrust_exponent, 0), P.thrust_max)
+    fdot = (f_ss - f) / P.motor_tau
+
+    U = ca.mtimes(ca.DM(P.mixer), f)
+    U1, tau = U[0], U[1:4]
+
+    Rl = _rotation(phi, theta, psi)
+    thrust_w = ca.mtimes(Rl, ca.vertcat(0, 0, U1))
+    acc = (thrust_w - ca.DM(P.drag_linear) * vel + fext) / P.mass - ca.vertcat(0, 0, P.g)
+
+    # Euler-angle kinematics: eta_dot = W gamma (W = R_R^-1)
+    p, q, r = om[0], om[1], om[2]
+    ct, tt = ca.cos(theta), ca.tan(theta)
+    cf, sf = ca.cos(phi), ca.sin(phi)
+    eta_dot = ca.vertcat(p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct)
+
+    J = ca.DM(P.inertia)
+    omega_rotor = ca.sqrt(ca.fmax(f, 0) / P.lift_constant + 1e-6)
+    omega_gamma = ca.dot(ca.DM(SPIN), omega_rotor)
+    mu = P.rotor_inertia * omega_gamma * ca.vertcat(q, -p, 0)  # I_R gamma x e3 omega_Gamma
+    om_dot = (tau - ca.cross(om, J * om) - mu - ca.DM(P.drag_angular) * om) / J
+
+    soc_dot = -current / (3600.0 * P.capacity_ah)
+    xdot = ca.vertcat(vel, acc, eta_dot, om_dot, fdot, soc_dot)
+    return ca.Function("quad_ode", [x, u], [xdot], ["x", "u"], ["xdot"])
+
+
+def rk4_step(P: PlantParams, dt: float) -> ca.Function:
+    """One fixed RK4 step of length ``dt``: ``x_next = F(x, u)``."""
+    ode = dynamics(P)
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    k1 = ode(x, u)
+    k2 = ode(x + dt / 2 * k1, u)
+    k3 = ode(x + dt / 2 * k2, u)
+    k4 = ode(x + dt * k3, u)
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("quad_rk4", [x, u], [xn], ["x", "u"], ["x_next"])
+
+
+class Plant:
+    """The simulated quadrotor: holds the state and integrates it.
+
+    Parameters
+    ----------
+    vehicle, sim : the config's tables.
+    """
+
+    def __init__(self, vehicle: Vehicle, sim: SimSettings):
+        self.params = PlantParams.from_config(vehicle, sim)
+        self.dt = sim.physics_dt
+        self.step_fn = rk4_step(self.params, self.dt)
+        self._accum: dict[int, ca.Function] = {}
+        self.x = np.zeros(NX)
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> "Plant":
+        if cfg.vehicle is None:
+            raise ValueError("the SIL plant needs a [vehicle] table")
+        return cls(cfg.vehicle, cfg.sim)
+
+    # -- equilibrium and helpers ---------------------------------------------------------
+    def hover_state(self, pos, soc: float = 1.0, yaw: float = 0.0) -> np.ndarray:
+        """State hovering at ``pos`` with each rotor at m g / 4."""
+        x = np.zeros(NX)
+        x[0:3] = pos
+        x[8] = yaw
+        x[12:16] = self.params.mass * self.params.g / 4.0
+        x[16] = soc
+        return x
+
+    def battery(self, x=None) -> tuple[float, float]:
+        """(current A, terminal voltage V) at state ``x`` (default: the current state)."""
+        x = self.x if x is None else x
+        return battery_expr(self.params, np.asarray(x[12:16]), float(x[16]))
+
+    def thrust_command(self, pwm, voltage: float) -> np.ndarray:
+        """Steady-state rotor thrusts that ``pwm`` gives at battery ``voltage``."""
+        P = self.params
+        f = P.F1 * np.asarray(pwm, float) * (voltage / P.v_nom) ** P.thrust_exponent
+        return np.clip(f, 0.0, P.thrust_max)
+
+    def _mapaccum(self, n: int) -> ca.Function:
+        F = self._accum.get(n)
+        if F is None:
+            F = self._accum[n] = self.step_fn.mapaccum("quad_rk4_acc", n)
+        return F
+
+    # -- integration ---------------------------------------------------------------------
+    def step(self, pwm, fext=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """One physics step with constant inputs; returns the new state."""
+        u = np.concatenate([np.asarray(pwm, float), np.asarray(fext, float)])
+        self.x = np.asarray(self.step_fn(self.x, u)).ravel()
+        return self.x
+
+    def run(self, pwm, fext: np.ndarray) -> np.ndarray:
+        """Integrate ``len(fext)`` steps with constant ``pwm`` and a per-step external force
+        ``fext`` (n, 3). Returns the states after each step, shape (n, NX)."""
+        fext = np.asarray(fext, float).reshape(-1, 3)
+        n = fext.shape[0]
+        U = np.empty((NU, n))
+        U[0:4, :] = np.asarray(pwm, float)[:, None]
+        U[4:7, :] = fext.T
+        X = np.asarray(self._mapaccum(n)(self.x, U))  # (NX, n)
+        self.x = X[:, -1].copy()
+        return X.T

@@ -1,0 +1,101 @@
+"""Sensor models: motion capture, IMU, battery voltage, and the stack's velocity estimate.
+
+- Motion capture (``sim.mocap_rate``, 120 Hz): position and yaw of the plant ``sim.mocap_latency``
+  seconds ago (rounded to physics ticks), plus Gaussian noise ``sim.mocap_noise`` (m; yaw gets
+  the same number in rad).
+- Velocity: the flight stack does not see the plant's velocity. It differentiates successive
+  mocap positions and low-pass filters the result (first order, cut-off ``sim.velocity_filter_hz``).
+- IMU: roll, pitch and body rates p, q, r of the plant now, plus Gaussian noise
+  (``sim.imu_angle_noise``, ``sim.imu_rate_noise``).
+- Battery: terminal voltage through a first-order filter (time constant ``VOLTAGE_TAU``), no noise.
+
+All noise comes from one seeded ``numpy.random.Generator``: same seed, same flight.
+``noise=False`` gives exact (but still delayed and filtered) measurements.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mpcgen.config import SimSettings
+
+VOLTAGE_TAU = 0.5  # s
+
+
+class Sensors:
+    """The measurements the flight stack sees.
+
+    Attributes (the latest values): ``pos`` (3,), ``yaw``, ``vel`` (3,), ``att`` (phi, theta),
+    ``rates`` (p, q, r), ``voltage``.
+    """
+
+    def __init__(self, sim: SimSettings, rng: np.random.Generator, noise: bool = True):
+        self.sim = sim
+        self.rng = rng
+        self.noise = noise
+        dt = sim.physics_dt
+        self.mocap_every = _ticks(1.0 / sim.mocap_rate, dt, "1/sim.mocap_rate")
+        self.latency_ticks = int(round(sim.mocap_latency / dt))
+        self.mocap_dt = self.mocap_every * dt
+        wc = 2 * math.pi * sim.velocity_filter_hz
+        self.vel_alpha = self.mocap_dt * wc / (1.0 + self.mocap_dt * wc)
+        self.pos = np.zeros(3)
+        self.yaw = 0.0
+        self.vel = np.zeros(3)
+        self.att = np.zeros(2)
+        self.rates = np.zeros(3)
+        self.voltage = 0.0
+        self._last_pos = None
+        self._v_tick = None
+
+    def reset(self, x0: np.ndarray, voltage: float) -> None:
+        """Start from a plant state (at rest, e.g. hovering)."""
+        self.pos = x0[0:3].copy()
+        self.yaw = float(x0[8])
+        self.vel = np.zeros(3)
+        self._last_pos = self.pos.copy()
+        self.att = x0[6:8].copy()
+        self.rates = x0[9:12].copy()
+        self.voltage = voltage
+        self._v_tick = 0
+
+    def _n(self, sigma: float, size=None):
+        if not self.noise or sigma == 0.0:
+            return np.zeros(size) if size is not None else 0.0
+        return self.rng.normal(0.0, sigma, size)
+
+    def mocap_ticks(self, k0: int, k1: int) -> range:
+        """Mocap sample ticks in the half-open interval (k0, k1]."""
+        first = (k0 // self.mocap_every + 1) * self.mocap_every
+        return range(first, k1 + 1, self.mocap_every)
+
+    def mocap(self, state_then: np.ndarray) -> None:
+        """One mocap sample of the (delayed) plant state ``state_then``."""
+        pos = state_then[0:3] + self._n(self.sim.mocap_noise, 3)
+        yaw = float(state_then[8]) + self._n(self.sim.mocap_noise)
+        raw = (pos - self._last_pos) / self.mocap_dt
+        self.vel = self.vel + self.vel_alpha * (raw - self.vel)
+        self._last_pos = pos
+        self.pos, self.yaw = pos, yaw
+
+    def imu(self, state_now: np.ndarray) -> None:
+        """Sample the IMU at the current plant state."""
+        self.att = state_now[6:8] + self._n(self.sim.imu_angle_noise, 2)
+        self.rates = state_now[9:12] + self._n(self.sim.imu_rate_noise, 3)
+
+    def battery(self, voltage: float, tick: int) -> None:
+        """Filter the battery voltage (exact discretisation over the ticks since the last call)."""
+        elapsed = (tick - self._v_tick) * self.sim.physics_dt
+        self._v_tick = tick
+        a = 1.0 - math.exp(-elapsed / VOLTAGE_TAU)
+        self.voltage += a * (voltage - self.voltage)
+
+
+def _ticks(period: float, dt: float, what: str) -> int:
+    n = period / dt
+    k = int(round(n))
+    if k < 1 or abs(n - k) > 1e-6 * max(1.0, n):
+        raise ValueError(f"{what} = {period} s is not a whole number of physics steps of {dt} s")
+    return k

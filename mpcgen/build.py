@@ -1,0 +1,95 @@
+"""Compile generated C sources into a cffi extension module and load it.
+
+The extension is built from exactly the files ``mpcgen.codegen`` wrote, in a build
+directory of the caller's choosing (never the working directory), and is loaded by file
+path, without touching ``sys.path``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
+import re
+from pathlib import Path
+from types import ModuleType
+
+import cffi
+
+# The extension also compiles cffi's own glue, which is not -Wpedantic clean; the strict
+# flags of STRICT_CFLAGS are checked on the generated sources alone (tests/test_c_quality.py).
+DEFAULT_CFLAGS = ("-O2", "-std=c99")
+STRICT_CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-Wvla")
+
+_PROTOS = """
+void {p}_init({p}_workspace *ws);
+int {p}_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);
+int {p}_qp({p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);
+int {p}_solve({p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);
+"""
+
+_FIELDS = """typedef struct {{
+    signed char active[{nz}];
+    mpcgen_real z[{nz}];
+    int iterations;
+    int max_iter;
+    int warm_start;
+    ...;
+}} {p}_workspace;
+"""
+
+
+def controllers_in(src_dir: Path) -> dict[str, dict]:
+    """Controller sizes recorded in ``src_dir/manifest.json``."""
+    return json.loads((src_dir / "manifest.json").read_text())["controllers"]
+
+
+def build_extension(
+    src_dir: Path, build_dir: Path, cflags: tuple[str, ...] = DEFAULT_CFLAGS,
+    extra_sources: tuple[Path, ...] = (), quiet: bool = True,
+) -> Path:
+    """Compile the controllers in ``src_dir`` (as listed by its manifest) into one cffi
+    module under ``build_dir``; returns the path of the shared object. The module name
+    carries a hash of the sources and flags, so a rebuild with other content gets a new
+    name and both can be loaded in one process."""
+    src_dir, build_dir = Path(src_dir).resolve(), Path(build_dir).resolve()
+    manifest = json.loads((src_dir / "manifest.json").read_text())
+    ctl = manifest["controllers"]
+    real = "double" if manifest["precision"] == "double" else "float"
+    sources = [src_dir / f"{n}.c" for n in ctl] + [Path(p).resolve() for p in extra_sources]
+    h = hashlib.sha256()
+    for f in sources + [src_dir / f"{n}.h" for n in ctl]:
+        h.update(f.name.encode() + f.read_bytes())
+    h.update(" ".join(cflags).encode())
+    modname = f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"
+    existing = sorted(build_dir.glob(f"{modname}*.so")) if build_dir.is_dir() else []
+    if existing:
+        return existing[0]
+    ffi = cffi.FFI()
+    cdef = [f"typedef {real} mpcgen_real;"]
+    for n, s in ctl.items():
+        cdef.append(_FIELDS.format(p=n, nz=s["nz"]))
+        cdef.append(_PROTOS.format(p=n))
+        for m in ("NX", "NU", "NY", "N", "NZ", "NP", "MAX_ITER"):
+            cdef.append(f"#define {n.upper()}_{m} ...")
+    ffi.cdef("\n".join(cdef))
+    ffi.set_source(
+        modname, "\n".join(f'#include "{n}.h"' for n in ctl),
+        sources=[str(s) for s in sources], include_dirs=[str(src_dir)],
+        extra_compile_args=list(cflags), libraries=["m"],
+    )
+    build_dir.mkdir(parents=True, exist_ok=True)
+    so = ffi.compile(tmpdir=str(build_dir), verbose=not quiet)
+    return Path(so)
+
+
+def load_extension(so_path: Path) -> ModuleType:
+    """Import a compiled cffi module from its file path."""
+    so_path = Path(so_path)
+    name = re.sub(r"\..*$", "", so_path.name)
+    loader = importlib.machinery.ExtensionFileLoader(name, str(so_path))
+    spec = importlib.util.spec_from_file_location(name, str(so_path), loader=loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod

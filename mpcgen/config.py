@@ -1,0 +1,485 @@
+"""Read ``config.toml`` into a typed, validated specification.
+
+This is the first stage of the pipeline (config -> model -> discretise -> condense -> law ->
+codegen -> build). Everything downstream receives a :class:`Config`; nothing downstream
+re-reads TOML. Every invalid input raises :class:`ConfigError`, which names the key path,
+the value seen and what was expected, so the command line can print one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value.
+
+    Parameters
+    ----------
+    key : str
+        Dotted key path, e.g. ``controllers.xy.R``.
+    value : object
+        The value seen (shortened when long).
+    expected : str
+        What was expected instead.
+    """
+
+    def __init__(self, key: str, value: Any, expected: str):
+        self.key, self.value, self.expected = key, value, expected
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        super().__init__(f"{key}: got {shown}, expected {expected}")
+
+
+class Law(enum.Enum):
+    """Which control law ``NAME_solve`` applies."""
+
+    EXPLICIT = "explicit"  # unconstrained first move, then clipping (the paper)
+    QP = "qp"  # first move of the exact box-constrained optimum
+
+
+# Named symbolic models: labels of states, inputs and outputs, in the order the generated C
+# expects them. ``mpcgen.models`` builds them from the nonlinear quadrotor.
+NAMED_MODELS: dict[str, dict[str, tuple[str, ...]]] = {
+    "quadrotor.altitude": {"states": ("z", "zdot"), "inputs": ("U1",), "outputs": ("z",)},
+    "quadrotor.xy": {
+        "states": ("x", "xdot", "y", "ydot"),
+        "inputs": ("theta_d", "phi_d"),
+        "outputs": ("x", "y"),
+    },
+    "quadrotor.attitude": {
+        "states": ("phi", "p", "theta", "q", "psi", "r"),
+        "inputs": ("U2", "U3", "U4"),
+        "outputs": ("phi", "theta", "psi"),
+    },
+}
+
+_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary".split()
+)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Physical parameters of the quadrotor (``[vehicle]``); defaults are the QDrone 2
+    estimates of ``shared/design/paper-notes.md``."""
+
+    mass: float = 1.504
+    g: float = 9.81
+    inertia: tuple[float, float, float] = (0.0128, 0.0134, 0.0230)
+    model_inertia: tuple[float, float, float] = (0.01277, 0.01337, 0.03047)
+    arm_roll: float = 0.1068
+    arm_pitch: float = 0.0879
+    thrust_max: float = 8.5
+    lift_constant: float = 1.895e-6
+    yaw_coefficient: float = 0.01234
+    motor_tau: float = 0.04
+    rotor_inertia: float = 2e-5
+    drag_linear: tuple[float, float, float] = (0.5, 0.5, 0.3)
+    drag_angular: tuple[float, float, float] = (0.005, 0.005, 0.01)
+    pwm_map: tuple[tuple[float, ...], ...] = (
+        (0.0489, -0.4581, 0.5566, 5.1335),
+        (0.0489, -0.4581, -0.5566, -5.1335),
+        (0.0489, 0.4581, 0.5566, -5.1335),
+        (0.0489, 0.4581, -0.5566, 5.1335),
+    )
+    battery_capacity_ah: float = 3.7
+    battery_v_full: float = 16.6
+    battery_v_cutoff: float = 14.0
+    battery_r_internal: float = 0.022
+
+
+@dataclass(frozen=True)
+class Target:
+    """Timing of the flight computer (``[target]``).
+
+    ``scale`` multiplies a solve time measured on this host to estimate it on the target
+    (a Jetson Xavier NX core is several times slower than a desktop x86 core).
+    ``budget_us`` maps a controller name to its time budget per solve on the target, in µs;
+    a controller not listed gets ``default_budget_fraction`` of its sample period.
+    """
+
+    scale: float = 5.0
+    budget_us: dict[str, float] = field(default_factory=dict)
+    default_budget_fraction: float = 0.2
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Software-in-the-loop settings (``[sim]``), read by ``firmware_sim``."""
+
+    preview: bool = True  # references over the horizon from the trajectory's known future
+    attitude_reference: str = "planned"  # "planned" (x-y MPC's planned moves) or "held"
+    takeoff_altitude: float = 1.0  # m; the helix (66) is flown around it
+    lemniscate_altitude: float = 1.0  # m; (67) gives no z
+    seed: int = 0
+    physics_dt: float = 1.0 / 600.0  # s; integrator step of the plant (<= 5 ms)
+    mocap_rate: float = 120.0  # Hz
+    mocap_noise: float = 0.0005  # m, 1-sigma
+    mocap_latency: float = 0.005  # s
+    imu_angle_noise: float = 0.002  # rad, 1-sigma
+    imu_rate_noise: float = 0.01  # rad/s, 1-sigma
+    velocity_filter_hz: float = 15.0  # cut-off of the filtered-difference velocity estimate
+    gust_force: float = 2.5  # N, peak of the wind gust (scenario 3)
+    gust_noise: float = 0.25  # relative amplitude of the gust's coloured noise (clip; sigma = half)
+    gust_tau: float = 0.3  # s, time constant of the gust's coloured noise
+    gust_ramp: float = 0.3  # s, duration of the 1-cos ramps at the start and end of the gust
+    gust_direction_deg: float = 45.0  # direction of the gust force in the x-y plane
+    gust_intervals: str = "common"  # "common": 7.005-23 s for every controller; "table5": per row
+    wind_duration: float = 30.0  # s, length of the wind hover scenario
+    hover_current: float = 22.0  # A drawn at hover (sets the battery current model)
+    battery_soc0: float = 1.0  # state of charge at take-off
+    battery_thrust_exponent: float = 2.0  # thrust at fixed PWM ~ (V / V_full)^exponent
+    battery_compensation: bool = True  # the stack scales PWM by (V_full / V_measured)^exponent
+    deadline_policy: str = "late"  # over budget: "late" (applied late), "hold", or "count" only
+    piv_rate: float = 200.0  # Hz, rate of the PIV baselines (commander and stabilizer)
+
+
+@dataclass(frozen=True)
+class MatrixModel:
+    """A continuous-time LTI model given as matrices: ``xdot = A x + B u + affine``, ``y = C x``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    affine: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One MPC (``[controllers.NAME]``)."""
+
+    name: str
+    Ts: float
+    N: int
+    Q: np.ndarray
+    R: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    u_ref: np.ndarray
+    law: Law
+    model: str | MatrixModel
+    nx: int
+    nu: int
+    ny: int
+    qp_max_iter: int
+    input_guard: float  # |x|, |w|, |ud| above this are rejected as absurd by the C
+
+    @property
+    def labels(self) -> dict[str, tuple[str, ...]]:
+        """State, input and output labels."""
+        if isinstance(self.model, str):
+            return NAMED_MODELS[self.model]
+        return {
+            "states": tuple(f"x{i}" for i in range(self.nx)),
+            "inputs": tuple(f"u{i}" for i in range(self.nu)),
+            "outputs": tuple(f"y{i}" for i in range(self.ny)),
+        }
+
+
+@dataclass(frozen=True)
+class CascadeLink:
+    """Input j of controller ``source`` is the reference of output ``into[j]`` of ``target``."""
+
+    source: str
+    target: str
+    into: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration."""
+
+    name: str
+    path: Path | None
+    sha256: str
+    vehicle: Vehicle | None
+    controllers: dict[str, ControllerSpec]
+    cascade: tuple[CascadeLink, ...]
+    target: Target
+    sim: SimSettings
+
+    def controller_for(self, model: str) -> ControllerSpec | None:
+        """The controller whose model is the named model ``model``, if any."""
+        for c in self.controllers.values():
+            if c.model == model:
+                return c
+        return None
+
+
+# ------------------------------------------------------------------------------------------
+# Small typed readers. Each takes the key path so that errors can name it.
+
+
+def _finite_number(key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(key, v, "a number")
+    if not math.isfinite(v):
+        raise ConfigError(key, v, "a finite number")
+    return float(v)
+
+
+def _positive(key: str, v: Any) -> float:
+    x = _finite_number(key, v)
+    if x <= 0:
+        raise ConfigError(key, v, "a number > 0")
+    return x
+
+
+def _integer(key: str, v: Any, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ConfigError(key, v, f"an integer >= {minimum}")
+    if v < minimum:
+        raise ConfigError(key, v, f"an integer >= {minimum}")
+    return v
+
+
+def _vector(key: str, v: Any, length: int | None = None) -> np.ndarray:
+    if not isinstance(v, list) or not v:
+        raise ConfigError(key, v, "a non-empty list of numbers")
+    out = np.array([_finite_number(f"{key}[{i}]", e) for i, e in enumerate(v)])
+    if length is not None and out.size != length:
+        raise ConfigError(key, v, f"a list of {length} numbers")
+    return out
+
+
+def _matrix(key: str, v: Any) -> np.ndarray:
+    if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
+        raise ConfigError(key, v, "a non-empty list of lists of numbers (a matrix)")
+    rows = [_vector(f"{key}[{i}]", r) for i, r in enumerate(v)]
+    if len({r.size for r in rows}) != 1:
+        raise ConfigError(key, v, "rows of equal length")
+    return np.vstack(rows)
+
+
+def _weight(key: str, v: Any, size: int, definite: bool) -> np.ndarray:
+    """A weight: a list is a diagonal, a list of lists a full matrix."""
+    if isinstance(v, list) and v and all(isinstance(r, list) for r in v):
+        W = _matrix(key, v)
+        if W.shape != (size, size):
+            raise ConfigError(key, v, f"a {size}x{size} matrix")
+        if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(W).max())):
+            raise ConfigError(key, v, "a symmetric matrix")
+    else:
+        W = np.diag(_vector(key, v, size))
+    eig = np.linalg.eigvalsh(W)
+    tol = 1e-12 * max(1.0, float(np.abs(eig).max()))
+    if definite and eig.min() <= tol:
+        raise ConfigError(key, v, "a positive definite matrix")
+    if not definite and eig.min() < -tol:
+        raise ConfigError(key, v, "a positive semi-definite matrix")
+    return W
+
+
+def _check_keys(key: str, table: Any, allowed: set[str], required: set[str] = frozenset()):
+    if not isinstance(table, dict):
+        raise ConfigError(key, table, "a table")
+    for k in table:
+        if k not in allowed:
+            path = f"{key}.{k}" if key else k
+            raise ConfigError(path, table[k], f"one of the known keys {sorted(allowed)}")
+    for k in sorted(required):
+        if k not in table:
+            path = f"{key}.{k}" if key else k
+            raise ConfigError(path, None, "a value (this key is required)")
+
+
+def _dataclass_table(key: str, table: Any, cls: type):
+    """Fill dataclass ``cls`` from a TOML table, typed by its defaults."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    _check_keys(key, table, set(fields))
+    kwargs = {}
+    for name, value in table.items():
+        path = f"{key}.{name}"
+        f = fields[name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(path, value, "true or false")
+            kwargs[name] = value
+        elif isinstance(default, int):
+            kwargs[name] = _integer(path, value, 0)
+        elif isinstance(default, float):
+            kwargs[name] = _finite_number(path, value)
+        elif isinstance(default, str):
+            if not isinstance(value, str):
+                raise ConfigError(path, value, "a string")
+            kwargs[name] = value
+        elif isinstance(default, dict):
+            _check_keys(path, value, set(value) if isinstance(value, dict) else set())
+            kwargs[name] = {k: _positive(f"{path}.{k}", v) for k, v in value.items()}
+        elif isinstance(default, tuple) and default and isinstance(default[0], tuple):
+            M = _matrix(path, value)
+            if M.shape != (len(default), len(default[0])):
+                raise ConfigError(path, value, f"a {len(default)}x{len(default[0])} matrix")
+            kwargs[name] = tuple(tuple(float(e) for e in r) for r in M)
+        elif isinstance(default, tuple):
+            kwargs[name] = tuple(float(e) for e in _vector(path, value, len(default)))
+        else:  # pragma: no cover - a field type this reader does not know
+            raise TypeError(f"unsupported field type for {cls.__name__}.{name}")
+    return cls(**kwargs)
+
+
+# ------------------------------------------------------------------------------------------
+
+
+_CONTROLLER_KEYS = {
+    "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
+}
+
+
+def _model(key: str, v: Any) -> tuple[str | MatrixModel, int, int, int]:
+    if isinstance(v, str):
+        if v not in NAMED_MODELS:
+            raise ConfigError(key, v, f"one of {sorted(NAMED_MODELS)} or a [{key}] table")
+        lab = NAMED_MODELS[v]
+        return v, len(lab["states"]), len(lab["inputs"]), len(lab["outputs"])
+    _check_keys(key, v, {"A", "B", "C", "affine"}, {"A", "B", "C"})
+    A, B, C = (_matrix(f"{key}.{m}", v[m]) for m in "ABC")
+    n = A.shape[0]
+    if A.shape != (n, n):
+        raise ConfigError(f"{key}.A", v["A"], f"a square matrix (got {A.shape[0]}x{A.shape[1]})")
+    if B.shape[0] != n:
+        raise ConfigError(f"{key}.B", v["B"], f"{n} rows, as A has {n} states")
+    if C.shape[1] != n:
+        raise ConfigError(f"{key}.C", v["C"], f"{n} columns, as A has {n} states")
+    c = _vector(f"{key}.affine", v["affine"], n) if "affine" in v else np.zeros(n)
+    return MatrixModel(A, B, C, c), n, B.shape[1], C.shape[0]
+
+
+def _controller(name: str, t: Any, has_vehicle: bool) -> ControllerSpec:
+    key = f"controllers.{name}"
+    if not _C_IDENT.match(name) or name in _C_KEYWORDS:
+        raise ConfigError(key, name, "a controller name that is a C identifier")
+    _check_keys(key, t, _CONTROLLER_KEYS, {"Ts", "N", "Q", "R", "u_min", "u_max", "model"})
+    model, nx, nu, ny = _model(f"{key}.model", t["model"])
+    if isinstance(model, str) and not has_vehicle:
+        raise ConfigError(f"{key}.model", model, "a [vehicle] table, which a named model needs")
+    Ts = _positive(f"{key}.Ts", t["Ts"])
+    N = _integer(f"{key}.N", t["N"], 1)
+    Q = _weight(f"{key}.Q", t["Q"], ny, definite=False)
+    R = _weight(f"{key}.R", t["R"], nu, definite=True)
+    u_min = _vector(f"{key}.u_min", t["u_min"], nu)
+    u_max = _vector(f"{key}.u_max", t["u_max"], nu)
+    for i in range(nu):
+        if u_min[i] > u_max[i]:
+            raise ConfigError(f"{key}.u_min[{i}]", float(u_min[i]), f"<= u_max[{i}] = {u_max[i]}")
+    u_ref = _vector(f"{key}.u_ref", t["u_ref"], nu) if "u_ref" in t else np.zeros(nu)
+    for i in range(nu):
+        if not u_min[i] <= u_ref[i] <= u_max[i]:
+            raise ConfigError(
+                f"{key}.u_ref[{i}]", float(u_ref[i]), f"within [{u_min[i]}, {u_max[i]}]"
+            )
+    law_v = t.get("law", "qp")
+    try:
+        law = Law(law_v)
+    except ValueError:
+        raise ConfigError(f"{key}.law", law_v, '"explicit" or "qp"') from None
+    nz = N * nu
+    qp_max_iter = _integer(f"{key}.qp_max_iter", t.get("qp_max_iter", 4 * nz + 10), 1)
+    guard = _positive(f"{key}.input_guard", t.get("input_guard", 1e6))
+    return ControllerSpec(
+        name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
+        model=model, nx=nx, nu=nu, ny=ny, qp_max_iter=qp_max_iter, input_guard=guard,
+    )
+
+
+def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLink, ...]:
+    if not isinstance(v, list):
+        raise ConfigError("cascade", v, "an array of tables [[cascade]]")
+    links = []
+    for i, t in enumerate(v):
+        key = f"cascade[{i}]"
+        _check_keys(key, t, {"from", "to", "into"}, {"from", "to", "into"})
+        src, dst = t["from"], t["to"]
+        for k, c in (("from", src), ("to", dst)):
+            if c not in controllers:
+                raise ConfigError(f"{key}.{k}", c, f"a controller name, one of {sorted(controllers)}")
+        into = t["into"]
+        nu, ny = controllers[src].nu, controllers[dst].ny
+        if not isinstance(into, list) or len(into) != nu:
+            raise ConfigError(f"{key}.into", into, f"a list of {nu} output indices of {dst!r}")
+        for j, e in enumerate(into):
+            _integer(f"{key}.into[{j}]", e, 0)
+            if e >= ny:
+                raise ConfigError(f"{key}.into[{j}]", e, f"an output index of {dst!r} below {ny}")
+        if len(set(into)) != len(into):
+            raise ConfigError(f"{key}.into", into, "distinct output indices")
+        links.append(CascadeLink(src, dst, tuple(into)))
+    return tuple(links)
+
+
+def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes = b"") -> Config:
+    """Validate an already-parsed TOML document."""
+    _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim"},
+                {"controllers"})
+    cname = data.get("name", name)
+    if not isinstance(cname, str) or not _C_IDENT.match(cname):
+        raise ConfigError("name", cname, "a name made of letters, digits and _ (a C identifier)")
+    vehicle = _dataclass_table("vehicle", data["vehicle"], Vehicle) if "vehicle" in data else None
+    if vehicle is not None:
+        for f in ("mass", "g", "thrust_max", "motor_tau", "battery_capacity_ah"):
+            _positive(f"vehicle.{f}", getattr(vehicle, f))
+        for f in ("inertia", "model_inertia"):
+            for i, e in enumerate(getattr(vehicle, f)):
+                _positive(f"vehicle.{f}[{i}]", e)
+    ctl = data["controllers"]
+    if not isinstance(ctl, dict) or not ctl:
+        raise ConfigError("controllers", ctl, "at least one [controllers.NAME] table")
+    controllers = {n: _controller(n, t, vehicle is not None) for n, t in ctl.items()}
+    prefixes = {}
+    for n in controllers:  # C macros are upper-cased: names must stay distinct
+        if n.upper() in prefixes:
+            raise ConfigError(f"controllers.{n}", n,
+                              f"a name distinct from {prefixes[n.upper()]!r} when upper-cased")
+        prefixes[n.upper()] = n
+    cascade = _cascade(data.get("cascade", []), controllers)
+    target = _dataclass_table("target", data.get("target", {}), Target)
+    for k in target.budget_us:
+        if k not in controllers:
+            raise ConfigError(f"target.budget_us.{k}", k, f"a controller name, one of {sorted(controllers)}")
+    if target.scale <= 0:
+        raise ConfigError("target.scale", target.scale, "a number > 0")
+    sim = _dataclass_table("sim", data.get("sim", {}), SimSettings)
+    if sim.attitude_reference not in ("planned", "held"):
+        raise ConfigError("sim.attitude_reference", sim.attitude_reference, '"planned" or "held"')
+    if not 0 < sim.physics_dt <= 0.005:
+        raise ConfigError("sim.physics_dt", sim.physics_dt, "a step in (0, 0.005] s")
+    return Config(
+        name=cname, path=path, sha256=hashlib.sha256(raw).hexdigest(), vehicle=vehicle,
+        controllers=controllers, cascade=cascade, target=target, sim=sim,
+    )
+
+
+def load(path: str | Path) -> Config:
+    """Read and validate a configuration file.
+
+    Raises
+    ------
+    ConfigError
+        On an unreadable file, a file that is not TOML, or any invalid value.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(str(p), e.strerror or str(e), "a readable TOML file") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(str(p), str(e), "valid TOML") from None
+    return parse(data, name=re.sub(r"\W", "_", p.stem) or "config", path=p, raw=raw)

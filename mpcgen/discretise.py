@@ -1,0 +1,68 @@
+"""Exact zero-order-hold discretisation, affine term included.
+
+For ``xdot = A x + B u + c`` held over one sample ``Ts``,
+
+    x(k+1) = Ad x(k) + Bd u(k) + cd,   Ad = e^{A Ts},  [Bd cd] = ∫_0^Ts e^{A τ} dτ [B c].
+
+All three come from one matrix exponential of the augmented matrix [[A, B, c], [0, 0, 0]]
+(Van Loan), so the affine term is discretised exactly -- the paper's (35)/(39) adds the
+continuous g to the discrete model, an erratum (shared/design/paper-notes.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .models import LinearModel
+
+
+@dataclass(frozen=True)
+class DiscreteModel:
+    """``x(k+1) = A x(k) + B u(k) + c``, ``y(k) = C x(k)``, sample time ``Ts``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    c: np.ndarray
+    Ts: float
+
+    @property
+    def nx(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def nu(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def ny(self) -> int:
+        return self.C.shape[0]
+
+
+def zoh(model: LinearModel, Ts: float) -> DiscreteModel:
+    """Discretise ``model`` with a zero-order hold of period ``Ts``.
+
+    Examples
+    --------
+    The double integrator with constant acceleration -g:
+
+    >>> import numpy as np
+    >>> from mpcgen.models import LinearModel
+    >>> m = LinearModel(np.array([[0., 1.], [0., 0.]]), np.array([[0.], [1.]]),
+    ...                 np.array([[1., 0.]]), np.array([0., -9.81]))
+    >>> d = zoh(m, 0.1)
+    >>> np.allclose(d.c, [-9.81 * 0.1**2 / 2, -9.81 * 0.1])
+    True
+    """
+    n, m = model.B.shape
+    M = np.zeros((n + m + 1, n + m + 1))
+    M[:n, :n] = model.A
+    M[:n, n : n + m] = model.B
+    M[:n, n + m] = model.c
+    E = expm(M * Ts)
+    return DiscreteModel(
+        A=E[:n, :n], B=E[:n, n : n + m], C=model.C.copy(), c=E[:n, n + m].copy(), Ts=Ts
+    )

@@ -1,0 +1,236 @@
+"""Law data and the Python reference laws.
+
+From the condensed QP this module derives what the generated C needs (the *law data*):
+
+- ``G = -H⁻¹ [F1 F2 F3]`` and ``g0 = -H⁻¹ F4``, so the unconstrained optimum of all moves is
+  one matrix-vector product ``ũ_unc = G p + g0`` with ``p = [x; w̃; u^d]``; the explicit law
+  is its first ``nu`` rows (paper (52)-(53) with Π_1);
+- ``M = H⁻¹``, used by the box-constrained QP path;
+- the per-move bounds.
+
+It also holds the Python reference laws that the C is tested against: the explicit law
+computed by a linear solve with H (not with G), and the box-constrained QP solved by OSQP
+at high accuracy with its solution polished on the active set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import osqp
+import scipy.linalg
+import scipy.sparse as sp
+
+from .condense import CondensedQP, condense
+from .config import Config, ControllerSpec, Law, Vehicle
+from .discretise import DiscreteModel, zoh
+from .models import continuous_model
+
+# Status codes, the same as the generated C's (NAME_SOLVED, ...).
+SOLVED = 0
+SOLVED_ACTIVE = 1
+MAX_ITER = 2
+BAD_INPUT = -1
+
+
+@dataclass(frozen=True)
+class LawData:
+    """Everything the generated C of one controller is made from."""
+
+    spec: ControllerSpec
+    model: DiscreteModel
+    qp: CondensedQP
+
+    @property
+    def nz(self) -> int:
+        return self.qp.nz
+
+    @property
+    def n_param(self) -> int:
+        """Length of p = [x; w̃; u^d]."""
+        s = self.spec
+        return s.nx + s.N * s.ny + s.nu
+
+    @cached_property
+    def Minv(self) -> np.ndarray:
+        """H⁻¹, symmetrised."""
+        Mi = solve_refined(self.qp.H, np.eye(self.nz))
+        return 0.5 * (Mi + Mi.T)
+
+    @cached_property
+    def G(self) -> np.ndarray:
+        """(nz, n_param): ũ_unc = G p + g0."""
+        q = self.qp
+        return -solve_refined(q.H, np.hstack([q.F1, q.F2, q.F3]))
+
+    @cached_property
+    def g0(self) -> np.ndarray:
+        return -solve_refined(self.qp.H, self.qp.F4)
+
+    @property
+    def lb(self) -> np.ndarray:
+        return np.tile(self.spec.u_min, self.spec.N)
+
+    @property
+    def ub(self) -> np.ndarray:
+        return np.tile(self.spec.u_max, self.spec.N)
+
+    @cached_property
+    def cond_H(self) -> float:
+        return float(np.linalg.cond(self.qp.H))
+
+    def params(self, x, w, ud) -> np.ndarray:
+        return np.concatenate([np.ravel(x), np.ravel(w), np.ravel(ud)])
+
+
+def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
+    """Model -> discretise -> condense for one controller."""
+    dm = zoh(continuous_model(spec, vehicle), spec.Ts)
+    return LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R))
+
+
+def all_law_data(cfg: Config) -> dict[str, LawData]:
+    return {n: law_data(s, cfg.vehicle) for n, s in cfg.controllers.items()}
+
+
+def solve_refined(H: np.ndarray, B: np.ndarray, steps: int = 3) -> np.ndarray:
+    """``H⁻¹ B`` for symmetric positive definite H, with iterative refinement whose residual
+    is formed in extended precision, so the result is accurate to double rounding even
+    for κ(H) near 1e6 (the paper's altitude MPC)."""
+    c = scipy.linalg.cho_factor(H)
+    Hl, Bl = H.astype(np.longdouble), np.asarray(B, dtype=np.longdouble)
+    X = scipy.linalg.cho_solve(c, np.asarray(B, dtype=float))
+    for _ in range(steps):
+        Xl = X.astype(np.longdouble)
+        r = np.asarray(Bl - Hl @ Xl, dtype=float)
+        X = np.asarray(Xl + scipy.linalg.cho_solve(c, r).astype(np.longdouble), dtype=float)
+    return X
+
+
+# ------------------------------------------------------------------------------------------
+# Reference computations
+
+
+def gradient_extended(data: LawData, x, w, ud) -> np.ndarray:
+    """``F1 x + F2 w̃ + F3 u^d + F4`` accumulated in extended precision: with large gains
+    (R = 1e-5 on the altitude thrust) its terms cancel heavily, and a double sum would
+    lose several digits before the solve with H amplifies the loss by κ(H)."""
+    q, ld = data.qp, np.longdouble
+    return (q.F1.astype(ld) @ np.asarray(x, ld) + q.F2.astype(ld) @ np.asarray(w, ld)
+            + q.F3.astype(ld) @ np.asarray(ud, ld) + q.F4.astype(ld))
+
+
+def explicit_plan(data: LawData, x, w, ud) -> np.ndarray:
+    """Unconstrained optimum of all moves, ``-H⁻¹ f``, by a Cholesky solve with H."""
+    return -solve_refined(data.qp.H, gradient_extended(data, x, w, ud))
+
+
+def explicit_move(data: LawData, x, w, ud) -> np.ndarray:
+    """The paper's law (52)-(53): first move of the unconstrained optimum, no clipping."""
+    return explicit_plan(data, x, w, ud)[: data.spec.nu]
+
+
+def kkt_residual(H, f, lb, ub, z) -> float:
+    """Largest violation of the box-QP optimality conditions at ``z``.
+
+    With gradient ``g = H z + f``: primal ``lb <= z <= ub``; stationarity ``g_i = 0`` on free
+    entries, ``g_i >= 0`` at a lower bound, ``g_i <= 0`` at an upper bound. Measured relative
+    to ``1 + |f|_inf`` for the gradient and absolutely (in input units) for the bounds.
+    """
+    z = np.asarray(z, float)
+    g = H @ z + f
+    scale = 1.0 + np.abs(f).max() + np.abs(H).max() * (1 + np.abs(z).max())
+    prim = max(0.0, float(np.max(lb - z)), float(np.max(z - ub)))
+    tol = 1e-9 * (1 + np.maximum(np.abs(lb), np.abs(ub)))
+    at_lb = z <= lb + tol
+    at_ub = z >= ub - tol
+    dual = np.where(at_lb & ~at_ub, np.minimum(g, 0.0), g)
+    dual = np.where(at_ub & ~at_lb, np.maximum(dual, 0.0), dual)
+    dual = np.where(at_lb & at_ub, 0.0, dual)
+    return max(prim, float(np.abs(dual).max()) / scale)
+
+
+class BoxQP:
+    """The reference solver of ``min ½ zᵀHz + fᵀz, lb <= z <= ub``.
+
+    OSQP at tight tolerance, then an exact solve on the active set it found (our own polish
+    step), kept only if it satisfies the KKT conditions at least as well."""
+
+    def __init__(self, H: np.ndarray, lb: np.ndarray, ub: np.ndarray):
+        self.H, self.lb, self.ub = H, lb, ub
+        n = H.shape[0]
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            P=sp.csc_matrix(np.triu(H)), q=np.zeros(n), A=sp.identity(n, format="csc"),
+            l=lb, u=ub, eps_abs=1e-11, eps_rel=1e-11, max_iter=200000, polishing=False,
+            verbose=False,
+        )
+
+    def solve(self, f: np.ndarray) -> np.ndarray:
+        self._solver.update(q=f)
+        z = np.clip(self._solver.solve().x, self.lb, self.ub)
+        refined = self._refine(f, z)
+        if refined is not None and kkt_residual(self.H, f, self.lb, self.ub, refined) <= \
+                kkt_residual(self.H, f, self.lb, self.ub, z):
+            return refined
+        return z
+
+    def _refine(self, f, z):
+        """Solve the equality-constrained problem on the active set that ``z`` shows."""
+        span = self.ub - self.lb
+        tol = 1e-7 * (1 + span)
+        lo = z <= self.lb + tol
+        hi = (z >= self.ub - tol) & ~lo
+        fr = ~(lo | hi)
+        out = np.where(lo, self.lb, np.where(hi, self.ub, 0.0))
+        if fr.any():
+            rhs = -(f[fr] + self.H[np.ix_(fr, ~fr)] @ out[~fr])
+            try:
+                out[fr] = scipy.linalg.solve(self.H[np.ix_(fr, fr)], rhs, assume_a="pos")
+            except (np.linalg.LinAlgError, ValueError):
+                return None
+        if np.any(out < self.lb - 1e-12) or np.any(out > self.ub + 1e-12):
+            return None
+        return out
+
+
+class PythonLaw:
+    """The reference implementation of ``NAME_solve`` for one controller.
+
+    ``solve(x, w, ud)`` returns ``(u, status)``: the first move of the plan chosen by the
+    config's ``law``; ``plan()`` returns the last plan as an (N, nu) array.
+    """
+
+    def __init__(self, data: LawData):
+        self.data = data
+        self.spec = data.spec
+        self._qp = BoxQP(data.qp.H, data.lb, data.ub) if data.spec.law is Law.QP else None
+        self._plan = np.tile(np.clip(data.spec.u_ref, data.spec.u_min, data.spec.u_max), (data.spec.N, 1))
+
+    def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
+        s = self.spec
+        vals = np.concatenate([np.ravel(x), np.ravel(w), np.ravel(ud)])
+        if not np.all(np.isfinite(vals)) or np.abs(vals).max() > s.input_guard:
+            return np.clip(s.u_ref, s.u_min, s.u_max), BAD_INPUT
+        if self._qp is None:
+            z = np.clip(explicit_plan(self.data, x, w, ud), self.data.lb, self.data.ub)
+        else:
+            f = gradient_extended(self.data, np.ravel(x), np.ravel(w), np.ravel(ud))
+            z = self._qp.solve(np.asarray(f, dtype=float))
+        self._plan = z.reshape(s.N, s.nu)
+        tol = 1e-9 * (1 + np.maximum(np.abs(self.data.lb), np.abs(self.data.ub)))
+        active = np.any((z <= self.data.lb + tol) | (z >= self.data.ub - tol))
+        if self._qp is None:  # explicit law: "active" means the first move was clipped
+            u_unc = explicit_move(self.data, x, w, ud)
+            active = np.any(np.abs(u_unc - z[: s.nu]) > 0)
+        return z[: s.nu].copy(), SOLVED_ACTIVE if active else SOLVED
+
+    def plan(self) -> np.ndarray:
+        return self._plan.copy()
+
+
+def python_laws(cfg: Config) -> dict[str, PythonLaw]:
+    """The reference laws of every controller of ``cfg``, by name."""
+    return {n: PythonLaw(d) for n, d in all_law_data(cfg).items()}

@@ -1,0 +1,119 @@
+"""The compiled controllers from Python: numpy in, numpy out.
+
+:class:`CController` wraps one controller of a loaded cffi module (its workspace and the
+four entry points); :class:`CLaw` gives it the interface of the Python reference law
+(``solve``/``plan``) so that the SIL harness can fly either one.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .build import DEFAULT_CFLAGS, build_extension, load_extension
+from .codegen import generate
+from .config import Config, ControllerSpec
+
+
+class CController:
+    """One generated controller ``name`` in the compiled module ``mod``."""
+
+    def __init__(self, mod, name: str):
+        self.mod, self.name = mod, name
+        self.ffi, self.lib = mod.ffi, mod.lib
+        P = name.upper()
+        self.nx, self.nu, self.ny, self.N, self.nz, self.np, self.default_max_iter = (
+            getattr(self.lib, f"{P}_{m}") for m in ("NX", "NU", "NY", "N", "NZ", "NP", "MAX_ITER")
+        )
+        self.real = self.ffi.typeof("mpcgen_real").cname
+        self.dtype = np.float64 if self.real == "double" else np.float32
+        self.ws = self.ffi.new(f"{name}_workspace *")
+        self._init = getattr(self.lib, f"{name}_init")
+        self._explicit = getattr(self.lib, f"{name}_explicit")
+        self._qp = getattr(self.lib, f"{name}_qp")
+        self._solve = getattr(self.lib, f"{name}_solve")
+        self._u = np.zeros(self.nu, dtype=self.dtype)
+        self._u_ptr = self.ffi.from_buffer(f"{self.real}[]", self._u)
+        self.init()
+
+    def init(self) -> None:
+        self._init(self.ws)
+
+    def _args(self, x, w, ud):
+        arrs = [np.ascontiguousarray(np.ravel(a), dtype=self.dtype) for a in (x, w, ud)]
+        for a, n, what in zip(arrs, (self.nx, self.N * self.ny, self.nu), ("x", "w", "ud")):
+            if a.size != n:
+                raise ValueError(f"{self.name}: {what} has {a.size} entries, expected {n}")
+        return [self.ffi.from_buffer(f"{self.real}[]", a) for a in arrs]
+
+    def explicit(self, x, w, ud) -> tuple[np.ndarray, int]:
+        st = self._explicit(*self._args(x, w, ud), self._u_ptr)
+        return self._u.astype(np.float64), st
+
+    def qp(self, x, w, ud) -> tuple[np.ndarray, int]:
+        st = self._qp(self.ws, *self._args(x, w, ud), self._u_ptr)
+        return self._u.astype(np.float64), st
+
+    def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
+        st = self._solve(self.ws, *self._args(x, w, ud), self._u_ptr)
+        return self._u.astype(np.float64), st
+
+    @property
+    def plan(self) -> np.ndarray:
+        """The last plan, (N, nu)."""
+        return np.frombuffer(self.ffi.buffer(self.ws.z), dtype=self.dtype).astype(float).reshape(self.N, self.nu)
+
+    @property
+    def active(self) -> np.ndarray:
+        return np.frombuffer(self.ffi.buffer(self.ws.active), dtype=np.int8).copy()
+
+    @property
+    def iterations(self) -> int:
+        return self.ws.iterations
+
+    @property
+    def max_iter(self) -> int:
+        return self.ws.max_iter
+
+    @max_iter.setter
+    def max_iter(self, value: int) -> None:
+        self.ws.max_iter = int(value)
+
+
+class CLaw:
+    """A compiled controller with the interface of :class:`mpcgen.laws.PythonLaw`."""
+
+    def __init__(self, ctl: CController, spec: ControllerSpec):
+        self.ctl, self.spec = ctl, spec
+
+    def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
+        return self.ctl.solve(x, w, ud)
+
+    def plan(self) -> np.ndarray:
+        return self.ctl.plan
+
+
+def compile_config(
+    cfg: Config, build_dir: Path | None = None, precision: str = "double",
+    cflags: tuple[str, ...] = DEFAULT_CFLAGS,
+):
+    """Generate and compile every controller of ``cfg``; returns the loaded module."""
+    build_dir = Path(build_dir) if build_dir else Path(tempfile.mkdtemp(prefix="mpcgen-"))
+    src = build_dir / f"src_{precision}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        generate(cfg, src, precision=precision)
+    return load_extension(build_extension(src, build_dir / "ext", cflags=cflags))
+
+
+def c_controllers(mod, cfg: Config) -> dict[str, CController]:
+    return {n: CController(mod, n) for n in cfg.controllers}
+
+
+def c_laws(cfg: Config, build_dir: Path | None = None, precision: str = "double") -> dict[str, CLaw]:
+    """The compiled laws of every controller of ``cfg`` (same interface as ``python_laws``)."""
+    mod = compile_config(cfg, build_dir, precision)
+    return {n: CLaw(CController(mod, n), cfg.controllers[n]) for n in cfg.controllers}
