@@ -1,0 +1,55 @@
+# mpcgen: the two commands of the README, and the benchmarks.
+#   make run    set up, build the shipped config.toml and fly it (SIL)
+#   make test   set up and run the test suite
+#   make bench  per-solve benchmarks (not part of make test)
+
+VENV    ?= .venv
+PYTHON3 ?= python3
+BIN      = $(VENV)/bin
+STAMP    = $(VENV)/.mpcgen-installed
+CONFIG  ?= config.toml
+OUT     ?= out
+
+.PHONY: run test bench check build sim system-deps clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON3) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+# Debian packages the tests use (C compilers and analysers); installed only when missing.
+SYSTEM_TOOLS = clang:clang valgrind:valgrind cppcheck:cppcheck
+system-deps:
+	@missing=""; for pair in $(SYSTEM_TOOLS); do \
+	  tool=$${pair%%:*}; pkg=$${pair##*:}; \
+	  command -v $$tool >/dev/null 2>&1 || missing="$$missing $$pkg"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing Debian packages:$$missing"; \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null) \
+	      || echo "warning: could not install$$missing; tests that need them will say so"; \
+	  else echo "warning: missing$$missing (not root or no apt-get); tests that need them will say so"; fi; \
+	fi
+
+check: $(STAMP)
+	$(BIN)/mpcgen check $(CONFIG)
+
+build: $(STAMP)
+	$(BIN)/mpcgen build $(CONFIG)
+
+run: $(STAMP)
+	$(BIN)/mpcgen check $(CONFIG)
+	$(BIN)/mpcgen build $(CONFIG)
+	$(BIN)/mpcgen sim $(CONFIG) --scenario all --controller all --out $(OUT)/sim
+
+test: $(STAMP) system-deps
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP) system-deps
+	$(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
+	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench
+
+clean:
+	rm -rf build $(OUT) .pytest_cache

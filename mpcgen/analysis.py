@@ -1,0 +1,88 @@
+"""What ``mpcgen check`` reports about each controller, before any code is generated."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .laws import LawData
+
+
+@dataclass(frozen=True)
+class ControllerReport:
+    name: str
+    nx: int
+    nu: int
+    ny: int
+    N: int
+    Ts: float
+    nz: int
+    cond_H: float
+    controllable: bool
+    stabilizable: bool
+    Kx: np.ndarray  # first-move gain on the state, (nu, nx)
+    Kw: np.ndarray  # first-move gain on the references summed over the horizon, (nu, ny)
+    Kud: np.ndarray  # on u^d, (nu, nu)
+    k0: np.ndarray  # constant term (from the affine model term), (nu,)
+
+
+def controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
+    n = A.shape[0]
+    blocks, M = [], B
+    for _ in range(n):
+        blocks.append(M)
+        M = A @ M
+    return int(np.linalg.matrix_rank(np.hstack(blocks)))
+
+
+def is_stabilizable(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> bool:
+    """Discrete-time PBH test: rank [A - λI, B] = n for every eigenvalue |λ| >= 1."""
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) >= 1 - tol:
+            if np.linalg.matrix_rank(np.hstack([A - lam * np.eye(n), B]), tol=1e-8) < n:
+                return False
+    return True
+
+
+def controller_report(d: LawData) -> ControllerReport:
+    s, m = d.spec, d.model
+    K = d.G[: s.nu]
+    Kx = K[:, : s.nx]
+    Kw = K[:, s.nx : s.nx + s.N * s.ny].reshape(s.nu, s.N, s.ny).sum(axis=1)
+    Kud = K[:, s.nx + s.N * s.ny :]
+    return ControllerReport(
+        name=s.name, nx=s.nx, nu=s.nu, ny=s.ny, N=s.N, Ts=s.Ts, nz=d.nz, cond_H=d.cond_H,
+        controllable=controllability_rank(m.A, m.B) == s.nx,
+        stabilizable=is_stabilizable(m.A, m.B), Kx=Kx, Kw=Kw, Kud=Kud, k0=d.g0[: s.nu],
+    )
+
+
+def _fmt_matrix(M: np.ndarray, rows, cols, indent: str = "      ") -> list[str]:
+    w = max(10, max(len(c) for c in cols) + 1)
+    out = [indent + " " * 10 + "".join(f"{c:>{w}}" for c in cols)]
+    for r, row in zip(rows, M + 0.0):  # + 0.0 turns -0 into 0
+        out.append(indent + f"{r:<10}" + "".join(f"{v:>{w}.4g}" for v in row))
+    return out
+
+
+def format_report(d: LawData, r: ControllerReport) -> str:
+    s = d.spec
+    lab = s.labels
+    model = s.model if isinstance(s.model, str) else "matrices"
+    lines = [
+        f"controller {r.name}  ({model}, law {s.law.value})",
+        f"  states {r.nx} ({', '.join(lab['states'])}), inputs {r.nu} ({', '.join(lab['inputs'])}),"
+        f" outputs {r.ny} ({', '.join(lab['outputs'])})",
+        f"  Ts {r.Ts:g} s ({1 / r.Ts:g} Hz), horizon N {r.N} ({r.N * r.Ts:g} s), QP size {r.nz}",
+        f"  Q diag {np.diag(s.Q).tolist()}, R diag {np.diag(s.R).tolist()}",
+        f"  bounds u_min {s.u_min.tolist()}, u_max {s.u_max.tolist()}, u_ref {s.u_ref.tolist()}",
+        f"  cond(H) {r.cond_H:.3g}" + ("  (too large for a float build)" if r.cond_H * 2**-24 > 1e-5 else ""),
+        f"  controllable {'yes' if r.controllable else 'no'}, stabilizable {'yes' if r.stabilizable else 'NO'}",
+        "  first-move gains u = Kx x + Kw w + Kud ud + k0 (Kw summed over the horizon):",
+    ]
+    lines += _fmt_matrix(r.Kx, lab["inputs"], [f"Kx.{c}" for c in lab["states"]])
+    lines += _fmt_matrix(r.Kw, lab["inputs"], [f"Kw.{c}" for c in lab["outputs"]])
+    lines.append(f"      k0 {np.array2string(r.k0 + 0.0, precision=4)}")
+    return "\n".join(lines)

@@ -1,0 +1,135 @@
+"""The ``mpcgen`` command line: check, build, sim."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from . import __version__
+from .config import ConfigError, load
+
+EXIT_BAD_CONFIG = 2
+
+
+def _cmd_check(args) -> int:
+    from .analysis import controller_report, format_report
+    from .laws import all_law_data
+
+    cfg = load(args.config)
+    print(f"config {cfg.name} ({args.config}): {len(cfg.controllers)} controller(s), valid")
+    status = 0
+    for name, d in all_law_data(cfg).items():
+        r = controller_report(d)
+        print()
+        print(format_report(d, r))
+        if not r.stabilizable:
+            print(f"  warning: controller {name!r}: the model is not stabilizable; "
+                  "the MPC cannot steer its unstable uncontrollable modes", file=sys.stderr)
+    for link in cfg.cascade:
+        src, dst = cfg.controllers[link.source], cfg.controllers[link.target]
+        outs = [dst.labels["outputs"][i] for i in link.into]
+        pairs = ", ".join(f"{a} -> {b}" for a, b in zip(src.labels["inputs"], outs))
+        print(f"\ncascade {link.source} -> {link.target}: {pairs}"
+              f" (rates {1 / src.Ts:g} Hz -> {1 / dst.Ts:g} Hz)")
+    return status
+
+
+def _cmd_build(args) -> int:
+    from .codegen import PrecisionWarning, generate
+
+    cfg = load(args.config)
+    out = Path(args.out) if args.out else Path("generated") / cfg.name
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PrecisionWarning)
+        files = generate(cfg, out, precision=args.precision)
+    for w in caught:
+        print(f"mpcgen: warning: {w.message}", file=sys.stderr)
+    for f in sorted(files):
+        print(f"wrote {out / f}")
+    if not args.no_compile:
+        from .build import build_extension
+
+        build_dir = Path(args.build_dir) if args.build_dir else Path("build") / cfg.name / args.precision
+        so = build_extension(out, build_dir)
+        print(f"compiled {so}")
+    return 0
+
+
+def _cmd_sim(args) -> int:
+    from firmware_sim import run
+
+    return run.main(args) or 0
+
+
+def _cmd_bench(args) -> int:
+    from . import bench
+
+    return bench.main(args) or 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="mpcgen",
+        description="Turn linear MPCs described in a TOML config into dependency-free C, "
+        "and check, fly and benchmark them.",
+        epilog="Typical use: mpcgen check config.toml; mpcgen build config.toml; "
+        "mpcgen sim config.toml --scenario all --controller all",
+    )
+    p.add_argument("--version", action="version", version=f"mpcgen {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("check", help="validate a config and report on each controller",
+                       description="Validate CONFIG, then print per controller its dimensions, "
+                       "rate, horizon, cond(H), controllability and first-move gains.")
+    c.add_argument("config", help="path of the TOML config")
+    c.set_defaults(func=_cmd_check)
+
+    b = sub.add_parser("build", help="generate C sources (and compile the Python extension)",
+                       description="Write NAME.h/NAME.c per controller and manifest.json, then "
+                       "compile them into a cffi extension (unless --no-compile).")
+    b.add_argument("config", help="path of the TOML config")
+    b.add_argument("--out", help="output directory (default generated/<config name>)")
+    b.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="type of mpcgen_real (default double)")
+    b.add_argument("--no-compile", action="store_true", help="only write the C sources")
+    b.add_argument("--build-dir", help="where the extension is compiled (default build/<name>/<precision>)")
+    b.set_defaults(func=_cmd_build)
+
+    s = sub.add_parser("sim", help="fly the controllers in the software-in-the-loop harness",
+                       description="Fly the paper's scenarios against the nonlinear quadrotor "
+                       "with the compiled C (or the Python reference) and the PIV baselines.")
+    try:
+        from firmware_sim import run as _run
+
+        _run.add_arguments(s)
+    except ImportError:  # pragma: no cover - firmware_sim is part of the distribution
+        s.add_argument("config")
+    s.set_defaults(func=_cmd_sim)
+
+    bn = sub.add_parser("bench", help="time and count instructions per solve, beside peer solvers",
+                        description="Side-by-side per-solve timing (median/p99/max µs) and "
+                        "callgrind instruction counts of mpcgen's explicit and QP laws, DAQP, "
+                        "OSQP's generated C and the Python reference, on the same instances.")
+    try:
+        from . import bench as _bench
+
+        _bench.add_arguments(bn)
+    except ImportError:
+        bn.add_argument("config")
+    bn.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        print(f"mpcgen: error: {e}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
