@@ -23,6 +23,14 @@ from filtered differences of the IMU rates; torques saturated at +-[1.09, 0.90, 
 scalings 1 instead of 0.01"), ``0.4 Kv``; commander outputs through a 2nd-order low-pass
 (wn = 100 rad/s, zeta = 0.707); rate-loop gains Kp_rate = [0.188, 0.154, 0.079],
 Kv_rate = [0.0032, 0.0026, 0.01]. Angle-loop gains are Table 3's in both forms.
+
+The rate-loop derivative term ``- Kv_rate omega_dot`` is OFF by default (``rate_derivative=False``):
+in our plant (0.04 s motor lag, 200 Hz loop, omega_dot from differences of the IMU rates) it
+destabilises the rate loop of both forms (tested with raw differences and with 50 / 100 Hz
+filters); without it ``piv_stock`` flies the helix at the prototype's ~0.19 m. Note also that
+Table 3 as printed gives an x axis that is unstable even in continuous time with ideal sensors
+and actuators: with the pitch loop closed, ``s^4 + 12.6 s^3 + 137.9 s^2 + 2125 s + 2125`` fails
+Routh (12.6 * 137.9 < 2125), so ``piv`` is expected to diverge on x (see :func:`routh_x_paper`).
 """
 
 from __future__ import annotations
@@ -61,7 +69,8 @@ class PIV:
 
     kind = "piv"
 
-    def __init__(self, cfg: Config, scenario: Scenario, form: str = "paper"):
+    def __init__(self, cfg: Config, scenario: Scenario, form: str = "paper",
+                 rate_derivative: bool = False):
         if form not in ("paper", "stock"):
             raise ValueError(f"PIV form: got {form!r}, expected 'paper' or 'stock'")
         self.name = "piv" if form == "paper" else "piv_stock"
@@ -78,6 +87,8 @@ class PIV:
             sp, si, sv = STOCK_POS_SCALE
             self.kp, self.ki, self.kv = KP_POS * sp, KI_POS * si, KV_POS * sv
             self.kp_rate, self.kv_rate = STOCK_KP_RATE, STOCK_KV_RATE
+        if not rate_derivative:
+            self.kv_rate = np.zeros(3)
         self.loops = [Loop(self.name, self.period, self._compute, self._apply, None)]
         self._U = np.array([self.m * self.g, 0.0, 0.0, 0.0])
 
@@ -132,3 +143,16 @@ class PIV:
 
     def command(self) -> np.ndarray:
         return self._U
+
+
+def routh_x_paper(inertia_yy: float, g: float, form: str = "paper") -> np.ndarray:
+    """Closed-loop characteristic polynomial of the x axis (continuous time, ideal sensors and
+    actuators, no rate derivative): pitch loop ``J s^2 = Kr (Ka (theta_d - theta) - (1 + Kva) s theta)``,
+    ``theta_d = Kp (x_r - x) - Kv s x``, ``s^2 x = g theta``. Returns its coefficients."""
+    if form == "paper":
+        kr, kp, kv = KP_RATE[1], KP_POS[0], KV_POS[0]
+    else:
+        kr, kp, kv = STOCK_KP_RATE[1], KP_POS[0] * 0.9, KV_POS[0] * 0.4
+    a = kr / inertia_yy
+    return np.array([1.0, a * (1 + KV_ANG[1]), a * KP_ANG[1], a * KP_ANG[1] * g * kv,
+                     a * KP_ANG[1] * g * kp])

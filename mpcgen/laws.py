@@ -170,7 +170,7 @@ class BoxQP:
 
     def solve(self, f: np.ndarray) -> np.ndarray:
         self._solver.update(q=f)
-        z = np.clip(self._solver.solve().x, self.lb, self.ub)
+        z = np.clip(self._solver.solve(raise_error=False).x, self.lb, self.ub)
         refined = self._refine(f, z)
         if refined is not None and kkt_residual(self.H, f, self.lb, self.ub, refined) <= \
                 kkt_residual(self.H, f, self.lb, self.ub, z):

@@ -146,12 +146,12 @@ static void ctl_chol_remove(ctl_workspace *ws, int k, int r)
     mpcgen_real *L = ws->L;
     int i, j, l;
     for (i = r; i < k - 1; ++i) {
+        mpcgen_real *ri = L + CTL_TRI(i);
+        int qi;
+        /* shift the list down as the rows are rebuilt (row i needs entries 0..i only) */
         ws->list[i] = ws->list[i + 1];
         ws->nu[i] = ws->nu[i + 1];
-    }
-    for (i = r; i < k - 1; ++i) {
-        mpcgen_real *ri = L + CTL_TRI(i);
-        int qi = ws->list[i];
+        qi = ws->list[i];
         for (j = 0; j <= i; ++j) {
             const mpcgen_real *rj = L + CTL_TRI(j);
             mpcgen_real acc = ctl_M[qi][ws->list[j]];

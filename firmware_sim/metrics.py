@@ -1,0 +1,69 @@
+"""Flight metrics: RMSE (69) per axis and in 3-D, PWM fluctuation, solve-time statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .harness import FlightLog
+
+
+def rmse(ref, actual) -> float:
+    """RMSE (69): sqrt(mean((y_d - y)^2)) over the samples."""
+    e = np.asarray(ref, float) - np.asarray(actual, float)
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def rmse_xyz(ref: np.ndarray, actual: np.ndarray) -> dict:
+    """Per-axis RMSE and "xyz", the RMS of the 3-D error norm, for (n, 3) arrays."""
+    e = np.asarray(ref, float) - np.asarray(actual, float)
+    out = {a: float(np.sqrt(np.mean(e[:, i] ** 2))) for i, a in enumerate("xyz")}
+    out["xyz"] = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+    return out
+
+
+def pwm_fluctuation(pwm: np.ndarray) -> list[float]:
+    """RMS change of each motor's PWM per 5 ms sample, for an (n, 4) array."""
+    d = np.diff(np.asarray(pwm, float), axis=0)
+    return [float(np.sqrt(np.mean(d[:, i] ** 2))) if len(d) else 0.0 for i in range(d.shape[1])]
+
+
+def solve_stats(ns) -> dict:
+    """median / p99 / max of solve times given in ns, in µs."""
+    us = np.asarray(ns, float) / 1e3
+    if us.size == 0:
+        return {"median": 0.0, "p99": 0.0, "max": 0.0}
+    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)),
+            "max": float(us.max())}
+
+
+def summarize(log: FlightLog, scale: float = 1.0) -> dict:
+    """The summary.json entry of one flight."""
+    C = log.columns
+    ref = np.column_stack([C["x_ref"], C["y_ref"], C["z_ref"]])
+    pos = np.column_stack([C["x"], C["y"], C["z"]])
+    finite = bool(np.all(np.isfinite(pos)))
+    r = rmse_xyz(ref, pos) if finite else {k: float("inf") for k in ("x", "y", "z", "xyz")}
+    timed = [lp for lp in log.loops.values() if lp["solves"] and lp["budget_us"] is not None]
+    all_ns = np.concatenate([lp["solve_ns"] for lp in timed]) if timed else np.zeros(0)
+    pwm = np.column_stack([C[f"pwm{i}"] for i in range(1, 5)])
+    loops = {}
+    for name, lp in log.loops.items():
+        loops[name] = {
+            "period_s": lp["period_s"], "budget_us": lp["budget_us"], "solves": lp["solves"],
+            "deadline_misses": lp["deadline_misses"], "dropped": lp["dropped"],
+            "statuses": {str(k): v for k, v in lp["statuses"].items()},
+            "solve_us": solve_stats(lp["solve_ns"]),
+        }
+    return {
+        "rmse": r,
+        "samples": log.samples,
+        "deadline_misses": int(sum(lp["deadline_misses"] for lp in log.loops.values())),
+        "solve_us": solve_stats(all_ns),
+        "target_solve_us_p99": solve_stats(all_ns)["p99"] * scale,
+        "realtime_factor": float(log.sim_s / log.wall_s) if log.wall_s > 0 else float("inf"),
+        "pwm_fluctuation": pwm_fluctuation(pwm),
+        "finite": finite,
+        "max_abs_error_m": float(np.max(np.abs(ref - pos))) if finite else float("inf"),
+        "battery_v": [float(C["vbat"][0]), float(C["vbat"][-1])],
+        "loops": loops,
+    }

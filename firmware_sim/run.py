@@ -1,0 +1,172 @@
+"""``mpcgen sim``: fly the scenarios with the MPC stack and the PIV baselines, write logs,
+plots and ``summary.json``.
+
+Library entry point: :func:`run_flight`. CLI: :func:`add_arguments` and :func:`main`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from mpcgen.config import Config, ConfigError, load
+
+from .harness import FlightLog, fly
+from .metrics import summarize
+from .piv import PIV
+from .scenarios import NAMES as SCENARIOS
+from .scenarios import scenario as make_scenario
+from .stack import MPCStack
+
+CONTROLLERS = ("mpc", "piv", "piv_stock")
+PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
+
+
+def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = None) -> dict:
+    """Control laws by controller name: ``"python"`` (mpcgen.laws) or ``"c"`` (mpcgen.runtime)."""
+    if law == "python":
+        from mpcgen.laws import python_laws
+        return python_laws(cfg)
+    if law == "c":
+        from mpcgen.runtime import c_laws  # lazily: needs the cffi build
+        bd = Path(build_dir) if build_dir is not None else Path("build") / cfg.name
+        return c_laws(cfg, bd)
+    raise ValueError(f'law: got {law!r}, expected "c" or "python"')
+
+
+def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
+                    build_dir=None):
+    """The flight controller ``name`` (mpc, piv, piv_stock) for scenario ``sc``."""
+    if name == "mpc":
+        return MPCStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc)
+    if name == "piv":
+        return PIV(cfg, sc, "paper")
+    if name == "piv_stock":
+        return PIV(cfg, sc, "stock")
+    raise ValueError(f"unknown controller {name!r}, expected one of {CONTROLLERS}")
+
+
+def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "python",
+               laws: dict | None = None, seed: int | None = None, duration: float | None = None,
+               noise: bool = True, build_dir=None, progress=None) -> FlightLog:
+    """Fly one scenario with one controller; returns the :class:`FlightLog`."""
+    sc = make_scenario(scenario, cfg.sim, duration)
+    ctl = make_controller(cfg, controller, sc, laws, law, build_dir)
+    return fly(cfg, sc, ctl, seed=seed, noise=noise, progress=progress)
+
+
+def write_csv(log: FlightLog, path: Path) -> None:
+    cols = log.columns
+    names = list(cols)
+    data = np.column_stack([np.asarray(cols[n], float) for n in names])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        for row in data:
+            w.writerow([f"{v:.9g}" for v in row])
+
+
+class Progress:
+    """A text progress bar on stderr."""
+
+    def __init__(self, label: str, quiet: bool = False, width: int = 30):
+        self.label, self.quiet, self.width = label, quiet, width
+        self.last = -1
+
+    def __call__(self, frac: float) -> None:
+        if self.quiet:
+            return
+        pct = int(frac * 100)
+        if pct == self.last:
+            return
+        self.last = pct
+        n = int(frac * self.width)
+        sys.stderr.write(f"\r{self.label:<24} [{'#' * n}{'.' * (self.width - n)}] {pct:3d}%")
+        if frac >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def table(summary: dict) -> str:
+    """The terminal table: our 3-D RMSE beside the paper's."""
+    lines = [f"{'scenario':<11} {'controller':<10} {'x':>7} {'y':>7} {'z':>7} {'3-D':>7} "
+             f"{'paper 3-D':>9} {'misses':>6} {'solve p99 us':>12} {'x realtime':>10}"]
+    for s, d in summary.items():
+        for c, r in d.items():
+            paper = PAPER_XYZ.get(s, {}).get(c)
+            pv = f"{paper:9.3f}" if paper is not None else f"{'-':>9}"
+            e = r["rmse"]
+            lines.append(
+                f"{s:<11} {c:<10} {e['x']:7.3f} {e['y']:7.3f} {e['z']:7.3f} {e['xyz']:7.3f} "
+                f"{pv} {r['deadline_misses']:6d} {r['solve_us']['p99']:12.1f} "
+                f"{r['realtime_factor']:10.1f}")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the arguments of ``mpcgen sim``."""
+    parser.add_argument("config", help="configuration file (config.toml)")
+    parser.add_argument("--scenario", default="all", choices=(*SCENARIOS, "all"))
+    parser.add_argument("--controller", default="all", choices=(*CONTROLLERS, "all"))
+    parser.add_argument("--seed", type=int, default=None, help="noise seed (default: sim.seed)")
+    parser.add_argument("--out", default="out/sim", help="output directory (default out/sim)")
+    parser.add_argument("--law", default="c", choices=("c", "python"),
+                        help="MPC law: the compiled C (default) or the Python reference")
+    parser.add_argument("--build-dir", dest="build_dir", default=None,
+                        help="cffi build directory for --law c (default build/<config name>)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``mpcgen sim``; returns the exit status."""
+    try:
+        cfg = load(args.config)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if cfg.vehicle is None:
+        print("error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
+        return 2
+    scen = SCENARIOS if args.scenario == "all" else (args.scenario,)
+    ctls = CONTROLLERS if args.controller == "all" else (args.controller,)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    quiet = bool(getattr(args, "quiet", False))
+    law = getattr(args, "law", "c")
+    summary: dict = {}
+    for s in scen:
+        logs = {}
+        for c in ctls:
+            laws = make_laws(cfg, law, getattr(args, "build_dir", None)) if c == "mpc" else None
+            log = run_flight(cfg, s, c, laws=laws, seed=args.seed,
+                             progress=Progress(f"{s}/{c}", quiet))
+            write_csv(log, out / f"{s}_{c}.csv")
+            entry = summarize(log, cfg.target.scale)
+            if c == "mpc":
+                entry["law"] = law
+            summary.setdefault(s, {})[c] = entry
+            logs[c] = log
+        from .plots import plot_scenario
+        plot_scenario(s, logs, out)
+    from .plots import plot_rmse
+    plot_rmse(summary, out)
+    meta = {"config": str(cfg.path), "config_sha256": cfg.sha256,
+            "preview": cfg.sim.preview, "attitude_reference": cfg.sim.attitude_reference,
+            "deadline_policy": cfg.sim.deadline_policy, "gust_intervals": cfg.sim.gust_intervals}
+    with open(out / "summary.json", "w") as f:
+        json.dump(summary, f, indent=2, allow_nan=True)
+    with open(out / "sim_settings.json", "w") as f:
+        json.dump(meta, f, indent=2)
+    print(table(summary))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    p = argparse.ArgumentParser(prog="mpcgen sim")
+    add_arguments(p)
+    sys.exit(main(p.parse_args()))

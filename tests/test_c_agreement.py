@@ -1,0 +1,89 @@
+"""The generated C agrees with the Python reference: the explicit law to 1e-12, the QP
+path with an independent high-accuracy QP solution (OSQP, polished) to 1e-9."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers import random_controller_toml, sample_instance
+from mpcgen.config import load
+from mpcgen.laws import BoxQP, all_law_data, explicit_move
+from mpcgen.runtime import c_controllers, compile_config
+
+N_INSTANCES = 1000
+
+
+def rel_err(a, b):
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / (1.0 + np.abs(b).max()))
+
+
+def check_agreement(mod, cfg, n_instances, scale, rng):
+    """Run every controller over ``n_instances`` sequential (warm-started) random instances."""
+    datas = all_law_data(cfg)
+    results = {}
+    for name, ctl in c_controllers(mod, cfg).items():
+        d = datas[name]
+        ref = BoxQP(d.qp.H, d.lb, d.ub)
+        worst_e = worst_q = 0.0
+        active = 0
+        for _ in range(n_instances):
+            x, w, ud = sample_instance(rng, d.spec, scale)
+            u_e, st_e = ctl.explicit(x, w, ud)
+            assert st_e == 0
+            worst_e = max(worst_e, rel_err(u_e, explicit_move(d, x, w, ud)))
+            u_q, st_q = ctl.qp(x, w, ud)
+            z_ref = ref.solve(np.asarray(d.qp.gradient(x, w, ud)))
+            assert st_q in (0, 1)
+            worst_q = max(worst_q, rel_err(ctl.plan.ravel(), z_ref))
+            assert np.all(ctl.plan.ravel() >= d.lb) and np.all(ctl.plan.ravel() <= d.ub)
+            active += st_q == 1
+            if st_q == 0:  # no bound active: exactly the explicit law
+                assert np.array_equal(u_q, u_e)
+        results[name] = (worst_e, worst_q, active / n_instances)
+    return results
+
+
+def test_shipped_config_c_agrees_with_python(shipped_cfg, shipped_module):
+    rng = np.random.default_rng(2026)
+    res = check_agreement(shipped_module, shipped_cfg, N_INSTANCES, 0.5, rng)
+    for name, (e, q, share) in res.items():
+        assert e <= 1e-12, f"{name}: explicit differs by {e:.3g}"
+        assert q <= 1e-9, f"{name}: QP differs by {q:.3g}"
+        assert share >= 0.2, f"{name}: only {share:.0%} of instances had bounds active"
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_lti_controllers_agree(seed, tmp_path):
+    rng = np.random.default_rng(seed)
+    text = "".join(random_controller_toml(rng, f"c{seed}_{k}") for k in range(2))
+    path = tmp_path / "random.toml"
+    path.write_text(text)
+    cfg = load(path)
+    mod = compile_config(cfg, tmp_path / "build")
+    res = check_agreement(mod, cfg, N_INSTANCES // 2, 1.0, rng)
+    for name, (e, q, share) in res.items():
+        s = cfg.controllers[name]
+        what = f"{name} (nx {s.nx}, nu {s.nu}, ny {s.ny}, N {s.N})"
+        assert e <= 1e-12, f"{what}: explicit differs by {e:.3g}"
+        assert q <= 1e-9, f"{what}: QP differs by {q:.3g}"
+        assert share > 0.05, f"{what}: bounds were active in only {share:.0%} of instances"
+
+
+def test_float_build_agrees_where_conditioning_allows(shipped_cfg, tmp_path):
+    mod = compile_config(shipped_cfg, tmp_path, precision="float")
+    datas = all_law_data(shipped_cfg)
+    rng = np.random.default_rng(5)
+    for name, ctl in c_controllers(mod, shipped_cfg).items():
+        d = datas[name]
+        if d.cond_H * 2.0**-24 > 1e-5:
+            continue  # altitude: mpcgen build --precision float warns about it (test_codegen)
+        ref = BoxQP(d.qp.H, d.lb, d.ub)
+        worst = 0.0
+        for _ in range(300):
+            x, w, ud = sample_instance(rng, d.spec, 0.5)
+            ctl.qp(x, w, ud)
+            worst = max(worst, rel_err(ctl.plan.ravel(), ref.solve(np.asarray(d.qp.gradient(x, w, ud)))))
+            u_e, _ = ctl.explicit(x, w, ud)
+            worst = max(worst, rel_err(u_e, explicit_move(d, x, w, ud)))
+        assert worst <= 1e-4, f"{name}: float build differs by {worst:.3g}"

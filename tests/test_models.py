@@ -1,0 +1,77 @@
+"""The linear models come from the CasADi nonlinear model and must equal the paper's (35)-(38)."""
+
+import numpy as np
+import pytest
+
+from mpcgen.config import Vehicle
+from mpcgen.models import continuous_model, linearise_at_hover, quadrotor_dynamics
+
+
+def test_altitude_model_equals_paper_35(shipped_cfg):
+    v = shipped_cfg.vehicle
+    m = continuous_model(shipped_cfg.controllers["altitude"], v)
+    # (35)-(36), typed from the paper: zddot = U1/m - g
+    np.testing.assert_allclose(m.A, [[0, 1], [0, 0]], atol=1e-15)
+    np.testing.assert_allclose(m.B, [[0], [1 / v.mass]], rtol=1e-14)
+    np.testing.assert_allclose(m.c, [0, -v.g], rtol=1e-14)
+    np.testing.assert_allclose(m.C, [[1, 0]])
+
+
+def test_xy_model_equals_paper_37(shipped_cfg):
+    g = shipped_cfg.vehicle.g
+    m = continuous_model(shipped_cfg.controllers["xy"], shipped_cfg.vehicle)
+    A = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0]])
+    B = np.array([[0, 0], [g, 0], [0, 0], [0, -g]])  # inputs (theta_d, phi_d)
+    np.testing.assert_allclose(m.A, A, atol=1e-15)
+    np.testing.assert_allclose(m.B, B, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(m.c, 0, atol=1e-15)
+    np.testing.assert_allclose(m.C, [[1, 0, 0, 0], [0, 0, 1, 0]])
+
+
+def test_attitude_model_equals_paper_38_with_model_inertia(shipped_cfg):
+    v = shipped_cfg.vehicle
+    m = continuous_model(shipped_cfg.controllers["attitude"], v)
+    A = np.zeros((6, 6))
+    A[0, 1] = A[2, 3] = A[4, 5] = 1
+    B = np.zeros((6, 3))
+    B[1, 0], B[3, 1], B[5, 2] = (1 / j for j in v.model_inertia)
+    np.testing.assert_allclose(m.A, A, atol=1e-15)
+    np.testing.assert_allclose(m.B, B, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(m.c, 0, atol=1e-15)
+
+
+def test_hover_is_an_equilibrium_of_the_nonlinear_model():
+    v = Vehicle()
+    f = quadrotor_dynamics(v)
+    xdot = np.array(f(np.zeros(12), [v.mass * v.g, 0, 0, 0], 0, np.zeros(3))).ravel()
+    np.testing.assert_allclose(xdot, 0, atol=1e-14)
+
+
+def test_linearisation_matches_finite_differences_of_the_nonlinear_model():
+    v = Vehicle()
+    lin = linearise_at_hover(v)
+    f = quadrotor_dynamics(v, inertia=v.model_inertia, drag=False, gyro=False)
+    X0, U0 = np.zeros(12), np.array([v.mass * v.g, 0, 0, 0])
+    fx = lambda X, U: np.array(f(X, U, 0, np.zeros(3))).ravel()  # noqa: E731
+    h = 1e-6
+    for i in range(12):
+        e = np.zeros(12)
+        e[i] = h
+        col = (fx(X0 + e, U0) - fx(X0 - e, U0)) / (2 * h)
+        np.testing.assert_allclose(lin.A[:, i], col, atol=1e-6)
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = h
+        col = (fx(X0, U0 + e) - fx(X0, U0 - e)) / (2 * h)
+        np.testing.assert_allclose(lin.B[:, i], col, atol=1e-6)
+
+
+@pytest.mark.parametrize("angle", [0.2, -0.3])
+def test_thrust_tilts_with_pitch_as_eq_17(angle):
+    v = Vehicle()
+    f = quadrotor_dynamics(v, drag=False, gyro=False)
+    X = np.zeros(12)
+    X[7] = angle  # theta
+    xdot = np.array(f(X, [10.0, 0, 0, 0], 0, np.zeros(3))).ravel()
+    assert xdot[3] == pytest.approx(10.0 / v.mass * np.sin(angle), rel=1e-12)
+    assert xdot[5] == pytest.approx(10.0 / v.mass * np.cos(angle) - v.g, rel=1e-12)
