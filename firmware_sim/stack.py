@@ -34,6 +34,7 @@ from .scenarios import Scenario
 from .sensors import _ticks
 
 MODELS = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
+clock = time.perf_counter_ns  # the solve timer (a module attribute, so tests can replace it)
 
 
 class MPCStack:
@@ -93,9 +94,9 @@ class MPCStack:
 
     def _timed(self, spec, x, w):
         law = self.laws[spec.name]
-        t0 = time.perf_counter_ns()
+        t0 = clock()
         u, status = law.solve(x, w, spec.u_ref)
-        ns = time.perf_counter_ns() - t0
+        ns = clock() - t0
         return np.array(u, dtype=float).ravel(), int(status), ns
 
     def _alt(self, tick: int, t: float):

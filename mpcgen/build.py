@@ -57,9 +57,10 @@ def build_extension(
     manifest = json.loads((src_dir / "manifest.json").read_text())
     ctl = manifest["controllers"]
     real = "double" if manifest["precision"] == "double" else "float"
-    sources = [src_dir / f"{n}.c" for n in ctl] + [Path(p).resolve() for p in extra_sources]
+    sources = [src_dir / f for f in sorted(manifest["files"]) if f.endswith(".c")]
+    sources += [Path(p).resolve() for p in extra_sources]
     h = hashlib.sha256()
-    for f in sources + [src_dir / f"{n}.h" for n in ctl]:
+    for f in sources + [src_dir / f for f in sorted(manifest["files"]) if f.endswith(".h")]:
         h.update(f.name.encode() + f.read_bytes())
     h.update(" ".join(cflags).encode())
     modname = f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"

@@ -54,6 +54,10 @@ def _cmd_build(args) -> int:
         build_dir = Path(args.build_dir) if args.build_dir else Path("build") / cfg.name / args.precision
         so = build_extension(out, build_dir)
         print(f"compiled {so}")
+    if args.report:  # Cortex-M4 size and stack table (mpcgen/targets.py), under build/, not out
+        from .targets import report_command
+
+        return report_command(cfg, Path(args.build_dir) if args.build_dir else Path("build") / cfg.name)
     return 0
 
 
@@ -95,6 +99,9 @@ def make_parser() -> argparse.ArgumentParser:
                    help="type of mpcgen_real (default double)")
     b.add_argument("--no-compile", action="store_true", help="only write the C sources")
     b.add_argument("--build-dir", help="where the extension is compiled (default build/<name>/<precision>)")
+    b.add_argument("--report", action="store_true",
+                   help="also compile the float build for Cortex-M4 (arm-none-eabi-gcc) and print its "
+                   "size and stack table; written as markdown to <build dir>/cortex-m4/report.md")
     b.set_defaults(func=_cmd_build)
 
     s = sub.add_parser("sim", help="fly the controllers in the software-in-the-loop harness",

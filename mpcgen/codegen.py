@@ -62,9 +62,12 @@ PRECISION = {
 }
 
 
-def _prefix(text: str, name: str) -> str:
-    text = re.sub(r"\bctl_", f"{name}_", text)
-    return re.sub(r"\bCTL_", f"{name.upper()}_", text)
+def _prefix(text: str, name: str | None, cfg_name: str) -> str:
+    if name is not None:
+        text = re.sub(r"\bctl_", f"{name}_", text)
+        text = re.sub(r"\bCTL_", f"{name.upper()}_", text)
+    text = re.sub(r"\bcfg_", f"{cfg_name}_", text)
+    return re.sub(r"\bCFG_", f"{cfg_name.upper()}_", text)
 
 
 def _vector(prec: Precision, values, per_line: int = 6, indent: str = "    ") -> str:
@@ -93,19 +96,27 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
     s = data.spec
     lab = s.labels
     tmpl = string.Template((TEMPLATES / "controller.h").read_text())
+    blocks = "; ".join("inputs " + ", ".join(lab["inputs"][a] for a in b.umap) for b in data.blocks)
     return tmpl.substitute(
-        banner=banner(cfg, s.name), P=s.name.upper(), p=s.name, name=s.name,
-        is_double=int(prec.name == "double"), real=prec.real, nx=s.nx, nu=s.nu, ny=s.ny,
+        banner=banner(cfg, s.name), P=s.name.upper(), p=s.name, name=s.name, cfg=cfg.name,
+        nblocks=len(data.blocks), blocks=blocks, nzb=max(b.nz for b in data.blocks),
+        npb=max(len(b.pmap) for b in data.blocks),
+        nx=s.nx, nu=s.nu, ny=s.ny,
         N=s.N, nz=data.nz, np=data.n_param, Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter,
         guard=f"{s.input_guard:g}", law=s.law.value, states=", ".join(lab["states"]),
         inputs=", ".join(lab["inputs"]), outputs=", ".join(lab["outputs"]),
     )
 
 
+def _int_vector(values) -> str:
+    return "{" + ", ".join(str(int(v)) for v in values) + "}"
+
+
 def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
     s = data.spec
     lit = prec.literal
     u_safe = np.clip(s.u_ref, s.u_min, s.u_max)
+    real = "static const mpcgen_real"
     parts = [
         f"/* {banner(cfg, s.name)} */",
         "#include <math.h>",
@@ -114,27 +125,100 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         "/* Private constants of this controller. */",
         f"#define CTL_LAW_QP {int(s.law is Law.QP)}",
         f"#define CTL_FABS {prec.fabs}",
-        f"#define CTL_SQRT {prec.sqrt}",
         f"#define CTL_ZERO {lit(0.0)}",
-        f"#define CTL_ONE {lit(1.0)}",
-        f"#define CTL_TOL {lit(prec.tol)}",
-        f"#define CTL_PIVOT_TOL {lit(prec.pivot_tol)}",
         f"#define CTL_GUARD {lit(s.input_guard)}",
         "",
-        f"/* Unconstrained optimum of all moves: z = G p + g0, p = [x; w; ud]"
+        "/* Explicit law: first move u = K p + k0 with p = [x; w; ud]"
         f" (kappa(H) = {data.cond_H:.3g}). */",
-        f"static const mpcgen_real ctl_G[CTL_NZ][CTL_NP] = {_matrix(prec, data.G)};",
-        f"static const mpcgen_real ctl_g0[CTL_NZ] = {_vector(prec, data.g0)};",
-        "/* M = inv(H), for the QP path. */",
-        f"static const mpcgen_real ctl_M[CTL_NZ][CTL_NZ] = {_matrix(prec, data.Minv)};",
-        "/* Bounds of every move, and the safe output (u_ref clipped to the bounds). */",
-        f"static const mpcgen_real ctl_lbz[CTL_NZ] = {_vector(prec, data.lb)};",
-        f"static const mpcgen_real ctl_ubz[CTL_NZ] = {_vector(prec, data.ub)};",
-        f"static const mpcgen_real ctl_uref_clipped[CTL_NU] = {_vector(prec, u_safe)};",
+        f"{real} ctl_K[CTL_NU][CTL_NP] = {_matrix(prec, data.K)};",
+        f"{real} ctl_k0[CTL_NU] = {_vector(prec, data.k0)};",
+        "/* The safe output: u_ref clipped to the bounds. */",
+        f"{real} ctl_uref_clipped[CTL_NU] = {_vector(prec, u_safe)};",
+    ]
+    if s.law is Law.EXPLICIT:  # the explicit law clips its first move to these
+        parts += [
+            f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min)};",
+            f"{real} ctl_umax[CTL_NU] = {_vector(prec, s.u_max)};",
+        ]
+    offsets, off = [], 0
+    lab = s.labels
+    for k, b in enumerate(data.blocks):
+        nm = f"ctl_b{k}"
+        names = ", ".join(lab["inputs"][a] for a in b.umap)
+        parts += [
+            "",
+            f"/* Block {k}: inputs {names}; {b.nz} variables. */",
+            f"static const int {nm}_umap[{len(b.umap)}] = {_int_vector(b.umap)};",
+        ]
+        if s.optimize == "speed":
+            parts += [
+                f"static const int {nm}_pmap[{len(b.pmap)}] = {_int_vector(b.pmap)};",
+                f"{real} {nm}_G[{b.G.size}] = {_vector(prec, b.G)};",
+            ]
+            if np.any(b.g0 != 0):
+                parts.append(f"{real} {nm}_g0[{b.g0.size}] = {_vector(prec, b.g0)};")
+        else:
+            parts += [
+                f"static const int {nm}_xmap[{len(b.xmap)}] = {_int_vector(b.xmap)};",
+                f"static const int {nm}_ymap[{len(b.ymap)}] = {_int_vector(b.ymap)};",
+                f"{real} {nm}_F1[{b.F1.size}] = {_vector(prec, b.F1)};",
+                f"{real} {nm}_T[{b.T.size}] = {_vector(prec, b.T)};",
+                f"{real} {nm}_R2[{b.R2.size}] = {_vector(prec, b.R2)};",
+            ]
+            if np.any(b.F4 != 0):
+                parts.append(f"{real} {nm}_F4[{b.F4.size}] = {_vector(prec, b.F4)};")
+        parts += [
+            f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};",
+            f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb)};",
+            f"{real} {nm}_ub[{b.ub.size}] = {_vector(prec, b.ub)};",
+        ]
+        offsets.append(off)
+        off += b.nz
+    parts += ["", "static const cfg_block ctl_blocks[CTL_NBLOCKS] = {"]
+    for k, b in enumerate(data.blocks):
+        nm = f"ctl_b{k}"
+        if s.optimize == "speed":
+            g0 = f"{nm}_g0" if np.any(b.g0 != 0) else "0"
+            route = (f".np = {len(b.pmap)}, .pmap = {nm}_pmap, .G = {nm}_G, .g0 = {g0},\n      "
+                     ".xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,")
+            nxb = nyb = 0
+        else:
+            f4 = f"{nm}_F4" if np.any(b.F4 != 0) else "0"
+            route = (f".np = 0, .pmap = 0, .G = 0, .g0 = 0,\n      .xmap = {nm}_xmap, "
+                     f".ymap = {nm}_ymap, .F1 = {nm}_F1, .T = {nm}_T, .R2 = {nm}_R2, .F4 = {f4},")
+            nxb, nyb = len(b.xmap), len(b.ymap)
+        parts.append(
+            f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nxb}, .ny = {nyb}, .nz = {b.nz},"
+            f" .umap = {nm}_umap,\n      {route}\n      .M = {nm}_M, .lb = {nm}_lb, .ub = {nm}_ub }},"
+        )
+    parts += [
+        "};",
+        f"static const int ctl_block_offset[CTL_NBLOCKS] = {_int_vector(offsets)};",
         "",
         (TEMPLATES / "controller.c").read_text(),
     ]
-    return _prefix("\n".join(parts), s.name)
+    return _prefix("\n".join(parts), s.name, cfg.name)
+
+
+def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
+    """The block solver shared by the config's controllers: CONFIG_solver.h / .c."""
+    lit = prec.literal
+    h = string.Template((TEMPLATES / "solver.h").read_text()).substitute(
+        banner=banner(cfg), is_double=int(prec.name == "double"), real=prec.real)
+    consts = "\n".join([
+        f"/* {banner(cfg)} */",
+        "/* Constants of the solver in this precision. */",
+        f"#define CFG_FABS {prec.fabs}",
+        f"#define CFG_SQRT {prec.sqrt}",
+        f"#define CFG_ZERO {lit(0.0)}",
+        f"#define CFG_ONE {lit(1.0)}",
+        f"#define CFG_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
+        f"#define CFG_PIVOT_TOL {lit(prec.pivot_tol)}",
+        "",
+    ])
+    c = consts + (TEMPLATES / "solver.c").read_text()
+    return {f"{cfg.name}_solver.h": _prefix(h, None, cfg.name),
+            f"{cfg.name}_solver.c": _prefix(c, None, cfg.name)}
 
 
 def float_ok(data: LawData) -> bool:
@@ -161,13 +245,14 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
                 PrecisionWarning, stacklevel=2,
             )
         files[f"{name}.h"] = render_header(cfg, d, prec)
+        files.update(render_solver(cfg, prec))
         files[f"{name}.c"] = render_source(cfg, d, prec)
         s = d.spec
         sizes[name] = {
             "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": d.nz, "np": d.n_param,
             "Ts": s.Ts, "law": s.law.value, "cond_H": float(f"{d.cond_H:.6g}"),
-            "const_bytes": int((d.G.size + d.g0.size + d.Minv.size + 2 * d.nz + s.nu)
-                               * (8 if precision == "double" else 4)),
+            "blocks": [list(b.umap) for b in d.blocks],
+        "optimize": s.optimize,
         }
     manifest = {
         "config": cfg.name,

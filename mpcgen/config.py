@@ -35,6 +35,7 @@ class ConfigError(ValueError):
     """
 
     def __init__(self, key: str, value: Any, expected: str):
+        key = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in key)
         self.key, self.value, self.expected = key, value, expected
         shown = repr(value)
         if len(shown) > 80:
@@ -65,7 +66,8 @@ NAMED_MODELS: dict[str, dict[str, tuple[str, ...]]] = {
     },
 }
 
-_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+MAX_HORIZON = 1000  # dense condensing grows as N^2: far beyond any flight MPC
+_C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if "
     "inline int long register restrict return short signed sizeof static struct switch typedef "
@@ -149,6 +151,14 @@ class SimSettings:
     piv_rate: float = 200.0  # Hz, rate of the PIV baselines (commander and stabilizer)
 
 
+# The string settings of [sim] and the values each may take.
+SIM_CHOICES = {
+    "attitude_reference": ("planned", "held"),
+    "gust_intervals": ("common", "table5"),
+    "deadline_policy": ("late", "hold", "count"),
+}
+
+
 @dataclass(frozen=True)
 class MatrixModel:
     """A continuous-time LTI model given as matrices: ``xdot = A x + B u + affine``, ``y = C x``."""
@@ -178,6 +188,7 @@ class ControllerSpec:
     ny: int
     qp_max_iter: int
     input_guard: float  # |x|, |w|, |ud| above this are rejected as absurd by the C
+    optimize: str = "speed"  # "speed": dense gains per block; "size": Toeplitz gradient, less data
 
     @property
     def labels(self) -> dict[str, tuple[str, ...]]:
@@ -228,9 +239,13 @@ class Config:
 def _finite_number(key: str, v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(key, v, "a number")
-    if not math.isfinite(v):
+    try:
+        x = float(v)
+    except OverflowError:  # an integer literal beyond the float range
+        raise ConfigError(key, v, "a finite number") from None
+    if not math.isfinite(x):
         raise ConfigError(key, v, "a finite number")
-    return float(v)
+    return x
 
 
 def _positive(key: str, v: Any) -> float:
@@ -240,11 +255,13 @@ def _positive(key: str, v: Any) -> float:
     return x
 
 
-def _integer(key: str, v: Any, minimum: int) -> int:
+def _integer(key: str, v: Any, minimum: int, maximum: int | None = None) -> int:
     if isinstance(v, bool) or not isinstance(v, int):
         raise ConfigError(key, v, f"an integer >= {minimum}")
     if v < minimum:
         raise ConfigError(key, v, f"an integer >= {minimum}")
+    if maximum is not None and v > maximum:
+        raise ConfigError(key, v, f"an integer <= {maximum}")
     return v
 
 
@@ -339,6 +356,7 @@ def _dataclass_table(key: str, table: Any, cls: type):
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
+    "optimize",
 }
 
 
@@ -363,14 +381,14 @@ def _model(key: str, v: Any) -> tuple[str | MatrixModel, int, int, int]:
 
 def _controller(name: str, t: Any, has_vehicle: bool) -> ControllerSpec:
     key = f"controllers.{name}"
-    if not _C_IDENT.match(name) or name in _C_KEYWORDS:
+    if not _C_IDENT.fullmatch(name) or name in _C_KEYWORDS:
         raise ConfigError(key, name, "a controller name that is a C identifier")
     _check_keys(key, t, _CONTROLLER_KEYS, {"Ts", "N", "Q", "R", "u_min", "u_max", "model"})
     model, nx, nu, ny = _model(f"{key}.model", t["model"])
     if isinstance(model, str) and not has_vehicle:
         raise ConfigError(f"{key}.model", model, "a [vehicle] table, which a named model needs")
     Ts = _positive(f"{key}.Ts", t["Ts"])
-    N = _integer(f"{key}.N", t["N"], 1)
+    N = _integer(f"{key}.N", t["N"], 1, MAX_HORIZON)
     Q = _weight(f"{key}.Q", t["Q"], ny, definite=False)
     R = _weight(f"{key}.R", t["R"], nu, definite=True)
     u_min = _vector(f"{key}.u_min", t["u_min"], nu)
@@ -392,9 +410,13 @@ def _controller(name: str, t: Any, has_vehicle: bool) -> ControllerSpec:
     nz = N * nu
     qp_max_iter = _integer(f"{key}.qp_max_iter", t.get("qp_max_iter", 4 * nz + 10), 1)
     guard = _positive(f"{key}.input_guard", t.get("input_guard", 1e6))
+    optimize = t.get("optimize", "speed")
+    if optimize not in ("speed", "size"):
+        raise ConfigError(f"{key}.optimize", optimize, '"speed" or "size"')
     return ControllerSpec(
         name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
         model=model, nx=nx, nu=nu, ny=ny, qp_max_iter=qp_max_iter, input_guard=guard,
+        optimize=optimize,
     )
 
 
@@ -407,7 +429,7 @@ def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLin
         _check_keys(key, t, {"from", "to", "into"}, {"from", "to", "into"})
         src, dst = t["from"], t["to"]
         for k, c in (("from", src), ("to", dst)):
-            if c not in controllers:
+            if not isinstance(c, str) or c not in controllers:
                 raise ConfigError(f"{key}.{k}", c, f"a controller name, one of {sorted(controllers)}")
         into = t["into"]
         nu, ny = controllers[src].nu, controllers[dst].ny
@@ -428,7 +450,7 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
     _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim"},
                 {"controllers"})
     cname = data.get("name", name)
-    if not isinstance(cname, str) or not _C_IDENT.match(cname):
+    if not isinstance(cname, str) or not _C_IDENT.fullmatch(cname):
         raise ConfigError("name", cname, "a name made of letters, digits and _ (a C identifier)")
     vehicle = _dataclass_table("vehicle", data["vehicle"], Vehicle) if "vehicle" in data else None
     if vehicle is not None:
@@ -455,8 +477,10 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
     if target.scale <= 0:
         raise ConfigError("target.scale", target.scale, "a number > 0")
     sim = _dataclass_table("sim", data.get("sim", {}), SimSettings)
-    if sim.attitude_reference not in ("planned", "held"):
-        raise ConfigError("sim.attitude_reference", sim.attitude_reference, '"planned" or "held"')
+    for fname, choices in SIM_CHOICES.items():
+        v = getattr(sim, fname)
+        if v not in choices:
+            raise ConfigError(f"sim.{fname}", v, " or ".join(f'"{c}"' for c in choices))
     if not 0 < sim.physics_dt <= 0.005:
         raise ConfigError("sim.physics_dt", sim.physics_dt, "a step in (0, 0.005] s")
     return Config(

@@ -24,7 +24,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from .condense import CondensedQP, condense
-from .config import Config, ControllerSpec, Law, Vehicle
+from .config import Config, ConfigError, ControllerSpec, Law, Vehicle
 from .discretise import DiscreteModel, zoh
 from .models import continuous_model
 
@@ -33,6 +33,59 @@ SOLVED = 0
 SOLVED_ACTIVE = 1
 MAX_ITER = 2
 BAD_INPUT = -1
+
+
+@dataclass(frozen=True)
+class Block:
+    """An independent part of a controller's QP (see ``templates/solver.h``).
+
+    The moves of the inputs ``umap`` share no cost term with the other inputs' moves, so
+    they form a QP of their own: gradient ``f = F1 x[xmap] + Σ_{i>=m} T[i-m] w_i[ymap] +
+    R2 ud[umap] + F4`` for move m, unconstrained optimum ``-M f``.
+    """
+
+    umap: tuple[int, ...]
+    xmap: tuple[int, ...]
+    ymap: tuple[int, ...]
+    rows: np.ndarray  # indices of the block's moves in the controller's z, move-major
+    F1: np.ndarray  # (nz_b, nx_b)
+    T: np.ndarray  # (N, nu_b, ny_b)
+    R2: np.ndarray  # (nu_b, nu_b)
+    F4: np.ndarray  # (nz_b,)
+    M: np.ndarray  # (nz_b, nz_b)
+    lb: np.ndarray  # (nu_b,)
+    ub: np.ndarray
+    pmap: tuple[int, ...]  # parameters p = [x; w; ud] the block's gain reads
+    G: np.ndarray  # (nz_b, len(pmap)): zunc = G p[pmap] + g0 (the "speed" route)
+    g0: np.ndarray  # (nz_b,)
+
+    @property
+    def nz(self) -> int:
+        return self.rows.size
+
+
+def _input_groups(H: np.ndarray, nu: int, N: int) -> list[list[int]]:
+    """Connected components of the inputs under "some move of a and some move of b share a
+    nonzero entry of H" (exact structural zeros, with a 1e-14 relative floor)."""
+    scale = np.sqrt(np.outer(np.diag(H), np.diag(H)))
+    coupled = np.abs(H) > 1e-14 * scale
+    parent = list(range(nu))
+
+    def root(a):
+        while parent[a] != a:
+            a = parent[a]
+        return a
+
+    for a in range(nu):
+        for b in range(a + 1, nu):
+            ia = np.arange(N) * nu + a
+            ib = np.arange(N) * nu + b
+            if coupled[np.ix_(ia, ib)].any():
+                parent[root(b)] = root(a)
+    groups: dict[int, list[int]] = {}
+    for a in range(nu):
+        groups.setdefault(root(a), []).append(a)
+    return sorted(groups.values())
 
 
 @dataclass(frozen=True)
@@ -78,6 +131,44 @@ class LawData:
         return np.tile(self.spec.u_max, self.spec.N)
 
     @cached_property
+    def K(self) -> np.ndarray:
+        """(nu, n_param) first-move gain of the explicit law: u = K p + k0."""
+        return self.G[: self.spec.nu]
+
+    @cached_property
+    def k0(self) -> np.ndarray:
+        return self.g0[: self.spec.nu]
+
+    @cached_property
+    def blocks(self) -> tuple[Block, ...]:
+        """The QP split into independent blocks (one block when it does not separate)."""
+        s, q, m = self.spec, self.qp, self.model
+        nu, N = s.nu, s.N
+        # T[d] = -2 B'(A')^d C'Q, so that F2 = the block-Toeplitz arrangement of the T[d]
+        T = np.zeros((N, nu, s.ny))
+        AtCQ = m.C.T @ s.Q
+        for d in range(N):
+            T[d] = -2 * m.B.T @ AtCQ
+            AtCQ = m.A.T @ AtCQ
+        out = []
+        for grp in _input_groups(q.H, nu, N):
+            rows = np.array([mm * nu + a for mm in range(N) for a in grp])
+            F1 = q.F1[rows]
+            xmap = tuple(int(j) for j in np.flatnonzero(np.abs(F1).max(axis=0) > 0)) or (0,)
+            Tb = T[:, grp, :]
+            ymap = tuple(int(j) for j in np.flatnonzero(np.abs(Tb).max(axis=(0, 1)) > 0)) or (0,)
+            Gb = self.G[rows]
+            pmap = tuple(int(j) for j in np.flatnonzero(np.abs(Gb).max(axis=0) > 0)) or (0,)
+            out.append(Block(
+                pmap=pmap, G=Gb[:, list(pmap)], g0=self.g0[rows],
+                umap=tuple(grp), xmap=xmap, ymap=ymap, rows=rows, F1=F1[:, list(xmap)],
+                T=Tb[:, :, list(ymap)], R2=-2 * s.R[np.ix_(grp, grp)], F4=q.F4[rows],
+                M=_sym(solve_refined(q.H[np.ix_(rows, rows)], np.eye(rows.size))),
+                lb=s.u_min[grp], ub=s.u_max[grp],
+            ))
+        return tuple(out)
+
+    @cached_property
     def cond_H(self) -> float:
         return float(np.linalg.cond(self.qp.H))
 
@@ -86,13 +177,35 @@ class LawData:
 
 
 def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
-    """Model -> discretise -> condense for one controller."""
-    dm = zoh(continuous_model(spec, vehicle), spec.Ts)
-    return LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R))
+    """Model -> discretise -> condense for one controller.
+
+    Raises
+    ------
+    ConfigError
+        Naming the controller, when weights and model give a condensed Hessian that is not
+        finite and positive definite in double precision (e.g. R = 1e308).
+    """
+    with np.errstate(all="ignore"):
+        try:
+            dm = zoh(continuous_model(spec, vehicle), spec.Ts)
+            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R))
+            ok = bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
+        except (ValueError, np.linalg.LinAlgError):
+            ok = False
+    if not ok:
+        raise ConfigError(
+            f"controllers.{spec.name}", {"Q": np.diag(spec.Q).tolist(), "R": np.diag(spec.R).tolist()},
+            "weights and a model whose condensed Hessian is finite and positive definite in double",
+        )
+    return d
 
 
 def all_law_data(cfg: Config) -> dict[str, LawData]:
     return {n: law_data(s, cfg.vehicle) for n, s in cfg.controllers.items()}
+
+
+def _sym(M: np.ndarray) -> np.ndarray:
+    return 0.5 * (M + M.T)
 
 
 def solve_refined(H: np.ndarray, B: np.ndarray, steps: int = 3) -> np.ndarray:

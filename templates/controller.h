@@ -2,14 +2,7 @@
 #ifndef ${P}_H
 #define ${P}_H
 
-/* One real type for all mpcgen controllers linked together; they must agree on it. */
-#ifndef MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_IS_DOUBLE ${is_double}
-typedef ${real} mpcgen_real;
-#elif MPCGEN_REAL_IS_DOUBLE != ${is_double}
-#error "mpcgen controllers built with different --precision are linked together"
-#endif
+#include "${cfg}_solver.h"
 
 /* Sizes of controller "${name}". */
 #define ${P}_NX ${nx} /* states: ${states} */
@@ -19,7 +12,9 @@ typedef ${real} mpcgen_real;
 #define ${P}_NZ ${nz} /* decision variables N*NU */
 #define ${P}_NP ${np} /* parameters NX + N*NY + NU */
 #define ${P}_TS ${Ts} /* sample time, s */
-#define ${P}_MAX_ITER ${max_iter} /* default QP iteration cap (ws->max_iter) */
+#define ${P}_MAX_ITER ${max_iter} /* default QP iteration cap (ws->max_iter), all blocks together */
+#define ${P}_NBLOCKS ${nblocks} /* independent blocks of the QP: ${blocks} */
+#define ${P}_NZB ${nzb} /* variables of the largest block */
 
 /* Status codes returned by every entry point. */
 #define ${P}_SOLVED 0              /* optimal, no bound active */
@@ -30,17 +25,20 @@ typedef ${real} mpcgen_real;
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
-    signed char active[${P}_NZ];    /* active bounds of the last solve: 0, +1 upper, -1 lower */
+    signed char active[${P}_NZ];    /* warm start: active bounds of the last solve, by block */
+    mpcgen_real zb[${P}_NZ];        /* the last plan, by block (internal) */
     mpcgen_real z[${P}_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call */
+    int iterations;                 /* QP iterations of the last call, all blocks */
     int max_iter;                   /* iteration cap, ${P}_MAX_ITER after init */
     int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[${P}_NZ];              /* scratch: active indices in factor order */
-    mpcgen_real nu[${P}_NZ];        /* scratch: multipliers of the active bounds */
-    mpcgen_real L[${P}_NZ * (${P}_NZ + 1) / 2]; /* scratch: Cholesky factor of inv(H)[A,A] */
-    mpcgen_real tmp[${P}_NZ];       /* scratch */
-    mpcgen_real dvec[${P}_NZ];      /* scratch */
-    mpcgen_real zdir[${P}_NZ];      /* scratch */
+    int list[${P}_NZB];             /* scratch of the block solver */
+    mpcgen_real mult[${P}_NZB];
+    mpcgen_real L[${P}_NZB * (${P}_NZB + 1) / 2];
+    mpcgen_real tmp[${P}_NZB];
+    mpcgen_real dvec[${P}_NZB];
+    mpcgen_real zdir[${P}_NZB];
+    mpcgen_real zunc[${P}_NZB];
+    mpcgen_real pb[${npb}];
 } ${p}_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ${P}_MAX_ITER. */

@@ -74,23 +74,28 @@ def test_strict_warning_free_compile(shipped_cfg, tmp_path, compiler, precision)
         flags.append("-Wstack-usage=4096")  # fixed, small stack frames (no VLA, no alloca)
     if precision == "float":
         flags.append("-Wdouble-promotion")
-    for name in shipped_cfg.controllers:
-        r = subprocess.run([compiler, *flags, "-c", str(tmp_path / f"{name}.c"), "-o",
-                            str(tmp_path / f"{name}.o")], capture_output=True, text=True)
+    for src in sorted(tmp_path.glob("*.c")):
+        r = subprocess.run([compiler, *flags, "-c", str(src), "-o", str(src.with_suffix(".o"))],
+                           capture_output=True, text=True)
         assert r.returncode == 0 and r.stderr == "", r.stderr
 
 
-def test_objects_need_only_libm(shipped_cfg, tmp_path):
-    generate(shipped_cfg, tmp_path)
-    for name in shipped_cfg.controllers:
-        obj = tmp_path / f"{name}.o"
-        subprocess.run(["gcc", "-std=c99", "-O2", "-c", str(tmp_path / f"{name}.c"), "-o", str(obj)], check=True)
-        undefined = set(subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True,
-                                       check=True).stdout.split()) - {"U"}
-        assert undefined <= LIBM, f"{name}.o needs {undefined - LIBM}"
-        defined = subprocess.run(["nm", "-g", "--defined-only", str(obj)], capture_output=True,
-                                 text=True, check=True).stdout.split()[2::3]
-        assert defined and all(s.startswith(f"{name}_") for s in defined), defined
+def test_objects_need_only_libm_and_export_only_prefixed_symbols(shipped_cfg, tmp_path):
+    files = generate(shipped_cfg, tmp_path)
+    objs = []
+    for f in sorted(files):
+        if f.endswith(".c"):
+            objs.append(tmp_path / (f[:-2] + ".o"))
+            subprocess.run(["gcc", "-std=c99", "-O2", "-c", str(tmp_path / f), "-o", str(objs[-1])], check=True)
+    whole = tmp_path / "all.o"  # everything the config emits, linked together
+    subprocess.run(["ld", "-r", *map(str, objs), "-o", str(whole)], check=True)
+    undefined = set(subprocess.run(["nm", "-u", str(whole)], capture_output=True, text=True,
+                                   check=True).stdout.split()) - {"U"}
+    assert undefined <= LIBM, f"the generated code needs {undefined - LIBM}"
+    defined = subprocess.run(["nm", "-g", "--defined-only", str(whole)], capture_output=True,
+                             text=True, check=True).stdout.split()[2::3]
+    prefixes = tuple(f"{n}_" for n in shipped_cfg.controllers) + (f"{shipped_cfg.name}_",)
+    assert defined and all(sym.startswith(prefixes) for sym in defined), defined
 
 
 def test_float_literals_carry_the_f_suffix(shipped_cfg, tmp_path):
@@ -101,7 +106,9 @@ def test_float_literals_carry_the_f_suffix(shipped_cfg, tmp_path):
     code = re.sub(r"/\*.*?\*/", "", src, flags=re.S)
     numbers = re.findall(r"(?<![\w.])-?\d+\.\d*(?:e[-+]?\d+)?f?", code)
     assert numbers and all(n.endswith("f") for n in numbers)
-    assert "typedef float mpcgen_real;" in files["xy.h"]
+    assert "typedef float mpcgen_real;" in files[f"{shipped_cfg.name}_solver.h"]
+    assert all(n.endswith("f") for n in re.findall(r"(?<![\w.])-?\d+\.\d*(?:e[-+]?\d+)?f?",
+               re.sub(r"/\*.*?\*/", "", files[f"{shipped_cfg.name}_solver.c"], flags=re.S)))
 
 
 def test_float_build_warns_naming_the_ill_conditioned_controller(root, capsys, tmp_path):
@@ -157,7 +164,7 @@ def test_controllers_of_two_configs_link_into_one_binary(shipped_cfg, tmp_path):
     other.write_text(MATRIX_CONFIG)
     generate(load(other), tmp_path)
     (tmp_path / "main.c").write_text(DRIVER)
-    srcs = [str(tmp_path / f"{n}.c") for n in ("altitude", "xy", "attitude", "pend")]
+    srcs = [str(p) for p in sorted(tmp_path.glob("*.c")) if p.name != "main.c"]
     exe = tmp_path / "cascade"
     subprocess.run(["gcc", *STRICT_CFLAGS, "-O2", "-I", str(tmp_path), str(tmp_path / "main.c"), *srcs,
                     "-lm", "-o", str(exe)], check=True, capture_output=True)

@@ -5,168 +5,97 @@
 /* Private constants of this controller. */
 #define ALTITUDE_LAW_QP 1
 #define ALTITUDE_FABS fabs
-#define ALTITUDE_SQRT sqrt
 #define ALTITUDE_ZERO 0.0
-#define ALTITUDE_ONE 1.0
-#define ALTITUDE_TOL 1e-10
-#define ALTITUDE_PIVOT_TOL 1e-14
 #define ALTITUDE_GUARD 1000000.0
 
-/* Unconstrained optimum of all moves: z = G p + g0, p = [x; w; ud] (kappa(H) = 9.65e+05). */
-static const mpcgen_real altitude_G[ALTITUDE_NZ][ALTITUDE_NP] = {
+/* Explicit law: first move u = K p + k0 with p = [x; w; ud] (kappa(H) = 9.65e+05). */
+static const mpcgen_real altitude_K[ALTITUDE_NU][ALTITUDE_NP] = {
     /* row 0 */ {
         -44.217778978627017, -11.531447066056094, 40.669288060016008, 6.5102402674602509, -5.3347002056390496, 4.2464476525910504,
         -3.3182895525677765, 2.5154425630961463, -1.8075886362251921, 1.1679971932251156, -0.57284860116571801, 0.14179023783582884,
         -0.0014558564324332174
-    },
-    /* row 1 */ {
-        81.251820842401855, 10.123036648746133, -115.49762391258778, 22.39412832697575, 21.438396544084874, -17.155860169198021,
-        13.406264549269657, -10.162672517924985, 7.3028625774425242, -4.7188407926598002, 2.3143731533600138, -0.57284860116278868,
-        0.0058818246837188167
-    },
-    /* row 2 */ {
-        -68.158224851952895, -8.4798763668796386, 137.81173123204431, -94.299290391060779, 5.2138103595271712, 34.864634297654867,
-        -27.334141455329963, 20.720959410581955, -14.890012779425136, 9.6213777773733042, -4.7188407926254969, 1.1679971932104838,
-        -0.011992618481731308
-    },
-    /* row 3 */ {
-        57.51358649766523, 7.1555002403942218, -116.38564290071513, 120.93903045465701, -80.861220306516486, -4.9744917000468645,
-        42.187161052217022, -32.06741870257153, 23.043734443481011, -14.890012779314135, 7.3028625773358353, -1.8075886361894795,
-        0.018559737139558597
-    },
-    /* row 4 */ {
-        -49.040595125105639, -6.1013407049194415, 99.239757837326579, -103.22030421307336, 110.75133959371108, -73.538671512466067,
-        -9.7077873423423267, 44.509950008756306, -32.067418702475948, 20.720959410389188, -10.162672517769135, 2.5154425630469825,
-        -0.025827752966115971
-    },
-    /* row 5 */ {
-        42.419569939156617, 5.2775919233265887, -85.841288516504264, 89.284650389879559, -95.898301727687667, 106.01804517955156,
-        -71.215882515587822, -9.7077873424329173, 42.187161052220766, -27.334141455230508, 13.406264549172668, -3.3182895525359872,
-        0.034071126938076991
-    },
-    /* row 6 */ {
-        -37.400475523214432, -4.6531458907531942, 75.684525201519293, -78.720468172273542, 84.551828584529048, -93.575513838553675,
-        106.01804517925287, -73.538671512067111, -4.9744917003618516, 34.864634297833241, -17.155860169275591, 4.2464476526100805,
-        -0.043601161415143426
-    },
-    /* row 7 */ {
-        33.793770627975519, 4.2044210061716392, -68.385908172747719, 71.129080793118945, -76.398096090275146, 84.551828584175198,
-        -95.89830172701501, 110.75133959291425, -80.861220305797033, 5.2138103589836797, 21.43839654439406, -5.334700205725305,
-        0.0547777340046448
-    },
-    /* row 8 */ {
-        -31.46308565591724, -3.9144509710674855, 63.669476548906651, -66.22345834852031, 71.129080792638916, -78.720468171399489,
-        89.28465038862565, -103.22030421163871, 120.93903045328852, -94.29929038995067, 22.394128326322452, 6.5102402676429838,
-        -0.068016873620236978
-    },
-    /* row 9 */ {
-        30.249676538474496, 3.7634857876134866, -61.213991915514605, 63.669476548154869, -68.38590817147012, 75.684525199762405,
-        -85.841288514270403, 99.239757834850138, -116.38564289833921, 137.81173123010311, -115.49762391144938, 40.66928805969988,
-        0.081246281199466835
     }
 };
-static const mpcgen_real altitude_g0[ALTITUDE_NZ] = {
-    14.775720055205969, 14.667458146991642, 14.931181971293739, 14.480405183896856, 15.135308865971124, 14.251546416002208,
-    15.397541999900458, 13.946036165732609, 15.75777727754441, 13.555512867978113
+static const mpcgen_real altitude_k0[ALTITUDE_NU] = {
+    14.775720055205969
 };
-/* M = inv(H), for the QP path. */
-static const mpcgen_real altitude_M[ALTITUDE_NZ][ALTITUDE_NZ] = {
-    /* row 0 */ {
-        97.866574787622582, -277.93348218325127, 331.63015003679175, -280.07041107628095, 238.81055325974233, -206.56847668611556,
-        182.12724144493586, -164.56384942689982, 153.21422836728874, -147.30535014549443
-    },
-    /* row 1 */ {
-        -277.93348218325127, 887.68967695578806, -1221.8122625074236, 1131.2389161149285, -964.82099983756564, 834.56001275655149,
-        -735.81465894456528, 664.85656830125947, -619.00281527174411, 595.13027880196205
-    },
-    /* row 2 */ {
-        331.63015003679175, -1221.8122625074236, 2019.8325505874816, -2187.949133508987, 1966.9222568122973, -1701.60732811659,
-        1500.273289914833, -1355.5948362009226, 1262.1023239982003, -1213.4279351022444
-    },
-    /* row 3 */ {
-        -280.07041107628095, 1131.2389161149285, -2187.949133508987, 2856.1750806592836, -2925.2991031948486, 2633.1230812898839,
-        -2321.8173816373082, 2097.9141333897187, -1953.2254288145468, 1877.8971037560832
-    },
-    /* row 4 */ {
-        238.81055325974233, -964.82099983756564, 1966.9222568122973, -2925.2991031948486, 3522.3772255877443, -3545.5103020930519,
-        3230.7649588646682, -2919.4592257071672, 2718.1109007444566, -2613.2839127420684
-    },
-    /* row 5 */ {
-        -206.56847668611556, 834.56001275655149, -1701.60732811659, 2633.1230812898839, -3545.5103020930519, 4120.0191059233202,
-        -4143.152182331115, 3850.9761161602969, -3585.6423407973807, 3447.3586607980442
-    },
-    /* row 6 */ {
-        182.12724144493586, -735.81465894456528, 1500.273289914833, -2321.8173816373082, 3230.7649588646682, -4143.152182331115,
-        4740.2303076760045, -4809.3542771728426, 4588.3032864851448, -4411.6186550569219
-    },
-    /* row 7 */ {
-        -164.56384942689982, 664.85656830125947, -1355.5948362009226, 2097.9141333897187, -2919.4592257071672, 3850.9761161602969,
-        -4809.3542771728426, 5477.5816951048346, -5645.6698047000027, 5542.2001804839565
-    },
-    /* row 8 */ {
-        153.21422836728874, -619.00281527174411, 1262.1023239982003, -1953.2254288145468, 2718.1109007444566, -3585.6423407973807,
-        4588.3032864851448, -5645.6698047000027, 6444.4303427760242, -6763.4643737992828
-    },
-    /* row 9 */ {
-        -147.30535014549443, 595.13027880196205, -1213.4279351022444, 1877.8971037560832, -2613.2839127420684, 3447.3586607980442,
-        -4411.6186550569219, 5542.2001804839565, -6763.4643737992828, 7748.8280629793007
-    }
-};
-/* Bounds of every move, and the safe output (u_ref clipped to the bounds). */
-static const mpcgen_real altitude_lbz[ALTITUDE_NZ] = {
-    0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-    0.0, 0.0, 0.0, 0.0
-};
-static const mpcgen_real altitude_ubz[ALTITUDE_NZ] = {
-    34.0, 34.0, 34.0, 34.0, 34.0, 34.0,
-    34.0, 34.0, 34.0, 34.0
-};
+/* The safe output: u_ref clipped to the bounds. */
 static const mpcgen_real altitude_uref_clipped[ALTITUDE_NU] = {
     14.754
 };
 
+/* Block 0: inputs U1; 10 variables. */
+static const int altitude_b0_umap[1] = {0};
+static const int altitude_b0_pmap[13] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12};
+static const mpcgen_real altitude_b0_G[130] = {
+    -44.217778978627017, -11.531447066056094, 40.669288060016008, 6.5102402674602509, -5.3347002056390496, 4.2464476525910504,
+    -3.3182895525677765, 2.5154425630961463, -1.8075886362251921, 1.1679971932251156, -0.57284860116571801, 0.14179023783582884,
+    -0.0014558564324332174, 81.251820842401855, 10.123036648746133, -115.49762391258778, 22.39412832697575, 21.438396544084874,
+    -17.155860169198021, 13.406264549269657, -10.162672517924985, 7.3028625774425242, -4.7188407926598002, 2.3143731533600138,
+    -0.57284860116278868, 0.0058818246837188167, -68.158224851952895, -8.4798763668796386, 137.81173123204431, -94.299290391060779,
+    5.2138103595271712, 34.864634297654867, -27.334141455329963, 20.720959410581955, -14.890012779425136, 9.6213777773733042,
+    -4.7188407926254969, 1.1679971932104838, -0.011992618481731308, 57.51358649766523, 7.1555002403942218, -116.38564290071513,
+    120.93903045465701, -80.861220306516486, -4.9744917000468645, 42.187161052217022, -32.06741870257153, 23.043734443481011,
+    -14.890012779314135, 7.3028625773358353, -1.8075886361894795, 0.018559737139558597, -49.040595125105639, -6.1013407049194415,
+    99.239757837326579, -103.22030421307336, 110.75133959371108, -73.538671512466067, -9.7077873423423267, 44.509950008756306,
+    -32.067418702475948, 20.720959410389188, -10.162672517769135, 2.5154425630469825, -0.025827752966115971, 42.419569939156617,
+    5.2775919233265887, -85.841288516504264, 89.284650389879559, -95.898301727687667, 106.01804517955156, -71.215882515587822,
+    -9.7077873424329173, 42.187161052220766, -27.334141455230508, 13.406264549172668, -3.3182895525359872, 0.034071126938076991,
+    -37.400475523214432, -4.6531458907531942, 75.684525201519293, -78.720468172273542, 84.551828584529048, -93.575513838553675,
+    106.01804517925287, -73.538671512067111, -4.9744917003618516, 34.864634297833241, -17.155860169275591, 4.2464476526100805,
+    -0.043601161415143426, 33.793770627975519, 4.2044210061716392, -68.385908172747719, 71.129080793118945, -76.398096090275146,
+    84.551828584175198, -95.89830172701501, 110.75133959291425, -80.861220305797033, 5.2138103589836797, 21.43839654439406,
+    -5.334700205725305, 0.0547777340046448, -31.46308565591724, -3.9144509710674855, 63.669476548906651, -66.22345834852031,
+    71.129080792638916, -78.720468171399489, 89.28465038862565, -103.22030421163871, 120.93903045328852, -94.29929038995067,
+    22.394128326322452, 6.5102402676429838, -0.068016873620236978, 30.249676538474496, 3.7634857876134866, -61.213991915514605,
+    63.669476548154869, -68.38590817147012, 75.684525199762405, -85.841288514270403, 99.239757834850138, -116.38564289833921,
+    137.81173123010311, -115.49762391144938, 40.66928805969988, 0.081246281199466835
+};
+static const mpcgen_real altitude_b0_g0[10] = {
+    14.775720055205969, 14.667458146991642, 14.931181971293739, 14.480405183896856, 15.135308865971124, 14.251546416002208,
+    15.397541999900458, 13.946036165732609, 15.75777727754441, 13.555512867978113
+};
+static const mpcgen_real altitude_b0_M[100] = {
+    97.866574787622582, -277.93348218325127, 331.63015003679175, -280.07041107628095, 238.81055325974233, -206.56847668611556,
+    182.12724144493586, -164.56384942689982, 153.21422836728874, -147.30535014549443, -277.93348218325127, 887.68967695578806,
+    -1221.8122625074236, 1131.2389161149285, -964.82099983756564, 834.56001275655149, -735.81465894456528, 664.85656830125947,
+    -619.00281527174411, 595.13027880196205, 331.63015003679175, -1221.8122625074236, 2019.8325505874816, -2187.949133508987,
+    1966.9222568122973, -1701.60732811659, 1500.273289914833, -1355.5948362009226, 1262.1023239982003, -1213.4279351022444,
+    -280.07041107628095, 1131.2389161149285, -2187.949133508987, 2856.1750806592836, -2925.2991031948486, 2633.1230812898839,
+    -2321.8173816373082, 2097.9141333897187, -1953.2254288145468, 1877.8971037560832, 238.81055325974233, -964.82099983756564,
+    1966.9222568122973, -2925.2991031948486, 3522.3772255877443, -3545.5103020930519, 3230.7649588646682, -2919.4592257071672,
+    2718.1109007444566, -2613.2839127420684, -206.56847668611556, 834.56001275655149, -1701.60732811659, 2633.1230812898839,
+    -3545.5103020930519, 4120.0191059233202, -4143.152182331115, 3850.9761161602969, -3585.6423407973807, 3447.3586607980442,
+    182.12724144493586, -735.81465894456528, 1500.273289914833, -2321.8173816373082, 3230.7649588646682, -4143.152182331115,
+    4740.2303076760045, -4809.3542771728426, 4588.3032864851448, -4411.6186550569219, -164.56384942689982, 664.85656830125947,
+    -1355.5948362009226, 2097.9141333897187, -2919.4592257071672, 3850.9761161602969, -4809.3542771728426, 5477.5816951048346,
+    -5645.6698047000027, 5542.2001804839565, 153.21422836728874, -619.00281527174411, 1262.1023239982003, -1953.2254288145468,
+    2718.1109007444566, -3585.6423407973807, 4588.3032864851448, -5645.6698047000027, 6444.4303427760242, -6763.4643737992828,
+    -147.30535014549443, 595.13027880196205, -1213.4279351022444, 1877.8971037560832, -2613.2839127420684, 3447.3586607980442,
+    -4411.6186550569219, 5542.2001804839565, -6763.4643737992828, 7748.8280629793007
+};
+static const mpcgen_real altitude_b0_lb[1] = {
+    0.0
+};
+static const mpcgen_real altitude_b0_ub[1] = {
+    34.0
+};
+
+static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = altitude_b0_umap,
+      .np = 13, .pmap = altitude_b0_pmap, .G = altitude_b0_G, .g0 = altitude_b0_g0,
+      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
+      .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub },
+};
+static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
+
 /*
- * mpcgen solver core: explicit first-move law and box-constrained QP for one controller.
- *
- * This file is copied verbatim into each generated NAME.c, after the controller's data,
- * with the prefix "altitude_" / "ALTITUDE_" replaced by the controller's name. It is plain C99: no
- * malloc, no recursion, no variable-length arrays, every loop bounded by a compile-time
- * size or by the iteration cap.
- *
- * Problem (condensed MPC):  min_z  1/2 z'Hz + f'z   s.t.  lb <= z <= ub,
- * with the data precomputed offline so that the unconstrained optimum is
- *     z_unc = G p + g0,   p = [x; w; ud],        and  M = inv(H).
- *
- * QP algorithm: a dual active-set method (Goldfarb-Idnani) specialised to bounds. With an
- * active set A (indices with signs s_i = +1 at the upper bound, -1 at the lower bound) the
- * primal point is z = z_unc - M[:,A] nu, where nu solves M[A,A] nu = z_unc[A] - b[A], and
- * it is optimal when every s_i nu_i >= 0 (dual feasible) and lb <= z <= ub (primal feasible).
- * The method keeps dual feasibility and adds the most violated bound each iteration, with
- * partial steps that drop a bound whose multiplier would change sign. M[A,A] is kept as a
- * Cholesky factor updated by one row per added bound. It starts from the unconstrained
- * optimum or from the previous call's active set (shifted by one move), and stops at an
- * exact optimum (to the tolerance ALTITUDE_TOL on the bounds) or at the iteration cap.
+ * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
+ * controller's data, its prefix "altitude_" / "ALTITUDE_" replaced by the controller's name and
+ * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
  */
 
-/* ---- sizes and helpers (ALTITUDE_* size macros come from the header) -------------------------- */
-
-#define ALTITUDE_TRI(k) (((k) * ((k) + 1)) / 2) /* start of row k of a packed lower triangle */
-
-/* z_unc rows [r0, r1) = G p + g0. The explicit law and the QP share this loop so that a QP
- * with no bound active returns bit for bit the explicit result. */
-static void altitude_unconstrained(const mpcgen_real *p, int r0, int r1, mpcgen_real *z)
-{
-    int i, j;
-    for (i = r0; i < r1; ++i) {
-        mpcgen_real acc = altitude_g0[i];
-        for (j = 0; j < ALTITUDE_NP; ++j) {
-            acc += altitude_G[i][j] * p[j];
-        }
-        z[i] = acc;
-    }
-}
-
-/* Gather p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
 static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                       mpcgen_real *p)
 {
@@ -181,8 +110,7 @@ static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpc
         p[ALTITUDE_NX + ALTITUDE_N * ALTITUDE_NY + i] = ud[i];
     }
     for (i = 0; i < ALTITUDE_NP; ++i) {
-        /* false for NaN, +-Inf and absurd magnitudes alike */
-        if (!(ALTITUDE_FABS(p[i]) <= ALTITUDE_GUARD)) {
+        if (!(ALTITUDE_FABS(p[i]) <= ALTITUDE_GUARD)) { /* false for NaN, +-Inf and absurd values */
             ok = 0;
         }
     }
@@ -197,14 +125,24 @@ static void altitude_safe_output(mpcgen_real *u)
     }
 }
 
-#define altitude_lb(i) (altitude_lbz[(i)])
-#define altitude_ub(i) (altitude_ubz[(i)])
+/* The explicit first move: one fixed-size gain product u = K p + k0. */
+static void altitude_first_move(const mpcgen_real *p, mpcgen_real *u)
+{
+    int i, j;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        mpcgen_real acc = altitude_k0[i];
+        for (j = 0; j < ALTITUDE_NP; ++j) {
+            acc += altitude_K[i][j] * p[j];
+        }
+        u[i] = acc;
+    }
+}
 
 static int altitude_finite_moves(const mpcgen_real *u)
 {
     int i;
     for (i = 0; i < ALTITUDE_NU; ++i) {
-        if (!(ALTITUDE_FABS(u[i]) <= ALTITUDE_GUARD)) {
+        if (!(u[i] - u[i] == ALTITUDE_ZERO)) { /* NaN or Inf */
             return 0;
         }
     }
@@ -219,7 +157,7 @@ int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT;
     }
-    altitude_unconstrained(p, 0, ALTITUDE_NU, u);
+    altitude_first_move(p, u);
     if (!altitude_finite_moves(u)) {
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
@@ -233,296 +171,81 @@ void altitude_init(altitude_workspace *ws)
     for (i = 0; i < ALTITUDE_NZ; ++i) {
         ws->active[i] = 0;
         ws->z[i] = altitude_uref_clipped[i % ALTITUDE_NU];
+        ws->zb[i] = ws->z[i];
     }
     ws->iterations = 0;
     ws->max_iter = ALTITUDE_MAX_ITER;
     ws->warm_start = 1;
 }
 
-/* ---- Cholesky factor of M[A,A], packed by rows, in the order of ws->list ------------------ */
-
-/* Append index q as row k: solves L y = M[A,q] and sets the diagonal. 0 on success. */
-static int altitude_chol_append(altitude_workspace *ws, int k, int q)
+/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
+static int altitude_blocks_solve(altitude_workspace *ws, const mpcgen_real *p, int qp)
 {
-    mpcgen_real *L = ws->L;
-    mpcgen_real *row = L + ALTITUDE_TRI(k);
-    mpcgen_real diag = altitude_M[q][q];
-    int j, l;
-    for (j = 0; j < k; ++j) {
-        mpcgen_real acc = altitude_M[ws->list[j]][q];
-        const mpcgen_real *rj = L + ALTITUDE_TRI(j);
-        for (l = 0; l < j; ++l) {
-            acc -= rj[l] * row[l];
-        }
-        row[j] = acc / rj[j];
-        diag -= row[j] * row[j];
-    }
-    /* M is positive definite, so the Schur complement is positive; a tiny one means the
-     * bound is numerically dependent on the active ones and is not added. */
-    if (!(diag > ALTITUDE_PIVOT_TOL * altitude_M[q][q])) {
-        return -1;
-    }
-    row[k] = ALTITUDE_SQRT(diag);
-    return 0;
-}
-
-/* Remove list position r (of k entries): rows before r are unchanged, later rows are
- * recomputed from M. */
-static void altitude_chol_remove(altitude_workspace *ws, int k, int r)
-{
-    mpcgen_real *L = ws->L;
-    int i, j, l;
-    for (i = r; i < k - 1; ++i) {
-        mpcgen_real *ri = L + ALTITUDE_TRI(i);
-        int qi;
-        /* shift the list down as the rows are rebuilt (row i needs entries 0..i only) */
-        ws->list[i] = ws->list[i + 1];
-        ws->nu[i] = ws->nu[i + 1];
-        qi = ws->list[i];
-        for (j = 0; j <= i; ++j) {
-            const mpcgen_real *rj = L + ALTITUDE_TRI(j);
-            mpcgen_real acc = altitude_M[qi][ws->list[j]];
-            for (l = 0; l < j; ++l) {
-                acc -= ri[l] * rj[l];
+    qdrone2_scratch s;
+    int bi, m, a, status = ALTITUDE_SOLVED, total = 0;
+    s.list = ws->list;
+    s.mult = ws->mult;
+    s.L = ws->L;
+    s.tmp = ws->tmp;
+    s.dvec = ws->dvec;
+    s.zdir = ws->zdir;
+    s.zunc = ws->zunc;
+    s.pb = ws->pb;
+    for (bi = 0; bi < ALTITUDE_NBLOCKS; ++bi) {
+        const qdrone2_block *b = &altitude_blocks[bi];
+        signed char *act = ws->active + altitude_block_offset[bi];
+        mpcgen_real *zb = ws->zb + altitude_block_offset[bi];
+        int st = ALTITUDE_SOLVED, it = 0, i;
+        qdrone2_block_unconstrained(b, p, ALTITUDE_NX, ALTITUDE_NY, &s);
+        if (qp) {
+            st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
+        } else {
+            for (i = 0; i < b->nz; ++i) {
+                const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
+                zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
+                if (!(zb[i] - zb[i] == ALTITUDE_ZERO)) {
+                    st = ALTITUDE_NUMERICAL_ERROR;
+                }
             }
-            if (j < i) {
-                ri[j] = acc / rj[j];
-            } else {
-                /* stays positive: a principal submatrix of a positive definite matrix */
-                ri[i] = ALTITUDE_SQRT(acc > ALTITUDE_ZERO ? acc : ALTITUDE_PIVOT_TOL * altitude_M[qi][qi]);
+        }
+        total += it;
+        if (st == ALTITUDE_NUMERICAL_ERROR) {
+            return st;
+        }
+        if (st > status) {
+            status = st;
+        }
+        for (m = 0; m < b->N; ++m) {
+            for (a = 0; a < b->nu; ++a) {
+                ws->z[m * ALTITUDE_NU + b->umap[a]] = zb[m * b->nu + a];
             }
         }
     }
-}
-
-/* Solve L L' out = b for the first k rows. */
-static void altitude_chol_solve(const altitude_workspace *ws, int k, const mpcgen_real *b, mpcgen_real *out)
-{
-    const mpcgen_real *L = ws->L;
-    int i, j;
-    for (i = 0; i < k; ++i) {
-        const mpcgen_real *ri = L + ALTITUDE_TRI(i);
-        mpcgen_real acc = b[i];
-        for (j = 0; j < i; ++j) {
-            acc -= ri[j] * out[j];
-        }
-        out[i] = acc / ri[i];
-    }
-    for (i = k - 1; i >= 0; --i) {
-        mpcgen_real acc = out[i];
-        for (j = i + 1; j < k; ++j) {
-            acc -= L[ALTITUDE_TRI(j) + i] * out[j];
-        }
-        out[i] = acc / L[ALTITUDE_TRI(i) + i];
-    }
-}
-
-/* Multipliers of the active set and the primal point they give: nu = M[A,A]^-1 (z_unc[A] -
- * b[A]), z = z_unc - M[:,A] nu, with the active entries set exactly to their bounds. */
-static void altitude_primal_from_active(altitude_workspace *ws, int k, const mpcgen_real *z_unc)
-{
-    int i, j;
-    for (j = 0; j < k; ++j) {
-        int q = ws->list[j];
-        ws->tmp[j] = z_unc[q] - (ws->active[q] > 0 ? altitude_ub(q) : altitude_lb(q));
-    }
-    altitude_chol_solve(ws, k, ws->tmp, ws->nu);
-    for (i = 0; i < ALTITUDE_NZ; ++i) {
-        mpcgen_real acc = z_unc[i];
-        for (j = 0; j < k; ++j) {
-            acc -= altitude_M[i][ws->list[j]] * ws->nu[j];
-        }
-        ws->z[i] = acc;
-    }
-    for (j = 0; j < k; ++j) {
-        int q = ws->list[j];
-        ws->z[q] = ws->active[q] > 0 ? altitude_ub(q) : altitude_lb(q);
-    }
+    ws->iterations = total;
+    return status;
 }
 
 int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
            mpcgen_real *u)
 {
     mpcgen_real p[ALTITUDE_NP];
-    mpcgen_real z_unc[ALTITUDE_NZ];
-    signed char warm[ALTITUDE_NZ];
-    int i, j, k = 0, iter = 0, status = ALTITUDE_SOLVED, capped = 0;
-
+    int i, status;
     if (altitude_gather(x, w, ud, p) != 0) {
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
-    altitude_unconstrained(p, 0, ALTITUDE_NZ, z_unc);
-
-    /* Warm start: the previous active set shifted by one move (the plan moves on by one
-     * sample), the last move keeping its own. */
-    for (i = 0; i < ALTITUDE_NZ; ++i) {
-        warm[i] = 0;
-        if (ws->warm_start) {
-            warm[i] = (i + ALTITUDE_NU < ALTITUDE_NZ) ? ws->active[i + ALTITUDE_NU] : ws->active[i];
-        }
-        ws->active[i] = 0;
-    }
-    for (i = 0; i < ALTITUDE_NZ; ++i) {
-        if (warm[i] != 0) {
-            ws->active[i] = warm[i];
-            ws->list[k] = i;
-            if (altitude_chol_append(ws, k, i) == 0) {
-                ++k;
-            } else {
-                ws->active[i] = 0;
-            }
+    status = altitude_blocks_solve(ws, p, 1);
+    if (status == ALTITUDE_SOLVED) {
+        altitude_first_move(p, u); /* no bound active: exactly the explicit law */
+    } else {
+        for (i = 0; i < ALTITUDE_NU; ++i) {
+            u[i] = ws->z[i];
         }
     }
-    /* Drop warm-start bounds until the multipliers are dual feasible (terminates: k falls). */
-    while (k > 0) {
-        int worst = -1;
-        mpcgen_real most = ALTITUDE_ZERO;
-        altitude_primal_from_active(ws, k, z_unc);
-        for (j = 0; j < k; ++j) {
-            mpcgen_real s_nu = ws->active[ws->list[j]] > 0 ? ws->nu[j] : -ws->nu[j];
-            if (s_nu < most) {
-                most = s_nu;
-                worst = j;
-            }
-        }
-        if (worst < 0) {
-            break;
-        }
-        ws->active[ws->list[worst]] = 0;
-        altitude_chol_remove(ws, k, worst);
-        --k;
-    }
-    if (k == 0) {
-        for (i = 0; i < ALTITUDE_NZ; ++i) {
-            ws->z[i] = z_unc[i];
-        }
-    }
-
-    /* Dual active-set iterations. */
-    for (;;) {
-        int q = -1, sq = 0;
-        mpcgen_real worst = ALTITUDE_ZERO, bq = ALTITUDE_ZERO, t_acc = ALTITUDE_ZERO;
-        for (i = 0; i < ALTITUDE_NZ; ++i) {
-            if (ws->active[i] == 0) {
-                mpcgen_real hi = ws->z[i] - altitude_ub(i);
-                mpcgen_real lo = altitude_lb(i) - ws->z[i];
-                mpcgen_real tol = ALTITUDE_TOL * (ALTITUDE_ONE + ALTITUDE_FABS(hi > lo ? altitude_ub(i) : altitude_lb(i)));
-                if (hi > tol && hi - tol > worst) {
-                    worst = hi - tol; q = i; sq = 1; bq = altitude_ub(i);
-                } else if (lo > tol && lo - tol > worst) {
-                    worst = lo - tol; q = i; sq = -1; bq = altitude_lb(i);
-                }
-            }
-        }
-        if (q < 0) {
-            break; /* primal feasible and dual feasible: optimal */
-        }
-        /* Raise the multiplier of bound q until it is met; a bound whose multiplier would
-         * change sign first leaves the active set (a partial step). */
-        for (;;) {
-            mpcgen_real sigma, t_full, t_dual = ALTITUDE_ZERO;
-            int block = -1;
-            if (iter >= ws->max_iter || k >= ALTITUDE_NZ) {
-                capped = 1;
-                break;
-            }
-            ++iter;
-            for (j = 0; j < k; ++j) {
-                ws->tmp[j] = altitude_M[ws->list[j]][q];
-            }
-            altitude_chol_solve(ws, k, ws->tmp, ws->dvec); /* d = M[A,A]^-1 M[A,q] */
-            for (i = 0; i < ALTITUDE_NZ; ++i) {           /* primal direction per unit multiplier */
-                mpcgen_real acc = altitude_M[i][q];
-                for (j = 0; j < k; ++j) {
-                    acc -= altitude_M[i][ws->list[j]] * ws->dvec[j];
-                }
-                ws->zdir[i] = acc;
-            }
-            sigma = ws->zdir[q];
-            if (!(sigma > ALTITUDE_PIVOT_TOL * altitude_M[q][q])) {
-                capped = 1; /* q is numerically dependent on the active bounds */
-                break;
-            }
-            t_full = (sq > 0 ? ws->z[q] - bq : bq - ws->z[q]) / sigma;
-            for (j = 0; j < k; ++j) {
-                int sj = ws->active[ws->list[j]];
-                mpcgen_real rate = (sj * sq > 0) ? ws->dvec[j] : -ws->dvec[j];
-                if (rate > ALTITUDE_ZERO) {
-                    mpcgen_real s_nu = sj > 0 ? ws->nu[j] : -ws->nu[j];
-                    mpcgen_real t = (s_nu > ALTITUDE_ZERO ? s_nu : ALTITUDE_ZERO) / rate;
-                    if (block < 0 || t < t_dual) {
-                        t_dual = t;
-                        block = j;
-                    }
-                }
-            }
-            if (block < 0 || t_full <= t_dual) {
-                mpcgen_real step = sq > 0 ? t_full : -t_full;
-                for (i = 0; i < ALTITUDE_NZ; ++i) {
-                    ws->z[i] -= step * ws->zdir[i];
-                }
-                for (j = 0; j < k; ++j) {
-                    ws->nu[j] -= step * ws->dvec[j];
-                }
-                ws->list[k] = q;
-                if (altitude_chol_append(ws, k, q) != 0) {
-                    capped = 1;
-                    break;
-                }
-                ws->active[q] = (signed char)sq;
-                ws->nu[k] = sq > 0 ? t_acc + t_full : -(t_acc + t_full);
-                ws->z[q] = bq;
-                ++k;
-                break;
-            } else {
-                mpcgen_real step = sq > 0 ? t_dual : -t_dual;
-                for (i = 0; i < ALTITUDE_NZ; ++i) {
-                    ws->z[i] -= step * ws->zdir[i];
-                }
-                for (j = 0; j < k; ++j) {
-                    ws->nu[j] -= step * ws->dvec[j];
-                }
-                t_acc += t_dual;
-                ws->active[ws->list[block]] = 0;
-                altitude_chol_remove(ws, k, block);
-                --k;
-            }
-        }
-        if (capped) {
-            break;
-        }
-    }
-
-    /* Final point recomputed from the active set for accuracy, then kept within bounds
-     * (a no-op at the optimum; makes a capped result feasible). */
-    if (k > 0) {
-        altitude_primal_from_active(ws, k, z_unc);
-    } else if (capped) {
-        for (i = 0; i < ALTITUDE_NZ; ++i) {
-            ws->z[i] = z_unc[i];
-        }
-    }
-    for (i = 0; i < ALTITUDE_NZ; ++i) {
-        if (ws->z[i] > altitude_ub(i)) {
-            ws->z[i] = altitude_ub(i);
-        } else if (ws->z[i] < altitude_lb(i)) {
-            ws->z[i] = altitude_lb(i);
-        }
-    }
-    ws->iterations = iter;
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        u[i] = ws->z[i];
-    }
-    if (!altitude_finite_moves(u)) {
+    if (status == ALTITUDE_NUMERICAL_ERROR || !altitude_finite_moves(u)) {
         altitude_init(ws);
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
-    }
-    if (capped) {
-        status = ALTITUDE_MAX_ITER_REACHED;
-    } else if (k > 0) {
-        status = ALTITUDE_SOLVED_ACTIVE;
     }
     return status;
 }
@@ -541,24 +264,26 @@ int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT;
     }
-    altitude_unconstrained(p, 0, ALTITUDE_NZ, ws->z);
-    for (i = 0; i < ALTITUDE_NZ; ++i) {
-        if (ws->z[i] > altitude_ub(i)) {
-            ws->z[i] = altitude_ub(i);
-            clipped |= i < ALTITUDE_NU;
-        } else if (ws->z[i] < altitude_lb(i)) {
-            ws->z[i] = altitude_lb(i);
-            clipped |= i < ALTITUDE_NU;
-        }
-    }
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        u[i] = ws->z[i];
-    }
-    if (!altitude_finite_moves(u)) {
+    if (altitude_blocks_solve(ws, p, 0) == ALTITUDE_NUMERICAL_ERROR) {
+        altitude_init(ws);
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
-    ws->iterations = 0;
+    altitude_first_move(p, u);
+    if (!altitude_finite_moves(u)) {
+        altitude_init(ws);
+        altitude_safe_output(u);
+        return ALTITUDE_NUMERICAL_ERROR;
+    }
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        if (u[i] < altitude_umin[i]) {
+            u[i] = altitude_umin[i];
+            clipped = 1;
+        } else if (u[i] > altitude_umax[i]) {
+            u[i] = altitude_umax[i];
+            clipped = 1;
+        }
+    }
     return clipped ? ALTITUDE_SOLVED_ACTIVE : ALTITUDE_SOLVED;
 #endif
 }

@@ -2,14 +2,7 @@
 #ifndef ALTITUDE_H
 #define ALTITUDE_H
 
-/* One real type for all mpcgen controllers linked together; they must agree on it. */
-#ifndef MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_IS_DOUBLE 1
-typedef double mpcgen_real;
-#elif MPCGEN_REAL_IS_DOUBLE != 1
-#error "mpcgen controllers built with different --precision are linked together"
-#endif
+#include "qdrone2_solver.h"
 
 /* Sizes of controller "altitude". */
 #define ALTITUDE_NX 2 /* states: z, zdot */
@@ -19,7 +12,9 @@ typedef double mpcgen_real;
 #define ALTITUDE_NZ 10 /* decision variables N*NU */
 #define ALTITUDE_NP 13 /* parameters NX + N*NY + NU */
 #define ALTITUDE_TS 0.25 /* sample time, s */
-#define ALTITUDE_MAX_ITER 50 /* default QP iteration cap (ws->max_iter) */
+#define ALTITUDE_MAX_ITER 50 /* default QP iteration cap (ws->max_iter), all blocks together */
+#define ALTITUDE_NBLOCKS 1 /* independent blocks of the QP: inputs U1 */
+#define ALTITUDE_NZB 10 /* variables of the largest block */
 
 /* Status codes returned by every entry point. */
 #define ALTITUDE_SOLVED 0              /* optimal, no bound active */
@@ -30,17 +25,20 @@ typedef double mpcgen_real;
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
-    signed char active[ALTITUDE_NZ];    /* active bounds of the last solve: 0, +1 upper, -1 lower */
+    signed char active[ALTITUDE_NZ];    /* warm start: active bounds of the last solve, by block */
+    mpcgen_real zb[ALTITUDE_NZ];        /* the last plan, by block (internal) */
     mpcgen_real z[ALTITUDE_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call */
+    int iterations;                 /* QP iterations of the last call, all blocks */
     int max_iter;                   /* iteration cap, ALTITUDE_MAX_ITER after init */
     int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[ALTITUDE_NZ];              /* scratch: active indices in factor order */
-    mpcgen_real nu[ALTITUDE_NZ];        /* scratch: multipliers of the active bounds */
-    mpcgen_real L[ALTITUDE_NZ * (ALTITUDE_NZ + 1) / 2]; /* scratch: Cholesky factor of inv(H)[A,A] */
-    mpcgen_real tmp[ALTITUDE_NZ];       /* scratch */
-    mpcgen_real dvec[ALTITUDE_NZ];      /* scratch */
-    mpcgen_real zdir[ALTITUDE_NZ];      /* scratch */
+    int list[ALTITUDE_NZB];             /* scratch of the block solver */
+    mpcgen_real mult[ALTITUDE_NZB];
+    mpcgen_real L[ALTITUDE_NZB * (ALTITUDE_NZB + 1) / 2];
+    mpcgen_real tmp[ALTITUDE_NZB];
+    mpcgen_real dvec[ALTITUDE_NZB];
+    mpcgen_real zdir[ALTITUDE_NZB];
+    mpcgen_real zunc[ALTITUDE_NZB];
+    mpcgen_real pb[13];
 } altitude_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ALTITUDE_MAX_ITER. */

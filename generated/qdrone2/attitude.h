@@ -2,14 +2,7 @@
 #ifndef ATTITUDE_H
 #define ATTITUDE_H
 
-/* One real type for all mpcgen controllers linked together; they must agree on it. */
-#ifndef MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_IS_DOUBLE 1
-typedef double mpcgen_real;
-#elif MPCGEN_REAL_IS_DOUBLE != 1
-#error "mpcgen controllers built with different --precision are linked together"
-#endif
+#include "qdrone2_solver.h"
 
 /* Sizes of controller "attitude". */
 #define ATTITUDE_NX 6 /* states: phi, p, theta, q, psi, r */
@@ -19,7 +12,9 @@ typedef double mpcgen_real;
 #define ATTITUDE_NZ 45 /* decision variables N*NU */
 #define ATTITUDE_NP 54 /* parameters NX + N*NY + NU */
 #define ATTITUDE_TS 0.025000000000000001 /* sample time, s */
-#define ATTITUDE_MAX_ITER 190 /* default QP iteration cap (ws->max_iter) */
+#define ATTITUDE_MAX_ITER 190 /* default QP iteration cap (ws->max_iter), all blocks together */
+#define ATTITUDE_NBLOCKS 3 /* independent blocks of the QP: inputs U2; inputs U3; inputs U4 */
+#define ATTITUDE_NZB 15 /* variables of the largest block */
 
 /* Status codes returned by every entry point. */
 #define ATTITUDE_SOLVED 0              /* optimal, no bound active */
@@ -30,17 +25,20 @@ typedef double mpcgen_real;
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
-    signed char active[ATTITUDE_NZ];    /* active bounds of the last solve: 0, +1 upper, -1 lower */
+    signed char active[ATTITUDE_NZ];    /* warm start: active bounds of the last solve, by block */
+    mpcgen_real zb[ATTITUDE_NZ];        /* the last plan, by block (internal) */
     mpcgen_real z[ATTITUDE_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call */
+    int iterations;                 /* QP iterations of the last call, all blocks */
     int max_iter;                   /* iteration cap, ATTITUDE_MAX_ITER after init */
     int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[ATTITUDE_NZ];              /* scratch: active indices in factor order */
-    mpcgen_real nu[ATTITUDE_NZ];        /* scratch: multipliers of the active bounds */
-    mpcgen_real L[ATTITUDE_NZ * (ATTITUDE_NZ + 1) / 2]; /* scratch: Cholesky factor of inv(H)[A,A] */
-    mpcgen_real tmp[ATTITUDE_NZ];       /* scratch */
-    mpcgen_real dvec[ATTITUDE_NZ];      /* scratch */
-    mpcgen_real zdir[ATTITUDE_NZ];      /* scratch */
+    int list[ATTITUDE_NZB];             /* scratch of the block solver */
+    mpcgen_real mult[ATTITUDE_NZB];
+    mpcgen_real L[ATTITUDE_NZB * (ATTITUDE_NZB + 1) / 2];
+    mpcgen_real tmp[ATTITUDE_NZB];
+    mpcgen_real dvec[ATTITUDE_NZB];
+    mpcgen_real zdir[ATTITUDE_NZB];
+    mpcgen_real zunc[ATTITUDE_NZB];
+    mpcgen_real pb[18];
 } attitude_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ATTITUDE_MAX_ITER. */

@@ -2,14 +2,7 @@
 #ifndef XY_H
 #define XY_H
 
-/* One real type for all mpcgen controllers linked together; they must agree on it. */
-#ifndef MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_IS_DOUBLE 1
-typedef double mpcgen_real;
-#elif MPCGEN_REAL_IS_DOUBLE != 1
-#error "mpcgen controllers built with different --precision are linked together"
-#endif
+#include "qdrone2_solver.h"
 
 /* Sizes of controller "xy". */
 #define XY_NX 4 /* states: x, xdot, y, ydot */
@@ -19,7 +12,9 @@ typedef double mpcgen_real;
 #define XY_NZ 20 /* decision variables N*NU */
 #define XY_NP 26 /* parameters NX + N*NY + NU */
 #define XY_TS 0.050000000000000003 /* sample time, s */
-#define XY_MAX_ITER 90 /* default QP iteration cap (ws->max_iter) */
+#define XY_MAX_ITER 90 /* default QP iteration cap (ws->max_iter), all blocks together */
+#define XY_NBLOCKS 2 /* independent blocks of the QP: inputs theta_d; inputs phi_d */
+#define XY_NZB 10 /* variables of the largest block */
 
 /* Status codes returned by every entry point. */
 #define XY_SOLVED 0              /* optimal, no bound active */
@@ -30,17 +25,20 @@ typedef double mpcgen_real;
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
-    signed char active[XY_NZ];    /* active bounds of the last solve: 0, +1 upper, -1 lower */
+    signed char active[XY_NZ];    /* warm start: active bounds of the last solve, by block */
+    mpcgen_real zb[XY_NZ];        /* the last plan, by block (internal) */
     mpcgen_real z[XY_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call */
+    int iterations;                 /* QP iterations of the last call, all blocks */
     int max_iter;                   /* iteration cap, XY_MAX_ITER after init */
     int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[XY_NZ];              /* scratch: active indices in factor order */
-    mpcgen_real nu[XY_NZ];        /* scratch: multipliers of the active bounds */
-    mpcgen_real L[XY_NZ * (XY_NZ + 1) / 2]; /* scratch: Cholesky factor of inv(H)[A,A] */
-    mpcgen_real tmp[XY_NZ];       /* scratch */
-    mpcgen_real dvec[XY_NZ];      /* scratch */
-    mpcgen_real zdir[XY_NZ];      /* scratch */
+    int list[XY_NZB];             /* scratch of the block solver */
+    mpcgen_real mult[XY_NZB];
+    mpcgen_real L[XY_NZB * (XY_NZB + 1) / 2];
+    mpcgen_real tmp[XY_NZB];
+    mpcgen_real dvec[XY_NZB];
+    mpcgen_real zdir[XY_NZB];
+    mpcgen_real zunc[XY_NZB];
+    mpcgen_real pb[13];
 } xy_workspace;
 
 /* Set the warm start to "no bound active" and the cap to XY_MAX_ITER. */

@@ -1,0 +1,360 @@
+/*
+ * mpcgen block solver, shared by every controller of one config: the unconstrained optimum
+ * and the box-constrained QP of one independent block (see CFG_solver.h).
+ *
+ * This file is copied verbatim, its prefix "cfg_" / "CFG_" replaced by the config's name.
+ * Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
+ * block's sizes (constant data) and by the iteration cap.
+ *
+ * QP algorithm: a dual active-set method (Goldfarb-Idnani) specialised to bounds. With an
+ * active set A (indices with signs s_i = +1 at the upper bound, -1 at the lower bound) the
+ * primal point is z = zunc - M[:,A] nu, where nu solves M[A,A] nu = zunc[A] - b[A], and it is
+ * optimal when every s_i nu_i >= 0 (dual feasible) and lb <= z <= ub (primal feasible). The
+ * method keeps dual feasibility and adds the most violated bound each iteration, with
+ * partial steps that drop a bound whose multiplier would change sign. M[A,A] is kept as a
+ * Cholesky factor extended by one row per added bound. It starts from the unconstrained
+ * optimum or from the previous call's active set (shifted by one move), and stops at the
+ * optimum (bounds met to CFG_TOL) or at the iteration cap.
+ */
+#include <math.h>
+#include "cfg_solver.h"
+
+#define CFG_TRI(k) (((k) * ((k) + 1)) / 2) /* start of row k of a packed lower triangle */
+
+void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
+                             const cfg_scratch *s)
+{
+    const int nu = b->nu, nx = b->nx, ny = b->ny, n = b->nz;
+    const mpcgen_real *x = p, *w = p + nx_all, *ud = p + nx_all + b->N * ny_all;
+    mpcgen_real *f = s->tmp;
+    int m, a, c, i, j;
+    if (b->np > 0) { /* speed route: one dense gain product */
+        const int np = b->np;
+        mpcgen_real *pb = s->pb;
+        for (j = 0; j < np; ++j) {
+            pb[j] = p[b->pmap[j]];
+        }
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real *Gi = b->G + i * np;
+            mpcgen_real acc = b->g0 ? b->g0[i] : CFG_ZERO;
+            for (j = 0; j < np; ++j) {
+                acc += Gi[j] * pb[j];
+            }
+            s->zunc[i] = acc;
+        }
+        return;
+    }
+    for (m = 0; m < b->N; ++m) { /* size route: the gradient, then -M f */
+        for (a = 0; a < nu; ++a) {
+            const int r = m * nu + a;
+            mpcgen_real acc = b->F4 ? b->F4[r] : CFG_ZERO;
+            for (j = 0; j < nx; ++j) {
+                acc += b->F1[r * nx + j] * x[b->xmap[j]];
+            }
+            for (j = 0; j < nu; ++j) {
+                acc += b->R2[a * nu + j] * ud[b->umap[j]];
+            }
+            /* move m reaches the outputs of steps i >= m through T[i - m] */
+            for (i = m; i < b->N; ++i) {
+                const mpcgen_real *Td = b->T + ((i - m) * nu + a) * ny;
+                const mpcgen_real *wi = w + i * ny_all;
+                for (c = 0; c < ny; ++c) {
+                    acc += Td[c] * wi[b->ymap[c]];
+                }
+            }
+            f[r] = acc;
+        }
+    }
+    for (i = 0; i < n; ++i) {
+        const mpcgen_real *Mi = b->M + i * n;
+        mpcgen_real acc = CFG_ZERO;
+        for (j = 0; j < n; ++j) {
+            acc -= Mi[j] * f[j];
+        }
+        s->zunc[i] = acc;
+    }
+}
+
+static mpcgen_real cfg_bound(const cfg_block *b, int i, int sign)
+{
+    return sign > 0 ? b->ub[i % b->nu] : b->lb[i % b->nu];
+}
+
+/* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
+static int cfg_chol_append(const cfg_block *b, const cfg_scratch *s, int k, int q)
+{
+    const int n = b->nz;
+    mpcgen_real *row = s->L + CFG_TRI(k);
+    mpcgen_real diag = b->M[q * n + q];
+    int j, l;
+    for (j = 0; j < k; ++j) {
+        const mpcgen_real *rj = s->L + CFG_TRI(j);
+        mpcgen_real acc = b->M[s->list[j] * n + q];
+        for (l = 0; l < j; ++l) {
+            acc -= rj[l] * row[l];
+        }
+        row[j] = acc / rj[j];
+        diag -= row[j] * row[j];
+    }
+    /* M is positive definite, so the Schur complement is positive; a tiny one means the
+     * bound is numerically dependent on the active ones and is not added. */
+    if (!(diag > CFG_PIVOT_TOL * b->M[q * n + q])) {
+        return -1;
+    }
+    row[k] = CFG_SQRT(diag);
+    return 0;
+}
+
+/* Remove list position r (of k entries): earlier rows are unchanged, later rows rebuilt. */
+static void cfg_chol_remove(const cfg_block *b, const cfg_scratch *s, int k, int r)
+{
+    const int n = b->nz;
+    int i, j, l;
+    for (i = r; i < k - 1; ++i) {
+        mpcgen_real *ri = s->L + CFG_TRI(i);
+        const mpcgen_real *Mq;
+        /* shift the list down as the rows are rebuilt (row i needs entries 0..i only) */
+        s->list[i] = s->list[i + 1];
+        s->mult[i] = s->mult[i + 1];
+        Mq = b->M + s->list[i] * n;
+        for (j = 0; j <= i; ++j) {
+            const mpcgen_real *rj = s->L + CFG_TRI(j);
+            mpcgen_real acc = Mq[s->list[j]];
+            for (l = 0; l < j; ++l) {
+                acc -= ri[l] * rj[l];
+            }
+            if (j < i) {
+                ri[j] = acc / rj[j];
+            } else {
+                /* stays positive: a principal submatrix of a positive definite matrix */
+                ri[i] = CFG_SQRT(acc > CFG_ZERO ? acc : CFG_PIVOT_TOL * Mq[s->list[i]]);
+            }
+        }
+    }
+}
+
+/* Solve L L' out = rhs for the first k rows. */
+static void cfg_chol_solve(const cfg_scratch *s, int k, const mpcgen_real *rhs, mpcgen_real *out)
+{
+    int i, j;
+    for (i = 0; i < k; ++i) {
+        const mpcgen_real *ri = s->L + CFG_TRI(i);
+        mpcgen_real acc = rhs[i];
+        for (j = 0; j < i; ++j) {
+            acc -= ri[j] * out[j];
+        }
+        out[i] = acc / ri[i];
+    }
+    for (i = k - 1; i >= 0; --i) {
+        mpcgen_real acc = out[i];
+        for (j = i + 1; j < k; ++j) {
+            acc -= s->L[CFG_TRI(j) + i] * out[j];
+        }
+        out[i] = acc / s->L[CFG_TRI(i) + i];
+    }
+}
+
+/* Multipliers of the active set and the primal point they give, with the active entries
+ * set exactly to their bounds. */
+static void cfg_primal_from_active(const cfg_block *b, const cfg_scratch *s, int k,
+                                   const signed char *active, mpcgen_real *z)
+{
+    const int n = b->nz;
+    int i, j;
+    for (j = 0; j < k; ++j) {
+        const int q = s->list[j];
+        s->tmp[j] = s->zunc[q] - cfg_bound(b, q, active[q]);
+    }
+    cfg_chol_solve(s, k, s->tmp, s->mult);
+    for (i = 0; i < n; ++i) {
+        const mpcgen_real *Mi = b->M + i * n;
+        mpcgen_real acc = s->zunc[i];
+        for (j = 0; j < k; ++j) {
+            acc -= Mi[s->list[j]] * s->mult[j];
+        }
+        z[i] = acc;
+    }
+    for (j = 0; j < k; ++j) {
+        const int q = s->list[j];
+        z[q] = cfg_bound(b, q, active[q]);
+    }
+}
+
+int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
+                 int *iters, const cfg_scratch *s)
+{
+    const int n = b->nz, nu = b->nu;
+    int i, j, k = 0, iter = 0, capped = 0, fresh = 0; /* fresh: z was just rebuilt from A */
+
+    /* Warm start: the previous active set shifted by one move (the plan moves on by one
+     * sample), the last move keeping its own. Shifting forward in place is safe. */
+    for (i = 0; i < n; ++i) {
+        const signed char prev = (i + nu < n) ? active[i + nu] : active[i];
+        active[i] = warm ? prev : 0;
+    }
+    for (i = 0; i < n; ++i) {
+        if (active[i] != 0) {
+            s->list[k] = i;
+            if (cfg_chol_append(b, s, k, i) == 0) {
+                ++k;
+            } else {
+                active[i] = 0;
+            }
+        }
+    }
+    /* Drop warm-start bounds until the multipliers are dual feasible (k falls each time). */
+    while (k > 0) {
+        int worst = -1;
+        mpcgen_real most = CFG_ZERO;
+        cfg_primal_from_active(b, s, k, active, z);
+        for (j = 0; j < k; ++j) {
+            const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
+            if (s_nu < most) {
+                most = s_nu;
+                worst = j;
+            }
+        }
+        if (worst < 0) {
+            fresh = 1;
+            break;
+        }
+        active[s->list[worst]] = 0;
+        cfg_chol_remove(b, s, k, worst);
+        --k;
+    }
+    if (k == 0) {
+        for (i = 0; i < n; ++i) {
+            z[i] = s->zunc[i];
+        }
+    }
+
+    for (;;) {
+        int q = -1, sq = 0, m, a;
+        mpcgen_real worst = CFG_ZERO, bq = CFG_ZERO, t_acc = CFG_ZERO;
+        for (m = 0, i = 0; m < b->N; ++m) { /* the most violated inactive bound */
+            for (a = 0; a < nu; ++a, ++i) {
+                if (active[i] == 0) {
+                    const mpcgen_real hi = z[i] - b->ub[a];
+                    const mpcgen_real lo = b->lb[a] - z[i];
+                    if (hi > CFG_ZERO) {
+                        const mpcgen_real v = hi - CFG_TOL * (CFG_ONE + CFG_FABS(b->ub[a]));
+                        if (v > worst) {
+                            worst = v; q = i; sq = 1; bq = b->ub[a];
+                        }
+                    } else if (lo > CFG_ZERO) {
+                        const mpcgen_real v = lo - CFG_TOL * (CFG_ONE + CFG_FABS(b->lb[a]));
+                        if (v > worst) {
+                            worst = v; q = i; sq = -1; bq = b->lb[a];
+                        }
+                    }
+                }
+            }
+        }
+        if (q < 0) {
+            break; /* primal and dual feasible: optimal */
+        }
+        /* Raise the multiplier of bound q until it is met; a bound whose multiplier would
+         * change sign first leaves the active set (a partial step). */
+        for (;;) {
+            const mpcgen_real *Mq = b->M + q * n;
+            mpcgen_real sigma, t_full, t_dual = CFG_ZERO, step;
+            int block = -1;
+            if (iter >= max_iter || k >= n) {
+                capped = 1;
+                break;
+            }
+            ++iter;
+            fresh = 0;
+            for (j = 0; j < k; ++j) {
+                s->tmp[j] = Mq[s->list[j]];
+            }
+            cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = M[A,A]^-1 M[A,q] */
+            for (i = 0; i < n; ++i) {              /* primal direction per unit multiplier */
+                const mpcgen_real *Mi = b->M + i * n;
+                mpcgen_real acc = Mi[q];
+                for (j = 0; j < k; ++j) {
+                    acc -= Mi[s->list[j]] * s->dvec[j];
+                }
+                s->zdir[i] = acc;
+            }
+            sigma = s->zdir[q];
+            if (!(sigma > CFG_PIVOT_TOL * Mq[q])) {
+                capped = 1; /* q is numerically dependent on the active bounds */
+                break;
+            }
+            t_full = (sq > 0 ? z[q] - bq : bq - z[q]) / sigma;
+            for (j = 0; j < k; ++j) {
+                const int sj = active[s->list[j]];
+                const mpcgen_real rate = (sj * sq > 0) ? s->dvec[j] : -s->dvec[j];
+                if (rate > CFG_ZERO) {
+                    const mpcgen_real s_nu = sj > 0 ? s->mult[j] : -s->mult[j];
+                    const mpcgen_real t = (s_nu > CFG_ZERO ? s_nu : CFG_ZERO) / rate;
+                    if (block < 0 || t < t_dual) {
+                        t_dual = t;
+                        block = j;
+                    }
+                }
+            }
+            if (block >= 0 && t_dual < t_full) { /* partial step: bound `block` leaves */
+                step = sq > 0 ? t_dual : -t_dual;
+                for (i = 0; i < n; ++i) {
+                    z[i] -= step * s->zdir[i];
+                }
+                for (j = 0; j < k; ++j) {
+                    s->mult[j] -= step * s->dvec[j];
+                }
+                t_acc += t_dual;
+                active[s->list[block]] = 0;
+                cfg_chol_remove(b, s, k, block);
+                --k;
+                continue;
+            }
+            step = sq > 0 ? t_full : -t_full; /* full step: bound q joins */
+            for (i = 0; i < n; ++i) {
+                z[i] -= step * s->zdir[i];
+            }
+            for (j = 0; j < k; ++j) {
+                s->mult[j] -= step * s->dvec[j];
+            }
+            s->list[k] = q;
+            if (cfg_chol_append(b, s, k, q) != 0) {
+                capped = 1;
+                break;
+            }
+            active[q] = (signed char)sq;
+            s->mult[k] = sq > 0 ? t_acc + t_full : -(t_acc + t_full);
+            z[q] = bq;
+            ++k;
+            break;
+        }
+        if (capped) {
+            break;
+        }
+    }
+
+    /* Final point recomputed from the active set for accuracy, then kept within bounds
+     * (a no-op at the optimum; makes a capped result feasible). */
+    if (k > 0 && !fresh) {
+        cfg_primal_from_active(b, s, k, active, z);
+    } else if (k == 0 && capped) {
+        for (i = 0; i < n; ++i) {
+            z[i] = s->zunc[i];
+        }
+    }
+    *iters = iter;
+    for (i = 0; i < n; ++i) {
+        const mpcgen_real lo = b->lb[i % nu], hi = b->ub[i % nu];
+        if (!(z[i] - z[i] == CFG_ZERO)) {
+            return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
+        }
+        if (z[i] < lo) {
+            z[i] = lo;
+        } else if (z[i] > hi) {
+            z[i] = hi;
+        }
+    }
+    if (capped) {
+        return CFG_MAX_ITER_REACHED;
+    }
+    return k > 0 ? CFG_SOLVED_ACTIVE : CFG_SOLVED;
+}

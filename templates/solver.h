@@ -1,0 +1,78 @@
+/* ${banner} */
+#ifndef CFG_SOLVER_H
+#define CFG_SOLVER_H
+
+/* One real type for all mpcgen controllers linked together; they must agree on it. */
+#ifndef MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_IS_DOUBLE ${is_double}
+typedef ${real} mpcgen_real;
+#elif MPCGEN_REAL_IS_DOUBLE != ${is_double}
+#error "mpcgen controllers built with different --precision are linked together"
+#endif
+
+/* Internal status codes of a block solve (the controllers' NAME_SOLVED... have the same values). */
+#define CFG_SOLVED 0
+#define CFG_SOLVED_ACTIVE 1
+#define CFG_MAX_ITER_REACHED 2
+#define CFG_NUMERICAL_ERROR (-2)
+
+/*
+ * One independent block of a controller's condensed QP. The QP of a controller separates
+ * into blocks when its inputs fall into groups that share no cost term (H is block
+ * diagonal after grouping the moves by input): the x-y MPC's x and y axes, the attitude
+ * MPC's roll, pitch and yaw. Each block is solved on its own, with its own small data.
+ *
+ * For block moves z (move m of block input a at z[m*nu + a]) the gradient of the cost is
+ *     f = F1 x_b + sum_{i >= m} T[i-m] w_b(i) + R2 ud_b (per move) + F4,
+ * with T[d] = -2 B'(A')^d C'Q (a Toeplitz form of the paper's F2), and the unconstrained
+ * optimum is z_unc = -M f with M = inv(H_b). That is the "size" route (optimize = "size"):
+ * the default "speed" route stores the product G = -M [F1 F2 F3] instead and computes
+ * z_unc = G p + g0 in one dense product over the parameters the block reads.
+ */
+typedef struct {
+    int np;                    /* parameters the gain route reads (0: Toeplitz route) */
+    const int *pmap;           /* [np] index into p = [x; w; ud] of the controller */
+    const mpcgen_real *G;      /* [nz * np] row-major: zunc = G p[pmap] + g0 */
+    const mpcgen_real *g0;     /* [nz], or 0 when zero */
+    int N;                     /* moves */
+    int nu;                    /* inputs of the block */
+    int nx;                    /* states its gradient reads */
+    int ny;                    /* outputs its gradient reads */
+    int nz;                    /* N * nu */
+    const int *umap;           /* [nu] controller input index of each block input */
+    const int *xmap;           /* [nx] controller state index */
+    const int *ymap;           /* [ny] controller output index */
+    const mpcgen_real *F1;     /* [nz * nx] row-major */
+    const mpcgen_real *T;      /* [N * nu * ny]: T[d][a][c] */
+    const mpcgen_real *R2;     /* [nu * nu]: -2 R of the block inputs */
+    const mpcgen_real *F4;     /* [nz], or 0 when the model has no affine term here */
+    const mpcgen_real *M;      /* [nz * nz] row-major inverse Hessian */
+    const mpcgen_real *lb;     /* [nu] lower bound of each block input */
+    const mpcgen_real *ub;     /* [nu] upper bound */
+} cfg_block;
+
+/* Scratch of the block solver, sized by the caller for its largest block (nzb). */
+typedef struct {
+    int *list;                 /* [nzb] active indices in factor order */
+    mpcgen_real *mult;         /* [nzb] multipliers of the active bounds */
+    mpcgen_real *L;            /* [nzb (nzb + 1) / 2] Cholesky factor of M[A,A], packed rows */
+    mpcgen_real *tmp;          /* [nzb] */
+    mpcgen_real *dvec;         /* [nzb] */
+    mpcgen_real *zdir;         /* [nzb] */
+    mpcgen_real *zunc;         /* [nzb] unconstrained optimum */
+    mpcgen_real *pb;           /* [largest np of a block] the parameters a block reads */
+} cfg_scratch;
+
+/* Unconstrained optimum of the block's moves into s->zunc. p = [x; w; ud] of the controller
+ * (w[i*ny_all + j]: output j at step k+1+i), nx_all its number of states. */
+void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
+                             const cfg_scratch *s);
+
+/* Box-constrained optimum of the block from s->zunc: the plan into z[nz], the active set
+ * into active[nz] (0, +1 upper, -1 lower; read as the warm start when warm != 0). At most
+ * max_iter iterations; *iters receives the count. Returns a CFG_ status. */
+int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
+                 int *iters, const cfg_scratch *s);
+
+#endif /* CFG_SOLVER_H */
