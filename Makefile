@@ -20,6 +20,10 @@ $(STAMP): pyproject.toml
 
 # Debian packages the tests use (C compilers and analysers); installed only when missing.
 SYSTEM_TOOLS = clang:clang valgrind:valgrind cppcheck:cppcheck
+# Cross targets (mpcgen/targets.py, tests/test_targets.py): aarch64 run under qemu (static,
+# so the cross libc is needed too) and the compile-only Cortex-M4 build (newlib headers).
+SYSTEM_TOOLS += aarch64-linux-gnu-gcc:gcc-aarch64-linux-gnu aarch64-linux-gnu-gcc:libc6-dev-arm64-cross \
+  qemu-aarch64:qemu-user arm-none-eabi-gcc:gcc-arm-none-eabi arm-none-eabi-gcc:libnewlib-arm-none-eabi
 system-deps:
 	@missing=""; for pair in $(SYSTEM_TOOLS); do \
 	  tool=$${pair%%:*}; pkg=$${pair##*:}; \
@@ -45,7 +49,7 @@ run: $(STAMP)
 	$(BIN)/mpcgen sim $(CONFIG) --scenario all --controller all --out $(OUT)/sim
 
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q tests --ignore=tests/bench
 
 bench: $(STAMP) system-deps
 	$(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench

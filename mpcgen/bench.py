@@ -25,8 +25,10 @@ Everything runs on one sequence of closed-loop instances ``(x, w̃, u^d)`` per c
 - **Code size**: text and read-only data of every generated object at -Os and -O2, in double
   and float, the workspace bytes, and the same figures for OSQP's generated code.
 
-The JSON goes to ``OUT/bench.json``, the instances to ``OUT/instances.npz``, the profile of
-mpcgen's QP (callgrind_annotate) to ``OUT/profile_NAME_qp.txt``; a table is printed.
+The JSON goes to ``OUT/bench.json``, the instances to ``OUT/instances.npz``, the profiles of
+mpcgen's QP and explicit law over the whole sequence (callgrind_annotate, by function and
+source line) to ``OUT/profile_NAME_qp.txt`` and ``OUT/profile_NAME_explicit.txt``; a table
+is printed.
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ LABELS = {
     "plain_loop": "plain C loop (K)",
 }
 DRIVER_CFLAGS = ("-O2", "-g", "-std=c99")
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 TARGET_ACTIVE = 0.4
 OFF_TOL = 1e-6  # an instance whose first move is off by more (relative to the range) is "off"
 
@@ -152,20 +154,22 @@ def load_sequences(path: Path) -> dict[str, Sequence]:
     return out
 
 
-def _reference_signal(rng: np.random.Generator, steps: int, ny: int) -> np.ndarray:
-    """(steps, ny) unit-amplitude references: segments of 40-160 samples, each output
-    either a step to a random level or a sinusoid (period 10-80 samples) about one."""
+def _reference_signal(rng: np.random.Generator, steps: int, ny: int, Ts: float) -> np.ndarray:
+    """(steps, ny) unit-amplitude references: segments of 1-5 s, each output either a step
+    to a random level in [-1, 1] or a sinusoid (period 1.5-8 s, amplitude 0.2-1) about half
+    such a level. Durations are in seconds, so every controller sees the same manoeuvres."""
     r = np.zeros((steps, ny))
     t = 0
     while t < steps:
-        length = int(rng.integers(40, 161))
+        length = max(4, int(round(rng.uniform(1.0, 5.0) / Ts)))
         k = np.arange(min(length, steps - t))
         for j in range(ny):
             level = rng.uniform(-1.0, 1.0)
             if rng.random() < 0.5:
                 r[t : t + k.size, j] = level
             else:
-                amp, period, phase = rng.uniform(0.2, 1.0), rng.uniform(10, 80), rng.uniform(0, 2 * np.pi)
+                amp, period = rng.uniform(0.2, 1.0), rng.uniform(1.5, 8.0) / Ts
+                phase = rng.uniform(0, 2 * np.pi)
                 r[t : t + k.size, j] = 0.5 * level + amp * np.sin(2 * np.pi * k / period + phase)
         t += length
     return r
@@ -181,7 +185,7 @@ def closed_loop(data: LawData, qp_law, n: int, seed: int, scale: float,
     Returns the sequence and the status of each solve."""
     s, m = data.spec, data.model
     rng = np.random.default_rng([seed, zlib.crc32(s.name.encode())])
-    r = scale * _reference_signal(rng, n + s.N + 1, s.ny)
+    r = scale * _reference_signal(rng, n + s.N + 1, s.ny, s.Ts)
     d = rng.standard_normal((n, s.nu)) * disturbance * (s.u_max - s.u_min)
     xs, ws, uds = np.zeros((n, s.nx)), np.zeros((n, s.N * s.ny)), np.tile(s.u_ref, (n, 1))
     status = np.zeros(n, dtype=int)
@@ -487,19 +491,26 @@ def osqp_codegen(data: LawData, folder: Path, use_float: bool = False, f0=None) 
     import osqp
     import scipy.sparse as sp
 
-    ws_h = folder / f"{data.spec.name}_workspace.h"
-    if ws_h.exists():
-        return folder
     nz = data.nz
+    q0 = np.zeros(nz) if f0 is None else np.asarray(f0, float)
+    h = hashlib.sha256()
+    for a in (data.qp.H, data.lb, data.ub, q0):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    h.update(f"{osqp.__version__}/{use_float}/{data.spec.name}/eps1e-3/warm".encode())
+    key = h.hexdigest()
+    stamp = folder / "mpcgen-bench.key"
+    if stamp.exists() and stamp.read_text() == key:
+        return folder  # generated from the same problem and settings
     solver = osqp.OSQP()
     solver.setup(P=sp.csc_matrix(np.triu(data.qp.H)),
-                 q=np.zeros(nz) if f0 is None else np.asarray(f0, float),
+                 q=q0,
                  A=sp.identity(nz, format="csc"), l=data.lb, u=data.ub,
                  eps_abs=1e-3, eps_rel=1e-3, warm_starting=True, verbose=False)
     tmp = folder.with_name(folder.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     solver.codegen(str(tmp), parameters="vectors", prefix=f"{data.spec.name}_",
                    extension_name=None, force_rewrite=True, use_float=use_float)
+    (tmp / stamp.name).write_text(key)
     shutil.rmtree(folder, ignore_errors=True)
     os.replace(tmp, folder)
     return folder
@@ -572,7 +583,7 @@ def run_callgrind(drv: Driver, n: int, workdir: Path) -> np.ndarray:
     return np.array([counts[i] for i in sorted(counts)[:n]], dtype=float)
 
 
-def profile_qp(drv: Driver, n: int, path: Path) -> None:
+def profile(drv: Driver, n: int, path: Path) -> None:
     """callgrind_annotate of all solves together, by function and by source line."""
     with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
         cg = Path(tmp) / "cg.out"
@@ -1072,11 +1083,12 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
         with cf.ThreadPoolExecutor(max_workers=2) as ex:
             futs = {ex.submit(run_callgrind, d, seqs[k[1]].n, io_dir): k for k, d in todo}
             for name in cfg.controllers:
-                k = ("mpcgen_qp", name)
-                if k in drivers and shutil.which("callgrind_annotate"):
-                    p = out / f"profile_{name}_qp.txt"
-                    futs[ex.submit(profile_qp, drivers[k], seqs[name].n, p)] = ("profile", name)
-                    profiles[name] = str(p)
+                for law in ("qp", "explicit"):
+                    k = (f"mpcgen_{law}", name)
+                    if k in drivers and shutil.which("callgrind_annotate"):
+                        p = out / f"profile_{name}_{law}.txt"
+                        futs[ex.submit(profile, drivers[k], seqs[name].n, p)] = ("profile", name)
+                        profiles[f"{name}_{law}"] = str(p)
             for fut in cf.as_completed(futs):
                 solver, name = futs[fut]
                 try:

@@ -10,6 +10,7 @@ from pathlib import Path
 from . import __version__
 from .config import ConfigError, load
 
+EXIT_CHECK_FAILED = 1  # mpcgen check --strict: unstable cascade or margins below the config's
 EXIT_BAD_CONFIG = 2
 
 
@@ -33,6 +34,19 @@ def _cmd_check(args) -> int:
         pairs = ", ".join(f"{a} -> {b}" for a, b in zip(src.labels["inputs"], outs))
         print(f"\ncascade {link.source} -> {link.target}: {pairs}"
               f" (rates {1 / src.Ts:g} Hz -> {1 / dst.Ts:g} Hz)")
+    if cfg.vehicle is not None and all(isinstance(s.model, str) for s in cfg.controllers.values()):
+        from .cascade import analyse, format_report as format_cascade, strict_failures
+
+        rep = analyse(cfg)
+        print()
+        print(format_cascade(rep))
+        failures = strict_failures(cfg, rep)
+        for f in failures:
+            print(f"  {'FAIL' if args.strict else 'warning'}: {f}")
+        if failures and args.strict:
+            status = EXIT_CHECK_FAILED
+    elif args.strict:
+        print("\nno cascade analysis: it needs the quadrotor models (named models and [vehicle])")
     return status
 
 
@@ -86,8 +100,13 @@ def make_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("check", help="validate a config and report on each controller",
                        description="Validate CONFIG, then print per controller its dimensions, "
-                       "rate, horizon, cond(H), controllability and first-move gains.")
+                       "rate, horizon, cond(H), controllability and first-move gains, and for a "
+                       "quadrotor cascade the closed-loop analysis of all loops at their rates "
+                       "(spectral radius, time-scale separation, delay and gain margins).")
     c.add_argument("config", help="path of the TOML config")
+    c.add_argument("--strict", action="store_true",
+                   help="exit 1 when the cascade is unstable or a loop's delay or gain margin is "
+                   "below [analysis] min_delay_margin / min_gain_margin")
     c.set_defaults(func=_cmd_check)
 
     b = sub.add_parser("build", help="generate C sources (and compile the Python extension)",

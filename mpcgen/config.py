@@ -151,6 +151,23 @@ class SimSettings:
     piv_rate: float = 200.0  # Hz, rate of the PIV baselines (commander and stabilizer)
 
 
+@dataclass(frozen=True)
+class Analysis:
+    """Closed-loop analysis of the cascade (``[analysis]``, used by ``mpcgen check``).
+
+    ``delay`` maps a controller name to the time between its sampling and its output taking
+    effect (computation and sensing), in s. ``resolution`` is the time grid of the lifted
+    model (it must divide every Ts and delay). ``--strict`` fails when the cascade is
+    unstable or a loop's delay margin is below ``min_delay_margin`` (s) or its gain range
+    does not include [1 / min_gain_margin, min_gain_margin].
+    """
+
+    delay: dict[str, float] = field(default_factory=dict)
+    resolution: float = 0.001
+    min_delay_margin: float = 0.0
+    min_gain_margin: float = 1.0
+
+
 # The string settings of [sim] and the values each may take.
 SIM_CHOICES = {
     "attitude_reference": ("planned", "held"),
@@ -223,6 +240,7 @@ class Config:
     cascade: tuple[CascadeLink, ...]
     target: Target
     sim: SimSettings
+    analysis: Analysis = field(default_factory=lambda: Analysis())
 
     def controller_for(self, model: str) -> ControllerSpec | None:
         """The controller whose model is the named model ``model``, if any."""
@@ -447,7 +465,7 @@ def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLin
 
 def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes = b"") -> Config:
     """Validate an already-parsed TOML document."""
-    _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim"},
+    _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim", "analysis"},
                 {"controllers"})
     cname = data.get("name", name)
     if not isinstance(cname, str) or not _C_IDENT.fullmatch(cname):
@@ -483,9 +501,17 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
             raise ConfigError(f"sim.{fname}", v, " or ".join(f'"{c}"' for c in choices))
     if not 0 < sim.physics_dt <= 0.005:
         raise ConfigError("sim.physics_dt", sim.physics_dt, "a step in (0, 0.005] s")
+    analysis = _dataclass_table("analysis", data.get("analysis", {}), Analysis)
+    for k in analysis.delay:
+        if k not in controllers:
+            raise ConfigError(f"analysis.delay.{k}", k, f"a controller name, one of {sorted(controllers)}")
+    if analysis.resolution <= 0:
+        raise ConfigError("analysis.resolution", analysis.resolution, "a step > 0 s")
+    if analysis.min_gain_margin < 1:
+        raise ConfigError("analysis.min_gain_margin", analysis.min_gain_margin, "a factor >= 1")
     return Config(
         name=cname, path=path, sha256=hashlib.sha256(raw).hexdigest(), vehicle=vehicle,
-        controllers=controllers, cascade=cascade, target=target, sim=sim,
+        controllers=controllers, cascade=cascade, target=target, sim=sim, analysis=analysis,
     )
 
 

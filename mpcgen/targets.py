@@ -26,6 +26,7 @@ the build directory (never into ``generated/``, which must regenerate byte for b
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import shutil
 import subprocess
@@ -123,7 +124,8 @@ def golden_vectors(cfg: Config, n: int = 200, seed: int = 8, scale: float = 0.5)
     for name, d in all_law_data(cfg).items():
         s = d.spec
         f32 = lambda a: np.asarray(a, dtype=np.float32).astype(np.float64)  # noqa: E731
-        X = f32(rng.normal(size=(n, s.nx)) * scale)
+        # the altitude loop saturates only metres off its reference: a wider spread of states
+        X = f32(rng.normal(size=(n, s.nx)) * scale * (4 if s.model == "quadrotor.altitude" else 1))
         W = f32(rng.normal(size=(n, s.N * s.ny)) * scale)
         UD = f32(np.tile(s.u_ref, (n, 1)))
         ref = BoxQP(d.qp.H, d.lb, d.ub)
@@ -423,12 +425,13 @@ def section_sizes(obj: Path, size_tool: str = "arm-none-eabi-size") -> ObjectSiz
 
 
 def parse_su(text: str) -> dict[str, tuple[int, str]]:
-    """``file:line:col:function  bytes  qualifier`` -> {"file:line:col": (bytes, qualifier)}."""
+    """``file:line:col:function  bytes  qualifier`` lines of a .su file ->
+    {"file:line:col:function": (bytes, qualifier)} (clones of one function share a location)."""
     out = {}
     for line in text.splitlines():
         m = re.match(r"^(.*):(\d+):(\d+):(\S+)\s+(\d+)\s+(\S+)", line)
         if m:
-            out[f"{m.group(1)}:{m.group(2)}:{m.group(3)}"] = (int(m.group(5)), m.group(6))
+            out[f"{m.group(1)}:{m.group(2)}:{m.group(3)}:{m.group(4)}"] = (int(m.group(5)), m.group(6))
     return out
 
 
@@ -492,8 +495,6 @@ def cortex_m4_build(src_dir: Path, work_dir: Path, flags=CORTEX_M4_CFLAGS,
     work.mkdir(parents=True, exist_ok=True)
     for stale in list(work.glob("*.o")) + list(work.glob("*.su")) + list(work.glob("*.ci")):
         stale.unlink()
-    import json
-
     manifest = json.loads((src_dir / "manifest.json").read_text())
     names = list(manifest["controllers"])
     size_tool, nm = cc.replace("gcc", "size"), cc.replace("gcc", "nm")
@@ -513,11 +514,14 @@ def cortex_m4_build(src_dir: Path, work_dir: Path, flags=CORTEX_M4_CFLAGS,
         su = parse_su(obj.with_suffix(".su").read_text())
         nodes, edges = parse_callgraph(obj.with_suffix(".ci").read_text())
         for title, nd in nodes.items():
-            if nd["loc"] is not None and nd["loc"] in su:
-                frames[title], qual = su[nd["loc"]]
+            key = f"{nd['loc']}:{nd['name']}"
+            if nd["loc"] is not None and key in su:
+                frames[title], qual = su[key]
                 if qual != "static":
                     dynamic.append(f"{nd['name']} ({qual})")
-            elif nd["bytes"] is None and title not in frames:
+            elif nd["bytes"] is not None:  # defined here, but no .su line: the graph's figure
+                frames[title] = nd["bytes"]
+            elif title not in frames:
                 external[title] = nd["name"]
         for a, b in edges:
             calls.setdefault(a, set()).add(b)

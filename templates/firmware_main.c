@@ -37,8 +37,9 @@
 /* ---- Configuration (values of config.toml) ------------------------------------------------ */
 
 #define TICK_HZ 1000u /* the hardware tick: a 1 kHz timer interrupt */
-/* [controllers.altitude] u_ref: hover thrust m g, N (the altitude MPC's desired input) */
-#define HOVER_THRUST 14.754
+/* [controllers.altitude] u_ref: hover thrust m g = 1.504 * 9.81 N, the altitude MPC's desired input
+ * (tests/test_targets.py checks that it matches config.toml) */
+#define HOVER_THRUST 14.75424
 /* [[cascade]] from = "xy", to = "attitude", into = [1, 0] */
 static const int XY_INTO[XY_NU] = {1, 0};
 

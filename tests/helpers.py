@@ -65,7 +65,7 @@ def sample_instance(rng, spec, scale: float = 1.0):
     """A random state and reference sequence around the shipped controllers' operating point."""
     x = rng.normal(size=spec.nx) * scale
     w = rng.normal(size=spec.N * spec.ny) * scale
-    if spec.model == "quadrotor.altitude":  # around a hover at 1 m
-        x = x + np.array([1.0, 0.0])
+    if spec.model == "quadrotor.altitude":  # around a hover at 1 m, metres off to saturate
+        x = 4 * x + np.array([1.0, 0.0])
         w = w + 1.0
     return x, w, spec.u_ref.copy()

@@ -14,6 +14,7 @@ from mpcgen.build import STRICT_CFLAGS
 from mpcgen.cli import main as cli_main
 from mpcgen.codegen import PrecisionWarning, generate
 from mpcgen.config import load
+from mpcgen.laws import all_law_data
 from mpcgen.runtime import CController
 
 LIBM = {"sqrt", "sqrtf", "fabs", "fabsf"}
@@ -111,13 +112,15 @@ def test_float_literals_carry_the_f_suffix(shipped_cfg, tmp_path):
                re.sub(r"/\*.*?\*/", "", files[f"{shipped_cfg.name}_solver.c"], flags=re.S)))
 
 
-def test_float_build_warns_naming_the_ill_conditioned_controller(root, capsys, tmp_path):
+def test_float_build_warns_naming_the_ill_conditioned_controllers(shipped_cfg, root, capsys, tmp_path):
     rc = cli_main(["build", str(root / "config.toml"), "--precision", "float", "--no-compile",
                    "--out", str(tmp_path)])
     assert rc == 0
     err = capsys.readouterr().err
-    assert "altitude" in err and "float" in err
-    assert "'xy'" not in err and "'attitude'" not in err
+    for name, d in all_law_data(shipped_cfg).items():
+        too_large = d.cond_H * 2.0**-24 > 1e-5  # the criterion of the issue, computed here
+        assert (f"controller '{name}'" in err) == too_large, (name, d.cond_H)
+    assert "controller 'altitude'" in err  # the paper-like altitude loop has kappa near 1e6
 
 
 MATRIX_CONFIG = """
@@ -142,7 +145,7 @@ DRIVER = r"""
 #include "pend.h"
 int main(void) {
     altitude_workspace wa; xy_workspace wx; attitude_workspace wt; pend_workspace wp;
-    double xa[2] = {0.9, 0.0}, wa_ref[ALTITUDE_N * ALTITUDE_NY], uda[1] = {14.754}, ua[1];
+    double xa[2] = {0.9, 0.0}, wa_ref[ALTITUDE_N * ALTITUDE_NY], uda[1] = {14.75424}, ua[1];
     double xx[4] = {0.1, 0.0, -0.1, 0.0}, wx_ref[XY_N * XY_NY] = {0}, udx[2] = {0}, ux[2];
     double xt[6] = {0}, wt_ref[ATTITUDE_N * ATTITUDE_NY] = {0}, udt[3] = {0}, ut[3];
     double xp[2] = {0.1, 0.0}, wp_ref[PEND_N * PEND_NY] = {0}, udp[1] = {0}, up[1];
@@ -153,7 +156,7 @@ int main(void) {
     bad |= xy_solve(&wx, xx, wx_ref, udx, ux) < 0;
     bad |= attitude_solve(&wt, xt, wt_ref, udt, ut) < 0;
     bad |= pend_solve(&wp, xp, wp_ref, udp, up) < 0;
-    return bad || !(ua[0] > 14.754) || !(ux[0] < 0.0) || !(up[0] < 0.0);
+    return bad || !(ua[0] > 14.75424) || !(ux[0] < 0.0) || !(up[0] < 0.0);
 }
 """
 
@@ -196,10 +199,11 @@ def test_bad_input_gives_status_and_safe_output_and_keeps_workspace(shipped_modu
     assert st in (0, 1) and np.all(np.isfinite(u))
 
 
-def test_safe_output_is_u_ref_clipped(shipped_module):
+def test_safe_output_is_u_ref_clipped(shipped_module, shipped_cfg):
     ctl = CController(shipped_module, "altitude")
-    u, st = ctl.qp([np.nan, 0.0], np.ones(10), [14.754])
-    assert st == -1 and u[0] == 14.754
+    u_ref = shipped_cfg.controllers["altitude"].u_ref[0]
+    u, st = ctl.qp([np.nan, 0.0], np.ones(10), [u_ref])
+    assert st == -1 and u[0] == u_ref
 
 
 def test_iteration_cap_gives_status_2_and_a_feasible_output(shipped_module, shipped_cfg):

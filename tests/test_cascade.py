@@ -1,0 +1,93 @@
+"""The lifted model of the multi-rate cascade against an independent step-by-step simulation
+of the same linear multi-rate loop, and its verdicts against SIL flights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from mpcgen.cascade import LiftedCascade, plant_model
+from mpcgen.config import load
+from mpcgen.laws import all_law_data, explicit_move, explicit_plan
+
+HOVER_Z = 1.0
+
+
+def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
+    """Step-by-step simulation with the Python reference laws in absolute coordinates: the
+    linearised plant (deviation from a hover at z = 1 m), each loop at its own rate."""
+    delays = delays or {}
+    datas = all_law_data(cfg)
+    v = cfg.vehicle
+    Ac, Bc = plant_model(v)
+    E = scipy.linalg.expm(np.block([[Ac * h, Bc * h], [np.zeros((4, 20))]]))
+    Phi, Gam = E[:16, :16], E[:16, 16:]
+    alt, xy, att = (cfg.controller_for(m) for m in ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude"))
+    r = {s.name: round(s.Ts / h) for s in (alt, xy, att)}
+    dl = {s.name: round(delays.get(s.name, 0.0) / h) for s in (alt, xy, att)}
+    hover_U1 = v.mass * v.g
+    xi = np.concatenate([X0, np.zeros(4)])
+    U = np.array([hover_U1, 0, 0, 0])  # held absolute commands
+    plan = np.zeros((xy.N, xy.nu))
+    plan_step = 0
+    pending = {}
+    out = []
+    n_steps = periods * np.lcm.reduce(list(r.values()))
+    for step in range(n_steps):
+        for s in (alt, xy, att):
+            if dl[s.name] and (step - dl[s.name]) % r[s.name] == 0 and s.name in pending:
+                kind, val, when = pending.pop(s.name)
+                if kind == "alt":
+                    U[0] = val[0]
+                elif kind == "xy":
+                    plan, plan_step = val, when
+                else:
+                    U[1:] = val
+            if step % r[s.name]:
+                continue
+            X = xi[:12]
+            if s is alt:
+                res = ("alt", explicit_move(datas[s.name], [HOVER_Z + X[2], X[5]], np.full(s.N, HOVER_Z), s.u_ref), step)
+            elif s is xy:
+                res = ("xy", explicit_plan(datas[s.name], [X[0], X[3], X[1], X[4]], np.zeros(s.N * 2), s.u_ref)
+                       .reshape(s.N, s.nu), step)
+            else:
+                W = np.zeros((s.N, 3))
+                for i in range(s.N):
+                    m = 0
+                    if mode == "planned":
+                        m = min((step - plan_step + (i + 1) * r[att.name]) // r[xy.name], xy.N - 1)
+                    W[i, 1], W[i, 0] = plan[m, 0], plan[m, 1]  # theta_d -> theta, phi_d -> phi
+                res = ("att", explicit_move(datas[s.name], [X[6], X[9], X[7], X[10], X[8], X[11]], W.ravel(), s.u_ref), step)
+            if dl[s.name]:
+                pending[s.name] = res
+            else:
+                kind, val, when = res
+                if kind == "alt":
+                    U[0] = val[0]
+                elif kind == "xy":
+                    plan, plan_step = val, when
+                else:
+                    U[1:] = val
+        xi = Phi @ xi + Gam @ (U - [hover_U1, 0, 0, 0])
+        if (step + 1) % (n_steps // periods) == 0:
+            out.append(xi[:12].copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", ["planned", "held"])
+@pytest.mark.parametrize("delays", [{"altitude": 0.0, "xy": 0.0, "attitude": 0.0},
+                                    {"altitude": 0.01, "xy": 0.0075, "attitude": 0.005}])
+def test_lifted_model_reproduces_the_multirate_simulation(shipped_cfg, mode, delays):
+    h = 0.0025
+    lc = LiftedCascade(shipped_cfg, delays=delays, resolution=h, attitude_reference=mode)
+    Mono = lc.monodromy()
+    rng = np.random.default_rng(3)
+    X0 = rng.normal(size=12) * np.array([0.2, 0.2, 0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
+    sim = simulate_linear_cascade(shipped_cfg, X0, 6, h, mode, delays)
+    xi = np.zeros(lc.n)
+    xi[:12] = X0
+    for k in range(6):
+        xi = Mono @ xi
+        np.testing.assert_allclose(xi[:12], sim[k], atol=1e-9, rtol=0)
