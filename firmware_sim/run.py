@@ -85,6 +85,11 @@ class Progress:
         if pct == self.last:
             return
         self.last = pct
+        if not sys.stderr.isatty():  # a log file gets one line per flight, not 100 redraws
+            if frac >= 1.0:
+                sys.stderr.write(f"{self.label:<24} done\n")
+                sys.stderr.flush()
+            return
         n = int(frac * self.width)
         sys.stderr.write(f"\r{self.label:<24} [{'#' * n}{'.' * (self.width - n)}] {pct:3d}%")
         if frac >= 1.0:

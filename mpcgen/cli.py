@@ -47,6 +47,20 @@ def _cmd_check(args) -> int:
             status = EXIT_CHECK_FAILED
     elif args.strict:
         print("\nno cascade analysis: it needs the quadrotor models (named models and [vehicle])")
+    if not args.no_certify:
+        import tempfile
+
+        from .certify import format_bounds, qp_work_bounds
+        from .runtime import compile_config
+
+        with tempfile.TemporaryDirectory(prefix="mpcgen-check-") as tmp:
+            bounds = qp_work_bounds(cfg, compile_config(cfg, Path(tmp)), samples=args.samples)
+        print()
+        print(format_bounds(bounds))
+        for b in bounds.values():
+            if args.strict and (b.bound > b.cap or b.target_us > b.budget_us):
+                print(f"  FAIL: {b.name}: QP work bound above its cap or time budget")
+                status = EXIT_CHECK_FAILED
     return status
 
 
@@ -106,7 +120,12 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("config", help="path of the TOML config")
     c.add_argument("--strict", action="store_true",
                    help="exit 1 when the cascade is unstable or a loop's delay or gain margin is "
-                   "below [analysis] min_delay_margin / min_gain_margin")
+                   "below [analysis] min_delay_margin / min_gain_margin, or a QP work bound "
+                   "exceeds its iteration cap or time budget")
+    c.add_argument("--no-certify", action="store_true",
+                   help="skip the sampled QP work bound (it compiles the C, ~2 s)")
+    c.add_argument("--samples", type=int, default=5000,
+                   help="instances per controller for the QP work bound (default 5000)")
     c.set_defaults(func=_cmd_check)
 
     b = sub.add_parser("build", help="generate C sources (and compile the Python extension)",

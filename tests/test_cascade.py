@@ -91,3 +91,58 @@ def test_lifted_model_reproduces_the_multirate_simulation(shipped_cfg, mode, del
     for k in range(6):
         xi = Mono @ xi
         np.testing.assert_allclose(xi[:12], sim[k], atol=1e-9, rtol=0)
+
+
+# ---- verdicts of the analysis, confirmed in SIL flights --------------------------------------
+
+import tomllib  # noqa: E402
+
+from firmware_sim.run import run_flight  # noqa: E402
+from mpcgen.cascade import analyse  # noqa: E402
+from mpcgen.config import parse  # noqa: E402
+from mpcgen.runtime import c_laws  # noqa: E402
+
+
+def variant(root, path, **changes):
+    """A config read from ``path`` with some controller keys or [sim] keys replaced."""
+    d = tomllib.loads((root / path).read_text())
+    for key, value in changes.items():
+        table, name = key.split("__")
+        if table == "sim":
+            d.setdefault("sim", {})[name] = value
+        else:
+            d["controllers"][table][name] = value
+    return parse(d)
+
+
+CASES = {
+    "shipped": ("config.toml", {}),
+    "paper_table4": ("configs/paper_table4.toml", {}),
+    # detuned 1: the shipped cascade with the paper's near-dead-beat altitude weight
+    "altitude_R_1e-5": ("config.toml", {"altitude__R": [1e-5]}),
+    # detuned 2: the shipped cascade with Table 4's x-y and attitude weights, references held
+    "table4_xy_attitude_held": ("config.toml", {"xy__R": [75.0, 50.0], "attitude__R": [200.0, 500.0, 250.0],
+                                                "sim__attitude_reference": "held"}),
+    # detuned 3 (stable): the shipped tuning with held attitude references
+    "shipped_held": ("config.toml", {"sim__attitude_reference": "held"}),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path):
+    path, changes = CASES[case]
+    cfg = variant(root, path, **changes)
+    stable = analyse(cfg, margins=False).stable
+    log = run_flight(cfg, "helix", "mpc", laws=c_laws(cfg, tmp_path), seed=1, duration=30.0)
+    c = log.columns
+    err = np.sqrt((c["x"] - c["x_ref"]) ** 2 + (c["y"] - c["y_ref"]) ** 2 + (c["z"] - c["z_ref"]) ** 2)
+    late = err[len(err) // 2:]  # the second half of the flight: settled, or not
+    # Stable: tracking within 0.15 m. Unstable: the linear loop diverges; the bounds of the QP
+    # or clipping may hold it in a limit cycle, but never within 0.3 m of the reference.
+    if stable:
+        assert np.all(np.isfinite(err)) and late.max() < 0.15, f"{case}: predicted stable, flew {late.max():.3g} m off"
+    else:
+        assert not np.all(np.isfinite(late)) or late.max() > 0.3, f"{case}: predicted unstable, flew within {late.max():.3g} m"
+    expected = {"shipped": True, "paper_table4": False, "altitude_R_1e-5": False,
+                "table4_xy_attitude_held": False, "shipped_held": True}[case]
+    assert stable == expected
