@@ -95,6 +95,12 @@ def _cmd_sim(args) -> int:
     return run.main(args) or 0
 
 
+def _cmd_campaign(args) -> int:
+    from firmware_sim import campaign
+
+    return campaign.main(args) or 0
+
+
 def _cmd_bench(args) -> int:
     from . import bench
 
@@ -152,6 +158,18 @@ def make_parser() -> argparse.ArgumentParser:
     except ImportError:  # pragma: no cover - firmware_sim is part of the distribution
         s.add_argument("config")
     s.set_defaults(func=_cmd_sim)
+
+    cp = sub.add_parser("campaign", help="many SIL flights over uncertain plant parameters (Dask)",
+                        description="K SIL flights, each with its own seed and sampled plant "
+                        "parameters (the controllers keep their nominal model), run as Dask tasks; "
+                        "results are written incrementally and a rerun resumes.")
+    try:
+        from firmware_sim import campaign as _campaign
+
+        _campaign.add_arguments(cp)
+    except ImportError:
+        cp.add_argument("config")
+    cp.set_defaults(func=_cmd_campaign)
 
     bn = sub.add_parser("bench", help="time and count instructions per solve, beside peer solvers",
                         description="Side-by-side per-solve timing (median/p99/max µs) and "
