@@ -58,8 +58,8 @@ from .config import Config, Law, load
 from .laws import LawData, PythonLaw, all_law_data, kkt_residual, solve_refined
 
 BENCH_DIR = Path(__file__).resolve().parent.parent / "bench"
-if not BENCH_DIR.is_dir():  # installed as a wheel: the drivers are package data
-    BENCH_DIR = Path(__file__).resolve().parent / "bench"
+if not BENCH_DIR.is_dir():  # installed as a wheel: the drivers would be package data
+    BENCH_DIR = Path(__file__).resolve().parent / "bench_drivers"
 
 # The DAQP release the figures were taken with; its C API (setup_daqp, daqp_update_ldp,
 # daqp_solve) is used as of 0.11.
@@ -322,7 +322,10 @@ def _run(cmd: list, cwd: Path | None = None, env: dict | None = None, timeout: f
     except (OSError, subprocess.TimeoutExpired) as e:
         raise BenchError(f"{Path(str(cmd[0])).name}: {e}") from e
     if p.returncode != 0:
-        tail = (p.stderr or p.stdout).strip().splitlines()[-6:]
+        lines = [ln for ln in (p.stderr or p.stdout).strip().splitlines()
+                 if ln.strip() and not ln.startswith("WARNING")]
+        errors = [ln for ln in lines if "error" in ln.lower()]
+        tail = (errors or lines)[-4:]
         raise BenchError(f"`{' '.join(map(str, cmd[:3]))} ...` failed ({p.returncode}): "
                          + " | ".join(tail))
     return p
@@ -423,12 +426,14 @@ def build_mpcgen_drivers(cfg: Config, datas: dict[str, LawData], src: Path, shar
     return out
 
 
-def fetch_daqp(cache: Path, spec: str = DAQP_SPEC) -> Path:
+def fetch_daqp(cache: Path, spec: str | None = None) -> Path:
     """The daqp source distribution, downloaded with pip into ``cache`` (once) and unpacked;
     returns the directory that holds ``csrc``.
 
     ``--no-binary daqp`` (not ``:all:``, which would also build daqp's build requirement
-    Cython from source, several minutes) makes pip take the sdist."""
+    Cython from source, several minutes) makes pip take the sdist. ``spec`` defaults to
+    $MPCGEN_DAQP_SPEC or :data:`DAQP_SPEC`."""
+    spec = spec or os.environ.get("MPCGEN_DAQP_SPEC") or DAQP_SPEC
     cache.mkdir(parents=True, exist_ok=True)
     version = spec.split("==", 1)[1] if "==" in spec else None
     pattern = f"daqp-{version}.tar.gz" if version else "daqp-*.tar.gz"
@@ -837,7 +842,7 @@ def evaluate_targets(results: dict, sizes: dict) -> list[dict]:
                       "controller": name, "met": bool(met),
                       "detail": f"mean {qm:.0f} vs DAQP {dm:.0f} ({qm / dm:.2f}x), p99 {qp99:.0f} "
                                 f"vs {dp99:.0f} ({qp99 / dp99:.2f}x)"})
-            t.append({"target": "mpcgen QP accuracy equal or better than DAQP's and <= 1e-9",
+            t.append({"target": "mpcgen QP first-move error <= max(DAQP's, 1e-9) (rel. to range)",
                       "controller": name, "met": bool(acc_q <= max(acc_d, 1e-9)),
                       "detail": f"max rel error {acc_q:.2g} vs DAQP {acc_d:.2g}"})
         if qp.get("available") and oq.get("available"):
@@ -897,7 +902,9 @@ def format_tables(report: dict) -> str:
             if e is None:
                 continue
             if not e.get("available"):
-                lines.append(f"{LABELS[solver]:<18} unavailable: {e.get('reason', '?')}")
+                reason = str(e.get("reason", "?"))
+                reason = reason if len(reason) <= 110 else reason[:107] + "..."
+                lines.append(f"{LABELS[solver]:<18} unavailable: {reason}")
                 continue
             tu, ins, acc = e["time_us"], e.get("instructions"), e["accuracy"]
             ins = ins if isinstance(ins, dict) and "mean" in ins else {}
@@ -984,11 +991,14 @@ def _available(reason: str) -> dict:
 
 def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
               sequence: Path | None = None, reps: int = 10, callgrind: bool = True,
-              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp")) -> dict:
-    from .runtime import compile_config
-
+              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp"),
+              cache: Path | None = None) -> dict:
+    """Everything of ``mpcgen bench``; writes ``out/bench.json`` and returns the report.
+    ``build`` holds the generated code, drivers and objects; ``cache`` (default
+    ``build/cache``) the downloaded DAQP source distribution and its library."""
     t_start = time.monotonic()
     out, build = Path(out).resolve(), Path(build).resolve()
+    cache = Path(cache).resolve() if cache else build / "cache"
     out.mkdir(parents=True, exist_ok=True)
     build.mkdir(parents=True, exist_ok=True)
     datas = all_law_data(cfg)
@@ -1041,7 +1051,7 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
         _log(f"building {peer}")
         try:
             if peer == "daqp":
-                dr, info = build_daqp_drivers(datas, build.parent / "cache" / "daqp", bindir, io)
+                dr, info = build_daqp_drivers(datas, cache / "daqp", bindir, io)
             elif peer == "osqp":
                 dr, info = build_osqp_drivers(datas, build / "osqp", bindir, io)
             else:
@@ -1163,11 +1173,12 @@ def main(args) -> int:
     cfg = load(args.config)
     out = Path(args.out) if args.out else Path("out") / "bench"
     build = Path(args.build_dir) if args.build_dir else Path("build") / "bench" / cfg.name
+    cache = Path(args.build_dir) / "cache" if args.build_dir else Path("build") / "bench" / "cache"
     peers = tuple(p.strip() for p in (args.peers or "").split(",")
                   if p.strip() and p.strip() != "none")
     report = run_bench(cfg, out, build, n=args.instances, seed=args.seed,
                        sequence=args.sequence, reps=args.reps, callgrind=not args.no_callgrind,
-                       sizes=not args.no_sizes, peers=peers)
+                       sizes=not args.no_sizes, peers=peers, cache=cache)
     print(format_tables(report))
     print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
     return 0

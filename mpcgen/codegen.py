@@ -171,6 +171,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};",
             f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb)};",
             f"{real} {nm}_ub[{b.ub.size}] = {_vector(prec, b.ub)};",
+            f"{real} {nm}_lbt[{b.lb.size}] = {_vector(prec, b.lb - prec.tol * (1 + np.abs(b.lb)))};",
+            f"{real} {nm}_ubt[{b.ub.size}] = {_vector(prec, b.ub + prec.tol * (1 + np.abs(b.ub)))};",
         ]
         offsets.append(off)
         off += b.nz
@@ -189,7 +191,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             nxb, nyb = len(b.xmap), len(b.ymap)
         parts.append(
             f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nxb}, .ny = {nyb}, .nz = {b.nz},"
-            f" .umap = {nm}_umap,\n      {route}\n      .M = {nm}_M, .lb = {nm}_lb, .ub = {nm}_ub }},"
+            f" .umap = {nm}_umap,\n      {route}\n      .M = {nm}_M, .lb = {nm}_lb, .ub = {nm}_ub,\n      .lbt = {nm}_lbt, .ubt = {nm}_ubt }},"
         )
     parts += [
         "};",

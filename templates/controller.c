@@ -9,19 +9,18 @@ static int ctl_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
                       mpcgen_real *p)
 {
     int i, ok = 1;
+    /* |v| <= GUARD is false for NaN, +-Inf and absurd values alike */
     for (i = 0; i < CTL_NX; ++i) {
         p[i] = x[i];
+        ok &= CTL_FABS(x[i]) <= CTL_GUARD;
     }
     for (i = 0; i < CTL_N * CTL_NY; ++i) {
         p[CTL_NX + i] = w[i];
+        ok &= CTL_FABS(w[i]) <= CTL_GUARD;
     }
     for (i = 0; i < CTL_NU; ++i) {
         p[CTL_NX + CTL_N * CTL_NY + i] = ud[i];
-    }
-    for (i = 0; i < CTL_NP; ++i) {
-        if (!(CTL_FABS(p[i]) <= CTL_GUARD)) { /* false for NaN, +-Inf and absurd values */
-            ok = 0;
-        }
+        ok &= CTL_FABS(ud[i]) <= CTL_GUARD;
     }
     return ok ? 0 : -1;
 }

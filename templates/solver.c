@@ -14,7 +14,7 @@
  * partial steps that drop a bound whose multiplier would change sign. M[A,A] is kept as a
  * Cholesky factor extended by one row per added bound. It starts from the unconstrained
  * optimum or from the previous call's active set (shifted by one move), and stops at the
- * optimum (bounds met to CFG_TOL) or at the iteration cap.
+ * optimum (every bound met to TOL (1 + |bound|): the widened bounds lbt, ubt) or at the cap.
  */
 #include <math.h>
 #include "cfg_solver.h"
@@ -36,11 +36,22 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
         }
         for (i = 0; i < n; ++i) {
             const mpcgen_real *Gi = b->G + i * np;
-            mpcgen_real acc = b->g0 ? b->g0[i] : CFG_ZERO;
-            for (j = 0; j < np; ++j) {
-                acc += Gi[j] * pb[j];
+            mpcgen_real a0 = CFG_ZERO, a1 = CFG_ZERO, a2 = CFG_ZERO, a3 = CFG_ZERO;
+            for (j = 0; j + 4 <= np; j += 4) { /* four partial sums: less loop overhead */
+                a0 += Gi[j] * pb[j];
+                a1 += Gi[j + 1] * pb[j + 1];
+                a2 += Gi[j + 2] * pb[j + 2];
+                a3 += Gi[j + 3] * pb[j + 3];
             }
-            s->zunc[i] = acc;
+            for (; j < np; ++j) {
+                a0 += Gi[j] * pb[j];
+            }
+            s->zunc[i] = (a0 + a1) + (a2 + a3);
+        }
+        if (b->g0) {
+            for (i = 0; i < n; ++i) {
+                s->zunc[i] += b->g0[i];
+            }
         }
         return;
     }
@@ -154,18 +165,24 @@ static void cfg_chol_solve(const cfg_scratch *s, int k, const mpcgen_real *rhs, 
     }
 }
 
-/* Multipliers of the active set and the primal point they give, with the active entries
- * set exactly to their bounds. */
-static void cfg_primal_from_active(const cfg_block *b, const cfg_scratch *s, int k,
-                                   const signed char *active, mpcgen_real *z)
+/* Multipliers of the active set: M[A,A] mult = zunc[A] - b[A]. */
+static void cfg_multipliers(const cfg_block *b, const cfg_scratch *s, int k, const signed char *active)
 {
-    const int n = b->nz;
-    int i, j;
+    int j;
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
         s->tmp[j] = s->zunc[q] - cfg_bound(b, q, active[q]);
     }
     cfg_chol_solve(s, k, s->tmp, s->mult);
+}
+
+/* The primal point of the multipliers, z = zunc - M[:,A] mult, active entries exactly at
+ * their bounds. */
+static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const signed char *active,
+                       mpcgen_real *z)
+{
+    const int n = b->nz;
+    int i, j;
     for (i = 0; i < n; ++i) {
         const mpcgen_real *Mi = b->M + i * n;
         mpcgen_real acc = s->zunc[i];
@@ -184,16 +201,14 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                  int *iters, const cfg_scratch *s)
 {
     const int n = b->nz, nu = b->nu;
-    int i, j, k = 0, iter = 0, capped = 0, fresh = 0; /* fresh: z was just rebuilt from A */
+    int i, j, m, k = 0, iter = 0, capped = 0, fresh = 0; /* fresh: z was just rebuilt from A */
 
     /* Warm start: the previous active set shifted by one move (the plan moves on by one
      * sample), the last move keeping its own. Shifting forward in place is safe. */
-    for (i = 0; i < n; ++i) {
-        const signed char prev = (i + nu < n) ? active[i + nu] : active[i];
-        active[i] = warm ? prev : 0;
-    }
-    for (i = 0; i < n; ++i) {
-        if (active[i] != 0) {
+    for (i = 0; i < n; ++i) { /* one loop: a plain copy loop would become a libc call */
+        const signed char a = warm ? ((i + nu < n) ? active[i + nu] : active[i]) : 0;
+        active[i] = a;
+        if (a != 0) {
             s->list[k] = i;
             if (cfg_chol_append(b, s, k, i) == 0) {
                 ++k;
@@ -206,7 +221,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
     while (k > 0) {
         int worst = -1;
         mpcgen_real most = CFG_ZERO;
-        cfg_primal_from_active(b, s, k, active, z);
+        cfg_multipliers(b, s, k, active);
         for (j = 0; j < k; ++j) {
             const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
             if (s_nu < most) {
@@ -215,6 +230,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
             }
         }
         if (worst < 0) {
+            cfg_primal(b, s, k, active, z);
             fresh = 1;
             break;
         }
@@ -229,27 +245,22 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
     }
 
     for (;;) {
-        int q = -1, sq = 0, m, a;
+        int q = -1, sq = 0, a;
         mpcgen_real worst = CFG_ZERO, bq = CFG_ZERO, t_acc = CFG_ZERO;
         for (m = 0, i = 0; m < b->N; ++m) { /* the most violated inactive bound */
             for (a = 0; a < nu; ++a, ++i) {
-                if (active[i] == 0) {
-                    const mpcgen_real hi = z[i] - b->ub[a];
-                    const mpcgen_real lo = b->lb[a] - z[i];
-                    if (hi > CFG_ZERO) {
-                        const mpcgen_real v = hi - CFG_TOL * (CFG_ONE + CFG_FABS(b->ub[a]));
-                        if (v > worst) {
-                            worst = v; q = i; sq = 1; bq = b->ub[a];
-                        }
-                    } else if (lo > CFG_ZERO) {
-                        const mpcgen_real v = lo - CFG_TOL * (CFG_ONE + CFG_FABS(b->lb[a]));
-                        if (v > worst) {
-                            worst = v; q = i; sq = -1; bq = b->lb[a];
-                        }
+                if (active[i] == 0) { /* beyond the bounds widened by the tolerance */
+                    const mpcgen_real hi = z[i] - b->ubt[a];
+                    const mpcgen_real lo = b->lbt[a] - z[i];
+                    if (hi > worst) {
+                        worst = hi; q = i; sq = 1;
+                    } else if (lo > worst) {
+                        worst = lo; q = i; sq = -1;
                     }
                 }
             }
         }
+        bq = q >= 0 ? cfg_bound(b, q, sq) : CFG_ZERO;
         if (q < 0) {
             break; /* primal and dual feasible: optimal */
         }
@@ -335,22 +346,25 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
     /* Final point recomputed from the active set for accuracy, then kept within bounds
      * (a no-op at the optimum; makes a capped result feasible). */
     if (k > 0 && !fresh) {
-        cfg_primal_from_active(b, s, k, active, z);
+        cfg_multipliers(b, s, k, active);
+        cfg_primal(b, s, k, active, z);
     } else if (k == 0 && capped) {
         for (i = 0; i < n; ++i) {
             z[i] = s->zunc[i];
         }
     }
     *iters = iter;
-    for (i = 0; i < n; ++i) {
-        const mpcgen_real lo = b->lb[i % nu], hi = b->ub[i % nu];
-        if (!(z[i] - z[i] == CFG_ZERO)) {
-            return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
-        }
-        if (z[i] < lo) {
-            z[i] = lo;
-        } else if (z[i] > hi) {
-            z[i] = hi;
+    for (m = 0, i = 0; m < b->N; ++m) {
+        int a;
+        for (a = 0; a < nu; ++a, ++i) {
+            if (!(z[i] - z[i] == CFG_ZERO)) {
+                return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
+            }
+            if (z[i] < b->lb[a]) {
+                z[i] = b->lb[a];
+            } else if (z[i] > b->ub[a]) {
+                z[i] = b->ub[a];
+            }
         }
     }
     if (capped) {

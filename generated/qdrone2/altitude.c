@@ -80,12 +80,19 @@ static const mpcgen_real altitude_b0_lb[1] = {
 static const mpcgen_real altitude_b0_ub[1] = {
     34.0
 };
+static const mpcgen_real altitude_b0_lbt[1] = {
+    -1e-10
+};
+static const mpcgen_real altitude_b0_ubt[1] = {
+    34.000000003499999
+};
 
 static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = altitude_b0_umap,
       .np = 13, .pmap = altitude_b0_pmap, .G = altitude_b0_G, .g0 = altitude_b0_g0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub },
+      .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub,
+      .lbt = altitude_b0_lbt, .ubt = altitude_b0_ubt },
 };
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
 
@@ -100,19 +107,18 @@ static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpc
                       mpcgen_real *p)
 {
     int i, ok = 1;
+    /* |v| <= GUARD is false for NaN, +-Inf and absurd values alike */
     for (i = 0; i < ALTITUDE_NX; ++i) {
         p[i] = x[i];
+        ok &= ALTITUDE_FABS(x[i]) <= ALTITUDE_GUARD;
     }
     for (i = 0; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
         p[ALTITUDE_NX + i] = w[i];
+        ok &= ALTITUDE_FABS(w[i]) <= ALTITUDE_GUARD;
     }
     for (i = 0; i < ALTITUDE_NU; ++i) {
         p[ALTITUDE_NX + ALTITUDE_N * ALTITUDE_NY + i] = ud[i];
-    }
-    for (i = 0; i < ALTITUDE_NP; ++i) {
-        if (!(ALTITUDE_FABS(p[i]) <= ALTITUDE_GUARD)) { /* false for NaN, +-Inf and absurd values */
-            ok = 0;
-        }
+        ok &= ALTITUDE_FABS(ud[i]) <= ALTITUDE_GUARD;
     }
     return ok ? 0 : -1;
 }

@@ -148,6 +148,12 @@ static const mpcgen_real attitude_b0_lb[1] = {
 static const mpcgen_real attitude_b0_ub[1] = {
     1.0900000000000001
 };
+static const mpcgen_real attitude_b0_lbt[1] = {
+    -1.090000000209
+};
+static const mpcgen_real attitude_b0_ubt[1] = {
+    1.090000000209
+};
 
 /* Block 1: inputs U3; 15 variables. */
 static const int attitude_b1_umap[1] = {1};
@@ -244,6 +250,12 @@ static const mpcgen_real attitude_b1_lb[1] = {
 };
 static const mpcgen_real attitude_b1_ub[1] = {
     0.90000000000000002
+};
+static const mpcgen_real attitude_b1_lbt[1] = {
+    -0.90000000019000004
+};
+static const mpcgen_real attitude_b1_ubt[1] = {
+    0.90000000019000004
 };
 
 /* Block 2: inputs U4; 15 variables. */
@@ -342,20 +354,29 @@ static const mpcgen_real attitude_b2_lb[1] = {
 static const mpcgen_real attitude_b2_ub[1] = {
     0.098000000000000004
 };
+static const mpcgen_real attitude_b2_lbt[1] = {
+    -0.098000000109800006
+};
+static const mpcgen_real attitude_b2_ubt[1] = {
+    0.098000000109800006
+};
 
 static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b0_umap,
       .np = 18, .pmap = attitude_b0_pmap, .G = attitude_b0_G, .g0 = 0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = attitude_b0_M, .lb = attitude_b0_lb, .ub = attitude_b0_ub },
+      .M = attitude_b0_M, .lb = attitude_b0_lb, .ub = attitude_b0_ub,
+      .lbt = attitude_b0_lbt, .ubt = attitude_b0_ubt },
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b1_umap,
       .np = 18, .pmap = attitude_b1_pmap, .G = attitude_b1_G, .g0 = 0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = attitude_b1_M, .lb = attitude_b1_lb, .ub = attitude_b1_ub },
+      .M = attitude_b1_M, .lb = attitude_b1_lb, .ub = attitude_b1_ub,
+      .lbt = attitude_b1_lbt, .ubt = attitude_b1_ubt },
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b2_umap,
       .np = 18, .pmap = attitude_b2_pmap, .G = attitude_b2_G, .g0 = 0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = attitude_b2_M, .lb = attitude_b2_lb, .ub = attitude_b2_ub },
+      .M = attitude_b2_M, .lb = attitude_b2_lb, .ub = attitude_b2_ub,
+      .lbt = attitude_b2_lbt, .ubt = attitude_b2_ubt },
 };
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};
 
@@ -370,19 +391,18 @@ static int attitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpc
                       mpcgen_real *p)
 {
     int i, ok = 1;
+    /* |v| <= GUARD is false for NaN, +-Inf and absurd values alike */
     for (i = 0; i < ATTITUDE_NX; ++i) {
         p[i] = x[i];
+        ok &= ATTITUDE_FABS(x[i]) <= ATTITUDE_GUARD;
     }
     for (i = 0; i < ATTITUDE_N * ATTITUDE_NY; ++i) {
         p[ATTITUDE_NX + i] = w[i];
+        ok &= ATTITUDE_FABS(w[i]) <= ATTITUDE_GUARD;
     }
     for (i = 0; i < ATTITUDE_NU; ++i) {
         p[ATTITUDE_NX + ATTITUDE_N * ATTITUDE_NY + i] = ud[i];
-    }
-    for (i = 0; i < ATTITUDE_NP; ++i) {
-        if (!(ATTITUDE_FABS(p[i]) <= ATTITUDE_GUARD)) { /* false for NaN, +-Inf and absurd values */
-            ok = 0;
-        }
+        ok &= ATTITUDE_FABS(ud[i]) <= ATTITUDE_GUARD;
     }
     return ok ? 0 : -1;
 }

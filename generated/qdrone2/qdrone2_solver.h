@@ -50,6 +50,8 @@ typedef struct {
     const mpcgen_real *M;      /* [nz * nz] row-major inverse Hessian */
     const mpcgen_real *lb;     /* [nu] lower bound of each block input */
     const mpcgen_real *ub;     /* [nu] upper bound */
+    const mpcgen_real *lbt;    /* [nu] lb - TOL (1 + |lb|): below it a bound is violated */
+    const mpcgen_real *ubt;    /* [nu] ub + TOL (1 + |ub|) */
 } qdrone2_block;
 
 /* Scratch of the block solver, sized by the caller for its largest block (nzb). */

@@ -85,6 +85,12 @@ static const mpcgen_real xy_b0_lb[1] = {
 static const mpcgen_real xy_b0_ub[1] = {
     0.78539816339744828
 };
+static const mpcgen_real xy_b0_lbt[1] = {
+    -0.78539816357598813
+};
+static const mpcgen_real xy_b0_ubt[1] = {
+    0.78539816357598813
+};
 
 /* Block 1: inputs phi_d; 10 variables. */
 static const int xy_b1_umap[1] = {1};
@@ -138,16 +144,24 @@ static const mpcgen_real xy_b1_lb[1] = {
 static const mpcgen_real xy_b1_ub[1] = {
     0.78539816339744828
 };
+static const mpcgen_real xy_b1_lbt[1] = {
+    -0.78539816357598813
+};
+static const mpcgen_real xy_b1_ubt[1] = {
+    0.78539816357598813
+};
 
 static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = xy_b0_umap,
       .np = 13, .pmap = xy_b0_pmap, .G = xy_b0_G, .g0 = 0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = xy_b0_M, .lb = xy_b0_lb, .ub = xy_b0_ub },
+      .M = xy_b0_M, .lb = xy_b0_lb, .ub = xy_b0_ub,
+      .lbt = xy_b0_lbt, .ubt = xy_b0_ubt },
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = xy_b1_umap,
       .np = 13, .pmap = xy_b1_pmap, .G = xy_b1_G, .g0 = 0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = xy_b1_M, .lb = xy_b1_lb, .ub = xy_b1_ub },
+      .M = xy_b1_M, .lb = xy_b1_lb, .ub = xy_b1_ub,
+      .lbt = xy_b1_lbt, .ubt = xy_b1_ubt },
 };
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};
 
@@ -162,19 +176,18 @@ static int xy_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_re
                       mpcgen_real *p)
 {
     int i, ok = 1;
+    /* |v| <= GUARD is false for NaN, +-Inf and absurd values alike */
     for (i = 0; i < XY_NX; ++i) {
         p[i] = x[i];
+        ok &= XY_FABS(x[i]) <= XY_GUARD;
     }
     for (i = 0; i < XY_N * XY_NY; ++i) {
         p[XY_NX + i] = w[i];
+        ok &= XY_FABS(w[i]) <= XY_GUARD;
     }
     for (i = 0; i < XY_NU; ++i) {
         p[XY_NX + XY_N * XY_NY + i] = ud[i];
-    }
-    for (i = 0; i < XY_NP; ++i) {
-        if (!(XY_FABS(p[i]) <= XY_GUARD)) { /* false for NaN, +-Inf and absurd values */
-            ok = 0;
-        }
+        ok &= XY_FABS(ud[i]) <= XY_GUARD;
     }
     return ok ? 0 : -1;
 }
