@@ -45,11 +45,25 @@ class Precision:
     tol: float  # bound tolerance of the QP, relative to 1 + |bound|
     pivot_tol: float  # smallest accepted Schur complement, relative to the diagonal
 
-    def literal(self, v: float) -> str:
-        """A C literal that round-trips (``%.17g`` in double, ``%.9g`` + ``f`` in float)."""
+    def literal(self, v: float, inward: int = 0) -> str:
+        """A C literal that round-trips (``%.17g`` in double, ``%.9g`` + ``f`` in float).
+
+        In float, values beyond the float range saturate at ±FLT_MAX, and ``inward`` = +1
+        (-1) rounds a value that float cannot hold up (down), so that a lower (upper) bound
+        never widens the configured box.
+        """
         v = float(v)
         if v == 0.0:
             v = 0.0  # no "-0" in the output
+        if self.name == "float":
+            fmax = float(np.finfo(np.float32).max)
+            v = min(max(v, -fmax), fmax)
+            f = np.float32(v)
+            if inward > 0 and float(f) < v:
+                f = np.nextafter(f, np.float32(np.inf))
+            elif inward < 0 and float(f) > v:
+                f = np.nextafter(f, np.float32(-np.inf))
+            v = float(f)
         s = f"{v:.17g}" if self.name == "double" else f"{np.float32(v):.9g}"
         if not any(ch in s for ch in ".en"):
             s += ".0"
@@ -70,8 +84,8 @@ def _prefix(text: str, name: str | None, cfg_name: str) -> str:
     return re.sub(r"\bCFG_", f"{cfg_name.upper()}_", text)
 
 
-def _vector(prec: Precision, values, per_line: int = 6, indent: str = "    ") -> str:
-    vals = [prec.literal(v) for v in np.ravel(values)]
+def _vector(prec: Precision, values, per_line: int = 6, indent: str = "    ", inward: int = 0) -> str:
+    vals = [prec.literal(v, inward) for v in np.ravel(values)]
     lines = [", ".join(vals[i : i + per_line]) for i in range(0, len(vals), per_line)]
     return "{\n" + ",\n".join(indent + ln for ln in lines) + "\n}"
 
@@ -132,14 +146,11 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f" (kappa(H) = {data.cond_H:.3g}). */",
         f"{real} ctl_K[CTL_NU][CTL_NP] = {_matrix(prec, data.K)};",
         f"{real} ctl_k0[CTL_NU] = {_vector(prec, data.k0)};",
-        "/* The safe output: u_ref clipped to the bounds. */",
+        "/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */",
         f"{real} ctl_uref_clipped[CTL_NU] = {_vector(prec, u_safe)};",
+        f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min, inward=1)};",
+        f"{real} ctl_umax[CTL_NU] = {_vector(prec, s.u_max, inward=-1)};",
     ]
-    if s.law is Law.EXPLICIT:  # the explicit law clips its first move to these
-        parts += [
-            f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min)};",
-            f"{real} ctl_umax[CTL_NU] = {_vector(prec, s.u_max)};",
-        ]
     offsets, off = [], 0
     lab = s.labels
     for k, b in enumerate(data.blocks):
@@ -169,8 +180,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
                 parts.append(f"{real} {nm}_F4[{b.F4.size}] = {_vector(prec, b.F4)};")
         parts += [
             f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};",
-            f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb)};",
-            f"{real} {nm}_ub[{b.ub.size}] = {_vector(prec, b.ub)};",
+            f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb, inward=1)};",
+            f"{real} {nm}_ub[{b.ub.size}] = {_vector(prec, b.ub, inward=-1)};",
             f"{real} {nm}_lbt[{b.lb.size}] = {_vector(prec, b.lb - prec.tol * (1 + np.abs(b.lb)))};",
             f"{real} {nm}_ubt[{b.ub.size}] = {_vector(prec, b.ub + prec.tol * (1 + np.abs(b.ub)))};",
         ]

@@ -38,11 +38,18 @@ static void ctl_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
     int i, j;
     for (i = 0; i < CTL_NU; ++i) {
-        mpcgen_real acc = ctl_k0[i];
-        for (j = 0; j < CTL_NP; ++j) {
-            acc += ctl_K[i][j] * p[j];
+        const mpcgen_real *Ki = ctl_K[i];
+        mpcgen_real a0 = ctl_k0[i], a1 = CTL_ZERO, a2 = CTL_ZERO, a3 = CTL_ZERO;
+        for (j = 0; j + 4 <= CTL_NP; j += 4) { /* four partial sums: less loop overhead */
+            a0 += Ki[j] * p[j];
+            a1 += Ki[j + 1] * p[j + 1];
+            a2 += Ki[j + 2] * p[j + 2];
+            a3 += Ki[j + 3] * p[j + 3];
         }
-        u[i] = acc;
+        for (; j < CTL_NP; ++j) {
+            a0 += Ki[j] * p[j];
+        }
+        u[i] = (a0 + a1) + (a2 + a3);
     }
 }
 
@@ -55,6 +62,22 @@ static int ctl_finite_moves(const mpcgen_real *u)
         }
     }
     return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int ctl_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < CTL_NU; ++i) {
+        if (u[i] < ctl_umin[i]) {
+            u[i] = ctl_umin[i];
+            clipped = 1;
+        } else if (u[i] > ctl_umax[i]) {
+            u[i] = ctl_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
 }
 
 int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -103,11 +126,12 @@ static int ctl_blocks_solve(ctl_workspace *ws, const mpcgen_real *p, int qp)
         const cfg_block *b = &ctl_blocks[bi];
         signed char *act = ws->active + ctl_block_offset[bi];
         mpcgen_real *zb = ws->zb + ctl_block_offset[bi];
-        int st = CTL_SOLVED, it = 0, i;
+        int st = CTL_SOLVED, it = 0;
         cfg_block_unconstrained(b, p, CTL_NX, CTL_NY, &s);
         if (qp) {
             st = cfg_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
         } else {
+            int i;
             for (i = 0; i < b->nz; ++i) {
                 const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
                 zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
@@ -137,15 +161,21 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
            mpcgen_real *u)
 {
     mpcgen_real p[CTL_NP];
-    int i, status;
+    int status;
     if (ctl_gather(x, w, ud, p) != 0) {
         ctl_safe_output(u);
         return CTL_BAD_INPUT; /* the workspace is left untouched */
     }
     status = ctl_blocks_solve(ws, p, 1);
     if (status == CTL_SOLVED) {
-        ctl_first_move(p, u); /* no bound active: exactly the explicit law */
+        /* No bound active: exactly the explicit law, unless that move lies within the bound
+         * tolerance beyond a bound; then it is clipped and a bound is active after all. */
+        ctl_first_move(p, u);
+        if (ctl_clip_moves(u)) {
+            status = CTL_SOLVED_ACTIVE;
+        }
     } else {
+        int i;
         for (i = 0; i < CTL_NU; ++i) {
             u[i] = ws->z[i];
         }
@@ -167,7 +197,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
     return ctl_qp(ws, x, w, ud, u);
 #else
     mpcgen_real p[CTL_NP];
-    int i, clipped = 0;
+    int clipped;
     if (ctl_gather(x, w, ud, p) != 0) {
         ctl_safe_output(u);
         return CTL_BAD_INPUT;
@@ -183,15 +213,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
         ctl_safe_output(u);
         return CTL_NUMERICAL_ERROR;
     }
-    for (i = 0; i < CTL_NU; ++i) {
-        if (u[i] < ctl_umin[i]) {
-            u[i] = ctl_umin[i];
-            clipped = 1;
-        } else if (u[i] > ctl_umax[i]) {
-            u[i] = ctl_umax[i];
-            clipped = 1;
-        }
-    }
+    clipped = ctl_clip_moves(u);
     return clipped ? CTL_SOLVED_ACTIVE : CTL_SOLVED;
 #endif
 }

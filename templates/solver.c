@@ -224,7 +224,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         cfg_multipliers(b, s, k, active);
         for (j = 0; j < k; ++j) {
             const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
-            if (s_nu < most) {
+            if (!(s_nu >= most)) { /* negative, or NaN: dropped (a NaN ends as an error) */
                 most = s_nu;
                 worst = j;
             }

@@ -19,9 +19,15 @@ static const mpcgen_real altitude_K[ALTITUDE_NU][ALTITUDE_NP] = {
 static const mpcgen_real altitude_k0[ALTITUDE_NU] = {
     14.758009456002094
 };
-/* The safe output: u_ref clipped to the bounds. */
+/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real altitude_uref_clipped[ALTITUDE_NU] = {
     14.754239999999999
+};
+static const mpcgen_real altitude_umin[ALTITUDE_NU] = {
+    0.0
+};
+static const mpcgen_real altitude_umax[ALTITUDE_NU] = {
+    34.0
 };
 
 /* Block 0: inputs U1; 10 variables. */
@@ -136,11 +142,18 @@ static void altitude_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
     int i, j;
     for (i = 0; i < ALTITUDE_NU; ++i) {
-        mpcgen_real acc = altitude_k0[i];
-        for (j = 0; j < ALTITUDE_NP; ++j) {
-            acc += altitude_K[i][j] * p[j];
+        const mpcgen_real *Ki = altitude_K[i];
+        mpcgen_real a0 = altitude_k0[i], a1 = ALTITUDE_ZERO, a2 = ALTITUDE_ZERO, a3 = ALTITUDE_ZERO;
+        for (j = 0; j + 4 <= ALTITUDE_NP; j += 4) { /* four partial sums: less loop overhead */
+            a0 += Ki[j] * p[j];
+            a1 += Ki[j + 1] * p[j + 1];
+            a2 += Ki[j + 2] * p[j + 2];
+            a3 += Ki[j + 3] * p[j + 3];
         }
-        u[i] = acc;
+        for (; j < ALTITUDE_NP; ++j) {
+            a0 += Ki[j] * p[j];
+        }
+        u[i] = (a0 + a1) + (a2 + a3);
     }
 }
 
@@ -153,6 +166,22 @@ static int altitude_finite_moves(const mpcgen_real *u)
         }
     }
     return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int altitude_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        if (u[i] < altitude_umin[i]) {
+            u[i] = altitude_umin[i];
+            clipped = 1;
+        } else if (u[i] > altitude_umax[i]) {
+            u[i] = altitude_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
 }
 
 int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -201,11 +230,12 @@ static int altitude_blocks_solve(altitude_workspace *ws, const mpcgen_real *p, i
         const qdrone2_block *b = &altitude_blocks[bi];
         signed char *act = ws->active + altitude_block_offset[bi];
         mpcgen_real *zb = ws->zb + altitude_block_offset[bi];
-        int st = ALTITUDE_SOLVED, it = 0, i;
+        int st = ALTITUDE_SOLVED, it = 0;
         qdrone2_block_unconstrained(b, p, ALTITUDE_NX, ALTITUDE_NY, &s);
         if (qp) {
             st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
         } else {
+            int i;
             for (i = 0; i < b->nz; ++i) {
                 const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
                 zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
@@ -235,15 +265,21 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
            mpcgen_real *u)
 {
     mpcgen_real p[ALTITUDE_NP];
-    int i, status;
+    int status;
     if (altitude_gather(x, w, ud, p) != 0) {
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
     status = altitude_blocks_solve(ws, p, 1);
     if (status == ALTITUDE_SOLVED) {
-        altitude_first_move(p, u); /* no bound active: exactly the explicit law */
+        /* No bound active: exactly the explicit law, unless that move lies within the bound
+         * tolerance beyond a bound; then it is clipped and a bound is active after all. */
+        altitude_first_move(p, u);
+        if (altitude_clip_moves(u)) {
+            status = ALTITUDE_SOLVED_ACTIVE;
+        }
     } else {
+        int i;
         for (i = 0; i < ALTITUDE_NU; ++i) {
             u[i] = ws->z[i];
         }
@@ -265,7 +301,7 @@ int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
     return altitude_qp(ws, x, w, ud, u);
 #else
     mpcgen_real p[ALTITUDE_NP];
-    int i, clipped = 0;
+    int clipped;
     if (altitude_gather(x, w, ud, p) != 0) {
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT;
@@ -281,15 +317,7 @@ int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        if (u[i] < altitude_umin[i]) {
-            u[i] = altitude_umin[i];
-            clipped = 1;
-        } else if (u[i] > altitude_umax[i]) {
-            u[i] = altitude_umax[i];
-            clipped = 1;
-        }
-    }
+    clipped = altitude_clip_moves(u);
     return clipped ? ALTITUDE_SOLVED_ACTIVE : ALTITUDE_SOLVED;
 #endif
 }

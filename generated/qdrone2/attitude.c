@@ -47,9 +47,15 @@ static const mpcgen_real attitude_K[ATTITUDE_NU][ATTITUDE_NP] = {
 static const mpcgen_real attitude_k0[ATTITUDE_NU] = {
     0.0, 0.0, 0.0
 };
-/* The safe output: u_ref clipped to the bounds. */
+/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real attitude_uref_clipped[ATTITUDE_NU] = {
     0.0, 0.0, 0.0
+};
+static const mpcgen_real attitude_umin[ATTITUDE_NU] = {
+    -1.0900000000000001, -0.90000000000000002, -0.098000000000000004
+};
+static const mpcgen_real attitude_umax[ATTITUDE_NU] = {
+    1.0900000000000001, 0.90000000000000002, 0.098000000000000004
 };
 
 /* Block 0: inputs U2; 15 variables. */
@@ -420,11 +426,18 @@ static void attitude_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
     int i, j;
     for (i = 0; i < ATTITUDE_NU; ++i) {
-        mpcgen_real acc = attitude_k0[i];
-        for (j = 0; j < ATTITUDE_NP; ++j) {
-            acc += attitude_K[i][j] * p[j];
+        const mpcgen_real *Ki = attitude_K[i];
+        mpcgen_real a0 = attitude_k0[i], a1 = ATTITUDE_ZERO, a2 = ATTITUDE_ZERO, a3 = ATTITUDE_ZERO;
+        for (j = 0; j + 4 <= ATTITUDE_NP; j += 4) { /* four partial sums: less loop overhead */
+            a0 += Ki[j] * p[j];
+            a1 += Ki[j + 1] * p[j + 1];
+            a2 += Ki[j + 2] * p[j + 2];
+            a3 += Ki[j + 3] * p[j + 3];
         }
-        u[i] = acc;
+        for (; j < ATTITUDE_NP; ++j) {
+            a0 += Ki[j] * p[j];
+        }
+        u[i] = (a0 + a1) + (a2 + a3);
     }
 }
 
@@ -437,6 +450,22 @@ static int attitude_finite_moves(const mpcgen_real *u)
         }
     }
     return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int attitude_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        if (u[i] < attitude_umin[i]) {
+            u[i] = attitude_umin[i];
+            clipped = 1;
+        } else if (u[i] > attitude_umax[i]) {
+            u[i] = attitude_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
 }
 
 int attitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -485,11 +514,12 @@ static int attitude_blocks_solve(attitude_workspace *ws, const mpcgen_real *p, i
         const qdrone2_block *b = &attitude_blocks[bi];
         signed char *act = ws->active + attitude_block_offset[bi];
         mpcgen_real *zb = ws->zb + attitude_block_offset[bi];
-        int st = ATTITUDE_SOLVED, it = 0, i;
+        int st = ATTITUDE_SOLVED, it = 0;
         qdrone2_block_unconstrained(b, p, ATTITUDE_NX, ATTITUDE_NY, &s);
         if (qp) {
             st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
         } else {
+            int i;
             for (i = 0; i < b->nz; ++i) {
                 const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
                 zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
@@ -519,15 +549,21 @@ int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
            mpcgen_real *u)
 {
     mpcgen_real p[ATTITUDE_NP];
-    int i, status;
+    int status;
     if (attitude_gather(x, w, ud, p) != 0) {
         attitude_safe_output(u);
         return ATTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
     status = attitude_blocks_solve(ws, p, 1);
     if (status == ATTITUDE_SOLVED) {
-        attitude_first_move(p, u); /* no bound active: exactly the explicit law */
+        /* No bound active: exactly the explicit law, unless that move lies within the bound
+         * tolerance beyond a bound; then it is clipped and a bound is active after all. */
+        attitude_first_move(p, u);
+        if (attitude_clip_moves(u)) {
+            status = ATTITUDE_SOLVED_ACTIVE;
+        }
     } else {
+        int i;
         for (i = 0; i < ATTITUDE_NU; ++i) {
             u[i] = ws->z[i];
         }
@@ -549,7 +585,7 @@ int attitude_solve(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
     return attitude_qp(ws, x, w, ud, u);
 #else
     mpcgen_real p[ATTITUDE_NP];
-    int i, clipped = 0;
+    int clipped;
     if (attitude_gather(x, w, ud, p) != 0) {
         attitude_safe_output(u);
         return ATTITUDE_BAD_INPUT;
@@ -565,15 +601,7 @@ int attitude_solve(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
         attitude_safe_output(u);
         return ATTITUDE_NUMERICAL_ERROR;
     }
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        if (u[i] < attitude_umin[i]) {
-            u[i] = attitude_umin[i];
-            clipped = 1;
-        } else if (u[i] > attitude_umax[i]) {
-            u[i] = attitude_umax[i];
-            clipped = 1;
-        }
-    }
+    clipped = attitude_clip_moves(u);
     return clipped ? ATTITUDE_SOLVED_ACTIVE : ATTITUDE_SOLVED;
 #endif
 }

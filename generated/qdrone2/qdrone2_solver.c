@@ -232,7 +232,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
         qdrone2_multipliers(b, s, k, active);
         for (j = 0; j < k; ++j) {
             const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
-            if (s_nu < most) {
+            if (!(s_nu >= most)) { /* negative, or NaN: dropped (a NaN ends as an error) */
                 most = s_nu;
                 worst = j;
             }

@@ -28,9 +28,15 @@ static const mpcgen_real xy_K[XY_NU][XY_NP] = {
 static const mpcgen_real xy_k0[XY_NU] = {
     0.0, 0.0
 };
-/* The safe output: u_ref clipped to the bounds. */
+/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real xy_uref_clipped[XY_NU] = {
     0.0, 0.0
+};
+static const mpcgen_real xy_umin[XY_NU] = {
+    -0.78539816339744828, -0.78539816339744828
+};
+static const mpcgen_real xy_umax[XY_NU] = {
+    0.78539816339744828, 0.78539816339744828
 };
 
 /* Block 0: inputs theta_d; 10 variables. */
@@ -205,11 +211,18 @@ static void xy_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
     int i, j;
     for (i = 0; i < XY_NU; ++i) {
-        mpcgen_real acc = xy_k0[i];
-        for (j = 0; j < XY_NP; ++j) {
-            acc += xy_K[i][j] * p[j];
+        const mpcgen_real *Ki = xy_K[i];
+        mpcgen_real a0 = xy_k0[i], a1 = XY_ZERO, a2 = XY_ZERO, a3 = XY_ZERO;
+        for (j = 0; j + 4 <= XY_NP; j += 4) { /* four partial sums: less loop overhead */
+            a0 += Ki[j] * p[j];
+            a1 += Ki[j + 1] * p[j + 1];
+            a2 += Ki[j + 2] * p[j + 2];
+            a3 += Ki[j + 3] * p[j + 3];
         }
-        u[i] = acc;
+        for (; j < XY_NP; ++j) {
+            a0 += Ki[j] * p[j];
+        }
+        u[i] = (a0 + a1) + (a2 + a3);
     }
 }
 
@@ -222,6 +235,22 @@ static int xy_finite_moves(const mpcgen_real *u)
         }
     }
     return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int xy_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < XY_NU; ++i) {
+        if (u[i] < xy_umin[i]) {
+            u[i] = xy_umin[i];
+            clipped = 1;
+        } else if (u[i] > xy_umax[i]) {
+            u[i] = xy_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
 }
 
 int xy_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -270,11 +299,12 @@ static int xy_blocks_solve(xy_workspace *ws, const mpcgen_real *p, int qp)
         const qdrone2_block *b = &xy_blocks[bi];
         signed char *act = ws->active + xy_block_offset[bi];
         mpcgen_real *zb = ws->zb + xy_block_offset[bi];
-        int st = XY_SOLVED, it = 0, i;
+        int st = XY_SOLVED, it = 0;
         qdrone2_block_unconstrained(b, p, XY_NX, XY_NY, &s);
         if (qp) {
             st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
         } else {
+            int i;
             for (i = 0; i < b->nz; ++i) {
                 const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
                 zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
@@ -304,15 +334,21 @@ int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mp
            mpcgen_real *u)
 {
     mpcgen_real p[XY_NP];
-    int i, status;
+    int status;
     if (xy_gather(x, w, ud, p) != 0) {
         xy_safe_output(u);
         return XY_BAD_INPUT; /* the workspace is left untouched */
     }
     status = xy_blocks_solve(ws, p, 1);
     if (status == XY_SOLVED) {
-        xy_first_move(p, u); /* no bound active: exactly the explicit law */
+        /* No bound active: exactly the explicit law, unless that move lies within the bound
+         * tolerance beyond a bound; then it is clipped and a bound is active after all. */
+        xy_first_move(p, u);
+        if (xy_clip_moves(u)) {
+            status = XY_SOLVED_ACTIVE;
+        }
     } else {
+        int i;
         for (i = 0; i < XY_NU; ++i) {
             u[i] = ws->z[i];
         }
@@ -334,7 +370,7 @@ int xy_solve(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
     return xy_qp(ws, x, w, ud, u);
 #else
     mpcgen_real p[XY_NP];
-    int i, clipped = 0;
+    int clipped;
     if (xy_gather(x, w, ud, p) != 0) {
         xy_safe_output(u);
         return XY_BAD_INPUT;
@@ -350,15 +386,7 @@ int xy_solve(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
         xy_safe_output(u);
         return XY_NUMERICAL_ERROR;
     }
-    for (i = 0; i < XY_NU; ++i) {
-        if (u[i] < xy_umin[i]) {
-            u[i] = xy_umin[i];
-            clipped = 1;
-        } else if (u[i] > xy_umax[i]) {
-            u[i] = xy_umax[i];
-            clipped = 1;
-        }
-    }
+    clipped = xy_clip_moves(u);
     return clipped ? XY_SOLVED_ACTIVE : XY_SOLVED;
 #endif
 }

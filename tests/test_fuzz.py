@@ -1,0 +1,222 @@
+"""Property-based fuzzing of the C entry points (issue 7, item 3), with hypothesis.
+
+Inputs are arbitrary doubles (NaN, ±Inf, subnormals, values up to and beyond the guard, any
+float hypothesis draws) mixed into otherwise plausible states, references and u^d, for every
+entry point (explicit, qp, solve) of the shipped controllers in double (the shipped module)
+and in float, and of their explicit-law and "size"-route variants (tests/test_reliability.py
+builds those), with random warm starts, iteration caps and warm_start flags. Properties:
+
+- the status is one of the five documented codes;
+- the output is always finite;
+- status < 0  <=>  some input is non-finite or beyond the guard (as the build's real type
+  holds it); then status is BAD_INPUT, the output is u_ref clipped and the workspace is
+  byte for byte unchanged (no overflow is possible within a guard of 1e6, so a valid input
+  must never give NUMERICAL_ERROR here);
+- status >= 0: qp/solve plans within the bounds; the output is the plan's first move and
+  within the bounds (to the solver's bound tolerance: see test_planted_qp for the bug that
+  makes this tolerance necessary); explicit: the first move of G p + g0 to the rounding
+  bound of the dot products; qp with status 0: bit for bit the explicit move; qp status 0/1:
+  the plan satisfies the QP's KKT conditions; explicit-law solve: the explicit move clipped,
+  status 1 exactly when clipping changed it;
+- the next plausible call after any call solves normally, to the same plan as a fresh
+  controller.
+
+Derandomized (the same examples on every run) so that CI is reproducible; the number of
+cases run is printed and recorded as a junit property.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from helpers import sample_instance
+from mpcgen.config import Law
+from mpcgen.laws import gradient_extended, kkt_residual, law_data
+from mpcgen.runtime import CController
+from test_reliability import GUARDED, box, call, guard_modules, safe_output, ws_bytes
+
+EXAMPLES = {"double": 1200, "float": 1000}
+BAD_INPUT, NUMERICAL_ERROR = -1, -2
+STATUSES = {-2, -1, 0, 1, 2}
+
+
+@pytest.fixture(scope="module")
+def modules(tmp_path_factory):
+    return guard_modules(tmp_path_factory.getbasetemp() / "mpcgen-guard-builds")
+
+
+class Target:
+    """One controller under fuzzing, with its reference data."""
+
+    def __init__(self, mod, spec, vehicle):
+        self.mod, self.spec = mod, spec
+        self.ctl = CController(mod, spec.name)
+        self.fresh = CController(mod, spec.name)
+        self.data = law_data(spec, vehicle)
+        self.real = self.ctl.real
+        self.eps = float(np.finfo(self.ctl.dtype).eps)
+        self.lo, self.hi = box(spec, self.ctl)
+        self.safe = safe_output(spec, self.ctl)
+        self.guard = float(self.ctl.dtype(spec.input_guard))
+        self.tol = 1e-10 if self.real == "double" else 1e-6  # the solver's bound tolerance
+
+
+def targets(modules, shipped_module, shipped_cfg, precision):
+    cfg, mod = modules[precision]
+    out = []
+    for name in GUARDED:
+        if precision == "double" and name in shipped_cfg.controllers:  # the shipped build itself
+            out.append(Target(shipped_module, shipped_cfg.controllers[name], shipped_cfg.vehicle))
+        else:
+            out.append(Target(mod, cfg.controllers[name], cfg.vehicle))
+    return out
+
+
+def special_values(t: Target):
+    g = t.guard
+    above = float(np.nextafter(t.ctl.dtype(g), t.ctl.dtype(np.inf)))
+    return [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.4e-45, -1.1754942e-38,
+            g, -g, above, -above, 1e300, -1e300, 3.5e38, 1.7976931348623157e308,
+            np.nan, -np.nan, np.inf, -np.inf, 1e-300, 123456.789]
+
+
+def vector(draw, t: Target, base: np.ndarray):
+    """``base`` with a few entries replaced by arbitrary doubles, or a wholly arbitrary
+    vector now and then."""
+    n = base.size
+    any_float = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True)
+    within = st.floats(min_value=-t.guard, max_value=t.guard, allow_subnormal=True)
+    element = st.one_of(any_float, within, st.sampled_from(special_values(t)))
+    kind = draw(st.sampled_from(["base", "base", "within", "within", "edit", "edit", "arbitrary"]))
+    v = base.copy()
+    if kind == "arbitrary":
+        return np.array(draw(st.lists(st.one_of(within, any_float), min_size=n, max_size=n)))
+    if kind in ("within", "edit"):
+        for _ in range(draw(st.integers(1, 3))):
+            v[draw(st.integers(0, n - 1))] = draw(within if kind == "within" else element)
+    return v
+
+
+def check_case(t: Target, entry: str, args, cap, warm_flag, history, rng_seed, stats):
+    spec, ctl = t.spec, t.ctl
+    ctl.init()
+    for h in history:
+        ctl.qp(*h)
+    if cap is not None:
+        ctl.max_iter = cap
+    ctl.ws.warm_start = warm_flag
+    before = ws_bytes(ctl)
+    x, w, ud = args
+    with np.errstate(over="ignore"):
+        seen = np.concatenate([x, w, ud]).astype(t.ctl.dtype).astype(float)
+    valid = bool(np.all(np.isfinite(seen)) and np.all(np.abs(seen) <= t.guard))
+    u, st_ = call(ctl, entry, x, w, ud)
+    what = f"{spec.name} ({t.real}) {entry}, cap {cap}, warm {warm_flag}: x={x!r} w={w!r} ud={ud!r}"
+    assert st_ in STATUSES, f"{what}: status {st_}"
+    assert np.all(np.isfinite(u)), f"{what}: output {u} (status {st_})"
+    stats["cases"] += 1
+    if not valid:
+        stats["rejected"] += 1
+        assert st_ == BAD_INPUT, f"{what}: invalid input gave status {st_}"
+        assert np.array_equal(u, t.safe), f"{what}: output {u} is not u_ref clipped {t.safe}"
+        assert ws_bytes(ctl) == before, f"{what}: the workspace changed"
+    else:
+        assert st_ >= 0, f"{what}: valid input gave status {st_}"
+        stats[f"status{st_}"] += 1
+        p = seen
+        if entry == "explicit":
+            K, k0 = t.data.G[: spec.nu], t.data.g0[: spec.nu]
+            ref = K.astype(np.longdouble) @ p.astype(np.longdouble) + k0
+            bound = 4 * (p.size + 2) * t.eps * (np.abs(K) @ np.abs(p) + np.abs(k0)) + 1e-300
+            err = np.abs(u - np.asarray(ref, float))
+            assert np.all(err <= bound), f"{what}: explicit {u} vs {ref} (bound {bound})"
+            assert st_ == 0
+        else:
+            plan = ctl.plan
+            assert np.all(plan >= t.lo) and np.all(plan <= t.hi), f"{what}: plan outside the bounds"
+            slack = t.tol * (1 + np.maximum(np.abs(t.lo), np.abs(t.hi)))
+            assert np.all(u >= t.lo - slack) and np.all(u <= t.hi + slack), f"{what}: u {u} outside"
+            if np.any(u < t.lo) or np.any(u > t.hi):
+                stats["u_within_tolerance_outside"] += 1
+            u_e, st_e = call(t.fresh, "explicit", x, w, ud)
+            qp_law = entry == "qp" or spec.law is Law.QP
+            if qp_law:
+                if st_ == 0:
+                    assert np.array_equal(u, u_e), f"{what}: status 0 but not the explicit move"
+                else:
+                    assert np.array_equal(u, plan[0]), f"{what}: output is not the plan's first move"
+                if st_ in (0, 1):
+                    H = t.data.qp.H
+                    f = np.asarray(gradient_extended(t.data, p[: spec.nx],
+                                                     p[spec.nx: spec.nx + spec.N * spec.ny],
+                                                     p[spec.nx + spec.N * spec.ny:]), float)
+                    r = kkt_residual(H, f, np.tile(t.lo, spec.N), np.tile(t.hi, spec.N), plan.ravel())
+                    kkt_tol = 1e-8 if t.real == "double" else 1e-3
+                    stats["worst_kkt"] = max(stats["worst_kkt"], r)
+                    assert r <= kkt_tol, f"{what}: KKT residual {r:.3g} of the plan"
+                if st_ == 2:
+                    stats["capped"] += 1
+            else:  # the explicit law: the explicit move clipped
+                clipped = np.clip(u_e, t.lo, t.hi)
+                assert np.array_equal(u, clipped), f"{what}: {u} is not clip({u_e})"
+                assert st_ == (1 if not np.array_equal(clipped, u_e) else 0), what
+    # the next plausible call solves normally, as a fresh controller does
+    rng = np.random.default_rng(rng_seed)
+    nxt = sample_instance(rng, spec, 0.5)
+    ctl.max_iter = ctl.default_max_iter
+    ctl.ws.warm_start = 1
+    u1, st1 = call(ctl, "solve", *nxt)
+    t.fresh.init()
+    u2, st2 = call(t.fresh, "solve", *nxt)
+    assert st1 >= 0 and st2 >= 0 and np.all(np.isfinite(u1)), f"{what}: next call status {st1}"
+    rel = 1e-9 if t.real == "double" else 1e-4
+    assert np.abs(u1 - u2).max() <= rel * (1 + np.abs(u2).max()), f"{what}: next call {u1} vs fresh {u2}"
+
+
+def run_fuzz(ts, n_examples):
+    stats = {"cases": 0, "rejected": 0, "status0": 0, "status1": 0, "status2": 0, "capped": 0,
+             "worst_kkt": 0.0, "u_within_tolerance_outside": 0}
+
+    @settings(max_examples=n_examples, deadline=None, database=None, derandomize=True,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                     HealthCheck.filter_too_much, HealthCheck.large_base_example],
+              print_blob=True)
+    @given(st.data())
+    def fuzz(data):
+        t = data.draw(st.sampled_from(ts), label="controller")
+        spec = t.spec
+        entry = data.draw(st.sampled_from(["explicit", "qp", "solve"]), label="entry")
+        seed = data.draw(st.integers(0, 2**32 - 1), label="seed")
+        rng = np.random.default_rng(seed)
+        x0, w0, ud0 = sample_instance(rng, spec, 1.0)
+        args = tuple(vector(data.draw, t, b) for b in (x0, w0, ud0))
+        cap = data.draw(st.one_of(st.none(), st.integers(0, t.ctl.default_max_iter)), label="cap")
+        warm = data.draw(st.integers(0, 1), label="warm_start")
+        history = [sample_instance(rng, spec, 2.0) for _ in range(data.draw(st.integers(0, 2)))]
+        check_case(t, entry, args, cap, warm, history, seed + 1, stats)
+
+    fuzz()
+    return stats
+
+
+def _summary(what, stats, record_property):
+    for k, v in stats.items():
+        record_property(f"fuzz_{what}_{k}", v)
+    print(f"\nfuzz ({what}): {stats['cases']} cases, {stats['rejected']} rejected as bad input, "
+          f"status 0/1/2: {stats['status0']}/{stats['status1']}/{stats['status2']}, worst KKT "
+          f"residual {stats['worst_kkt']:.3g}, outputs beyond a bound within the solver "
+          f"tolerance: {stats['u_within_tolerance_outside']}")
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_fuzz_entry_points(modules, shipped_module, shipped_cfg, precision, record_property):
+    ts = targets(modules, shipped_module, shipped_cfg, precision)
+    stats = run_fuzz(ts, EXAMPLES[precision])
+    _summary(precision, stats, record_property)
+    assert stats["cases"] >= EXAMPLES[precision] * 0.9
+    # the mix reached both sides of the guard and both solver outcomes
+    assert stats["rejected"] >= 0.1 * stats["cases"]
+    assert stats["status0"] > 0 and stats["status1"] > 0
