@@ -142,18 +142,10 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f"#define CTL_ZERO {lit(0.0)}",
         f"#define CTL_GUARD {lit(s.input_guard)}",
         "",
-        f"#define CTL_SPEED {int(s.optimize == 'speed')}",
-        f"#define CTL_NPB {max(len(b.pmap) for b in data.blocks)}",
-        "",
-    ]
-    if s.optimize != "speed":  # the speed route takes its first move from the blocks' gains
-        parts += [
-            "/* Explicit law: first move u = K p + k0 with p = [x; w; ud]"
-            f" (kappa(H) = {data.cond_H:.3g}). */",
-            f"{real} ctl_K[CTL_NU][CTL_NP] = {_matrix(prec, data.K)};",
-            f"{real} ctl_k0[CTL_NU] = {_vector(prec, data.k0)};",
-        ]
-    parts += [
+        "/* Explicit law: first move u = K p + k0 with p = [x; w; ud]"
+        f" (kappa(H) = {data.cond_H:.3g}). */",
+        f"{real} ctl_K[CTL_NU][CTL_NP] = {_matrix(prec, data.K)};",
+        f"{real} ctl_k0[CTL_NU] = {_vector(prec, data.k0)};",
         "/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */",
         f"{real} ctl_uref_clipped[CTL_NU] = {_vector(prec, u_safe)};",
         f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min, inward=1)};",

@@ -33,23 +33,6 @@ static void ctl_safe_output(mpcgen_real *u)
     }
 }
 
-#if CTL_SPEED
-/* The explicit first move, block by block: the first rows of each block's gain (the same
- * arithmetic as the block's unconstrained optimum, so a QP with no bound active returns it
- * bit for bit). */
-static void ctl_first_move(const mpcgen_real *p, mpcgen_real *u)
-{
-    mpcgen_real pb[CTL_NPB], ub[CTL_NU];
-    int bi, a;
-    for (bi = 0; bi < CTL_NBLOCKS; ++bi) {
-        const cfg_block *b = &ctl_blocks[bi];
-        cfg_gain_rows(b, p, b->nu, pb, ub);
-        for (a = 0; a < b->nu; ++a) {
-            u[b->umap[a]] = ub[a];
-        }
-    }
-}
-#else
 /* The explicit first move: one fixed-size gain product u = K p + k0. */
 static void ctl_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
@@ -69,7 +52,6 @@ static void ctl_first_move(const mpcgen_real *p, mpcgen_real *u)
         u[i] = (a0 + a1) + (a2 + a3);
     }
 }
-#endif
 
 static int ctl_finite_moves(const mpcgen_real *u)
 {

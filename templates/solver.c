@@ -21,33 +21,6 @@
 
 #define CFG_TRI(k) (((k) * ((k) + 1)) / 2) /* start of row k of a packed lower triangle */
 
-void cfg_gain_rows(const cfg_block *b, const mpcgen_real *p, int rows, mpcgen_real *pb,
-                   mpcgen_real *out)
-{
-    const int np = b->np;
-    int i, j;
-    for (j = 0; j < np; ++j) {
-        pb[j] = p[b->pmap[j]];
-    }
-    for (i = 0; i < rows; ++i) {
-        const mpcgen_real *Gi = b->G + i * np;
-        mpcgen_real a0 = CFG_ZERO, a1 = CFG_ZERO, a2 = CFG_ZERO, a3 = CFG_ZERO;
-        for (j = 0; j + 4 <= np; j += 4) { /* four partial sums: less loop overhead */
-            a0 += Gi[j] * pb[j];
-            a1 += Gi[j + 1] * pb[j + 1];
-            a2 += Gi[j + 2] * pb[j + 2];
-            a3 += Gi[j + 3] * pb[j + 3];
-        }
-        for (; j < np; ++j) {
-            a0 += Gi[j] * pb[j];
-        }
-        out[i] = (a0 + a1) + (a2 + a3);
-        if (b->g0) {
-            out[i] += b->g0[i];
-        }
-    }
-}
-
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s)
 {
@@ -56,7 +29,30 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
     mpcgen_real *f = s->tmp;
     int m, a, c, i, j;
     if (b->np > 0) { /* speed route: one dense gain product */
-        cfg_gain_rows(b, p, n, s->pb, s->zunc);
+        const int np = b->np;
+        mpcgen_real *pb = s->pb;
+        for (j = 0; j < np; ++j) {
+            pb[j] = p[b->pmap[j]];
+        }
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real *Gi = b->G + i * np;
+            mpcgen_real a0 = CFG_ZERO, a1 = CFG_ZERO, a2 = CFG_ZERO, a3 = CFG_ZERO;
+            for (j = 0; j + 4 <= np; j += 4) { /* four partial sums: less loop overhead */
+                a0 += Gi[j] * pb[j];
+                a1 += Gi[j + 1] * pb[j + 1];
+                a2 += Gi[j + 2] * pb[j + 2];
+                a3 += Gi[j + 3] * pb[j + 3];
+            }
+            for (; j < np; ++j) {
+                a0 += Gi[j] * pb[j];
+            }
+            s->zunc[i] = (a0 + a1) + (a2 + a3);
+        }
+        if (b->g0) {
+            for (i = 0; i < n; ++i) {
+                s->zunc[i] += b->g0[i];
+            }
+        }
         return;
     }
     for (m = 0; m < b->N; ++m) { /* size route: the gradient, then -M f */

@@ -8,9 +8,17 @@
 #define ALTITUDE_ZERO 0.0
 #define ALTITUDE_GUARD 1000000.0
 
-#define ALTITUDE_SPEED 1
-#define ALTITUDE_NPB 13
-
+/* Explicit law: first move u = K p + k0 with p = [x; w; ud] (kappa(H) = 1.68e+03). */
+static const mpcgen_real altitude_K[ALTITUDE_NU][ALTITUDE_NP] = {
+    /* row 0 */ {
+        -14.353354354424825, -6.5707599137881489, 4.2806442506481961, 6.8899254972369866, 3.3178834324588142, 0.60296283220396418,
+        -0.31604548156175433, -0.31693560739068904, -0.12809824905709868, -0.012521137890216772, 0.019647495254048988, 0.01589132252257482,
+        -0.00025548289859935293
+    }
+};
+static const mpcgen_real altitude_k0[ALTITUDE_NU] = {
+    14.758009456002094
+};
 /* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real altitude_uref_clipped[ALTITUDE_NU] = {
     14.754239999999999
@@ -129,23 +137,6 @@ static void altitude_safe_output(mpcgen_real *u)
     }
 }
 
-#if ALTITUDE_SPEED
-/* The explicit first move, block by block: the first rows of each block's gain (the same
- * arithmetic as the block's unconstrained optimum, so a QP with no bound active returns it
- * bit for bit). */
-static void altitude_first_move(const mpcgen_real *p, mpcgen_real *u)
-{
-    mpcgen_real pb[ALTITUDE_NPB], ub[ALTITUDE_NU];
-    int bi, a;
-    for (bi = 0; bi < ALTITUDE_NBLOCKS; ++bi) {
-        const qdrone2_block *b = &altitude_blocks[bi];
-        qdrone2_gain_rows(b, p, b->nu, pb, ub);
-        for (a = 0; a < b->nu; ++a) {
-            u[b->umap[a]] = ub[a];
-        }
-    }
-}
-#else
 /* The explicit first move: one fixed-size gain product u = K p + k0. */
 static void altitude_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
@@ -165,7 +156,6 @@ static void altitude_first_move(const mpcgen_real *p, mpcgen_real *u)
         u[i] = (a0 + a1) + (a2 + a3);
     }
 }
-#endif
 
 static int altitude_finite_moves(const mpcgen_real *u)
 {

@@ -8,9 +8,45 @@
 #define ATTITUDE_ZERO 0.0
 #define ATTITUDE_GUARD 1000000.0
 
-#define ATTITUDE_SPEED 1
-#define ATTITUDE_NPB 18
-
+/* Explicit law: first move u = K p + k0 with p = [x; w; ud] (kappa(H) = 168). */
+static const mpcgen_real attitude_K[ATTITUDE_NU][ATTITUDE_NP] = {
+    /* row 0 */ {
+        -2.8503372949665007, -0.26976089021097149, 0.0, 0.0, 0.0, 0.0,
+        0.19881948165713267, 0.0, 0.0, 0.47762847701895905, 0.0, 0.0,
+        0.56212298200546296, 0.0, 0.0, 0.52965405606482929, 0.0, 0.0,
+        0.43842576244344494, 0.0, 0.0, 0.328138976903732, 0.0, 0.0,
+        0.22291268981179035, 0.0, 0.0, 0.1350300674494084, 0.0, 0.0,
+        0.068609002771249608, 0.0, 0.0, 0.022722837306811995, 0.0, 0.0,
+        -0.006204738548238501, 0.0, 0.0, -0.02271882387118445, 0.0, 0.0,
+        -0.031253082510588164, 0.0, 0.0, -0.035496548708395109, 0.0, 0.0,
+        -0.038053844827909335, 0.0, 0.0, -0.0030177625276594272, 0.0, 0.0
+    },
+    /* row 1 */ {
+        0.0, 0.0, -2.1239483804783523, -0.23792819634623555, 0.0, 0.0,
+        0.0, 0.10601245882296489, 0.0, 0.0, 0.26572122904841911, 0.0,
+        0.0, 0.33624516845769775, 0.0, 0.0, 0.34601276404242115, 0.0,
+        0.0, 0.31819064162015892, 0.0, 0.0, 0.27042856171314311, 0.0,
+        0.0, 0.21524308615687937, 0.0, 0.0, 0.16074907749843417, 0.0,
+        0.0, 0.111530897227533, 0.0, 0.0, 0.06951673694561368, 0.0,
+        0.0, 0.034777365926366717, 0.0, 0.0, 0.0062144207830782004, 0.0,
+        0.0, -0.01786574274492413, 0.0, 0.0, -0.0392769858061848, 0.0,
+        0.0, -0.059551299213248476, 0.0, 0.0, -0.05713179540338801, 0.0
+    },
+    /* row 2 */ {
+        0.0, 0.0, 0.0, 0.0, -2.0232219391564672, -0.35113261976218019,
+        0.0, 0.0, 0.045084497832418781, 0.0, 0.0, 0.12132735995763287,
+        0.0, 0.0, 0.17213823611109821, 0.0, 0.0, 0.20217247887100032,
+        0.0, 0.0, 0.21566399922340171, 0.0, 0.0, 0.21634677461566132,
+        0.0, 0.0, 0.20741843376130453, 0.0, 0.0, 0.19153651494765053,
+        0.0, 0.0, 0.17083932796119233, 0.0, 0.0, 0.14698469764811886,
+        0.0, 0.0, 0.12120116660724674, 0.0, 0.0, 0.094347439608619993,
+        0.0, 0.0, 0.066976930830168979, 0.0, 0.0, 0.039405205420619524,
+        0.0, 0.0, 0.011778875760331643, 0.0, 0.0, -0.22453353927943931
+    }
+};
+static const mpcgen_real attitude_k0[ATTITUDE_NU] = {
+    0.0, 0.0, 0.0
+};
 /* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real attitude_uref_clipped[ATTITUDE_NU] = {
     0.0, 0.0, 0.0
@@ -385,23 +421,6 @@ static void attitude_safe_output(mpcgen_real *u)
     }
 }
 
-#if ATTITUDE_SPEED
-/* The explicit first move, block by block: the first rows of each block's gain (the same
- * arithmetic as the block's unconstrained optimum, so a QP with no bound active returns it
- * bit for bit). */
-static void attitude_first_move(const mpcgen_real *p, mpcgen_real *u)
-{
-    mpcgen_real pb[ATTITUDE_NPB], ub[ATTITUDE_NU];
-    int bi, a;
-    for (bi = 0; bi < ATTITUDE_NBLOCKS; ++bi) {
-        const qdrone2_block *b = &attitude_blocks[bi];
-        qdrone2_gain_rows(b, p, b->nu, pb, ub);
-        for (a = 0; a < b->nu; ++a) {
-            u[b->umap[a]] = ub[a];
-        }
-    }
-}
-#else
 /* The explicit first move: one fixed-size gain product u = K p + k0. */
 static void attitude_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
@@ -421,7 +440,6 @@ static void attitude_first_move(const mpcgen_real *p, mpcgen_real *u)
         u[i] = (a0 + a1) + (a2 + a3);
     }
 }
-#endif
 
 static int attitude_finite_moves(const mpcgen_real *u)
 {

@@ -71,11 +71,6 @@ typedef struct {
 void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const qdrone2_scratch *s);
 
-/* Speed route only: rows 0..rows-1 of G p[pmap] + g0 into out, pb[np] as scratch. The first
- * nu rows are the block's explicit first move, bit for bit what its QP starts from. */
-void qdrone2_gain_rows(const qdrone2_block *b, const mpcgen_real *p, int rows, mpcgen_real *pb,
-                   mpcgen_real *out);
-
 /* Box-constrained optimum of the block from s->zunc: the plan into z[nz], the active set
  * into active[nz] (0, +1 upper, -1 lower; read as the warm start when warm != 0). At most
  * max_iter iterations; *iters receives the count. Returns a QDRONE2_ status. */

@@ -8,9 +8,26 @@
 #define XY_ZERO 0.0
 #define XY_GUARD 1000000.0
 
-#define XY_SPEED 1
-#define XY_NPB 13
-
+/* Explicit law: first move u = K p + k0 with p = [x; w; ud] (kappa(H) = 7.37). */
+static const mpcgen_real xy_K[XY_NU][XY_NP] = {
+    /* row 0 */ {
+        -2.1570951986910192, -0.64401710009569391, 0.0, 0.0, 0.058088361118645661, 0.0,
+        0.15487001386179144, 0.0, 0.21691461488437103, 0.0, 0.25195563973526669, 0.0,
+        0.26688384159439149, 0.0, 0.26759983475707683, 0.0, 0.25894831984433242, 0.0,
+        0.24471035617105552, 0.0, 0.22763426255660307, 0.0, 0.20948995416748536, 0.0,
+        -0.11225879851768276, 0.0
+    },
+    /* row 1 */ {
+        0.0, 0.0, 1.910893489848885, 0.59228883691072343, 0.0, -0.044936829902074107,
+        0.0, -0.12127442373877105, 0.0, -0.17325452474895797, 0.0, -0.20608497117020469,
+        0.0, -0.2244669569353718, 0.0, -0.23249276353926054, 0.0, -0.23358740169726649,
+        0.0, -0.23048189963458754, 0.0, -0.22520795778673741, 0.0, -0.21910576069565363,
+        0.0, -0.051106467351911142
+    }
+};
+static const mpcgen_real xy_k0[XY_NU] = {
+    0.0, 0.0
+};
 /* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real xy_uref_clipped[XY_NU] = {
     0.0, 0.0
@@ -189,23 +206,6 @@ static void xy_safe_output(mpcgen_real *u)
     }
 }
 
-#if XY_SPEED
-/* The explicit first move, block by block: the first rows of each block's gain (the same
- * arithmetic as the block's unconstrained optimum, so a QP with no bound active returns it
- * bit for bit). */
-static void xy_first_move(const mpcgen_real *p, mpcgen_real *u)
-{
-    mpcgen_real pb[XY_NPB], ub[XY_NU];
-    int bi, a;
-    for (bi = 0; bi < XY_NBLOCKS; ++bi) {
-        const qdrone2_block *b = &xy_blocks[bi];
-        qdrone2_gain_rows(b, p, b->nu, pb, ub);
-        for (a = 0; a < b->nu; ++a) {
-            u[b->umap[a]] = ub[a];
-        }
-    }
-}
-#else
 /* The explicit first move: one fixed-size gain product u = K p + k0. */
 static void xy_first_move(const mpcgen_real *p, mpcgen_real *u)
 {
@@ -225,7 +225,6 @@ static void xy_first_move(const mpcgen_real *p, mpcgen_real *u)
         u[i] = (a0 + a1) + (a2 + a3);
     }
 }
-#endif
 
 static int xy_finite_moves(const mpcgen_real *u)
 {
