@@ -23,6 +23,15 @@ and with ``sim.deadline_policy``:
   command is dropped and the previous one holds for the whole period;
 - ``"hold"``: the command is dropped; the previous command holds for the period;
 - ``"count"``: only counted, the command is applied on time (for exactly reproducible runs).
+
+Ground: the plant cannot go below z = 0. The first physics step that ends below the ground is
+a crash (:meth:`~firmware_sim.plant.Plant.ground_contact`): the flight stops there, the motors
+are cut (U and PWM logged as 0 from then on) and the drone rests where it touched, at z = 0,
+at rest, for the remaining samples, so the log keeps the scenario's length and its RMSE counts
+the wreck's distance to the reference. The contact time (interpolated between the two steps)
+and the speed at impact are in ``FlightLog.crashed_t`` / ``impact_speed`` and in summary.json
+(``"crashed"``, ``"crash_t"``, ``"impact_speed"``). None of the scenarios asks the drone to
+touch the ground (take-off altitude 1 m, lowest reference 0.5 m), so any contact is a crash.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
 
 POLICIES = ("late", "hold", "count")
+PWM_MAX = 1.0  # full duty cycle
 
 
 @dataclass
@@ -75,6 +85,13 @@ class FlightLog:
     loops: dict  # name -> dict of statistics
     wall_s: float
     sim_s: float
+    instances: list | None = None  # the MPC's recorded solves (MPCStack(record=True))
+    crashed_t: float | None = None  # time of ground contact (a crash: see the module doc)
+    impact_speed: float | None = None  # m/s, speed at the ground contact
+
+    @property
+    def crashed(self) -> bool:
+        return self.crashed_t is not None
 
     @property
     def samples(self) -> int:
@@ -83,14 +100,23 @@ class FlightLog:
 
 def actuator_chain(T_m: np.ndarray, U: np.ndarray, voltage: float, v_nom: float,
                    exponent: float, compensate: bool) -> np.ndarray:
-    """PWM = T_m U (55), scaled by the battery compensation (paper step 5), clipped at 0.
+    """PWM = T_m U (55), scaled by the battery compensation (paper step 5), clipped to [0, 1].
 
     The compensation inverts the plant's voltage law: ``PWM * (v_nom / V_measured)^exponent``.
+    A motor's PWM is a duty cycle: each one is clipped to [0, 1] on its own (no desaturation
+    mixing), so a saturated command loses torque and thrust as a real ESC would.
+
+    Headroom: the plant is calibrated (:mod:`.plant`) so that PWM 1.0 gives ``F1 = 1 / (4
+    T_m[0,0])`` = 5.11 N per rotor at ``v_nom = vehicle.pwm_map_voltage`` = 12.9 V, i.e.
+    ``thrust_max`` (8.5 N) at full charge: hover takes PWM ~0.45, and Quanser's stock torque
+    limits [1.09, 0.90, 0.098] N m, each exactly +-0.50 PWM through T_m (1.09 x 0.4581,
+    0.90 x 0.5566, 0.098 x 5.1335), fit in [0, 1] around it. (Calibrated at 16.6 V instead,
+    hover would take PWM 0.77 and leave a thrust-to-weight of only ~1.3.)
     """
     pwm = T_m @ U
     if compensate and voltage > 0:
         pwm = pwm * (v_nom / voltage) ** exponent
-    return np.maximum(pwm, 0.0)
+    return np.clip(pwm, 0.0, PWM_MAX)
 
 
 def budget_us(cfg: Config, name: str, Ts: float) -> float:
@@ -101,10 +127,12 @@ def budget_us(cfg: Config, name: str, Ts: float) -> float:
 
 
 def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
-        noise: bool = True, progress: Callable[[float], None] | None = None) -> FlightLog:
+        noise: bool = True, progress: Callable[[float], None] | None = None,
+        start_offset=None) -> FlightLog:
     """Fly ``controller`` (an :class:`~firmware_sim.stack.MPCStack` or a PIV) on ``scenario``.
 
-    The drone starts at rest, hovering at the reference's initial position, rotors at m g / 4.
+    The drone starts at rest, hovering at the reference's initial position plus
+    ``start_offset`` (m, default none), rotors at m g / 4.
     """
     sim = cfg.sim
     if sim.deadline_policy not in POLICIES:
@@ -120,6 +148,8 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     plant = Plant.from_config(cfg)
     P = plant.params
     p0 = scenario.position(0.0)
+    if start_offset is not None:
+        p0 = p0 + np.asarray(start_offset, float)
     plant.x = plant.hover_state(p0, soc=sim.battery_soc0)
     sensors = Sensors(sim, rng_sensors, noise=noise)
     sensors.reset(plant.x, plant.battery()[1])
@@ -143,6 +173,8 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     report_every = max(1, n_ticks // 100)
     next_report = 0
 
+    crashed_t: float | None = None
+    impact_speed: float | None = None
     t_wall = time.perf_counter()
     tick = 0
     while tick < n_ticks:
@@ -197,8 +229,21 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
         ST_hist[tick:nxt] = [lp.last_status for lp in loops]
         # 4. integrate
         X[tick + 1: nxt + 1] = plant.run(pwm, fext_all[tick:nxt])
+        contact = plant.ground_contact(X[tick: nxt + 1])
+        if contact is not None:  # crash: freeze the wreck on the ground, motors off
+            k = tick + contact.step
+            crashed_t, impact_speed = (tick + contact.fraction) * dt, contact.speed
+            X[k:] = plant.at_rest_on_ground(X[k])
+            U_hist[k:] = 0.0
+            PWM_hist[k:] = 0.0
+            ST_hist[k:] = ST_hist[tick]
+            U, pwm = np.zeros(4), np.zeros(4)
+            tick = k
+            break
         if not np.all(np.isfinite(plant.x)):
             X[nxt + 1:] = np.nan
+            U_hist[nxt:] = np.nan
+            PWM_hist[nxt:] = np.nan
             tick = nxt
             break
         # 5. motion capture samples in (tick, nxt]
@@ -209,9 +254,10 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
             progress(tick / n_ticks)
             next_report = tick + report_every
     wall = time.perf_counter() - t_wall
-    U_hist[n_ticks] = U
-    PWM_hist[n_ticks] = pwm
-    ST_hist[n_ticks] = [lp.last_status for lp in loops]
+    if crashed_t is None and tick >= n_ticks:
+        U_hist[n_ticks] = U
+        PWM_hist[n_ticks] = pwm
+        ST_hist[n_ticks] = [lp.last_status for lp in loops]
     if progress is not None:
         progress(1.0)
 
@@ -249,4 +295,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
         }
         for lp in loops
     }
-    return FlightLog(scenario.name, controller.name, cols, stats, wall, n_ticks * dt)
+    # sim_s: the simulated time actually integrated (up to a crash or a non-finite state)
+    return FlightLog(scenario.name, controller.name, cols, stats, wall, tick * dt,
+                     instances=getattr(controller, "instances", None), crashed_t=crashed_t,
+                     impact_speed=impact_speed)

@@ -8,7 +8,8 @@ State (17): ``[x y z  vx vy vz  phi theta psi  p q r  f1 f2 f3 f4  soc]``
 - body rates with Euler's equation (12): ``I gamma_dot = tau - gamma x (I gamma) - mu - k_d^R gamma``
   with the rotor gyroscopic moment ``mu = I_R gamma x e3 * omega_Gamma`` ((15), (20)-(22));
 - four rotor thrusts with a first-order lag ``motor_tau`` towards ``clip(F1 * PWM * (V/V_nom)^kappa,
-  0, thrust_max)``, where ``F1 = 1 / (4 T_m[0,0])`` (PWM 1.0 ~ 5.11 N at ``V_nom = battery_v_full``)
+  0, thrust_max)``, where ``F1 = 1 / (4 T_m[0,0])`` (PWM 1.0 ~ 5.11 N at ``V_nom = vehicle.pwm_map_voltage``,
+  12.9 V: so that PWM 1.0 reaches ``thrust_max`` at full charge)
   and ``kappa = sim.battery_thrust_exponent`` (thrust ~ omega^2 ~ V^2 at fixed duty);
 - battery state of charge: the current is ``I = c * sum f_i^1.5`` (momentum theory), with ``c``
   chosen so that hover draws ``sim.hover_current``; the terminal voltage is
@@ -22,6 +23,11 @@ consistent with T_m by construction (arm lengths 0.1068 / 0.0879 m; note that T_
 coefficient of 0.00953 m, not the ``vehicle.yaw_coefficient`` 0.01234 m: the plant follows T_m).
 Motor layout of T_m: M1 rear-right, M2 front-right, M3 rear-left, M4 front-left; M1 and M4 spin
 clockwise seen from above.
+
+Ground: the plant cannot go below z = 0. The ODE has no contact force (the flights never ask
+for one); instead :meth:`Plant.ground_contact` finds the first integration step that ends below
+the ground and the harness treats it as a crash and stops the flight there
+(:mod:`firmware_sim.harness`), the wreck resting at :meth:`Plant.at_rest_on_ground`.
 
 The plant uses ``vehicle.inertia`` (physically consistent), not ``model_inertia``.
 Integration: a CasADi-built fixed-step RK4 ``Function`` with step ``sim.physics_dt``; ``Plant.run``
@@ -47,6 +53,15 @@ IDX_THRUST = slice(12, 16)
 IDX_SOC = 16
 # rotor spin directions (+1 counter-clockwise seen from above): M1, M4 clockwise
 SPIN = np.array([-1.0, 1.0, 1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The first ground contact in a run of states (see :meth:`Plant.ground_contact`)."""
+
+    step: int  # index of the first state below the ground (>= 1)
+    fraction: float  # contact time in steps from the first state, interpolated in (step-1, step]
+    speed: float  # m/s, speed at the contact (norm of the velocity, interpolated likewise)
 
 
 @dataclass(frozen=True)
@@ -88,7 +103,7 @@ class PlantParams:
             motor_tau=vehicle.motor_tau, thrust_max=vehicle.thrust_max, T_m=T_m, F1=F1,
             mixer=mixer, v_full=vehicle.battery_v_full, v_cutoff=vehicle.battery_v_cutoff,
             r_internal=vehicle.battery_r_internal, capacity_ah=vehicle.battery_capacity_ah,
-            v_nom=vehicle.battery_v_full, thrust_exponent=sim.battery_thrust_exponent,
+            v_nom=vehicle.pwm_map_voltage, thrust_exponent=sim.battery_thrust_exponent,
             current_coeff=c,
         )
 
@@ -204,6 +219,30 @@ class Plant:
         """(current A, terminal voltage V) at state ``x`` (default: the current state)."""
         x = self.x if x is None else x
         return battery_expr(self.params, np.asarray(x[12:16]), float(x[16]))
+
+    @staticmethod
+    def ground_contact(X: np.ndarray) -> Contact | None:
+        """The first ground contact in the states ``X`` (n, NX) of consecutive steps, ``X[0]``
+        being the state the run started from: the first ``X[k]``, k >= 1, with z < 0, or None."""
+        below = np.flatnonzero(X[1:, 2] < 0.0)
+        if below.size == 0:
+            return None
+        k = int(below[0]) + 1
+        z0, z1 = float(X[k - 1, 2]), float(X[k, 2])
+        a = z0 / (z0 - z1) if z0 > 0 else 0.0
+        v = (1 - a) * X[k - 1, IDX_VEL] + a * X[k, IDX_VEL]
+        return Contact(k, k - 1 + a, float(np.linalg.norm(v)))
+
+    @staticmethod
+    def at_rest_on_ground(x: np.ndarray) -> np.ndarray:
+        """The wreck after a contact at state ``x``: same x, y, attitude and charge; z = 0;
+        velocities, body rates and rotor thrusts zero (motors cut)."""
+        y = np.array(x, float)
+        y[2] = 0.0
+        y[IDX_VEL] = 0.0
+        y[IDX_RATE] = 0.0
+        y[IDX_THRUST] = 0.0
+        return y
 
     def thrust_command(self, pwm, voltage: float) -> np.ndarray:
         """Steady-state rotor thrusts that ``pwm`` gives at battery ``voltage``."""

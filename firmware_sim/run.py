@@ -40,10 +40,12 @@ def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = N
 
 
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
-                    build_dir=None):
-    """The flight controller ``name`` (mpc, piv, piv_stock) for scenario ``sc``."""
+                    build_dir=None, record: bool = False):
+    """The flight controller ``name`` (mpc, piv, piv_stock) for scenario ``sc``; ``record``
+    keeps the MPC's solve instances (:class:`~firmware_sim.stack.MPCStack`)."""
     if name == "mpc":
-        return MPCStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc)
+        return MPCStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
+                        record=record)
     if name == "piv":
         return PIV(cfg, sc, "paper")
     if name == "piv_stock":
@@ -53,11 +55,16 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
 
 def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "python",
                laws: dict | None = None, seed: int | None = None, duration: float | None = None,
-               noise: bool = True, build_dir=None, progress=None) -> FlightLog:
-    """Fly one scenario with one controller; returns the :class:`FlightLog`."""
+               noise: bool = True, build_dir=None, progress=None, record: bool = False,
+               start_offset=None) -> FlightLog:
+    """Fly one scenario with one controller; returns the :class:`FlightLog`.
+
+    ``record``: keep the MPC's solve instances in ``log.instances``; ``start_offset``: start
+    hovering that far (m, (3,)) from the reference's initial position."""
     sc = make_scenario(scenario, cfg.sim, duration)
-    ctl = make_controller(cfg, controller, sc, laws, law, build_dir)
-    return fly(cfg, sc, ctl, seed=seed, noise=noise, progress=progress)
+    ctl = make_controller(cfg, controller, sc, laws, law, build_dir, record)
+    return fly(cfg, sc, ctl, seed=seed, noise=noise, progress=progress,
+               start_offset=start_offset)
 
 
 def write_csv(log: FlightLog, path: Path) -> None:
@@ -100,7 +107,7 @@ class Progress:
 def table(summary: dict) -> str:
     """The terminal table: our 3-D RMSE beside the paper's."""
     lines = [f"{'scenario':<11} {'controller':<10} {'x':>7} {'y':>7} {'z':>7} {'3-D':>7} "
-             f"{'paper 3-D':>9} {'misses':>6} {'solve p99 us':>12} {'x realtime':>10}"]
+             f"{'paper 3-D':>9} {'misses':>6} {'solve p99 us':>12} {'x realtime':>10}  crash"]
     for s, d in summary.items():
         for c, r in d.items():
             paper = PAPER_XYZ.get(s, {}).get(c)
@@ -109,7 +116,8 @@ def table(summary: dict) -> str:
             lines.append(
                 f"{s:<11} {c:<10} {e['x']:7.3f} {e['y']:7.3f} {e['z']:7.3f} {e['xyz']:7.3f} "
                 f"{pv} {r['deadline_misses']:6d} {r['solve_us']['p99']:12.1f} "
-                f"{r['realtime_factor']:10.1f}")
+                f"{r['realtime_factor']:10.1f}"
+                + (f"  at {r['crash_t']:.2f} s" if r.get("crashed") else "  -"))
     return "\n".join(lines)
 
 

@@ -18,6 +18,10 @@ past its horizon); with ``"held"`` the current x-y command is held.
 
 Each ``law.solve`` is timed (the harness holds it against the loop's budget). A status < 0 is a
 rejected (bad) input: the law's safe output is applied as it returned it, and the status counted.
+
+With ``record=True`` the stack keeps every solve's instance in ``self.instances`` as tuples
+``(controller name, x, w, ud, u, status)`` (the recorded instance sequence of a flight, for
+replaying it through another build, e.g. float vs double).
 """
 
 from __future__ import annotations
@@ -42,8 +46,10 @@ class MPCStack:
 
     kind = "mpc"
 
-    def __init__(self, cfg: Config, laws: dict, scenario: Scenario, name: str = "mpc"):
+    def __init__(self, cfg: Config, laws: dict, scenario: Scenario, name: str = "mpc",
+                 record: bool = False):
         self.name = name
+        self.instances: list | None = [] if record else None
         self.cfg, self.scenario = cfg, scenario
         specs = []
         for m in MODELS:
@@ -97,7 +103,11 @@ class MPCStack:
         t0 = clock()
         u, status = law.solve(x, w, spec.u_ref)
         ns = clock() - t0
-        return np.array(u, dtype=float).ravel(), int(status), ns
+        u = np.array(u, dtype=float).ravel()
+        if self.instances is not None:
+            self.instances.append((spec.name, np.array(x, float), np.array(w, float),
+                                   np.array(spec.u_ref, float), u.copy(), int(status)))
+        return u, int(status), ns
 
     def _alt(self, tick: int, t: float):
         s = self.sensors

@@ -99,6 +99,7 @@ class Vehicle:
         (0.0489, 0.4581, 0.5566, -5.1335),
         (0.0489, 0.4581, -0.5566, 5.1335),
     )
+    pwm_map_voltage: float = 12.9  # battery voltage at which pwm_map gives its thrust (see config.toml)
     battery_capacity_ah: float = 3.7
     battery_v_full: float = 16.6
     battery_v_cutoff: float = 14.0
@@ -472,7 +473,7 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
         raise ConfigError("name", cname, "a name made of letters, digits and _ (a C identifier)")
     vehicle = _dataclass_table("vehicle", data["vehicle"], Vehicle) if "vehicle" in data else None
     if vehicle is not None:
-        for f in ("mass", "g", "thrust_max", "motor_tau", "battery_capacity_ah"):
+        for f in ("mass", "g", "thrust_max", "motor_tau", "battery_capacity_ah", "pwm_map_voltage"):
             _positive(f"vehicle.{f}", getattr(vehicle, f))
         for f in ("inertia", "model_inertia"):
             for i, e in enumerate(getattr(vehicle, f)):

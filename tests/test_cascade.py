@@ -129,9 +129,13 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path):
+def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path, monkeypatch):
     path, changes = CASES[case]
     cfg = variant(root, path, **changes)
+    # The analysis models the QPs' bounds, not the motors' PWM range [0, 1]: its verdict is
+    # confirmed in a SIL flight without PWM saturation (the limits: tests/test_sim_ground.py).
+    import firmware_sim.harness as harness
+    monkeypatch.setattr(harness, "PWM_MAX", float("inf"))
     stable = analyse(cfg, margins=False).stable
     log = run_flight(cfg, "helix", "mpc", laws=c_laws(cfg, tmp_path), seed=1, duration=30.0)
     c = log.columns

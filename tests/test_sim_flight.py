@@ -52,6 +52,18 @@ def test_paper_piv_x_axis_unstable_as_printed():
     assert np.max(np.roots(routh_x_paper(0.0134, 9.81, "stock")).real) < 0
 
 
+def test_paper_piv_on_an_ideal_plant_rides_a_limit_cycle(cfg):
+    # Without motor lag and rotor limits (firmware_sim.piv_ideal) the unstable x axis of the
+    # paper's PIV is held by its own saturations: no crash, but pitch swings past the +-45 deg
+    # reference limit (in the SIL it crashes: test_sim_ground)
+    from firmware_sim.piv_ideal import fly_ideal
+    r = fly_ideal(cfg, "helix", duration=6.0)
+    assert r["finite"] and r["xyz"] < 1.0
+    assert r["max_pitch_deg"] > 50.0
+    stock = fly_ideal(cfg, "helix", form="stock", duration=6.0)
+    assert stock["max_pitch_deg"] < 15.0
+
+
 def test_piv_stock_tracks_helix_start(cfg):
     log = simrun.run_flight(cfg, "helix", "piv_stock", duration=8.0, seed=0)
     e = _err(log)

@@ -1,0 +1,766 @@
+"""Fault injection for the SIL harness (issue 7, item 5): does the cascade survive real faults?
+
+Each fault is a :class:`Fault` (a scenario option) flown on a short segment of a scenario
+(default: the first 12 s of the helix) with many seeds. The faults of the campaign
+(:data:`FAULTS`):
+
+- ``mocap_loss_0.5`` / ``mocap_loss_2``: the motion-capture link fails for 0.5 s / 2 s
+  mid-flight (the paper had a link error at 35 s). Mode ``"stale"`` (default): the stack keeps
+  receiving the last sample (position and yaw frozen; the filtered-difference velocity sees
+  zero differences and decays to 0); mode ``"drop"``: no samples arrive at all (position, yaw
+  and velocity estimate all hold). Either way the first sample after the link returns is
+  differenced against the last one before the loss over one mocap period, as the stack's
+  estimator does; ``estimator="gap-aware"`` is a prototype fix that differences it over the
+  true gap instead (a frame counter would tell the stack how many frames it missed).
+- ``delay_20`` ... ``delay_150``: extra motion-capture latency (20 to 150 ms on top of
+  ``sim.mocap_latency``) for the whole flight: position, yaw and the velocity estimate are late.
+- ``skip_1`` / ``skip_3`` / ``skip_10``: 1, 3 or 10 consecutive solves of every loop are skipped
+  mid-flight (all three loops from the same instant). A skipped solve applies the next move of
+  the loop's previous plan (``law.plan()``): the j-th skipped solve applies move j (the last
+  move once past the horizon), and for the x-y loop the plan the attitude loop follows is the
+  previous plan shifted by j moves. The status of a skipped solve is :data:`SKIPPED`.
+- ``motor_70``: from mid-flight one motor (chosen by the seed) gives 70 % of its thrust at
+  every PWM, including full PWM (a damaged propeller or a weak ESC).
+- ``battery_14.4``: from mid-flight the battery sags over ``ramp`` (1 s) until its terminal
+  voltage at hover is 14.4 V (3.6 V per cell; the charge is pulled down to match).
+- ``tilt_30``: the flight starts tilted by 30 deg about a horizontal axis whose direction the
+  seed chooses, at rest, rotors at hover thrust.
+- ``imu_noise_5`` / ``imu_noise_10``: 5x / 10x the IMU's angle and rate noise, whole flight.
+- ``imu_bias``: constant IMU biases for the whole flight: 1 deg on roll and on pitch and
+  0.02 rad/s on each body rate, signs chosen by the seed.
+- ``none``: the unfaulted flight, the baseline for the others.
+
+:data:`EXTRA` holds variants that locate the limits (delay 75/90 ms, motor 80/90 %, tilt
+20/25 deg) and separate causes (mocap loss with ``drop`` and with the gap-aware estimator).
+
+Mid-flight faults start at ``at`` (4 s) plus a seeded offset in ``[-jitter, +jitter]`` (0.5 s),
+so the seeds also spread the helix phase the fault hits. Everything random about a fault
+(onset, motor, tilt axis, bias signs) comes from :func:`fault_rng`, apart from the harness's
+sensor and wind noise: same seed, same flight.
+
+How they are injected, without changing the harness, the plant, the sensors or the stack:
+the control laws are wrapped (:class:`SkippingLaw`); settings go through a copy of the config
+(latency, IMU noise, ``sim.deadline_policy``); the plant and the sensors are subclasses
+(:class:`FaultyPlant`, :class:`FaultySensors`) that :func:`installed` puts in
+``firmware_sim.harness`` for the duration of one flight (the harness builds them as
+``Plant`` and ``Sensors``) and then restores, so a flight here is the harness's own
+``fly()``. The plant's faults act from the first ``run()`` call that starts at or after the
+onset (the harness integrates one event, at most 25 ms, per call). The swap is
+process-global (not thread-safe): flights run one at a time per process, and the campaign
+parallelises over processes. With ``pwm_max`` (CLI ``--pwm-max``) the harness's ``PWM_MAX``
+is swapped too: ``inf`` flies without the PWM clip, a diagnosis.
+
+Metrics of a flight (:func:`flight_metrics`), with the error ``e(t)`` the 3-D distance between
+the position and the reference: the worst ``e`` from the fault's onset (from the start for
+faults present from t = 0; the helix starts at rest behind a moving reference, ~0.12 m); NaN
+anywhere in the log; a ground contact (the harness ends the flight there: a crash); and
+*recovery*: the flight is recovered when it is finite, did not crash, and from some time on
+``e <= RECOVERY_TOL`` (0.1 m) until the end, that time being at least ``RECOVERY_HOLD`` (2 s)
+before the end. The recovery time is that time minus the end of the fault (0 if ``e`` never
+left the band after it).
+
+CLI: ``python -m firmware_sim.faults CONFIG [--seeds 20] [--out DIR]`` flies the campaign
+with the compiled C laws (built once into a temporary directory), on ``--workers`` processes
+(default 2), prints the markdown table and writes ``DIR/faults.md`` and ``DIR/faults.json``
+(every run's numbers and the per-fault summaries). By default the flights use
+``sim.deadline_policy = "count"`` (solve-time overruns are counted, not applied) so that a run
+is reproducible and host load does not mix into the faults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import math
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mpcgen.config import Config, ConfigError, load
+
+from . import harness
+from .plant import Plant
+from .scenarios import scenario as make_scenario
+from .sensors import Sensors
+from .stack import MPCStack
+
+SKIPPED = 99  # status of a skipped solve (fault injection, not a solver status)
+RECOVERY_TOL = 0.1  # m
+RECOVERY_HOLD = 2.0  # s, the drone must stay within RECOVERY_TOL at least this long at the end
+KINDS = ("none", "mocap_loss", "mocap_delay", "skip", "motor", "battery", "tilt", "imu_noise",
+         "imu_bias")
+FROM_START = ("none", "mocap_delay", "tilt", "imu_noise", "imu_bias")  # present from t = 0
+SCENARIOS = ("helix", "hover", "lemniscate")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault scenario option.
+
+    ``value`` by kind: mocap_loss: duration (s); mocap_delay: extra latency (s); skip: solves
+    skipped in a row; motor: thrust fraction of the faulty motor; battery: terminal voltage at
+    hover after the sag (V); tilt: initial tilt (deg); imu_noise: noise multiplier; imu_bias:
+    roll and pitch bias (deg), with ``rate_bias`` (rad/s) on each body rate.
+    """
+
+    name: str
+    kind: str
+    value: float = 0.0
+    at: float = 4.0  # s, onset of a mid-flight fault
+    jitter: float = 0.5  # s, seeded onset offset in [-jitter, jitter]
+    mode: str = "stale"  # mocap_loss: "stale" (last sample repeats) or "drop" (no samples)
+    estimator: str = "stack"  # mocap_loss: "stack" (as is) or "gap-aware" (see FaultySensors)
+    ramp: float = 1.0  # s, battery: duration of the sag
+    rate_bias: float = 0.0  # rad/s, imu_bias
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"fault {self.name!r}: kind {self.kind!r}, expected one of {KINDS}")
+        if self.kind == "mocap_loss" and self.mode not in ("stale", "drop"):
+            raise ValueError(f"fault {self.name!r}: mode {self.mode!r}, expected stale or drop")
+        if self.estimator not in ("stack", "gap-aware"):
+            raise ValueError(f"fault {self.name!r}: estimator {self.estimator!r}, expected "
+                             "stack or gap-aware")
+        if self.kind == "skip" and (self.value < 1 or self.value != int(self.value)):
+            raise ValueError(f"fault {self.name!r}: skip count must be a positive integer")
+
+    @property
+    def from_start(self) -> bool:
+        return self.kind in FROM_START
+
+    def describe(self) -> str:
+        k, v = self.kind, self.value
+        when = "" if self.from_start else f" at {self.at:g}±{self.jitter:g} s"
+        text = {
+            "none": "no fault",
+            "mocap_loss": f"mocap lost for {v:g} s ({self.mode}"
+                          f"{', gap-aware estimator' if self.estimator != 'stack' else ''}){when}",
+            "mocap_delay": f"+{v * 1e3:g} ms mocap latency",
+            "skip": f"{int(v)} solve(s) in a row skipped by every loop{when}",
+            "motor": f"one motor at {v * 100:g} % thrust{when}",
+            "battery": f"battery sags to {v:g} V at hover over {self.ramp:g} s{when}",
+            "tilt": f"initial tilt {v:g} deg (seeded axis)",
+            "imu_noise": f"{v:g}x IMU noise",
+            "imu_bias": f"IMU bias {v:g} deg roll/pitch, {self.rate_bias:g} rad/s rates",
+        }[k]
+        return text
+
+
+FAULTS: dict[str, Fault] = {f.name: f for f in (
+    Fault("none", "none"),
+    Fault("mocap_loss_0.5", "mocap_loss", 0.5),
+    Fault("mocap_loss_2", "mocap_loss", 2.0),
+    Fault("delay_20", "mocap_delay", 0.020),
+    Fault("delay_50", "mocap_delay", 0.050),
+    Fault("delay_100", "mocap_delay", 0.100),
+    Fault("delay_150", "mocap_delay", 0.150),
+    Fault("skip_1", "skip", 1),
+    Fault("skip_3", "skip", 3),
+    Fault("skip_10", "skip", 10),
+    Fault("motor_70", "motor", 0.70),
+    Fault("battery_14.4", "battery", 14.4),
+    Fault("tilt_30", "tilt", 30.0),
+    Fault("imu_noise_5", "imu_noise", 5.0),
+    Fault("imu_noise_10", "imu_noise", 10.0),
+    Fault("imu_bias", "imu_bias", 1.0, rate_bias=0.02),
+)}
+
+# Variants that locate the limits and separate causes (``--faults extra``).
+EXTRA: dict[str, Fault] = {f.name: f for f in (
+    Fault("mocap_loss_0.5_drop", "mocap_loss", 0.5, mode="drop"),
+    Fault("mocap_loss_0.5_gapaware", "mocap_loss", 0.5, estimator="gap-aware"),
+    Fault("mocap_loss_2_drop", "mocap_loss", 2.0, mode="drop"),
+    Fault("mocap_loss_2_gapaware", "mocap_loss", 2.0, estimator="gap-aware"),
+    Fault("delay_75", "mocap_delay", 0.075),
+    Fault("delay_90", "mocap_delay", 0.090),
+    Fault("motor_80", "motor", 0.80),
+    Fault("motor_90", "motor", 0.90),
+    Fault("tilt_20", "tilt", 20.0),
+    Fault("tilt_25", "tilt", 25.0),
+)}
+
+
+# ---------------------------------------------------------------------------------------------
+# One fault, realised for one seed
+@dataclass
+class Injection:
+    """A fault realised for one seed: what the wrappers apply and when."""
+
+    fault: Fault
+    onset: float  # s
+    end: float  # s, the fault is over (persistent faults: their onset; from-start faults: 0)
+    dt: float
+    loss: tuple[float, float] | None = None  # mocap loss window [t0, t1)
+    motor: int | None = None
+    motor_gain: float = 1.0
+    soc0: float = 1.0
+    soc_sag: float | None = None  # battery: the charge at which hover gives fault.value volts
+    tilt: np.ndarray | None = None  # (phi, theta, psi) at t = 0
+    att_bias: np.ndarray | None = None
+    rate_bias: np.ndarray | None = None
+    skip_first: dict = field(default_factory=dict)  # loop name -> index of the first skipped solve
+
+    def soc_limit(self, t: float) -> float | None:
+        if self.soc_sag is None or t < self.onset:
+            return None
+        frac = min(1.0, (t - self.onset) / max(self.fault.ramp, 1e-9))
+        return self.soc0 + (self.soc_sag - self.soc0) * frac
+
+
+def fault_rng(seed: int) -> np.random.Generator:
+    """The fault's own random numbers (onset, motor, axis, signs), apart from the harness's."""
+    return np.random.default_rng([int(seed), 0x5F417])
+
+
+def realize(cfg: Config, fault: Fault, seed: int, deadline_policy: str | None = "count"
+            ) -> tuple[Config, Injection]:
+    """The config to fly and the :class:`Injection` of ``fault`` for ``seed``."""
+    rng = fault_rng(seed)
+    sim = cfg.sim
+    if deadline_policy is not None:
+        sim = dataclasses.replace(sim, deadline_policy=deadline_policy)
+    dt = sim.physics_dt
+    u_jit = rng.uniform(-1.0, 1.0)
+    onset = 0.0 if fault.from_start else max(dt, fault.at + fault.jitter * u_jit)
+    inj = Injection(fault, onset, onset, dt, soc0=sim.battery_soc0)
+    k, v = fault.kind, fault.value
+    if k == "mocap_loss":
+        inj.loss = (onset, onset + v)
+        inj.end = onset + v
+    elif k == "mocap_delay":
+        sim = dataclasses.replace(sim, mocap_latency=sim.mocap_latency + v)
+    elif k == "skip":
+        n = int(v)
+        for spec in cfg.controllers.values():
+            first = math.ceil(onset / spec.Ts - 1e-9)
+            inj.skip_first[spec.name] = first
+            inj.end = max(inj.end, (first + n) * spec.Ts)
+    elif k == "motor":
+        inj.motor = int(rng.integers(0, 4))
+        inj.motor_gain = float(v)
+    elif k == "battery":
+        veh = cfg.vehicle
+        # terminal voltage V = V_cut + (V_full - V_cut) soc - R I; at hover I = sim.hover_current
+        inj.soc_sag = (v + veh.battery_r_internal * sim.hover_current - veh.battery_v_cutoff) / (
+            veh.battery_v_full - veh.battery_v_cutoff)
+        inj.end = onset + fault.ramp
+    elif k == "tilt":
+        from scipy.spatial.transform import Rotation
+        a = rng.uniform(0.0, 2 * math.pi)
+        rot = Rotation.from_rotvec(math.radians(v) * np.array([math.cos(a), math.sin(a), 0.0]))
+        psi, theta, phi = rot.as_euler("ZYX")  # the plant's R_L = Rz(psi) Ry(theta) Rx(phi)
+        inj.tilt = np.array([phi, theta, psi])
+    elif k == "imu_noise":
+        sim = dataclasses.replace(sim, imu_angle_noise=sim.imu_angle_noise * v,
+                                  imu_rate_noise=sim.imu_rate_noise * v)
+    elif k == "imu_bias":
+        inj.att_bias = math.radians(v) * rng.choice([-1.0, 1.0], 2)
+        inj.rate_bias = fault.rate_bias * rng.choice([-1.0, 1.0], 3)
+    return dataclasses.replace(cfg, sim=sim), inj
+
+
+# ---------------------------------------------------------------------------------------------
+# The wrappers
+class FaultyPlant(Plant):
+    """The harness's plant with the motor, battery and initial-tilt faults of ``injection``
+    (a class attribute: :func:`installed` makes a subclass per flight)."""
+
+    injection: Injection | None = None
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._tick = 0
+
+    def hover_state(self, *args, **kwargs) -> np.ndarray:
+        x = super().hover_state(*args, **kwargs)
+        inj = self.injection
+        if inj is not None and inj.tilt is not None:
+            x[6:9] = inj.tilt + np.array([0.0, 0.0, x[8]])
+        return x
+
+    def _fault(self, pwm, n: int) -> np.ndarray:
+        inj = self.injection
+        t = self._tick * self.dt
+        self._tick += n
+        pwm = np.array(pwm, float)
+        if inj is None:
+            return pwm
+        if inj.motor is not None and t >= inj.onset:
+            pwm[inj.motor] *= inj.motor_gain
+        lim = inj.soc_limit(t)
+        if lim is not None and self.x[16] > lim:
+            self.x = self.x.copy()
+            self.x[16] = lim
+        return pwm
+
+    def run(self, pwm, fext):
+        n = np.asarray(fext).reshape(-1, 3).shape[0]
+        return super().run(self._fault(pwm, n), fext)
+
+    def step(self, pwm, fext=(0.0, 0.0, 0.0)):
+        return super().step(self._fault(pwm, 1), fext)
+
+
+class FaultySensors(Sensors):
+    """The harness's sensors with the mocap-loss and IMU-bias faults of ``injection``."""
+
+    injection: Injection | None = None
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._k = None  # tick of the mocap sample being delivered
+        self._calls = 0
+        self._fresh_k = 0  # tick of the last sample that reached the estimator
+        self.lost = 0  # mocap samples lost (or stale) to the fault
+
+    def mocap_ticks(self, k0: int, k1: int):
+        for k in super().mocap_ticks(k0, k1):
+            self._k = k
+            yield k
+
+    def mocap(self, state_then: np.ndarray) -> None:
+        self._calls += 1
+        inj = self.injection
+        if inj is None or inj.loss is None:
+            return super().mocap(state_then)
+        if self._k != self._calls * self.mocap_every:
+            raise RuntimeError("faults: the harness no longer delivers mocap samples one per "
+                               "mocap_ticks() tick, in order; the loss window cannot be timed")
+        t = self._k * self.sim.physics_dt
+        gap_aware = inj.fault.estimator == "gap-aware"
+        if inj.loss[0] <= t < inj.loss[1]:
+            self.lost += 1
+            if inj.fault.mode == "stale":  # the last sample again: a zero difference
+                self.vel = self.vel + self.vel_alpha * (0.0 - self.vel)
+            return None
+        gap = self._k - self._fresh_k
+        self._fresh_k = self._k
+        if gap_aware and gap > self.mocap_every:
+            # the prototype fix: difference over the true time since the last fresh sample
+            # (a mocap frame counter tells the stack how many frames it missed)
+            self._last_pos = self._last_pos + (gap - self.mocap_every) / gap * (
+                np.asarray(state_then[0:3], float) - self._last_pos)
+        return super().mocap(state_then)
+
+    def imu(self, state_now: np.ndarray) -> None:
+        super().imu(state_now)
+        inj = self.injection
+        if inj is not None and inj.att_bias is not None:
+            self.att = self.att + inj.att_bias
+            self.rates = self.rates + inj.rate_bias
+
+
+class SkippingLaw:
+    """A law whose solves ``first .. first+count-1`` (0-based call index) are skipped: the j-th
+    skipped solve returns move j of the last real plan (held past the horizon), status
+    :data:`SKIPPED`; ``plan()`` then returns that plan shifted by j moves."""
+
+    def __init__(self, law, N: int, nu: int, first: int, count: int):
+        self.law, self.N, self.nu = law, N, nu
+        self.first, self.count = int(first), int(count)
+        self.calls = 0
+        self.skipped = 0
+        self._j = 0  # moves since the last real solve (0: the last call solved)
+        self._plan: np.ndarray | None = None
+
+    def __getattr__(self, name):  # ctl, spec, ... of the wrapped law
+        if name == "law":
+            raise AttributeError(name)
+        return getattr(self.law, name)
+
+    def solve(self, x, w, ud):
+        i = self.calls
+        self.calls += 1
+        if self._plan is not None and self.first <= i < self.first + self.count:
+            self._j += 1
+            self.skipped += 1
+            return self._plan[min(self._j, self.N - 1)].copy(), SKIPPED
+        u, status = self.law.solve(x, w, ud)
+        self._j = 0
+        self._plan = np.asarray(self.law.plan(), float).reshape(self.N, self.nu).copy()
+        return u, status
+
+    def plan(self) -> np.ndarray:
+        if self._j == 0 or self._plan is None:
+            return self.law.plan()
+        idx = np.minimum(np.arange(self.N) + self._j, self.N - 1)
+        return self._plan[idx].copy()
+
+
+@contextlib.contextmanager
+def installed(inj: Injection, pwm_max: float | None = None):
+    """Make ``firmware_sim.harness`` build the faulty plant and sensors of ``inj``, and, with
+    ``pwm_max``, clip the PWM there instead of at the harness's ``PWM_MAX`` (a diagnosis:
+    ``inf`` flies without the clip). Everything is restored on exit."""
+    old = harness.Plant, harness.Sensors
+    old_pwm = getattr(harness, "PWM_MAX", None)
+    if pwm_max is not None and old_pwm is None:
+        raise ValueError("pwm_max: this harness has no PWM_MAX to override")
+    harness.Plant = type("FaultyPlant", (FaultyPlant,), {"injection": inj})
+    harness.Sensors = type("FaultySensors", (FaultySensors,), {"injection": inj})
+    if pwm_max is not None:
+        harness.PWM_MAX = float(pwm_max)
+    try:
+        yield
+    finally:
+        harness.Plant, harness.Sensors = old
+        if pwm_max is not None:
+            harness.PWM_MAX = old_pwm
+
+
+def reset_laws(laws: dict) -> None:
+    """Cold-start every law (fresh C workspace), so each flight is independent."""
+    for law in laws.values():
+        ctl = getattr(law, "ctl", None)
+        if ctl is not None and hasattr(ctl, "init"):
+            ctl.init()
+
+
+def flight_scenario(cfg: Config, name: str, duration: float):
+    sc = make_scenario("wind" if name == "hover" else name, cfg.sim, duration)
+    return dataclasses.replace(sc, name="hover", wind=False) if name == "hover" else sc
+
+
+# ---------------------------------------------------------------------------------------------
+# Flying and measuring
+def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str = "helix",
+              duration: float = 12.0, deadline_policy: str | None = "count",
+              pwm_max: float | None = None):
+    """Fly ``fault`` once with the MPC stack on ``laws`` (cold-started first); returns
+    ``(log, injection, stack, pwm clip in force)``."""
+    cfg2, inj = realize(cfg, fault, seed, deadline_policy)
+    reset_laws(laws)
+    use = dict(laws)
+    if fault.kind == "skip":
+        for name, first in inj.skip_first.items():
+            spec = cfg2.controllers[name]
+            use[name] = SkippingLaw(laws[name], spec.N, spec.nu, first, int(fault.value))
+    sc = flight_scenario(cfg2, scenario, duration)
+    stack = MPCStack(cfg2, use, sc)
+    with installed(inj, pwm_max):
+        log = harness.fly(cfg2, sc, stack, seed=seed)
+        pwm_clip = harness_pwm_max()
+    return log, inj, stack, pwm_clip
+
+
+def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = None) -> dict:
+    """The per-flight numbers of the fault table (see the module doc)."""
+    C = log.columns
+    t = np.asarray(C["t"])
+    pos = np.column_stack([C["x"], C["y"], C["z"]])
+    ref = np.column_stack([C["x_ref"], C["y_ref"], C["z_ref"]])
+    e = np.linalg.norm(pos - ref, axis=1)
+    nan = not all(np.all(np.isfinite(np.asarray(v, float))) for v in C.values())
+    crash_t = getattr(log, "crashed_t", None)
+    after = t >= inj.onset - 1e-9
+    ea = np.where(np.isfinite(e[after]), e[after], np.inf)
+    worst = float(np.max(ea)) if ea.size else float("nan")
+    out = np.flatnonzero(ea > RECOVERY_TOL)
+    t_a = t[after]
+    t_last_out = float(t_a[out[-1]]) if out.size else None
+    T = float(t[-1])
+    recovered = (not nan and crash_t is None
+                 and (t_last_out is None or t_last_out <= T - RECOVERY_HOLD))
+    rec_time = None
+    if recovered:
+        rec_time = 0.0 if t_last_out is None else max(0.0, t_last_out - inj.end)
+    phi, theta = np.asarray(C["phi"]), np.asarray(C["theta"])
+    tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1, 1)))
+    pwm = np.column_stack([C[f"pwm{i}"] for i in range(1, 5)])
+    fin = np.all(np.isfinite(pwm), axis=1)
+    clip = harness_pwm_max() if pwm_clip is None else pwm_clip
+    flying = (t >= inj.onset - 1e-9) & (t <= (T if crash_t is None else crash_t))
+    sat_by_motor = [float(np.mean(pwm[flying & fin, i] >= clip - 1e-9)) if np.any(flying & fin)
+                    else 0.0 for i in range(4)]
+    statuses = {name: {int(k): int(v) for k, v in lp["statuses"].items()}
+                for name, lp in log.loops.items()}
+    solves = sum(sum(s.values()) for s in statuses.values())
+    count = lambda pred: sum(v for s in statuses.values() for k, v in s.items() if pred(k))  # noqa: E731
+    tail = t >= T - 1.0
+    return {
+        "onset_s": round(inj.onset, 4), "end_s": round(inj.end, 4),
+        "motor": inj.motor,
+        "nan": bool(nan), "crashed": crash_t is not None,
+        "crash_t": None if crash_t is None else float(crash_t),
+        "worst_dev_m": worst,
+        "final_err_m": float(np.mean(e[tail])) if np.all(np.isfinite(e[tail])) else float("inf"),
+        "recovered": bool(recovered), "recovery_s": rec_time,
+        "max_tilt_deg": float(np.nanmax(tilt)) if np.any(np.isfinite(tilt)) else float("nan"),
+        "min_z_m": float(np.nanmin(C["z"])),
+        "pwm_max": float(np.max(pwm[fin])) if fin.any() else float("nan"),
+        "pwm_saturated_frac": float(np.mean(np.any(pwm[fin] >= clip - 1e-9, axis=1)))
+        if fin.any() else float("nan"),
+        "pwm_saturated_by_motor": sat_by_motor,  # from the onset to the end (or the crash)
+        "solves": int(solves),
+        "status_active": int(count(lambda k: k == 1)),
+        "status_max_iter": int(count(lambda k: k == 2)),
+        "status_rejected": int(count(lambda k: k < 0)),
+        "status_skipped": int(count(lambda k: k == SKIPPED)),
+        "statuses": statuses,
+        "deadline_misses": int(sum(lp["deadline_misses"] for lp in log.loops.values())),
+        "mocap_lost": int(getattr(getattr(stack, "sensors", None), "lost", 0)),
+        "wall_s": float(log.wall_s),
+    }
+
+
+def harness_pwm_max() -> float:
+    """The harness's PWM clip (1.0 when it clips; +inf for a harness that does not)."""
+    return float(getattr(harness, "PWM_MAX", math.inf))
+
+
+def run_one(cfg: Config, fault: Fault, laws: dict, seed: int, **kw) -> dict:
+    """Fly one (fault, seed); exceptions are caught and reported, never raised."""
+    rec = {"fault": fault.name, "seed": int(seed), "exception": None}
+    try:
+        log, inj, stack, clip = fly_fault(cfg, fault, laws, seed=seed, **kw)
+        rec.update(flight_metrics(log, inj, stack, clip))
+    except Exception as e:  # noqa: BLE001 - a crash of the software is a result
+        rec["exception"] = f"{type(e).__name__}: {e}"
+        rec["traceback"] = traceback.format_exc()
+        rec.update(nan=False, crashed=False, recovered=False, worst_dev_m=float("nan"))
+    return rec
+
+
+def summarize(records: list[dict]) -> dict:
+    """Per-fault aggregates over seeds."""
+    ok = [r for r in records if r["exception"] is None]
+    worst = [r["worst_dev_m"] for r in ok]
+    rec_t = [r["recovery_s"] for r in ok if r["recovered"]]
+    solves = sum(r["solves"] for r in ok)
+    return {
+        "runs": len(records),
+        "exceptions": len(records) - len(ok),
+        "nan": sum(r["nan"] for r in ok),
+        "crashed": sum(r["crashed"] for r in ok),
+        "worst_dev_m": float(np.max(worst)) if worst else float("nan"),
+        "median_worst_dev_m": float(np.median(worst)) if worst else float("nan"),
+        "recovered": sum(r["recovered"] for r in ok),
+        "recovery_s_max": float(max(rec_t)) if rec_t else None,
+        "final_err_m_max": float(max(r["final_err_m"] for r in ok)) if ok else float("nan"),
+        "max_tilt_deg": float(max(r["max_tilt_deg"] for r in ok)) if ok else float("nan"),
+        "min_z_m": float(min(r["min_z_m"] for r in ok)) if ok else float("nan"),
+        "pwm_max": float(max(r["pwm_max"] for r in ok)) if ok else float("nan"),
+        "pwm_saturated_frac": float(np.mean([r["pwm_saturated_frac"] for r in ok])) if ok else 0.0,
+        "solves": int(solves),
+        "status_active_frac": (sum(r["status_active"] for r in ok) / solves) if solves else 0.0,
+        "status_max_iter": sum(r["status_max_iter"] for r in ok),
+        "status_rejected": sum(r["status_rejected"] for r in ok),
+        "status_skipped": sum(r["status_skipped"] for r in ok),
+        "deadline_misses": sum(r["deadline_misses"] for r in ok),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Laws and the campaign
+_MODULES: dict[str, object] = {}
+_WORKER: dict = {}
+
+
+def build_c(cfg: Config, build_dir: str | Path | None = None) -> Path:
+    """Generate and compile ``cfg``'s C once (into a temporary directory by default); returns
+    the extension's path."""
+    from mpcgen.runtime import compile_config
+    bd = Path(build_dir) if build_dir is not None else Path(tempfile.mkdtemp(prefix="mpcgen-faults-"))
+    mod = compile_config(cfg, bd)
+    so = str(Path(mod.__file__).resolve())
+    _MODULES[so] = mod
+    return Path(so)
+
+
+def c_laws_from(cfg: Config, so_path: str | Path) -> dict:
+    """Fresh C laws (own workspaces) of every controller, from a compiled extension."""
+    from mpcgen.build import load_extension
+    from mpcgen.runtime import CController, CLaw
+    key = str(Path(so_path).resolve())
+    mod = _MODULES.get(key)
+    if mod is None:
+        mod = _MODULES[key] = load_extension(Path(key))
+    return {n: CLaw(CController(mod, n), cfg.controllers[n]) for n in cfg.controllers}
+
+
+def _worker_init(cfg: Config, so_path: str | None, law: str) -> None:
+    _WORKER["cfg"] = cfg
+    if law == "c":
+        _WORKER["laws"] = c_laws_from(cfg, so_path)
+    else:
+        from mpcgen.laws import python_laws
+        _WORKER["laws"] = python_laws(cfg)
+
+
+def _worker_run(job) -> dict:
+    fault, seed, kw = job
+    return run_one(_WORKER["cfg"], fault, _WORKER["laws"], seed, **kw)
+
+
+def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duration: float = 12.0,
+                 workers: int = 2, law: str = "c", so_path: str | Path | None = None,
+                 deadline_policy: str | None = "count", pwm_max: float | None = None,
+                 progress=None) -> dict:
+    """Fly every fault with every seed. Returns ``{"settings", "faults": {name: {"fault",
+    "summary", "runs"}}}``."""
+    faults = list(faults)
+    seeds = [int(s) for s in seeds]
+    if law == "c" and so_path is None:
+        so_path = build_c(cfg)
+    so = None if so_path is None else str(so_path)
+    kw = {"scenario": scenario, "duration": duration, "deadline_policy": deadline_policy,
+          "pwm_max": pwm_max}
+    jobs = [(f, s, kw) for f in faults for s in seeds]
+    records: list[dict] = []
+    t0 = time.perf_counter()
+    if workers <= 1:
+        _worker_init(cfg, so, law)
+        it = map(_worker_run, jobs)
+        pool = None
+    else:
+        import multiprocessing as mp
+        pool = mp.Pool(workers, initializer=_worker_init, initargs=(cfg, so, law))
+        it = pool.imap_unordered(_worker_run, jobs, chunksize=1)
+    try:
+        for i, r in enumerate(it, 1):
+            records.append(r)
+            if progress is not None:
+                progress(i, len(jobs), r)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+    wall = time.perf_counter() - t0
+    out = {}
+    for f in faults:
+        rs = sorted((r for r in records if r["fault"] == f.name), key=lambda r: r["seed"])
+        out[f.name] = {"fault": dataclasses.asdict(f), "description": f.describe(),
+                       "summary": summarize(rs), "runs": rs}
+    settings = {"config": str(cfg.path) if getattr(cfg, "path", None) else None,
+                "scenario": scenario, "duration_s": duration, "seeds": seeds, "law": law,
+                "deadline_policy": deadline_policy or cfg.sim.deadline_policy,
+                "attitude_reference": cfg.sim.attitude_reference,
+                "recovery_tol_m": RECOVERY_TOL, "recovery_hold_s": RECOVERY_HOLD,
+                "pwm_max": harness_pwm_max() if pwm_max is None else float(pwm_max),
+                "workers": workers, "wall_s": wall,
+                "sim_s": duration * len(jobs)}
+    return {"settings": settings, "faults": out}
+
+
+def _fmt(v, spec=".3f", none="-"):
+    if v is None:
+        return none
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else "nan"
+    return format(v, spec)
+
+
+def table(result: dict) -> str:
+    """The markdown fault table."""
+    hdr = ("| fault | what | runs | exceptions | NaN | ground crash | worst dev m (max / median) "
+           "| recovered | recovery s (max) | final err m (max) | max tilt deg | PWM max "
+           "| PWM sat % | bound-active % | max-iter | rejected | skipped |")
+    sep = "|" + "|".join(["---"] * (hdr.count("|") - 1)) + "|"
+    lines = [hdr, sep]
+    for name, d in result["faults"].items():
+        s = d["summary"]
+        lines.append(
+            f"| {name} | {d['description']} | {s['runs']} | {s['exceptions']} | {s['nan']} "
+            f"| {s['crashed']} | {_fmt(s['worst_dev_m'])} / {_fmt(s['median_worst_dev_m'])} "
+            f"| {s['recovered']}/{s['runs']} | {_fmt(s['recovery_s_max'], '.2f')} "
+            f"| {_fmt(s['final_err_m_max'])} | {_fmt(s['max_tilt_deg'], '.1f')} "
+            f"| {_fmt(s['pwm_max'], '.3f')} | {_fmt(100 * s['pwm_saturated_frac'], '.1f')} "
+            f"| {_fmt(100 * s['status_active_frac'], '.1f')} | {s['status_max_iter']} "
+            f"| {s['status_rejected']} | {s['status_skipped']} |")
+    st = result["settings"]
+    foot = (f"\n{st['scenario']} segment of {st['duration_s']:g} s, seeds {st['seeds'][0]}.."
+            f"{st['seeds'][-1]} ({len(st['seeds'])}), {st['law']} laws, deadline policy "
+            f"{st['deadline_policy']}, attitude reference {st['attitude_reference']}, PWM clipped "
+            f"at {st['pwm_max']:g}; recovered = "
+            f"within {st['recovery_tol_m']:g} m of the reference from some time on, at least "
+            f"{st['recovery_hold_s']:g} s before the end; worst dev from the fault's onset; "
+            f"{st['sim_s']:.0f} s simulated in {st['wall_s']:.0f} s on {st['workers']} "
+            f"process(es).")
+    return "\n".join(lines) + "\n" + foot
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m firmware_sim.faults",
+                                description="Fly the SIL fault campaign (issue 7, item 5).")
+    p.add_argument("config")
+    p.add_argument("--seeds", type=int, default=20, help="seeds per fault (0..n-1; default 20)")
+    p.add_argument("--out", default="out/faults", help="output directory (default out/faults)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--duration", type=float, default=12.0, help="flight length, s (default 12)")
+    p.add_argument("--scenario", default="helix", choices=SCENARIOS)
+    p.add_argument("--faults", default="all",
+                   help='comma-separated fault names, "all" (the campaign, default), "extra" '
+                        '(the limit-finding variants) or "all,extra"')
+    p.add_argument("--law", default="c", choices=("c", "python"))
+    p.add_argument("--build-dir", dest="build_dir", default=None,
+                   help="where to compile the C (default: a temporary directory)")
+    p.add_argument("--deadline-policy", dest="deadline_policy", default="count",
+                   choices=("count", "late", "hold", "config"),
+                   help='sim.deadline_policy for the flights (default "count"; "config": as configured)')
+    p.add_argument("--pwm-max", dest="pwm_max", type=float, default=None,
+                   help="diagnosis: clip PWM at this value instead of the harness's PWM_MAX "
+                        "(inf: no clip)")
+    p.add_argument("--quiet", action="store_true")
+    a = p.parse_args(argv)
+    try:
+        cfg = load(a.config)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if cfg.vehicle is None:
+        print("error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
+        return 2
+    known = {**FAULTS, **EXTRA}
+    faults = []
+    for n in (n.strip() for n in a.faults.split(",")):
+        if n in ("all", "extra"):
+            faults += list((FAULTS if n == "all" else EXTRA).values())
+        elif n in known:
+            faults.append(known[n])
+        elif n:
+            print(f"error: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
+            return 2
+    so = build_c(cfg, a.build_dir) if a.law == "c" else None
+
+    def progress(i, n, r):
+        if a.quiet:
+            return
+        flag = "EXC" if r["exception"] else ("NaN" if r["nan"] else "")
+        sys.stderr.write(f"\r[{i:4d}/{n}] {r['fault']:<16} seed {r['seed']:3d} {flag:<4}")
+        if i == n:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
+                       workers=a.workers, law=a.law, so_path=so,
+                       deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
+                       pwm_max=a.pwm_max, progress=progress)
+    md = table(res)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "faults.md").write_text("# SIL fault campaign\n\n" + md + "\n")
+    with open(out / "faults.json", "w") as f:
+        json.dump(res, f, indent=1, default=_json_default, allow_nan=True)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
