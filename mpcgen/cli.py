@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import warnings
 from pathlib import Path
@@ -89,22 +90,21 @@ def _cmd_build(args) -> int:
     return 0
 
 
-def _cmd_sim(args) -> int:
-    from firmware_sim import run
-
-    return run.main(args) or 0
-
-
-def _cmd_campaign(args) -> int:
-    from firmware_sim import campaign
-
-    return campaign.main(args) or 0
-
-
-def _cmd_bench(args) -> int:
-    from . import bench
-
-    return bench.main(args) or 0
+# Subcommands whose own module declares their arguments and does their job:
+# (name, module, one-line help, description).
+DELEGATED = (
+    ("sim", "firmware_sim.run", "fly the controllers in the software-in-the-loop harness",
+     "Fly the paper's scenarios against the nonlinear quadrotor with the compiled C (or the "
+     "Python reference) and the PIV baselines."),
+    ("campaign", "firmware_sim.campaign", "many SIL flights over uncertain plant parameters (Dask)",
+     "K SIL flights, each with its own seed and sampled plant parameters (the controllers keep "
+     "their nominal model), run as Dask tasks; results are written incrementally and a rerun "
+     "resumes."),
+    ("bench", "mpcgen.bench", "time and count instructions per solve, beside peer solvers",
+     "Side-by-side per-solve timing (median/p99/max µs) and callgrind instruction counts of "
+     "mpcgen's explicit and QP laws, DAQP, OSQP's generated C and the Python reference, on the "
+     "same instances."),
+)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -148,40 +148,11 @@ def make_parser() -> argparse.ArgumentParser:
                    "size and stack table; written as markdown to <build dir>/cortex-m4/report.md")
     b.set_defaults(func=_cmd_build)
 
-    s = sub.add_parser("sim", help="fly the controllers in the software-in-the-loop harness",
-                       description="Fly the paper's scenarios against the nonlinear quadrotor "
-                       "with the compiled C (or the Python reference) and the PIV baselines.")
-    try:
-        from firmware_sim import run as _run
-
-        _run.add_arguments(s)
-    except ImportError:  # pragma: no cover - firmware_sim is part of the distribution
-        s.add_argument("config")
-    s.set_defaults(func=_cmd_sim)
-
-    cp = sub.add_parser("campaign", help="many SIL flights over uncertain plant parameters (Dask)",
-                        description="K SIL flights, each with its own seed and sampled plant "
-                        "parameters (the controllers keep their nominal model), run as Dask tasks; "
-                        "results are written incrementally and a rerun resumes.")
-    try:
-        from firmware_sim import campaign as _campaign
-
-        _campaign.add_arguments(cp)
-    except ImportError:
-        cp.add_argument("config")
-    cp.set_defaults(func=_cmd_campaign)
-
-    bn = sub.add_parser("bench", help="time and count instructions per solve, beside peer solvers",
-                        description="Side-by-side per-solve timing (median/p99/max µs) and "
-                        "callgrind instruction counts of mpcgen's explicit and QP laws, DAQP, "
-                        "OSQP's generated C and the Python reference, on the same instances.")
-    try:
-        from . import bench as _bench
-
-        _bench.add_arguments(bn)
-    except ImportError:
-        bn.add_argument("config")
-    bn.set_defaults(func=_cmd_bench)
+    for name, module, help_, description in DELEGATED:
+        sp = sub.add_parser(name, help=help_, description=description)
+        mod = importlib.import_module(module)
+        mod.add_arguments(sp)
+        sp.set_defaults(func=lambda args, mod=mod: mod.main(args) or 0)
     return p
 
 

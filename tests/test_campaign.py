@@ -1,0 +1,184 @@
+"""Robustness campaigns (firmware_sim.campaign): same seeds, same rows, whatever the scheduling.
+
+Short flights (5 s) of the shipped config with both controllers; the serial run is the
+reference the Dask, resumed and replayed runs are compared with.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shlex
+
+import pytest
+
+from firmware_sim import campaign as cp
+from mpcgen.cli import make_parser
+
+CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
+VARY = "mass=±20%,inertia=±30%,wind=0..4N,latency=0..0.1s"
+BOTH = ("mpc", "piv_stock")
+K = 4
+DURATION = 5.0
+SEED = 7
+
+
+def _spec(**kw):
+    return cp.make_spec(CONFIG, vary=VARY, duration=DURATION, seed=SEED, **kw)
+
+
+def _strip(rows):
+    """Rows without host timing (deadline misses, wall time), keyed by (flight, controller)."""
+    return {(r["flight"], r["controller"]): {c: v for c, v in r.items()
+                                            if c not in cp.TIMING_COLUMNS} for r in rows}
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    """K flights plus one that raises (flight K), flown in this process."""
+    out = tmp_path_factory.mktemp("serial")
+    rows = cp.run_campaign(_spec(faults={K: "raise"}), out, K + 1, BOTH, workers=0)
+    return out, rows
+
+
+# -- parameters ----------------------------------------------------------------------------
+def test_parse_vary_forms_and_canonical_text():
+    v = cp.parse_vary("mass=±20%, inertia=+-30%,wind=0..4N,latency=0..0.1s,battery=0.5,"
+                      "drag=50%..150%")
+    assert [x.name for x in v] == ["mass", "inertia", "wind", "latency", "battery", "drag"]
+    assert (v[0].lo, v[0].hi, v[0].relative) == (0.8, 1.2, True)
+    assert (v[2].lo, v[2].hi, v[2].relative) == (0.0, 4.0, False)
+    assert (v[4].lo, v[4].hi) == (0.5, 0.5)
+    assert (v[5].lo, v[5].hi, v[5].relative) == (0.5, 1.5, True)
+    assert cp.parse_vary(cp.vary_text(v)) == v  # the canonical text reads back
+    assert cp.vary_text(v[:4]) == "mass=±20%,inertia=±30%,wind=0..4N,latency=0..0.1s"
+    for bad, msg in [("mass", "NAME=RANGE"), ("weight=±5%", "unknown parameter"),
+                     ("wind=0..4s", "unit"), ("mass=±5%,mass=±6%", "twice"),
+                     ("wind=4..0", "low end"), ("latency=0..banana", "expected")]:
+        with pytest.raises(cp.CampaignError, match=msg):
+            cp.parse_vary(bad)
+    with pytest.raises(cp.CampaignError, match="would be"):
+        cp.make_spec(CONFIG, vary="mass=±150%")
+    with pytest.raises(cp.CampaignError, match="0 nominally"):
+        cp.make_spec(CONFIG, vary="wind=±10%")
+
+
+def test_sampling_depends_on_seed_flight_and_name_only():
+    s = _spec()
+    cfg = s.config()
+    a = [cp.sample(s, i) for i in range(50)]
+    assert a == [cp.sample(s, i) for i in range(50)]
+    assert len({round(p["mass"], 12) for p in a}) == 50  # every flight its own draw
+    m0 = cfg.vehicle.mass
+    for p in a:
+        assert 0.8 * m0 <= p["mass"] <= 1.2 * m0 and 0.7 <= p["inertia"] <= 1.3
+        assert 0 <= p["wind"] <= 4 and 0 <= p["latency"] <= 0.1
+    # another parameter order, or one more parameter, leaves the others' draws alone
+    s2 = cp.make_spec(CONFIG, vary="noise=±50%,latency=0..0.1s,wind=0..4N,inertia=±30%,mass=±20%",
+                      duration=DURATION, seed=SEED)
+    assert all({k: v for k, v in cp.sample(s2, i).items() if k != "noise"} == a[i]
+               for i in range(50))
+    assert cp.sample(cp.make_spec(CONFIG, vary=VARY, seed=SEED + 1), 0) != a[0]
+    assert cp.flight_seed(SEED, 3) == cp.flight_seed(SEED, 3) != cp.flight_seed(SEED, 4)
+    # the plant gets the sample, the controller config stays nominal
+    pc = cp.plant_config(s, cfg, a[0])
+    assert pc.vehicle.mass == a[0]["mass"] and cfg.vehicle.mass == m0
+    assert pc.sim.mocap_latency == a[0]["latency"] and pc.sim.gust_force == a[0]["wind"]
+    assert pc.vehicle.inertia[2] == pytest.approx(cfg.vehicle.inertia[2] * a[0]["inertia"])
+    assert pc.sim.deadline_policy == "count"
+    assert cp.flight_scenario(s, cfg, a[0]).wind  # wind > 0 turns the gust on
+
+
+# -- runs ----------------------------------------------------------------------------------
+def test_serial_rows_and_a_crashing_flight_is_a_row(serial):
+    out, rows = serial
+    assert [(r["flight"], r["controller"]) for r in rows] == [
+        (i, c) for i in range(K + 1) for c in BOTH]
+    good = [r for r in rows if r["flight"] < K]
+    assert all(r["status"] in ("ok", "diverged") for r in good)
+    assert any(r["status"] == "ok" for r in good)
+    for r in good:
+        assert r["seed"] == cp.flight_seed(SEED, r["flight"])
+        assert math.isfinite(r["rmse_xyz"]) and r["max_dev_m"] >= r["rmse_xyz"] * 0.999
+        if r["status"] == "ok":
+            assert r["max_dev_m"] <= 1.0 and r["crash_t"] is None
+    crashed = [r for r in rows if r["flight"] == K]
+    assert all(r["status"].startswith("error: RuntimeError: injected fault") for r in crashed)
+    assert all(r["rmse_xyz"] is None for r in crashed)
+    assert crashed[0]["mass"] == cp.sample(_spec(), K)["mass"]  # parameters kept in the row
+    # the rows read back from the table are the rows
+    assert _strip(cp.read_rows(out / cp.RESULTS)) == _strip(rows)
+    meta = json.loads((out / cp.META).read_text())
+    assert meta["identity"]["vary"] == "mass=±20%,inertia=±30%,wind=0..4N,latency=0..0.1s"
+
+
+def test_local_cluster_of_two_workers_gives_the_same_rows(serial, tmp_path):
+    pytest.importorskip("distributed")
+    _, ref = serial
+    # piv_stock's flight K kills its worker process every time: after one retry it is an
+    # error row; its flight K+1 kills it on the first attempt only: the retry flies it
+    spec = _spec(faults={K: "exit:piv_stock", K + 1: "exit-once:piv_stock"}, fault_dir=tmp_path)
+    rows = cp.run_campaign(spec, tmp_path / "out", K + 2, BOTH, workers=2, retries=1)
+    got = _strip(rows)
+    want = _strip(r for r in ref if r["flight"] < K)
+    assert {k: got[k] for k in want} == want
+    assert got[(K, "piv_stock")]["status"].startswith("error: KilledWorker")
+    assert got[(K, "mpc")]["status"] in ("ok", "diverged")
+    assert all(got[(K + 1, c)]["status"] in ("ok", "diverged") for c in BOTH)
+    # flights K and K+1 were not flown serially: their rows match serial flights of them
+    alone = _strip(cp.run_campaign(_spec(), tmp_path / "alone", [K, K + 1], BOTH, workers=0))
+    del alone[(K, "piv_stock")]
+    assert {k: got[k] for k in alone} == alone
+
+
+def test_resume_after_an_interruption(serial, tmp_path):
+    _, ref = serial
+    spec = _spec()
+    first = cp.run_campaign(spec, tmp_path, K // 2, BOTH, workers=0)
+    assert len(first) == K // 2 * len(BOTH)
+    with open(tmp_path / cp.RESULTS, "a") as f:  # killed in the middle of writing a row
+        f.write("2,mpc,123,1.5,0.9")
+    rows = cp.run_campaign(spec, tmp_path, K, BOTH, workers=0)
+    assert _strip(rows) == _strip(r for r in ref if r["flight"] < K)
+    lines = (tmp_path / cp.RESULTS).read_text().splitlines()
+    assert len(lines) == 1 + K * len(BOTH)  # the torn line is gone, nothing flown twice
+    cp.run_campaign(spec, tmp_path, K, BOTH, workers=0)  # all done: nothing to fly
+    assert (tmp_path / cp.RESULTS).read_text().splitlines() == lines
+    with pytest.raises(cp.CampaignError, match="other settings"):
+        cp.run_campaign(_spec(deadline_policy="late"), tmp_path, K, BOTH, workers=0)
+
+
+def test_cli_report_and_replay_of_one_flight(serial, tmp_path, capsys):
+    out, ref = serial
+    base = [CONFIG, "--vary", VARY, "--duration", str(DURATION), "--seed", str(SEED),
+            "--controller", "both", "--workers", "0", "--quiet"]
+    args = make_parser().parse_args(["campaign", *base, "--flights", str(K + 1), "--out", str(out)])
+    assert args.func(args) == 0  # everything is there: resumes with nothing to fly, reports
+    text = (out / "report.md").read_text()
+    assert "| success rate |" in text and "`mpc`" in text and "`piv_stock`" in text
+    assert "error: RuntimeError" in text  # the crashed flight is among the worst
+    for f in ("hist.png", "rmse_vs_params.png", "summary.json"):
+        assert (out / f).is_file()
+    st = json.loads((out / "summary.json").read_text())["stats"]
+    assert st["mpc"]["flights"] == K + 1 and st["mpc"]["error"] == 1
+
+    # the report's replay command flies the flight alone and gives its row again
+    spec = _spec()
+    cmd = cp.replay_command(spec, 2, "mpc", tmp_path)
+    assert "--only 2" in cmd and "--controller mpc" in cmd
+    args = make_parser().parse_args(shlex.split(cmd)[1:])
+    assert args.func(args) == 0
+    replay = tmp_path / "replay-2"
+    got = _strip(cp.read_rows(replay / "replay.csv"))
+    assert got == {k: v for k, v in _strip(ref).items() if k == (2, "mpc")}
+    assert (replay / "flight_2_mpc.csv").is_file() and (replay / "flight_2.png").is_file()
+    assert "flight 2 mpc" in capsys.readouterr().out
+
+
+def test_cli_rejects_bad_arguments(tmp_path, capsys):
+    for argv, msg in [([CONFIG, "--out", str(tmp_path)], "--flights"),
+                      ([CONFIG, "--flights", "2", "--vary", "mass=lots"], "--vary"),
+                      ([CONFIG, "--flights", "2", "--duration", "-1"], "--duration")]:
+        args = make_parser().parse_args(["campaign", *argv])
+        assert args.func(args) == 2
+        assert msg in capsys.readouterr().err
