@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -757,8 +758,38 @@ def run_campaign(spec: CampaignSpec, out: str | Path, flights: Iterable[int] | i
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     flights = list(range(flights)) if isinstance(flights, int) else list(flights)
-    _check_meta(spec, out)
+    with _exclusive(out):
+        _check_meta(spec, out)
+        _fly_missing(spec, out, flights, controllers, workers, scheduler, retries,
+                     retry_errors, quiet)
+    have = latest(read_rows(out / RESULTS))
+    return [have[(i, c)] for i in flights for c in controllers if (i, c) in have]
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path):
+    """Hold ``out/.lock``: two campaigns appending to one table would interleave rows."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no lock
+        yield
+        return
+    with open(out / ".lock", "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise CampaignError(f"another campaign is running in {out}") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _fly_missing(spec, out, flights, controllers, workers, scheduler, retries, retry_errors,
+                 quiet) -> None:
     table = ResultsTable(out / RESULTS, spec.columns)
+    t0, started = time.monotonic(), time.strftime("%Y-%m-%d %H:%M:%S")
+    todo: list = []
     try:
         have = latest(read_rows(table.path))
         todo = [(i, c) for i in flights for c in controllers
@@ -777,8 +808,13 @@ def run_campaign(spec: CampaignSpec, out: str | Path, flights: Iterable[int] | i
                 _run_dask(spec, todo, on_row, workers, scheduler, retries)
     finally:
         table.close()
-    have = latest(read_rows(out / RESULTS))
-    return [have[(i, c)] for i in flights for c in controllers if (i, c) in have]
+        if todo:  # the runs that flew something, for the report
+            meta = json.loads((out / META).read_text())
+            meta.setdefault("runs", []).append({
+                "started": started, "elapsed_s": round(time.monotonic() - t0, 2),
+                "flights_flown": progress.done - progress.start_done, "of": len(todo),
+                "workers": None if scheduler else workers, "scheduler": scheduler})
+            (out / META).write_text(json.dumps(meta, indent=2) + "\n")
 
 
 # -- report --------------------------------------------------------------------------------
@@ -800,6 +836,7 @@ def stats(rows: Sequence[dict], controllers: Sequence[str]) -> dict:
         flown = [r for r in rs if not is_error(r)]
         ok = sum(r["status"] == "ok" for r in rs)
         e = np.array([r["rmse_xyz"] for r in flown], float)
+        e_ok = np.array([r["rmse_xyz"] for r in rs if r["status"] == "ok"], float)
         d = np.array([r["max_dev_m"] for r in flown], float)
         ax = {a: np.array([r[f"rmse_{a}"] for r in flown], float) for a in "xyz"}
         out[c] = {
@@ -807,6 +844,7 @@ def stats(rows: Sequence[dict], controllers: Sequence[str]) -> dict:
             "error": sum(is_error(r) for r in rs),
             "success_rate": ok / len(rs) if rs else float("nan"),
             "rmse_xyz": {f"p{q}": _pct(e, q) for q in PERCENTILES} | {"max": _pct(e, 100)},
+            "rmse_xyz_ok": {f"p{q}": _pct(e_ok, q) for q in (50, 95)} | {"max": _pct(e_ok, 100)},
             "rmse_axis_p50": {a: _pct(v, 50) for a, v in ax.items()},
             "max_dev_m": {f"p{q}": _pct(d, q) for q in PERCENTILES} | {"max": _pct(d, 100)},
             "sat_time_s_mean": float(np.mean([r["sat_time_s"] for r in flown])) if flown else float("nan"),
@@ -841,6 +879,8 @@ def summary_table(st: dict) -> str:
     for q in PERCENTILES:
         row(f"3-D RMSE p{q} [m]", lambda s, q=q: _f(s["rmse_xyz"][f"p{q}"]))
     row("3-D RMSE max [m]", lambda s: _f(s["rmse_xyz"]["max"]))
+    row("3-D RMSE of the successful flights p50 / p95 / max [m]",
+        lambda s: " / ".join(_f(s["rmse_xyz_ok"][k]) for k in ("p50", "p95", "max")))
     row("worst deviation p95 [m]", lambda s: _f(s["max_dev_m"]["p95"]))
     row("RMSE x / y / z p50 [m]",
         lambda s: " / ".join(_f(s["rmse_axis_p50"][a]) for a in "xyz"))
@@ -999,7 +1039,14 @@ def write_report(spec: CampaignSpec, rows: Sequence[dict], controllers: Sequence
         "- the plant varies, the controllers keep their nominal model",
     ]
     if elapsed_s is not None:
-        lines.append(f"- wall time of this run: {elapsed_s:.1f} s")
+        lines.append(f"- wall time of this command: {elapsed_s:.1f} s")
+    meta = out / META
+    runs = json.loads(meta.read_text()).get("runs", []) if meta.exists() else []
+    for r in runs:
+        where = f"scheduler {r['scheduler']}" if r.get("scheduler") else \
+            (f"{r['workers']} local worker(s)" if r.get("workers") else "in process")
+        lines.append(f"- run started {r['started']}: {r['flights_flown']} of {r['of']} flights "
+                     f"flown in {r['elapsed_s']:.1f} s ({where})")
     lines += ["", "Varied parameters:", ""]
     if spec.vary:
         lines += ["| parameter | range | nominal | sampled range |", "|---|---|---|---|"]
@@ -1013,7 +1060,8 @@ def write_report(spec: CampaignSpec, rows: Sequence[dict], controllers: Sequence
         lines.append("none (nominal plant; flights differ by their noise seed only)")
     lines += ["", "## Summary", "",
               "Success: status ok. Percentiles over the flights that flew (ok and diverged; "
-              "errors excluded), empirical (no interpolation; a non-finite flight counts as inf).",
+              "errors excluded) unless said otherwise, empirical (no interpolation; a "
+              "non-finite flight counts as inf).",
               "", summary_table(st), ""]
     if "mpc" in controllers and len(controllers) > 1:
         by = latest(rows)

@@ -20,14 +20,18 @@ def plot_scenario(scenario: str, logs: dict, out: Path) -> Path:
     for j, name in enumerate(names):
         C = logs[name].columns
         t = C["t"]
+        crash = getattr(logs[name], "crashed_t", None)
         for i, a in enumerate("xyz"):
             ax = axes[i][j]
             ax.plot(t, C[f"{a}_ref"], "k--", lw=1, label="reference")
             ax.plot(t, C[a], lw=1, label=name)
             ax.set_ylabel(f"{a} [m]")
             ax.grid(True, alpha=0.3)
+            if crash is not None:
+                ax.axvline(crash, color="r", lw=0.8, ls=":")
             if i == 0:
-                ax.set_title(f"{scenario}: {name}")
+                ax.set_title(f"{scenario}: {name}" + (f" (crashed at {crash:.2f} s)"
+                                                      if crash is not None else ""))
                 ax.legend(loc="upper right", fontsize=8)
         ax = axes[3][j]
         for m in range(1, 5):

@@ -146,6 +146,9 @@ def test_resume_after_an_interruption(serial, tmp_path):
     assert (tmp_path / cp.RESULTS).read_text().splitlines() == lines
     with pytest.raises(cp.CampaignError, match="other settings"):
         cp.run_campaign(_spec(deadline_policy="late"), tmp_path, K, BOTH, workers=0)
+    with cp._exclusive(tmp_path):  # another campaign is flying into this directory
+        with pytest.raises(cp.CampaignError, match="another campaign is running"):
+            cp.run_campaign(spec, tmp_path, K, BOTH, workers=0)
 
 
 def test_cli_report_and_replay_of_one_flight(serial, tmp_path, capsys):
