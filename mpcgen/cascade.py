@@ -21,6 +21,7 @@ commands.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -88,6 +89,19 @@ def plant_model(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
     return Ac, Bc
 
 
+@functools.lru_cache(maxsize=8)
+def discrete_plant(vehicle: Vehicle, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`plant_model` held over one grid step ``h`` (ZOH). Cached: the margin search
+    builds many lifted models of the same plant. The arrays are read-only."""
+    Ac, Bc = plant_model(vehicle)
+    M = np.zeros((20, 20))
+    M[:16, :16], M[:16, 16:] = Ac * h, Bc * h
+    E = scipy.linalg.expm(M)
+    Phi, Gam = E[:16, :16].copy(), E[:16, 16:].copy()
+    Phi.flags.writeable = Gam.flags.writeable = False
+    return Phi, Gam
+
+
 class LiftedCascade:
     """The cascade of a quadrotor config as a linear periodic system on a fine grid."""
 
@@ -116,11 +130,7 @@ class LiftedCascade:
                 raise ValueError(f"controller {name!r} drives no plant input and feeds no loop")
             self.parts.append(LoopPart(name, round(spec.Ts / self.h), round(delays.get(name, 0.0) / self.h),
                                        self.datas[name], st, ins))
-        Ac, Bc = plant_model(cfg.vehicle)
-        M = np.zeros((20, 20))
-        M[:16, :16], M[:16, 16:] = Ac * self.h, Bc * self.h
-        E = scipy.linalg.expm(M)
-        self.Phi, self.Gam = E[:16, :16], E[:16, 16:]
+        self.Phi, self.Gam = discrete_plant(cfg.vehicle, self.h)
         self._layout()
 
     # -- state layout: [plant 16 | held plant inputs 4 | per loop: held output, pending output]

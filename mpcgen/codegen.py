@@ -258,7 +258,6 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
                 PrecisionWarning, stacklevel=2,
             )
         files[f"{name}.h"] = render_header(cfg, d, prec)
-        files.update(render_solver(cfg, prec))
         files[f"{name}.c"] = render_source(cfg, d, prec)
         s = d.spec
         sizes[name] = {
@@ -267,6 +266,7 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
             "blocks": [list(b.umap) for b in d.blocks],
         "optimize": s.optimize,
         }
+    files.update(render_solver(cfg, prec))  # one solver shared by the config's controllers
     manifest = {
         "config": cfg.name,
         "config_sha256": cfg.sha256,

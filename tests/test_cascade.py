@@ -14,6 +14,18 @@ from mpcgen.laws import all_law_data, explicit_move, explicit_plan
 HOVER_Z = 1.0
 
 
+def apply(result, U, plan, plan_step):
+    """Make a loop's output take effect: thrust and torques into U (in place), a plan held."""
+    kind, val, when = result
+    if kind == "alt":
+        U[0] = val[0]
+    elif kind == "xy":
+        return val, when
+    else:
+        U[1:] = val
+    return plan, plan_step
+
+
 def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
     """Step-by-step simulation with the Python reference laws in absolute coordinates: the
     linearised plant (deviation from a hover at z = 1 m), each loop at its own rate."""
@@ -37,13 +49,7 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
     for step in range(n_steps):
         for s in (alt, xy, att):
             if dl[s.name] and (step - dl[s.name]) % r[s.name] == 0 and s.name in pending:
-                kind, val, when = pending.pop(s.name)
-                if kind == "alt":
-                    U[0] = val[0]
-                elif kind == "xy":
-                    plan, plan_step = val, when
-                else:
-                    U[1:] = val
+                plan, plan_step = apply(pending.pop(s.name), U, plan, plan_step)
             if step % r[s.name]:
                 continue
             X = xi[:12]
@@ -63,13 +69,7 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
             if dl[s.name]:
                 pending[s.name] = res
             else:
-                kind, val, when = res
-                if kind == "alt":
-                    U[0] = val[0]
-                elif kind == "xy":
-                    plan, plan_step = val, when
-                else:
-                    U[1:] = val
+                plan, plan_step = apply(res, U, plan, plan_step)
         xi = Phi @ xi + Gam @ (U - [hover_U1, 0, 0, 0])
         if (step + 1) % (n_steps // periods) == 0:
             out.append(xi[:12].copy())
