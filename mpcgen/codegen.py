@@ -114,7 +114,6 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
     return tmpl.substitute(
         banner=banner(cfg, s.name), P=s.name.upper(), p=s.name, name=s.name, cfg=cfg.name,
         nblocks=len(data.blocks), blocks=blocks, nzb=max(b.nz for b in data.blocks),
-        npb=max(len(b.pmap) for b in data.blocks),
         nx=s.nx, nu=s.nu, ny=s.ny,
         N=s.N, nz=data.nz, np=data.n_param, Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter,
         guard=f"{s.input_guard:g}", law=s.law.value, states=", ".join(lab["states"]),
@@ -124,6 +123,85 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
 
 def _int_vector(values) -> str:
     return "{" + ", ".join(str(int(v)) for v in values) + "}"
+
+
+def _param_ref(s, j: int) -> str:
+    """The C expression of parameter j of p = [x; w; ud]."""
+    nw = s.N * s.ny
+    if j < s.nx:
+        return f"x[{j}]"
+    return f"w[{j - s.nx}]" if j < s.nx + nw else f"ud[{j - s.nx - nw}]"
+
+
+# Largest block kept in scalar accumulators by the gain product (registers on most FPUs).
+MAX_UNROLLED_NZ = 16
+
+
+def _gain_function(nz: int, npar: int) -> list[str]:
+    """zunc = G p[pmap] (+ g0) of a block of shape nz x npar, G column-major: a loop over
+    the parameters with the plan in nz accumulators (compile-time sizes, so the compiler
+    can keep them in registers and pair them in vector instructions)."""
+    head = [f"/* zunc = G p[pmap] + g0 of a {nz} x {npar} block (G column-major; g0 may be 0). */",
+            f"static void ctl_gain_{nz}x{npar}(const mpcgen_real *G, const int *pmap, "
+            "const mpcgen_real *g0,",
+            "                            const mpcgen_real *p, mpcgen_real *z)", "{"]
+    if nz > MAX_UNROLLED_NZ:
+        return head + [
+            "    int i, j;",
+            f"    for (i = 0; i < {nz}; ++i) {{",
+            "        z[i] = g0 ? g0[i] : CTL_ZERO;", "    }",
+            f"    for (j = 0; j < {npar}; ++j, G += {nz}) {{",
+            "        const mpcgen_real pj = p[pmap[j]];",
+            f"        for (i = 0; i < {nz}; ++i) {{", "            z[i] += G[i] * pj;", "        }",
+            "    }", "}"]
+    acc = [f"z{i}" for i in range(nz)]
+    decl = [", ".join(f"{a} = CTL_ZERO" for a in acc[i:i + 6]) for i in range(0, nz, 6)]
+    body = ["    int j;", "    mpcgen_real " + ",\n        ".join(decl) + ";", "    if (g0) {"]
+    body += [f"        {a} = g0[{i}];" for i, a in enumerate(acc)] + ["    }"]
+    body += [f"    for (j = 0; j < {npar}; ++j, G += {nz}) {{",
+             "        const mpcgen_real pj = p[pmap[j]];"]
+    body += [f"        {a} += G[{i}] * pj;" for i, a in enumerate(acc)] + ["    }"]
+    body += [f"    z[{i}] = {a};" for i, a in enumerate(acc)] + ["}"]
+    return head + body
+
+
+def _law_functions(data: LawData) -> list[str]:
+    """The controller-specific code: the explicit first move (straight-line, the terms each
+    input reads, in the order of the QP's gain product) and, on the speed route, the gain
+    products of the blocks."""
+    s = data.spec
+    speed = s.optimize == "speed"
+    out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the",
+           " * same sums, term by term, as the first move of the QP's unconstrained plan. */",
+           "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
+           "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
+           "    mpcgen_real acc;"]
+    for k, b in enumerate(data.blocks):
+        nm, nub, npb = f"ctl_b{k}", len(b.umap), len(b.pmap)
+        for a in range(nub):
+            has_g0 = bool(np.any(b.g0[:nub] != 0))
+            out.append(f"    acc = {nm}_g0[{a}];" if has_g0 else "    acc = CTL_ZERO;")
+            for jj, j in enumerate(b.pmap):
+                coef = f"{nm}_G[{jj * b.nz + a}]" if speed else f"{nm}_K[{a * npb + jj}]"
+                out.append(f"    acc += {coef} * {_param_ref(s, j)};")
+            out.append(f"    u[{b.umap[a]}] = acc;")
+    out.append("}")
+    if not speed:
+        return out
+    shapes = sorted({(b.nz, len(b.pmap)) for b in data.blocks})
+    for nz, npar in shapes:
+        out += [""] + _gain_function(nz, npar)
+    out += ["", "/* The unconstrained plan of block bi into z. */",
+            "static void ctl_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)", "{",
+            "    switch (bi) {"]
+    for k, b in enumerate(data.blocks):
+        nm = f"ctl_b{k}"
+        g0 = f"{nm}_g0" if np.any(b.g0 != 0) else "0"
+        out += [f"    case {k}:",
+                f"        ctl_gain_{b.nz}x{len(b.pmap)}({nm}_G, {nm}_pmap, {g0}, p, z);",
+                "        break;"]
+    out += ["    default:", "        break;", "    }", "}"]
+    return out
 
 
 def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
@@ -141,11 +219,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f"#define CTL_FABS {prec.fabs}",
         f"#define CTL_ZERO {lit(0.0)}",
         f"#define CTL_GUARD {lit(s.input_guard)}",
+        f"#define CTL_SPEED {int(s.optimize == 'speed')} /* optimize = \"{s.optimize}\" */",
         "",
-        "/* Explicit law: first move u = K p + k0 with p = [x; w; ud]"
-        f" (kappa(H) = {data.cond_H:.3g}). */",
-        f"{real} ctl_K[CTL_NU][CTL_NP] = {_matrix(prec, data.K)};",
-        f"{real} ctl_k0[CTL_NU] = {_vector(prec, data.k0)};",
         "/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */",
         f"{real} ctl_uref_clipped[CTL_NU] = {_vector(prec, u_safe)};",
         f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min, inward=1)};",
@@ -164,7 +239,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         if s.optimize == "speed":
             parts += [
                 f"static const int {nm}_pmap[{len(b.pmap)}] = {_int_vector(b.pmap)};",
-                f"{real} {nm}_G[{b.G.size}] = {_vector(prec, b.G)};",
+                f"/* zunc = G p[pmap] + g0, G column-major ({b.nz} x {len(b.pmap)}) */",
+                f"{real} {nm}_G[{b.G.size}] = {_vector(prec, b.G.T)};",
             ]
             if np.any(b.g0 != 0):
                 parts.append(f"{real} {nm}_g0[{b.g0.size}] = {_vector(prec, b.g0)};")
@@ -178,6 +254,14 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             ]
             if np.any(b.F4 != 0):
                 parts.append(f"{real} {nm}_F4[{b.F4.size}] = {_vector(prec, b.F4)};")
+            nub = len(b.umap)
+            parts += [
+                f"static const int {nm}_pmap[{len(b.pmap)}] = {_int_vector(b.pmap)};",
+                f"/* first-move gain of the explicit law: rows of G = -M [F1 F2 F3] */",
+                f"{real} {nm}_K[{nub * len(b.pmap)}] = {_vector(prec, b.G[:nub])};",
+            ]
+            if np.any(b.g0[:nub] != 0):
+                parts.append(f"{real} {nm}_g0[{nub}] = {_vector(prec, b.g0[:nub])};")
         parts += [
             f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};",
             f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb, inward=1)};",
@@ -191,13 +275,11 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
     for k, b in enumerate(data.blocks):
         nm = f"ctl_b{k}"
         if s.optimize == "speed":
-            g0 = f"{nm}_g0" if np.any(b.g0 != 0) else "0"
-            route = (f".np = {len(b.pmap)}, .pmap = {nm}_pmap, .G = {nm}_G, .g0 = {g0},\n      "
-                     ".xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,")
+            route = ".xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,"
             nxb = nyb = 0
         else:
             f4 = f"{nm}_F4" if np.any(b.F4 != 0) else "0"
-            route = (f".np = 0, .pmap = 0, .G = 0, .g0 = 0,\n      .xmap = {nm}_xmap, "
+            route = (f".xmap = {nm}_xmap, "
                      f".ymap = {nm}_ymap, .F1 = {nm}_F1, .T = {nm}_T, .R2 = {nm}_R2, .F4 = {f4},")
             nxb, nyb = len(b.xmap), len(b.ymap)
         parts.append(
@@ -207,6 +289,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
     parts += [
         "};",
         f"static const int ctl_block_offset[CTL_NBLOCKS] = {_int_vector(offsets)};",
+        "",
+        *_law_functions(data),
         "",
         (TEMPLATES / "controller.c").read_text(),
     ]

@@ -4,25 +4,69 @@
  * "cfg_" by the config's. The QP work is done block by block by the shared solver.
  */
 
-/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
+static int ctl_check_each(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= CTL_FABS(v[i]) <= CTL_GUARD;
+    }
+    return ok;
+}
+
+/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
+ * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one. */
+static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
+{
+    /* four partial sums per loop, which compilers pair into vector instructions */
+    mpcgen_real s0 = CTL_ZERO, s1 = CTL_ZERO, s2 = CTL_ZERO, s3 = CTL_ZERO;
+    int i;
+    for (i = 0; i + 4 <= CTL_NX; i += 4) {
+        s0 += CTL_FABS(x[i]);
+        s1 += CTL_FABS(x[i + 1]);
+        s2 += CTL_FABS(x[i + 2]);
+        s3 += CTL_FABS(x[i + 3]);
+    }
+    for (; i < CTL_NX; ++i) {
+        s0 += CTL_FABS(x[i]);
+    }
+    for (i = 0; i + 4 <= CTL_N * CTL_NY; i += 4) {
+        s0 += CTL_FABS(w[i]);
+        s1 += CTL_FABS(w[i + 1]);
+        s2 += CTL_FABS(w[i + 2]);
+        s3 += CTL_FABS(w[i + 3]);
+    }
+    for (; i < CTL_N * CTL_NY; ++i) {
+        s0 += CTL_FABS(w[i]);
+    }
+    for (i = 0; i < CTL_NU; ++i) {
+        s0 += CTL_FABS(ud[i]);
+    }
+    if ((s0 + s1) + (s2 + s3) <= CTL_GUARD) {
+        return 0;
+    }
+    return ctl_check_each(x, CTL_NX) && ctl_check_each(w, CTL_N * CTL_NY)
+           && ctl_check_each(ud, CTL_NU) ? 0 : -1;
+}
+
+/* p = [x; w; ud] (the QP's gain products read it through their index maps); returns 0 when
+ * every entry is finite and within the guard. One loop per input: a plain copy loop would
+ * become a libc call. */
 static int ctl_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                       mpcgen_real *p)
 {
-    int i, ok = 1;
-    /* |v| <= GUARD is false for NaN, +-Inf and absurd values alike */
+    int i;
     for (i = 0; i < CTL_NX; ++i) {
         p[i] = x[i];
-        ok &= CTL_FABS(x[i]) <= CTL_GUARD;
     }
     for (i = 0; i < CTL_N * CTL_NY; ++i) {
         p[CTL_NX + i] = w[i];
-        ok &= CTL_FABS(w[i]) <= CTL_GUARD;
     }
     for (i = 0; i < CTL_NU; ++i) {
         p[CTL_NX + CTL_N * CTL_NY + i] = ud[i];
-        ok &= CTL_FABS(ud[i]) <= CTL_GUARD;
     }
-    return ok ? 0 : -1;
+    return ctl_check(x, w, ud);
 }
 
 static void ctl_safe_output(mpcgen_real *u)
@@ -30,26 +74,6 @@ static void ctl_safe_output(mpcgen_real *u)
     int i;
     for (i = 0; i < CTL_NU; ++i) {
         u[i] = ctl_uref_clipped[i];
-    }
-}
-
-/* The explicit first move: one fixed-size gain product u = K p + k0. */
-static void ctl_first_move(const mpcgen_real *p, mpcgen_real *u)
-{
-    int i, j;
-    for (i = 0; i < CTL_NU; ++i) {
-        const mpcgen_real *Ki = ctl_K[i];
-        mpcgen_real a0 = ctl_k0[i], a1 = CTL_ZERO, a2 = CTL_ZERO, a3 = CTL_ZERO;
-        for (j = 0; j + 4 <= CTL_NP; j += 4) { /* four partial sums: less loop overhead */
-            a0 += Ki[j] * p[j];
-            a1 += Ki[j + 1] * p[j + 1];
-            a2 += Ki[j + 2] * p[j + 2];
-            a3 += Ki[j + 3] * p[j + 3];
-        }
-        for (; j < CTL_NP; ++j) {
-            a0 += Ki[j] * p[j];
-        }
-        u[i] = (a0 + a1) + (a2 + a3);
     }
 }
 
@@ -83,12 +107,11 @@ static int ctl_clip_moves(mpcgen_real *u)
 int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
 {
-    mpcgen_real p[CTL_NP];
-    if (ctl_gather(x, w, ud, p) != 0) {
+    if (ctl_check(x, w, ud) != 0) {
         ctl_safe_output(u);
         return CTL_BAD_INPUT;
     }
-    ctl_first_move(p, u);
+    ctl_first_move(x, w, ud, u);
     if (!ctl_finite_moves(u)) {
         ctl_safe_output(u);
         return CTL_NUMERICAL_ERROR;
@@ -121,13 +144,16 @@ static int ctl_blocks_solve(ctl_workspace *ws, const mpcgen_real *p, int qp)
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
-    s.pb = ws->pb;
     for (bi = 0; bi < CTL_NBLOCKS; ++bi) {
         const cfg_block *b = &ctl_blocks[bi];
         signed char *act = ws->active + ctl_block_offset[bi];
         mpcgen_real *zb = ws->zb + ctl_block_offset[bi];
         int st = CTL_SOLVED, it = 0;
+#if CTL_SPEED
+        ctl_block_gain(bi, p, s.zunc);
+#else
         cfg_block_unconstrained(b, p, CTL_NX, CTL_NY, &s);
+#endif
         if (qp) {
             st = cfg_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
         } else {
@@ -170,7 +196,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     if (status == CTL_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
-        ctl_first_move(p, u);
+        ctl_first_move(x, w, ud, u);
         if (ctl_clip_moves(u)) {
             status = CTL_SOLVED_ACTIVE;
         }
@@ -207,7 +233,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
         ctl_safe_output(u);
         return CTL_NUMERICAL_ERROR;
     }
-    ctl_first_move(p, u);
+    ctl_first_move(x, w, ud, u);
     if (!ctl_finite_moves(u)) {
         ctl_init(ws);
         ctl_safe_output(u);

@@ -38,7 +38,6 @@ typedef struct {
     mpcgen_real dvec[${P}_NZB];
     mpcgen_real zdir[${P}_NZB];
     mpcgen_real zunc[${P}_NZB];
-    mpcgen_real pb[${npb}];
 } ${p}_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ${P}_MAX_ITER. */

@@ -28,13 +28,10 @@ typedef ${real} mpcgen_real;
  * with T[d] = -2 B'(A')^d C'Q (a Toeplitz form of the paper's F2), and the unconstrained
  * optimum is z_unc = -M f with M = inv(H_b). That is the "size" route (optimize = "size"):
  * the default "speed" route stores the product G = -M [F1 F2 F3] instead and computes
- * z_unc = G p + g0 in one dense product over the parameters the block reads.
+ * z_unc = G p + g0 in one dense product over the parameters the block reads, in code
+ * generated per controller (NAME.c), not here.
  */
 typedef struct {
-    int np;                    /* parameters the gain route reads (0: Toeplitz route) */
-    const int *pmap;           /* [np] index into p = [x; w; ud] of the controller */
-    const mpcgen_real *G;      /* [nz * np] row-major: zunc = G p[pmap] + g0 */
-    const mpcgen_real *g0;     /* [nz], or 0 when zero */
     int N;                     /* moves */
     int nu;                    /* inputs of the block */
     int nx;                    /* states its gradient reads */
@@ -63,10 +60,9 @@ typedef struct {
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
     mpcgen_real *zunc;         /* [nzb] unconstrained optimum */
-    mpcgen_real *pb;           /* [largest np of a block] the parameters a block reads */
 } cfg_scratch;
 
-/* Unconstrained optimum of the block's moves into s->zunc. p = [x; w; ud] of the controller
+/* Unconstrained optimum of the block's moves into s->zunc (the size route). p = [x; w; ud] of the controller
  * (w[i*ny_all + j]: output j at step k+1+i), nx_all its number of states. */
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s);

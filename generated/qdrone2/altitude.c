@@ -7,18 +7,8 @@
 #define ALTITUDE_FABS fabs
 #define ALTITUDE_ZERO 0.0
 #define ALTITUDE_GUARD 1000000.0
+#define ALTITUDE_SPEED 1 /* optimize = "speed" */
 
-/* Explicit law: first move u = K p + k0 with p = [x; w; ud] (kappa(H) = 1.68e+03). */
-static const mpcgen_real altitude_K[ALTITUDE_NU][ALTITUDE_NP] = {
-    /* row 0 */ {
-        -14.353354354424825, -6.5707599137881489, 4.2806442506481961, 6.8899254972369866, 3.3178834324588142, 0.60296283220396418,
-        -0.31604548156175433, -0.31693560739068904, -0.12809824905709868, -0.012521137890216772, 0.019647495254048988, 0.01589132252257482,
-        -0.00025548289859935293
-    }
-};
-static const mpcgen_real altitude_k0[ALTITUDE_NU] = {
-    14.758009456002094
-};
 /* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
 static const mpcgen_real altitude_uref_clipped[ALTITUDE_NU] = {
     14.754239999999999
@@ -33,29 +23,30 @@ static const mpcgen_real altitude_umax[ALTITUDE_NU] = {
 /* Block 0: inputs U1; 10 variables. */
 static const int altitude_b0_umap[1] = {0};
 static const int altitude_b0_pmap[13] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12};
+/* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real altitude_b0_G[130] = {
-    -14.353354354424825, -6.5707599137881489, 4.2806442506481961, 6.8899254972369866, 3.3178834324588142, 0.60296283220396418,
-    -0.31604548156175433, -0.31693560739068904, -0.12809824905709868, -0.012521137890216772, 0.019647495254048988, 0.01589132252257482,
-    -0.00025548289859935293, 5.6041987350240783, -1.0228077203315724, -5.9520072547076026, -5.2994037790734021, 2.2766936480380364,
-    2.4796975570225928, 1.0424774211743773, 0.12386199597702413, -0.14145566292384182, -0.11472153023691599, -0.038988625548362743,
-    0.019647495254030589, 0.0012069025143510625, 6.3730900819371401, 0.73024053682174672, -0.22931605665935428, -6.3210722035502407,
-    -5.4770109013992672, 2.2446420872419828, 2.496715078241952, 1.0584981645555462, 0.12746789788125598, -0.14577148012187896,
-    -0.1147215302369418, -0.01252113789021805, 0.002589431876760051, 2.7301907085889079, 0.65583883773099683, 1.0864375211826667,
-    1.5193430789933136, -5.4790706438745005, -5.3241364848662087, 2.1643736747032785, 2.4168863742911455, 1.0280617850810712,
-    0.12746789788126181, -0.14145566292385162, -0.12809824905707143, 0.0016522407471282277, 0.35142197229774047, 0.2493476851890491,
-    0.70947476530647546, 2.2281697356413184, 2.0683799441805619, -5.3807617262363721, -5.3770839804261348, 2.1180883618033803,
-    2.4168863742912259, 1.0584981645554392, 0.12386199597705284, -0.31693560739069765, -0.0073147213030532541, -0.34778365681474005,
-    0.01693725221466888, 0.20864342263030294, 1.0447895388198971, 2.3877352227695714, 2.0937454210074207, -5.3975666605442347,
-    -5.3770839804261046, 2.1643736747033095, 2.4967150782420346, 1.0424774211742303, -0.31604548156168616, -0.029408110391143473,
-    -0.28396502366544452, -0.040972511858214246, -0.018915938467787996, 0.17769067996414356, 1.0279821439446251, 2.3810584518510982,
-    2.0937454210074531, -5.3807617262363552, -5.3241364848663695, 2.2446420872420632, 2.4796975570226181, 0.60296283220395785,
-    -0.051425902831059724, -0.1024917911988186, -0.028546218960450547, -0.054344308698907162, -0.10541962987646578, 0.13966288365635229,
-    1.0279821439446282, 2.387735222769654, 2.0683799441805131, -5.4790706438746568, -5.477010901399197, 2.2766936480381648,
-    3.3178834324587343, -0.0094141764693040624, -0.0091517166421154327, -0.009559147432979101, -0.029064169323698791, -0.095807032189725624,
-    -0.10541962987645946, 0.1776906799640981, 1.0447895388200363, 2.2281697356410115, 1.5193430789935993, -6.3210722035504121,
-    -5.2994037790732111, 6.88992549723688, 0.22174484025411115, 0.0053084046417715561, -0.0013228647350942394, -0.0068606365520651269,
-    -0.02906416932368253, -0.054344308698922233, -0.018915938467807886, 0.20864342263042671, 0.70947476530617704, 1.086437521182986,
-    -0.22931605665962107, -5.9520072547073335, 4.28064425064807, 0.70176707209057976
+    -14.353354354424825, 5.6041987350240783, 6.3730900819371401, 2.7301907085889079, 0.35142197229774047, -0.34778365681474005,
+    -0.28396502366544452, -0.1024917911988186, -0.0091517166421154327, 0.0053084046417715561, -6.5707599137881489, -1.0228077203315724,
+    0.73024053682174672, 0.65583883773099683, 0.2493476851890491, 0.01693725221466888, -0.040972511858214246, -0.028546218960450547,
+    -0.009559147432979101, -0.0013228647350942394, 4.2806442506481961, -5.9520072547076026, -0.22931605665935428, 1.0864375211826667,
+    0.70947476530647546, 0.20864342263030294, -0.018915938467787996, -0.054344308698907162, -0.029064169323698791, -0.0068606365520651269,
+    6.8899254972369866, -5.2994037790734021, -6.3210722035502407, 1.5193430789933136, 2.2281697356413184, 1.0447895388198971,
+    0.17769067996414356, -0.10541962987646578, -0.095807032189725624, -0.02906416932368253, 3.3178834324588142, 2.2766936480380364,
+    -5.4770109013992672, -5.4790706438745005, 2.0683799441805619, 2.3877352227695714, 1.0279821439446251, 0.13966288365635229,
+    -0.10541962987645946, -0.054344308698922233, 0.60296283220396418, 2.4796975570225928, 2.2446420872419828, -5.3241364848662087,
+    -5.3807617262363721, 2.0937454210074207, 2.3810584518510982, 1.0279821439446282, 0.1776906799640981, -0.018915938467807886,
+    -0.31604548156175433, 1.0424774211743773, 2.496715078241952, 2.1643736747032785, -5.3770839804261348, -5.3975666605442347,
+    2.0937454210074531, 2.387735222769654, 1.0447895388200363, 0.20864342263042671, -0.31693560739068904, 0.12386199597702413,
+    1.0584981645555462, 2.4168863742911455, 2.1180883618033803, -5.3770839804261046, -5.3807617262363552, 2.0683799441805131,
+    2.2281697356410115, 0.70947476530617704, -0.12809824905709868, -0.14145566292384182, 0.12746789788125598, 1.0280617850810712,
+    2.4168863742912259, 2.1643736747033095, -5.3241364848663695, -5.4790706438746568, 1.5193430789935993, 1.086437521182986,
+    -0.012521137890216772, -0.11472153023691599, -0.14577148012187896, 0.12746789788126181, 1.0584981645554392, 2.4967150782420346,
+    2.2446420872420632, -5.477010901399197, -6.3210722035504121, -0.22931605665962107, 0.019647495254048988, -0.038988625548362743,
+    -0.1147215302369418, -0.14145566292385162, 0.12386199597705284, 1.0424774211742303, 2.4796975570226181, 2.2766936480381648,
+    -5.2994037790732111, -5.9520072547073335, 0.01589132252257482, 0.019647495254030589, -0.01252113789021805, -0.12809824905707143,
+    -0.31693560739069765, -0.31604548156168616, 0.60296283220395785, 3.3178834324587343, 6.88992549723688, 4.28064425064807,
+    -0.00025548289859935293, 0.0012069025143510625, 0.002589431876760051, 0.0016522407471282277, -0.0073147213030532541, -0.029408110391143473,
+    -0.051425902831059724, -0.0094141764693040624, 0.22174484025411115, 0.70176707209057976
 };
 static const mpcgen_real altitude_b0_g0[10] = {
     14.758009456002094, 14.736433070646802, 14.716034900625385, 14.729862443479721, 14.862163153638825, 15.188134318657058,
@@ -95,12 +86,90 @@ static const mpcgen_real altitude_b0_ubt[1] = {
 
 static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = altitude_b0_umap,
-      .np = 13, .pmap = altitude_b0_pmap, .G = altitude_b0_G, .g0 = altitude_b0_g0,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
       .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub,
       .lbt = altitude_b0_lbt, .ubt = altitude_b0_ubt },
 };
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
+
+/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
+ * same sums, term by term, as the first move of the QP's unconstrained plan. */
+static void altitude_first_move(const mpcgen_real *x, const mpcgen_real *w,
+                           const mpcgen_real *ud, mpcgen_real *u)
+{
+    mpcgen_real acc;
+    acc = altitude_b0_g0[0];
+    acc += altitude_b0_G[0] * x[0];
+    acc += altitude_b0_G[10] * x[1];
+    acc += altitude_b0_G[20] * w[0];
+    acc += altitude_b0_G[30] * w[1];
+    acc += altitude_b0_G[40] * w[2];
+    acc += altitude_b0_G[50] * w[3];
+    acc += altitude_b0_G[60] * w[4];
+    acc += altitude_b0_G[70] * w[5];
+    acc += altitude_b0_G[80] * w[6];
+    acc += altitude_b0_G[90] * w[7];
+    acc += altitude_b0_G[100] * w[8];
+    acc += altitude_b0_G[110] * w[9];
+    acc += altitude_b0_G[120] * ud[0];
+    u[0] = acc;
+}
+
+/* zunc = G p[pmap] + g0 of a 10 x 13 block (G column-major; g0 may be 0). */
+static void altitude_gain_10x13(const mpcgen_real *G, const int *pmap, const mpcgen_real *g0,
+                            const mpcgen_real *p, mpcgen_real *z)
+{
+    int j;
+    mpcgen_real z0 = ALTITUDE_ZERO, z1 = ALTITUDE_ZERO, z2 = ALTITUDE_ZERO, z3 = ALTITUDE_ZERO, z4 = ALTITUDE_ZERO, z5 = ALTITUDE_ZERO,
+        z6 = ALTITUDE_ZERO, z7 = ALTITUDE_ZERO, z8 = ALTITUDE_ZERO, z9 = ALTITUDE_ZERO;
+    if (g0) {
+        z0 = g0[0];
+        z1 = g0[1];
+        z2 = g0[2];
+        z3 = g0[3];
+        z4 = g0[4];
+        z5 = g0[5];
+        z6 = g0[6];
+        z7 = g0[7];
+        z8 = g0[8];
+        z9 = g0[9];
+    }
+    for (j = 0; j < 13; ++j, G += 10) {
+        const mpcgen_real pj = p[pmap[j]];
+        z0 += G[0] * pj;
+        z1 += G[1] * pj;
+        z2 += G[2] * pj;
+        z3 += G[3] * pj;
+        z4 += G[4] * pj;
+        z5 += G[5] * pj;
+        z6 += G[6] * pj;
+        z7 += G[7] * pj;
+        z8 += G[8] * pj;
+        z9 += G[9] * pj;
+    }
+    z[0] = z0;
+    z[1] = z1;
+    z[2] = z2;
+    z[3] = z3;
+    z[4] = z4;
+    z[5] = z5;
+    z[6] = z6;
+    z[7] = z7;
+    z[8] = z8;
+    z[9] = z9;
+}
+
+/* The unconstrained plan of block bi into z. */
+static void altitude_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)
+{
+    switch (bi) {
+    case 0:
+        altitude_gain_10x13(altitude_b0_G, altitude_b0_pmap, altitude_b0_g0, p, z);
+        break;
+    default:
+        break;
+    }
+}
 
 /*
  * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
@@ -108,25 +177,69 @@ static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
  * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
  */
 
-/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
+static int altitude_check_each(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= ALTITUDE_FABS(v[i]) <= ALTITUDE_GUARD;
+    }
+    return ok;
+}
+
+/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
+ * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one. */
+static int altitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
+{
+    /* four partial sums per loop, which compilers pair into vector instructions */
+    mpcgen_real s0 = ALTITUDE_ZERO, s1 = ALTITUDE_ZERO, s2 = ALTITUDE_ZERO, s3 = ALTITUDE_ZERO;
+    int i;
+    for (i = 0; i + 4 <= ALTITUDE_NX; i += 4) {
+        s0 += ALTITUDE_FABS(x[i]);
+        s1 += ALTITUDE_FABS(x[i + 1]);
+        s2 += ALTITUDE_FABS(x[i + 2]);
+        s3 += ALTITUDE_FABS(x[i + 3]);
+    }
+    for (; i < ALTITUDE_NX; ++i) {
+        s0 += ALTITUDE_FABS(x[i]);
+    }
+    for (i = 0; i + 4 <= ALTITUDE_N * ALTITUDE_NY; i += 4) {
+        s0 += ALTITUDE_FABS(w[i]);
+        s1 += ALTITUDE_FABS(w[i + 1]);
+        s2 += ALTITUDE_FABS(w[i + 2]);
+        s3 += ALTITUDE_FABS(w[i + 3]);
+    }
+    for (; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
+        s0 += ALTITUDE_FABS(w[i]);
+    }
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        s0 += ALTITUDE_FABS(ud[i]);
+    }
+    if ((s0 + s1) + (s2 + s3) <= ALTITUDE_GUARD) {
+        return 0;
+    }
+    return altitude_check_each(x, ALTITUDE_NX) && altitude_check_each(w, ALTITUDE_N * ALTITUDE_NY)
+           && altitude_check_each(ud, ALTITUDE_NU) ? 0 : -1;
+}
+
+/* p = [x; w; ud] (the QP's gain products read it through their index maps); returns 0 when
+ * every entry is finite and within the guard. One loop per input: a plain copy loop would
+ * become a libc call. */
 static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                       mpcgen_real *p)
 {
-    int i, ok = 1;
-    /* |v| <= GUARD is false for NaN, +-Inf and absurd values alike */
+    int i;
     for (i = 0; i < ALTITUDE_NX; ++i) {
         p[i] = x[i];
-        ok &= ALTITUDE_FABS(x[i]) <= ALTITUDE_GUARD;
     }
     for (i = 0; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
         p[ALTITUDE_NX + i] = w[i];
-        ok &= ALTITUDE_FABS(w[i]) <= ALTITUDE_GUARD;
     }
     for (i = 0; i < ALTITUDE_NU; ++i) {
         p[ALTITUDE_NX + ALTITUDE_N * ALTITUDE_NY + i] = ud[i];
-        ok &= ALTITUDE_FABS(ud[i]) <= ALTITUDE_GUARD;
     }
-    return ok ? 0 : -1;
+    return altitude_check(x, w, ud);
 }
 
 static void altitude_safe_output(mpcgen_real *u)
@@ -134,26 +247,6 @@ static void altitude_safe_output(mpcgen_real *u)
     int i;
     for (i = 0; i < ALTITUDE_NU; ++i) {
         u[i] = altitude_uref_clipped[i];
-    }
-}
-
-/* The explicit first move: one fixed-size gain product u = K p + k0. */
-static void altitude_first_move(const mpcgen_real *p, mpcgen_real *u)
-{
-    int i, j;
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        const mpcgen_real *Ki = altitude_K[i];
-        mpcgen_real a0 = altitude_k0[i], a1 = ALTITUDE_ZERO, a2 = ALTITUDE_ZERO, a3 = ALTITUDE_ZERO;
-        for (j = 0; j + 4 <= ALTITUDE_NP; j += 4) { /* four partial sums: less loop overhead */
-            a0 += Ki[j] * p[j];
-            a1 += Ki[j + 1] * p[j + 1];
-            a2 += Ki[j + 2] * p[j + 2];
-            a3 += Ki[j + 3] * p[j + 3];
-        }
-        for (; j < ALTITUDE_NP; ++j) {
-            a0 += Ki[j] * p[j];
-        }
-        u[i] = (a0 + a1) + (a2 + a3);
     }
 }
 
@@ -187,12 +280,11 @@ static int altitude_clip_moves(mpcgen_real *u)
 int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
 {
-    mpcgen_real p[ALTITUDE_NP];
-    if (altitude_gather(x, w, ud, p) != 0) {
+    if (altitude_check(x, w, ud) != 0) {
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT;
     }
-    altitude_first_move(p, u);
+    altitude_first_move(x, w, ud, u);
     if (!altitude_finite_moves(u)) {
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
@@ -225,13 +317,16 @@ static int altitude_blocks_solve(altitude_workspace *ws, const mpcgen_real *p, i
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
-    s.pb = ws->pb;
     for (bi = 0; bi < ALTITUDE_NBLOCKS; ++bi) {
         const qdrone2_block *b = &altitude_blocks[bi];
         signed char *act = ws->active + altitude_block_offset[bi];
         mpcgen_real *zb = ws->zb + altitude_block_offset[bi];
         int st = ALTITUDE_SOLVED, it = 0;
+#if ALTITUDE_SPEED
+        altitude_block_gain(bi, p, s.zunc);
+#else
         qdrone2_block_unconstrained(b, p, ALTITUDE_NX, ALTITUDE_NY, &s);
+#endif
         if (qp) {
             st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
         } else {
@@ -274,7 +369,7 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
     if (status == ALTITUDE_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
-        altitude_first_move(p, u);
+        altitude_first_move(x, w, ud, u);
         if (altitude_clip_moves(u)) {
             status = ALTITUDE_SOLVED_ACTIVE;
         }
@@ -311,7 +406,7 @@ int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
-    altitude_first_move(p, u);
+    altitude_first_move(x, w, ud, u);
     if (!altitude_finite_moves(u)) {
         altitude_init(ws);
         altitude_safe_output(u);

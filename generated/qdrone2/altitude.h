@@ -38,7 +38,6 @@ typedef struct {
     mpcgen_real dvec[ALTITUDE_NZB];
     mpcgen_real zdir[ALTITUDE_NZB];
     mpcgen_real zunc[ALTITUDE_NZB];
-    mpcgen_real pb[13];
 } altitude_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ALTITUDE_MAX_ITER. */

@@ -38,7 +38,6 @@ typedef struct {
     mpcgen_real dvec[ATTITUDE_NZB];
     mpcgen_real zdir[ATTITUDE_NZB];
     mpcgen_real zunc[ATTITUDE_NZB];
-    mpcgen_real pb[18];
 } attitude_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ATTITUDE_MAX_ITER. */

@@ -36,34 +36,7 @@ void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, i
     const mpcgen_real *x = p, *w = p + nx_all, *ud = p + nx_all + b->N * ny_all;
     mpcgen_real *f = s->tmp;
     int m, a, c, i, j;
-    if (b->np > 0) { /* speed route: one dense gain product */
-        const int np = b->np;
-        mpcgen_real *pb = s->pb;
-        for (j = 0; j < np; ++j) {
-            pb[j] = p[b->pmap[j]];
-        }
-        for (i = 0; i < n; ++i) {
-            const mpcgen_real *Gi = b->G + i * np;
-            mpcgen_real a0 = QDRONE2_ZERO, a1 = QDRONE2_ZERO, a2 = QDRONE2_ZERO, a3 = QDRONE2_ZERO;
-            for (j = 0; j + 4 <= np; j += 4) { /* four partial sums: less loop overhead */
-                a0 += Gi[j] * pb[j];
-                a1 += Gi[j + 1] * pb[j + 1];
-                a2 += Gi[j + 2] * pb[j + 2];
-                a3 += Gi[j + 3] * pb[j + 3];
-            }
-            for (; j < np; ++j) {
-                a0 += Gi[j] * pb[j];
-            }
-            s->zunc[i] = (a0 + a1) + (a2 + a3);
-        }
-        if (b->g0) {
-            for (i = 0; i < n; ++i) {
-                s->zunc[i] += b->g0[i];
-            }
-        }
-        return;
-    }
-    for (m = 0; m < b->N; ++m) { /* size route: the gradient, then -M f */
+    for (m = 0; m < b->N; ++m) { /* the gradient, then -M f */
         for (a = 0; a < nu; ++a) {
             const int r = m * nu + a;
             mpcgen_real acc = b->F4 ? b->F4[r] : QDRONE2_ZERO;

@@ -38,7 +38,6 @@ typedef struct {
     mpcgen_real dvec[XY_NZB];
     mpcgen_real zdir[XY_NZB];
     mpcgen_real zunc[XY_NZB];
-    mpcgen_real pb[13];
 } xy_workspace;
 
 /* Set the warm start to "no bound active" and the cap to XY_MAX_ITER. */
