@@ -228,15 +228,28 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
     for (;;) {
         int q = -1, sq = 0, a;
         mpcgen_real worst = QDRONE2_ZERO, bq = QDRONE2_ZERO, t_acc = QDRONE2_ZERO;
-        for (m = 0, i = 0; m < b->N; ++m) { /* the most violated inactive bound */
-            for (a = 0; a < nu; ++a, ++i) {
-                if (active[i] == 0) { /* beyond the bounds widened by the tolerance */
-                    const mpcgen_real hi = z[i] - b->ubt[a];
-                    const mpcgen_real lo = b->lbt[a] - z[i];
-                    if (hi > worst) {
-                        worst = hi; q = i; sq = 1;
-                    } else if (lo > worst) {
-                        worst = lo; q = i; sq = -1;
+        /* the most violated inactive bound, beyond the bounds widened by the tolerance */
+        if (nu == 1) { /* one input per block (decoupled axes): one flat loop */
+            const mpcgen_real ubt = b->ubt[0], lbt = b->lbt[0];
+            for (i = 0; i < n; ++i) {
+                const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];
+                if (hi > worst && active[i] == 0) {
+                    worst = hi; q = i; sq = 1;
+                } else if (lo > worst && active[i] == 0) {
+                    worst = lo; q = i; sq = -1;
+                }
+            }
+        } else {
+            for (m = 0, i = 0; m < b->N; ++m) {
+                for (a = 0; a < nu; ++a, ++i) {
+                    if (active[i] == 0) {
+                        const mpcgen_real hi = z[i] - b->ubt[a];
+                        const mpcgen_real lo = b->lbt[a] - z[i];
+                        if (hi > worst) {
+                            worst = hi; q = i; sq = 1;
+                        } else if (lo > worst) {
+                            worst = lo; q = i; sq = -1;
+                        }
                     }
                 }
             }
