@@ -137,12 +137,17 @@ def _param_ref(s, j: int) -> str:
 MAX_UNROLLED_NZ = 16
 
 
-def _gain_function(nz: int, npar: int) -> list[str]:
+def _index_type(n: int) -> str:
+    """The smallest unsigned C type holding indices below n."""
+    return "unsigned char" if n <= 256 else ("unsigned short" if n <= 65536 else "unsigned int")
+
+
+def _gain_function(nz: int, npar: int, itype: str) -> list[str]:
     """zunc = G p[pmap] (+ g0) of a block of shape nz x npar, G column-major: a loop over
     the parameters with the plan in nz accumulators (compile-time sizes, so the compiler
     can keep them in registers and pair them in vector instructions)."""
     head = [f"/* zunc = G p[pmap] + g0 of a {nz} x {npar} block (G column-major; g0 may be 0). */",
-            f"static void ctl_gain_{nz}x{npar}(const mpcgen_real *G, const int *pmap, "
+            f"static void ctl_gain_{nz}x{npar}(const mpcgen_real *G, const {itype} *pmap, "
             "const mpcgen_real *g0,",
             "                            const mpcgen_real *p, mpcgen_real *z)", "{"]
     if nz > MAX_UNROLLED_NZ:
@@ -165,12 +170,46 @@ def _gain_function(nz: int, npar: int) -> list[str]:
     return head + body
 
 
+def _inverse_hessian(real: str, nm: str, b, prec: Precision, packed: bool) -> list[str]:
+    if packed:
+        return ["/* inverse Hessian M, its lower triangle packed by rows */",
+                f"{real} {nm}_M[{b.nz * (b.nz + 1) // 2}] = "
+                f"{_vector(prec, b.M[np.tril_indices(b.nz)])};"]
+    return ["/* inverse Hessian M, full and row-major */",
+            f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};"]
+
+
+def _first_move_loops(data: LawData) -> list[str]:
+    """The explicit first move of the size route: a loop per block over its first-move gain
+    rows (less code than the speed route's straight-line sums, the same sums)."""
+    s = data.spec
+    out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block. */",
+           "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
+           "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
+           "    mpcgen_real p[CTL_NP];", "    int a, j;",
+           "    for (j = 0; j < CTL_NX; ++j) {", "        p[j] = x[j];", "    }",
+           "    for (j = 0; j < CTL_N * CTL_NY; ++j) {", "        p[CTL_NX + j] = w[j];", "    }",
+           "    for (j = 0; j < CTL_NU; ++j) {", "        p[CTL_NX + CTL_N * CTL_NY + j] = ud[j];",
+           "    }"]
+    for k, b in enumerate(data.blocks):
+        nm, nub, npb = f"ctl_b{k}", len(b.umap), len(b.pmap)
+        k0 = f"{nm}_g0[a]" if np.any(b.g0[:nub] != 0) else "CTL_ZERO"
+        out += [f"    for (a = 0; a < {nub}; ++a) {{ /* block {k} */",
+                f"        mpcgen_real acc = {k0};",
+                f"        for (j = 0; j < {npb}; ++j) {{",
+                f"            acc += {nm}_K[a * {npb} + j] * p[{nm}_pmap[j]];", "        }",
+                f"        u[{nm}_umap[a]] = acc;", "    }"]
+    return out + ["}"]
+
+
 def _law_functions(data: LawData) -> list[str]:
     """The controller-specific code: the explicit first move (straight-line, the terms each
     input reads, in the order of the QP's gain product) and, on the speed route, the gain
     products of the blocks."""
     s = data.spec
     speed = s.optimize == "speed"
+    if not speed:
+        return _first_move_loops(data)
     out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the",
            " * same sums, term by term, as the first move of the QP's unconstrained plan. */",
            "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
@@ -186,11 +225,9 @@ def _law_functions(data: LawData) -> list[str]:
                 out.append(f"    acc += {coef} * {_param_ref(s, j)};")
             out.append(f"    u[{b.umap[a]}] = acc;")
     out.append("}")
-    if not speed:
-        return out
     shapes = sorted({(b.nz, len(b.pmap)) for b in data.blocks})
     for nz, npar in shapes:
-        out += [""] + _gain_function(nz, npar)
+        out += [""] + _gain_function(nz, npar, _index_type(data.n_param))
     out += ["", "/* The unconstrained plan of block bi into z. */",
             "static void ctl_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)", "{",
             "    switch (bi) {"]
@@ -238,7 +275,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         ]
         if s.optimize == "speed":
             parts += [
-                f"static const int {nm}_pmap[{len(b.pmap)}] = {_int_vector(b.pmap)};",
+                f"static const {_index_type(data.n_param)} {nm}_pmap[{len(b.pmap)}] = "
+                f"{_int_vector(b.pmap)};",
                 f"/* zunc = G p[pmap] + g0, G column-major ({b.nz} x {len(b.pmap)}) */",
                 f"{real} {nm}_G[{b.G.size}] = {_vector(prec, b.G.T)};",
             ]
@@ -256,14 +294,15 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
                 parts.append(f"{real} {nm}_F4[{b.F4.size}] = {_vector(prec, b.F4)};")
             nub = len(b.umap)
             parts += [
-                f"static const int {nm}_pmap[{len(b.pmap)}] = {_int_vector(b.pmap)};",
+                f"static const {_index_type(data.n_param)} {nm}_pmap[{len(b.pmap)}] = "
+                f"{_int_vector(b.pmap)};",
                 f"/* first-move gain of the explicit law: rows of G = -M [F1 F2 F3] */",
                 f"{real} {nm}_K[{nub * len(b.pmap)}] = {_vector(prec, b.G[:nub])};",
             ]
             if np.any(b.g0[:nub] != 0):
                 parts.append(f"{real} {nm}_g0[{nub}] = {_vector(prec, b.g0[:nub])};")
         parts += [
-            f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};",
+            *_inverse_hessian(real, nm, b, prec, packed=s.optimize == "size"),
             f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb, inward=1)};",
             f"{real} {nm}_ub[{b.ub.size}] = {_vector(prec, b.ub, inward=-1)};",
             f"{real} {nm}_lbt[{b.lb.size}] = {_vector(prec, b.lb - prec.tol * (1 + np.abs(b.lb)))};",
@@ -284,7 +323,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             nxb, nyb = len(b.xmap), len(b.ymap)
         parts.append(
             f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nxb}, .ny = {nyb}, .nz = {b.nz},"
-            f" .umap = {nm}_umap,\n      {route}\n      .M = {nm}_M, .lb = {nm}_lb, .ub = {nm}_ub,\n      .lbt = {nm}_lbt, .ubt = {nm}_ubt }},"
+            f" .umap = {nm}_umap,\n      {route}\n      .packed = {int(s.optimize == 'size')}, .M = {nm}_M, .lb = {nm}_lb, .ub = {nm}_ub,\n      .lbt = {nm}_lbt, .ubt = {nm}_ubt }},"
         )
     parts += [
         "};",
@@ -300,6 +339,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
 def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
     """The block solver shared by the config's controllers: CONFIG_solver.h / .c."""
     lit = prec.literal
+    routes = {c.optimize for c in cfg.controllers.values()}
     h = string.Template((TEMPLATES / "solver.h").read_text()).substitute(
         banner=banner(cfg), is_double=int(prec.name == "double"), real=prec.real)
     consts = "\n".join([
@@ -311,6 +351,8 @@ def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
         f"#define CFG_ONE {lit(1.0)}",
         f"#define CFG_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
         f"#define CFG_PIVOT_TOL {lit(prec.pivot_tol)}",
+        f"#define CFG_SIZE_ROUTE {int('size' in routes)} /* some controller has optimize = \"size\" */",
+        f"#define CFG_SPEED_ROUTE {int('speed' in routes)} /* ... optimize = \"speed\" */",
         "",
     ])
     c = consts + (TEMPLATES / "solver.c").read_text()

@@ -16,9 +16,11 @@ static int ctl_check_each(const mpcgen_real *v, int n)
 
 /* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
  * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one. */
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
 static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
+#if CTL_SPEED
     /* four partial sums per loop, which compilers pair into vector instructions */
     mpcgen_real s0 = CTL_ZERO, s1 = CTL_ZERO, s2 = CTL_ZERO, s3 = CTL_ZERO;
     int i;
@@ -46,6 +48,7 @@ static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_re
     if ((s0 + s1) + (s2 + s3) <= CTL_GUARD) {
         return 0;
     }
+#endif
     return ctl_check_each(x, CTL_NX) && ctl_check_each(w, CTL_N * CTL_NY)
            && ctl_check_each(ud, CTL_NU) ? 0 : -1;
 }

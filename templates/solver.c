@@ -21,6 +21,40 @@
 
 #define CFG_TRI(k) (((k) * ((k) + 1)) / 2) /* start of row k of a packed lower triangle */
 
+/* Whether block b stores M packed: decided at compile time unless the config mixes routes
+ * (CFG_SIZE_ROUTE: some controller has optimize = "size"; CFG_SPEED_ROUTE: some "speed"). */
+#if CFG_SIZE_ROUTE && CFG_SPEED_ROUTE
+#define CFG_PACKED(b) ((b)->packed)
+#else
+#define CFG_PACKED(b) CFG_SIZE_ROUTE
+#endif
+
+/* Entry (i, j) of the symmetric M: full and row-major (speed route) or its lower triangle
+ * packed by rows (size route). */
+static mpcgen_real cfg_m(const cfg_block *b, int i, int j)
+{
+    if (!CFG_PACKED(b)) {
+        return b->M[i * b->nz + j];
+    }
+    return i >= j ? b->M[CFG_TRI(i) + j] : b->M[CFG_TRI(j) + i];
+}
+
+/* out += alpha M[:, c] of a packed M: row c of the triangle (entries i <= c), then down
+ * column c (M is symmetric). */
+static void cfg_col_axpy(const cfg_block *b, int c, mpcgen_real alpha, mpcgen_real *out)
+{
+    const mpcgen_real *row = b->M + CFG_TRI(c);
+    int i, off;
+    for (i = 0; i <= c; ++i) {
+        out[i] += alpha * row[i];
+    }
+    for (off = CFG_TRI(c + 1) + c, i = c + 1; i < b->nz; ++i) {
+        out[i] += alpha * b->M[off];
+        off += i + 1; /* CFG_TRI(i + 1) + c */
+    }
+}
+
+#if CFG_SIZE_ROUTE /* the speed route computes it in the controllers' code */
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s)
 {
@@ -49,15 +83,18 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
             f[r] = acc;
         }
     }
-    for (i = 0; i < n; ++i) {
-        const mpcgen_real *Mi = b->M + i * n;
+    for (i = 0; i < n; ++i) { /* zunc = -M f over the packed triangle: each entry once */
+        const mpcgen_real *Mi = b->M + CFG_TRI(i);
         mpcgen_real acc = CFG_ZERO;
-        for (j = 0; j < n; ++j) {
+        for (j = 0; j < i; ++j) {
             acc -= Mi[j] * f[j];
+            s->zunc[j] -= Mi[j] * f[i];
         }
-        s->zunc[i] = acc;
+        s->zunc[i] = acc - Mi[i] * f[i];
     }
 }
+
+#endif /* CFG_SIZE_ROUTE */
 
 static mpcgen_real cfg_bound(const cfg_block *b, int i, int sign)
 {
@@ -67,13 +104,13 @@ static mpcgen_real cfg_bound(const cfg_block *b, int i, int sign)
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
 static int cfg_chol_append(const cfg_block *b, const cfg_scratch *s, int k, int q)
 {
-    const int n = b->nz;
     mpcgen_real *row = s->L + CFG_TRI(k);
-    mpcgen_real diag = b->M[q * n + q];
+    const mpcgen_real mqq = cfg_m(b, q, q);
+    mpcgen_real diag = mqq;
     int j, l;
     for (j = 0; j < k; ++j) {
         const mpcgen_real *rj = s->L + CFG_TRI(j);
-        mpcgen_real acc = b->M[s->list[j] * n + q];
+        mpcgen_real acc = cfg_m(b, s->list[j], q);
         for (l = 0; l < j; ++l) {
             acc -= rj[l] * row[l];
         }
@@ -82,7 +119,7 @@ static int cfg_chol_append(const cfg_block *b, const cfg_scratch *s, int k, int 
     }
     /* M is positive definite, so the Schur complement is positive; a tiny one means the
      * bound is numerically dependent on the active ones and is not added. */
-    if (!(diag > CFG_PIVOT_TOL * b->M[q * n + q])) {
+    if (!(diag > CFG_PIVOT_TOL * mqq)) {
         return -1;
     }
     row[k] = CFG_SQRT(diag);
@@ -92,18 +129,15 @@ static int cfg_chol_append(const cfg_block *b, const cfg_scratch *s, int k, int 
 /* Remove list position r (of k entries): earlier rows are unchanged, later rows rebuilt. */
 static void cfg_chol_remove(const cfg_block *b, const cfg_scratch *s, int k, int r)
 {
-    const int n = b->nz;
     int i, j, l;
     for (i = r; i < k - 1; ++i) {
         mpcgen_real *ri = s->L + CFG_TRI(i);
-        const mpcgen_real *Mq;
         /* shift the list down as the rows are rebuilt (row i needs entries 0..i only) */
         s->list[i] = s->list[i + 1];
         s->mult[i] = s->mult[i + 1];
-        Mq = b->M + s->list[i] * n;
         for (j = 0; j <= i; ++j) {
             const mpcgen_real *rj = s->L + CFG_TRI(j);
-            mpcgen_real acc = Mq[s->list[j]];
+            mpcgen_real acc = cfg_m(b, s->list[i], s->list[j]);
             for (l = 0; l < j; ++l) {
                 acc -= ri[l] * rj[l];
             }
@@ -111,7 +145,7 @@ static void cfg_chol_remove(const cfg_block *b, const cfg_scratch *s, int k, int
                 ri[j] = acc / rj[j];
             } else {
                 /* stays positive: a principal submatrix of a positive definite matrix */
-                ri[i] = CFG_SQRT(acc > CFG_ZERO ? acc : CFG_PIVOT_TOL * Mq[s->list[i]]);
+                ri[i] = CFG_SQRT(acc > CFG_ZERO ? acc : CFG_PIVOT_TOL * cfg_m(b, s->list[i], s->list[i]));
             }
         }
     }
@@ -156,13 +190,22 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
 {
     const int n = b->nz;
     int i, j;
-    for (i = 0; i < n; ++i) {
-        const mpcgen_real *Mi = b->M + i * n;
-        mpcgen_real acc = s->zunc[i];
-        for (j = 0; j < k; ++j) {
-            acc -= Mi[s->list[j]] * s->mult[j];
+    if (!CFG_PACKED(b)) { /* row by row: the active columns of row i */
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real *Mi = b->M + i * n;
+            mpcgen_real acc = s->zunc[i];
+            for (j = 0; j < k; ++j) {
+                acc -= Mi[s->list[j]] * s->mult[j];
+            }
+            z[i] = acc;
         }
-        z[i] = acc;
+    } else { /* column by column */
+        for (i = 0; i < n; ++i) {
+            z[i] = s->zunc[i];
+        }
+        for (j = 0; j < k; ++j) {
+            cfg_col_axpy(b, s->list[j], -s->mult[j], z);
+        }
     }
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
@@ -218,7 +261,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
     }
 
     for (;;) {
-        int q = -1, sq = 0, a;
+        int q = -1, sq = 0;
         mpcgen_real worst = CFG_ZERO, bq = CFG_ZERO, t_acc = CFG_ZERO;
         /* the most violated inactive bound, beyond the bounds widened by the tolerance */
         if (nu == 1) { /* one input per block (decoupled axes): one flat loop */
@@ -233,6 +276,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
             }
         } else {
             for (m = 0, i = 0; m < b->N; ++m) {
+                int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
                         const mpcgen_real hi = z[i] - b->ubt[a];
@@ -253,7 +297,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         /* Raise the multiplier of bound q until it is met; a bound whose multiplier would
          * change sign first leaves the active set (a partial step). */
         for (;;) {
-            const mpcgen_real *Mq = b->M + q * n;
+            const mpcgen_real mqq = cfg_m(b, q, q);
             mpcgen_real sigma, t_full, t_dual = CFG_ZERO, step;
             int block = -1;
             if (iter >= max_iter || k >= n) {
@@ -263,19 +307,29 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
             ++iter;
             fresh = 0;
             for (j = 0; j < k; ++j) {
-                s->tmp[j] = Mq[s->list[j]];
+                s->tmp[j] = cfg_m(b, s->list[j], q);
             }
             cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = M[A,A]^-1 M[A,q] */
-            for (i = 0; i < n; ++i) {              /* primal direction per unit multiplier */
-                const mpcgen_real *Mi = b->M + i * n;
-                mpcgen_real acc = Mi[q];
-                for (j = 0; j < k; ++j) {
-                    acc -= Mi[s->list[j]] * s->dvec[j];
+            if (!CFG_PACKED(b)) { /* primal direction per unit multiplier, row by row */
+                for (i = 0; i < n; ++i) {
+                    const mpcgen_real *Mi = b->M + i * n;
+                    mpcgen_real acc = Mi[q];
+                    for (j = 0; j < k; ++j) {
+                        acc -= Mi[s->list[j]] * s->dvec[j];
+                    }
+                    s->zdir[i] = acc;
                 }
-                s->zdir[i] = acc;
+            } else { /* column by column */
+                for (i = 0; i < n; ++i) {
+                    s->zdir[i] = CFG_ZERO;
+                }
+                cfg_col_axpy(b, q, CFG_ONE, s->zdir);
+                for (j = 0; j < k; ++j) {
+                    cfg_col_axpy(b, s->list[j], -s->dvec[j], s->zdir);
+                }
             }
             sigma = s->zdir[q];
-            if (!(sigma > CFG_PIVOT_TOL * Mq[q])) {
+            if (!(sigma > CFG_PIVOT_TOL * mqq)) {
                 capped = 1; /* q is numerically dependent on the active bounds */
                 break;
             }

@@ -22,7 +22,7 @@ static const mpcgen_real altitude_umax[ALTITUDE_NU] = {
 
 /* Block 0: inputs U1; 10 variables. */
 static const int altitude_b0_umap[1] = {0};
-static const int altitude_b0_pmap[13] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12};
+static const unsigned char altitude_b0_pmap[13] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12};
 /* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real altitude_b0_G[130] = {
     -14.353354354424825, 5.6041987350240783, 6.3730900819371401, 2.7301907085889079, 0.35142197229774047, -0.34778365681474005,
@@ -52,6 +52,7 @@ static const mpcgen_real altitude_b0_g0[10] = {
     14.758009456002094, 14.736433070646802, 14.716034900625385, 14.729862443479721, 14.862163153638825, 15.188134318657058,
     15.512990112586712, 14.893139019029993, 11.482563408129021, 4.4002001942782725
 };
+/* inverse Hessian M, full and row-major */
 static const mpcgen_real altitude_b0_M[100] = {
     10.30094232475982, -14.322910257728376, -0.55182615874507002, 2.614403250973969, 1.7072800752335029, 0.50207953221756085,
     -0.045519314328884952, -0.13077414445305019, -0.069940017060548809, -0.016509435798889527, -14.322910257728376, 30.216245519222898,
@@ -87,7 +88,7 @@ static const mpcgen_real altitude_b0_ubt[1] = {
 static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = altitude_b0_umap,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub,
+      .packed = 0, .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub,
       .lbt = altitude_b0_lbt, .ubt = altitude_b0_ubt },
 };
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
@@ -116,7 +117,7 @@ static void altitude_first_move(const mpcgen_real *x, const mpcgen_real *w,
 }
 
 /* zunc = G p[pmap] + g0 of a 10 x 13 block (G column-major; g0 may be 0). */
-static void altitude_gain_10x13(const mpcgen_real *G, const int *pmap, const mpcgen_real *g0,
+static void altitude_gain_10x13(const mpcgen_real *G, const unsigned char *pmap, const mpcgen_real *g0,
                             const mpcgen_real *p, mpcgen_real *z)
 {
     int j;
@@ -189,9 +190,11 @@ static int altitude_check_each(const mpcgen_real *v, int n)
 
 /* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
  * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one. */
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
 static int altitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
+#if ALTITUDE_SPEED
     /* four partial sums per loop, which compilers pair into vector instructions */
     mpcgen_real s0 = ALTITUDE_ZERO, s1 = ALTITUDE_ZERO, s2 = ALTITUDE_ZERO, s3 = ALTITUDE_ZERO;
     int i;
@@ -219,6 +222,7 @@ static int altitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcg
     if ((s0 + s1) + (s2 + s3) <= ALTITUDE_GUARD) {
         return 0;
     }
+#endif
     return altitude_check_each(x, ALTITUDE_NX) && altitude_check_each(w, ALTITUDE_N * ALTITUDE_NY)
            && altitude_check_each(ud, ALTITUDE_NU) ? 0 : -1;
 }

@@ -22,7 +22,7 @@ static const mpcgen_real attitude_umax[ATTITUDE_NU] = {
 
 /* Block 0: inputs U2; 15 variables. */
 static const int attitude_b0_umap[1] = {0};
-static const int attitude_b0_pmap[18] = {0, 1, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 42, 45, 48, 51};
+static const unsigned char attitude_b0_pmap[18] = {0, 1, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 42, 45, 48, 51};
 /* zunc = G p[pmap] + g0, G column-major (15 x 18) */
 static const mpcgen_real attitude_b0_G[270] = {
     -2.8503372949665007, -1.1465422738504831, -0.064175151719199214, 0.53065337804716051, 0.77851793973620254, 0.80404293453358899,
@@ -71,6 +71,7 @@ static const mpcgen_real attitude_b0_G[270] = {
     -0.036206974644612665, -0.043915124667342625, -0.04606494398389898, -0.038196894121052462, -0.014286264415099307, 0.032920002467608837,
     0.11097902487905535, 0.22598792931748651, 0.3797243414465451, 0.56549803132088949, 0.76268710457248456, 0.93024820636828254
 };
+/* inverse Hessian M, full and row-major */
 static const mpcgen_real attitude_b0_M[225] = {
     0.0027081864328123563, -0.0016186226034694887, -0.0010281998414295689, -0.0005649980390392827, -0.00023538289459611826, -2.4219176654068875e-05,
     9.3149912843975701e-05, 0.00014309392565893663, 0.00014924110541041685, 0.00013047160174609545, 0.00010052700018655835, 6.8561292181418298e-05,
@@ -126,7 +127,7 @@ static const mpcgen_real attitude_b0_ubt[1] = {
 
 /* Block 1: inputs U3; 15 variables. */
 static const int attitude_b1_umap[1] = {1};
-static const int attitude_b1_pmap[18] = {2, 3, 7, 10, 13, 16, 19, 22, 25, 28, 31, 34, 37, 40, 43, 46, 49, 52};
+static const unsigned char attitude_b1_pmap[18] = {2, 3, 7, 10, 13, 16, 19, 22, 25, 28, 31, 34, 37, 40, 43, 46, 49, 52};
 /* zunc = G p[pmap] + g0, G column-major (15 x 18) */
 static const mpcgen_real attitude_b1_G[270] = {
     -2.1239483804783523, -1.0701740088432097, -0.3278032872206425, 0.1524712622074883, 0.42640344835420929, 0.54809364191345444,
@@ -175,6 +176,7 @@ static const mpcgen_real attitude_b1_G[270] = {
     -0.050840722778160569, -0.040546377304712049, -0.020899127140377238, 0.012293057004540085, 0.063509227217744546, 0.13695311207711147,
     0.23569649921976096, 0.36046296074854639, 0.50800656069981853, 0.66908032871769718, 0.8260560221045653, 0.95035647951387536
 };
+/* inverse Hessian M, full and row-major */
 static const mpcgen_real attitude_b1_M[225] = {
     0.003023758025521153, -0.0014921960341584175, -0.0010515931669344194, -0.00068133977585876112, -0.00039081922094848703, -0.00017792153973664624,
     -3.3813499901634529e-05, 5.3535979739146306e-05, 9.6944714749304026e-05, 0.00010853314605644144, 9.8963243152995196e-05, 7.7204893298354451e-05,
@@ -230,7 +232,7 @@ static const mpcgen_real attitude_b1_ubt[1] = {
 
 /* Block 2: inputs U4; 15 variables. */
 static const int attitude_b2_umap[1] = {2};
-static const int attitude_b2_pmap[18] = {4, 5, 8, 11, 14, 17, 20, 23, 26, 29, 32, 35, 38, 41, 44, 47, 50, 53};
+static const unsigned char attitude_b2_pmap[18] = {4, 5, 8, 11, 14, 17, 20, 23, 26, 29, 32, 35, 38, 41, 44, 47, 50, 53};
 /* zunc = G p[pmap] + g0, G column-major (15 x 18) */
 static const mpcgen_real attitude_b2_G[270] = {
     -2.0232219391564672, -1.4018795062012457, -0.89761668639016701, -0.50210523655617889, -0.20468229287195056, 0.0066444517221671386,
@@ -279,6 +281,7 @@ static const mpcgen_real attitude_b2_G[270] = {
     0.0026796596317463484, 0.082319397961258423, 0.1656770886087221, 0.25361803367176472, 0.34658639955722864, 0.4443829343464894,
     0.54593039976884972, 0.64902736882273315, 0.75009326385760411, 0.84391035341343712, 0.92337190962759841, 0.97924985704015766
 };
+/* inverse Hessian M, full and row-major */
 static const mpcgen_real attitude_b2_M[225] = {
     0.0014653062922173868, -0.00045261790821581537, -0.00037395554518064865, -0.0003013127422880138, -0.00023634779291896964, -0.00017995349661224967,
     -0.00013242059622444661, -9.3579958889994526e-05, -6.2922677083704768e-05, -3.969844095572211e-05, -2.2993404565377294e-05, -1.1789390989591095e-05,
@@ -335,15 +338,15 @@ static const mpcgen_real attitude_b2_ubt[1] = {
 static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b0_umap,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = attitude_b0_M, .lb = attitude_b0_lb, .ub = attitude_b0_ub,
+      .packed = 0, .M = attitude_b0_M, .lb = attitude_b0_lb, .ub = attitude_b0_ub,
       .lbt = attitude_b0_lbt, .ubt = attitude_b0_ubt },
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b1_umap,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = attitude_b1_M, .lb = attitude_b1_lb, .ub = attitude_b1_ub,
+      .packed = 0, .M = attitude_b1_M, .lb = attitude_b1_lb, .ub = attitude_b1_ub,
       .lbt = attitude_b1_lbt, .ubt = attitude_b1_ubt },
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b2_umap,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = attitude_b2_M, .lb = attitude_b2_lb, .ub = attitude_b2_ub,
+      .packed = 0, .M = attitude_b2_M, .lb = attitude_b2_lb, .ub = attitude_b2_ub,
       .lbt = attitude_b2_lbt, .ubt = attitude_b2_ubt },
 };
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};
@@ -417,7 +420,7 @@ static void attitude_first_move(const mpcgen_real *x, const mpcgen_real *w,
 }
 
 /* zunc = G p[pmap] + g0 of a 15 x 18 block (G column-major; g0 may be 0). */
-static void attitude_gain_15x18(const mpcgen_real *G, const int *pmap, const mpcgen_real *g0,
+static void attitude_gain_15x18(const mpcgen_real *G, const unsigned char *pmap, const mpcgen_real *g0,
                             const mpcgen_real *p, mpcgen_real *z)
 {
     int j;
@@ -512,9 +515,11 @@ static int attitude_check_each(const mpcgen_real *v, int n)
 
 /* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
  * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one. */
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
 static int attitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
+#if ATTITUDE_SPEED
     /* four partial sums per loop, which compilers pair into vector instructions */
     mpcgen_real s0 = ATTITUDE_ZERO, s1 = ATTITUDE_ZERO, s2 = ATTITUDE_ZERO, s3 = ATTITUDE_ZERO;
     int i;
@@ -542,6 +547,7 @@ static int attitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcg
     if ((s0 + s1) + (s2 + s3) <= ATTITUDE_GUARD) {
         return 0;
     }
+#endif
     return attitude_check_each(x, ATTITUDE_NX) && attitude_check_each(w, ATTITUDE_N * ATTITUDE_NY)
            && attitude_check_each(ud, ATTITUDE_NU) ? 0 : -1;
 }

@@ -6,6 +6,8 @@
 #define QDRONE2_ONE 1.0
 #define QDRONE2_TOL 1e-10 /* bounds met to TOL * (1 + |bound|) */
 #define QDRONE2_PIVOT_TOL 1e-14
+#define QDRONE2_SIZE_ROUTE 0 /* some controller has optimize = "size" */
+#define QDRONE2_SPEED_ROUTE 1 /* ... optimize = "speed" */
 /*
  * mpcgen block solver, shared by every controller of one config: the unconstrained optimum
  * and the box-constrained QP of one independent block (see QDRONE2_solver.h).
@@ -29,6 +31,40 @@
 
 #define QDRONE2_TRI(k) (((k) * ((k) + 1)) / 2) /* start of row k of a packed lower triangle */
 
+/* Whether block b stores M packed: decided at compile time unless the config mixes routes
+ * (QDRONE2_SIZE_ROUTE: some controller has optimize = "size"; QDRONE2_SPEED_ROUTE: some "speed"). */
+#if QDRONE2_SIZE_ROUTE && QDRONE2_SPEED_ROUTE
+#define QDRONE2_PACKED(b) ((b)->packed)
+#else
+#define QDRONE2_PACKED(b) QDRONE2_SIZE_ROUTE
+#endif
+
+/* Entry (i, j) of the symmetric M: full and row-major (speed route) or its lower triangle
+ * packed by rows (size route). */
+static mpcgen_real qdrone2_m(const qdrone2_block *b, int i, int j)
+{
+    if (!QDRONE2_PACKED(b)) {
+        return b->M[i * b->nz + j];
+    }
+    return i >= j ? b->M[QDRONE2_TRI(i) + j] : b->M[QDRONE2_TRI(j) + i];
+}
+
+/* out += alpha M[:, c] of a packed M: row c of the triangle (entries i <= c), then down
+ * column c (M is symmetric). */
+static void qdrone2_col_axpy(const qdrone2_block *b, int c, mpcgen_real alpha, mpcgen_real *out)
+{
+    const mpcgen_real *row = b->M + QDRONE2_TRI(c);
+    int i, off;
+    for (i = 0; i <= c; ++i) {
+        out[i] += alpha * row[i];
+    }
+    for (off = QDRONE2_TRI(c + 1) + c, i = c + 1; i < b->nz; ++i) {
+        out[i] += alpha * b->M[off];
+        off += i + 1; /* QDRONE2_TRI(i + 1) + c */
+    }
+}
+
+#if QDRONE2_SIZE_ROUTE /* the speed route computes it in the controllers' code */
 void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const qdrone2_scratch *s)
 {
@@ -57,15 +93,18 @@ void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, i
             f[r] = acc;
         }
     }
-    for (i = 0; i < n; ++i) {
-        const mpcgen_real *Mi = b->M + i * n;
+    for (i = 0; i < n; ++i) { /* zunc = -M f over the packed triangle: each entry once */
+        const mpcgen_real *Mi = b->M + QDRONE2_TRI(i);
         mpcgen_real acc = QDRONE2_ZERO;
-        for (j = 0; j < n; ++j) {
+        for (j = 0; j < i; ++j) {
             acc -= Mi[j] * f[j];
+            s->zunc[j] -= Mi[j] * f[i];
         }
-        s->zunc[i] = acc;
+        s->zunc[i] = acc - Mi[i] * f[i];
     }
 }
+
+#endif /* QDRONE2_SIZE_ROUTE */
 
 static mpcgen_real qdrone2_bound(const qdrone2_block *b, int i, int sign)
 {
@@ -75,13 +114,13 @@ static mpcgen_real qdrone2_bound(const qdrone2_block *b, int i, int sign)
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
 static int qdrone2_chol_append(const qdrone2_block *b, const qdrone2_scratch *s, int k, int q)
 {
-    const int n = b->nz;
     mpcgen_real *row = s->L + QDRONE2_TRI(k);
-    mpcgen_real diag = b->M[q * n + q];
+    const mpcgen_real mqq = qdrone2_m(b, q, q);
+    mpcgen_real diag = mqq;
     int j, l;
     for (j = 0; j < k; ++j) {
         const mpcgen_real *rj = s->L + QDRONE2_TRI(j);
-        mpcgen_real acc = b->M[s->list[j] * n + q];
+        mpcgen_real acc = qdrone2_m(b, s->list[j], q);
         for (l = 0; l < j; ++l) {
             acc -= rj[l] * row[l];
         }
@@ -90,7 +129,7 @@ static int qdrone2_chol_append(const qdrone2_block *b, const qdrone2_scratch *s,
     }
     /* M is positive definite, so the Schur complement is positive; a tiny one means the
      * bound is numerically dependent on the active ones and is not added. */
-    if (!(diag > QDRONE2_PIVOT_TOL * b->M[q * n + q])) {
+    if (!(diag > QDRONE2_PIVOT_TOL * mqq)) {
         return -1;
     }
     row[k] = QDRONE2_SQRT(diag);
@@ -100,18 +139,15 @@ static int qdrone2_chol_append(const qdrone2_block *b, const qdrone2_scratch *s,
 /* Remove list position r (of k entries): earlier rows are unchanged, later rows rebuilt. */
 static void qdrone2_chol_remove(const qdrone2_block *b, const qdrone2_scratch *s, int k, int r)
 {
-    const int n = b->nz;
     int i, j, l;
     for (i = r; i < k - 1; ++i) {
         mpcgen_real *ri = s->L + QDRONE2_TRI(i);
-        const mpcgen_real *Mq;
         /* shift the list down as the rows are rebuilt (row i needs entries 0..i only) */
         s->list[i] = s->list[i + 1];
         s->mult[i] = s->mult[i + 1];
-        Mq = b->M + s->list[i] * n;
         for (j = 0; j <= i; ++j) {
             const mpcgen_real *rj = s->L + QDRONE2_TRI(j);
-            mpcgen_real acc = Mq[s->list[j]];
+            mpcgen_real acc = qdrone2_m(b, s->list[i], s->list[j]);
             for (l = 0; l < j; ++l) {
                 acc -= ri[l] * rj[l];
             }
@@ -119,7 +155,7 @@ static void qdrone2_chol_remove(const qdrone2_block *b, const qdrone2_scratch *s
                 ri[j] = acc / rj[j];
             } else {
                 /* stays positive: a principal submatrix of a positive definite matrix */
-                ri[i] = QDRONE2_SQRT(acc > QDRONE2_ZERO ? acc : QDRONE2_PIVOT_TOL * Mq[s->list[i]]);
+                ri[i] = QDRONE2_SQRT(acc > QDRONE2_ZERO ? acc : QDRONE2_PIVOT_TOL * qdrone2_m(b, s->list[i], s->list[i]));
             }
         }
     }
@@ -164,13 +200,22 @@ static void qdrone2_primal(const qdrone2_block *b, const qdrone2_scratch *s, int
 {
     const int n = b->nz;
     int i, j;
-    for (i = 0; i < n; ++i) {
-        const mpcgen_real *Mi = b->M + i * n;
-        mpcgen_real acc = s->zunc[i];
-        for (j = 0; j < k; ++j) {
-            acc -= Mi[s->list[j]] * s->mult[j];
+    if (!QDRONE2_PACKED(b)) { /* row by row: the active columns of row i */
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real *Mi = b->M + i * n;
+            mpcgen_real acc = s->zunc[i];
+            for (j = 0; j < k; ++j) {
+                acc -= Mi[s->list[j]] * s->mult[j];
+            }
+            z[i] = acc;
         }
-        z[i] = acc;
+    } else { /* column by column */
+        for (i = 0; i < n; ++i) {
+            z[i] = s->zunc[i];
+        }
+        for (j = 0; j < k; ++j) {
+            qdrone2_col_axpy(b, s->list[j], -s->mult[j], z);
+        }
     }
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
@@ -226,7 +271,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
     }
 
     for (;;) {
-        int q = -1, sq = 0, a;
+        int q = -1, sq = 0;
         mpcgen_real worst = QDRONE2_ZERO, bq = QDRONE2_ZERO, t_acc = QDRONE2_ZERO;
         /* the most violated inactive bound, beyond the bounds widened by the tolerance */
         if (nu == 1) { /* one input per block (decoupled axes): one flat loop */
@@ -241,6 +286,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
             }
         } else {
             for (m = 0, i = 0; m < b->N; ++m) {
+                int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
                         const mpcgen_real hi = z[i] - b->ubt[a];
@@ -261,7 +307,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
         /* Raise the multiplier of bound q until it is met; a bound whose multiplier would
          * change sign first leaves the active set (a partial step). */
         for (;;) {
-            const mpcgen_real *Mq = b->M + q * n;
+            const mpcgen_real mqq = qdrone2_m(b, q, q);
             mpcgen_real sigma, t_full, t_dual = QDRONE2_ZERO, step;
             int block = -1;
             if (iter >= max_iter || k >= n) {
@@ -271,19 +317,29 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
             ++iter;
             fresh = 0;
             for (j = 0; j < k; ++j) {
-                s->tmp[j] = Mq[s->list[j]];
+                s->tmp[j] = qdrone2_m(b, s->list[j], q);
             }
             qdrone2_chol_solve(s, k, s->tmp, s->dvec); /* d = M[A,A]^-1 M[A,q] */
-            for (i = 0; i < n; ++i) {              /* primal direction per unit multiplier */
-                const mpcgen_real *Mi = b->M + i * n;
-                mpcgen_real acc = Mi[q];
-                for (j = 0; j < k; ++j) {
-                    acc -= Mi[s->list[j]] * s->dvec[j];
+            if (!QDRONE2_PACKED(b)) { /* primal direction per unit multiplier, row by row */
+                for (i = 0; i < n; ++i) {
+                    const mpcgen_real *Mi = b->M + i * n;
+                    mpcgen_real acc = Mi[q];
+                    for (j = 0; j < k; ++j) {
+                        acc -= Mi[s->list[j]] * s->dvec[j];
+                    }
+                    s->zdir[i] = acc;
                 }
-                s->zdir[i] = acc;
+            } else { /* column by column */
+                for (i = 0; i < n; ++i) {
+                    s->zdir[i] = QDRONE2_ZERO;
+                }
+                qdrone2_col_axpy(b, q, QDRONE2_ONE, s->zdir);
+                for (j = 0; j < k; ++j) {
+                    qdrone2_col_axpy(b, s->list[j], -s->dvec[j], s->zdir);
+                }
             }
             sigma = s->zdir[q];
-            if (!(sigma > QDRONE2_PIVOT_TOL * Mq[q])) {
+            if (!(sigma > QDRONE2_PIVOT_TOL * mqq)) {
                 capped = 1; /* q is numerically dependent on the active bounds */
                 break;
             }

@@ -44,7 +44,9 @@ typedef struct {
     const mpcgen_real *T;      /* [N * nu * ny]: T[d][a][c] */
     const mpcgen_real *R2;     /* [nu * nu]: -2 R of the block inputs */
     const mpcgen_real *F4;     /* [nz], or 0 when the model has no affine term here */
-    const mpcgen_real *M;      /* [nz * nz] row-major inverse Hessian */
+    int packed;                /* 0: M full, row-major; 1: its lower triangle packed by rows */
+    const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
+                                  M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
     const mpcgen_real *lb;     /* [nu] lower bound of each block input */
     const mpcgen_real *ub;     /* [nu] upper bound */
     const mpcgen_real *lbt;    /* [nu] lb - TOL (1 + |lb|): below it a bound is violated */

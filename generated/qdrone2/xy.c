@@ -22,7 +22,7 @@ static const mpcgen_real xy_umax[XY_NU] = {
 
 /* Block 0: inputs theta_d; 10 variables. */
 static const int xy_b0_umap[1] = {0};
-static const int xy_b0_pmap[13] = {0, 1, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24};
+static const unsigned char xy_b0_pmap[13] = {0, 1, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24};
 /* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real xy_b0_G[130] = {
     -2.1570951986910192, -1.4699611779946593, -0.93620397971575209, -0.54181476708783627, -0.26889096677514868, -0.097235652129489078,
@@ -48,6 +48,7 @@ static const mpcgen_real xy_b0_G[130] = {
     -0.11225879851768276, 0.020617485257560828, 0.15392324038142027, 0.28789230002438976, 0.42214062523972706, 0.55512949578769977,
     0.68362873867135432, 0.80218670249351398, 0.90262046143299457, 0.97354862012605137
 };
+/* inverse Hessian M, full and row-major */
 static const mpcgen_real xy_b0_M[100] = {
     0.00236853664092337, -0.00079082852167769837, -0.00062556502452275743, -0.00047549822406781593, -0.00034459649527045211, -0.000234902330272438,
     -0.00014705518554529044, -8.0730696637475226e-05, -3.4993256111789032e-05, -8.5629018765959675e-06, -0.00079082852167769837, 0.0026634669114222725,
@@ -82,7 +83,7 @@ static const mpcgen_real xy_b0_ubt[1] = {
 
 /* Block 1: inputs phi_d; 10 variables. */
 static const int xy_b1_umap[1] = {1};
-static const int xy_b1_pmap[13] = {2, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25};
+static const unsigned char xy_b1_pmap[13] = {2, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25};
 /* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real xy_b1_G[130] = {
     1.910893489848885, 1.3505642432919494, 0.90609780311401666, 0.5680199023351985, 0.32405130762187678, 0.16013377944448062,
@@ -108,6 +109,7 @@ static const mpcgen_real xy_b1_G[130] = {
     -0.051106467351911142, 0.078540847036463426, 0.20828280739047414, 0.33793936237341871, 0.46670413970139674, 0.59275512612268222,
     0.71286879291381644, 0.82204343649285205, 0.91314171170881664, 0.97656766858072797
 };
+/* inverse Hessian M, full and row-major */
 static const mpcgen_real xy_b1_M[100] = {
     0.0036645732845728115, -0.0011038585906178414, -0.00088248129329734698, -0.00067916230213100649, -0.0004991015638082096, -0.00034543904057738586,
     -0.00021979386020816333, -0.00012272521997000504, -5.410982876975611e-05, -1.3433921952652266e-05, -0.0011038585906178414, 0.0040625842797604641,
@@ -143,11 +145,11 @@ static const mpcgen_real xy_b1_ubt[1] = {
 static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = xy_b0_umap,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = xy_b0_M, .lb = xy_b0_lb, .ub = xy_b0_ub,
+      .packed = 0, .M = xy_b0_M, .lb = xy_b0_lb, .ub = xy_b0_ub,
       .lbt = xy_b0_lbt, .ubt = xy_b0_ubt },
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = xy_b1_umap,
       .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .M = xy_b1_M, .lb = xy_b1_lb, .ub = xy_b1_ub,
+      .packed = 0, .M = xy_b1_M, .lb = xy_b1_lb, .ub = xy_b1_ub,
       .lbt = xy_b1_lbt, .ubt = xy_b1_ubt },
 };
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};
@@ -191,7 +193,7 @@ static void xy_first_move(const mpcgen_real *x, const mpcgen_real *w,
 }
 
 /* zunc = G p[pmap] + g0 of a 10 x 13 block (G column-major; g0 may be 0). */
-static void xy_gain_10x13(const mpcgen_real *G, const int *pmap, const mpcgen_real *g0,
+static void xy_gain_10x13(const mpcgen_real *G, const unsigned char *pmap, const mpcgen_real *g0,
                             const mpcgen_real *p, mpcgen_real *z)
 {
     int j;
@@ -267,9 +269,11 @@ static int xy_check_each(const mpcgen_real *v, int n)
 
 /* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
  * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one. */
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
 static int xy_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
+#if XY_SPEED
     /* four partial sums per loop, which compilers pair into vector instructions */
     mpcgen_real s0 = XY_ZERO, s1 = XY_ZERO, s2 = XY_ZERO, s3 = XY_ZERO;
     int i;
@@ -297,6 +301,7 @@ static int xy_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_rea
     if ((s0 + s1) + (s2 + s3) <= XY_GUARD) {
         return 0;
     }
+#endif
     return xy_check_each(x, XY_NX) && xy_check_each(w, XY_N * XY_NY)
            && xy_check_each(ud, XY_NU) ? 0 : -1;
 }
