@@ -288,6 +288,9 @@ class CampaignSpec:
     diverge_m: float = 1.0
     faults: tuple[tuple[int, str], ...] = ()
     fault_dir: str | None = None
+    # the config's C module as built by the parent process, for workers on this host (not
+    # part of the identity: it decides where the laws are loaded from, not what they compute)
+    c_module: str | None = None
 
     @property
     def sha256(self) -> str:
@@ -424,7 +427,10 @@ def _compiled(spec: CampaignSpec, cfg: Config):
     with _LOCK:
         got = _COMPILED.get(key)
         if got is None:
-            if spec.law == "c":
+            if spec.law == "c" and spec.c_module and os.path.exists(spec.c_module):
+                from mpcgen.build import load_extension
+                got = load_extension(Path(spec.c_module))  # built by the parent
+            elif spec.law == "c":
                 from mpcgen.runtime import compile_config
                 got = compile_config(cfg, _build_root() / cfg.sha256[:16])
             else:
@@ -545,8 +551,21 @@ def fly_flight(spec: CampaignSpec, index: int, controller: str) -> tuple[dict, F
 
 
 def fly_one(spec: CampaignSpec, index: int, controller: str) -> dict:
-    """The Dask task: one flight's row."""
+    """One flight's row."""
     return fly_flight(spec, index, controller)[0]
+
+
+def fly_batch(spec: CampaignSpec, items: Sequence[tuple[int, str]]) -> list[dict]:
+    """The Dask task: the rows of several (flight, controller) pairs, in order. A flight's row
+    does not depend on the batch it is flown in (:func:`_laws` re-initialises the laws)."""
+    return [fly_one(spec, i, c) for i, c in items]
+
+
+def batches(todo: Sequence, size: int) -> list[list]:
+    """``todo`` in consecutive batches of ``size`` (the last one shorter)."""
+    if size < 1:
+        raise CampaignError(f"--batch: {size}, expected a number of flights >= 1")
+    return [list(todo[k:k + size]) for k in range(0, len(todo), size)]
 
 
 # -- the results table ---------------------------------------------------------------------
@@ -704,7 +723,42 @@ def _run_serial(spec, todo, on_row) -> None:
         on_row(fly_one(spec, i, c))
 
 
-def _run_dask(spec, todo, on_row, workers: int, scheduler: str | None, retries: int) -> None:
+# Dask's own periodic work, slowed down: on a machine with as many cores as workers, every
+# cycle the scheduler, the nannies and the workers' event loops spend is taken from a flight
+# (measured: README, "Robustness campaign"). The statistical profiler samples the flight's
+# thread every 10 ms by default, the event-loop health check ticks every 20 ms, the system
+# monitor every 500 ms.
+DASK_QUIET = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.tick.limit": "30s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.disk": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
+class _Background:
+    """``fn(*args)`` in a thread; :meth:`result` is its value, or None if it raised."""
+
+    def __init__(self, fn, *args):
+        self._value = None
+        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
+        self._thread.start()
+
+    def _run(self, fn, args) -> None:
+        try:
+            self._value = fn(*args)
+        except Exception:  # noqa: BLE001 - the workers build again and report the error
+            self._value = None
+
+    def result(self):
+        self._thread.join()
+        return self._value
+
+
+def _run_dask(spec, todo, on_row, workers: int, scheduler: str | None, retries: int,
+              batch: int = 1) -> None:
     try:
         import dask
         from distributed import Client, LocalCluster, as_completed
@@ -718,27 +772,50 @@ def _run_dask(spec, todo, on_row, workers: int, scheduler: str | None, retries: 
     settings = {"distributed.scheduler.allowed-failures": int(retries),
                 # one task at a time per worker thread: a dying worker takes only its own
                 # flight with it, and flights spread evenly
-                "distributed.scheduler.worker-saturation": 1.0}
+                "distributed.scheduler.worker-saturation": 1.0,
+                **DASK_QUIET}
+    build = None
     try:
+        if not scheduler and spec.law == "c" and any(c == "mpc" for _, c in todo):
+            # build the laws once, here, while the workers start
+            build = _Background(_compiled, spec, spec.config())
         with dask.config.set(settings):
             if scheduler:
                 client = Client(scheduler)
             else:
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+                                       dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
+        if build is not None:
+            mod = build.result()
+            if mod is not None:  # else the workers build (and report) it themselves
+                spec = replace(spec, c_module=str(mod.__file__))
         tag = uuid.uuid4().hex[:8]
         futures = {}
-        for i, c in todo:
-            f = client.submit(fly_one, spec, i, c, key=f"flight-{i}-{c}-{tag}", pure=False)
-            futures[f] = (i, c)
-        for f in as_completed(futures):
-            i, c = futures.pop(f)
+
+        def submit(items: list) -> None:
+            (i, c), n = items[0], len(items)
+            key = f"flight-{i}-{c}-{tag}" if n == 1 else f"flights-{i}-{c}-x{n}-{tag}"
+            f = client.submit(fly_batch, spec, items, key=key, pure=False)
+            futures[f] = items
+            pending.add(f)
+
+        pending = as_completed()
+        for items in batches(todo, batch):
+            submit(items)
+        for f in pending:
+            items = futures.pop(f)
             try:
-                row = f.result()
+                rows = f.result()
             except Exception as e:  # the worker died (KilledWorker) or the task was lost
-                row = error_row(spec, i, c, e)
-            on_row(row)
+                if len(items) > 1:  # fly them one by one: lose only the one that kills
+                    for item in items:
+                        submit([item])
+                    f.release()
+                    continue
+                rows = [error_row(spec, *items[0], e)]
+            for row in rows:
+                on_row(row)
             f.release()
     finally:
         if client is not None:
@@ -750,18 +827,19 @@ def _run_dask(spec, todo, on_row, workers: int, scheduler: str | None, retries: 
 def run_campaign(spec: CampaignSpec, out: str | Path, flights: Iterable[int] | int,
                  controllers: Sequence[str] = ("mpc", "piv_stock"), *, workers: int = 0,
                  scheduler: str | None = None, retries: int = 3, retry_errors: bool = False,
-                 quiet: bool = True) -> list[dict]:
+                 quiet: bool = True, batch: int = 1) -> list[dict]:
     """Fly the flights not yet in ``out/flights.csv`` and return the rows of the selection
     (flights x controllers), read back from the table, in flight then controller order.
 
-    ``workers=0`` (and no ``scheduler``) flies in this process, without Dask."""
+    ``workers=0`` (and no ``scheduler``) flies in this process, without Dask; otherwise each
+    Dask task flies ``batch`` consecutive (flight, controller) pairs (the rows are the same)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     flights = list(range(flights)) if isinstance(flights, int) else list(flights)
     with _exclusive(out):
         _check_meta(spec, out)
         _fly_missing(spec, out, flights, controllers, workers, scheduler, retries,
-                     retry_errors, quiet)
+                     retry_errors, quiet, batch)
     have = latest(read_rows(out / RESULTS))
     return [have[(i, c)] for i in flights for c in controllers if (i, c) in have]
 
@@ -786,7 +864,7 @@ def _exclusive(out: Path):
 
 
 def _fly_missing(spec, out, flights, controllers, workers, scheduler, retries, retry_errors,
-                 quiet) -> None:
+                 quiet, batch=1) -> None:
     table = ResultsTable(out / RESULTS, spec.columns)
     t0, started = time.monotonic(), time.strftime("%Y-%m-%d %H:%M:%S")
     todo: list = []
@@ -805,7 +883,7 @@ def _fly_missing(spec, out, flights, controllers, workers, scheduler, retries, r
             if workers == 0 and not scheduler:
                 _run_serial(spec, todo, on_row)
             else:
-                _run_dask(spec, todo, on_row, workers, scheduler, retries)
+                _run_dask(spec, todo, on_row, workers, scheduler, retries, batch)
     finally:
         table.close()
         if todo:  # the runs that flew something, for the report
@@ -1099,6 +1177,134 @@ def write_report(spec: CampaignSpec, rows: Sequence[dict], controllers: Sequence
     return path
 
 
+# -- scaling -------------------------------------------------------------------------------
+def _host_busy_s() -> float | None:
+    """CPU seconds this host's cores have been busy since boot (Linux ``/proc/stat``)."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+        return (sum(v) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _children_cpu_s() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _spin(n: int) -> None:
+    """A CPU-bound pure-Python loop sharing nothing (the machine's own scaling)."""
+    s = 0
+    for i in range(n):
+        s += i * i % 7
+
+
+def _campaign_process(spec: CampaignSpec, out: str, flights: list, controllers, workers: int):
+    run_campaign(spec, out, flights, controllers, workers=workers, quiet=True)
+
+
+def _timed(jobs: Sequence[tuple]) -> tuple[float, float | None]:
+    """Run ``(fn, *args)`` jobs in fresh processes at once; (wall s, CPU s of other processes
+    on this host meanwhile, or None where the host does not say)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=fn, args=args) for fn, *args in jobs]
+    b0, c0, t0 = _host_busy_s(), _children_cpu_s(), time.perf_counter()
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
+    wall = time.perf_counter() - t0
+    b1, c1 = _host_busy_s(), _children_cpu_s()
+    bad = [p.exitcode for p in procs if p.exitcode != 0]
+    if bad:
+        raise RuntimeError(f"a measured process failed (exit status {bad[0]})")
+    foreign = None if b0 is None or b1 is None else max(0.0, (b1 - b0) - (c1 - c0))
+    return wall, foreign
+
+
+def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
+                    controllers: Sequence[str], workers: int = 2, repeat: int = 3,
+                    spin: int = 20_000_000, log: Callable[[str], None] = print) -> dict:
+    """Wall time of the same work on 1 and on ``workers`` cores, ``repeat`` times over:
+
+    - ``spin``: a pure-Python loop, in 1 process, then in ``workers`` processes at once
+      (``workers`` times the work: the speed-up is ``workers * T1 / Tw``): the machine itself;
+    - ``plain``: the campaign's flights in one process without Dask (``workers=0``), then
+      split over ``workers`` such processes (flight i in process i mod ``workers``) at once:
+      what the flights themselves allow;
+    - ``campaign``: :func:`run_campaign` with ``workers=1``, then ``workers``, through Dask.
+
+    Every measurement is a fresh process (start-up, imports and the C build included), into
+    a fresh directory under ``out``. ``foreign_cpu_s`` is the CPU time other processes of the
+    host took meanwhile (a busy host makes a measurement worthless). The rows of every run
+    are compared (host timing aside): they must be identical. Returns what it printed."""
+    out = Path(out)
+    if (out / RESULTS).exists() or (out / META).exists():
+        raise CampaignError(f"{out} holds a campaign: give --scaling another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("rep*"):  # an earlier measurement's runs
+        shutil.rmtree(old)
+    flight_list = list(range(flights))
+    reps = []
+    log(f"scaling: 1 vs {workers} on a host of {os.cpu_count()} cores; {flights} flights x "
+        f"{len(controllers)} controller(s); wall s (foreign CPU s)")
+    for r in range(repeat):
+        d = out / f"rep{r}"
+        rec: dict = {}
+        one = _timed([(_spin, spin)])
+        many = _timed([(_spin, spin)] * workers)
+        rec["spin"] = {"t1": one[0], "tw": many[0], "speedup": workers * one[0] / many[0],
+                       "foreign_cpu_s": [one[1], many[1]]}
+        one = _timed([(_campaign_process, spec, str(d / "plain-1"), flight_list, controllers, 0)])
+        many = _timed([(_campaign_process, spec, str(d / f"plain-{workers}-{k}"),
+                        flight_list[k::workers], controllers, 0) for k in range(workers)])
+        rec["plain"] = {"t1": one[0], "tw": many[0], "speedup": one[0] / many[0],
+                        "foreign_cpu_s": [one[1], many[1]]}
+        one = _timed([(_campaign_process, spec, str(d / "dask-1"), flight_list, controllers, 1)])
+        many = _timed([(_campaign_process, spec, str(d / f"dask-{workers}"), flight_list,
+                        controllers, workers)])
+        rec["campaign"] = {"t1": one[0], "tw": many[0], "speedup": one[0] / many[0],
+                           "foreign_cpu_s": [one[1], many[1]]}
+        runs = [d / "plain-1", d / "dask-1", d / f"dask-{workers}"]
+        ref = _strip_timing(read_rows(runs[0] / RESULTS))
+        split: dict = {}
+        for k in range(workers):
+            split.update(_strip_timing(read_rows(d / f"plain-{workers}-{k}" / RESULTS)))
+        rec["rows_identical"] = len(ref) == flights * len(controllers) and split == ref and all(
+            _strip_timing(read_rows(p / RESULTS)) == ref for p in runs[1:])
+        reps.append(rec)
+        fr = [x for k in ("spin", "plain", "campaign") for x in rec[k]["foreign_cpu_s"]
+              if x is not None]
+        log(f"  run {r + 1}: " + "  ".join(
+            f"{k} {rec[k]['t1']:.1f}/{rec[k]['tw']:.1f} = {rec[k]['speedup']:.2f}x"
+            for k in ("spin", "plain", "campaign"))
+            + (f"  (foreign CPU up to {max(fr):.1f} s)" if fr else "")
+            + ("" if rec["rows_identical"] else "  ROWS DIFFER"))
+    summary = {k: {"median": float(np.median([x[k]["speedup"] for x in reps])),
+                   "min": min(x[k]["speedup"] for x in reps),
+                   "max": max(x[k]["speedup"] for x in reps)}
+               for k in ("spin", "plain", "campaign")}
+    log("speed-up, median (min-max): " + ", ".join(
+        f"{k} {v['median']:.2f}x ({v['min']:.2f}-{v['max']:.2f})" for k, v in summary.items())
+        + "; rows identical in every run: "
+        + ("yes" if all(x["rows_identical"] for x in reps) else "NO"))
+    result = {"workers": workers, "cores": os.cpu_count(), "flights": flights,
+              "controllers": list(controllers), "identity": spec.identity(), "runs": reps,
+              "summary": summary}
+    (out / "scaling.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def _strip_timing(rows: Iterable[dict]) -> dict:
+    return {(r["flight"], r["controller"]): {c: v for c, v in r.items() if c not in TIMING_COLUMNS}
+            for r in rows}
+
+
 # -- command line --------------------------------------------------------------------------
 def _controllers(text: str) -> tuple[str, ...]:
     out: list[str] = []
@@ -1151,12 +1357,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--diverge-m", dest="diverge_m", type=float, default=1.0,
                         help="a flight straying further than this from the reference (m) has "
                         "diverged (default 1)")
+    parser.add_argument("--batch", type=int, default=1,
+                        help="(flight, controller) pairs per Dask task (default 1); a batch "
+                        "whose worker died is flown again one flight per task")
     parser.add_argument("--retries", type=int, default=3,
                         help="times a flight whose worker process died is retried (local cluster; "
                         "default 3)")
     parser.add_argument("--retry-errors", dest="retry_errors", action="store_true",
                         help="on resume, fly the flights whose row is an error again")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--scaling", action="store_true",
+                        help="measure instead of reporting: wall time of these flights on 1 "
+                        "and on --workers cores (a pure-Python loop, plain processes, the "
+                        "campaign through Dask), --repeat times, into --out; prints the "
+                        "speed-ups and writes DIR/scaling.json")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="repetitions of a --scaling measurement (default 3)")
 
 
 def _replay(spec: CampaignSpec, args, controllers) -> int:
@@ -1197,6 +1413,8 @@ def main(args: argparse.Namespace) -> int:
             raise CampaignError("--flights: give the number of flights K >= 1 (or --only I)")
         if args.workers < 0:
             raise CampaignError("--workers: a number >= 0")
+        if args.batch < 1:
+            raise CampaignError("--batch: a number of flights per task >= 1")
         spec = make_spec(args.config, scenario=args.scenario, vary=args.vary, seed=args.seed,
                          duration=args.duration, law=args.law,
                          deadline_policy=args.deadline_policy, diverge_m=args.diverge_m)
@@ -1213,12 +1431,23 @@ def main(args: argparse.Namespace) -> int:
                   file=sys.stderr)
     if args.only is not None:
         return _replay(spec, args, controllers)
+    if args.scaling:
+        if args.workers < 2 or args.scheduler or args.repeat < 1:
+            print("error: --scaling compares 1 with --workers >= 2 local workers, "
+                  "--repeat >= 1 times", file=sys.stderr)
+            return 2
+        try:
+            measure_scaling(spec, args.out, args.flights, controllers, args.workers, args.repeat)
+        except CampaignError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        return 0
     t0 = time.monotonic()
     out = Path(args.out)
     try:
         rows = run_campaign(spec, out, args.flights, controllers, workers=args.workers,
                             scheduler=args.scheduler, retries=args.retries,
-                            retry_errors=args.retry_errors, quiet=args.quiet)
+                            retry_errors=args.retry_errors, quiet=args.quiet, batch=args.batch)
     except CampaignError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -1235,6 +1464,10 @@ def main(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    p = argparse.ArgumentParser(prog="mpcgen campaign")
-    add_arguments(p)
-    sys.exit(main(p.parse_args()))
+    # run the module's functions as ``firmware_sim.campaign``, not ``__main__``: Dask sends the
+    # tasks by reference, and a worker can import only the former
+    from firmware_sim import campaign as _campaign
+
+    p = argparse.ArgumentParser(prog="python -m firmware_sim.campaign")
+    _campaign.add_arguments(p)
+    sys.exit(_campaign.main(p.parse_args()))

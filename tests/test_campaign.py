@@ -131,6 +131,72 @@ def test_local_cluster_of_two_workers_gives_the_same_rows(serial, tmp_path):
     assert {k: got[k] for k in alone} == alone
 
 
+def test_batches_partition_the_flights_in_order():
+    todo = [(i, c) for i in range(5) for c in BOTH]
+    for size in (1, 3, 4, 10, 11):
+        got = cp.batches(todo, size)
+        assert [x for b in got for x in b] == todo  # every pair once, in order
+        assert len(got) == -(-len(todo) // size)  # ceil
+        assert all(len(b) == size for b in got[:-1]) and 1 <= len(got[-1]) <= size
+    with pytest.raises(cp.CampaignError, match="--batch"):
+        cp.batches(todo, 0)
+
+
+def test_batched_tasks_give_the_same_rows_and_a_killed_batch_is_split(serial, tmp_path):
+    pytest.importorskip("distributed")
+    _, ref = serial
+    # batches of 5 pairs: the second one, (2, piv_stock) .. (K, piv_stock), ends with a flight
+    # that kills its worker every time; split into single flights, it loses only that one
+    assert cp.batches([(i, c) for i in range(K + 1) for c in BOTH], 5)[1][-1] == (K, "piv_stock")
+    spec = _spec(faults={K: "exit:piv_stock"}, fault_dir=tmp_path)
+    rows = cp.run_campaign(spec, tmp_path / "out", K + 1, BOTH, workers=2, retries=0, batch=5)
+    got = _strip(rows)
+    want = _strip(ref)
+    del want[(K, "mpc")], want[(K, "piv_stock")]
+    assert {k: got[k] for k in want} == want
+    assert got[(K, "piv_stock")]["status"].startswith("error: KilledWorker")
+    assert got[(K, "mpc")]["status"] in ("ok", "diverged")
+    alone = _strip(cp.run_campaign(_spec(), tmp_path / "alone", [K], ("mpc",), workers=0))
+    assert got[(K, "mpc")] == alone[(K, "mpc")]
+    lines = (tmp_path / "out" / cp.RESULTS).read_text().splitlines()
+    assert len(lines) == 1 + (K + 1) * len(BOTH)  # one row each, nothing written twice
+
+
+def _load_laws_in_a_fresh_process(spec, q):
+    laws = cp._laws(spec, spec.config())
+    q.put((bool(cp._BUILD_ROOT), {n: type(law).__name__ for n, law in laws.items()},
+           getattr(next(iter(laws.values())).ctl.mod, "__file__", None)))
+
+
+def test_workers_load_the_laws_the_parent_built(tmp_path):
+    """A local worker loads the parent's C module (spec.c_module) instead of building its own;
+    without it (a remote worker) it builds them into its own directory."""
+    import multiprocessing as mp
+
+    spec = _spec()
+    mod = cp._compiled(spec, spec.config())
+    ctx = mp.get_context("spawn")
+    results = []
+    for s in (cp.dataclasses.replace(spec, c_module=mod.__file__),
+              cp.dataclasses.replace(spec, c_module=str(tmp_path / "not-here.so"))):
+        q = ctx.Queue()
+        p = ctx.Process(target=_load_laws_in_a_fresh_process, args=(s, q))
+        p.start()
+        results.append(q.get(timeout=120))
+        p.join()
+    (built0, laws0, file0), (built1, laws1, file1) = results
+    assert not built0 and file0 == mod.__file__
+    assert built1 and file1 != mod.__file__ and file1.startswith(tempfile_root())
+    assert laws0 == laws1 == {n: "CLaw" for n in spec.config().controllers}
+    assert spec.identity() == cp.dataclasses.replace(spec, c_module="x").identity()
+
+
+def tempfile_root():
+    import tempfile
+
+    return tempfile.gettempdir()
+
+
 def test_resume_after_an_interruption(serial, tmp_path):
     _, ref = serial
     spec = _spec()
