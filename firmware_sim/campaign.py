@@ -31,14 +31,24 @@ RANGE is ``±P%`` (or ``+-P%``: nominal times a factor uniform in [1-P/100, 1+P/
 (a factor of the nominal) or one value (fixed). Each parameter has its own random stream,
 seeded from ``(seed, flight, name)``: adding a parameter does not move the others.
 
-Execution: Dask tasks, one per (flight, controller). By default a ``LocalCluster`` of
-``--workers`` processes with one thread each; ``--scheduler ADDRESS`` uses an existing
-cluster instead (its workers need mpcgen installed and a C compiler); ``--workers 0`` flies
-in this process without Dask. Each process compiles the C laws of the config once, into its
-own temporary directory, and keeps them for all its flights (:func:`_laws`); their
-workspaces are re-initialised before every flight so that no flight warm-starts from another.
-A worker that dies (a crash in C, the OOM killer) is restarted by its nanny and the flight
-retried up to ``--retries`` times, then recorded as an error row.
+Execution: Dask tasks, one per (flight, controller), or ``--batch B`` consecutive pairs per
+task. By default a ``LocalCluster`` of ``--workers`` processes with one thread each;
+``--scheduler ADDRESS`` uses an existing cluster instead (its workers need mpcgen installed
+and a C compiler); ``--workers 0`` flies in this process without Dask. For a local cluster
+this process builds the C laws of the config once, while the workers start, and the workers
+load that build (``CampaignSpec.c_module``); a worker without it (an external cluster's)
+compiles them once into its own temporary directory. Either way a process keeps its laws for
+all its flights (:func:`_laws`); their workspaces are re-initialised before every flight so
+that no flight warm-starts from another, and a row does not depend on the batch it was flown
+in. Dask's statistical profiler is off and its periodic checks are slowed
+(:data:`DASK_QUIET`): with as many workers as cores, their cycles are taken from the
+flights. A worker that dies (a crash in C, the OOM killer) is restarted by its nanny and the
+task retried up to ``--retries`` times; a batch that still fails is flown again one flight
+per task, and a single flight that still fails is recorded as an error row.
+
+Scaling (``--scaling``): instead of a campaign, the wall time of the same work on 1 and on
+``--workers`` cores, ``--repeat`` times: a pure-Python loop, the flights in plain processes
+without Dask, and the campaign through Dask (:func:`measure_scaling`).
 
 Results (``DIR/flights.csv``): one row per (flight, controller), appended and flushed as each
 result arrives. A flight that raises is a row whose status is ``"error: ..."``; one that
@@ -1206,10 +1216,26 @@ def _campaign_process(spec: CampaignSpec, out: str, flights: list, controllers, 
     run_campaign(spec, out, flights, controllers, workers=workers, quiet=True)
 
 
-def _timed(jobs: Sequence[tuple]) -> tuple[float, float | None]:
-    """Run ``(fn, *args)`` jobs in fresh processes at once; (wall s, CPU s of other processes
-    on this host meanwhile, or None where the host does not say)."""
+def _wait_idle(limit: float = 0.1, window: float = 3.0, patience: float = 300.0) -> None:
+    """Wait (up to ``patience`` s) for a ``window`` in which this host's cores are busy less
+    than ``limit`` of the time: someone else's job would slow a measurement down."""
+    t_end = time.monotonic() + patience
+    while time.monotonic() < t_end:
+        b0 = _host_busy_s()
+        if b0 is None:
+            return
+        time.sleep(window)
+        if (_host_busy_s() - b0) / (window * (os.cpu_count() or 1)) < limit:
+            return
+
+
+def _timed(jobs: Sequence[tuple], patience: float = 300.0) -> tuple[float, float | None]:
+    """Run ``(fn, *args)`` jobs in fresh processes at once, once the host is idle (waiting up
+    to ``patience`` s); (wall s, CPU s of other processes on this host meanwhile, or None
+    where the host does not say)."""
     import multiprocessing as mp
+
+    _wait_idle(patience=patience)
 
     ctx = mp.get_context("spawn")
     procs = [ctx.Process(target=fn, args=args) for fn, *args in jobs]
@@ -1229,7 +1255,8 @@ def _timed(jobs: Sequence[tuple]) -> tuple[float, float | None]:
 
 def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
                     controllers: Sequence[str], workers: int = 2, repeat: int = 3,
-                    spin: int = 20_000_000, log: Callable[[str], None] = print) -> dict:
+                    spin: int = 20_000_000, log: Callable[[str], None] = print,
+                    patience: float = 300.0) -> dict:
     """Wall time of the same work on 1 and on ``workers`` cores, ``repeat`` times over:
 
     - ``spin``: a pure-Python loop, in 1 process, then in ``workers`` processes at once
@@ -1240,7 +1267,8 @@ def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
     - ``campaign``: :func:`run_campaign` with ``workers=1``, then ``workers``, through Dask.
 
     Every measurement is a fresh process (start-up, imports and the C build included), into
-    a fresh directory under ``out``. ``foreign_cpu_s`` is the CPU time other processes of the
+    a fresh directory under ``out``, started once the host has been idle for a few seconds
+    (waiting up to ``patience`` s). ``foreign_cpu_s`` is the CPU time other processes of the
     host took meanwhile (a busy host makes a measurement worthless). The rows of every run
     are compared (host timing aside): they must be identical. Returns what it printed."""
     out = Path(out)
@@ -1252,24 +1280,24 @@ def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
     flight_list = list(range(flights))
     reps = []
     log(f"scaling: 1 vs {workers} on a host of {os.cpu_count()} cores; {flights} flights x "
-        f"{len(controllers)} controller(s); wall s (foreign CPU s)")
+        f"{len(controllers)} controller(s); wall time 1/{workers} = speed-up (CPU s of other "
+        f"processes meanwhile, 1/{workers})")
     for r in range(repeat):
         d = out / f"rep{r}"
         rec: dict = {}
-        one = _timed([(_spin, spin)])
-        many = _timed([(_spin, spin)] * workers)
-        rec["spin"] = {"t1": one[0], "tw": many[0], "speedup": workers * one[0] / many[0],
-                       "foreign_cpu_s": [one[1], many[1]]}
-        one = _timed([(_campaign_process, spec, str(d / "plain-1"), flight_list, controllers, 0)])
-        many = _timed([(_campaign_process, spec, str(d / f"plain-{workers}-{k}"),
-                        flight_list[k::workers], controllers, 0) for k in range(workers)])
-        rec["plain"] = {"t1": one[0], "tw": many[0], "speedup": one[0] / many[0],
-                        "foreign_cpu_s": [one[1], many[1]]}
-        one = _timed([(_campaign_process, spec, str(d / "dask-1"), flight_list, controllers, 1)])
-        many = _timed([(_campaign_process, spec, str(d / f"dask-{workers}"), flight_list,
-                        controllers, workers)])
-        rec["campaign"] = {"t1": one[0], "tw": many[0], "speedup": one[0] / many[0],
-                           "foreign_cpu_s": [one[1], many[1]]}
+        def pair(kind: str, alone: list, together: list, work: int = 1) -> None:
+            one, many = _timed(alone, patience), _timed(together, patience)
+            rec[kind] = {"t1": one[0], "tw": many[0], "speedup": work * one[0] / many[0],
+                         "foreign_cpu_s": [one[1], many[1]]}
+
+        def camp(name: str, fl: list, w: int) -> tuple:
+            return (_campaign_process, spec, str(d / name), fl, controllers, w)
+
+        pair("spin", [(_spin, spin)], [(_spin, spin)] * workers, work=workers)
+        pair("plain", [camp("plain-1", flight_list, 0)],
+             [camp(f"plain-{workers}-{k}", flight_list[k::workers], 0) for k in range(workers)])
+        pair("campaign", [camp("dask-1", flight_list, 1)],
+             [camp(f"dask-{workers}", flight_list, workers)])
         runs = [d / "plain-1", d / "dask-1", d / f"dask-{workers}"]
         ref = _strip_timing(read_rows(runs[0] / RESULTS))
         split: dict = {}
@@ -1278,12 +1306,12 @@ def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
         rec["rows_identical"] = len(ref) == flights * len(controllers) and split == ref and all(
             _strip_timing(read_rows(p / RESULTS)) == ref for p in runs[1:])
         reps.append(rec)
-        fr = [x for k in ("spin", "plain", "campaign") for x in rec[k]["foreign_cpu_s"]
-              if x is not None]
-        log(f"  run {r + 1}: " + "  ".join(
-            f"{k} {rec[k]['t1']:.1f}/{rec[k]['tw']:.1f} = {rec[k]['speedup']:.2f}x"
-            for k in ("spin", "plain", "campaign"))
-            + (f"  (foreign CPU up to {max(fr):.1f} s)" if fr else "")
+        def fmt(k):
+            x = rec[k]
+            fr = "/".join("?" if f is None else f"{f:.1f}" for f in x["foreign_cpu_s"])
+            return f"{k} {x['t1']:.1f}/{x['tw']:.1f} s = {x['speedup']:.2f}x ({fr})"
+
+        log(f"  run {r + 1}: " + "  ".join(fmt(k) for k in ("spin", "plain", "campaign"))
             + ("" if rec["rows_identical"] else "  ROWS DIFFER"))
     summary = {k: {"median": float(np.median([x[k]["speedup"] for x in reps])),
                    "min": min(x[k]["speedup"] for x in reps),

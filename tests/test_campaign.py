@@ -197,6 +197,34 @@ def tempfile_root():
     return tempfile.gettempdir()
 
 
+def test_scaling_measures_the_same_flights_every_way(tmp_path):
+    """--scaling: each run flies the same rows (compared here with flights flown in this
+    process), the speed-ups are the ratios of the recorded wall times."""
+    pytest.importorskip("distributed")
+    spec = cp.make_spec(CONFIG, vary=VARY, duration=1.0, seed=SEED)
+    lines = []
+    res = cp.measure_scaling(spec, tmp_path / "sc", 3, ("piv_stock",), workers=2, repeat=1,
+                             spin=10_000, log=lines.append, patience=0)
+    assert json.loads((tmp_path / "sc" / "scaling.json").read_text()) == res
+    run = res["runs"][0]
+    assert run["rows_identical"]
+    for k in ("spin", "plain", "campaign"):
+        r = run[k]
+        assert r["t1"] > 0 and r["tw"] > 0
+        assert r["speedup"] == pytest.approx((2 if k == "spin" else 1) * r["t1"] / r["tw"])
+        assert res["summary"][k]["median"] == r["speedup"]
+    here = _strip(cp.run_campaign(spec, tmp_path / "here", 3, ("piv_stock",), workers=0))
+    rep = tmp_path / "sc" / "rep0"
+    assert _strip(cp.read_rows(rep / "dask-2" / cp.RESULTS)) == here
+    split = {**_strip(cp.read_rows(rep / "plain-2-0" / cp.RESULTS)),
+             **_strip(cp.read_rows(rep / "plain-2-1" / cp.RESULTS))}
+    assert split == here and sorted(k[0] for k in split) == [0, 1, 2]
+    assert {k[0] for k in _strip(cp.read_rows(rep / "plain-2-1" / cp.RESULTS))} == {1}
+    assert "rows identical in every run: yes" in lines[-1]
+    with pytest.raises(cp.CampaignError, match="holds a campaign"):  # never over a campaign
+        cp.measure_scaling(spec, tmp_path / "here", 1, ("piv_stock",), patience=0)
+
+
 def test_resume_after_an_interruption(serial, tmp_path):
     _, ref = serial
     spec = _spec()
@@ -247,7 +275,9 @@ def test_cli_report_and_replay_of_one_flight(serial, tmp_path, capsys):
 def test_cli_rejects_bad_arguments(tmp_path, capsys):
     for argv, msg in [([CONFIG, "--out", str(tmp_path)], "--flights"),
                       ([CONFIG, "--flights", "2", "--vary", "mass=lots"], "--vary"),
-                      ([CONFIG, "--flights", "2", "--duration", "-1"], "--duration")]:
+                      ([CONFIG, "--flights", "2", "--duration", "-1"], "--duration"),
+                      ([CONFIG, "--flights", "2", "--batch", "0"], "--batch"),
+                      ([CONFIG, "--flights", "2", "--scaling", "--workers", "1"], "--scaling")]:
         args = make_parser().parse_args(["campaign", *argv])
         assert args.func(args) == 2
         assert msg in capsys.readouterr().err
