@@ -179,27 +179,22 @@ def _inverse_hessian(real: str, nm: str, b, prec: Precision, packed: bool) -> li
             f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};"]
 
 
-def _first_move_loops(data: LawData) -> list[str]:
-    """The explicit first move of the size route: a loop per block over its first-move gain
-    rows (less code than the speed route's straight-line sums, the same sums)."""
-    s = data.spec
-    out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block. */",
-           "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
-           "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
-           "    mpcgen_real p[CTL_NP];", "    int a, j;",
-           "    for (j = 0; j < CTL_NX; ++j) {", "        p[j] = x[j];", "    }",
-           "    for (j = 0; j < CTL_N * CTL_NY; ++j) {", "        p[CTL_NX + j] = w[j];", "    }",
-           "    for (j = 0; j < CTL_NU; ++j) {", "        p[CTL_NX + CTL_N * CTL_NY + j] = ud[j];",
-           "    }"]
-    for k, b in enumerate(data.blocks):
-        nm, nub, npb = f"ctl_b{k}", len(b.umap), len(b.pmap)
-        k0 = f"{nm}_g0[a]" if np.any(b.g0[:nub] != 0) else "CTL_ZERO"
-        out += [f"    for (a = 0; a < {nub}; ++a) {{ /* block {k} */",
-                f"        mpcgen_real acc = {k0};",
-                f"        for (j = 0; j < {npb}; ++j) {{",
-                f"            acc += {nm}_K[a * {npb} + j] * p[{nm}_pmap[j]];", "        }",
-                f"        u[{nm}_umap[a]] = acc;", "    }"]
-    return out + ["}"]
+def _first_move_size_route() -> list[str]:
+    """The explicit first move of the size route: the first moves of each block's
+    unconstrained plan, from the shared solver's Toeplitz route (no gain rows stored)."""
+    return ["/* The explicit first move: the first moves of the blocks' unconstrained plans. */",
+            "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
+            "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
+            "    mpcgen_real p[CTL_NP], f[CTL_NZB], zunc[CTL_NZB];",
+            "    ctl_copy(x, w, ud, p);",
+            "    cfg_first_moves(&ctl_problem, p, u, f, zunc);", "}"]
+
+
+def _problem(speed: bool) -> list[str]:
+    return ["/* The controller as the shared solver sees it. */",
+            "static const cfg_controller ctl_problem = {",
+            "    CTL_NBLOCKS, CTL_NU, CTL_NX, CTL_NY, ctl_blocks, ctl_block_offset",
+            "};"]
 
 
 def _law_functions(data: LawData) -> list[str]:
@@ -209,7 +204,7 @@ def _law_functions(data: LawData) -> list[str]:
     s = data.spec
     speed = s.optimize == "speed"
     if not speed:
-        return _first_move_loops(data)
+        return _problem(False) + [""] + _first_move_size_route()
     out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the",
            " * same sums, term by term, as the first move of the QP's unconstrained plan. */",
            "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
@@ -228,17 +223,16 @@ def _law_functions(data: LawData) -> list[str]:
     shapes = sorted({(b.nz, len(b.pmap)) for b in data.blocks})
     for nz, npar in shapes:
         out += [""] + _gain_function(nz, npar, _index_type(data.n_param))
-    out += ["", "/* The unconstrained plan of block bi into z. */",
-            "static void ctl_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)", "{",
-            "    switch (bi) {"]
+    out += ["", "/* The unconstrained plans of all blocks into z (block by block, ctl_block_offset). */",
+            "static void ctl_gains(const mpcgen_real *p, mpcgen_real *z)", "{"]
+    off = 0
     for k, b in enumerate(data.blocks):
         nm = f"ctl_b{k}"
         g0 = f"{nm}_g0" if np.any(b.g0 != 0) else "0"
-        out += [f"    case {k}:",
-                f"        ctl_gain_{b.nz}x{len(b.pmap)}({nm}_G, {nm}_pmap, {g0}, p, z);",
-                "        break;"]
-    out += ["    default:", "        break;", "    }", "}"]
-    return out
+        out.append(f"    ctl_gain_{b.nz}x{len(b.pmap)}({nm}_G, {nm}_pmap, {g0}, p, z + {off});")
+        off += b.nz
+    out += ["}", ""]
+    return out + _problem(True)
 
 
 def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
@@ -265,15 +259,19 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
     ]
     offsets, off = [], 0
     lab = s.labels
+    size = s.optimize == "size"
     for k, b in enumerate(data.blocks):
         nm = f"ctl_b{k}"
         names = ", ".join(lab["inputs"][a] for a in b.umap)
+        maps = list(b.umap) + (list(b.xmap) + list(b.ymap) if size else [])
         parts += [
             "",
             f"/* Block {k}: inputs {names}; {b.nz} variables. */",
-            f"static const int {nm}_umap[{len(b.umap)}] = {_int_vector(b.umap)};",
+            ("/* inputs of the block, then the states and outputs its gradient reads */"
+             if size else "/* the inputs of the block */"),
+            f"static const int {nm}_map[{len(maps)}] = {_int_vector(maps)};",
         ]
-        if s.optimize == "speed":
+        if not size:
             parts += [
                 f"static const {_index_type(data.n_param)} {nm}_pmap[{len(b.pmap)}] = "
                 f"{_int_vector(b.pmap)};",
@@ -283,55 +281,40 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             if np.any(b.g0 != 0):
                 parts.append(f"{real} {nm}_g0[{b.g0.size}] = {_vector(prec, b.g0)};")
         else:
-            parts += [
-                f"static const int {nm}_xmap[{len(b.xmap)}] = {_int_vector(b.xmap)};",
-                f"static const int {nm}_ymap[{len(b.ymap)}] = {_int_vector(b.ymap)};",
-                f"{real} {nm}_F1[{b.F1.size}] = {_vector(prec, b.F1)};",
-                f"{real} {nm}_T[{b.T.size}] = {_vector(prec, b.T)};",
-                f"{real} {nm}_R2[{b.R2.size}] = {_vector(prec, b.R2)};",
-            ]
+            grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
             if np.any(b.F4 != 0):
-                parts.append(f"{real} {nm}_F4[{b.F4.size}] = {_vector(prec, b.F4)};")
-            nub = len(b.umap)
+                grad.append(b.F4)
             parts += [
-                f"static const {_index_type(data.n_param)} {nm}_pmap[{len(b.pmap)}] = "
-                f"{_int_vector(b.pmap)};",
-                f"/* first-move gain of the explicit law: rows of G = -M [F1 F2 F3] */",
-                f"{real} {nm}_K[{nub * len(b.pmap)}] = {_vector(prec, b.G[:nub])};",
+                "/* the gradient: F1 (row-major), T (Toeplitz), R2" +
+                (", F4 */" if len(grad) == 4 else " */"),
+                f"{real} {nm}_grad[{sum(g.size for g in grad)}] = "
+                f"{_vector(prec, np.concatenate(grad))};",
             ]
-            if np.any(b.g0[:nub] != 0):
-                parts.append(f"{real} {nm}_g0[{nub}] = {_vector(prec, b.g0[:nub])};")
+        lits = ([prec.literal(v, 1) for v in b.lb] + [prec.literal(v, -1) for v in b.ub]
+                + [prec.literal(v) for v in b.lb - prec.tol * (1 + np.abs(b.lb))]
+                + [prec.literal(v) for v in b.ub + prec.tol * (1 + np.abs(b.ub))])
         parts += [
-            *_inverse_hessian(real, nm, b, prec, packed=s.optimize == "size"),
-            f"{real} {nm}_lb[{b.lb.size}] = {_vector(prec, b.lb, inward=1)};",
-            f"{real} {nm}_ub[{b.ub.size}] = {_vector(prec, b.ub, inward=-1)};",
-            f"{real} {nm}_lbt[{b.lb.size}] = {_vector(prec, b.lb - prec.tol * (1 + np.abs(b.lb)))};",
-            f"{real} {nm}_ubt[{b.ub.size}] = {_vector(prec, b.ub + prec.tol * (1 + np.abs(b.ub)))};",
+            *_inverse_hessian(real, nm, b, prec, packed=size),
+            "/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */",
+            f"{real} {nm}_bounds[{len(lits)}] = {{{', '.join(lits)}}};",
         ]
         offsets.append(off)
         off += b.nz
     parts += ["", "static const cfg_block ctl_blocks[CTL_NBLOCKS] = {"]
     for k, b in enumerate(data.blocks):
         nm = f"ctl_b{k}"
-        if s.optimize == "speed":
-            route = ".xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,"
-            nxb = nyb = 0
-        else:
-            f4 = f"{nm}_F4" if np.any(b.F4 != 0) else "0"
-            route = (f".xmap = {nm}_xmap, "
-                     f".ymap = {nm}_ymap, .F1 = {nm}_F1, .T = {nm}_T, .R2 = {nm}_R2, .F4 = {f4},")
-            nxb, nyb = len(b.xmap), len(b.ymap)
+        nxb, nyb = (len(b.xmap), len(b.ymap)) if size else (0, 0)
+        grad = f"{nm}_grad" if size else "0"
         parts.append(
-            f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nxb}, .ny = {nyb}, .nz = {b.nz},"
-            f" .umap = {nm}_umap,\n      {route}\n      .packed = {int(s.optimize == 'size')}, .M = {nm}_M, .lb = {nm}_lb, .ub = {nm}_ub,\n      .lbt = {nm}_lbt, .ubt = {nm}_ubt }},"
-        )
+            f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nxb}, .ny = {nyb}, .nz = {b.nz}, "
+            f".packed = {int(size)}, .has_f4 = {int(size and bool(np.any(b.F4 != 0)))},\n"
+            f"      .map = {nm}_map, .grad = {grad}, .M = {nm}_M, .bounds = {nm}_bounds }},")
     parts += [
         "};",
         f"static const int ctl_block_offset[CTL_NBLOCKS] = {_int_vector(offsets)};",
         "",
-        *_law_functions(data),
-        "",
-        (TEMPLATES / "controller.c").read_text(),
+        (TEMPLATES / "controller.c").read_text().replace(
+            "/* @LAW_FUNCTIONS@ */", "\n".join(_law_functions(data))),
     ]
     return _prefix("\n".join(parts), s.name, cfg.name)
 

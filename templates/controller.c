@@ -53,11 +53,10 @@ static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_re
            && ctl_check_each(ud, CTL_NU) ? 0 : -1;
 }
 
-/* p = [x; w; ud] (the QP's gain products read it through their index maps); returns 0 when
- * every entry is finite and within the guard. One loop per input: a plain copy loop would
- * become a libc call. */
-static int ctl_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                      mpcgen_real *p)
+/* p = [x; w; ud]: the parameters as the blocks read them. One loop per input: a plain copy
+ * loop would become a libc call. */
+static void ctl_copy(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                     mpcgen_real *p)
 {
     int i;
     for (i = 0; i < CTL_NX; ++i) {
@@ -69,6 +68,13 @@ static int ctl_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
     for (i = 0; i < CTL_NU; ++i) {
         p[CTL_NX + CTL_N * CTL_NY + i] = ud[i];
     }
+}
+
+/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+static int ctl_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                      mpcgen_real *p)
+{
+    ctl_copy(x, w, ud, p);
     return ctl_check(x, w, ud);
 }
 
@@ -107,6 +113,8 @@ static int ctl_clip_moves(mpcgen_real *u)
     return clipped;
 }
 
+/* @LAW_FUNCTIONS@ */
+
 int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
 {
@@ -136,10 +144,9 @@ void ctl_init(ctl_workspace *ws)
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-static int ctl_blocks_solve(ctl_workspace *ws, const mpcgen_real *p, int qp)
+static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
-    int bi, m, a, status = CTL_SOLVED, total = 0;
     s.list = ws->list;
     s.mult = ws->mult;
     s.L = ws->L;
@@ -147,43 +154,11 @@ static int ctl_blocks_solve(ctl_workspace *ws, const mpcgen_real *p, int qp)
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
-    for (bi = 0; bi < CTL_NBLOCKS; ++bi) {
-        const cfg_block *b = &ctl_blocks[bi];
-        signed char *act = ws->active + ctl_block_offset[bi];
-        mpcgen_real *zb = ws->zb + ctl_block_offset[bi];
-        int st = CTL_SOLVED, it = 0;
 #if CTL_SPEED
-        ctl_block_gain(bi, p, s.zunc);
-#else
-        cfg_block_unconstrained(b, p, CTL_NX, CTL_NY, &s);
+    ctl_gains(p, ws->zunc);
 #endif
-        if (qp) {
-            st = cfg_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
-        } else {
-            int i;
-            for (i = 0; i < b->nz; ++i) {
-                const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
-                zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
-                if (!(zb[i] - zb[i] == CTL_ZERO)) {
-                    st = CTL_NUMERICAL_ERROR;
-                }
-            }
-        }
-        total += it;
-        if (st == CTL_NUMERICAL_ERROR) {
-            return st;
-        }
-        if (st > status) {
-            status = st;
-        }
-        for (m = 0; m < b->N; ++m) {
-            for (a = 0; a < b->nu; ++a) {
-                ws->z[m * CTL_NU + b->umap[a]] = zb[m * b->nu + a];
-            }
-        }
-    }
-    ws->iterations = total;
-    return status;
+    return cfg_blocks_solve(&ctl_problem, p, qp, ws->active, ws->zb, ws->z, ws->max_iter,
+                            ws->warm_start, &ws->iterations, &s);
 }
 
 int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -195,7 +170,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         ctl_safe_output(u);
         return CTL_BAD_INPUT; /* the workspace is left untouched */
     }
-    status = ctl_blocks_solve(ws, p, 1);
+    status = ctl_solve_blocks(ws, p, 1);
     if (status == CTL_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
@@ -231,7 +206,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
         ctl_safe_output(u);
         return CTL_BAD_INPUT;
     }
-    if (ctl_blocks_solve(ws, p, 0) == CTL_NUMERICAL_ERROR) {
+    if (ctl_solve_blocks(ws, p, 0) == CTL_NUMERICAL_ERROR) {
         ctl_init(ws);
         ctl_safe_output(u);
         return CTL_NUMERICAL_ERROR;

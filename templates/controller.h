@@ -37,7 +37,7 @@ typedef struct {
     mpcgen_real tmp[${P}_NZB];
     mpcgen_real dvec[${P}_NZB];
     mpcgen_real zdir[${P}_NZB];
-    mpcgen_real zunc[${P}_NZB];
+    mpcgen_real zunc[${P}_NZ];      /* the blocks' unconstrained plans */
 } ${p}_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ${P}_MAX_ITER. */

@@ -60,24 +60,27 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
 {
     const int nu = b->nu, nx = b->nx, ny = b->ny, n = b->nz;
     const mpcgen_real *x = p, *w = p + nx_all, *ud = p + nx_all + b->N * ny_all;
+    const mpcgen_real *F1 = b->grad, *T = F1 + n * nx, *R2 = T + b->N * nu * ny;
+    const mpcgen_real *F4 = b->has_f4 ? R2 + nu * nu : 0;
+    const int *umap = b->map, *xmap = umap + nu, *ymap = xmap + nx;
     mpcgen_real *f = s->tmp;
     int m, a, c, i, j;
     for (m = 0; m < b->N; ++m) { /* the gradient, then -M f */
         for (a = 0; a < nu; ++a) {
             const int r = m * nu + a;
-            mpcgen_real acc = b->F4 ? b->F4[r] : CFG_ZERO;
+            mpcgen_real acc = F4 ? F4[r] : CFG_ZERO;
             for (j = 0; j < nx; ++j) {
-                acc += b->F1[r * nx + j] * x[b->xmap[j]];
+                acc += F1[r * nx + j] * x[xmap[j]];
             }
             for (j = 0; j < nu; ++j) {
-                acc += b->R2[a * nu + j] * ud[b->umap[j]];
+                acc += R2[a * nu + j] * ud[umap[j]];
             }
             /* move m reaches the outputs of steps i >= m through T[i - m] */
             for (i = m; i < b->N; ++i) {
-                const mpcgen_real *Td = b->T + ((i - m) * nu + a) * ny;
+                const mpcgen_real *Td = T + ((i - m) * nu + a) * ny;
                 const mpcgen_real *wi = w + i * ny_all;
                 for (c = 0; c < ny; ++c) {
-                    acc += Td[c] * wi[b->ymap[c]];
+                    acc += Td[c] * wi[ymap[c]];
                 }
             }
             f[r] = acc;
@@ -98,7 +101,7 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
 
 static mpcgen_real cfg_bound(const cfg_block *b, int i, int sign)
 {
-    return sign > 0 ? b->ub[i % b->nu] : b->lb[i % b->nu];
+    return b->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
@@ -264,8 +267,9 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         int q = -1, sq = 0;
         mpcgen_real worst = CFG_ZERO, bq = CFG_ZERO, t_acc = CFG_ZERO;
         /* the most violated inactive bound, beyond the bounds widened by the tolerance */
-        if (nu == 1) { /* one input per block (decoupled axes): one flat loop */
-            const mpcgen_real ubt = b->ubt[0], lbt = b->lbt[0];
+#if CFG_SPEED_ROUTE
+        if (nu == 1) { /* one input per block (decoupled axes): one flat loop (speed) */
+            const mpcgen_real lbt = b->bounds[2], ubt = b->bounds[3];
             for (i = 0; i < n; ++i) {
                 const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];
                 if (hi > worst && active[i] == 0) {
@@ -274,13 +278,15 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                     worst = lo; q = i; sq = -1;
                 }
             }
-        } else {
+        } else
+#endif
+        {
             for (m = 0, i = 0; m < b->N; ++m) {
                 int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
-                        const mpcgen_real hi = z[i] - b->ubt[a];
-                        const mpcgen_real lo = b->lbt[a] - z[i];
+                        const mpcgen_real hi = z[i] - b->bounds[3 * nu + a];
+                        const mpcgen_real lo = b->bounds[2 * nu + a] - z[i];
                         if (hi > worst) {
                             worst = hi; q = i; sq = 1;
                         } else if (lo > worst) {
@@ -394,17 +400,14 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         }
     }
     *iters = iter;
-    for (m = 0, i = 0; m < b->N; ++m) {
-        int a;
-        for (a = 0; a < nu; ++a, ++i) {
-            if (!(z[i] - z[i] == CFG_ZERO)) {
-                return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
-            }
-            if (z[i] < b->lb[a]) {
-                z[i] = b->lb[a];
-            } else if (z[i] > b->ub[a]) {
-                z[i] = b->ub[a];
-            }
+    for (i = 0, m = 0; i < n; ++i) { /* m: the input of move entry i */
+        const mpcgen_real lo = b->bounds[m], hi = b->bounds[nu + m];
+        if (!(z[i] - z[i] == CFG_ZERO)) {
+            return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
+        }
+        z[i] = z[i] < lo ? lo : (z[i] > hi ? hi : z[i]);
+        if (++m == nu) {
+            m = 0;
         }
     }
     if (capped) {
@@ -412,3 +415,76 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
     }
     return k > 0 ? CFG_SOLVED_ACTIVE : CFG_SOLVED;
 }
+
+int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, signed char *active,
+                     mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
+                     const cfg_scratch *s)
+{
+    int bi, m, a, status = CFG_SOLVED, total = 0;
+    for (bi = 0; bi < c->nblocks; ++bi) {
+        const cfg_block *b = &c->blocks[bi];
+        signed char *act = active + c->offset[bi];
+        mpcgen_real *zbb = zb + c->offset[bi];
+        int st = CFG_SOLVED, it = 0;
+        cfg_scratch sb = *s;
+        sb.zunc = s->zunc + c->offset[bi];
+#if CFG_SIZE_ROUTE
+        if (CFG_PACKED(b)) {
+            cfg_block_unconstrained(b, p, c->nx, c->ny, &sb);
+        }
+#else
+        (void)p; /* the speed route's plans are given */
+#endif
+        if (qp) {
+            st = cfg_block_qp(b, act, zbb, max_iter - total, warm, &it, &sb);
+        } else {
+            int i;
+            for (i = 0; i < b->nz; ++i) {
+                const mpcgen_real lo = b->bounds[i % b->nu], hi = b->bounds[b->nu + i % b->nu];
+                zbb[i] = sb.zunc[i] < lo ? lo : (sb.zunc[i] > hi ? hi : sb.zunc[i]);
+                if (!(zbb[i] - zbb[i] == CFG_ZERO)) {
+                    st = CFG_NUMERICAL_ERROR;
+                }
+            }
+        }
+        total += it;
+        if (st == CFG_NUMERICAL_ERROR) {
+            return st;
+        }
+        if (st > status) {
+            status = st;
+        }
+        if (b->nu == 1) { /* the block's moves into the controller's plan */
+            mpcgen_real *zc = z + b->map[0];
+            for (m = 0; m < b->N; ++m) {
+                zc[m * c->nu] = zbb[m];
+            }
+        } else {
+            for (m = 0; m < b->N; ++m) {
+                for (a = 0; a < b->nu; ++a) {
+                    z[m * c->nu + b->map[a]] = zbb[m * b->nu + a];
+                }
+            }
+        }
+    }
+    *iterations = total;
+    return status;
+}
+
+#if CFG_SIZE_ROUTE
+void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *u,
+                     mpcgen_real *f, mpcgen_real *zunc)
+{
+    cfg_scratch s = {0, 0, 0, 0, 0, 0, 0};
+    int bi, a;
+    s.tmp = f;
+    s.zunc = zunc;
+    for (bi = 0; bi < c->nblocks; ++bi) {
+        const cfg_block *b = &c->blocks[bi];
+        cfg_block_unconstrained(b, p, c->nx, c->ny, &s);
+        for (a = 0; a < b->nu; ++a) {
+            u[b->map[a]] = zunc[a];
+        }
+    }
+}
+#endif

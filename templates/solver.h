@@ -34,23 +34,19 @@ typedef ${real} mpcgen_real;
 typedef struct {
     int N;                     /* moves */
     int nu;                    /* inputs of the block */
-    int nx;                    /* states its gradient reads */
-    int ny;                    /* outputs its gradient reads */
+    int nx;                    /* states its gradient reads (size route) */
+    int ny;                    /* outputs its gradient reads (size route) */
     int nz;                    /* N * nu */
-    const int *umap;           /* [nu] controller input index of each block input */
-    const int *xmap;           /* [nx] controller state index */
-    const int *ymap;           /* [ny] controller output index */
-    const mpcgen_real *F1;     /* [nz * nx] row-major */
-    const mpcgen_real *T;      /* [N * nu * ny]: T[d][a][c] */
-    const mpcgen_real *R2;     /* [nu * nu]: -2 R of the block inputs */
-    const mpcgen_real *F4;     /* [nz], or 0 when the model has no affine term here */
-    int packed;                /* 0: M full, row-major; 1: its lower triangle packed by rows */
+    int packed;                /* 0: M full, row-major (speed route); 1: packed (size route) */
+    int has_f4;                /* 1: grad ends with F4 (the model's affine term) */
+    const int *map;            /* umap [nu]: controller input of each block input; then (size
+                                  route) xmap [nx]: controller states, ymap [ny]: outputs */
+    const mpcgen_real *grad;   /* size route: F1 [nz * nx] row-major, T [N * nu * ny] (T[d][a][c]),
+                                  R2 [nu * nu] (-2 R of the block inputs), F4 [nz] if has_f4 */
     const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
-    const mpcgen_real *lb;     /* [nu] lower bound of each block input */
-    const mpcgen_real *ub;     /* [nu] upper bound */
-    const mpcgen_real *lbt;    /* [nu] lb - TOL (1 + |lb|): below it a bound is violated */
-    const mpcgen_real *ubt;    /* [nu] ub + TOL (1 + |ub|) */
+    const mpcgen_real *bounds; /* [4 nu]: lb, ub, then lbt = lb - TOL (1 + |lb|) (below it a
+                                  bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;
 
 /* Scratch of the block solver, sized by the caller for its largest block (nzb). */
@@ -61,7 +57,7 @@ typedef struct {
     mpcgen_real *tmp;          /* [nzb] */
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
-    mpcgen_real *zunc;         /* [nzb] unconstrained optimum */
+    mpcgen_real *zunc;         /* [nzb] unconstrained optimum ([nz]: all blocks in cfg_blocks_solve) */
 } cfg_scratch;
 
 /* Unconstrained optimum of the block's moves into s->zunc (the size route). p = [x; w; ud] of the controller
@@ -74,5 +70,29 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
  * max_iter iterations; *iters receives the count. Returns a CFG_ status. */
 int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
                  int *iters, const cfg_scratch *s);
+
+/* A controller as a set of blocks. */
+typedef struct {
+    int nblocks;
+    int nu, nx, ny;            /* the controller's inputs, states and outputs */
+    const cfg_block *blocks;   /* [nblocks] */
+    const int *offset;         /* [nblocks] first variable of each block in zb, active, zunc */
+} cfg_controller;
+
+/* Solve (qp != 0: box-constrained QP; 0: the unconstrained plan clipped) every block of c
+ * for p = [x; w; ud], from the blocks' unconstrained plans in s->zunc[nz] (block by block:
+ * given by the caller on the speed route, computed here on the size route); plans by block
+ * into zb[nz] (active sets in active[nz], the warm start
+ * when warm != 0), the controller's plan into z[nz] (move m of input j at z[m*nu + j]), at
+ * most max_iter QP iterations in all (their count into *iterations). Returns the worst CFG_
+ * status of the blocks. */
+int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, signed char *active,
+                     mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
+                     const cfg_scratch *s);
+
+/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route;
+ * f and zunc: scratch of the largest block's nz. */
+void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *u,
+                     mpcgen_real *f, mpcgen_real *zunc);
 
 #endif /* CFG_SOLVER_H */

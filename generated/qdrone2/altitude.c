@@ -21,7 +21,8 @@ static const mpcgen_real altitude_umax[ALTITUDE_NU] = {
 };
 
 /* Block 0: inputs U1; 10 variables. */
-static const int altitude_b0_umap[1] = {0};
+/* the inputs of the block */
+static const int altitude_b0_map[1] = {0};
 static const unsigned char altitude_b0_pmap[13] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12};
 /* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real altitude_b0_G[130] = {
@@ -72,26 +73,129 @@ static const mpcgen_real altitude_b0_M[100] = {
     -0.016509435798889527, -0.020411709663841069, 0.013008163532884361, 0.13308079398384601, 0.32926322243879219, 0.32833847402934158,
     -0.62641584130231409, -3.4469367441600882, -7.1579179451014765, 45.552854626570735
 };
-static const mpcgen_real altitude_b0_lb[1] = {
-    0.0
-};
-static const mpcgen_real altitude_b0_ub[1] = {
-    34.0
-};
-static const mpcgen_real altitude_b0_lbt[1] = {
-    -1e-10
-};
-static const mpcgen_real altitude_b0_ubt[1] = {
-    34.000000003499999
-};
+/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
+static const mpcgen_real altitude_b0_bounds[4] = {0.0, 34.0, -1e-10, 34.000000003499999};
 
 static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = altitude_b0_umap,
-      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .packed = 0, .M = altitude_b0_M, .lb = altitude_b0_lb, .ub = altitude_b0_ub,
-      .lbt = altitude_b0_lbt, .ubt = altitude_b0_ubt },
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0,
+      .map = altitude_b0_map, .grad = 0, .M = altitude_b0_M, .bounds = altitude_b0_bounds },
 };
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
+
+/*
+ * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
+ * controller's data, its prefix "altitude_" / "ALTITUDE_" replaced by the controller's name and
+ * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
+ */
+
+/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
+static int altitude_check_each(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= ALTITUDE_FABS(v[i]) <= ALTITUDE_GUARD;
+    }
+    return ok;
+}
+
+/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
+ * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
+static int altitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
+{
+#if ALTITUDE_SPEED
+    /* four partial sums per loop, which compilers pair into vector instructions */
+    mpcgen_real s0 = ALTITUDE_ZERO, s1 = ALTITUDE_ZERO, s2 = ALTITUDE_ZERO, s3 = ALTITUDE_ZERO;
+    int i;
+    for (i = 0; i + 4 <= ALTITUDE_NX; i += 4) {
+        s0 += ALTITUDE_FABS(x[i]);
+        s1 += ALTITUDE_FABS(x[i + 1]);
+        s2 += ALTITUDE_FABS(x[i + 2]);
+        s3 += ALTITUDE_FABS(x[i + 3]);
+    }
+    for (; i < ALTITUDE_NX; ++i) {
+        s0 += ALTITUDE_FABS(x[i]);
+    }
+    for (i = 0; i + 4 <= ALTITUDE_N * ALTITUDE_NY; i += 4) {
+        s0 += ALTITUDE_FABS(w[i]);
+        s1 += ALTITUDE_FABS(w[i + 1]);
+        s2 += ALTITUDE_FABS(w[i + 2]);
+        s3 += ALTITUDE_FABS(w[i + 3]);
+    }
+    for (; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
+        s0 += ALTITUDE_FABS(w[i]);
+    }
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        s0 += ALTITUDE_FABS(ud[i]);
+    }
+    if ((s0 + s1) + (s2 + s3) <= ALTITUDE_GUARD) {
+        return 0;
+    }
+#endif
+    return altitude_check_each(x, ALTITUDE_NX) && altitude_check_each(w, ALTITUDE_N * ALTITUDE_NY)
+           && altitude_check_each(ud, ALTITUDE_NU) ? 0 : -1;
+}
+
+/* p = [x; w; ud]: the parameters as the blocks read them. One loop per input: a plain copy
+ * loop would become a libc call. */
+static void altitude_copy(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                     mpcgen_real *p)
+{
+    int i;
+    for (i = 0; i < ALTITUDE_NX; ++i) {
+        p[i] = x[i];
+    }
+    for (i = 0; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
+        p[ALTITUDE_NX + i] = w[i];
+    }
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        p[ALTITUDE_NX + ALTITUDE_N * ALTITUDE_NY + i] = ud[i];
+    }
+}
+
+/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                      mpcgen_real *p)
+{
+    altitude_copy(x, w, ud, p);
+    return altitude_check(x, w, ud);
+}
+
+static void altitude_safe_output(mpcgen_real *u)
+{
+    int i;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        u[i] = altitude_uref_clipped[i];
+    }
+}
+
+static int altitude_finite_moves(const mpcgen_real *u)
+{
+    int i;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        if (!(u[i] - u[i] == ALTITUDE_ZERO)) { /* NaN or Inf */
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int altitude_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        if (u[i] < altitude_umin[i]) {
+            u[i] = altitude_umin[i];
+            clipped = 1;
+        } else if (u[i] > altitude_umax[i]) {
+            u[i] = altitude_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
+}
 
 /* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
  * same sums, term by term, as the first move of the QP's unconstrained plan. */
@@ -160,126 +264,16 @@ static void altitude_gain_10x13(const mpcgen_real *G, const unsigned char *pmap,
     z[9] = z9;
 }
 
-/* The unconstrained plan of block bi into z. */
-static void altitude_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)
+/* The unconstrained plans of all blocks into z (block by block, altitude_block_offset). */
+static void altitude_gains(const mpcgen_real *p, mpcgen_real *z)
 {
-    switch (bi) {
-    case 0:
-        altitude_gain_10x13(altitude_b0_G, altitude_b0_pmap, altitude_b0_g0, p, z);
-        break;
-    default:
-        break;
-    }
+    altitude_gain_10x13(altitude_b0_G, altitude_b0_pmap, altitude_b0_g0, p, z + 0);
 }
 
-/*
- * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
- * controller's data, its prefix "altitude_" / "ALTITUDE_" replaced by the controller's name and
- * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
- */
-
-/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
-static int altitude_check_each(const mpcgen_real *v, int n)
-{
-    int i, ok = 1;
-    for (i = 0; i < n; ++i) {
-        ok &= ALTITUDE_FABS(v[i]) <= ALTITUDE_GUARD;
-    }
-    return ok;
-}
-
-/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
- * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
- * checks them one by one straight away: less code). */
-static int altitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
-{
-#if ALTITUDE_SPEED
-    /* four partial sums per loop, which compilers pair into vector instructions */
-    mpcgen_real s0 = ALTITUDE_ZERO, s1 = ALTITUDE_ZERO, s2 = ALTITUDE_ZERO, s3 = ALTITUDE_ZERO;
-    int i;
-    for (i = 0; i + 4 <= ALTITUDE_NX; i += 4) {
-        s0 += ALTITUDE_FABS(x[i]);
-        s1 += ALTITUDE_FABS(x[i + 1]);
-        s2 += ALTITUDE_FABS(x[i + 2]);
-        s3 += ALTITUDE_FABS(x[i + 3]);
-    }
-    for (; i < ALTITUDE_NX; ++i) {
-        s0 += ALTITUDE_FABS(x[i]);
-    }
-    for (i = 0; i + 4 <= ALTITUDE_N * ALTITUDE_NY; i += 4) {
-        s0 += ALTITUDE_FABS(w[i]);
-        s1 += ALTITUDE_FABS(w[i + 1]);
-        s2 += ALTITUDE_FABS(w[i + 2]);
-        s3 += ALTITUDE_FABS(w[i + 3]);
-    }
-    for (; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
-        s0 += ALTITUDE_FABS(w[i]);
-    }
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        s0 += ALTITUDE_FABS(ud[i]);
-    }
-    if ((s0 + s1) + (s2 + s3) <= ALTITUDE_GUARD) {
-        return 0;
-    }
-#endif
-    return altitude_check_each(x, ALTITUDE_NX) && altitude_check_each(w, ALTITUDE_N * ALTITUDE_NY)
-           && altitude_check_each(ud, ALTITUDE_NU) ? 0 : -1;
-}
-
-/* p = [x; w; ud] (the QP's gain products read it through their index maps); returns 0 when
- * every entry is finite and within the guard. One loop per input: a plain copy loop would
- * become a libc call. */
-static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                      mpcgen_real *p)
-{
-    int i;
-    for (i = 0; i < ALTITUDE_NX; ++i) {
-        p[i] = x[i];
-    }
-    for (i = 0; i < ALTITUDE_N * ALTITUDE_NY; ++i) {
-        p[ALTITUDE_NX + i] = w[i];
-    }
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        p[ALTITUDE_NX + ALTITUDE_N * ALTITUDE_NY + i] = ud[i];
-    }
-    return altitude_check(x, w, ud);
-}
-
-static void altitude_safe_output(mpcgen_real *u)
-{
-    int i;
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        u[i] = altitude_uref_clipped[i];
-    }
-}
-
-static int altitude_finite_moves(const mpcgen_real *u)
-{
-    int i;
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        if (!(u[i] - u[i] == ALTITUDE_ZERO)) { /* NaN or Inf */
-            return 0;
-        }
-    }
-    return 1;
-}
-
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int altitude_clip_moves(mpcgen_real *u)
-{
-    int i, clipped = 0;
-    for (i = 0; i < ALTITUDE_NU; ++i) {
-        if (u[i] < altitude_umin[i]) {
-            u[i] = altitude_umin[i];
-            clipped = 1;
-        } else if (u[i] > altitude_umax[i]) {
-            u[i] = altitude_umax[i];
-            clipped = 1;
-        }
-    }
-    return clipped;
-}
+/* The controller as the shared solver sees it. */
+static const qdrone2_controller altitude_problem = {
+    ALTITUDE_NBLOCKS, ALTITUDE_NU, ALTITUDE_NX, ALTITUDE_NY, altitude_blocks, altitude_block_offset
+};
 
 int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
@@ -310,10 +304,9 @@ void altitude_init(altitude_workspace *ws)
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-static int altitude_blocks_solve(altitude_workspace *ws, const mpcgen_real *p, int qp)
+static int altitude_solve_blocks(altitude_workspace *ws, const mpcgen_real *p, int qp)
 {
     qdrone2_scratch s;
-    int bi, m, a, status = ALTITUDE_SOLVED, total = 0;
     s.list = ws->list;
     s.mult = ws->mult;
     s.L = ws->L;
@@ -321,43 +314,11 @@ static int altitude_blocks_solve(altitude_workspace *ws, const mpcgen_real *p, i
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
-    for (bi = 0; bi < ALTITUDE_NBLOCKS; ++bi) {
-        const qdrone2_block *b = &altitude_blocks[bi];
-        signed char *act = ws->active + altitude_block_offset[bi];
-        mpcgen_real *zb = ws->zb + altitude_block_offset[bi];
-        int st = ALTITUDE_SOLVED, it = 0;
 #if ALTITUDE_SPEED
-        altitude_block_gain(bi, p, s.zunc);
-#else
-        qdrone2_block_unconstrained(b, p, ALTITUDE_NX, ALTITUDE_NY, &s);
+    altitude_gains(p, ws->zunc);
 #endif
-        if (qp) {
-            st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
-        } else {
-            int i;
-            for (i = 0; i < b->nz; ++i) {
-                const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
-                zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
-                if (!(zb[i] - zb[i] == ALTITUDE_ZERO)) {
-                    st = ALTITUDE_NUMERICAL_ERROR;
-                }
-            }
-        }
-        total += it;
-        if (st == ALTITUDE_NUMERICAL_ERROR) {
-            return st;
-        }
-        if (st > status) {
-            status = st;
-        }
-        for (m = 0; m < b->N; ++m) {
-            for (a = 0; a < b->nu; ++a) {
-                ws->z[m * ALTITUDE_NU + b->umap[a]] = zb[m * b->nu + a];
-            }
-        }
-    }
-    ws->iterations = total;
-    return status;
+    return qdrone2_blocks_solve(&altitude_problem, p, qp, ws->active, ws->zb, ws->z, ws->max_iter,
+                            ws->warm_start, &ws->iterations, &s);
 }
 
 int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -369,7 +330,7 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
-    status = altitude_blocks_solve(ws, p, 1);
+    status = altitude_solve_blocks(ws, p, 1);
     if (status == ALTITUDE_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
@@ -405,7 +366,7 @@ int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
         altitude_safe_output(u);
         return ALTITUDE_BAD_INPUT;
     }
-    if (altitude_blocks_solve(ws, p, 0) == ALTITUDE_NUMERICAL_ERROR) {
+    if (altitude_solve_blocks(ws, p, 0) == ALTITUDE_NUMERICAL_ERROR) {
         altitude_init(ws);
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;

@@ -37,7 +37,7 @@ typedef struct {
     mpcgen_real tmp[ALTITUDE_NZB];
     mpcgen_real dvec[ALTITUDE_NZB];
     mpcgen_real zdir[ALTITUDE_NZB];
-    mpcgen_real zunc[ALTITUDE_NZB];
+    mpcgen_real zunc[ALTITUDE_NZ];      /* the blocks' unconstrained plans */
 } altitude_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ALTITUDE_MAX_ITER. */

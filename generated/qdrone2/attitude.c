@@ -21,7 +21,8 @@ static const mpcgen_real attitude_umax[ATTITUDE_NU] = {
 };
 
 /* Block 0: inputs U2; 15 variables. */
-static const int attitude_b0_umap[1] = {0};
+/* the inputs of the block */
+static const int attitude_b0_map[1] = {0};
 static const unsigned char attitude_b0_pmap[18] = {0, 1, 6, 9, 12, 15, 18, 21, 24, 27, 30, 33, 36, 39, 42, 45, 48, 51};
 /* zunc = G p[pmap] + g0, G column-major (15 x 18) */
 static const mpcgen_real attitude_b0_G[270] = {
@@ -112,21 +113,12 @@ static const mpcgen_real attitude_b0_M[225] = {
     -8.3947977157460047e-06, -1.6521885700054917e-05, -2.7274947363423695e-05, -4.015012931966175e-05, -5.3644499124344648e-05, -6.480692737676543e-05,
     -6.8779730570362927e-05, -5.8441229079257799e-05, 0.0049756730274009972
 };
-static const mpcgen_real attitude_b0_lb[1] = {
-    -1.0900000000000001
-};
-static const mpcgen_real attitude_b0_ub[1] = {
-    1.0900000000000001
-};
-static const mpcgen_real attitude_b0_lbt[1] = {
-    -1.090000000209
-};
-static const mpcgen_real attitude_b0_ubt[1] = {
-    1.090000000209
-};
+/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
+static const mpcgen_real attitude_b0_bounds[4] = {-1.0900000000000001, 1.0900000000000001, -1.090000000209, 1.090000000209};
 
 /* Block 1: inputs U3; 15 variables. */
-static const int attitude_b1_umap[1] = {1};
+/* the inputs of the block */
+static const int attitude_b1_map[1] = {1};
 static const unsigned char attitude_b1_pmap[18] = {2, 3, 7, 10, 13, 16, 19, 22, 25, 28, 31, 34, 37, 40, 43, 46, 49, 52};
 /* zunc = G p[pmap] + g0, G column-major (15 x 18) */
 static const mpcgen_real attitude_b1_G[270] = {
@@ -217,21 +209,12 @@ static const mpcgen_real attitude_b1_M[225] = {
     -1.3034183015558731e-05, -1.8786120687457281e-05, -2.5154623943165611e-05, -3.1603936251068578e-05, -3.718570512576657e-05, -4.0437168572646509e-05,
     -3.9295667592756415e-05, -3.1053808555583804e-05, 0.004987610735459171
 };
-static const mpcgen_real attitude_b1_lb[1] = {
-    -0.90000000000000002
-};
-static const mpcgen_real attitude_b1_ub[1] = {
-    0.90000000000000002
-};
-static const mpcgen_real attitude_b1_lbt[1] = {
-    -0.90000000019000004
-};
-static const mpcgen_real attitude_b1_ubt[1] = {
-    0.90000000019000004
-};
+/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
+static const mpcgen_real attitude_b1_bounds[4] = {-0.90000000000000002, 0.90000000000000002, -0.90000000019000004, 0.90000000019000004};
 
 /* Block 2: inputs U4; 15 variables. */
-static const int attitude_b2_umap[1] = {2};
+/* the inputs of the block */
+static const int attitude_b2_map[1] = {2};
 static const unsigned char attitude_b2_pmap[18] = {4, 5, 8, 11, 14, 17, 20, 23, 26, 29, 32, 35, 38, 41, 44, 47, 50, 53};
 /* zunc = G p[pmap] + g0, G column-major (15 x 18) */
 static const mpcgen_real attitude_b2_G[270] = {
@@ -322,34 +305,133 @@ static const mpcgen_real attitude_b2_M[225] = {
     -3.5042527067852061e-06, -3.9287929715222022e-06, -4.2545625566398191e-06, -4.4377004967111384e-06, -4.4236954222063044e-06, -4.146957640117336e-06,
     -3.5308958834734617e-06, -2.4886642590587646e-06, 0.0019990752277274284
 };
-static const mpcgen_real attitude_b2_lb[1] = {
-    -0.098000000000000004
-};
-static const mpcgen_real attitude_b2_ub[1] = {
-    0.098000000000000004
-};
-static const mpcgen_real attitude_b2_lbt[1] = {
-    -0.098000000109800006
-};
-static const mpcgen_real attitude_b2_ubt[1] = {
-    0.098000000109800006
-};
+/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
+static const mpcgen_real attitude_b2_bounds[4] = {-0.098000000000000004, 0.098000000000000004, -0.098000000109800006, 0.098000000109800006};
 
 static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
-    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b0_umap,
-      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .packed = 0, .M = attitude_b0_M, .lb = attitude_b0_lb, .ub = attitude_b0_ub,
-      .lbt = attitude_b0_lbt, .ubt = attitude_b0_ubt },
-    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b1_umap,
-      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .packed = 0, .M = attitude_b1_M, .lb = attitude_b1_lb, .ub = attitude_b1_ub,
-      .lbt = attitude_b1_lbt, .ubt = attitude_b1_ubt },
-    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .umap = attitude_b2_umap,
-      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .packed = 0, .M = attitude_b2_M, .lb = attitude_b2_lb, .ub = attitude_b2_ub,
-      .lbt = attitude_b2_lbt, .ubt = attitude_b2_ubt },
+    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0,
+      .map = attitude_b0_map, .grad = 0, .M = attitude_b0_M, .bounds = attitude_b0_bounds },
+    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0,
+      .map = attitude_b1_map, .grad = 0, .M = attitude_b1_M, .bounds = attitude_b1_bounds },
+    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0,
+      .map = attitude_b2_map, .grad = 0, .M = attitude_b2_M, .bounds = attitude_b2_bounds },
 };
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};
+
+/*
+ * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
+ * controller's data, its prefix "attitude_" / "ATTITUDE_" replaced by the controller's name and
+ * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
+ */
+
+/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
+static int attitude_check_each(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= ATTITUDE_FABS(v[i]) <= ATTITUDE_GUARD;
+    }
+    return ok;
+}
+
+/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
+ * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
+static int attitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
+{
+#if ATTITUDE_SPEED
+    /* four partial sums per loop, which compilers pair into vector instructions */
+    mpcgen_real s0 = ATTITUDE_ZERO, s1 = ATTITUDE_ZERO, s2 = ATTITUDE_ZERO, s3 = ATTITUDE_ZERO;
+    int i;
+    for (i = 0; i + 4 <= ATTITUDE_NX; i += 4) {
+        s0 += ATTITUDE_FABS(x[i]);
+        s1 += ATTITUDE_FABS(x[i + 1]);
+        s2 += ATTITUDE_FABS(x[i + 2]);
+        s3 += ATTITUDE_FABS(x[i + 3]);
+    }
+    for (; i < ATTITUDE_NX; ++i) {
+        s0 += ATTITUDE_FABS(x[i]);
+    }
+    for (i = 0; i + 4 <= ATTITUDE_N * ATTITUDE_NY; i += 4) {
+        s0 += ATTITUDE_FABS(w[i]);
+        s1 += ATTITUDE_FABS(w[i + 1]);
+        s2 += ATTITUDE_FABS(w[i + 2]);
+        s3 += ATTITUDE_FABS(w[i + 3]);
+    }
+    for (; i < ATTITUDE_N * ATTITUDE_NY; ++i) {
+        s0 += ATTITUDE_FABS(w[i]);
+    }
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        s0 += ATTITUDE_FABS(ud[i]);
+    }
+    if ((s0 + s1) + (s2 + s3) <= ATTITUDE_GUARD) {
+        return 0;
+    }
+#endif
+    return attitude_check_each(x, ATTITUDE_NX) && attitude_check_each(w, ATTITUDE_N * ATTITUDE_NY)
+           && attitude_check_each(ud, ATTITUDE_NU) ? 0 : -1;
+}
+
+/* p = [x; w; ud]: the parameters as the blocks read them. One loop per input: a plain copy
+ * loop would become a libc call. */
+static void attitude_copy(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                     mpcgen_real *p)
+{
+    int i;
+    for (i = 0; i < ATTITUDE_NX; ++i) {
+        p[i] = x[i];
+    }
+    for (i = 0; i < ATTITUDE_N * ATTITUDE_NY; ++i) {
+        p[ATTITUDE_NX + i] = w[i];
+    }
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        p[ATTITUDE_NX + ATTITUDE_N * ATTITUDE_NY + i] = ud[i];
+    }
+}
+
+/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+static int attitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                      mpcgen_real *p)
+{
+    attitude_copy(x, w, ud, p);
+    return attitude_check(x, w, ud);
+}
+
+static void attitude_safe_output(mpcgen_real *u)
+{
+    int i;
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        u[i] = attitude_uref_clipped[i];
+    }
+}
+
+static int attitude_finite_moves(const mpcgen_real *u)
+{
+    int i;
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        if (!(u[i] - u[i] == ATTITUDE_ZERO)) { /* NaN or Inf */
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int attitude_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        if (u[i] < attitude_umin[i]) {
+            u[i] = attitude_umin[i];
+            clipped = 1;
+        } else if (u[i] > attitude_umax[i]) {
+            u[i] = attitude_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
+}
 
 /* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
  * same sums, term by term, as the first move of the QP's unconstrained plan. */
@@ -479,132 +561,18 @@ static void attitude_gain_15x18(const mpcgen_real *G, const unsigned char *pmap,
     z[14] = z14;
 }
 
-/* The unconstrained plan of block bi into z. */
-static void attitude_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)
+/* The unconstrained plans of all blocks into z (block by block, attitude_block_offset). */
+static void attitude_gains(const mpcgen_real *p, mpcgen_real *z)
 {
-    switch (bi) {
-    case 0:
-        attitude_gain_15x18(attitude_b0_G, attitude_b0_pmap, 0, p, z);
-        break;
-    case 1:
-        attitude_gain_15x18(attitude_b1_G, attitude_b1_pmap, 0, p, z);
-        break;
-    case 2:
-        attitude_gain_15x18(attitude_b2_G, attitude_b2_pmap, 0, p, z);
-        break;
-    default:
-        break;
-    }
+    attitude_gain_15x18(attitude_b0_G, attitude_b0_pmap, 0, p, z + 0);
+    attitude_gain_15x18(attitude_b1_G, attitude_b1_pmap, 0, p, z + 15);
+    attitude_gain_15x18(attitude_b2_G, attitude_b2_pmap, 0, p, z + 30);
 }
 
-/*
- * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
- * controller's data, its prefix "attitude_" / "ATTITUDE_" replaced by the controller's name and
- * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
- */
-
-/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
-static int attitude_check_each(const mpcgen_real *v, int n)
-{
-    int i, ok = 1;
-    for (i = 0; i < n; ++i) {
-        ok &= ATTITUDE_FABS(v[i]) <= ATTITUDE_GUARD;
-    }
-    return ok;
-}
-
-/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
- * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
- * checks them one by one straight away: less code). */
-static int attitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
-{
-#if ATTITUDE_SPEED
-    /* four partial sums per loop, which compilers pair into vector instructions */
-    mpcgen_real s0 = ATTITUDE_ZERO, s1 = ATTITUDE_ZERO, s2 = ATTITUDE_ZERO, s3 = ATTITUDE_ZERO;
-    int i;
-    for (i = 0; i + 4 <= ATTITUDE_NX; i += 4) {
-        s0 += ATTITUDE_FABS(x[i]);
-        s1 += ATTITUDE_FABS(x[i + 1]);
-        s2 += ATTITUDE_FABS(x[i + 2]);
-        s3 += ATTITUDE_FABS(x[i + 3]);
-    }
-    for (; i < ATTITUDE_NX; ++i) {
-        s0 += ATTITUDE_FABS(x[i]);
-    }
-    for (i = 0; i + 4 <= ATTITUDE_N * ATTITUDE_NY; i += 4) {
-        s0 += ATTITUDE_FABS(w[i]);
-        s1 += ATTITUDE_FABS(w[i + 1]);
-        s2 += ATTITUDE_FABS(w[i + 2]);
-        s3 += ATTITUDE_FABS(w[i + 3]);
-    }
-    for (; i < ATTITUDE_N * ATTITUDE_NY; ++i) {
-        s0 += ATTITUDE_FABS(w[i]);
-    }
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        s0 += ATTITUDE_FABS(ud[i]);
-    }
-    if ((s0 + s1) + (s2 + s3) <= ATTITUDE_GUARD) {
-        return 0;
-    }
-#endif
-    return attitude_check_each(x, ATTITUDE_NX) && attitude_check_each(w, ATTITUDE_N * ATTITUDE_NY)
-           && attitude_check_each(ud, ATTITUDE_NU) ? 0 : -1;
-}
-
-/* p = [x; w; ud] (the QP's gain products read it through their index maps); returns 0 when
- * every entry is finite and within the guard. One loop per input: a plain copy loop would
- * become a libc call. */
-static int attitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                      mpcgen_real *p)
-{
-    int i;
-    for (i = 0; i < ATTITUDE_NX; ++i) {
-        p[i] = x[i];
-    }
-    for (i = 0; i < ATTITUDE_N * ATTITUDE_NY; ++i) {
-        p[ATTITUDE_NX + i] = w[i];
-    }
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        p[ATTITUDE_NX + ATTITUDE_N * ATTITUDE_NY + i] = ud[i];
-    }
-    return attitude_check(x, w, ud);
-}
-
-static void attitude_safe_output(mpcgen_real *u)
-{
-    int i;
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        u[i] = attitude_uref_clipped[i];
-    }
-}
-
-static int attitude_finite_moves(const mpcgen_real *u)
-{
-    int i;
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        if (!(u[i] - u[i] == ATTITUDE_ZERO)) { /* NaN or Inf */
-            return 0;
-        }
-    }
-    return 1;
-}
-
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int attitude_clip_moves(mpcgen_real *u)
-{
-    int i, clipped = 0;
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        if (u[i] < attitude_umin[i]) {
-            u[i] = attitude_umin[i];
-            clipped = 1;
-        } else if (u[i] > attitude_umax[i]) {
-            u[i] = attitude_umax[i];
-            clipped = 1;
-        }
-    }
-    return clipped;
-}
+/* The controller as the shared solver sees it. */
+static const qdrone2_controller attitude_problem = {
+    ATTITUDE_NBLOCKS, ATTITUDE_NU, ATTITUDE_NX, ATTITUDE_NY, attitude_blocks, attitude_block_offset
+};
 
 int attitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
@@ -635,10 +603,9 @@ void attitude_init(attitude_workspace *ws)
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-static int attitude_blocks_solve(attitude_workspace *ws, const mpcgen_real *p, int qp)
+static int attitude_solve_blocks(attitude_workspace *ws, const mpcgen_real *p, int qp)
 {
     qdrone2_scratch s;
-    int bi, m, a, status = ATTITUDE_SOLVED, total = 0;
     s.list = ws->list;
     s.mult = ws->mult;
     s.L = ws->L;
@@ -646,43 +613,11 @@ static int attitude_blocks_solve(attitude_workspace *ws, const mpcgen_real *p, i
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
-    for (bi = 0; bi < ATTITUDE_NBLOCKS; ++bi) {
-        const qdrone2_block *b = &attitude_blocks[bi];
-        signed char *act = ws->active + attitude_block_offset[bi];
-        mpcgen_real *zb = ws->zb + attitude_block_offset[bi];
-        int st = ATTITUDE_SOLVED, it = 0;
 #if ATTITUDE_SPEED
-        attitude_block_gain(bi, p, s.zunc);
-#else
-        qdrone2_block_unconstrained(b, p, ATTITUDE_NX, ATTITUDE_NY, &s);
+    attitude_gains(p, ws->zunc);
 #endif
-        if (qp) {
-            st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
-        } else {
-            int i;
-            for (i = 0; i < b->nz; ++i) {
-                const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
-                zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
-                if (!(zb[i] - zb[i] == ATTITUDE_ZERO)) {
-                    st = ATTITUDE_NUMERICAL_ERROR;
-                }
-            }
-        }
-        total += it;
-        if (st == ATTITUDE_NUMERICAL_ERROR) {
-            return st;
-        }
-        if (st > status) {
-            status = st;
-        }
-        for (m = 0; m < b->N; ++m) {
-            for (a = 0; a < b->nu; ++a) {
-                ws->z[m * ATTITUDE_NU + b->umap[a]] = zb[m * b->nu + a];
-            }
-        }
-    }
-    ws->iterations = total;
-    return status;
+    return qdrone2_blocks_solve(&attitude_problem, p, qp, ws->active, ws->zb, ws->z, ws->max_iter,
+                            ws->warm_start, &ws->iterations, &s);
 }
 
 int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -694,7 +629,7 @@ int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
         attitude_safe_output(u);
         return ATTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
-    status = attitude_blocks_solve(ws, p, 1);
+    status = attitude_solve_blocks(ws, p, 1);
     if (status == ATTITUDE_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
@@ -730,7 +665,7 @@ int attitude_solve(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
         attitude_safe_output(u);
         return ATTITUDE_BAD_INPUT;
     }
-    if (attitude_blocks_solve(ws, p, 0) == ATTITUDE_NUMERICAL_ERROR) {
+    if (attitude_solve_blocks(ws, p, 0) == ATTITUDE_NUMERICAL_ERROR) {
         attitude_init(ws);
         attitude_safe_output(u);
         return ATTITUDE_NUMERICAL_ERROR;

@@ -37,7 +37,7 @@ typedef struct {
     mpcgen_real tmp[ATTITUDE_NZB];
     mpcgen_real dvec[ATTITUDE_NZB];
     mpcgen_real zdir[ATTITUDE_NZB];
-    mpcgen_real zunc[ATTITUDE_NZB];
+    mpcgen_real zunc[ATTITUDE_NZ];      /* the blocks' unconstrained plans */
 } attitude_workspace;
 
 /* Set the warm start to "no bound active" and the cap to ATTITUDE_MAX_ITER. */

@@ -21,7 +21,8 @@ static const mpcgen_real xy_umax[XY_NU] = {
 };
 
 /* Block 0: inputs theta_d; 10 variables. */
-static const int xy_b0_umap[1] = {0};
+/* the inputs of the block */
+static const int xy_b0_map[1] = {0};
 static const unsigned char xy_b0_pmap[13] = {0, 1, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24};
 /* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real xy_b0_G[130] = {
@@ -68,21 +69,12 @@ static const mpcgen_real xy_b0_M[100] = {
     -8.5629018765959675e-06, -9.3045504820011481e-06, -1.0002535808491896e-05, -1.0584512573637085e-05, -1.0938143245695515e-05, -1.0908877025170755e-05,
     -1.0298686774179027e-05, -8.8663848833986635e-06, -6.3303118166007232e-06, 0.0033309589715726086
 };
-static const mpcgen_real xy_b0_lb[1] = {
-    -0.78539816339744828
-};
-static const mpcgen_real xy_b0_ub[1] = {
-    0.78539816339744828
-};
-static const mpcgen_real xy_b0_lbt[1] = {
-    -0.78539816357598813
-};
-static const mpcgen_real xy_b0_ubt[1] = {
-    0.78539816357598813
-};
+/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
+static const mpcgen_real xy_b0_bounds[4] = {-0.78539816339744828, 0.78539816339744828, -0.78539816357598813, 0.78539816357598813};
 
 /* Block 1: inputs phi_d; 10 variables. */
-static const int xy_b1_umap[1] = {1};
+/* the inputs of the block */
+static const int xy_b1_map[1] = {1};
 static const unsigned char xy_b1_pmap[13] = {2, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25};
 /* zunc = G p[pmap] + g0, G column-major (10 x 13) */
 static const mpcgen_real xy_b1_G[130] = {
@@ -129,30 +121,131 @@ static const mpcgen_real xy_b1_M[100] = {
     -1.3433921952652266e-05, -1.3808062911799335e-05, -1.4131421471345652e-05, -1.432182756656365e-05, -1.4254712564500914e-05, -1.3762630297099987e-05,
     -1.2635584794873176e-05, -1.0622668048670484e-05, -7.4356381054833992e-06, 0.004997244810616629
 };
-static const mpcgen_real xy_b1_lb[1] = {
-    -0.78539816339744828
-};
-static const mpcgen_real xy_b1_ub[1] = {
-    0.78539816339744828
-};
-static const mpcgen_real xy_b1_lbt[1] = {
-    -0.78539816357598813
-};
-static const mpcgen_real xy_b1_ubt[1] = {
-    0.78539816357598813
-};
+/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
+static const mpcgen_real xy_b1_bounds[4] = {-0.78539816339744828, 0.78539816339744828, -0.78539816357598813, 0.78539816357598813};
 
 static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = xy_b0_umap,
-      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .packed = 0, .M = xy_b0_M, .lb = xy_b0_lb, .ub = xy_b0_ub,
-      .lbt = xy_b0_lbt, .ubt = xy_b0_ubt },
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .umap = xy_b1_umap,
-      .xmap = 0, .ymap = 0, .F1 = 0, .T = 0, .R2 = 0, .F4 = 0,
-      .packed = 0, .M = xy_b1_M, .lb = xy_b1_lb, .ub = xy_b1_ub,
-      .lbt = xy_b1_lbt, .ubt = xy_b1_ubt },
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0,
+      .map = xy_b0_map, .grad = 0, .M = xy_b0_M, .bounds = xy_b0_bounds },
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0,
+      .map = xy_b1_map, .grad = 0, .M = xy_b1_M, .bounds = xy_b1_bounds },
 };
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};
+
+/*
+ * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
+ * controller's data, its prefix "xy_" / "XY_" replaced by the controller's name and
+ * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
+ */
+
+/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
+static int xy_check_each(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= XY_FABS(v[i]) <= XY_GUARD;
+    }
+    return ok;
+}
+
+/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
+ * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
+ * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
+ * checks them one by one straight away: less code). */
+static int xy_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
+{
+#if XY_SPEED
+    /* four partial sums per loop, which compilers pair into vector instructions */
+    mpcgen_real s0 = XY_ZERO, s1 = XY_ZERO, s2 = XY_ZERO, s3 = XY_ZERO;
+    int i;
+    for (i = 0; i + 4 <= XY_NX; i += 4) {
+        s0 += XY_FABS(x[i]);
+        s1 += XY_FABS(x[i + 1]);
+        s2 += XY_FABS(x[i + 2]);
+        s3 += XY_FABS(x[i + 3]);
+    }
+    for (; i < XY_NX; ++i) {
+        s0 += XY_FABS(x[i]);
+    }
+    for (i = 0; i + 4 <= XY_N * XY_NY; i += 4) {
+        s0 += XY_FABS(w[i]);
+        s1 += XY_FABS(w[i + 1]);
+        s2 += XY_FABS(w[i + 2]);
+        s3 += XY_FABS(w[i + 3]);
+    }
+    for (; i < XY_N * XY_NY; ++i) {
+        s0 += XY_FABS(w[i]);
+    }
+    for (i = 0; i < XY_NU; ++i) {
+        s0 += XY_FABS(ud[i]);
+    }
+    if ((s0 + s1) + (s2 + s3) <= XY_GUARD) {
+        return 0;
+    }
+#endif
+    return xy_check_each(x, XY_NX) && xy_check_each(w, XY_N * XY_NY)
+           && xy_check_each(ud, XY_NU) ? 0 : -1;
+}
+
+/* p = [x; w; ud]: the parameters as the blocks read them. One loop per input: a plain copy
+ * loop would become a libc call. */
+static void xy_copy(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                     mpcgen_real *p)
+{
+    int i;
+    for (i = 0; i < XY_NX; ++i) {
+        p[i] = x[i];
+    }
+    for (i = 0; i < XY_N * XY_NY; ++i) {
+        p[XY_NX + i] = w[i];
+    }
+    for (i = 0; i < XY_NU; ++i) {
+        p[XY_NX + XY_N * XY_NY + i] = ud[i];
+    }
+}
+
+/* p = [x; w; ud]; returns 0 when every entry is finite and within the guard. */
+static int xy_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                      mpcgen_real *p)
+{
+    xy_copy(x, w, ud, p);
+    return xy_check(x, w, ud);
+}
+
+static void xy_safe_output(mpcgen_real *u)
+{
+    int i;
+    for (i = 0; i < XY_NU; ++i) {
+        u[i] = xy_uref_clipped[i];
+    }
+}
+
+static int xy_finite_moves(const mpcgen_real *u)
+{
+    int i;
+    for (i = 0; i < XY_NU; ++i) {
+        if (!(u[i] - u[i] == XY_ZERO)) { /* NaN or Inf */
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Clip the first move to the bounds; 1 when that changed it. */
+static int xy_clip_moves(mpcgen_real *u)
+{
+    int i, clipped = 0;
+    for (i = 0; i < XY_NU; ++i) {
+        if (u[i] < xy_umin[i]) {
+            u[i] = xy_umin[i];
+            clipped = 1;
+        } else if (u[i] > xy_umax[i]) {
+            u[i] = xy_umax[i];
+            clipped = 1;
+        }
+    }
+    return clipped;
+}
 
 /* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
  * same sums, term by term, as the first move of the QP's unconstrained plan. */
@@ -236,129 +329,17 @@ static void xy_gain_10x13(const mpcgen_real *G, const unsigned char *pmap, const
     z[9] = z9;
 }
 
-/* The unconstrained plan of block bi into z. */
-static void xy_block_gain(int bi, const mpcgen_real *p, mpcgen_real *z)
+/* The unconstrained plans of all blocks into z (block by block, xy_block_offset). */
+static void xy_gains(const mpcgen_real *p, mpcgen_real *z)
 {
-    switch (bi) {
-    case 0:
-        xy_gain_10x13(xy_b0_G, xy_b0_pmap, 0, p, z);
-        break;
-    case 1:
-        xy_gain_10x13(xy_b1_G, xy_b1_pmap, 0, p, z);
-        break;
-    default:
-        break;
-    }
+    xy_gain_10x13(xy_b0_G, xy_b0_pmap, 0, p, z + 0);
+    xy_gain_10x13(xy_b1_G, xy_b1_pmap, 0, p, z + 10);
 }
 
-/*
- * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
- * controller's data, its prefix "xy_" / "XY_" replaced by the controller's name and
- * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
- */
-
-/* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
-static int xy_check_each(const mpcgen_real *v, int n)
-{
-    int i, ok = 1;
-    for (i = 0; i < n; ++i) {
-        ok &= XY_FABS(v[i]) <= XY_GUARD;
-    }
-    return ok;
-}
-
-/* 0 when every input is finite and within the guard. A sum of non-negative terms, rounded
- * or not, is at least each term, so sum |v| <= GUARD proves every entry valid (and is false
- * for NaN, Inf or an overflowing sum); only otherwise are the entries checked one by one (the size route
- * checks them one by one straight away: less code). */
-static int xy_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
-{
-#if XY_SPEED
-    /* four partial sums per loop, which compilers pair into vector instructions */
-    mpcgen_real s0 = XY_ZERO, s1 = XY_ZERO, s2 = XY_ZERO, s3 = XY_ZERO;
-    int i;
-    for (i = 0; i + 4 <= XY_NX; i += 4) {
-        s0 += XY_FABS(x[i]);
-        s1 += XY_FABS(x[i + 1]);
-        s2 += XY_FABS(x[i + 2]);
-        s3 += XY_FABS(x[i + 3]);
-    }
-    for (; i < XY_NX; ++i) {
-        s0 += XY_FABS(x[i]);
-    }
-    for (i = 0; i + 4 <= XY_N * XY_NY; i += 4) {
-        s0 += XY_FABS(w[i]);
-        s1 += XY_FABS(w[i + 1]);
-        s2 += XY_FABS(w[i + 2]);
-        s3 += XY_FABS(w[i + 3]);
-    }
-    for (; i < XY_N * XY_NY; ++i) {
-        s0 += XY_FABS(w[i]);
-    }
-    for (i = 0; i < XY_NU; ++i) {
-        s0 += XY_FABS(ud[i]);
-    }
-    if ((s0 + s1) + (s2 + s3) <= XY_GUARD) {
-        return 0;
-    }
-#endif
-    return xy_check_each(x, XY_NX) && xy_check_each(w, XY_N * XY_NY)
-           && xy_check_each(ud, XY_NU) ? 0 : -1;
-}
-
-/* p = [x; w; ud] (the QP's gain products read it through their index maps); returns 0 when
- * every entry is finite and within the guard. One loop per input: a plain copy loop would
- * become a libc call. */
-static int xy_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                      mpcgen_real *p)
-{
-    int i;
-    for (i = 0; i < XY_NX; ++i) {
-        p[i] = x[i];
-    }
-    for (i = 0; i < XY_N * XY_NY; ++i) {
-        p[XY_NX + i] = w[i];
-    }
-    for (i = 0; i < XY_NU; ++i) {
-        p[XY_NX + XY_N * XY_NY + i] = ud[i];
-    }
-    return xy_check(x, w, ud);
-}
-
-static void xy_safe_output(mpcgen_real *u)
-{
-    int i;
-    for (i = 0; i < XY_NU; ++i) {
-        u[i] = xy_uref_clipped[i];
-    }
-}
-
-static int xy_finite_moves(const mpcgen_real *u)
-{
-    int i;
-    for (i = 0; i < XY_NU; ++i) {
-        if (!(u[i] - u[i] == XY_ZERO)) { /* NaN or Inf */
-            return 0;
-        }
-    }
-    return 1;
-}
-
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int xy_clip_moves(mpcgen_real *u)
-{
-    int i, clipped = 0;
-    for (i = 0; i < XY_NU; ++i) {
-        if (u[i] < xy_umin[i]) {
-            u[i] = xy_umin[i];
-            clipped = 1;
-        } else if (u[i] > xy_umax[i]) {
-            u[i] = xy_umax[i];
-            clipped = 1;
-        }
-    }
-    return clipped;
-}
+/* The controller as the shared solver sees it. */
+static const qdrone2_controller xy_problem = {
+    XY_NBLOCKS, XY_NU, XY_NX, XY_NY, xy_blocks, xy_block_offset
+};
 
 int xy_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
@@ -389,10 +370,9 @@ void xy_init(xy_workspace *ws)
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-static int xy_blocks_solve(xy_workspace *ws, const mpcgen_real *p, int qp)
+static int xy_solve_blocks(xy_workspace *ws, const mpcgen_real *p, int qp)
 {
     qdrone2_scratch s;
-    int bi, m, a, status = XY_SOLVED, total = 0;
     s.list = ws->list;
     s.mult = ws->mult;
     s.L = ws->L;
@@ -400,43 +380,11 @@ static int xy_blocks_solve(xy_workspace *ws, const mpcgen_real *p, int qp)
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
-    for (bi = 0; bi < XY_NBLOCKS; ++bi) {
-        const qdrone2_block *b = &xy_blocks[bi];
-        signed char *act = ws->active + xy_block_offset[bi];
-        mpcgen_real *zb = ws->zb + xy_block_offset[bi];
-        int st = XY_SOLVED, it = 0;
 #if XY_SPEED
-        xy_block_gain(bi, p, s.zunc);
-#else
-        qdrone2_block_unconstrained(b, p, XY_NX, XY_NY, &s);
+    xy_gains(p, ws->zunc);
 #endif
-        if (qp) {
-            st = qdrone2_block_qp(b, act, zb, ws->max_iter - total, ws->warm_start, &it, &s);
-        } else {
-            int i;
-            for (i = 0; i < b->nz; ++i) {
-                const mpcgen_real lo = b->lb[i % b->nu], hi = b->ub[i % b->nu];
-                zb[i] = s.zunc[i] < lo ? lo : (s.zunc[i] > hi ? hi : s.zunc[i]);
-                if (!(zb[i] - zb[i] == XY_ZERO)) {
-                    st = XY_NUMERICAL_ERROR;
-                }
-            }
-        }
-        total += it;
-        if (st == XY_NUMERICAL_ERROR) {
-            return st;
-        }
-        if (st > status) {
-            status = st;
-        }
-        for (m = 0; m < b->N; ++m) {
-            for (a = 0; a < b->nu; ++a) {
-                ws->z[m * XY_NU + b->umap[a]] = zb[m * b->nu + a];
-            }
-        }
-    }
-    ws->iterations = total;
-    return status;
+    return qdrone2_blocks_solve(&xy_problem, p, qp, ws->active, ws->zb, ws->z, ws->max_iter,
+                            ws->warm_start, &ws->iterations, &s);
 }
 
 int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -448,7 +396,7 @@ int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mp
         xy_safe_output(u);
         return XY_BAD_INPUT; /* the workspace is left untouched */
     }
-    status = xy_blocks_solve(ws, p, 1);
+    status = xy_solve_blocks(ws, p, 1);
     if (status == XY_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
@@ -484,7 +432,7 @@ int xy_solve(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
         xy_safe_output(u);
         return XY_BAD_INPUT;
     }
-    if (xy_blocks_solve(ws, p, 0) == XY_NUMERICAL_ERROR) {
+    if (xy_solve_blocks(ws, p, 0) == XY_NUMERICAL_ERROR) {
         xy_init(ws);
         xy_safe_output(u);
         return XY_NUMERICAL_ERROR;

@@ -37,7 +37,7 @@ typedef struct {
     mpcgen_real tmp[XY_NZB];
     mpcgen_real dvec[XY_NZB];
     mpcgen_real zdir[XY_NZB];
-    mpcgen_real zunc[XY_NZB];
+    mpcgen_real zunc[XY_NZ];      /* the blocks' unconstrained plans */
 } xy_workspace;
 
 /* Set the warm start to "no bound active" and the cap to XY_MAX_ITER. */
