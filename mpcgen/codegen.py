@@ -185,9 +185,9 @@ def _first_move_size_route() -> list[str]:
     return ["/* The explicit first move: the first moves of the blocks' unconstrained plans. */",
             "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
             "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
-            "    mpcgen_real p[CTL_NP], f[CTL_NZB], zunc[CTL_NZB];",
+            "    mpcgen_real p[CTL_NP], f[CTL_NZB];",
             "    ctl_copy(x, w, ud, p);",
-            "    cfg_first_moves(&ctl_problem, p, u, f, zunc);", "}"]
+            "    cfg_first_moves(&ctl_problem, p, u, f);", "}"]
 
 
 def _problem(speed: bool) -> list[str]:

@@ -90,9 +90,9 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s);
 
-/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route;
- * f and zunc: scratch of the largest block's nz. */
+/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route
+ * (the gradient, then the first rows of -M f); f: scratch of the largest block's nz. */
 void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f, mpcgen_real *zunc);
+                     mpcgen_real *f);
 
 #endif /* CFG_SOLVER_H */

@@ -65,17 +65,17 @@ static void qdrone2_col_axpy(const qdrone2_block *b, int c, mpcgen_real alpha, m
 }
 
 #if QDRONE2_SIZE_ROUTE /* the speed route computes it in the controllers' code */
-void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
-                             const qdrone2_scratch *s)
+/* The gradient of the block's cost at zero moves, f = F1 x + T w + R2 ud + F4, into f[nz]. */
+static void qdrone2_gradient(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
+                         mpcgen_real *f)
 {
     const int nu = b->nu, nx = b->nx, ny = b->ny, n = b->nz;
     const mpcgen_real *x = p, *w = p + nx_all, *ud = p + nx_all + b->N * ny_all;
     const mpcgen_real *F1 = b->grad, *T = F1 + n * nx, *R2 = T + b->N * nu * ny;
     const mpcgen_real *F4 = b->has_f4 ? R2 + nu * nu : 0;
     const int *umap = b->map, *xmap = umap + nu, *ymap = xmap + nx;
-    mpcgen_real *f = s->tmp;
     int m, a, c, i, j;
-    for (m = 0; m < b->N; ++m) { /* the gradient, then -M f */
+    for (m = 0; m < b->N; ++m) {
         for (a = 0; a < nu; ++a) {
             const int r = m * nu + a;
             mpcgen_real acc = F4 ? F4[r] : QDRONE2_ZERO;
@@ -86,16 +86,32 @@ void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, i
                 acc += R2[a * nu + j] * ud[umap[j]];
             }
             /* move m reaches the outputs of steps i >= m through T[i - m] */
-            for (i = m; i < b->N; ++i) {
-                const mpcgen_real *Td = T + ((i - m) * nu + a) * ny;
-                const mpcgen_real *wi = w + i * ny_all;
-                for (c = 0; c < ny; ++c) {
-                    acc += Td[c] * wi[ymap[c]];
+            if (nu == 1 && ny == 1) { /* one input, one output: a strided dot product */
+                const mpcgen_real *wc = w + ymap[0];
+                for (i = m; i < b->N; ++i) {
+                    acc += T[i - m] * wc[i * ny_all];
+                }
+            } else {
+                for (i = m; i < b->N; ++i) {
+                    const mpcgen_real *Td = T + ((i - m) * nu + a) * ny;
+                    const mpcgen_real *wi = w + i * ny_all;
+                    for (c = 0; c < ny; ++c) {
+                        acc += Td[c] * wi[ymap[c]];
+                    }
                 }
             }
             f[r] = acc;
         }
     }
+}
+
+void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
+                             const qdrone2_scratch *s)
+{
+    const int n = b->nz;
+    const mpcgen_real *f = s->tmp;
+    int i, j;
+    qdrone2_gradient(b, p, nx_all, ny_all, s->tmp);
     for (i = 0; i < n; ++i) { /* zunc = -M f over the packed triangle: each entry once */
         const mpcgen_real *Mi = b->M + QDRONE2_TRI(i);
         mpcgen_real acc = QDRONE2_ZERO;
@@ -483,17 +499,24 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
 
 #if QDRONE2_SIZE_ROUTE
 void qdrone2_first_moves(const qdrone2_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f, mpcgen_real *zunc)
+                     mpcgen_real *f)
 {
-    qdrone2_scratch s = {0, 0, 0, 0, 0, 0, 0};
-    int bi, a;
-    s.tmp = f;
-    s.zunc = zunc;
+    int bi, a, j;
     for (bi = 0; bi < c->nblocks; ++bi) {
         const qdrone2_block *b = &c->blocks[bi];
-        qdrone2_block_unconstrained(b, p, c->nx, c->ny, &s);
-        for (a = 0; a < b->nu; ++a) {
-            u[b->map[a]] = zunc[a];
+        qdrone2_gradient(b, p, c->nx, c->ny, f);
+        for (a = 0; a < b->nu; ++a) { /* -(row a of M) f; row a = column a, packed */
+            const mpcgen_real *row = b->M + QDRONE2_TRI(a);
+            mpcgen_real acc = QDRONE2_ZERO;
+            int off;
+            for (j = 0; j <= a; ++j) {
+                acc -= row[j] * f[j];
+            }
+            for (off = QDRONE2_TRI(a + 1) + a, j = a + 1; j < b->nz; ++j) {
+                acc -= b->M[off] * f[j];
+                off += j + 1;
+            }
+            u[b->map[a]] = acc;
         }
     }
 }

@@ -90,9 +90,9 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const qdrone2_scratch *s);
 
-/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route;
- * f and zunc: scratch of the largest block's nz. */
+/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route
+ * (the gradient, then the first rows of -M f); f: scratch of the largest block's nz. */
 void qdrone2_first_moves(const qdrone2_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f, mpcgen_real *zunc);
+                     mpcgen_real *f);
 
 #endif /* QDRONE2_SOLVER_H */
