@@ -2,10 +2,17 @@
 
 For a controller NAME the output directory gets ``NAME.h`` (sizes, the workspace struct,
 status codes and prototypes, rendered from ``templates/controller.h``) and ``NAME.c`` (the
-controller's constant data followed by the solver core ``templates/controller.c`` copied
-verbatim, its ``ctl_``/``CTL_`` prefix replaced by the controller's). A ``manifest.json``
-records the config hash, the tool versions and the sizes. Output is deterministic: the same
-config and tool versions give the same bytes (no dates, no absolute paths).
+controller's constant data followed by the entry points of ``templates/controller.c``, its
+``ctl_``/``CTL_`` prefix replaced by the controller's, with the controller-specific code
+generated here in place of its ``@LAW_FUNCTIONS@`` marker: the explicit first move and, on
+the speed route, the blocks' gain products with compile-time sizes). The config's
+controllers share ``CONFIG_solver.c`` (``templates/solver.c``). A ``manifest.json`` records
+the config hash, the tool versions and the sizes. Output is deterministic: the same config
+and tool versions give the same bytes (no dates, no absolute paths).
+
+Routes (``optimize`` per controller): "speed" stores per block the gain G = -M [F1 F2 F3]
+(column-major) and the full inverse Hessian M; "size" stores the Toeplitz gradient data and
+M's packed lower triangle, about half the bytes, at two to three times the instructions.
 """
 
 from __future__ import annotations
