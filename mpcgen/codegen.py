@@ -209,8 +209,7 @@ def _law_functions(data: LawData) -> list[str]:
     input reads, in the order of the QP's gain product) and, on the speed route, the gain
     products of the blocks."""
     s = data.spec
-    speed = s.optimize == "speed"
-    if not speed:
+    if s.optimize == "size":
         return _problem(False) + [""] + _first_move_size_route()
     out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the",
            " * same sums, term by term, as the first move of the QP's unconstrained plan. */",
@@ -218,13 +217,11 @@ def _law_functions(data: LawData) -> list[str]:
            "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
            "    mpcgen_real acc;"]
     for k, b in enumerate(data.blocks):
-        nm, nub, npb = f"ctl_b{k}", len(b.umap), len(b.pmap)
-        for a in range(nub):
-            has_g0 = bool(np.any(b.g0[:nub] != 0))
+        nm, has_g0 = f"ctl_b{k}", bool(np.any(b.g0 != 0))  # as ctl_gains passes g0
+        for a in range(len(b.umap)):
             out.append(f"    acc = {nm}_g0[{a}];" if has_g0 else "    acc = CTL_ZERO;")
-            for jj, j in enumerate(b.pmap):
-                coef = f"{nm}_G[{jj * b.nz + a}]" if speed else f"{nm}_K[{a * npb + jj}]"
-                out.append(f"    acc += {coef} * {_param_ref(s, j)};")
+            for jj, j in enumerate(b.pmap):  # row a of the column-major G
+                out.append(f"    acc += {nm}_G[{jj * b.nz + a}] * {_param_ref(s, j)};")
             out.append(f"    u[{b.umap[a]}] = acc;")
     out.append("}")
     shapes = sorted({(b.nz, len(b.pmap)) for b in data.blocks})
