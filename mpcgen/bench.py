@@ -1167,11 +1167,14 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
         _log("code size (-Os/-O2, double/float)")
         try:
             size_report = code_sizes(cfg, datas, build, peer_info, "osqp" in peers)
-            if cfg_size is not None:
-                size_report["mpcgen_size_route"] = code_sizes(
-                    cfg_size, datas, build / "size_route", peer_info, False)["mpcgen"]
         except BenchError as e:
             size_report = {"available": False, "reason": str(e)}
+        if cfg_size is not None and size_report.get("mpcgen"):
+            try:
+                size_report["mpcgen_size_route"] = code_sizes(
+                    cfg_size, datas, build / "size_route", peer_info, False)["mpcgen"]
+            except BenchError as e:
+                _log(f"size-route build failed: {e}")
 
     report = {
         "config": cfg.name, "config_sha256": cfg.sha256,

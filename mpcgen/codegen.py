@@ -186,18 +186,26 @@ def _inverse_hessian(real: str, nm: str, b, prec: Precision, packed: bool) -> li
             f"{real} {nm}_M[{b.M.size}] = {_vector(prec, b.M)};"]
 
 
-def _first_move_size_route() -> list[str]:
-    """The explicit first move of the size route: the first moves of each block's
-    unconstrained plan, from the shared solver's Toeplitz route (no gain rows stored)."""
-    return ["/* The explicit first move: the first moves of the blocks' unconstrained plans. */",
-            "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
-            "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
-            "    mpcgen_real p[CTL_NP], f[CTL_NZB];",
-            "    ctl_copy(x, w, ud, p);",
-            "    cfg_first_moves(&ctl_problem, p, u, f);", "}"]
+def _first_move_size_route(data: LawData) -> list[str]:
+    """The explicit first move of the size route: a loop per block over its stored first-move
+    gain rows (the rows of G = -M [F1 F2 F3]: one rounding per term, where -M (F p) would
+    amplify the gradient's cancellation by up to kappa(H))."""
+    out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block. */",
+           "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
+           "                           const mpcgen_real *ud, mpcgen_real *u)", "{",
+           "    mpcgen_real p[CTL_NP];", "    int a, j;", "    ctl_copy(x, w, ud, p);"]
+    for k, b in enumerate(data.blocks):
+        nm, nub, npb = f"ctl_b{k}", len(b.umap), len(b.pmap)
+        k0 = f"{nm}_k0[a]" if np.any(b.g0[:nub] != 0) else "CTL_ZERO"
+        out += [f"    for (a = 0; a < {nub}; ++a) {{ /* block {k} */",
+                f"        mpcgen_real acc = {k0};",
+                f"        for (j = 0; j < {npb}; ++j) {{",
+                f"            acc += {nm}_K[a * {npb} + j] * p[{nm}_pmap[j]];", "        }",
+                f"        u[{nm}_map[a]] = acc;", "    }"]
+    return out + ["}"]
 
 
-def _problem(speed: bool) -> list[str]:
+def _problem() -> list[str]:
     return ["/* The controller as the shared solver sees it. */",
             "static const cfg_controller ctl_problem = {",
             "    CTL_NBLOCKS, CTL_NU, CTL_NX, CTL_NY, ctl_blocks, ctl_block_offset",
@@ -210,7 +218,7 @@ def _law_functions(data: LawData) -> list[str]:
     products of the blocks."""
     s = data.spec
     if s.optimize == "size":
-        return _problem(False) + [""] + _first_move_size_route()
+        return _problem() + [""] + _first_move_size_route(data)
     out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the",
            " * same sums, term by term, as the first move of the QP's unconstrained plan. */",
            "static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w,",
@@ -236,7 +244,7 @@ def _law_functions(data: LawData) -> list[str]:
         out.append(f"    ctl_gain_{b.nz}x{len(b.pmap)}({nm}_G, {nm}_pmap, {g0}, p, z + {off});")
         off += b.nz
     out += ["}", ""]
-    return out + _problem(True)
+    return out + _problem()
 
 
 def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
@@ -288,6 +296,15 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
             if np.any(b.F4 != 0):
                 grad.append(b.F4)
+            nub = len(b.umap)
+            parts += [
+                f"static const {_index_type(data.n_param)} {nm}_pmap[{len(b.pmap)}] = "
+                f"{_int_vector(b.pmap)};",
+                "/* first-move gain of the explicit law: the first rows of G = -M [F1 F2 F3] */",
+                f"{real} {nm}_K[{nub * len(b.pmap)}] = {_vector(prec, b.G[:nub])};",
+            ]
+            if np.any(b.g0[:nub] != 0):
+                parts.append(f"{real} {nm}_k0[{nub}] = {_vector(prec, b.g0[:nub])};")
             parts += [
                 "/* the gradient: F1 (row-major), T (Toeplitz), R2" +
                 (", F4 */" if len(grad) == 4 else " */"),

@@ -1,6 +1,10 @@
 /*
- * mpcgen block solver, shared by every controller of one config: the unconstrained optimum
- * and the box-constrained QP of one independent block (see CFG_solver.h).
+ * mpcgen block solver, shared by every controller of one config (see CFG_solver.h): the
+ * loop over a controller's independent blocks (cfg_blocks_solve), the box-constrained QP of
+ * one block (cfg_block_qp) and, for controllers on the size route, the unconstrained optimum
+ * from the Toeplitz gradient data (cfg_block_unconstrained; the speed route's gain products
+ * are generated per controller). Compile-time switches CFG_SIZE_ROUTE / CFG_SPEED_ROUTE (set
+ * from the config's routes) leave out the code no controller of the config uses.
  *
  * This file is copied verbatim, its prefix "cfg_" / "CFG_" replaced by the config's name.
  * Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
@@ -486,28 +490,3 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
     *iterations = total;
     return status;
 }
-
-#if CFG_SIZE_ROUTE
-void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f)
-{
-    int bi, a, j;
-    for (bi = 0; bi < c->nblocks; ++bi) {
-        const cfg_block *b = &c->blocks[bi];
-        cfg_gradient(b, p, c->nx, c->ny, f);
-        for (a = 0; a < b->nu; ++a) { /* -(row a of M) f; row a = column a, packed */
-            const mpcgen_real *row = b->M + CFG_TRI(a);
-            mpcgen_real acc = CFG_ZERO;
-            int off;
-            for (j = 0; j <= a; ++j) {
-                acc -= row[j] * f[j];
-            }
-            for (off = CFG_TRI(a + 1) + a, j = a + 1; j < b->nz; ++j) {
-                acc -= b->M[off] * f[j];
-                off += j + 1;
-            }
-            u[b->map[a]] = acc;
-        }
-    }
-}
-#endif

@@ -60,7 +60,8 @@ typedef struct {
     mpcgen_real *zunc;         /* [nzb] unconstrained optimum ([nz]: all blocks in cfg_blocks_solve) */
 } cfg_scratch;
 
-/* Unconstrained optimum of the block's moves into s->zunc (the size route). p = [x; w; ud] of the controller
+/* Unconstrained optimum of the block's moves into s->zunc (the size route; defined only when
+ * some controller of the config is on it). p = [x; w; ud] of the controller
  * (w[i*ny_all + j]: output j at step k+1+i), nx_all its number of states. */
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s);
@@ -89,10 +90,5 @@ typedef struct {
 int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, signed char *active,
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s);
-
-/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route
- * (the gradient, then the first rows of -M f); f: scratch of the largest block's nz. */
-void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f);
 
 #endif /* CFG_SOLVER_H */

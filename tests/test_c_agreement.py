@@ -100,12 +100,8 @@ def test_size_route_build_agrees_with_python(shipped_cfg, tmp_path):
     solver_c = (tmp_path / "build" / "src_double" / f"{cfg.name}_solver.c").read_text()
     assert f"#define {cfg.name.upper()}_SPEED_ROUTE 0" in solver_c  # a size-only build
     res = check_agreement(mod, cfg, N_INSTANCES // 2, 0.5, np.random.default_rng(7))
-    datas = all_law_data(cfg)
     for name, (e, q, share) in res.items():
-        # -M (F p): the gradient's cancellation is amplified by up to kappa(H) (altitude: 1.7e3,
-        # ~3e-12), where the speed route's gain product G p rounds once per term
-        bound = max(1e-12, 20 * datas[name].cond_H * np.finfo(float).eps)
-        assert e <= bound, f"{name}: explicit differs by {e:.3g} (bound {bound:.2g})"
+        assert e <= 1e-12, f"{name}: explicit differs by {e:.3g}"
         assert q <= 1e-9, f"{name}: QP differs by {q:.3g}"
         assert share >= 0.2, f"{name}: only {share:.0%} of instances had bounds active"
 
@@ -123,11 +119,9 @@ def test_random_lti_controllers_agree_on_the_size_route(seed, tmp_path):
     cfg = size_route(load(path))
     mod = compile_config(cfg, tmp_path / "build")
     res = check_agreement(mod, cfg, N_INSTANCES // 2, 1.0, rng)
-    datas = all_law_data(cfg)
     for name, (e, q, share) in res.items():
         s = cfg.controllers[name]
         what = f"{name} (nx {s.nx}, nu {s.nu}, ny {s.ny}, N {s.N})"
-        bound = max(1e-12, 20 * datas[name].cond_H * np.finfo(float).eps)  # as above
-        assert e <= bound, f"{what}: explicit differs by {e:.3g} (bound {bound:.2g})"
+        assert e <= 1e-12, f"{what}: explicit differs by {e:.3g}"
         assert q <= 1e-9, f"{what}: QP differs by {q:.3g}"
         assert share > 0.05, f"{what}: bounds were active in only {share:.0%} of instances"

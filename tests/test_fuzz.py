@@ -131,12 +131,6 @@ def check_case(t: Target, entry: str, args, cap, warm_flag, history, rng_seed, s
             K, k0 = t.data.G[: spec.nu], t.data.g0[: spec.nu]
             ref = K.astype(np.longdouble) @ p.astype(np.longdouble) + k0
             bound = 4 * (p.size + 2) * t.eps * (np.abs(K) @ np.abs(p) + np.abs(k0)) + 1e-300
-            if spec.optimize == "size":  # -M (F p + F4): the rounding of both products
-                q = t.data.qp
-                F = np.hstack([q.F1, q.F2, q.F3])
-                Mabs = np.abs(t.data.Minv[: spec.nu])
-                bound = (4 * (p.size + t.data.nz + 2) * t.eps
-                         * (Mabs @ (np.abs(F) @ np.abs(p) + np.abs(q.F4))) + 1e-300)
             err = np.abs(u - np.asarray(ref, float))
             assert np.all(err <= bound), f"{what}: explicit {u} vs {ref} (bound {bound})"
             assert st_ == 0

@@ -319,9 +319,11 @@ static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};
 
 /*
- * mpcgen controller entry points. Copied verbatim into each generated NAME.c after the
- * controller's data, its prefix "attitude_" / "ATTITUDE_" replaced by the controller's name and
- * "qdrone2_" by the config's. The QP work is done block by block by the shared solver.
+ * mpcgen controller entry points. Copied into each generated NAME.c after the controller's
+ * data, its prefix "attitude_" / "ATTITUDE_" replaced by the controller's name and "qdrone2_" by the
+ * config's, and the marker @LAW_FUNCTIONS@ by the code generated for this controller (its
+ * explicit first move and, on the speed route, its gain products: mpcgen/codegen.py). The
+ * QP work is done block by block by the shared solver (qdrone2_blocks_solve).
  */
 
 /* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */

@@ -9,8 +9,12 @@
 #define QDRONE2_SIZE_ROUTE 0 /* some controller has optimize = "size" */
 #define QDRONE2_SPEED_ROUTE 1 /* ... optimize = "speed" */
 /*
- * mpcgen block solver, shared by every controller of one config: the unconstrained optimum
- * and the box-constrained QP of one independent block (see QDRONE2_solver.h).
+ * mpcgen block solver, shared by every controller of one config (see QDRONE2_solver.h): the
+ * loop over a controller's independent blocks (qdrone2_blocks_solve), the box-constrained QP of
+ * one block (qdrone2_block_qp) and, for controllers on the size route, the unconstrained optimum
+ * from the Toeplitz gradient data (qdrone2_block_unconstrained; the speed route's gain products
+ * are generated per controller). Compile-time switches QDRONE2_SIZE_ROUTE / QDRONE2_SPEED_ROUTE (set
+ * from the config's routes) leave out the code no controller of the config uses.
  *
  * This file is copied verbatim, its prefix "qdrone2_" / "QDRONE2_" replaced by the config's name.
  * Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
@@ -496,28 +500,3 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
     *iterations = total;
     return status;
 }
-
-#if QDRONE2_SIZE_ROUTE
-void qdrone2_first_moves(const qdrone2_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f)
-{
-    int bi, a, j;
-    for (bi = 0; bi < c->nblocks; ++bi) {
-        const qdrone2_block *b = &c->blocks[bi];
-        qdrone2_gradient(b, p, c->nx, c->ny, f);
-        for (a = 0; a < b->nu; ++a) { /* -(row a of M) f; row a = column a, packed */
-            const mpcgen_real *row = b->M + QDRONE2_TRI(a);
-            mpcgen_real acc = QDRONE2_ZERO;
-            int off;
-            for (j = 0; j <= a; ++j) {
-                acc -= row[j] * f[j];
-            }
-            for (off = QDRONE2_TRI(a + 1) + a, j = a + 1; j < b->nz; ++j) {
-                acc -= b->M[off] * f[j];
-                off += j + 1;
-            }
-            u[b->map[a]] = acc;
-        }
-    }
-}
-#endif

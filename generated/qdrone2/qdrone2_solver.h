@@ -60,7 +60,8 @@ typedef struct {
     mpcgen_real *zunc;         /* [nzb] unconstrained optimum ([nz]: all blocks in qdrone2_blocks_solve) */
 } qdrone2_scratch;
 
-/* Unconstrained optimum of the block's moves into s->zunc (the size route). p = [x; w; ud] of the controller
+/* Unconstrained optimum of the block's moves into s->zunc (the size route; defined only when
+ * some controller of the config is on it). p = [x; w; ud] of the controller
  * (w[i*ny_all + j]: output j at step k+1+i), nx_all its number of states. */
 void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const qdrone2_scratch *s);
@@ -89,10 +90,5 @@ typedef struct {
 int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int qp, signed char *active,
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const qdrone2_scratch *s);
-
-/* The first moves (u[nu] of the controller) of every block's unconstrained plan, size route
- * (the gradient, then the first rows of -M f); f: scratch of the largest block's nz. */
-void qdrone2_first_moves(const qdrone2_controller *c, const mpcgen_real *p, mpcgen_real *u,
-                     mpcgen_real *f);
 
 #endif /* QDRONE2_SOLVER_H */
