@@ -461,10 +461,10 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
             int i;
             for (i = 0; i < b->nz; ++i) {
                 const mpcgen_real lo = b->bounds[i % b->nu], hi = b->bounds[b->nu + i % b->nu];
-                zbb[i] = sb.zunc[i] < lo ? lo : (sb.zunc[i] > hi ? hi : sb.zunc[i]);
-                if (!(zbb[i] - zbb[i] == CFG_ZERO)) {
-                    st = CFG_NUMERICAL_ERROR;
+                if (!(sb.zunc[i] - sb.zunc[i] == CFG_ZERO)) {
+                    st = CFG_NUMERICAL_ERROR; /* NaN or Inf (checked before the clip hides it) */
                 }
+                zbb[i] = sb.zunc[i] < lo ? lo : (sb.zunc[i] > hi ? hi : sb.zunc[i]);
             }
         }
         total += it;

@@ -34,6 +34,7 @@ from helpers import sample_instance
 from mpcgen.build import build_extension, load_extension
 from mpcgen.codegen import generate
 from mpcgen.config import parse
+from mpcgen.laws import law_data
 from mpcgen.runtime import CController, compile_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,6 +68,7 @@ def guard_config(precision: str):
             ctl[name + suffix] = t
     if precision == "double":
         ctl["huge"] = copy.deepcopy(HUGE_GUARD)
+        ctl["huge_expl"] = dict(copy.deepcopy(HUGE_GUARD), law="explicit")
     data = {"name": f"guards_{precision}", "vehicle": SHIPPED_TOML["vehicle"], "controllers": ctl}
     return parse(data, name=data["name"])
 
@@ -301,6 +303,35 @@ NAN_WARM_BUG = (
     "is set to its bound, so the stale warm-start plan is returned as SOLVED_ACTIVE (1) "
     "after 0 iterations instead of NUMERICAL_ERROR"
 )
+
+
+def test_explicit_law_plan_that_overflows_beyond_the_first_move_is_a_numerical_error(modules):
+    """The explicit law's solve clips the whole unconstrained plan: a move beyond the first
+    that overflows to +-Inf must not be clipped into a plausible bound (it was, before).
+    One input is set so that the largest gain of that input overflows while the first move's
+    gain of it does not (chosen from the Python gains, independently of the C)."""
+    cfg, mod = modules["double"]
+    spec = cfg.controllers["huge_expl"]
+    d = law_data(spec, cfg.vehicle)
+    ctl = CController(mod, "huge_expl")
+    G = np.abs(d.G)
+    # a parameter the first move reads, with a later gain above its own and large enough
+    # (> 1.2) that an input within the guard overflows it
+    ok = (G[0] > 0) & (G.max(axis=0) > 1.2)
+    ratio = np.where(ok, G.max(axis=0) / np.where(ok, G[0], 1.0), 0.0)
+    j = int(np.argmax(ratio))
+    assert ratio[j] > 1.3, "no parameter with a later gain well above the first move's"
+    v = np.finfo(float).max / G[:, j].max() * 1.1  # the largest term: 1.1 DBL_MAX, so Inf
+    assert v <= spec.input_guard and G[0, j] * v < 0.9 * np.finfo(float).max
+    p = np.zeros(d.n_param)
+    p[j] = v
+    x, w, ud = p[: spec.nx], p[spec.nx: spec.nx + spec.N * spec.ny], p[spec.nx + spec.N * spec.ny:]
+    ctl.init()
+    u_e, st_e = call(ctl, "explicit", x, w, ud)
+    assert st_e == 0 and np.all(np.isfinite(u_e))  # the first move alone is fine
+    u, st = call(ctl, "solve", x, w, ud)
+    assert st == NUMERICAL_ERROR, f"status {st}, output {u}, plan {ctl.plan.ravel()}"
+    assert np.array_equal(u, safe_output(spec, ctl))
 
 
 @pytest.mark.parametrize("entry, warm", [

@@ -471,10 +471,10 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
             int i;
             for (i = 0; i < b->nz; ++i) {
                 const mpcgen_real lo = b->bounds[i % b->nu], hi = b->bounds[b->nu + i % b->nu];
-                zbb[i] = sb.zunc[i] < lo ? lo : (sb.zunc[i] > hi ? hi : sb.zunc[i]);
-                if (!(zbb[i] - zbb[i] == QDRONE2_ZERO)) {
-                    st = QDRONE2_NUMERICAL_ERROR;
+                if (!(sb.zunc[i] - sb.zunc[i] == QDRONE2_ZERO)) {
+                    st = QDRONE2_NUMERICAL_ERROR; /* NaN or Inf (checked before the clip hides it) */
                 }
+                zbb[i] = sb.zunc[i] < lo ? lo : (sb.zunc[i] > hi ? hi : sb.zunc[i]);
             }
         }
         total += it;
