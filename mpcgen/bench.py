@@ -906,6 +906,11 @@ def _fmt(v, kind="us"):
     return str(v)
 
 
+def _size_cell(t: dict | None) -> str:
+    """'text+rodata (data+bss)' of one size entry, or '-'."""
+    return f"{t['text_rodata']} ({t['data'] + t['bss']})" if t else "-"
+
+
 def format_tables(report: dict) -> str:
     lines = []
     head = (f"{'solver':<18} {'median':>8} {'p99':>8} {'max':>8} {'mean':>8} "
@@ -948,21 +953,15 @@ def format_tables(report: dict) -> str:
             row = f"{n:<22}"
             for k in keys:
                 o = mp.get(k, {}).get("objects", {}).get(n)
-                row += f"{(str(o['text_rodata']) + ' (' + str(o['data'] + o['bss']) + ')') if o else '-':>16}"
+                row += f"{_size_cell(o):>16}"
             wb = sz.get("workspace_bytes", {}).get(n)
             row += f"{(str(wb['double']) + '/' + str(wb['float'])) if wb else '(shared)':>16}"
             lines.append(row)
-        row = f"{'mpcgen total':<22}"
-        for k in keys:
-            t = mp[k]["total"]
-            row += f"{str(t['text_rodata']) + ' (' + str(t['data'] + t['bss']) + ')':>16}"
-        lines.append(row)
-        if sz.get("mpcgen_size_route"):
-            row = f"{'mpcgen total, size':<22}"
-            for k in keys:
-                t = sz["mpcgen_size_route"][k]["total"]
-                row += f"{str(t['text_rodata']) + ' (' + str(t['data'] + t['bss']) + ')':>16}"
-            lines.append(row)
+        totals = (("mpcgen total", mp), ("mpcgen total, size", sz.get("mpcgen_size_route")))
+        for label, per in totals:
+            if per:
+                cells = "".join(f"{_size_cell(per[k]['total']):>16}" for k in keys)
+                lines.append(f"{label:<22}{cells}")
         if isinstance(sz.get("osqp"), dict) and sz["osqp"].get("available") is False:
             lines.append(f"{'OSQP codegen':<22} unavailable: {sz['osqp']['reason']}")
         else:
@@ -970,7 +969,7 @@ def format_tables(report: dict) -> str:
                 row = f"{'OSQP ' + n:<22}"
                 for k in keys:
                     t = per.get(k, {}).get("total")
-                    row += f"{(str(t['text_rodata']) + ' (' + str(t['data'] + t['bss']) + ')') if t else '-':>16}"
+                    row += f"{_size_cell(t):>16}"
                 wd = per.get("double-O2", {}).get("workspace_data_bss")
                 row += f"{str(wd) if wd is not None else '-':>16}"
                 lines.append(row)
@@ -978,7 +977,7 @@ def format_tables(report: dict) -> str:
             row = f"{'DAQP library':<22}"
             for k in keys:
                 t = sz["daqp"].get(k, {}).get("total")
-                row += f"{(str(t['text_rodata']) + ' (' + str(t['data'] + t['bss']) + ')') if t else '-':>16}"
+                row += f"{_size_cell(t):>16}"
             lines.append(row + f"{'(heap)':>16}")
         lines.append("  (OSQP keeps its matrices and factor in mutable data: its (data+bss) is "
                      "its memory; workspace column: bytes of its workspace file's data+bss, -O2)")

@@ -212,6 +212,11 @@ def _problem() -> list[str]:
             "};"]
 
 
+def _block_offsets(data: LawData) -> list[int]:
+    """First variable of each block in the controller's block-ordered arrays (zb, zunc)."""
+    return [int(v) for v in np.cumsum([0] + [b.nz for b in data.blocks[:-1]])]
+
+
 def _law_functions(data: LawData) -> list[str]:
     """The controller-specific code: the explicit first move (straight-line, the terms each
     input reads, in the order of the QP's gain product) and, on the speed route, the gain
@@ -237,12 +242,10 @@ def _law_functions(data: LawData) -> list[str]:
         out += [""] + _gain_function(nz, npar, _index_type(data.n_param))
     out += ["", "/* The unconstrained plans of all blocks into z (block by block, ctl_block_offset). */",
             "static void ctl_gains(const mpcgen_real *p, mpcgen_real *z)", "{"]
-    off = 0
-    for k, b in enumerate(data.blocks):
+    for k, (b, off) in enumerate(zip(data.blocks, _block_offsets(data))):
         nm = f"ctl_b{k}"
         g0 = f"{nm}_g0" if np.any(b.g0 != 0) else "0"
         out.append(f"    ctl_gain_{b.nz}x{len(b.pmap)}({nm}_G, {nm}_pmap, {g0}, p, z + {off});")
-        off += b.nz
     out += ["}", ""]
     return out + _problem()
 
@@ -269,7 +272,6 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min, inward=1)};",
         f"{real} ctl_umax[CTL_NU] = {_vector(prec, s.u_max, inward=-1)};",
     ]
-    offsets, off = [], 0
     lab = s.labels
     size = s.optimize == "size"
     for k, b in enumerate(data.blocks):
@@ -319,8 +321,6 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             "/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */",
             f"{real} {nm}_bounds[{len(lits)}] = {{{', '.join(lits)}}};",
         ]
-        offsets.append(off)
-        off += b.nz
     parts += ["", "static const cfg_block ctl_blocks[CTL_NBLOCKS] = {"]
     for k, b in enumerate(data.blocks):
         nm = f"ctl_b{k}"
@@ -332,7 +332,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             f"      .map = {nm}_map, .grad = {grad}, .M = {nm}_M, .bounds = {nm}_bounds }},")
     parts += [
         "};",
-        f"static const int ctl_block_offset[CTL_NBLOCKS] = {_int_vector(offsets)};",
+        f"static const int ctl_block_offset[CTL_NBLOCKS] = {_int_vector(_block_offsets(data))};",
         "",
         (TEMPLATES / "controller.c").read_text().replace(
             "/* @LAW_FUNCTIONS@ */", "\n".join(_law_functions(data))),

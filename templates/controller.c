@@ -23,7 +23,8 @@ static int ctl_check_each(const mpcgen_real *v, int n)
 static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
 #if CTL_SPEED
-    /* four partial sums per loop, which compilers pair into vector instructions */
+    /* four partial sums per loop, which compilers pair into vector instructions; written out
+     * per input: a shared helper is not inlined and costs 60-90 instructions per call here */
     mpcgen_real s0 = CTL_ZERO, s1 = CTL_ZERO, s2 = CTL_ZERO, s3 = CTL_ZERO;
     int i;
     for (i = 0; i + 4 <= CTL_NX; i += 4) {

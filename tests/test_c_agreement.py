@@ -44,22 +44,32 @@ def check_agreement(mod, cfg, n_instances, scale, rng):
     return results
 
 
-def test_shipped_config_c_agrees_with_python(shipped_cfg, shipped_module):
-    rng = np.random.default_rng(2026)
-    res = check_agreement(shipped_module, shipped_cfg, N_INSTANCES, 0.5, rng)
+def assert_shipped_agreement(res):
     for name, (e, q, share) in res.items():
         assert e <= 1e-12, f"{name}: explicit differs by {e:.3g}"
         assert q <= 1e-9, f"{name}: QP differs by {q:.3g}"
         assert share >= 0.2, f"{name}: only {share:.0%} of instances had bounds active"
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_random_lti_controllers_agree(seed, tmp_path):
+def test_shipped_config_c_agrees_with_python(shipped_cfg, shipped_module):
+    rng = np.random.default_rng(2026)
+    res = check_agreement(shipped_module, shipped_cfg, N_INSTANCES, 0.5, rng)
+    assert_shipped_agreement(res)
+
+
+# seeds 0-5 on the default speed route; 100-102 on the size route (several inputs and
+# outputs per block: the size route's general loops)
+@pytest.mark.parametrize("route, seed", [("speed", s) for s in range(6)]
+                         + [("size", 100 + s) for s in range(3)])
+def test_random_lti_controllers_agree(route, seed, tmp_path):
+    from mpcgen.bench import size_route
+
     rng = np.random.default_rng(seed)
-    text = "".join(random_controller_toml(rng, f"c{seed}_{k}") for k in range(2))
+    prefix = "c" if route == "speed" else "s"
+    text = "".join(random_controller_toml(rng, f"{prefix}{seed % 100}_{k}") for k in range(2))
     path = tmp_path / "random.toml"
     path.write_text(text)
-    cfg = load(path)
+    cfg = load(path) if route == "speed" else size_route(load(path))
     mod = compile_config(cfg, tmp_path / "build")
     res = check_agreement(mod, cfg, N_INSTANCES // 2, 1.0, rng)
     for name, (e, q, share) in res.items():
@@ -100,28 +110,4 @@ def test_size_route_build_agrees_with_python(shipped_cfg, tmp_path):
     solver_c = (tmp_path / "build" / "src_double" / f"{cfg.name}_solver.c").read_text()
     assert f"#define {cfg.name.upper()}_SPEED_ROUTE 0" in solver_c  # a size-only build
     res = check_agreement(mod, cfg, N_INSTANCES // 2, 0.5, np.random.default_rng(7))
-    for name, (e, q, share) in res.items():
-        assert e <= 1e-12, f"{name}: explicit differs by {e:.3g}"
-        assert q <= 1e-9, f"{name}: QP differs by {q:.3g}"
-        assert share >= 0.2, f"{name}: only {share:.0%} of instances had bounds active"
-
-
-@pytest.mark.parametrize("seed", range(3))
-def test_random_lti_controllers_agree_on_the_size_route(seed, tmp_path):
-    """Random controllers (several inputs and outputs per block: the general loops of the
-    size route) built on optimize = "size"."""
-    from mpcgen.bench import size_route
-
-    rng = np.random.default_rng(100 + seed)
-    text = "".join(random_controller_toml(rng, f"s{seed}_{k}") for k in range(2))
-    path = tmp_path / "random.toml"
-    path.write_text(text)
-    cfg = size_route(load(path))
-    mod = compile_config(cfg, tmp_path / "build")
-    res = check_agreement(mod, cfg, N_INSTANCES // 2, 1.0, rng)
-    for name, (e, q, share) in res.items():
-        s = cfg.controllers[name]
-        what = f"{name} (nx {s.nx}, nu {s.nu}, ny {s.ny}, N {s.N})"
-        assert e <= 1e-12, f"{what}: explicit differs by {e:.3g}"
-        assert q <= 1e-9, f"{what}: QP differs by {q:.3g}"
-        assert share > 0.05, f"{what}: bounds were active in only {share:.0%} of instances"
+    assert_shipped_agreement(res)

@@ -343,7 +343,8 @@ static int attitude_check_each(const mpcgen_real *v, int n)
 static int attitude_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
 #if ATTITUDE_SPEED
-    /* four partial sums per loop, which compilers pair into vector instructions */
+    /* four partial sums per loop, which compilers pair into vector instructions; written out
+     * per input: a shared helper is not inlined and costs 60-90 instructions per call here */
     mpcgen_real s0 = ATTITUDE_ZERO, s1 = ATTITUDE_ZERO, s2 = ATTITUDE_ZERO, s3 = ATTITUDE_ZERO;
     int i;
     for (i = 0; i + 4 <= ATTITUDE_NX; i += 4) {
