@@ -1253,6 +1253,31 @@ def _timed(jobs: Sequence[tuple], patience: float = 300.0) -> tuple[float, float
     return wall, foreign
 
 
+def _is_scaling_run(d: Path) -> bool:
+    """``d`` is one run of a --scaling measurement: a directory plain-*/dask-* holding at most
+    the files :func:`run_campaign` writes."""
+    return (d.is_dir() and not d.is_symlink() and d.name.startswith(("plain-", "dask-"))
+            and all(f.is_file() and not f.is_symlink() and f.name in (RESULTS, META, ".lock")
+                    for f in d.iterdir()))
+
+
+def _remove_scaling_runs(out: Path, repeat: int) -> None:
+    """Remove the ``rep0..rep{repeat-1}`` directories of an earlier measurement in ``out``,
+    and nothing else: a ``repK`` holding anything but an earlier measurement's run
+    directories is refused, never removed."""
+    for r in range(repeat):
+        d = out / f"rep{r}"
+        if not d.exists() and not d.is_symlink():
+            continue
+        entries = list(d.iterdir()) if d.is_dir() and not d.is_symlink() else None
+        ours = entries is not None and all(_is_scaling_run(e) for e in entries)
+        if not ours:
+            raise CampaignError(f"{d} is not an earlier --scaling run: move it or give "
+                                "--scaling another --out")
+    for r in range(repeat):
+        shutil.rmtree(out / f"rep{r}", ignore_errors=True)
+
+
 def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
                     controllers: Sequence[str], workers: int = 2, repeat: int = 3,
                     spin: int = 20_000_000, log: Callable[[str], None] = print,
@@ -1275,8 +1300,7 @@ def measure_scaling(spec: CampaignSpec, out: str | Path, flights: int,
     if (out / RESULTS).exists() or (out / META).exists():
         raise CampaignError(f"{out} holds a campaign: give --scaling another --out")
     out.mkdir(parents=True, exist_ok=True)
-    for old in out.glob("rep*"):  # an earlier measurement's runs
-        shutil.rmtree(old)
+    _remove_scaling_runs(out, repeat)
     flight_list = list(range(flights))
     reps = []
     log(f"scaling: 1 vs {workers} on a host of {os.cpu_count()} cores; {flights} flights x "

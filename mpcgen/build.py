@@ -3,15 +3,26 @@
 The extension is built from exactly the files ``mpcgen.codegen`` wrote, in a build
 directory of the caller's choosing (never the working directory), and is loaded by file
 path, without touching ``sys.path``.
+
+The build directory is a cache that survives interruptions and concurrent builds: each
+build compiles in a private temporary directory and moves the finished shared object into
+place with one ``os.replace``, then writes a stamp (the object's sha256) beside it; a cached
+object is reused only when its stamp matches. Builds of one module into one directory are
+serialised by an advisory file lock (``fcntl.flock``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import importlib.machinery
 import importlib.util
 import json
+import os
 import re
+import shutil
+import tempfile
 from pathlib import Path
 from types import ModuleType
 
@@ -64,25 +75,69 @@ def build_extension(
         h.update(f.name.encode() + f.read_bytes())
     h.update(" ".join(cflags).encode())
     modname = f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"
-    existing = sorted(build_dir.glob(f"{modname}*.so")) if build_dir.is_dir() else []
-    if existing:
-        return existing[0]
-    ffi = cffi.FFI()
-    cdef = [f"typedef {real} mpcgen_real;"]
-    for n, s in ctl.items():
-        cdef.append(_FIELDS.format(p=n, nz=s["nz"]))
-        cdef.append(_PROTOS.format(p=n))
-        for m in ("NX", "NU", "NY", "N", "NZ", "NP", "MAX_ITER"):
-            cdef.append(f"#define {n.upper()}_{m} ...")
-    ffi.cdef("\n".join(cdef))
-    ffi.set_source(
-        modname, "\n".join(f'#include "{n}.h"' for n in ctl),
-        sources=[str(s) for s in sources], include_dirs=[str(src_dir)],
-        extra_compile_args=list(cflags), libraries=["m"],
-    )
     build_dir.mkdir(parents=True, exist_ok=True)
-    so = ffi.compile(tmpdir=str(build_dir), verbose=not quiet)
-    return Path(so)
+    with _locked(build_dir / f"{modname}.lock"):
+        cached = _cached(build_dir, modname)
+        if cached is not None:
+            return cached
+        ffi = cffi.FFI()
+        cdef = [f"typedef {real} mpcgen_real;"]
+        for n, s in ctl.items():
+            cdef.append(_FIELDS.format(p=n, nz=s["nz"]))
+            cdef.append(_PROTOS.format(p=n))
+            for m in ("NX", "NU", "NY", "N", "NZ", "NP", "MAX_ITER"):
+                cdef.append(f"#define {n.upper()}_{m} ...")
+        ffi.cdef("\n".join(cdef))
+        ffi.set_source(
+            modname, "\n".join(f'#include "{n}.h"' for n in ctl),
+            sources=[str(s) for s in sources], include_dirs=[str(src_dir)],
+            extra_compile_args=list(cflags), libraries=["m"],
+        )
+        tmp = Path(tempfile.mkdtemp(prefix=f".{modname}-", dir=build_dir))
+        try:
+            built = Path(ffi.compile(tmpdir=str(tmp), verbose=not quiet))
+            so = build_dir / built.name
+            os.replace(built, so)
+            _write_atomic(build_dir / f"{modname}.stamp", _sha256(so))
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return so
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """Hold an exclusive advisory lock on ``path`` (created if missing)."""
+    with open(path, "a+b") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _cached(build_dir: Path, modname: str) -> Path | None:
+    """The cached shared object of ``modname``, if one is complete: its stamp (written only
+    after the object was moved into place) matches its content. Anything else (an object
+    left by an interrupted or older build, a truncated file) is removed."""
+    stamp = build_dir / f"{modname}.stamp"
+    want = stamp.read_text().strip() if stamp.is_file() else None
+    found = None
+    for so in sorted(build_dir.glob(f"{modname}.*so")):
+        if found is None and want is not None and so.stat().st_size > 0 and _sha256(so) == want:
+            found = so
+        else:
+            so.unlink(missing_ok=True)
+    return found
 
 
 def load_extension(so_path: Path) -> ModuleType:
