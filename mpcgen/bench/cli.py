@@ -1,0 +1,259 @@
+"""``mpcgen bench``: its arguments, the run of every step, and ``bench.json``.
+
+The JSON goes to ``OUT/bench.json``, the instances to ``OUT/instances.npz``, the profiles of
+mpcgen's QP and explicit law over the whole sequence (callgrind_annotate, by function and
+source line) to ``OUT/profile_NAME_qp.txt`` and ``OUT/profile_NAME_explicit.txt``; a table
+is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import os
+import platform
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..config import Config, load
+from ..laws import all_law_data, solve_refined
+from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
+from .measure import profile, run_callgrind, run_timing, time_python
+from .peers import build_daqp_drivers, build_osqp_drivers
+from .reference import gradients, reference_plans
+from .report import evaluate_targets, format_tables, summarize
+from .sequences import load_sequences, save_sequences, sequences_for
+from .sizes import code_sizes
+from .toolchain import BenchError, cc_version, log
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments of ``mpcgen bench``."""
+    p.add_argument("config", help="path of the TOML config")
+    p.add_argument("--out", help="output directory for bench.json (default out/bench)")
+    p.add_argument("--build-dir", help="where everything is built (default build/bench/<name>)")
+    p.add_argument("--instances", type=int, default=1000,
+                   help="instances per controller (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the instance generator")
+    p.add_argument("--sequence", metavar="NPZ",
+                   help="use a recorded sequence (NAME.x, NAME.w, NAME.ud arrays) instead of "
+                   "generating one; its first --instances instances are used")
+    p.add_argument("--reps", type=int, default=10,
+                   help="repetitions of the timed sequence; per instance the least time is kept")
+    p.add_argument("--no-callgrind", action="store_true", help="skip instruction counts")
+    p.add_argument("--no-sizes", action="store_true", help="skip the code-size builds")
+    p.add_argument("--peers", default="daqp,osqp",
+                   help="comma-separated peers to run: daqp, osqp (default both; 'none')")
+
+
+def _available(reason: str) -> dict:
+    """The entry of a solver that could not be run."""
+    return {"available": False, "reason": reason}
+
+
+def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
+              sequence: Path | None = None, reps: int = 10, callgrind: bool = True,
+              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp"),
+              cache: Path | None = None) -> dict:
+    """Everything of ``mpcgen bench``; writes ``out/bench.json`` and returns the report.
+    ``build`` holds the generated code, drivers and objects; ``cache`` (default
+    ``build/cache``) the downloaded DAQP source distribution and its library."""
+    t_start = time.monotonic()
+    out, build = Path(out).resolve(), Path(build).resolve()
+    cache = Path(cache).resolve() if cache else build / "cache"
+    out.mkdir(parents=True, exist_ok=True)
+    build.mkdir(parents=True, exist_ok=True)
+    datas = all_law_data(cfg)
+
+    # 1. the instance sequence
+    if sequence:
+        rec = load_sequences(Path(sequence))
+        missing = [c for c in cfg.controllers if c not in rec]
+        if missing:
+            raise BenchError(f"{sequence}: no sequence for controller(s) {missing}")
+        seqs = {c: rec[c].head(n) for c in cfg.controllers}
+        log(f"using the recorded sequence {sequence}")
+    else:
+        log("compiling the controllers (cffi) and generating closed-loop instances")
+        seqs = sequences_for(cfg, n, seed, build)
+    save_sequences(out / "instances.npz", seqs, {"config": cfg.name, "config_sha256": cfg.sha256})
+
+    # 2. inputs of the drivers
+    io_dir = build / "io"
+    io_dir.mkdir(exist_ok=True)
+    io, f_ext = {}, {}
+    for name, d in datas.items():
+        seq = seqs[name]
+        for arr, what in ((seq.x, d.spec.nx), (seq.w, d.spec.N * d.spec.ny), (seq.ud, d.spec.nu)):
+            if arr.shape[1] != what:
+                raise BenchError(f"{name}: sequence has {arr.shape[1]} columns, expected {what}")
+        f_ext[name] = gradients(d, seq)
+        io[name] = {"p": io_dir / f"{name}.p.bin", "f": io_dir / f"{name}.f.bin",
+                    "problem": io_dir / f"{name}.problem.bin"}
+        np.ascontiguousarray(seq.params(), dtype=np.float64).tofile(io[name]["p"])
+        np.ascontiguousarray(f_ext[name].astype(float)).tofile(io[name]["f"])
+        np.concatenate([np.ascontiguousarray(d.qp.H).ravel(), d.lb, d.ub]).astype(
+            np.float64).tofile(io[name]["problem"])
+
+    # 3. drivers
+    bindir = build / "bin"
+    bindir.mkdir(exist_ok=True)
+    log("building the drivers (mpcgen, plain loop)")
+    src = build / "src_double"
+    own, shared = generate_sources(cfg, src, "double")
+    drivers: dict[tuple, Driver] = {}
+    unavailable: dict[str, dict] = {}
+    peer_info: dict[str, dict] = {}
+    try:
+        drivers.update(build_mpcgen_drivers(cfg, datas, src, shared, bindir, io))
+    except BenchError as e:
+        for s in ("mpcgen_explicit", "mpcgen_qp", "plain_loop"):
+            unavailable[s] = _available(str(e))
+    cfg_size = size_route(cfg)
+    if cfg_size is not None:  # the same controllers on the size route, side by side
+        src_s = build / "src_double_size"
+        _, shared_s = generate_sources(cfg_size, src_s, "double")
+        try:
+            drivers.update(build_mpcgen_drivers(cfg_size, datas, src_s, shared_s, bindir, io,
+                                                suffix="_size", plain=False))
+        except BenchError as e:
+            for s in ("mpcgen_explicit_size", "mpcgen_qp_size"):
+                unavailable[s] = _available(str(e))
+    for peer in peers:
+        log(f"building {peer}")
+        try:
+            if peer == "daqp":
+                dr, info = build_daqp_drivers(datas, cache / "daqp", bindir, io)
+            elif peer == "osqp":
+                dr, info = build_osqp_drivers(datas, build / "osqp", bindir, io)
+            else:
+                raise BenchError(f"unknown peer {peer!r} (known: daqp, osqp)")
+            drivers.update(dr)
+            peer_info[peer] = {"available": True, "info": info}
+        except Exception as e:  # noqa: BLE001 - a peer that cannot be built is reported
+            reason = f"{type(e).__name__}: {e}" if not isinstance(e, BenchError) else str(e)
+            unavailable[peer] = _available(reason)
+            peer_info[peer] = _available(reason)
+            log(f"{peer} unavailable: {reason}")
+
+    # 4. timing, one driver at a time (nothing else running), then the Python reference
+    log(f"timing ({reps} repetitions of {n} solves per solver and controller)")
+    runs: dict[str, dict[str, dict]] = {c: {} for c in cfg.controllers}
+    for (solver, name), drv in drivers.items():
+        try:
+            runs[name][solver] = run_timing(drv, seqs[name].n, reps, io_dir)
+        except BenchError as e:
+            runs[name][solver] = _available(str(e))
+    log("timing the Python reference")
+    for name, d in datas.items():
+        runs[name]["python"] = time_python(d, seqs[name])
+    for name in cfg.controllers:
+        for solver, u in unavailable.items():
+            runs[name].setdefault(solver, u)
+
+    # 5. instructions
+    instr: dict[str, dict] = {c: {} for c in cfg.controllers}
+    profiles = {}
+    if callgrind and not shutil.which("valgrind"):
+        callgrind_reason = "valgrind not found"
+    elif not callgrind:
+        callgrind_reason = "--no-callgrind"
+    else:
+        callgrind_reason = None
+        log("counting instructions (callgrind)")
+        todo = [(k, d) for k, d in drivers.items() if runs[k[1]][k[0]].get("available", True)]
+        with cf.ThreadPoolExecutor(max_workers=2) as ex:
+            futs = {ex.submit(run_callgrind, d, seqs[k[1]].n, io_dir): k for k, d in todo}
+            for name in cfg.controllers:
+                for law in ("qp", "explicit"):
+                    k = (f"mpcgen_{law}", name)
+                    if k in drivers and shutil.which("callgrind_annotate"):
+                        p = out / f"profile_{name}_{law}.txt"
+                        futs[ex.submit(profile, drivers[k], seqs[name].n, p)] = ("profile", name)
+                        profiles[f"{name}_{law}"] = str(p)
+            for fut in cf.as_completed(futs):
+                solver, name = futs[fut]
+                try:
+                    res = fut.result()
+                except BenchError as e:
+                    res = {"unavailable": str(e)}
+                if solver != "profile":
+                    instr[name][solver] = res
+    if callgrind_reason:
+        for name in cfg.controllers:
+            for solver in runs[name]:
+                instr[name][solver] = {"unavailable": callgrind_reason}
+    for name in cfg.controllers:
+        instr[name].setdefault("python", {"unavailable": "not counted (Python)"})
+
+    # 6. references and summaries
+    log("high-accuracy references")
+    results = {}
+    for name, d in datas.items():
+        r = runs[name]
+        cands = [r[s]["solution"] for s in ("python", "mpcgen_qp", "daqp", "osqp")
+                 if s in r and "solution" in r[s]]
+        ref, res = reference_plans(d, f_ext[name], cands)
+        unc = -solve_refined(d.qp.H, f_ext[name].T).T[:, : d.spec.nu]
+        results[name] = summarize(name, d, seqs[name], r, instr[name], ref, unc, res)
+
+    # 7. code size
+    size_report = {}
+    if sizes:
+        log("code size (-Os/-O2, double/float)")
+        try:
+            size_report = code_sizes(cfg, datas, build, peer_info, "osqp" in peers)
+        except BenchError as e:
+            size_report = {"available": False, "reason": str(e)}
+        if cfg_size is not None and size_report.get("mpcgen"):
+            try:
+                size_report["mpcgen_size_route"] = code_sizes(
+                    cfg_size, datas, build / "size_route", peer_info, False)["mpcgen"]
+            except BenchError as e:
+                log(f"size-route build failed: {e}")
+
+    report = {
+        "config": cfg.name, "config_sha256": cfg.sha256,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(),
+                    "cpus": os.cpu_count(), "cc": cc_version()},
+        "settings": {"instances": n, "seed": seed, "reps": reps, "driver_cflags": DRIVER_CFLAGS,
+                     "callgrind": callgrind_reason or "per-solve dumps (--toggle-collect, "
+                     "--dump-after)", "timing": "clock_gettime(CLOCK_MONOTONIC) per solve, "
+                     "least over the repetitions per instance, clock-pair overhead subtracted; "
+                     "mean = whole sequence without per-solve clock reads"},
+        "peers": peer_info, "controllers": results, "sizes": size_report,
+        "profiles": profiles, "elapsed_s": None,
+    }
+    report["targets"] = evaluate_targets(results, size_report)
+    report["elapsed_s"] = round(time.monotonic() - t_start, 1)
+    (out / "bench.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    return report
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o).__name__)
+
+def main(args) -> int:
+    """``mpcgen bench`` with parsed ``args``: run, print the tables, say where it wrote."""
+    cfg = load(args.config)
+    out = Path(args.out) if args.out else Path("out") / "bench"
+    build = Path(args.build_dir) if args.build_dir else Path("build") / "bench" / cfg.name
+    cache = Path(args.build_dir) / "cache" if args.build_dir else Path("build") / "bench" / "cache"
+    peers = tuple(p.strip() for p in (args.peers or "").split(",")
+                  if p.strip() and p.strip() != "none")
+    report = run_bench(cfg, out, build, n=args.instances, seed=args.seed,
+                       sequence=args.sequence, reps=args.reps, callgrind=not args.no_callgrind,
+                       sizes=not args.no_sizes, peers=peers, cache=cache)
+    print(format_tables(report))
+    print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
+    return 0

@@ -1,0 +1,62 @@
+"""The C toolchain as the benchmark uses it: run a command, find the compiler, compile in
+parallel, and log progress to stderr."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+class BenchError(RuntimeError):
+    """A step of the benchmark that could not be done (a peer that cannot be built, ...)."""
+
+
+def log(msg: str) -> None:
+    """One timestamped progress line on stderr."""
+    print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def run(cmd: list, cwd: Path | None = None, env: dict | None = None, timeout: float = 900):
+    """Run ``cmd``; a failure (exit status, timeout, missing program) is a :class:`BenchError`
+    quoting the last error lines of its output."""
+    try:
+        p = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True,
+                           text=True, timeout=timeout)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise BenchError(f"{Path(str(cmd[0])).name}: {e}") from e
+    if p.returncode != 0:
+        lines = [ln for ln in (p.stderr or p.stdout).strip().splitlines()
+                 if ln.strip() and not ln.startswith("WARNING")]
+        errors = [ln for ln in lines if "error" in ln.lower()]
+        tail = (errors or lines)[-4:]
+        raise BenchError(f"`{' '.join(map(str, cmd[:3]))} ...` failed ({p.returncode}): "
+                         + " | ".join(tail))
+    return p
+
+
+def cc() -> str:
+    """The C compiler: $CC, else gcc, else cc."""
+    found = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if not found:
+        raise BenchError("no C compiler (gcc) on PATH")
+    return found
+
+
+def compile_many(jobs: list[list], workers: int = 2) -> None:
+    """Run compiler command lines in parallel; the first failure is raised."""
+    with cf.ThreadPoolExecutor(max_workers=workers) as ex:
+        for fut in [ex.submit(run, j) for j in jobs]:
+            fut.result()
+
+
+def cc_version() -> str:
+    """First line of ``cc --version`` (or why it could not be had)."""
+    try:
+        return run([cc(), "--version"]).stdout.splitlines()[0]
+    except BenchError as e:
+        return str(e)
