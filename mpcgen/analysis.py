@@ -67,10 +67,27 @@ def _fmt_matrix(M: np.ndarray, rows, cols, indent: str = "      ") -> list[str]:
     return out
 
 
+def _model_lines(s) -> list[str]:
+    """The operating point of a CasADi model and the terminal cost, when there are any."""
+    out = []
+    m = s.model
+    if not isinstance(m, str) and m.x_op is not None:
+        lab = s.labels
+        xs = ", ".join(f"{n} {v:.6g}" for n, v in zip(lab["states"], m.x_op))
+        us = ", ".join(f"{n} {v:.6g}" for n, v in zip(lab["inputs"], m.u_op))
+        out.append(f"  linearised at x_op ({xs}), u_op ({us})")
+    if s.terminal is not None:
+        out.append("  terminal cost " + ("from the discrete Riccati equation (dare)"
+                                         if isinstance(s.terminal, str) else "P (given)"))
+    return out
+
+
 def format_report(d: LawData, r: ControllerReport) -> str:
     s = d.spec
     lab = s.labels
-    model = s.model if isinstance(s.model, str) else "matrices"
+    model = s.model if isinstance(s.model, str) else s.model.source
+    if not isinstance(s.model, str) and s.model.discrete:
+        model += ", discrete time"
     lines = [
         f"controller {r.name}  ({model}, law {s.law.value})",
         f"  states {r.nx} ({', '.join(lab['states'])}), inputs {r.nu} ({', '.join(lab['inputs'])}),"
@@ -78,6 +95,7 @@ def format_report(d: LawData, r: ControllerReport) -> str:
         f"  Ts {r.Ts:g} s ({1 / r.Ts:g} Hz), horizon N {r.N} ({r.N * r.Ts:g} s), QP size {r.nz}",
         f"  Q diag {np.diag(s.Q).tolist()}, R diag {np.diag(s.R).tolist()}",
         f"  bounds u_min {s.u_min.tolist()}, u_max {s.u_max.tolist()}, u_ref {s.u_ref.tolist()}",
+        *_model_lines(s),
         f"  cond(H) {r.cond_H:.3g}" + ("  (too large for a float build)" if r.cond_H * 2**-24 > 1e-5 else ""),
         f"  controllable {'yes' if r.controllable else 'no'}, stabilizable {'yes' if r.stabilizable else 'NO'}",
         "  first-move gains u = Kx x + Kw w + Kud ud + k0 (Kw summed over the horizon):",

@@ -7,6 +7,15 @@ Prediction (42)-(43): ``x(k+i) = Φ_i x(k) + Ψ_i ũ + Θ_i g̃``, i = 1..N. Cos
 
 with the errata of paper-notes applied: H = 2 Σ (Ψ_iᵀ CᵀQC Ψ_i + Π_iᵀ R Π_i) (R, not Q, in
 the second term) and the affine term discretised with the model.
+
+A model with feedthrough predicts ``y(k+i) = C x(k+i) + D u(k+min(i, N-1)) + e`` (the last
+move held at step N), and an optional terminal term ``‖x(k+N) - x_s‖²_P`` is added, with
+``x_s = S w(k+N) + s0`` the steady state whose output is the last reference (the least-squares,
+minimum-norm solution of ``x = A x + B u + c``, ``C x + D u + e = w``). For ``terminal =
+"dare"``, ``P = P_∞ - CᵀQC`` with ``P_∞`` the discrete Riccati solution of the output-weighted
+problem, so that x(k+N) is weighted by ``P_∞`` in all: with D = 0 and a consistent reference,
+the horizon-N cost is then the infinite-horizon cost and the unconstrained first move is the
+LQR's.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from .discretise import DiscreteModel
 
@@ -39,6 +49,7 @@ class CondensedQP:
     F2: np.ndarray
     F3: np.ndarray
     F4: np.ndarray
+    P: np.ndarray | None = None  # the terminal weight, None without a terminal term
 
     @property
     def nz(self) -> int:
@@ -53,9 +64,61 @@ class CondensedQP:
         """``½ ũᵀHũ + fᵀũ`` (the constant term is left out)."""
         return float(0.5 * u @ self.H @ u + self.gradient(x, w, ud) @ u)
 
+    def output_prediction(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``Yx`` (N·ny, nx), ``Yu`` (N·ny, N·nu), ``Yc`` (N·ny,): the predicted outputs
+        y(k+1..k+N) stacked are ``Yx x + Yu ũ + Yc`` (feedthrough of the held last move at N)."""
+        m, N = self.model, self.N
+        nx, nu, ny = m.nx, m.nu, m.ny
+        Yx = np.zeros((N * ny, nx))
+        Yu = np.zeros((N * ny, N * nu))
+        Yc = np.zeros(N * ny)
+        for i in range(1, N + 1):
+            rows, xr = slice((i - 1) * ny, i * ny), slice((i - 1) * nx, i * nx)
+            Yx[rows] = m.C @ self.Phi[xr]
+            Yu[rows] = m.C @ self.Psi[xr]
+            Yc[rows] = m.C @ self.Theta_g[xr] + m.em
+            if m.D is not None:
+                j = min(i, N - 1)
+                Yu[rows, j * nu : (j + 1) * nu] += m.D
+        return Yx, Yu, Yc
 
-def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray) -> CondensedQP:
-    """Build Φ, Ψ, Θg̃, H and F1..F4 for horizon ``N``."""
+
+def steady_state_map(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
+    """``S`` (nx, ny), ``s0`` (nx,): ``x_s = S w + s0`` is the least-squares, minimum-norm
+    steady state of the model whose output is w (``x = A x + B u + c``, ``y = w``)."""
+    A, B, C, D = model.A, model.B, model.C, model.Dm
+    nx = model.nx
+    M = np.block([[A - np.eye(nx), B], [C, D]])
+    Mp = np.linalg.pinv(M)[:nx]
+    return Mp[:, nx:], Mp @ np.concatenate([-model.c, -model.em])
+
+
+def dare_terminal_weight(model: DiscreteModel, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``P_∞ - CᵀQC``: the terminal weight of ``terminal = "dare"``, from the discrete
+    Riccati equation of the output-weighted problem (state weight CᵀQC, input weight
+    R + DᵀQD, cross term CᵀQD).
+
+    Raises
+    ------
+    ValueError
+        When the equation has no stabilising solution (e.g. (A, B) not stabilisable).
+    """
+    A, B, C, D = model.A, model.B, model.C, model.Dm
+    Qx, S, Ru = C.T @ Q @ C, C.T @ Q @ D, R + D.T @ Q @ D
+    try:
+        P = scipy.linalg.solve_discrete_are(A, B, Qx, Ru, s=S)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise ValueError(f"no stabilising solution of the discrete Riccati equation ({e})") from None
+    if not np.all(np.isfinite(P)):
+        raise ValueError("no stabilising solution of the discrete Riccati equation")
+    Pt = P - Qx
+    return 0.5 * (Pt + Pt.T)
+
+
+def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
+             P: np.ndarray | None = None) -> CondensedQP:
+    """Build Φ, Ψ, Θg̃, H and F1..F4 for horizon ``N``, with the terminal weight ``P``
+    (the term ``‖x(k+N) - x_s‖²_P``) when given."""
     A, B, C, c = model.A, model.B, model.C, model.c
     nx, nu, ny = model.nx, model.nu, model.ny
     Phi = np.zeros((N * nx, nx))
@@ -89,5 +152,24 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray) -> Cond
         F2[:, (i - 1) * ny : i * ny] = -2 * Psi_i.T @ C.T @ Q
         F3[(i - 1) * nu : i * nu] = -2 * R
         F4 += 2 * Psi_i.T @ CQC @ Theta_g[rows]
+    qp = CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P)
+    if model.D is not None:  # the output terms again, from the predicted outputs
+        Yx, Yu, Yc = qp.output_prediction()
+        Qb = np.kron(np.eye(N), Q)
+        H = 2 * Yu.T @ Qb @ Yu
+        for i in range(N):
+            H[i * nu : (i + 1) * nu, i * nu : (i + 1) * nu] += 2 * R
+        F1, F2, F4 = 2 * Yu.T @ Qb @ Yx, -2 * Yu.T @ Qb, 2 * Yu.T @ Qb @ Yc
+    elif model.e is not None:  # ‖C x + e - w‖ = ‖C x - (w - e)‖
+        F4 = F4 - F2 @ np.tile(model.e, N)
+    if P is not None:
+        S, s0 = steady_state_map(model)
+        rows = slice((N - 1) * nx, N * nx)
+        PsiP = Psi[rows].T @ P
+        H = H + 2 * PsiP @ Psi[rows]
+        F1 = F1 + 2 * PsiP @ Phi[rows]
+        F2 = F2.copy()
+        F2[:, (N - 1) * ny :] += -2 * PsiP @ S
+        F4 = F4 + 2 * PsiP @ (Theta_g[rows] - s0)
     H = 0.5 * (H + H.T)
-    return CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4)
+    return CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P)

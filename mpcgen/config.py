@@ -150,6 +150,9 @@ class SimSettings:
     battery_compensation: bool = True  # the stack scales PWM by (V_full / V_measured)^exponent
     deadline_policy: str = "late"  # over budget: "late" (applied late), "hold", or "count" only
     piv_rate: float = 200.0  # Hz, rate of the PIV baselines (commander and stabilizer)
+    # [[sim.scenario]] tables of a config that is not the quadrotor cascade, read by
+    # firmware_sim.generic (which validates them).
+    scenario: tuple[dict, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -179,12 +182,28 @@ SIM_CHOICES = {
 
 @dataclass(frozen=True)
 class MatrixModel:
-    """A continuous-time LTI model given as matrices: ``xdot = A x + B u + affine``, ``y = C x``."""
+    """A linear model of one controller: ``xdot = A x + B u + affine`` (with ``discrete``,
+    ``x(k+1) = A x(k) + B u(k) + affine`` at the controller's Ts) and ``y = C x + D u +
+    y_offset``.
+
+    Given as matrices, or obtained from a CasADi function (``source`` says which) linearised
+    at the operating point ``x_op``, ``u_op``; ``function`` is then that CasADi function
+    ``(x, u) -> xdot[, y]``, for the SIL. ``names`` holds the optional state, input and
+    output names (keys "states", "inputs", "outputs").
+    """
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     affine: np.ndarray
+    D: np.ndarray | None = None
+    y_offset: np.ndarray | None = None
+    discrete: bool = False
+    names: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    source: str = "matrices"
+    function: Any = None
+    x_op: np.ndarray | None = None
+    u_op: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -207,17 +226,19 @@ class ControllerSpec:
     qp_max_iter: int
     input_guard: float  # |x|, |w|, |ud| above this are rejected as absurd by the C
     optimize: str = "speed"  # "speed": dense gains per block; "size": Toeplitz gradient, less data
+    terminal: str | np.ndarray | None = None  # "dare", a (nx, nx) weight P, or None (no term)
 
     @property
     def labels(self) -> dict[str, tuple[str, ...]]:
-        """State, input and output labels."""
+        """State, input and output labels (the model's names, else x0.., u0.., y0..)."""
         if isinstance(self.model, str):
             return NAMED_MODELS[self.model]
-        return {
+        default = {
             "states": tuple(f"x{i}" for i in range(self.nx)),
             "inputs": tuple(f"u{i}" for i in range(self.nu)),
             "outputs": tuple(f"y{i}" for i in range(self.ny)),
         }
+        return {k: self.model.names.get(k, v) for k, v in default.items()}
 
 
 @dataclass(frozen=True)
@@ -375,35 +396,36 @@ def _dataclass_table(key: str, table: Any, cls: type):
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
-    "optimize",
+    "optimize", "terminal",
 }
 
 
-def _model(key: str, v: Any) -> tuple[str | MatrixModel, int, int, int]:
+def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, int]:
     if isinstance(v, str):
         if v not in NAMED_MODELS:
             raise ConfigError(key, v, f"one of {sorted(NAMED_MODELS)} or a [{key}] table")
         lab = NAMED_MODELS[v]
         return v, len(lab["states"]), len(lab["inputs"]), len(lab["outputs"])
-    _check_keys(key, v, {"A", "B", "C", "affine"}, {"A", "B", "C"})
-    A, B, C = (_matrix(f"{key}.{m}", v[m]) for m in "ABC")
-    n = A.shape[0]
-    if A.shape != (n, n):
-        raise ConfigError(f"{key}.A", v["A"], f"a square matrix (got {A.shape[0]}x{A.shape[1]})")
-    if B.shape[0] != n:
-        raise ConfigError(f"{key}.B", v["B"], f"{n} rows, as A has {n} states")
-    if C.shape[1] != n:
-        raise ConfigError(f"{key}.C", v["C"], f"{n} columns, as A has {n} states")
-    c = _vector(f"{key}.affine", v["affine"], n) if "affine" in v else np.zeros(n)
-    return MatrixModel(A, B, C, c), n, B.shape[1], C.shape[0]
+    from .models import model_from_table  # models.py builds on this module's types
+
+    m = model_from_table(key, v, base)
+    return m, m.A.shape[0], m.B.shape[1], m.C.shape[0]
 
 
-def _controller(name: str, t: Any, has_vehicle: bool) -> ControllerSpec:
+def _terminal(key: str, v: Any, nx: int) -> str | np.ndarray:
+    if v == "dare":
+        return "dare"
+    if isinstance(v, str) or not isinstance(v, list):
+        raise ConfigError(key, v, f'"dare" or a {nx}x{nx} positive semi-definite matrix (a list: its diagonal)')
+    return _weight(key, v, nx, definite=False)
+
+
+def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerSpec:
     key = f"controllers.{name}"
     if not _C_IDENT.fullmatch(name) or name in _C_KEYWORDS:
         raise ConfigError(key, name, "a controller name that is a C identifier")
     _check_keys(key, t, _CONTROLLER_KEYS, {"Ts", "N", "Q", "R", "u_min", "u_max", "model"})
-    model, nx, nu, ny = _model(f"{key}.model", t["model"])
+    model, nx, nu, ny = _model(f"{key}.model", t["model"], base)
     if isinstance(model, str) and not has_vehicle:
         raise ConfigError(f"{key}.model", model, "a [vehicle] table, which a named model needs")
     Ts = _positive(f"{key}.Ts", t["Ts"])
@@ -415,7 +437,12 @@ def _controller(name: str, t: Any, has_vehicle: bool) -> ControllerSpec:
     for i in range(nu):
         if u_min[i] > u_max[i]:
             raise ConfigError(f"{key}.u_min[{i}]", float(u_min[i]), f"<= u_max[{i}] = {u_max[i]}")
-    u_ref = _vector(f"{key}.u_ref", t["u_ref"], nu) if "u_ref" in t else np.zeros(nu)
+    if "u_ref" in t:
+        u_ref = _vector(f"{key}.u_ref", t["u_ref"], nu)
+    elif isinstance(model, MatrixModel) and model.u_op is not None:
+        u_ref = model.u_op.copy()  # a CasADi model's operating (trim) input
+    else:
+        u_ref = np.zeros(nu)
     for i in range(nu):
         if not u_min[i] <= u_ref[i] <= u_max[i]:
             raise ConfigError(
@@ -432,10 +459,16 @@ def _controller(name: str, t: Any, has_vehicle: bool) -> ControllerSpec:
     optimize = t.get("optimize", "speed")
     if optimize not in ("speed", "size"):
         raise ConfigError(f"{key}.optimize", optimize, '"speed" or "size"')
+    terminal = _terminal(f"{key}.terminal", t["terminal"], nx) if "terminal" in t else None
+    if optimize == "size":  # its Toeplitz gradient holds only the stage terms of y = C x
+        if terminal is not None:
+            raise ConfigError(f"{key}.terminal", t["terminal"], 'no terminal cost with optimize = "size"')
+        if isinstance(model, MatrixModel) and model.D is not None and np.any(model.D != 0):
+            raise ConfigError(f"{key}.model.D", model.D.tolist(), 'D = 0 with optimize = "size"')
     return ControllerSpec(
         name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
         model=model, nx=nx, nu=nu, ny=ny, qp_max_iter=qp_max_iter, input_guard=guard,
-        optimize=optimize,
+        optimize=optimize, terminal=terminal,
     )
 
 
@@ -464,8 +497,14 @@ def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLin
     return tuple(links)
 
 
-def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes = b"") -> Config:
-    """Validate an already-parsed TOML document."""
+def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes = b"",
+          base: Path | None = None) -> Config:
+    """Validate an already-parsed TOML document.
+
+    Files a model names (``casadi = "PATH"``, ``python = "module:function"``) are found
+    relative to ``base``, by default the folder of ``path``, else the working directory.
+    """
+    base = Path(base) if base is not None else (Path(path).parent if path is not None else Path.cwd())
     _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim", "analysis"},
                 {"controllers"})
     cname = data.get("name", name)
@@ -481,7 +520,7 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
     ctl = data["controllers"]
     if not isinstance(ctl, dict) or not ctl:
         raise ConfigError("controllers", ctl, "at least one [controllers.NAME] table")
-    controllers = {n: _controller(n, t, vehicle is not None) for n, t in ctl.items()}
+    controllers = {n: _controller(n, t, vehicle is not None, base) for n, t in ctl.items()}
     prefixes = {}
     for n in controllers:  # C macros are upper-cased: names must stay distinct
         if n.upper() in prefixes:
@@ -495,7 +534,14 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
             raise ConfigError(f"target.budget_us.{k}", k, f"a controller name, one of {sorted(controllers)}")
     if target.scale <= 0:
         raise ConfigError("target.scale", target.scale, "a number > 0")
-    sim = _dataclass_table("sim", data.get("sim", {}), SimSettings)
+    sim_t = data.get("sim", {})
+    scen = sim_t.get("scenario", []) if isinstance(sim_t, dict) else []
+    if not isinstance(scen, list) or not all(isinstance(e, dict) for e in scen):
+        raise ConfigError("sim.scenario", scen, "an array of tables [[sim.scenario]]")
+    if isinstance(sim_t, dict):
+        sim_t = {k: v for k, v in sim_t.items() if k != "scenario"}
+    sim = _dataclass_table("sim", sim_t, SimSettings)
+    sim = dataclasses.replace(sim, scenario=tuple(scen))
     for fname, choices in SIM_CHOICES.items():
         v = getattr(sim, fname)
         if v not in choices:

@@ -16,18 +16,33 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from .models import LinearModel
+from .config import ControllerSpec, MatrixModel, Vehicle
+from .models import LinearModel, continuous_model
 
 
 @dataclass(frozen=True)
 class DiscreteModel:
-    """``x(k+1) = A x(k) + B u(k) + c``, ``y(k) = C x(k)``, sample time ``Ts``."""
+    """``x(k+1) = A x(k) + B u(k) + c``, ``y(k) = C x(k) + D u(k) + e``, sample time ``Ts``.
+
+    ``D`` and ``e`` are zero unless given (see :attr:`Dm`, :attr:`em`)."""
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     c: np.ndarray
     Ts: float
+    D: np.ndarray | None = None
+    e: np.ndarray | None = None
+
+    @property
+    def Dm(self) -> np.ndarray:
+        """The feedthrough D, zeros when the model has none."""
+        return self.D if self.D is not None else np.zeros((self.ny, self.nu))
+
+    @property
+    def em(self) -> np.ndarray:
+        """The output offset e, zeros when the model has none."""
+        return self.e if self.e is not None else np.zeros(self.ny)
 
     @property
     def nx(self) -> int:
@@ -64,5 +79,17 @@ def zoh(model: LinearModel, Ts: float) -> DiscreteModel:
     M[:n, n + m] = model.c
     E = expm(M * Ts)
     return DiscreteModel(
-        A=E[:n, :n], B=E[:n, n : n + m], C=model.C.copy(), c=E[:n, n + m].copy(), Ts=Ts
+        A=E[:n, :n], B=E[:n, n : n + m], C=model.C.copy(), c=E[:n, n + m].copy(), Ts=Ts,
+        D=None if model.D is None else model.D.copy(), e=None if model.e is None else model.e.copy(),
     )
+
+
+def discrete_model(spec: ControllerSpec, vehicle: Vehicle | None) -> DiscreteModel:
+    """The prediction model of one controller at its Ts: the ZOH of its continuous model, or
+    the matrices as given for a model with ``discrete = true``."""
+    m = spec.model
+    if isinstance(m, MatrixModel) and m.discrete:
+        return DiscreteModel(A=m.A.copy(), B=m.B.copy(), C=m.C.copy(), c=m.affine.copy(), Ts=spec.Ts,
+                             D=None if m.D is None else m.D.copy(),
+                             e=None if m.y_offset is None else m.y_offset.copy())
+    return zoh(continuous_model(spec, vehicle), spec.Ts)

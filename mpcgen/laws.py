@@ -23,10 +23,9 @@ import osqp
 import scipy.linalg
 import scipy.sparse as sp
 
-from .condense import CondensedQP, condense
+from .condense import CondensedQP, condense, dare_terminal_weight
 from .config import Config, ConfigError, ControllerSpec, Law, Vehicle
-from .discretise import DiscreteModel, zoh
-from .models import continuous_model
+from .discretise import DiscreteModel, discrete_model
 
 # Status codes, the same as the generated C's (NAME_SOLVED, ...).
 SOLVED = 0
@@ -187,9 +186,14 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
     """
     with np.errstate(all="ignore"):
         try:
-            dm = zoh(continuous_model(spec, vehicle), spec.Ts)
-            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R))
-            ok = bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
+            dm = discrete_model(spec, vehicle)
+        except (ValueError, np.linalg.LinAlgError):
+            dm = None
+        ok = dm is not None and bool(np.isfinite(dm.A).all() and np.isfinite(dm.B).all())
+        P = terminal_weight(spec, dm) if ok else None
+        try:
+            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P)) if ok else None
+            ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
         except (ValueError, np.linalg.LinAlgError):
             ok = False
     if not ok:
@@ -198,6 +202,24 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
             "weights and a model whose condensed Hessian is finite and positive definite in double",
         )
     return d
+
+
+def terminal_weight(spec: ControllerSpec, dm: DiscreteModel) -> np.ndarray | None:
+    """The terminal weight P of a controller (None without ``terminal``).
+
+    Raises
+    ------
+    ConfigError
+        For ``terminal = "dare"`` when the Riccati equation has no stabilising solution.
+    """
+    if spec.terminal is None or not isinstance(spec.terminal, str):
+        return spec.terminal
+    try:
+        return dare_terminal_weight(dm, spec.Q, spec.R)
+    except ValueError:
+        raise ConfigError(f"controllers.{spec.name}.terminal", "dare",
+                          "a model and Q, R whose discrete Riccati equation has a stabilising "
+                          "solution ((A, B) stabilisable, (C'QC, A) detectable), or a matrix") from None
 
 
 def all_law_data(cfg: Config) -> dict[str, LawData]:

@@ -1,19 +1,33 @@
-"""Continuous-time models: the nonlinear quadrotor in CasADi and its linear subsystems.
+"""Models: the nonlinear quadrotor in CasADi, its linear subsystems, and the user's models.
 
 The three MPC models are not retyped from the paper's (35)-(38): they are obtained by
 linearising the nonlinear model (17)-(24) at hover with CasADi's Jacobian, under the paper's
 assumptions (26) (no drag, no rotor gyroscopics), and then split into the altitude, x-y and
-attitude subsystems. A model given as matrices in the config passes through unchanged.
+attitude subsystems.
+
+A ``[controllers.NAME.model]`` table is read here (:func:`model_from_table`): either matrices
+(continuous or, with ``discrete = true``, discrete time, optional ``D``), or a CasADi function
+``(x, u) -> xdot[, y]`` -- from a file saved with ``Function.save`` (``casadi = "PATH"``) or
+returned by a Python function (``python = "module:function"``) -- linearised by CasADi's
+Jacobians at the operating point ``x_op``, ``u_op`` (the trim input, found with IPOPT, when
+``u_op`` is left out). Either way the result is a :class:`~mpcgen.config.MatrixModel`.
 """
 
 from __future__ import annotations
 
+import importlib
+import sys
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from .config import NAMED_MODELS, ControllerSpec, MatrixModel, Vehicle
+from .config import (
+    _C_IDENT, NAMED_MODELS, ConfigError, ControllerSpec, MatrixModel, Vehicle, _check_keys, _matrix,
+    _vector,
+)
 
 # Order of the 12 states of (24) and of the inputs U of (23).
 STATES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
@@ -22,12 +36,14 @@ INPUTS = ("U1", "U2", "U3", "U4")
 
 @dataclass(frozen=True)
 class LinearModel:
-    """``xdot = A x + B u + c``, ``y = C x`` (continuous time)."""
+    """``xdot = A x + B u + c``, ``y = C x + D u + e`` (continuous time; D and e default to 0)."""
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     c: np.ndarray
+    D: np.ndarray | None = None
+    e: np.ndarray | None = None
 
 
 def quadrotor_dynamics(
@@ -129,7 +145,11 @@ def continuous_model(spec: ControllerSpec, vehicle: Vehicle | None) -> LinearMod
     """The continuous-time linear model of one controller."""
     if isinstance(spec.model, MatrixModel):
         m = spec.model
-        return LinearModel(m.A.copy(), m.B.copy(), m.C.copy(), m.affine.copy())
+        if m.discrete:
+            raise ValueError(f"controller {spec.name!r}: its model is given in discrete time")
+        return LinearModel(m.A.copy(), m.B.copy(), m.C.copy(), m.affine.copy(),
+                           None if m.D is None else m.D.copy(),
+                           None if m.y_offset is None else m.y_offset.copy())
     if vehicle is None:  # config validation already rejects this
         raise ValueError(f"controller {spec.name!r}: a named model needs a [vehicle] table")
     lab = NAMED_MODELS[spec.model]
@@ -142,3 +162,201 @@ def continuous_model(spec: ControllerSpec, vehicle: Vehicle | None) -> LinearMod
         [rename(u) for u in lab["inputs"]],
         [rename(o) for o in lab["outputs"]],
     )
+
+
+# ------------------------------------------------------------------------------------------
+# The [controllers.NAME.model] table
+
+
+_MATRIX_KEYS = {"A", "B", "C", "D", "affine", "discrete", "states", "inputs", "outputs"}
+_FUNCTION_KEYS = {"casadi", "python", "x_op", "u_op", "C", "D", "states", "inputs", "outputs"}
+
+
+def model_from_table(key: str, t: Any, base: Path) -> MatrixModel:
+    """Read a model table: matrices, or a CasADi function linearised at its operating point.
+
+    ``key`` is the table's key path (for errors), ``base`` the folder that relative paths
+    and Python modules are found in.
+
+    Raises
+    ------
+    ConfigError
+        On any invalid entry, a function that cannot be loaded or has the wrong signature,
+        and an operating point with no trim input.
+    """
+    if isinstance(t, dict) and ("casadi" in t or "python" in t):
+        return _function_model(key, t, base)
+    _check_keys(key, t, _MATRIX_KEYS, {"A", "B", "C"})
+    A, B, C = (_matrix(f"{key}.{m}", t[m]) for m in "ABC")
+    n = A.shape[0]
+    if A.shape != (n, n):
+        raise ConfigError(f"{key}.A", t["A"], f"a square matrix (got {A.shape[0]}x{A.shape[1]})")
+    if B.shape[0] != n:
+        raise ConfigError(f"{key}.B", t["B"], f"{n} rows, as A has {n} states")
+    if C.shape[1] != n:
+        raise ConfigError(f"{key}.C", t["C"], f"{n} columns, as A has {n} states")
+    c = _vector(f"{key}.affine", t["affine"], n) if "affine" in t else np.zeros(n)
+    D = _feedthrough(key, t, C.shape[0], B.shape[1])
+    discrete = t.get("discrete", False)
+    if not isinstance(discrete, bool):
+        raise ConfigError(f"{key}.discrete", discrete, "true or false")
+    return MatrixModel(A, B, C, c, D=D, discrete=discrete,
+                       names=_names(key, t, n, B.shape[1], C.shape[0]))
+
+
+def _feedthrough(key: str, t: dict, ny: int, nu: int) -> np.ndarray | None:
+    if "D" not in t:
+        return None
+    D = _matrix(f"{key}.D", t["D"])
+    if D.shape != (ny, nu):
+        raise ConfigError(f"{key}.D", t["D"], f"a {ny}x{nu} matrix (outputs x inputs)")
+    return D
+
+
+def _names(key: str, t: dict, nx: int, nu: int, ny: int) -> dict[str, tuple[str, ...]]:
+    out = {}
+    for k, n in (("states", nx), ("inputs", nu), ("outputs", ny)):
+        if k not in t:
+            continue
+        v = t[k]
+        if (not isinstance(v, list) or len(v) != n
+                or not all(isinstance(e, str) and _C_IDENT.fullmatch(e) for e in v)):
+            raise ConfigError(f"{key}.{k}", v, f"a list of {n} names made of letters, digits and _")
+        if len(set(v)) != n:
+            raise ConfigError(f"{key}.{k}", v, "distinct names")
+        out[k] = tuple(v)
+    return out
+
+
+def _load_function(key: str, t: dict, base: Path) -> tuple[ca.Function, str]:
+    """The CasADi function a model table names, and a short description of where from."""
+    if "casadi" in t and "python" in t:
+        raise ConfigError(f"{key}.python", t["python"], 'either "casadi" or "python", not both')
+    if "casadi" in t:
+        v = t["casadi"]
+        if isinstance(v, ca.Function):  # given from Python (mpcgen.parse)
+            return v, f"casadi function {v.name()}"
+        if not isinstance(v, str) or not v:
+            raise ConfigError(f"{key}.casadi", v, "the path of a file saved with casadi.Function.save")
+        path = Path(v) if Path(v).is_absolute() else base / v
+        if not path.is_file():
+            raise ConfigError(f"{key}.casadi", v, f"an existing file (looked for {path})")
+        try:
+            return ca.Function.load(str(path)), f"casadi {v}"
+        except RuntimeError:
+            raise ConfigError(f"{key}.casadi", v, "a file saved with casadi.Function.save") from None
+    v = t["python"]
+    if not isinstance(v, str) or v.count(":") != 1 or not all(v.split(":")):
+        raise ConfigError(f"{key}.python", v, '"module:function", a function returning a casadi.Function')
+    mod_name, fn_name = v.split(":")
+    saved = list(sys.path)
+    sys.path.insert(0, str(base))
+    try:
+        fn = getattr(importlib.import_module(mod_name), fn_name)
+        f = fn()
+    except Exception as e:  # noqa: BLE001 - any failure of the user's code is a config error
+        msg = " ".join(str(e).split())[:120] or type(e).__name__
+        raise ConfigError(f"{key}.python", v, f"an importable function returning a casadi.Function ({msg})") from None
+    finally:
+        sys.path[:] = saved
+    if not isinstance(f, ca.Function):
+        raise ConfigError(f"{key}.python", v, f"a function returning a casadi.Function (it returned {type(f).__name__})")
+    return f, f"python {v}"
+
+
+def _signature(key: str, f: ca.Function) -> tuple[int, int, int | None]:
+    """nx, nu and ny (None without a second output) of ``f: (x, u) -> xdot[, y]``."""
+    ok = f.n_in() == 2 and f.n_out() in (1, 2) and all(
+        f.size2_in(i) == 1 for i in range(2)) and all(f.size2_out(i) == 1 for i in range(f.n_out()))
+    nx, nu = (f.size1_in(0), f.size1_in(1)) if ok else (0, 0)
+    if not ok or f.size1_out(0) != nx or nx == 0 or nu == 0:
+        sig = f"({', '.join(f'{f.name_in(i)}[{f.size1_in(i)}x{f.size2_in(i)}]' for i in range(f.n_in()))})"
+        raise ConfigError(key, f"{f.name()}{sig} -> {f.n_out()} output(s)",
+                          "a casadi.Function (x, u) -> xdot[, y] of column vectors, xdot as long as x")
+    return nx, nu, (f.size1_out(1) if f.n_out() == 2 else None)
+
+
+def trim_input(f: ca.Function, x_op: np.ndarray, nu: int) -> tuple[np.ndarray, float]:
+    """The input that makes ``x_op`` an equilibrium: the least-squares
+    solution of ``f(x_op, u) = 0`` found by IPOPT, refined by Gauss-Newton steps with
+    CasADi's Jacobian. Returns ``(u, max |f(x_op, u)|)``; a residual that does not vanish
+    means there is no trim input."""
+    u = ca.MX.sym("u", nu)
+    r = f(ca.DM(x_op), u)
+    if isinstance(r, (list, tuple)):
+        r = r[0]
+    solver = ca.nlpsol("trim", "ipopt", {"x": u, "f": 0.5 * ca.sumsqr(r)},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                        "ipopt.tol": 1e-14, "ipopt.max_iter": 500})
+    with np.errstate(all="ignore"):
+        z = np.array(solver(x0=np.zeros(nu))["x"], dtype=float).ravel()
+    res_jac = ca.Function("trim_res", [u], [r, ca.jacobian(r, u)])
+    for _ in range(5):  # Gauss-Newton polish to double precision
+        res, J = (np.array(v, dtype=float) for v in res_jac(z))
+        step = np.linalg.lstsq(J, -res.ravel(), rcond=None)[0]
+        if not np.all(np.isfinite(step)):
+            break
+        z = z + step
+    res = np.array(res_jac(z)[0], dtype=float).ravel()
+    return z, float(np.abs(res).max()) if np.all(np.isfinite(res)) else float("inf")
+
+
+def linearise(f: ca.Function, x_op: np.ndarray, u_op: np.ndarray):
+    """Jacobians of ``f: (x, u) -> xdot[, y]`` at the operating point, in affine form.
+
+    Returns ``A, B, c, C, D, e`` with ``xdot ≈ A x + B u + c`` and ``y ≈ C x + D u + e`` in
+    absolute coordinates (``c = f0 - A x_op - B u_op``, likewise ``e``); ``C, D, e`` are None
+    when ``f`` has no second output.
+    """
+    nx, nu = f.size1_in(0), f.size1_in(1)
+    x, u = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
+    outs = f(x, u)
+    outs = list(outs) if isinstance(outs, (list, tuple)) else [outs]
+    exprs = []
+    for o in outs:
+        exprs += [o, ca.jacobian(o, x), ca.jacobian(o, u)]
+    vals = [np.array(v, dtype=float) for v in ca.Function("lin", [x, u], exprs)(x_op, u_op)]
+    f0, A, B = vals[0].ravel(), vals[1], vals[2]
+    c = f0 - A @ x_op - B @ u_op
+    if len(outs) == 1:
+        return A, B, c, None, None, None
+    y0, C, D = vals[3].ravel(), vals[4], vals[5]
+    return A, B, c, C, D, y0 - C @ x_op - D @ u_op
+
+
+def _function_model(key: str, t: dict, base: Path) -> MatrixModel:
+    _check_keys(key, t, _FUNCTION_KEYS)
+    f, source = _load_function(key, t, base)
+    nx, nu, ny = _signature(f"{key}.{'casadi' if 'casadi' in t else 'python'}", f)
+    x_op = _vector(f"{key}.x_op", t["x_op"], nx) if "x_op" in t else np.zeros(nx)
+    if "u_op" in t:
+        u_op = _vector(f"{key}.u_op", t["u_op"], nu)
+    else:
+        u_op, res = trim_input(f, x_op, nu)
+        scale = 1.0 + float(np.abs(np.array(f(x_op, np.zeros(nu))[0] if f.n_out() > 1
+                                             else f(x_op, np.zeros(nu)), dtype=float)).max())
+        if not res <= 1e-9 * scale:
+            raise ConfigError(f"{key}.x_op", x_op.tolist(),
+                              f"an equilibrium for some input (no u makes f(x_op, u) = 0: the "
+                              f"smallest |xdot| is {res:.3g}, at u = {np.round(u_op, 6).tolist()}); "
+                              "give u_op to linearise off equilibrium")
+    with np.errstate(all="ignore"):
+        A, B, c, C, D, e = linearise(f, x_op, u_op)
+    for nm, M in (("A", A), ("B", B), ("c", c)) + ((("C", C), ("D", D)) if C is not None else ()):
+        if not np.all(np.isfinite(M)):
+            raise ConfigError(key, source, f"a function with finite Jacobians at the operating point ({nm})")
+    if ny is None:
+        if "C" not in t:
+            raise ConfigError(f"{key}.C", None, "a value (the function has no output y, so C is required)")
+        C = _matrix(f"{key}.C", t["C"])
+        if C.shape[1] != nx:
+            raise ConfigError(f"{key}.C", t["C"], f"{nx} columns, as the function has {nx} states")
+        D = _feedthrough(key, t, C.shape[0], nu)
+        e = np.zeros(C.shape[0])
+    else:
+        for k in ("C", "D"):
+            if k in t:
+                raise ConfigError(f"{key}.{k}", t[k], "no value: the function's second output y gives it")
+    return MatrixModel(A, B, C, c, D=D if D is not None and np.any(D != 0) else None,
+                       y_offset=e if np.any(e != 0) else None, names=_names(key, t, nx, nu, C.shape[0]),
+                       source=source, function=f, x_op=x_op, u_op=u_op)

@@ -105,7 +105,7 @@ BAD = [
                  id="unknown-key-sim"),
     pytest.param(controller() + "[target]\nclock = 7\n", "target.clock", "7", "known keys",
                  id="unknown-key-target"),
-    pytest.param(controller(model={"D": "[[0.0]]"}), "controllers.c.model.D", "[[0.0]]",
+    pytest.param(controller(model={"E": "[[0.0]]"}), "controllers.c.model.E", "[[0.0]]",
                  "known keys", id="unknown-key-model"),
     pytest.param(cascade(extra="via = 1\n"), "cascade[0].via", "1", "known keys",
                  id="unknown-key-cascade"),
