@@ -21,6 +21,7 @@ import hashlib
 import json
 import re
 import string
+import textwrap
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,18 +114,101 @@ def banner(cfg: Config, name: str | None = None) -> str:
     )
 
 
+def _weight_text(W: np.ndarray) -> str:
+    """A weight matrix as the config gives it: diag(...) or its rows."""
+    W = np.atleast_2d(W)
+    if np.array_equal(W, np.diag(np.diag(W))):
+        return "diag(" + ", ".join(f"{v:g}" for v in np.diag(W)) + ")"
+    return "[" + "; ".join(", ".join(f"{v:g}" for v in row) for row in W) + "]"
+
+
+NBSP = "\u00a0"  # a space _comment does not break at
+
+
+def _comment(*paragraphs: str) -> list[str]:
+    """Paragraphs as the lines of a C block comment (" * " prefixed, 95 columns); a paragraph
+    starting with spaces is kept as it is (a formula)."""
+    out: list[str] = []
+    for i, par in enumerate(paragraphs):
+        if i:
+            out.append(" *")
+        if par.startswith(" "):
+            out += [f" *{ln}" for ln in par.split("\n")]
+        else:
+            wrapped = textwrap.wrap(par, 95, initial_indent=" * ", subsequent_indent=" * ")
+            out += [ln.replace(NBSP, " ") for ln in wrapped]
+    return out
+
+
+def _about(cfg: Config, data: LawData) -> str:
+    """The header's opening comment: the problem the controller solves."""
+    s = data.spec
+    if isinstance(s.model, str):
+        model = f'model "{s.model}" (linearised symbolically at hover)'
+    else:
+        model = "continuous-time model (A, B, C of the config)"
+    return "\n".join(_comment(
+        f'Controller "{s.name}" of config "{cfg.name}": linear MPC of the {model}, '
+        f"discretised with a zero-order hold at Ts = {s.Ts:g} s to "
+        + "x+ = A x + B u + e.".replace(" ", NBSP),
+        "At each sample, from the state x_0 = x, the references w_1..w_N and the desired "
+        f"input u^d, it minimises over the moves u_0..u_{{N-1}} (N = {s.N})",
+        "     J = sum_{i=1..N} ||C x_i - w_i||_Q^2 + sum_{i=0..N-1} ||u_i - u^d||_R^2,\n"
+        "     x_{i+1} = A x_i + B u_i + e,   ||v||_W^2 = v' W v,\n"
+        f"     Q = {_weight_text(s.Q)}, R = {_weight_text(s.R)},",
+        f"subject to U_MIN <= u_i <= U_MAX for every move ({s.name}_qp), and applies u_0 "
+        f'({s.name}_solve with law{NBSP}={NBSP}"qp": the box-constrained optimum; with '
+        f'law{NBSP}={NBSP}"explicit": the unconstrained optimum\'s u_0 clipped to the bounds).',
+    ))
+
+
+def _cascade_text(cfg: Config, name: str) -> tuple[str, list[str]]:
+    """Header lines and source definitions of the cascade links of controller ``name``."""
+    head, src = [], []
+    for link in cfg.cascade:
+        if link.source == name:
+            tgt = cfg.controllers[link.target]
+            pairs = ", ".join(f"{cfg.controllers[name].labels['inputs'][j]} -> "
+                              f"{tgt.labels['outputs'][o]}" for j, o in enumerate(link.into))
+            P, T = name.upper(), link.target.upper()
+            head += ["/*", *_comment(
+                f'Cascade ([[cascade]] from = "{name}", to = "{link.target}"): input j of this '
+                f'controller is the reference of output {P}_INTO_{T}[j] of controller '
+                f'"{link.target}" ({link.target}.h): {pairs}.'), " */",
+                f"#define {P}_INTO_{T} {_int_vector(link.into)}",
+                f"extern const int {name}_into_{link.target}[{P}_NU];",
+            ]
+            src.append(f"const int ctl_into_{link.target}[CTL_NU] = CTL_INTO_{T};")
+        if link.target == name:
+            outs = ", ".join(cfg.controllers[name].labels["outputs"][o] for o in link.into)
+            head += ["/*", *_comment(
+                f"Cascade: the references of outputs {outs} come from the inputs of controller "
+                f'"{link.source}" ({link.source}.h, {link.source.upper()}_INTO_{name.upper()}).'),
+                " */"]
+    return ("\n" + "\n".join(head) + "\n" if head else ""), src
+
+
 def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
+    """``NAME.h``: the problem, sizes, configured inputs, cascade links, status codes, the
+    workspace and the prototypes (``templates/controller.h``)."""
     s = data.spec
     lab = s.labels
     tmpl = string.Template((TEMPLATES / "controller.h").read_text())
     blocks = "; ".join("inputs " + ", ".join(lab["inputs"][a] for a in b.umap) for b in data.blocks)
+
+    def init(v, inward=0):
+        return "{" + ", ".join(prec.literal(e, inward) for e in v) + "}"
+
     return tmpl.substitute(
-        banner=banner(cfg, s.name), P=s.name.upper(), p=s.name, name=s.name, cfg=cfg.name,
+        banner=banner(cfg, s.name), about=_about(cfg, data), P=s.name.upper(), p=s.name,
+        name=s.name, cfg=cfg.name,
         nblocks=len(data.blocks), blocks=blocks, nzb=max(b.nz for b in data.blocks),
         nx=s.nx, nu=s.nu, ny=s.ny,
         N=s.N, nz=data.nz, np=data.n_param, Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter,
         guard=f"{s.input_guard:g}", law=s.law.value, states=", ".join(lab["states"]),
         inputs=", ".join(lab["inputs"]), outputs=", ".join(lab["outputs"]),
+        u_min=init(s.u_min, 1), u_max=init(s.u_max, -1), u_ref=init(s.u_ref),
+        cascade=_cascade_text(cfg, s.name)[0],
     )
 
 
@@ -267,10 +351,12 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f"#define CTL_GUARD {lit(s.input_guard)}",
         f"#define CTL_SPEED {int(s.optimize == 'speed')} /* optimize = \"{s.optimize}\" */",
         "",
-        "/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */",
+        "/* The configured inputs (NAME.h) and the safe output: u_ref clipped to the bounds. */",
+        "const mpcgen_real ctl_u_min[CTL_NU] = CTL_U_MIN;",
+        "const mpcgen_real ctl_u_max[CTL_NU] = CTL_U_MAX;",
+        "const mpcgen_real ctl_u_ref[CTL_NU] = CTL_U_REF;",
+        *_cascade_text(cfg, s.name)[1],
         f"{real} ctl_uref_clipped[CTL_NU] = {_vector(prec, u_safe)};",
-        f"{real} ctl_umin[CTL_NU] = {_vector(prec, s.u_min, inward=1)};",
-        f"{real} ctl_umax[CTL_NU] = {_vector(prec, s.u_max, inward=-1)};",
     ]
     lab = s.labels
     size = s.optimize == "size"

@@ -31,6 +31,7 @@ from .discretise import DiscreteModel, discrete_model
 SOLVED = 0
 SOLVED_ACTIVE = 1
 MAX_ITER = 2
+OUT_OF_BOUNDS = 3  # NAME_explicit only: the unclipped move lies outside the bounds
 BAD_INPUT = -1
 
 

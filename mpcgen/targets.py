@@ -40,7 +40,7 @@ import numpy as np
 from .build import controllers_in
 from .codegen import generate
 from .config import Config, load
-from .laws import BoxQP, all_law_data, explicit_move
+from .laws import OUT_OF_BOUNDS, SOLVED, BoxQP, all_law_data, explicit_move
 
 # Tool -> Debian package (the Makefile's system-deps installs the same).
 DEBIAN_PACKAGES = {
@@ -324,7 +324,9 @@ def agreement(goldens: dict[str, Golden], outs: dict[str, Outputs],
         ex = max(rel_err(o.u_explicit[k], g.u_explicit[k]) for k in range(g.n))
         qu = max(rel_err(o.u_qp[k], g.z_qp[k, :nu]) for k in range(g.n))
         qz = max(rel_err(o.z_qp[k], g.z_qp[k]) for k in range(g.n))
-        bad = int(np.sum(o.st_explicit != 0) + np.sum(~np.isin(o.st_qp, (0, 1))))
+        outside = np.any((o.u_explicit < lb[:nu]) | (o.u_explicit > ub[:nu]), axis=1)
+        bad = int(np.sum(o.st_explicit != np.where(outside, OUT_OF_BOUNDS, SOLVED))
+                  + np.sum(~np.isin(o.st_qp, (0, 1))))
         infeas = int(np.sum(np.any((o.z_qp < lb) | (o.z_qp > ub), axis=1)))
         res[n] = Agreement(n, g.n, ex, qu, qz, float(np.mean(o.st_qp == 1)), bad,
                            int(o.iterations.max()), infeas)

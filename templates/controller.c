@@ -105,15 +105,25 @@ static int ctl_clip_moves(mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < CTL_NU; ++i) {
-        if (u[i] < ctl_umin[i]) {
-            u[i] = ctl_umin[i];
+        if (u[i] < ctl_u_min[i]) {
+            u[i] = ctl_u_min[i];
             clipped = 1;
-        } else if (u[i] > ctl_umax[i]) {
-            u[i] = ctl_umax[i];
+        } else if (u[i] > ctl_u_max[i]) {
+            u[i] = ctl_u_max[i];
             clipped = 1;
         }
     }
     return clipped;
+}
+
+/* 1 when some entry of the first move lies outside the bounds. */
+static int ctl_outside(const mpcgen_real *u)
+{
+    int i, out = 0;
+    for (i = 0; i < CTL_NU; ++i) {
+        out |= u[i] < ctl_u_min[i] || u[i] > ctl_u_max[i];
+    }
+    return out;
 }
 
 /* @LAW_FUNCTIONS@ */
@@ -130,7 +140,7 @@ int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *
         ctl_safe_output(u);
         return CTL_NUMERICAL_ERROR;
     }
-    return CTL_SOLVED;
+    return ctl_outside(u) ? CTL_OUT_OF_BOUNDS : CTL_SOLVED;
 }
 
 void ctl_init(ctl_workspace *ws)

@@ -1,8 +1,15 @@
 /* ${banner} */
+/*
+${about}
+ */
 #ifndef ${P}_H
 #define ${P}_H
 
 #include "${cfg}_solver.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
 
 /* Sizes of controller "${name}". */
 #define ${P}_NX ${nx} /* states: ${states} */
@@ -16,10 +23,23 @@
 #define ${P}_NBLOCKS ${nblocks} /* independent blocks of the QP: ${blocks} */
 #define ${P}_NZB ${nzb} /* variables of the largest block */
 
-/* Status codes returned by every entry point. */
-#define ${P}_SOLVED 0              /* optimal, no bound active */
-#define ${P}_SOLVED_ACTIVE 1       /* optimal with bounds active (explicit law: clipped) */
+/* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
+ * ${p}_u_min[j] is ${P}_U_MIN's entry j. The controller uses exactly these bounds; the
+ * safe output (below) is u_ref clipped to them. */
+#define ${P}_U_MIN ${u_min}
+#define ${P}_U_MAX ${u_max}
+#define ${P}_U_REF ${u_ref}
+extern const mpcgen_real ${p}_u_min[${P}_NU];
+extern const mpcgen_real ${p}_u_max[${P}_NU];
+extern const mpcgen_real ${p}_u_ref[${P}_NU];
+${cascade}
+/* Status codes returned by the entry points. Every status >= 0 comes with a finite u;
+ * status < 0 with the safe output (u_ref clipped to the bounds). */
+#define ${P}_SOLVED 0              /* optimal, no bound active (explicit law: within the bounds) */
+#define ${P}_SOLVED_ACTIVE 1       /* optimal with bounds active (explicit-law solve: clipped) */
 #define ${P}_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
+#define ${P}_OUT_OF_BOUNDS 3       /* ${p}_explicit only: u is returned unclipped and some
+                                      entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output */
 #define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset */
 
@@ -46,7 +66,8 @@ void ${p}_init(${p}_workspace *ws);
 /* x: NX states; w[i*NY + j]: reference of output j at step k+1+i (i < N); ud: NU desired
  * inputs; u: receives NU inputs. */
 
-/* The unconstrained first move (the paper's law (52)-(53)), no clipping. */
+/* The first move of the unconstrained optimum (the paper's law (52)-(53)), not clipped:
+ * ${P}_SOLVED when it lies within the bounds, ${P}_OUT_OF_BOUNDS when not. */
 int ${p}_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                   mpcgen_real *u);
 
@@ -54,8 +75,14 @@ int ${p}_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real 
 int ${p}_qp(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
             const mpcgen_real *ud, mpcgen_real *u);
 
-/* The law chosen in the config (law = "${law}"). */
+/* The law chosen in the config (law = "${law}"): "qp" is ${p}_qp; "explicit" is the
+ * unconstrained first move clipped to the bounds (${P}_SOLVED_ACTIVE when clipped). Both
+ * leave the plan in ws->z. */
 int ${p}_solve(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
                const mpcgen_real *ud, mpcgen_real *u);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif /* ${P}_H */

@@ -10,7 +10,7 @@
  *     attitude 40 Hz   state [phi, p, theta, q, psi, r]     -> U2, U3, U4 (N m)
  *
  * Cascade ([[cascade]] of config.toml, into = [1, 0]): input j of the x-y MPC is the
- * reference of output XY_INTO[j] of the attitude MPC, i.e. theta_d -> theta, phi_d -> phi;
+ * reference of output xy_into_attitude[j] of the attitude MPC, i.e. theta_d -> theta, phi_d -> phi;
  * over the attitude horizon the references follow the x-y MPC's plan (xy_ws.z, held at the
  * x-y rate), as in the SIL harness (sim.attitude_reference = "planned"). Loops that fall due
  * in the same tick run outer to inner, so the attitude MPC sees a fresh x-y plan.
@@ -37,11 +37,9 @@
 /* ---- Configuration (values of config.toml) ------------------------------------------------ */
 
 #define TICK_HZ 1000u /* the hardware tick: a 1 kHz timer interrupt */
-/* [controllers.altitude] u_ref: hover thrust m g = 1.504 * 9.81 N, the altitude MPC's desired input
- * (tests/test_targets.py checks that it matches config.toml) */
-#define HOVER_THRUST 14.75424
-/* [[cascade]] from = "xy", to = "attitude", into = [1, 0] */
-static const int XY_INTO[XY_NU] = {1, 0};
+/* From the generated headers, so nothing of config.toml is repeated here: the altitude MPC's
+ * desired input altitude_u_ref (u_ref, the hover thrust m g) and the cascade map
+ * xy_into_attitude ([[cascade]] from = "xy", to = "attitude", into = [1, 0]). */
 
 /* Loop periods in ticks (Ts * TICK_HZ; config.toml's rates are whole multiples of a tick). */
 static const uint32_t ALT_PERIOD = (uint32_t)((double)ALTITUDE_TS * TICK_HZ + 0.5);
@@ -107,7 +105,7 @@ static void controllers_init(void)
     altitude_init(&alt_ws);
     xy_init(&xy_ws);
     attitude_init(&att_ws);
-    U[0] = HOVER_THRUST;
+    U[0] = (double)altitude_u_ref[0];
     U[1] = U[2] = U[3] = 0.0;
     for (i = 0; i < XY_NZ; ++i) {
         xy_plan[i] = (mpcgen_real)0.0;
@@ -126,7 +124,7 @@ static void run_altitude(const struct sensors *s, uint32_t tick)
         reference_position(tick + (uint32_t)(i + 1) * ALT_PERIOD, p);
         w[i * ALTITUDE_NY] = (mpcgen_real)p[2];
     }
-    ud[0] = (mpcgen_real)HOVER_THRUST;
+    ud[0] = altitude_u_ref[0];
     count(&alt_stats, altitude_solve(&alt_ws, x, w, ud, u));
     U[0] = (double)u[0]; /* a status < 0 comes with the safe output: apply it as it is */
 }
@@ -176,7 +174,7 @@ static void run_attitude(const struct sensors *s, uint32_t tick)
             w[i * ATTITUDE_NY + j] = (mpcgen_real)0.0; /* psi reference 0 */
         }
         for (j = 0; j < XY_NU; ++j) {
-            w[i * ATTITUDE_NY + XY_INTO[j]] = xy_plan[m * XY_NU + (uint32_t)j];
+            w[i * ATTITUDE_NY + xy_into_attitude[j]] = xy_plan[m * XY_NU + (uint32_t)j];
         }
     }
     for (i = 0; i < ATTITUDE_NU; ++i) {
@@ -280,7 +278,7 @@ static void board_init(void)
         plant.pos[i] = plant.vel[i] = plant.att[i] = plant.rates[i] = 0.0;
     }
     plant.pos[2] = 1.0; /* hovering at the first reference */
-    plant.U[0] = HOVER_THRUST;
+    plant.U[0] = (double)altitude_u_ref[0];
     plant.U[1] = plant.U[2] = plant.U[3] = 0.0;
     plant.ticks = 0u;
 }

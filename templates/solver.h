@@ -11,6 +11,10 @@ typedef ${real} mpcgen_real;
 #error "mpcgen controllers built with different --precision are linked together"
 #endif
 
+#ifdef __cplusplus
+extern "C" {
+#endif
+
 /* Internal status codes of a block solve (the controllers' NAME_SOLVED... have the same values). */
 #define CFG_SOLVED 0
 #define CFG_SOLVED_ACTIVE 1
@@ -90,5 +94,9 @@ typedef struct {
 int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, signed char *active,
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif /* CFG_SOLVER_H */

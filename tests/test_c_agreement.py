@@ -8,7 +8,7 @@ import pytest
 
 from helpers import random_controller_toml, sample_instance
 from mpcgen.config import load
-from mpcgen.laws import BoxQP, all_law_data, explicit_move
+from mpcgen.laws import OUT_OF_BOUNDS, BoxQP, all_law_data, explicit_move
 from mpcgen.runtime import c_controllers, compile_config
 
 N_INSTANCES = 1000
@@ -30,7 +30,8 @@ def check_agreement(mod, cfg, n_instances, scale, rng):
         for _ in range(n_instances):
             x, w, ud = sample_instance(rng, d.spec, scale)
             u_e, st_e = ctl.explicit(x, w, ud)
-            assert st_e == 0
+            outside = np.any(u_e < d.spec.u_min) or np.any(u_e > d.spec.u_max)
+            assert st_e == (OUT_OF_BOUNDS if outside else 0)
             worst_e = max(worst_e, rel_err(u_e, explicit_move(d, x, w, ud)))
             u_q, st_q = ctl.qp(x, w, ud)
             z_ref = ref.solve(np.asarray(d.qp.gradient(x, w, ud)))

@@ -34,13 +34,13 @@ from hypothesis import strategies as st
 
 from helpers import sample_instance
 from mpcgen.config import Law
-from mpcgen.laws import gradient_extended, kkt_residual, law_data
+from mpcgen.laws import OUT_OF_BOUNDS, gradient_extended, kkt_residual, law_data
 from mpcgen.runtime import CController
 from test_reliability import GUARDED, box, call, guard_modules, safe_output, ws_bytes
 
 EXAMPLES = {"double": 1200, "float": 1000}
 BAD_INPUT, NUMERICAL_ERROR = -1, -2
-STATUSES = {-2, -1, 0, 1, 2}
+STATUSES = {-2, -1, 0, 1, 2, 3}
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +133,8 @@ def check_case(t: Target, entry: str, args, cap, warm_flag, history, rng_seed, s
             bound = 4 * (p.size + 2) * t.eps * (np.abs(K) @ np.abs(p) + np.abs(k0)) + 1e-300
             err = np.abs(u - np.asarray(ref, float))
             assert np.all(err <= bound), f"{what}: explicit {u} vs {ref} (bound {bound})"
-            assert st_ == 0
+            outside = bool(np.any(u < t.lo) or np.any(u > t.hi))
+            assert st_ == (OUT_OF_BOUNDS if outside else 0), f"{what}: status {st_}, u {u}"
         else:
             plan = ctl.plan
             assert np.all(plan >= t.lo) and np.all(plan <= t.hi), f"{what}: plan outside the bounds"
@@ -177,7 +178,8 @@ def check_case(t: Target, entry: str, args, cap, warm_flag, history, rng_seed, s
 
 
 def run_fuzz(ts, n_examples):
-    stats = {"cases": 0, "rejected": 0, "status0": 0, "status1": 0, "status2": 0, "capped": 0,
+    stats = {"cases": 0, "rejected": 0, "status0": 0, "status1": 0, "status2": 0, "status3": 0,
+             "capped": 0,
              "worst_kkt": 0.0, "u_within_tolerance_outside": 0}
 
     @settings(max_examples=n_examples, deadline=None, database=None, derandomize=True,
@@ -206,7 +208,8 @@ def _summary(what, stats, record_property):
     for k, v in stats.items():
         record_property(f"fuzz_{what}_{k}", v)
     print(f"\nfuzz ({what}): {stats['cases']} cases, {stats['rejected']} rejected as bad input, "
-          f"status 0/1/2: {stats['status0']}/{stats['status1']}/{stats['status2']}, worst KKT "
+          f"status 0/1/2/3: {stats['status0']}/{stats['status1']}/{stats['status2']}/"
+          f"{stats['status3']}, worst KKT "
           f"residual {stats['worst_kkt']:.3g}, outputs beyond a bound within the solver "
           f"tolerance: {stats['u_within_tolerance_outside']}")
 
@@ -220,3 +223,4 @@ def test_fuzz_entry_points(modules, shipped_module, shipped_cfg, precision, reco
     # the mix reached both sides of the guard and both solver outcomes
     assert stats["rejected"] >= 0.1 * stats["cases"]
     assert stats["status0"] > 0 and stats["status1"] > 0
+    assert stats["status3"] > 0  # explicit moves beyond a bound were reached and flagged

@@ -34,7 +34,7 @@ from helpers import sample_instance
 from mpcgen.build import build_extension, load_extension
 from mpcgen.codegen import generate
 from mpcgen.config import parse
-from mpcgen.laws import law_data
+from mpcgen.laws import OUT_OF_BOUNDS, law_data
 from mpcgen.runtime import CController, compile_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -239,9 +239,13 @@ def test_every_entry_bad_everywhere_at_once(modules, precision, entry):
 
 
 def _check_solved(spec, ctl, entry, u, st, what):
-    assert st in (0, 1, 2), f"{what}: status {st}"
     assert np.all(np.isfinite(u)), f"{what}: output {u}"
-    if entry != "explicit":  # the explicit first move is not clipped (the paper's law)
+    if entry == "explicit":  # the explicit first move is not clipped (the paper's law) ...
+        lo, hi = box(spec, ctl)
+        outside = np.any(u < lo) or np.any(u > hi)  # ... and its status says when it is outside
+        assert st == (OUT_OF_BOUNDS if outside else 0), f"{what}: status {st}, output {u}"
+    else:
+        assert st in (0, 1, 2), f"{what}: status {st}"
         lo, hi = box(spec, ctl)
         tol = 1e-10 if ctl.real == "double" else 1e-6  # see test_planted_qp: u vs tolerance
         assert np.all(u >= lo - tol * (1 + np.abs(lo))) and np.all(u <= hi + tol * (1 + np.abs(hi))), \
@@ -328,7 +332,7 @@ def test_explicit_law_plan_that_overflows_beyond_the_first_move_is_a_numerical_e
     x, w, ud = p[: spec.nx], p[spec.nx: spec.nx + spec.N * spec.ny], p[spec.nx + spec.N * spec.ny:]
     ctl.init()
     u_e, st_e = call(ctl, "explicit", x, w, ud)
-    assert st_e == 0 and np.all(np.isfinite(u_e))  # the first move alone is fine
+    assert st_e == OUT_OF_BOUNDS and np.all(np.isfinite(u_e))  # the first move is finite
     u, st = call(ctl, "solve", x, w, ud)
     assert st == NUMERICAL_ERROR, f"status {st}, output {u}, plan {ctl.plan.ravel()}"
     assert np.array_equal(u, safe_output(spec, ctl))

@@ -148,15 +148,6 @@ SUMMARY = re.compile(
     r"capped \d+ \d+ \d+ bad (\d+) (\d+) (\d+) overruns (\d+)")
 
 
-def test_firmware_constants_match_the_shipped_config(root, shipped_cfg):
-    src = (root / FIRMWARE).read_text()
-    hover = float(re.search(r"#define HOVER_THRUST (\S+)", src).group(1))
-    assert hover == shipped_cfg.controllers["altitude"].u_ref[0]
-    into = re.search(r"XY_INTO\[XY_NU\] = \{([^}]*)\}", src).group(1)
-    link = next(c for c in shipped_cfg.cascade if (c.source, c.target) == ("xy", "attitude"))
-    assert [int(v) for v in into.split(",")] == list(link.into)
-
-
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_firmware_main_flies_the_cascade_on_the_host(root, shipped_cfg, tmp_path, precision):
     with warnings.catch_warnings():

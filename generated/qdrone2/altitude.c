@@ -9,15 +9,12 @@
 #define ALTITUDE_GUARD 1000000.0
 #define ALTITUDE_SPEED 1 /* optimize = "speed" */
 
-/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
+/* The configured inputs (NAME.h) and the safe output: u_ref clipped to the bounds. */
+const mpcgen_real altitude_u_min[ALTITUDE_NU] = ALTITUDE_U_MIN;
+const mpcgen_real altitude_u_max[ALTITUDE_NU] = ALTITUDE_U_MAX;
+const mpcgen_real altitude_u_ref[ALTITUDE_NU] = ALTITUDE_U_REF;
 static const mpcgen_real altitude_uref_clipped[ALTITUDE_NU] = {
     14.754239999999999
-};
-static const mpcgen_real altitude_umin[ALTITUDE_NU] = {
-    0.0
-};
-static const mpcgen_real altitude_umax[ALTITUDE_NU] = {
-    34.0
 };
 
 /* Block 0: inputs U1; 10 variables. */
@@ -189,15 +186,25 @@ static int altitude_clip_moves(mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < ALTITUDE_NU; ++i) {
-        if (u[i] < altitude_umin[i]) {
-            u[i] = altitude_umin[i];
+        if (u[i] < altitude_u_min[i]) {
+            u[i] = altitude_u_min[i];
             clipped = 1;
-        } else if (u[i] > altitude_umax[i]) {
-            u[i] = altitude_umax[i];
+        } else if (u[i] > altitude_u_max[i]) {
+            u[i] = altitude_u_max[i];
             clipped = 1;
         }
     }
     return clipped;
+}
+
+/* 1 when some entry of the first move lies outside the bounds. */
+static int altitude_outside(const mpcgen_real *u)
+{
+    int i, out = 0;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        out |= u[i] < altitude_u_min[i] || u[i] > altitude_u_max[i];
+    }
+    return out;
 }
 
 /* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
@@ -290,7 +297,7 @@ int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
         altitude_safe_output(u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
-    return ALTITUDE_SOLVED;
+    return altitude_outside(u) ? ALTITUDE_OUT_OF_BOUNDS : ALTITUDE_SOLVED;
 }
 
 void altitude_init(altitude_workspace *ws)

@@ -9,15 +9,12 @@
 #define ATTITUDE_GUARD 1000000.0
 #define ATTITUDE_SPEED 1 /* optimize = "speed" */
 
-/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
+/* The configured inputs (NAME.h) and the safe output: u_ref clipped to the bounds. */
+const mpcgen_real attitude_u_min[ATTITUDE_NU] = ATTITUDE_U_MIN;
+const mpcgen_real attitude_u_max[ATTITUDE_NU] = ATTITUDE_U_MAX;
+const mpcgen_real attitude_u_ref[ATTITUDE_NU] = ATTITUDE_U_REF;
 static const mpcgen_real attitude_uref_clipped[ATTITUDE_NU] = {
     0.0, 0.0, 0.0
-};
-static const mpcgen_real attitude_umin[ATTITUDE_NU] = {
-    -1.0900000000000001, -0.90000000000000002, -0.098000000000000004
-};
-static const mpcgen_real attitude_umax[ATTITUDE_NU] = {
-    1.0900000000000001, 0.90000000000000002, 0.098000000000000004
 };
 
 /* Block 0: inputs U2; 15 variables. */
@@ -425,15 +422,25 @@ static int attitude_clip_moves(mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < ATTITUDE_NU; ++i) {
-        if (u[i] < attitude_umin[i]) {
-            u[i] = attitude_umin[i];
+        if (u[i] < attitude_u_min[i]) {
+            u[i] = attitude_u_min[i];
             clipped = 1;
-        } else if (u[i] > attitude_umax[i]) {
-            u[i] = attitude_umax[i];
+        } else if (u[i] > attitude_u_max[i]) {
+            u[i] = attitude_u_max[i];
             clipped = 1;
         }
     }
     return clipped;
+}
+
+/* 1 when some entry of the first move lies outside the bounds. */
+static int attitude_outside(const mpcgen_real *u)
+{
+    int i, out = 0;
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        out |= u[i] < attitude_u_min[i] || u[i] > attitude_u_max[i];
+    }
+    return out;
 }
 
 /* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
@@ -589,7 +596,7 @@ int attitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
         attitude_safe_output(u);
         return ATTITUDE_NUMERICAL_ERROR;
     }
-    return ATTITUDE_SOLVED;
+    return attitude_outside(u) ? ATTITUDE_OUT_OF_BOUNDS : ATTITUDE_SOLVED;
 }
 
 void attitude_init(attitude_workspace *ws)

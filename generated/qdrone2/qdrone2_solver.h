@@ -11,6 +11,10 @@ typedef double mpcgen_real;
 #error "mpcgen controllers built with different --precision are linked together"
 #endif
 
+#ifdef __cplusplus
+extern "C" {
+#endif
+
 /* Internal status codes of a block solve (the controllers' NAME_SOLVED... have the same values). */
 #define QDRONE2_SOLVED 0
 #define QDRONE2_SOLVED_ACTIVE 1
@@ -90,5 +94,9 @@ typedef struct {
 int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int qp, signed char *active,
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const qdrone2_scratch *s);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif /* QDRONE2_SOLVER_H */

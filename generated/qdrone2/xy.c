@@ -9,15 +9,13 @@
 #define XY_GUARD 1000000.0
 #define XY_SPEED 1 /* optimize = "speed" */
 
-/* The safe output (u_ref clipped to the bounds) and the bounds of the first move. */
+/* The configured inputs (NAME.h) and the safe output: u_ref clipped to the bounds. */
+const mpcgen_real xy_u_min[XY_NU] = XY_U_MIN;
+const mpcgen_real xy_u_max[XY_NU] = XY_U_MAX;
+const mpcgen_real xy_u_ref[XY_NU] = XY_U_REF;
+const int xy_into_attitude[XY_NU] = XY_INTO_ATTITUDE;
 static const mpcgen_real xy_uref_clipped[XY_NU] = {
     0.0, 0.0
-};
-static const mpcgen_real xy_umin[XY_NU] = {
-    -0.78539816339744828, -0.78539816339744828
-};
-static const mpcgen_real xy_umax[XY_NU] = {
-    0.78539816339744828, 0.78539816339744828
 };
 
 /* Block 0: inputs theta_d; 10 variables. */
@@ -239,15 +237,25 @@ static int xy_clip_moves(mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < XY_NU; ++i) {
-        if (u[i] < xy_umin[i]) {
-            u[i] = xy_umin[i];
+        if (u[i] < xy_u_min[i]) {
+            u[i] = xy_u_min[i];
             clipped = 1;
-        } else if (u[i] > xy_umax[i]) {
-            u[i] = xy_umax[i];
+        } else if (u[i] > xy_u_max[i]) {
+            u[i] = xy_u_max[i];
             clipped = 1;
         }
     }
     return clipped;
+}
+
+/* 1 when some entry of the first move lies outside the bounds. */
+static int xy_outside(const mpcgen_real *u)
+{
+    int i, out = 0;
+    for (i = 0; i < XY_NU; ++i) {
+        out |= u[i] < xy_u_min[i] || u[i] > xy_u_max[i];
+    }
+    return out;
 }
 
 /* The explicit first move u = K p + k0 with p = [x; w; ud], block by block: the
@@ -356,7 +364,7 @@ int xy_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *u
         xy_safe_output(u);
         return XY_NUMERICAL_ERROR;
     }
-    return XY_SOLVED;
+    return xy_outside(u) ? XY_OUT_OF_BOUNDS : XY_SOLVED;
 }
 
 void xy_init(xy_workspace *ws)

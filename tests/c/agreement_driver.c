@@ -23,8 +23,9 @@
  * cap     ws->max_iter for this call (-1: as it is; init resets it to NAME_MAX_ITER)
  * warm    ws->warm_start for this call
  * init    1: NAME_init before the call (the workspace otherwise persists: warm starts)
- * expect  ok   status 0 or 1; ref is u (E: NU values) or the plan (Q, S: NZ values),
- *              which must agree to TOL relative to 1 + max|ref|
+ * expect  ok   status 0 or 1 (E: 0 when u is within the bounds, NAME_OUT_OF_BOUNDS when
+ *              not); ref is u (E: NU values) or the plan (Q, S: NZ values), which must
+ *              agree to TOL relative to 1 + max|ref|
  *         bad  status NAME_BAD_INPUT; ref is the safe output (NU values, exact); the
  *              workspace is byte for byte unchanged
  *         num  status NAME_NUMERICAL_ERROR; ref is the safe output (NU values, exact)
@@ -55,7 +56,8 @@ typedef int (*ws_fn)(void *, const mpcgen_real *, const mpcgen_real *, const mpc
 typedef struct {
     const char *name;
     int nx, nw, nu, nz;
-    int bad_input, numerical_error, max_iter_reached;
+    int bad_input, numerical_error, max_iter_reached, out_of_bounds;
+    const mpcgen_real *u_min, *u_max;
     size_t ws_size;
     void (*init)(void *);
     explicit_fn explicit_;
@@ -84,7 +86,8 @@ DRIVER_CONTROLLERS(DRIVER_WRAP)
 
 #define DRIVER_ENTRY(p, P)                                                                  \
     {#p, P##_NX, P##_N * P##_NY, P##_NU, P##_NZ, P##_BAD_INPUT, P##_NUMERICAL_ERROR,        \
-     P##_MAX_ITER_REACHED, sizeof(p##_workspace), p##_init_v, p##_explicit, p##_qp_v,       \
+     P##_MAX_ITER_REACHED, P##_OUT_OF_BOUNDS, p##_u_min, p##_u_max, sizeof(p##_workspace),    \
+     p##_init_v, p##_explicit, p##_qp_v,                                                      \
      p##_solve_v, p##_z_v, p##_max_iter_v, p##_warm_v},
 static const controller table[] = {DRIVER_CONTROLLERS(DRIVER_ENTRY)};
 #define N_CONTROLLERS ((int)(sizeof table / sizeof table[0]))
@@ -243,8 +246,15 @@ int main(int argc, char **argv)
         if (!finite_all(u, c->nu)) {
             bad = 1;
         }
+        if (strcmp(expect, "ok") == 0 && op[0] == 'E') {
+            int outside = 0; /* the explicit law's status says whether u is within the bounds */
+            for (i = 0; i < c->nu; ++i) {
+                outside |= u[i] < c->u_min[i] || u[i] > c->u_max[i];
+            }
+            bad |= status != (outside ? c->out_of_bounds : 0);
+        }
         if (strcmp(expect, "ok") == 0) {
-            bad |= !(status == 0 || status == 1);
+            bad |= op[0] != 'E' && !(status == 0 || status == 1);
             err = rel_err(op[0] == 'E' ? u : c->z(ws), ref, nref);
             bad |= !(err <= tol);
             if (err > worst) {
