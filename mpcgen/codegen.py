@@ -142,24 +142,42 @@ def _comment(*paragraphs: str) -> list[str]:
 
 def _about(cfg: Config, data: LawData) -> str:
     """The header's opening comment: the problem the controller solves."""
-    s = data.spec
+    s, m = data.spec, data.model
     if isinstance(s.model, str):
-        model = f'model "{s.model}" (linearised symbolically at hover)'
+        model = f'the model "{s.model}", linearised at hover by CasADi'
+    elif s.model.source == "matrices":
+        model = "the model given as matrices"
     else:
-        model = "continuous-time model (A, B, C of the config)"
-    return "\n".join(_comment(
-        f'Controller "{s.name}" of config "{cfg.name}": linear MPC of the {model}, '
-        f"discretised with a zero-order hold at Ts = {s.Ts:g} s to "
-        + "x+ = A x + B u + e.".replace(" ", NBSP),
+        model = f"the CasADi model ({s.model.source}) linearised at its operating point"
+    discrete = not isinstance(s.model, str) and s.model.discrete
+    timing = (f"given in discrete time at Ts{NBSP}={NBSP}{s.Ts:g}{NBSP}s" if discrete else
+              f"in continuous time, discretised with a zero-order hold at Ts{NBSP}={NBSP}{s.Ts:g}{NBSP}s")
+    feed = m.D is not None and np.any(m.D != 0)
+    offset = m.e is not None and np.any(m.e != 0)
+    y = "C x_i" + (" + D u_min(i,N-1)" if feed else "") + (" + e" if offset else "")
+    stage = "||C x_i - w_i||_Q^2" if y == "C x_i" else "||y_i - w_i||_Q^2"
+    term = " + ||x_N - x_s||_P^2" if s.terminal is not None else ""
+    formula = [f"     J = sum_{{i=1..N}} {stage} + sum_{{i=0..N-1}} ||u_i - u^d||_R^2{term},",
+               "     x_{i+1} = A x_i + B u_i + c,"
+               + (f"   y_i = {y}," if y != "C x_i" else "") + "   ||v||_W^2 = v' W v,",
+               f"     Q = {_weight_text(s.Q)}, R = {_weight_text(s.R)},"]
+    paras = [
+        f'Controller "{s.name}" of config "{cfg.name}": linear MPC of {model}, {timing}'
+        f" (x+{NBSP}={NBSP}A{NBSP}x{NBSP}+{NBSP}B{NBSP}u{NBSP}+{NBSP}c).",
         "At each sample, from the state x_0 = x, the references w_1..w_N and the desired "
         f"input u^d, it minimises over the moves u_0..u_{{N-1}} (N = {s.N})",
-        "     J = sum_{i=1..N} ||C x_i - w_i||_Q^2 + sum_{i=0..N-1} ||u_i - u^d||_R^2,\n"
-        "     x_{i+1} = A x_i + B u_i + e,   ||v||_W^2 = v' W v,\n"
-        f"     Q = {_weight_text(s.Q)}, R = {_weight_text(s.R)},",
-        f"subject to U_MIN <= u_i <= U_MAX for every move ({s.name}_qp), and applies u_0 "
+        "\n".join(formula),
+    ]
+    how = ""
+    if term:
+        how = ("with P the discrete Riccati solution less C'QC" if isinstance(s.terminal, str)
+               else "with P the configured terminal weight") + (
+            " and x_s the steady state whose output is w_N, ")
+    paras.append(
+        f"{how}subject to U_MIN <= u_i <= U_MAX for every move ({s.name}_qp), and applies u_0 "
         f'({s.name}_solve with law{NBSP}={NBSP}"qp": the box-constrained optimum; with '
-        f'law{NBSP}={NBSP}"explicit": the unconstrained optimum\'s u_0 clipped to the bounds).',
-    ))
+        f'law{NBSP}={NBSP}"explicit": the unconstrained optimum\'s u_0 clipped to the bounds).')
+    return "\n".join(_comment(*paras))
 
 
 def _cascade_text(cfg: Config, name: str) -> tuple[str, list[str]]:

@@ -17,7 +17,7 @@ from mpcgen.codegen import generate
 from mpcgen.config import load
 from mpcgen.laws import OUT_OF_BOUNDS, SOLVED, all_law_data, explicit_move
 
-CONFIGS = ["config.toml", "configs/paper_table4.toml"]
+CONFIGS = ["config.toml", "configs/paper_table4.toml", "configs/cartpole.toml"]
 
 
 def _instances(d, rng):
