@@ -16,7 +16,7 @@ Each fault is a :class:`Fault` (a scenario option) flown on a short segment of a
   ``sim.mocap_latency``) for the whole flight: position, yaw and the velocity estimate are late.
 - ``skip_1`` / ``skip_3`` / ``skip_10``: 1, 3 or 10 consecutive solves of every loop are skipped
   mid-flight (all three loops from the same instant). A skipped solve applies the next move of
-  the loop's previous plan (``law.plan()``): the j-th skipped solve applies move j (the last
+  the loop's previous plan (``law.plan``): the j-th skipped solve applies move j (the last
   move once past the horizon), and for the x-y loop the plan the attitude loop follows is the
   previous plan shifted by j moves. The status of a skipped solve is :data:`SKIPPED`.
 - ``motor_70``: from mid-flight one motor (chosen by the seed) gives 70 % of its thrust at
@@ -360,7 +360,7 @@ class FaultySensors(Sensors):
 class SkippingLaw:
     """A law whose solves ``first .. first+count-1`` (0-based call index) are skipped: the j-th
     skipped solve returns move j of the last real plan (held past the horizon), status
-    :data:`SKIPPED`; ``plan()`` then returns that plan shifted by j moves."""
+    :data:`SKIPPED`; ``plan`` is then that plan shifted by j moves."""
 
     def __init__(self, law, N: int, nu: int, first: int, count: int):
         self.law, self.N, self.nu = law, N, nu
@@ -384,12 +384,14 @@ class SkippingLaw:
             return self._plan[min(self._j, self.N - 1)].copy(), SKIPPED
         u, status = self.law.solve(x, w, ud)
         self._j = 0
-        self._plan = np.asarray(self.law.plan(), float).reshape(self.N, self.nu).copy()
+        self._plan = np.asarray(self.law.plan, float).reshape(self.N, self.nu).copy()
         return u, status
 
+    @property
     def plan(self) -> np.ndarray:
+        """The plan the last call followed, (N, nu)."""
         if self._j == 0 or self._plan is None:
-            return self.law.plan()
+            return self.law.plan
         idx = np.minimum(np.arange(self.N) + self._j, self.N - 1)
         return self._plan[idx].copy()
 

@@ -27,6 +27,12 @@ CONTROLLERS = ("mpc", "piv", "piv_stock")
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
 
 
+def is_quadrotor(cfg: Config) -> bool:
+    """Whether ``cfg`` is the quadrotor cascade (a [vehicle] table and named models only), which
+    the harness flies; any other config is flown by :mod:`firmware_sim.generic`."""
+    return cfg.vehicle is not None and all(isinstance(s.model, str) for s in cfg.controllers.values())
+
+
 def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = None) -> dict:
     """Control laws by controller name: ``"python"`` (mpcgen.laws) or ``"c"`` (mpcgen.runtime)."""
     if law == "python":
@@ -124,8 +130,12 @@ def table(summary: dict) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the arguments of ``mpcgen sim``."""
     parser.add_argument("config", help="configuration file (config.toml)")
-    parser.add_argument("--scenario", default="all", choices=(*SCENARIOS, "all"))
-    parser.add_argument("--controller", default="all", choices=(*CONTROLLERS, "all"))
+    parser.add_argument("--scenario", default="all",
+                        help=f"scenario name or all: the quadrotor's {', '.join(SCENARIOS)}; for "
+                        "any other config the names of its [[sim.scenario]] tables")
+    parser.add_argument("--controller", default="all",
+                        help=f"the quadrotor's {', '.join(CONTROLLERS)}, or for any other config one "
+                        "of its controllers, or all")
     parser.add_argument("--seed", type=int, default=None, help="noise seed (default: sim.seed)")
     parser.add_argument("--out", default="out/sim", help="output directory (default out/sim)")
     parser.add_argument("--law", default="c", choices=("c", "python"),
@@ -139,11 +149,15 @@ def main(args: argparse.Namespace) -> int:
     """Run ``mpcgen sim``; returns the exit status."""
     try:
         cfg = load(args.config)
+        if not is_quadrotor(cfg):  # any other config: each controller against its own model
+            from .generic import main as generic_main
+            return generic_main(cfg, args)
+        for key, v, known in (("--scenario", args.scenario, SCENARIOS),
+                              ("--controller", args.controller, CONTROLLERS)):
+            if v != "all" and v not in known:
+                raise ConfigError(key, v, f"one of {list(known)} or all (the quadrotor's)")
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if cfg.vehicle is None:
-        print("error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
+        print(f"mpcgen: error: {e}", file=sys.stderr)
         return 2
     scen = SCENARIOS if args.scenario == "all" else (args.scenario,)
     ctls = CONTROLLERS if args.controller == "all" else (args.controller,)

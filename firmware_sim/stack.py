@@ -13,7 +13,7 @@ Loops (each at its ``spec.Ts``; run outer to inner in the same tick):
 References over a horizon: with ``sim.preview`` the trajectory's known future at
 ``t + (i+1) Ts``, i = 0..N-1; otherwise the current reference held over the horizon. With
 ``sim.attitude_reference = "planned"`` the attitude horizon follows the x-y MPC's planned moves
-(``law.plan()``, zero-order hold at the x-y rate, resampled at the attitude rate, last move held
+(``law.plan``, zero-order hold at the x-y rate, resampled at the attitude rate, last move held
 past its horizon); with ``"held"`` the current x-y command is held.
 
 Each ``law.solve`` is timed (the harness holds it against the loop's budget). A status < 0 is a
@@ -126,7 +126,7 @@ class MPCStack:
         u, st, ns = self._timed(self.xy, x, w)
         plan = None
         if self.cfg.sim.attitude_reference == "planned":
-            plan = np.asarray(self.laws[self.xy.name].plan(), float).reshape(self.xy.N, self.xy.nu)
+            plan = np.asarray(self.laws[self.xy.name].plan, float).reshape(self.xy.N, self.xy.nu)
         return (u, plan, t), st, ns
 
     def _apply_xy(self, out) -> None:

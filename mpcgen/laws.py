@@ -336,7 +336,7 @@ class PythonLaw:
     """The reference implementation of ``NAME_solve`` for one controller.
 
     ``solve(x, w, ud)`` returns ``(u, status)``: the first move of the plan chosen by the
-    config's ``law``; ``plan()`` returns the last plan as an (N, nu) array.
+    config's ``law``; ``plan`` is the last plan as an (N, nu) array.
     """
 
     def __init__(self, data: LawData):
@@ -363,7 +363,9 @@ class PythonLaw:
             active = np.any(np.abs(u_unc - z[: s.nu]) > 0)
         return z[: s.nu].copy(), SOLVED_ACTIVE if active else SOLVED
 
+    @property
     def plan(self) -> np.ndarray:
+        """The last plan, (N, nu)."""
         return self._plan.copy()
 
 

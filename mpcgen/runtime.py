@@ -92,7 +92,9 @@ class CLaw:
     def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
         return self.ctl.solve(x, w, ud)
 
+    @property
     def plan(self) -> np.ndarray:
+        """The last plan, (N, nu)."""
         return self.ctl.plan
 
 

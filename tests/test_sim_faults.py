@@ -85,6 +85,7 @@ def test_skipping_law_applies_the_previous_plan():
             self.k += 1
             return np.array([100.0 * self.k]), 0
 
+        @property
         def plan(self):
             return 100.0 * self.k + np.arange(4.0).reshape(4, 1)
 
@@ -95,7 +96,7 @@ def test_skipping_law_applies_the_previous_plan():
     law2 = F.SkippingLaw(Law(), N=4, nu=1, first=1, count=2)
     law2.solve(None, None, None)
     law2.solve(None, None, None)  # skipped: move 1 of plan [100..103]
-    assert law2.plan().ravel().tolist() == [101, 102, 103, 103]
+    assert law2.plan.ravel().tolist() == [101, 102, 103, 103]
 
 
 def test_installed_restores_the_harness(shipped_cfg):

@@ -81,7 +81,7 @@ def time_python(data: LawData, seq: Sequence) -> dict:
         t0 = time.perf_counter_ns()
         _, st = law.solve(seq.x[i], seq.w[i], seq.ud[i])
         ns[i] = time.perf_counter_ns() - t0
-        plans[i], status[i] = law.plan().ravel(), st
+        plans[i], status[i] = law.plan.ravel(), st
     return {"solution": plans, "status": status, "iterations": np.zeros(n, dtype=int), "ns": ns,
             "seq_mean_ns": float(ns.mean()), "clock_overhead_ns": 0.0}
 
