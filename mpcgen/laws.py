@@ -288,6 +288,29 @@ def kkt_residual(H, f, lb, ub, z) -> float:
     return max(prim, float(np.abs(dual).max()) / scale)
 
 
+def solve_on_active_set(H, f, lb, ub, z):
+    """The optimum of ``min ½ zᵀHz + fᵀz`` with the bounds that ``z`` shows active (within
+    1e-7 of the range) held fixed, the free entries by :func:`solve_refined` (``f`` may be
+    extended precision). None when the free part is singular or the result leaves the
+    bounds (by more than 1e-12 relative)."""
+    tol = 1e-7 * (1 + (ub - lb))
+    lo = z <= lb + tol
+    hi = (z >= ub - tol) & ~lo
+    fr = ~(lo | hi)
+    out = np.where(lo, lb, np.where(hi, ub, 0.0)).astype(np.longdouble)
+    if fr.any():
+        ld = np.longdouble
+        rhs = -(np.asarray(f, ld)[fr] + H[np.ix_(fr, ~fr)].astype(ld) @ out[~fr])
+        try:
+            out[fr] = solve_refined(H[np.ix_(fr, fr)], rhs)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+    zz = np.asarray(out, dtype=float)
+    if np.any(zz < lb - 1e-12 * (1 + abs(lb))) or np.any(zz > ub + 1e-12 * (1 + abs(ub))):
+        return None
+    return zz
+
+
 class BoxQP:
     """The reference solver of ``min ½ zᵀHz + fᵀz, lb <= z <= ub``.
 
@@ -315,21 +338,7 @@ class BoxQP:
 
     def _refine(self, f, z):
         """Solve the equality-constrained problem on the active set that ``z`` shows."""
-        span = self.ub - self.lb
-        tol = 1e-7 * (1 + span)
-        lo = z <= self.lb + tol
-        hi = (z >= self.ub - tol) & ~lo
-        fr = ~(lo | hi)
-        out = np.where(lo, self.lb, np.where(hi, self.ub, 0.0))
-        if fr.any():
-            rhs = -(f[fr] + self.H[np.ix_(fr, ~fr)] @ out[~fr])
-            try:
-                out[fr] = scipy.linalg.solve(self.H[np.ix_(fr, fr)], rhs, assume_a="pos")
-            except (np.linalg.LinAlgError, ValueError):
-                return None
-        if np.any(out < self.lb - 1e-12) or np.any(out > self.ub + 1e-12):
-            return None
-        return out
+        return solve_on_active_set(self.H, f, self.lb, self.ub, z)
 
 
 class PythonLaw:

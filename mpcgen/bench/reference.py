@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..laws import LawData, kkt_residual, solve_refined
+from ..laws import LawData, gradient_extended, kkt_residual, solve_on_active_set
 from .sequences import Sequence
 
 OFF_TOL = 1e-6  # an instance whose first move is off by more (relative to the range) is "off"
@@ -18,29 +18,7 @@ OFF_TOL = 1e-6  # an instance whose first move is off by more (relative to the r
 
 def gradients(data: LawData, seq: Sequence) -> np.ndarray:
     """(n, nz) ``F1 x + F2 w̃ + F3 u^d + F4`` per instance, in extended precision."""
-    q, ld = data.qp, np.longdouble
-    return (seq.x.astype(ld) @ q.F1.T.astype(ld) + seq.w.astype(ld) @ q.F2.T.astype(ld)
-            + seq.ud.astype(ld) @ q.F3.T.astype(ld) + q.F4.astype(ld))
-
-
-def _on_active_set(data: LawData, f_ext: np.ndarray, z: np.ndarray):
-    """The optimum with the bounds ``z`` shows active held fixed, in extended precision."""
-    H, lb, ub = data.qp.H, data.lb, data.ub
-    tol = 1e-7 * (1 + (ub - lb))
-    lo = z <= lb + tol
-    hi = (z >= ub - tol) & ~lo
-    fr = ~(lo | hi)
-    out = np.where(lo, lb, np.where(hi, ub, 0.0)).astype(np.longdouble)
-    if fr.any():
-        rhs = -(f_ext[fr] + H[np.ix_(fr, ~fr)].astype(np.longdouble) @ out[~fr])
-        try:
-            out[fr] = solve_refined(H[np.ix_(fr, fr)], rhs).astype(np.longdouble)
-        except (np.linalg.LinAlgError, ValueError):
-            return None
-    zz = np.asarray(out, dtype=float)
-    if np.any(zz < lb - 1e-12 * (1 + abs(lb))) or np.any(zz > ub + 1e-12 * (1 + abs(ub))):
-        return None
-    return zz
+    return np.array([gradient_extended(data, x, w, ud) for x, w, ud in zip(seq.x, seq.w, seq.ud)])
 
 
 def reference_plans(data: LawData, f_ext: np.ndarray, candidates: list[np.ndarray]):
@@ -55,7 +33,7 @@ def reference_plans(data: LawData, f_ext: np.ndarray, candidates: list[np.ndarra
         for c in candidates:
             if c is None:
                 continue
-            z = _on_active_set(data, f_ext[i], c[i])
+            z = solve_on_active_set(H, f_ext[i], lb, ub, c[i])
             if z is None or any(np.array_equal(z, s) for s in seen):
                 continue
             seen.append(z)
