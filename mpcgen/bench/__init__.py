@@ -3,8 +3,10 @@
 Everything runs on one sequence of closed-loop instances ``(x, w̃, u^d)`` per controller
 (:mod:`.sequences`). The solvers, each on the same instances in the same order: mpcgen's
 ``NAME_explicit`` and ``NAME_qp`` (warm started along the sequence) on both storage routes, a
-plain C loop over the same first-move gain (the baseline of the explicit law), DAQP, OSQP's
-generated C (:mod:`.peers`) and the Python reference law. The C drivers (``c/driver_*.c``,
+plain C loop over the same first-move gain (the baseline of the explicit law), DAQP on the
+same blocks as mpcgen and on the whole QP, OSQP's generated C (:mod:`.peers`) and the Python
+reference law. The like-for-like comparison with DAQP is repeated on sequences at several
+active fractions and seeds (:mod:`.compare`). The C drivers (``c/driver_*.c``,
 :mod:`.drivers`) time each solve with ``clock_gettime``; callgrind counts the instructions of
 each solve (``--toggle-collect`` on the solve function and ``--dump-after`` it, one profile
 dump per solve; :mod:`.measure`). Accuracy is measured against a high-accuracy solution
@@ -20,6 +22,7 @@ drivers        the C drivers of mpcgen's own code and the plain-loop baseline
 peers          DAQP and OSQP, fetched or generated, and their drivers
 measure        running the drivers: times, callgrind counts, profiles; the Python law
 sizes          section sizes of the generated objects and of the peers
+compare        mpcgen's QP against DAQP over several active fractions and seeds
 report         statistics, ratios, targets, the printed tables
 cli            ``mpcgen bench`` arguments and the run of every step
 toolchain      running commands and the C compiler

@@ -2,8 +2,9 @@
 
 The JSON goes to ``OUT/bench.json``, the instances to ``OUT/instances.npz``, the profiles of
 mpcgen's QP and explicit law over the whole sequence (callgrind_annotate, by function and
-source line) to ``OUT/profile_NAME_qp.txt`` and ``OUT/profile_NAME_explicit.txt``; a table
-is printed.
+source line) to ``OUT/profile_NAME_qp.txt`` and ``OUT/profile_NAME_explicit.txt``, those of
+the QP on the most constrained sequences of the comparison to
+``OUT/profile_NAME_mpcgen_qp[_size]_activeNN.txt``; the tables are printed.
 """
 
 from __future__ import annotations
@@ -25,10 +26,15 @@ from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sourc
 from .measure import profile, run_callgrind, run_timing, time_python
 from .peers import build_daqp_drivers, build_osqp_drivers
 from .reference import gradients, reference_plans
+from .compare import compare_targets, run_compare
 from .report import evaluate_targets, format_tables, summarize
 from .sequences import load_sequences, save_sequences, sequences_for
 from .sizes import code_sizes
 from .toolchain import BenchError, cc_version, log
+
+
+# The solver entries of each peer
+PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,6 +54,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-sizes", action="store_true", help="skip the code-size builds")
     p.add_argument("--peers", default="daqp,osqp",
                    help="comma-separated peers to run: daqp, osqp (default both; 'none')")
+    p.add_argument("--active", type=_fractions, default=(0.4, 0.8), metavar="F,F",
+                   help="like-for-like comparison with DAQP: fractions of instances with a "
+                   "bound active of its generated sequences (default 0.4,0.8)")
+    p.add_argument("--seeds", type=_seeds, default=(0, 1), metavar="S,S",
+                   help="like-for-like comparison: seeds of its sequences (default 0,1)")
+    p.add_argument("--no-compare", action="store_true",
+                   help="skip the like-for-like comparison (only the main sequence)")
+
+
+def _fractions(text: str) -> tuple[float, ...]:
+    """A comma-separated list of fractions in (0, 1)."""
+    try:
+        vals = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        vals = ()
+    if not vals or not all(0.0 < v < 1.0 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected fractions in (0, 1) like 0.4,0.8, got {text!r}")
+    return vals
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    """A comma-separated list of non-negative integer seeds."""
+    try:
+        vals = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        vals = ()
+    if not vals or min(vals) < 0:
+        raise argparse.ArgumentTypeError(f"expected non-negative integers like 0,1, got {text!r}")
+    return vals
 
 
 def _available(reason: str) -> dict:
@@ -58,7 +93,8 @@ def _available(reason: str) -> dict:
 def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
               sequence: Path | None = None, reps: int = 10, callgrind: bool = True,
               sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp"),
-              cache: Path | None = None) -> dict:
+              cache: Path | None = None, fractions: tuple[float, ...] = (0.4, 0.8),
+              seeds: tuple[int, ...] = (0, 1), compare: bool = True) -> dict:
     """Everything of ``mpcgen bench``; writes ``out/bench.json`` and returns the report.
     ``build`` holds the generated code, drivers and objects; ``cache`` (default
     ``build/cache``) the downloaded DAQP source distribution and its library."""
@@ -136,7 +172,8 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
             peer_info[peer] = {"available": True, "info": info}
         except Exception as e:  # noqa: BLE001 - a peer that cannot be built is reported
             reason = f"{type(e).__name__}: {e}" if not isinstance(e, BenchError) else str(e)
-            unavailable[peer] = _available(reason)
+            for solver in PEER_SOLVERS.get(peer, (peer,)):
+                unavailable[solver] = _available(reason)
             peer_info[peer] = _available(reason)
             log(f"{peer} unavailable: {reason}")
 
@@ -195,7 +232,7 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
     results = {}
     for name, d in datas.items():
         r = runs[name]
-        cands = [r[s]["solution"] for s in ("python", "mpcgen_qp", "daqp", "osqp")
+        cands = [r[s]["solution"] for s in ("python", "mpcgen_qp", "daqp_blocks", "daqp", "osqp")
                  if s in r and "solution" in r[s]]
         ref, res = reference_plans(d, f_ext[name], cands)
         unc = -solve_refined(d.qp.H, f_ext[name].T).T[:, : d.spec.nu]
@@ -216,6 +253,12 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
             except BenchError as e:
                 log(f"size-route build failed: {e}")
 
+    # 8. like for like with DAQP over several sequences
+    cmp = None
+    if compare and callgrind_reason is None:
+        cmp = run_compare(cfg, datas, drivers, build, n, fractions, seeds, profile_dir=out)
+        profiles.update(cmp["profiles"])
+
     report = {
         "config": cfg.name, "config_sha256": cfg.sha256,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
@@ -224,11 +267,13 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
                      "callgrind": callgrind_reason or "per-solve dumps (--toggle-collect, "
                      "--dump-after)", "timing": "clock_gettime(CLOCK_MONOTONIC) per solve, "
                      "least over the repetitions per instance, clock-pair overhead subtracted; "
-                     "mean = whole sequence without per-solve clock reads"},
+                     "mean: of the per-solve times; mean_seq: whole sequence without per-solve "
+                     "clock reads"},
         "peers": peer_info, "controllers": results, "sizes": size_report,
-        "profiles": profiles, "elapsed_s": None,
+        "profiles": profiles, "compare": cmp, "elapsed_s": None,
     }
-    report["targets"] = evaluate_targets(results, size_report)
+    report["targets"] = evaluate_targets(results, size_report) + (
+        compare_targets(cmp) if cmp else [])
     report["elapsed_s"] = round(time.monotonic() - t_start, 1)
     (out / "bench.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
     return report
@@ -253,7 +298,8 @@ def main(args) -> int:
                   if p.strip() and p.strip() != "none")
     report = run_bench(cfg, out, build, n=args.instances, seed=args.seed,
                        sequence=args.sequence, reps=args.reps, callgrind=not args.no_callgrind,
-                       sizes=not args.no_sizes, peers=peers, cache=cache)
+                       sizes=not args.no_sizes, peers=peers, cache=cache,
+                       fractions=args.active, seeds=args.seeds, compare=not args.no_compare)
     print(format_tables(report))
     print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
     return 0

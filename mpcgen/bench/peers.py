@@ -72,20 +72,82 @@ def build_daqp_lib(root: Path, dest: Path, flags=("-O2", "-std=c99")) -> Path:
     return lib
 
 
+def render_daqp_data(data: LawData, split: bool) -> str:
+    """The data of ``c/driver_daqp.c`` for one controller: its QP as the blocks mpcgen
+    solves (``split``) or as one block, with each block's linear term
+    ``f_b = F4_b + F_b p[pmap_b]`` (``F = [F1 F2 F3]``, pmap the parameters whose columns of
+    F are nonzero) as a plain loop with compile-time sizes."""
+    from ..codegen import PRECISION
+
+    lit = PRECISION["double"].literal
+    q = data.qp
+    F = np.hstack([q.F1, q.F2, q.F3])
+    rows = [b.rows for b in data.blocks] if split else [np.arange(data.nz)]
+    nz = [int(r.size) for r in rows]
+    zoff = np.cumsum([0] + nz[:-1]).tolist()
+    hoff = np.cumsum([0] + [n * n for n in nz[:-1]]).tolist()
+
+    def vec(v, fmt=lit):
+        return "{" + ", ".join(fmt(x) for x in np.ravel(v)) + "}"
+
+    H = np.concatenate([q.H[np.ix_(r, r)].ravel() for r in rows])
+    out = [f"/* DAQP bench data of \"{data.spec.name}\": {len(rows)} block(s). */",
+           f"#define DQ_NB {len(rows)}", f"#define DQ_NZ {data.nz}", f"#define DQ_NP {data.n_param}",
+           f"static const int dq_nz[DQ_NB] = {vec(nz, str)};",
+           f"static const int dq_zoff[DQ_NB] = {vec(zoff, str)};",
+           f"static const int dq_hoff[DQ_NB] = {vec(hoff, str)};",
+           f"static const int dq_rows[DQ_NZ] = {vec(np.concatenate(rows), str)};",
+           f"static double dq_H[{H.size}] = {vec(H)};",
+           f"static double dq_lb[DQ_NZ] = {vec(np.concatenate([data.lb[r] for r in rows]))};",
+           f"static double dq_ub[DQ_NZ] = {vec(np.concatenate([data.ub[r] for r in rows]))};", ""]
+    for k, r in enumerate(rows):
+        Fb = F[r]
+        pm = np.flatnonzero(np.abs(Fb).max(axis=0) > 0)
+        pm = pm if pm.size else np.array([0])
+        body = ",\n".join("        " + vec(row) for row in Fb[:, pm])
+        gather = not np.array_equal(pm, np.arange(pm.size))
+        out += [f"static void dq_linear_{k}(const double *p, double *f)", "{",
+                f"    static const double F[{r.size}][{pm.size}] = {{", body, "    };",
+                f"    static const double F4[{r.size}] = {vec(q.F4[r])};"]
+        if gather:  # the parameters the block reads, gathered once
+            out += [f"    static const int pm[{pm.size}] = {vec(pm, str)};",
+                    f"    double q[{pm.size}];"]
+        out += ["    int i, j;"]
+        if gather:
+            out += [f"    for (j = 0; j < {pm.size}; ++j) q[j] = p[pm[j]];"]
+        else:
+            out += ["    const double *q = p;"]
+        out += [f"    for (i = 0; i < {r.size}; ++i) {{",
+                "        double acc = F4[i];",
+                f"        for (j = 0; j < {pm.size}; ++j) acc += F[i][j] * q[j];",
+                "        f[i] = acc;", "    }", "}", ""]
+    out += ["static void dq_linear(int b, const double *p, double *f)", "{", "    switch (b) {"]
+    out += [f"    case {k}: dq_linear_{k}(p, f); break;" for k in range(len(rows))]
+    out += ["    default: break;", "    }", "}", ""]
+    return "\n".join(out)
+
+
 def build_daqp_drivers(datas, cache: Path, bindir: Path, io) -> tuple[dict, dict]:
-    """DAQP's driver per controller (the whole QP, gradient given); returns the drivers and
-    what was built (version, paths)."""
+    """DAQP's drivers per controller, each building its linear term from p like mpcgen's
+    QP: ``daqp_blocks`` solves the blocks mpcgen solves, ``daqp`` the whole QP; returns
+    the drivers and what was built (version, paths)."""
     root = fetch_daqp(cache)
     lib = build_daqp_lib(root, cache / f"{root.name}-O2")
     cc_, out, jobs = cc(), {}, []
     for name, d in datas.items():
-        exe = bindir / f"{name}_daqp"
-        jobs.append([cc_, *DRIVER_CFLAGS, f"-I{root / 'csrc' / 'include'}", f"-I{C_DIR}",
-                     f"-DBENCH_NZ={d.nz}", C_DIR / "driver_daqp.c", lib, "-lm", "-o", exe])
-        out[("daqp", name)] = Driver("daqp", name, exe, io[name]["problem"], io[name]["f"],
-                                     d.nz, "bench_solve")
+        for solver, split in (("daqp_blocks", True), ("daqp", False)):
+            data_h = bindir / f"{solver}_{name}.h"
+            data_h.write_text(render_daqp_data(d, split))
+            exe = bindir / f"{name}_{solver}"
+            jobs.append([cc_, *DRIVER_CFLAGS, f"-I{root / 'csrc' / 'include'}", f"-I{C_DIR}",
+                         f'-DBENCH_DATA="{data_h}"', C_DIR / "driver_daqp.c", lib, "-lm",
+                         "-o", exe])
+            out[(solver, name)] = Driver(solver, name, exe, io[name]["problem"], io[name]["p"],
+                                         d.nz, "bench_solve")
     compile_many(jobs)
-    return out, {"version": root.name.split("-", 1)[1], "root": str(root), "lib": str(lib)}
+    return out, {"version": root.name.split("-", 1)[1], "root": str(root), "lib": str(lib),
+                 "warm_start": "each block's working set kept between solves",
+                 "linear_term": "built per solve from p (plain loop), as mpcgen's QP does"}
 
 
 def osqp_codegen(data: LawData, folder: Path, use_float: bool = False, f0=None) -> Path:

@@ -158,18 +158,21 @@ def generate_sequence(data: LawData, qp_law, n: int = 1000, seed: int = 0,
         lo, hi = (mid, hi) if f < target else (lo, mid)
     seq, f, log_s = best
     seq.meta = {"generator": GENERATOR_VERSION, "seed": seed, "reference_scale": 10.0**log_s,
-                "active_fraction_c": f, "n": n}
+                "active_fraction_c": f, "target": target, "n": n}
     return seq
 
 
 def sequences_for(cfg: Config, n: int = 1000, seed: int = 0, build_dir: Path | None = None,
-                  mod=None) -> dict[str, Sequence]:
-    """The generated sequences of every controller of ``cfg``, cached in ``build_dir`` by
-    config hash, count, seed and generator version."""
+                  mod=None, target: float = TARGET_ACTIVE) -> dict[str, Sequence]:
+    """The generated sequences of every controller of ``cfg`` (about ``target`` of the
+    instances with a bound active), cached in ``build_dir`` by config hash, count, seed,
+    target and generator version."""
     from ..runtime import CController, compile_config
 
     build_dir = Path(build_dir) if build_dir else Path("build") / "bench" / cfg.name
-    key = hashlib.sha256(f"{cfg.sha256}/{n}/{seed}/{GENERATOR_VERSION}".encode()).hexdigest()[:16]
+    tag = f"{cfg.sha256}/{n}/{seed}/{GENERATOR_VERSION}" + (
+        f"/{target!r}" if target != TARGET_ACTIVE else "")
+    key = hashlib.sha256(tag.encode()).hexdigest()[:16]
     cache = build_dir / f"sequences-{key}.npz"
     if cache.exists():
         seqs = load_sequences(cache)
@@ -178,8 +181,7 @@ def sequences_for(cfg: Config, n: int = 1000, seed: int = 0, build_dir: Path | N
     if mod is None:
         mod = compile_config(cfg, build_dir / "sim")
     datas = all_law_data(cfg)
-    seqs = {name: generate_sequence(datas[name], CController(mod, name), n, seed)
+    seqs = {name: generate_sequence(datas[name], CController(mod, name), n, seed, target)
             for name in cfg.controllers}
     save_sequences(cache, seqs, {"config": cfg.name, "config_sha256": cfg.sha256})
     return seqs
-

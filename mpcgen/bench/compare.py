@@ -1,0 +1,217 @@
+"""Like for like: mpcgen's QP against DAQP given the same problem, over several sequences.
+
+mpcgen splits a controller's QP into independent blocks (the x-y QP into 2 blocks of 10
+variables, the attitude QP into 3 of 15: the split is exact, H has exact zeros between them),
+so DAQP is run on the same blocks (``daqp_blocks``: one DAQP problem per block, each warm
+started from its own previous working set, instructions summed per instance) and, beside it,
+on the whole QP (``daqp``). Every solver builds its linear term from the instance's
+parameters inside the counted region, and every driver is compiled with the same flags.
+
+The comparison runs on generated sequences at several fractions of instances with a bound
+active (by default about 40 % and 80 %) and several seeds; per sequence and solver it
+reports the instructions per solve (callgrind: mean, median, p99, max, and the mean over the
+instances with a bound active), the first-move error against the high-accuracy reference,
+and the ratios of mpcgen's QP (both storage routes) to DAQP.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from ..config import Config
+from ..laws import LawData
+from .drivers import Driver
+from .measure import profile, run_callgrind, run_timing
+from .reference import accuracy, gradients, reference_plans
+from .sequences import sequences_for
+from .toolchain import BenchError, log
+
+# The solvers of the comparison, and the pairs whose instruction ratios are reported.
+COMPARED = ("mpcgen_qp", "mpcgen_qp_size", "daqp_blocks", "daqp")
+RATIOS = (("mpcgen_qp", "daqp_blocks"), ("mpcgen_qp_size", "daqp_blocks"),
+          ("mpcgen_qp", "daqp"), ("mpcgen_qp_size", "daqp"))
+LABELS = {"mpcgen_qp": "mpcgen QP", "mpcgen_qp_size": "QP, size route",
+          "daqp_blocks": "DAQP, same blocks", "daqp": "DAQP, whole QP"}
+
+
+def _instr_stats(ir: np.ndarray, active: np.ndarray) -> dict:
+    """Mean, median, p99, max of per-solve instructions, and the mean over the instances
+    with a bound active and over those without."""
+    return {"mean": float(ir.mean()), "median": float(np.median(ir)),
+            "p99": float(np.percentile(ir, 99)), "max": float(ir.max()),
+            "mean_active": float(ir[active].mean()) if active.any() else None,
+            "mean_inactive": float(ir[~active].mean()) if (~active).any() else None}
+
+
+def _one_sequence(datas: dict[str, LawData], drivers: dict[tuple, Driver], seqs: dict,
+                  work: Path, ex: cf.Executor) -> dict:
+    """Solutions, counts and accuracy of the compared solvers on one set of sequences."""
+    work.mkdir(parents=True, exist_ok=True)
+    jobs = {}
+    for name, seq in seqs.items():
+        inp = work / f"{name}.p.bin"
+        np.ascontiguousarray(seq.params(), dtype=np.float64).tofile(inp)
+        for solver in COMPARED:
+            if (solver, name) not in drivers:
+                continue
+            drv = dataclasses.replace(drivers[(solver, name)], input=inp)
+            jobs[(solver, name)] = (ex.submit(run_timing, drv, seq.n, 1, work),
+                                    ex.submit(run_callgrind, drv, seq.n, work))
+    out = {}
+    for name, seq in seqs.items():
+        d, s = datas[name], datas[name].spec
+        got = {}
+        for solver in COMPARED:
+            if (solver, name) not in jobs:
+                continue
+            try:
+                got[solver] = (jobs[(solver, name)][0].result(), jobs[(solver, name)][1].result())
+            except BenchError as e:
+                got[solver] = e
+        ok = {k: v for k, v in got.items() if not isinstance(v, BenchError)}
+        ref, res = reference_plans(d, gradients(d, seq), [t["solution"] for t, _ in ok.values()])
+        tol = 1e-9 * (1 + np.maximum(np.abs(d.lb), np.abs(d.ub)))
+        active = np.any((ref <= d.lb + tol) | (ref >= d.ub - tol), axis=1)
+        entry = {"active_fraction": float(active.mean()), "instances": seq.n,
+                 "reference_kkt_max": float(res.max()), "solvers": {}, "ratios": {}}
+        for solver, v in got.items():
+            if isinstance(v, BenchError):
+                entry["solvers"][solver] = {"available": False, "reason": str(v)}
+                continue
+            timing, ir = v
+            acc = accuracy(timing["solution"][:, : s.nu], ref[:, : s.nu], s.u_max - s.u_min)
+            entry["solvers"][solver] = {"available": True, "instructions": _instr_stats(ir, active),
+                                        "max_err_rel": acc["max_rel"],
+                                        "iterations_mean": float(timing["iterations"].mean())}
+        sv = entry["solvers"]
+        for a, b in RATIOS:
+            if sv.get(a, {}).get("available") and sv.get(b, {}).get("available"):
+                ia, ib = sv[a]["instructions"], sv[b]["instructions"]
+                entry["ratios"][f"{a}/{b}"] = {k: ia[k] / ib[k] for k in ("mean", "p99")
+                                               if ia[k] and ib[k]}
+                if ia["mean_active"] and ib["mean_active"]:
+                    entry["ratios"][f"{a}/{b}"]["mean_active"] = ia["mean_active"] / ib["mean_active"]
+        out[name] = entry
+    return out
+
+
+def run_compare(cfg: Config, datas: dict[str, LawData], drivers: dict[tuple, Driver],
+                build: Path, n: int, fractions: tuple[float, ...], seeds: tuple[int, ...],
+                profile_dir: Path | None = None) -> dict:
+    """The comparison over every (active fraction, seed): a list of entries, each with its
+    fraction target, seed and per-controller results (see :func:`_one_sequence`). With
+    ``profile_dir``, the profiles of mpcgen's QP (both routes) on the sequences of the
+    largest fraction and the first seed go there as ``profile_NAME_SOLVER_active80.txt``."""
+    runs, profiles = [], {}
+    with cf.ThreadPoolExecutor(max_workers=2) as ex:
+        for frac in fractions:
+            for seed in seeds:
+                log(f"like for like: sequences at {100 * frac:.0f} % active, seed {seed}")
+                got = sequences_for(cfg, n, seed, build, target=frac)
+                seqs = {name: got[name] for name in cfg.controllers}
+                work = build / "compare" / f"a{frac}-s{seed}"
+                res = _one_sequence(datas, drivers, seqs, work, ex)
+                runs.append({"target_active": frac, "seed": seed, "controllers": res})
+                if profile_dir is None or frac != max(fractions) or seed != seeds[0]:
+                    continue
+                for name in seqs:
+                    for solver in ("mpcgen_qp", "mpcgen_qp_size"):
+                        if (solver, name) not in drivers:
+                            continue
+                        drv = dataclasses.replace(drivers[(solver, name)],
+                                                  input=work / f"{name}.p.bin")
+                        path = Path(profile_dir) / f"profile_{name}_{solver}_active{100 * frac:.0f}.txt"
+                        try:
+                            profile(drv, seqs[name].n, path)
+                            profiles[f"{name}_{solver}_active{100 * frac:.0f}"] = str(path)
+                        except BenchError as e:
+                            log(f"profile of {solver} ({name}) failed: {e}")
+    return {"solvers": list(COMPARED), "instances": n, "runs": runs, "profiles": profiles,
+            "counted": "callgrind instructions of one solve, linear term built from p included"}
+
+
+def _k(v) -> str:
+    """Instructions, in thousands above 10000."""
+    if v is None:
+        return "-"
+    return f"{v / 1000:.1f}k" if v >= 10000 else f"{v:.0f}"
+
+
+def format_compare(cmp: dict) -> list[str]:
+    """The tables of the comparison: instructions per solve, then the ratios."""
+    lines = ["", "== like for like: instructions per solve (callgrind), every solver building its "
+                 "linear term from p; mean / p99 =="]
+    head = f"{'controller':<9} {'active':>6} {'seed':>4} " + "".join(
+        f"{LABELS[s]:>19}" for s in COMPARED) + f"{'max err':>9}"
+    lines.append(head)
+    for run in cmp["runs"]:
+        for name, e in run["controllers"].items():
+            row = f"{name:<9} {100 * e['active_fraction']:>5.1f}% {run['seed']:>4} "
+            errs = []
+            for s in COMPARED:
+                v = e["solvers"].get(s)
+                if not v or not v.get("available"):
+                    row += f"{'-':>19}"
+                    continue
+                i = v["instructions"]
+                row += f"{_k(i['mean']) + ' / ' + _k(i['p99']):>19}"
+                errs.append(v["max_err_rel"])
+            row += f"{max(errs):>9.1e}" if errs else f"{'-':>9}"
+            lines.append(row)
+    lines += ["", "== like for like: instruction ratios, mean / p99 (mean over the instances with "
+                  "a bound active) =="]
+    short = {"mpcgen_qp": "QP", "mpcgen_qp_size": "QP size", "daqp_blocks": "DAQP blocks",
+             "daqp": "DAQP whole"}
+    lines.append(f"{'controller':<9} {'active':>6} {'seed':>4} " + "".join(
+        f"{short[a] + ' / ' + short[b]:>26}" for a, b in RATIOS))
+    for run in cmp["runs"]:
+        for name, e in run["controllers"].items():
+            row = f"{name:<9} {100 * e['active_fraction']:>5.1f}% {run['seed']:>4} "
+            for a, b in RATIOS:
+                r = e["ratios"].get(f"{a}/{b}")
+                cell = (f"{r['mean']:.2f} / {r['p99']:.2f} ({r.get('mean_active', 0):.2f})"
+                        if r and "mean" in r and "p99" in r else "-")
+                row += f"{cell:>26}"
+            lines.append(row)
+    lines.append("  (ratio < 1: mpcgen uses fewer instructions; DAQP warm started per block from "
+                 "its previous working set)")
+    return lines
+
+
+def compare_targets(cmp: dict) -> list[dict]:
+    """Per controller: mpcgen's QP <= 0.5x DAQP on the same blocks and the size route's QP
+    <= 1.0x, mean and p99, on every sequence of the comparison; worst ratios in the detail."""
+    out = []
+    names = list(cmp["runs"][0]["controllers"]) if cmp.get("runs") else []
+    for name in names:
+        for a, limit, what in (("mpcgen_qp", 0.5, "mpcgen QP (speed route)"),
+                               ("mpcgen_qp_size", 1.0, "mpcgen QP (size route)")):
+            key = f"{a}/daqp_blocks"
+            rs = [(run, run["controllers"][name]["ratios"].get(key)) for run in cmp["runs"]]
+            target = f"{what} <= {limit}x DAQP on the same blocks (mean and p99, every sequence)"
+            if any(r is None or "mean" not in r or "p99" not in r for _, r in rs):
+                out.append({"target": target, "controller": name, "met": None,
+                            "detail": "a solver or instruction count unavailable"})
+                continue
+            wm = max(rs, key=lambda t: t[1]["mean"])
+            wp = max(rs, key=lambda t: t[1]["p99"])
+
+            def where(run):
+                return f"{100 * run['controllers'][name]['active_fraction']:.0f} % active, " \
+                       f"seed {run['seed']}"
+            out.append({"target": target, "controller": name,
+                        "met": bool(wm[1]["mean"] <= limit and wp[1]["p99"] <= limit),
+                        "detail": f"worst mean {wm[1]['mean']:.2f}x ({where(wm[0])}), worst p99 "
+                                  f"{wp[1]['p99']:.2f}x ({where(wp[0])})"})
+        errs = [v["max_err_rel"] for run in cmp["runs"]
+                for s, v in run["controllers"][name]["solvers"].items()
+                if s.startswith("mpcgen") and v.get("available")]
+        if errs:
+            out.append({"target": "mpcgen QP first-move error <= 1e-9 of the range (both routes, "
+                                  "every sequence)", "controller": name,
+                        "met": bool(max(errs) <= 1e-9), "detail": f"max {max(errs):.2g}"})
+    return out
