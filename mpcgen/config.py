@@ -557,9 +557,18 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
     if analysis.min_gain_margin < 1:
         raise ConfigError("analysis.min_gain_margin", analysis.min_gain_margin, "a factor >= 1")
     return Config(
-        name=cname, path=path, sha256=hashlib.sha256(raw).hexdigest(), vehicle=vehicle,
+        name=cname, path=path, sha256=_digest(raw, controllers), vehicle=vehicle,
         controllers=controllers, cascade=cascade, target=target, sim=sim, analysis=analysis,
     )
+
+
+def _digest(raw: bytes, controllers: dict[str, ControllerSpec]) -> str:
+    """sha256 of the config's bytes and of the CasADi functions its models come from."""
+    h = hashlib.sha256(raw)
+    for s in controllers.values():
+        if isinstance(s.model, MatrixModel) and s.model.function is not None:
+            h.update(s.model.function.serialize().encode())
+    return h.hexdigest()
 
 
 def load(path: str | Path) -> Config:

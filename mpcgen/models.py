@@ -252,8 +252,11 @@ def _load_function(key: str, t: dict, base: Path) -> tuple[ca.Function, str]:
     saved = list(sys.path)
     sys.path.insert(0, str(base))
     try:
-        fn = getattr(importlib.import_module(mod_name), fn_name)
-        f = fn()
+        cached = mod_name in sys.modules
+        mod = importlib.import_module(mod_name)
+        if cached and Path(getattr(mod, "__file__", None) or "/").resolve().is_relative_to(base.resolve()):
+            mod = importlib.reload(mod)  # the config's own module: read it as it is now
+        f = getattr(mod, fn_name)()
     except Exception as e:  # noqa: BLE001 - any failure of the user's code is a config error
         msg = " ".join(str(e).split())[:120] or type(e).__name__
         raise ConfigError(f"{key}.python", v, f"an importable function returning a casadi.Function ({msg})") from None

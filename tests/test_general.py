@@ -586,3 +586,12 @@ def test_sim_of_a_matrix_cascade_or_an_unknown_scenario_is_one_line(tmp_path, ca
     one_line_error(capsys, ["sim", p, "--out", tmp_path / "o", "--scenario", "helix"], "--scenario", "'step'")
     one_line_error(capsys, ["sim", ROOT / "config.toml", "--out", tmp_path / "o", "--scenario", "step"],
                    "--scenario", "helix")
+
+
+def test_config_hash_covers_the_model_function(model_dir):
+    """... and a loaded config reads the model module as it is now (it is reloaded)."""
+    p = model_dir / "h.toml"
+    p.write_text(controller_toml('python = "usermod:pendulum"\nx_op = [0.5, 0.0]\nC = [[1.0, 0.0]]'))
+    h1, h2 = load(p).sha256, load(p).sha256
+    (model_dir / "usermod.py").write_text(USERMOD.replace("- 0.2 * x[1]", "- 0.25 * x[1]"))
+    assert h1 == h2 != load(p).sha256
