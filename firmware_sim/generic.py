@@ -259,7 +259,7 @@ def fly(cfg: Config, sc: Scenario, law, seed: int | None = None) -> Flight:
     plant = Plant(spec, cfg)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.sim.seed if seed is None else seed,
                                                         sum(map(ord, sc.name))]))
-    n = int(round(sc.duration / spec.Ts))
+    n = round(sc.duration / spec.Ts)
     t = np.arange(n) * spec.Ts
     r = sc.reference(t)
     ahead = t[:, None] + spec.Ts * np.arange(1, spec.N + 1)[None, :]
@@ -404,8 +404,8 @@ def _laws(cfg: Config, law: str, build_dir):
 
 def table(summary: dict) -> str:
     """The terminal table: one line per scenario, controller and output."""
-    lines = [f"{'scenario':<12} {'controller':<12} {'output':<10} {'rmse':>9} {'max err':>9} "
-             f"{'final':>9} {'settle s':>8} {'u at bound':>10} {'solve p99 us':>12}"]
+    lines = [(f"{'scenario':<12} {'controller':<12} {'output':<10} {'rmse':>9} {'max err':>9} "
+              f"{'final':>9} {'settle s':>8} {'u at bound':>10} {'solve p99 us':>12}")]
     for s, d in summary.items():
         for c, e in d.items():
             for o, v in e["outputs"].items():

@@ -164,7 +164,7 @@ class Controller:
         return None if ctl is None else int(ctl.iterations)
 
 
-def compile(config: Config | str | Path | dict, *, backend: str = "c",  # noqa: A001 - mpcgen.compile
+def compile(config: Config | str | Path | dict, *, backend: str = "c",
             build_dir: str | Path | None = None, precision: str = "double") -> dict[str, Controller]:
     """The controllers of ``config``, by name, ready to :meth:`~Controller.solve`.
 

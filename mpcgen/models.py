@@ -25,7 +25,14 @@ import casadi as ca
 import numpy as np
 
 from .config import (
-    _C_IDENT, NAMED_MODELS, ConfigError, ControllerSpec, MatrixModel, Vehicle, _check_keys, _matrix,
+    _C_IDENT,
+    NAMED_MODELS,
+    ConfigError,
+    ControllerSpec,
+    MatrixModel,
+    Vehicle,
+    _check_keys,
+    _matrix,
     _vector,
 )
 
