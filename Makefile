@@ -13,9 +13,10 @@ OUT     ?= out
 .PHONY: run test bench check build sim system-deps clean
 
 $(STAMP): pyproject.toml
+	@echo "setting up $(VENV): mpcgen (editable) and its test dependencies (pyproject.toml)"
 	$(PYTHON3) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[test]"
+	$(BIN)/pip install -e ".[test]"
 	touch $(STAMP)
 
 # Debian packages the tests use (C compilers and analysers); installed only when missing.

@@ -101,8 +101,7 @@ from mpcgen.config import Config, ConfigError, parse
 from . import harness
 from .harness import POLICIES, FlightLog, fly
 from .metrics import summarize
-from .scenarios import LOG_DT, NAMES as SCENARIOS
-from .scenarios import scenario as make_scenario
+from .scenarios import LOG_DT, NAMES as SCENARIOS, scenario as make_scenario
 
 CONTROLLER_CHOICES = {
     "mpc": ("mpc",), "piv": ("piv",), "piv_stock": ("piv_stock",),
@@ -759,7 +758,7 @@ class _Background:
     def _run(self, fn, args) -> None:
         try:
             self._value = fn(*args)
-        except Exception:  # noqa: BLE001 - the workers build again and report the error
+        except Exception:  # the workers build again and report the error
             self._value = None
 
     def result(self):

@@ -1,4 +1,4 @@
-"""External forces on the plant: the wind gust of scenario 3 (paper-notes, "Wind gust").
+"""External forces on the plant: the wind gust of scenario 3 (a free-jet estimate of the paper's blower).
 
 A gust over ``[start, end]`` is a force in the x-y plane at ``sim.gust_direction_deg`` with
 magnitude ``F(t) = sim.gust_force * env(t) * (1 + n(t))``:

@@ -1,4 +1,4 @@
-"""Fault injection for the SIL harness (issue 7, item 5): does the cascade survive real faults?
+"""Fault injection for the SIL harness: does the cascade survive real faults?
 
 Each fault is a :class:`Fault` (a scenario option) flown on a short segment of a scenario
 (default: the first 12 s of the helix) with many seeds. The faults of the campaign
@@ -304,9 +304,6 @@ class FaultyPlant(Plant):
         n = np.asarray(fext).reshape(-1, 3).shape[0]
         return super().run(self._fault(pwm, n), fext)
 
-    def step(self, pwm, fext=(0.0, 0.0, 0.0)):
-        return super().step(self._fault(pwm, 1), fext)
-
 
 class FaultySensors(Sensors):
     """The harness's sensors with the mocap-loss and IMU-bias faults of ``injection``."""
@@ -484,7 +481,7 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
     statuses = {name: {int(k): int(v) for k, v in lp["statuses"].items()}
                 for name, lp in log.loops.items()}
     solves = sum(sum(s.values()) for s in statuses.values())
-    count = lambda pred: sum(v for s in statuses.values() for k, v in s.items() if pred(k))  # noqa: E731
+    count = lambda pred: sum(v for s in statuses.values() for k, v in s.items() if pred(k))
     tail = t >= T - 1.0
     return {
         "onset_s": round(inj.onset, 4), "end_s": round(inj.end, 4),
@@ -523,7 +520,7 @@ def run_one(cfg: Config, fault: Fault, laws: dict, seed: int, **kw) -> dict:
     try:
         log, inj, stack, clip = fly_fault(cfg, fault, laws, seed=seed, **kw)
         rec.update(flight_metrics(log, inj, stack, clip))
-    except Exception as e:  # noqa: BLE001 - a crash of the software is a result
+    except Exception as e:  # a crash of the software is a result
         rec["exception"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc()
         rec.update(nan=False, crashed=False, recovered=False, worst_dev_m=float("nan"))
@@ -700,7 +697,7 @@ def _json_default(o):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m firmware_sim.faults",
-                                description="Fly the SIL fault campaign (issue 7, item 5).")
+                                description="Fly the SIL fault campaign.")
     p.add_argument("config")
     p.add_argument("--seeds", type=int, default=20, help="seeds per fault (0..n-1; default 20)")
     p.add_argument("--out", default="out/faults", help="output directory (default out/faults)")

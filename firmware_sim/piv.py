@@ -9,16 +9,16 @@ makes it PIV); ``theta_d`` from x, ``phi_d`` from y and ``U1 = m g + (z output)`
 
 - the sign of (58) is flipped: a positive roll accelerates the drone towards -y ((18), (30)),
   so ``phi_d = -(Kp e_y + Ki int e_y - Kv v_y)``; as printed, y would be unstable;
-- hover thrust feed-forward ``m g`` (paper-notes erratum for (57));
+- hover thrust feed-forward ``m g`` (missing from (57): docs/paper.md);
 - angles saturated at +-45 deg, thrust at [0, 35] N.
 
 Stabilizer: ``omega_ref = Kp_ang e_ang - Kv_ang omega`` saturated at +-600 deg/s (Quanser's limit;
-the +-45 deg/s of the text does not fly, paper-notes), then the rate loop with its own gains
+the +-45 deg/s of the text does not fly), then the rate loop with its own gains
 (erratum for (63)-(65)): ``tau = Kp_rate (omega_ref - omega) - Kv_rate omega_dot``, ``omega_dot``
 from filtered differences of the IMU rates; torques saturated at +-[1.09, 0.90, 0.098] N m.
 
 ``form="paper"`` (controller ``piv``): Table 3 exactly as printed.
-``form="stock"`` (controller ``piv_stock``): Quanser's scalings (paper-notes): position
+``form="stock"`` (controller ``piv_stock``): Quanser's scalings (its stock QDrone 2 flight model): position
 ``0.9 Kp``, ``0.01 Ki``, ``0.4 Kv`` on x, y; on z ``0.9 Kp``, ``1 Ki`` (our reading of "z uses
 scalings 1 instead of 0.01"), ``0.4 Kv``; commander outputs through a 2nd-order low-pass
 (wn = 100 rad/s, zeta = 0.707); rate-loop gains Kp_rate = [0.188, 0.154, 0.079],
@@ -46,7 +46,7 @@ the helix, whichever of those readings is used (crash at 2.0-2.3 s on the helix,
 the lemniscate, for: as printed, with ``-Kv_rate omega_dot``, 600 Hz stabilizer, plant inertia
 = model inertia, no sensor noise).
 
-paper-notes quotes a numpy prototype at helix 3-D RMSE ~0.52 (lemniscate ~0.41) with this form.
+A quick numpy prototype of this form comes close to the paper's PIV figures.
 That is reproduced only with a plant that has *no motor lag and no per-rotor thrust or PWM limits*
 (rigid body driven by U1..U4 directly, exact state feedback, RK4, 2 ms loop): the unstable mode
 is then bounded by the controller's own saturations (theta_d at +-45 deg, rate references at

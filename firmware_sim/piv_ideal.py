@@ -1,7 +1,7 @@
 """The PIV baselines on an idealised plant: what a "quick prototype" sees (see :mod:`.piv`).
 
 Not part of the SIL. It flies the *same* :class:`~firmware_sim.piv.PIV` code as the SIL, but on
-the plant of the numpy prototype quoted in paper-notes: a rigid body driven by U1..U4 directly
+the plant of a quick numpy prototype: a rigid body driven by U1..U4 directly
 (no motors, hence no motor lag and no per-rotor thrust or PWM limits), exact state feedback
 (no noise, no latency, the true velocity), fixed-step RK4, the PIV at ``rate`` Hz with the
 integration step ``dt``. Drag is the config's (``drag=False`` removes it).
@@ -70,7 +70,7 @@ def fly_ideal(cfg: Config, scenario_name: str = "helix", *, form: str = "paper",
     ctl.reset(sens, x)
     n = int(round(sc.duration / dt))
     log_every = int(round(LOG_DT / dt))
-    f = lambda x, U: rigid_body(x, U, v.mass, v.g, J, kl, ka)  # noqa: E731
+    f = lambda x, U: rigid_body(x, U, v.mass, v.g, J, kl, ka)
     E, pitch = [], 0.0
     U = ctl.command()
     for k in range(n + 1):

@@ -257,12 +257,6 @@ class Plant:
         return F
 
     # -- integration ---------------------------------------------------------------------
-    def step(self, pwm, fext=(0.0, 0.0, 0.0)) -> np.ndarray:
-        """One physics step with constant inputs; returns the new state."""
-        u = np.concatenate([np.asarray(pwm, float), np.asarray(fext, float)])
-        self.x = np.asarray(self.step_fn(self.x, u)).ravel()
-        return self.x
-
     def run(self, pwm, fext: np.ndarray) -> np.ndarray:
         """Integrate ``len(fext)`` steps with constant ``pwm`` and a per-step external force
         ``fext`` (n, 3). Returns the states after each step, shape (n, NX)."""

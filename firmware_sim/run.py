@@ -19,8 +19,7 @@ from mpcgen.config import Config, ConfigError, load
 from .harness import FlightLog, fly
 from .metrics import summarize
 from .piv import PIV
-from .scenarios import NAMES as SCENARIOS
-from .scenarios import scenario as make_scenario
+from .scenarios import NAMES as SCENARIOS, scenario as make_scenario
 from .stack import MPCStack
 
 CONTROLLERS = ("mpc", "piv", "piv_stock")

@@ -28,6 +28,7 @@ class ControllerReport:
 
 
 def controllability_rank(A: np.ndarray, B: np.ndarray) -> int:
+    """Rank of the controllability matrix [B, AB, ..., A^(n-1) B]."""
     n = A.shape[0]
     blocks, M = [], B
     for _ in range(n):
@@ -47,6 +48,7 @@ def is_stabilizable(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> bool:
 
 
 def controller_report(d: LawData) -> ControllerReport:
+    """The structural facts and first-move gains of one controller (``mpcgen check``)."""
     s, m = d.spec, d.model
     K = d.G[: s.nu]
     Kx = K[:, : s.nx]
@@ -83,6 +85,7 @@ def _model_lines(s) -> list[str]:
 
 
 def format_report(d: LawData, r: ControllerReport) -> str:
+    """``controller_report`` as the text ``mpcgen check`` prints."""
     s = d.spec
     lab = s.labels
     model = s.model if isinstance(s.model, str) else s.model.source

@@ -24,16 +24,14 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from fractions import Fraction
 
+import casadi as ca
 import numpy as np
 import scipy.linalg
 
 from .config import NAMED_MODELS, Config, Vehicle
 from .laws import LawData, all_law_data
 from .models import STATES, quadrotor_dynamics
-
-import casadi as ca
 
 _RENAME = {"theta_d": "theta", "phi_d": "phi"}
 PLANT_INPUTS = ("U1", "U2", "U3", "U4")
@@ -175,6 +173,8 @@ class LiftedCascade:
         return rows
 
     def monodromy(self) -> np.ndarray:
+        """The state-transition matrix of the lifted loop over one period of the cascade
+        (all rates, holds and delays): the cascade is stable when its spectral radius is < 1."""
         n = self.n
         Mono = np.eye(n)
         for step in range(self.n_period):
@@ -214,6 +214,7 @@ class LiftedCascade:
             Mono[16 + u] = Mono[h0 + j]
 
     def rho(self) -> float:
+        """Spectral radius of the monodromy matrix."""
         return float(np.abs(np.linalg.eigvals(self.monodromy())).max())
 
 
@@ -318,6 +319,7 @@ def strict_failures(cfg: Config, rep: CascadeReport) -> list[str]:
 
 
 def format_report(rep: CascadeReport) -> str:
+    """The cascade analysis as the text ``mpcgen check`` prints."""
     lines = [
         f"cascade closed loop (linearised plant with motor lag, explicit laws, grid {rep.h * 1e3:g} ms, "
         f"lifted over {rep.period:g} s):",

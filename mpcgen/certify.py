@@ -65,6 +65,8 @@ def region_of(spec: ControllerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray,
 
 
 def budget_of(cfg: Config, spec: ControllerSpec) -> float:
+    """The time budget of one controller's solve in microseconds: ``target.budget_us.NAME``,
+    else ``target.default_budget_fraction`` of its sample time."""
     return cfg.target.budget_us.get(spec.name, cfg.target.default_budget_fraction * spec.Ts * 1e6)
 
 
@@ -109,6 +111,7 @@ def qp_work_bounds(cfg: Config, module, samples: int = 5000, seed: int = 0) -> d
 
 
 def format_bounds(bounds: dict[str, WorkBound]) -> str:
+    """The QP work bounds as the text ``mpcgen check`` prints (unless --no-certify)."""
     lines = ["QP work bound (sampled worst case x2, not a proof; host time includes the Python call):"]
     for b in bounds.values():
         flag = "" if b.bound <= b.cap else "  (above the iteration cap qp_max_iter!)"

@@ -108,6 +108,7 @@ DELEGATED = (
 
 
 def make_parser() -> argparse.ArgumentParser:
+    """The ``mpcgen`` argument parser with one subparser per command."""
     p = argparse.ArgumentParser(
         prog="mpcgen",
         description="Turn linear MPCs described in a TOML config into dependency-free C, "
@@ -157,6 +158,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``mpcgen`` with ``argv`` (default: the command line); returns the exit status."""
     args = make_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -5,7 +5,7 @@ Prediction (42)-(43): ``x(k+i) = Φ_i x(k) + Ψ_i ũ + Θ_i g̃``, i = 1..N. Cos
     J = Σ_i ||C x(k+i) - w(k+i)||²_Q + Σ_i ||u(k+i-1) - u^d||²_R
       = ½ ũᵀ H ũ + (F1 x + F2 w̃ + F3 u^d + F4)ᵀ ũ + const,
 
-with the errata of paper-notes applied: H = 2 Σ (Ψ_iᵀ CᵀQC Ψ_i + Π_iᵀ R Π_i) (R, not Q, in
+with the paper's errata corrected (docs/paper.md): H = 2 Σ (Ψ_iᵀ CᵀQC Ψ_i + Π_iᵀ R Π_i) (R, not Q, in
 the second term) and the affine term discretised with the model.
 
 A model with feedthrough predicts ``y(k+i) = C x(k+i) + D u(k+min(i, N-1)) + e`` (the last

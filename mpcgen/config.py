@@ -78,7 +78,7 @@ _C_KEYWORDS = frozenset(
 @dataclass(frozen=True)
 class Vehicle:
     """Physical parameters of the quadrotor (``[vehicle]``); defaults are the QDrone 2
-    estimates of ``shared/design/paper-notes.md``."""
+    estimates (config.toml gives each one's source and confidence)."""
 
     mass: float = 1.504
     g: float = 9.81

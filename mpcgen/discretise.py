@@ -6,7 +6,7 @@ For ``xdot = A x + B u + c`` held over one sample ``Ts``,
 
 All three come from one matrix exponential of the augmented matrix [[A, B, c], [0, 0, 0]]
 (Van Loan), so the affine term is discretised exactly -- the paper's (35)/(39) adds the
-continuous g to the discrete model, an erratum (shared/design/paper-notes.md).
+continuous g to the discrete model, an erratum (docs/paper.md).
 """
 
 from __future__ import annotations
@@ -46,14 +46,17 @@ class DiscreteModel:
 
     @property
     def nx(self) -> int:
+        """Number of states."""
         return self.A.shape[0]
 
     @property
     def nu(self) -> int:
+        """Number of inputs."""
         return self.B.shape[1]
 
     @property
     def ny(self) -> int:
+        """Number of outputs."""
         return self.C.shape[0]
 
 

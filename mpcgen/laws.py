@@ -61,6 +61,7 @@ class Block:
 
     @property
     def nz(self) -> int:
+        """Number of variables of the block (N times its inputs)."""
         return self.rows.size
 
 
@@ -98,6 +99,7 @@ class LawData:
 
     @property
     def nz(self) -> int:
+        """Number of decision variables N·nu."""
         return self.qp.nz
 
     @property
@@ -107,12 +109,6 @@ class LawData:
         return s.nx + s.N * s.ny + s.nu
 
     @cached_property
-    def Minv(self) -> np.ndarray:
-        """H⁻¹, symmetrised."""
-        Mi = solve_refined(self.qp.H, np.eye(self.nz))
-        return 0.5 * (Mi + Mi.T)
-
-    @cached_property
     def G(self) -> np.ndarray:
         """(nz, n_param): ũ_unc = G p + g0."""
         q = self.qp
@@ -120,14 +116,17 @@ class LawData:
 
     @cached_property
     def g0(self) -> np.ndarray:
+        """(nz,) constant part of the unconstrained plan (from the model's affine term)."""
         return -solve_refined(self.qp.H, self.qp.F4)
 
     @property
     def lb(self) -> np.ndarray:
+        """Lower bounds of the stacked moves (u_min repeated N times)."""
         return np.tile(self.spec.u_min, self.spec.N)
 
     @property
     def ub(self) -> np.ndarray:
+        """Upper bounds of the stacked moves (u_max repeated N times)."""
         return np.tile(self.spec.u_max, self.spec.N)
 
     @cached_property
@@ -137,6 +136,7 @@ class LawData:
 
     @cached_property
     def k0(self) -> np.ndarray:
+        """(nu,) constant part of the explicit first move."""
         return self.g0[: self.spec.nu]
 
     @cached_property
@@ -170,11 +170,8 @@ class LawData:
 
     @cached_property
     def cond_H(self) -> float:
+        """2-norm condition number of the condensed Hessian H."""
         return float(np.linalg.cond(self.qp.H))
-
-    def params(self, x, w, ud) -> np.ndarray:
-        return np.concatenate([np.ravel(x), np.ravel(w), np.ravel(ud)])
-
 
 def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
     """Model -> discretise -> condense for one controller.
@@ -224,6 +221,7 @@ def terminal_weight(spec: ControllerSpec, dm: DiscreteModel) -> np.ndarray | Non
 
 
 def all_law_data(cfg: Config) -> dict[str, LawData]:
+    """The law data of every controller of ``cfg``, by name."""
     return {n: law_data(s, cfg.vehicle) for n, s in cfg.controllers.items()}
 
 
@@ -328,6 +326,7 @@ class BoxQP:
         )
 
     def solve(self, f: np.ndarray) -> np.ndarray:
+        """The box-constrained minimiser of ½ zᵀHz + fᵀz for the gradient ``f``."""
         self._solver.update(q=f)
         z = np.clip(self._solver.solve(raise_error=False).x, self.lb, self.ub)
         refined = self._refine(f, z)
@@ -355,6 +354,8 @@ class PythonLaw:
         self._plan = np.tile(np.clip(data.spec.u_ref, data.spec.u_min, data.spec.u_max), (data.spec.N, 1))
 
     def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
+        """The first move and status of the configured law for state ``x``, references
+        ``w`` and desired input ``ud`` (the plan is kept for :meth:`plan`)."""
         s = self.spec
         vals = np.concatenate([np.ravel(x), np.ravel(w), np.ravel(ud)])
         if not np.all(np.isfinite(vals)) or np.abs(vals).max() > s.input_guard:

@@ -161,7 +161,7 @@ def continuous_model(spec: ControllerSpec, vehicle: Vehicle | None) -> LinearMod
         raise ValueError(f"controller {spec.name!r}: a named model needs a [vehicle] table")
     lab = NAMED_MODELS[spec.model]
     full = {"zdot": "zdot", "xdot": "xdot", "ydot": "ydot"}
-    rename = lambda s: _FULL_NAMES.get(s, full.get(s, s))  # noqa: E731
+    rename = lambda s: _FULL_NAMES.get(s, full.get(s, s))
     lin = linearise_at_hover(vehicle)
     return _pick(
         lin,
@@ -264,13 +264,14 @@ def _load_function(key: str, t: dict, base: Path) -> tuple[ca.Function, str]:
         if cached and Path(getattr(mod, "__file__", None) or "/").resolve().is_relative_to(base.resolve()):
             mod = importlib.reload(mod)  # the config's own module: read it as it is now
         f = getattr(mod, fn_name)()
-    except Exception as e:  # noqa: BLE001 - any failure of the user's code is a config error
+    except Exception as e:  # any failure of the user's code is a config error
         msg = " ".join(str(e).split())[:120] or type(e).__name__
         raise ConfigError(f"{key}.python", v, f"an importable function returning a casadi.Function ({msg})") from None
     finally:
         sys.path[:] = saved
     if not isinstance(f, ca.Function):
-        raise ConfigError(f"{key}.python", v, f"a function returning a casadi.Function (it returned {type(f).__name__})")
+        raise ConfigError(f"{key}.python", v,
+                          f"a function returning a casadi.Function (it returned {type(f).__name__})")
     return f, f"python {v}"
 
 

@@ -40,6 +40,7 @@ class CController:
         self.init()
 
     def init(self) -> None:
+        """``NAME_init``: cold warm start, default iteration cap."""
         self._init(self.ws)
 
     def _args(self, x, w, ud):
@@ -50,14 +51,17 @@ class CController:
         return [self.ffi.from_buffer(f"{self.real}[]", a) for a in arrs]
 
     def explicit(self, x, w, ud) -> tuple[np.ndarray, int]:
+        """``NAME_explicit``: the unconstrained first move (unclipped) and its status."""
         st = self._explicit(*self._args(x, w, ud), self._u_ptr)
         return self._u.astype(np.float64), st
 
     def qp(self, x, w, ud) -> tuple[np.ndarray, int]:
+        """``NAME_qp``: the first move of the box-constrained optimum and its status."""
         st = self._qp(self.ws, *self._args(x, w, ud), self._u_ptr)
         return self._u.astype(np.float64), st
 
     def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
+        """``NAME_solve``: the first move of the configured law and its status."""
         st = self._solve(self.ws, *self._args(x, w, ud), self._u_ptr)
         return self._u.astype(np.float64), st
 
@@ -68,14 +72,17 @@ class CController:
 
     @property
     def active(self) -> np.ndarray:
+        """The active set of the last solve (+1 upper, -1 lower, 0 free), by block."""
         return np.frombuffer(self.ffi.buffer(self.ws.active), dtype=np.int8).copy()
 
     @property
     def iterations(self) -> int:
+        """QP iterations of the last call, all blocks."""
         return self.ws.iterations
 
     @property
     def max_iter(self) -> int:
+        """The iteration cap of the workspace (``ws->max_iter``)."""
         return self.ws.max_iter
 
     @max_iter.setter
@@ -90,6 +97,7 @@ class CLaw:
         self.ctl, self.spec = ctl, spec
 
     def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
+        """The first move and status of the configured law (``NAME_solve``)."""
         return self.ctl.solve(x, w, ud)
 
     @property
@@ -112,6 +120,7 @@ def compile_config(
 
 
 def c_controllers(mod, cfg: Config) -> dict[str, CController]:
+    """Every controller of ``cfg`` in the compiled module ``mod``, by name."""
     return {n: CController(mod, n) for n in cfg.controllers}
 
 

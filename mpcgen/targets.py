@@ -113,6 +113,7 @@ class Golden:
 
     @property
     def n(self) -> int:
+        """Number of instances."""
         return self.x.shape[0]
 
 
@@ -123,7 +124,7 @@ def golden_vectors(cfg: Config, n: int = 200, seed: int = 8, scale: float = 0.5)
     out = {}
     for name, d in all_law_data(cfg).items():
         s = d.spec
-        f32 = lambda a: np.asarray(a, dtype=np.float32).astype(np.float64)  # noqa: E731
+        f32 = lambda a: np.asarray(a, dtype=np.float32).astype(np.float64)
         # the altitude loop saturates only metres off its reference: a wider spread of states
         X = f32(rng.normal(size=(n, s.nx)) * scale * (4 if s.model == "quadrotor.altitude" else 1))
         W = f32(rng.normal(size=(n, s.N * s.ny)) * scale)
@@ -263,6 +264,7 @@ class Outputs:
 
 
 def parse_outputs(text: str, sizes: dict[str, dict]) -> dict[str, Outputs]:
+    """The golden-vector driver's output lines, split per controller."""
     rows: dict[str, list] = {n: [] for n in sizes}
     for line in text.splitlines():
         tok = line.split()
@@ -279,6 +281,8 @@ def parse_outputs(text: str, sizes: dict[str, dict]) -> dict[str, Outputs]:
 
 def run_driver(exe: Path, inputs: Path, emulator: str | None = "qemu-aarch64",
                timeout: float = 120) -> str:
+    """Run the golden-vector driver ``exe`` on ``inputs`` (under ``emulator`` when given);
+    returns its standard output."""
     cmd = ([emulator] if emulator else []) + [exe, inputs]
     return _run(cmd, timeout=timeout).stdout
 
@@ -299,12 +303,13 @@ class Agreement:
     qp_u: float  # u of NAME_qp vs the first move of the reference QP solution
     qp_plan: float  # ws->z after NAME_qp vs the reference QP solution
     active_share: float  # instances with bounds active (status 1)
-    bad_status: int  # instances with a status other than 0/1 (explicit) or 0/1 (qp)
+    bad_status: int  # instances with another status than expected (explicit: 0, or 3 outside the bounds; qp: 0/1)
     max_iterations: int
     infeasible: int  # plans outside the bounds
 
     @property
     def worst(self) -> float:
+        """The largest of the three deviations."""
         return max(self.explicit, self.qp_u, self.qp_plan)
 
 
@@ -606,7 +611,7 @@ def format_table(rep: CortexM4Report, markdown: bool = True) -> str:
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         return "\n".join(lines) + "\n\n" + "\n".join(notes) + "\n"
     w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
-    fmt = lambda r: "  ".join(v.ljust(w[0]) if i == 0 else v.rjust(w[i]) for i, v in enumerate(r))  # noqa: E731
+    fmt = lambda r: "  ".join(v.ljust(w[0]) if i == 0 else v.rjust(w[i]) for i, v in enumerate(r))
     return "\n".join([fmt(head)] + [fmt(r) for r in rows]) + "\n\n" + "\n".join(notes) + "\n"
 
 
@@ -645,6 +650,7 @@ def update_readme(readme: Path, table_md: str) -> bool:
 
 
 def main(argv=None) -> int:
+    """``python -m mpcgen.targets``: print (or write into the README) the Cortex-M4 table."""
     p = argparse.ArgumentParser(prog="python -m mpcgen.targets",
                                 description="Cortex-M4 size/stack table of a config; with "
                                 "--readme, write it between the README's report markers.")

@@ -3,13 +3,17 @@ of the same linear multi-rate loop, and its verdicts against SIL flights."""
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 import scipy.linalg
 
-from mpcgen.cascade import LiftedCascade, plant_model
-from mpcgen.config import load
+from firmware_sim.run import run_flight
+from mpcgen.cascade import LiftedCascade, analyse, plant_model
+from mpcgen.config import parse
 from mpcgen.laws import all_law_data, explicit_move, explicit_plan
+from mpcgen.runtime import c_laws
 
 HOVER_Z = 1.0
 
@@ -54,7 +58,8 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
                 continue
             X = xi[:12]
             if s is alt:
-                res = ("alt", explicit_move(datas[s.name], [HOVER_Z + X[2], X[5]], np.full(s.N, HOVER_Z), s.u_ref), step)
+                u = explicit_move(datas[s.name], [HOVER_Z + X[2], X[5]], np.full(s.N, HOVER_Z), s.u_ref)
+                res = ("alt", u, step)
             elif s is xy:
                 res = ("xy", explicit_plan(datas[s.name], [X[0], X[3], X[1], X[4]], np.zeros(s.N * 2), s.u_ref)
                        .reshape(s.N, s.nu), step)
@@ -65,7 +70,8 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
                     if mode == "planned":
                         m = min((step - plan_step + (i + 1) * r[att.name]) // r[xy.name], xy.N - 1)
                     W[i, 1], W[i, 0] = plan[m, 0], plan[m, 1]  # theta_d -> theta, phi_d -> phi
-                res = ("att", explicit_move(datas[s.name], [X[6], X[9], X[7], X[10], X[8], X[11]], W.ravel(), s.u_ref), step)
+                u = explicit_move(datas[s.name], [X[6], X[9], X[7], X[10], X[8], X[11]], W.ravel(), s.u_ref)
+                res = ("att", u, step)
             if dl[s.name]:
                 pending[s.name] = res
             else:
@@ -95,12 +101,6 @@ def test_lifted_model_reproduces_the_multirate_simulation(shipped_cfg, mode, del
 
 # ---- verdicts of the analysis, confirmed in SIL flights --------------------------------------
 
-import tomllib  # noqa: E402
-
-from firmware_sim.run import run_flight  # noqa: E402
-from mpcgen.cascade import analyse  # noqa: E402
-from mpcgen.config import parse  # noqa: E402
-from mpcgen.runtime import c_laws  # noqa: E402
 
 
 def variant(root, path, **changes):
@@ -146,7 +146,8 @@ def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path, mon
     if stable:
         assert np.all(np.isfinite(err)) and late.max() < 0.15, f"{case}: predicted stable, flew {late.max():.3g} m off"
     else:
-        assert not np.all(np.isfinite(late)) or late.max() > 0.3, f"{case}: predicted unstable, flew within {late.max():.3g} m"
+        assert not np.all(np.isfinite(late)) or late.max() > 0.3, \
+            f"{case}: predicted unstable, flew within {late.max():.3g} m"
     expected = {"shipped": True, "paper_table4": False, "altitude_R_1e-5": False,
                 "table4_xy_attitude_held": False, "shipped_held": True}[case]
     assert stable == expected

@@ -25,7 +25,8 @@ def test_committed_generated_sources_regenerate_byte_for_byte(shipped_cfg, root,
     committed = root / "generated" / shipped_cfg.name
     assert sorted(p.name for p in committed.iterdir()) == sorted(files)
     for name, text in files.items():
-        assert (committed / name).read_text() == text, f"generated/{shipped_cfg.name}/{name} is stale: run `mpcgen build config.toml --no-compile`"
+        assert (committed / name).read_text() == text, \
+            f"generated/{shipped_cfg.name}/{name} is stale: run `mpcgen build config.toml --no-compile`"
 
 
 def test_two_generations_are_identical(shipped_cfg, tmp_path):

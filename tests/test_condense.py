@@ -29,7 +29,7 @@ def test_zoh_matches_numerical_integration(seed):
 
 
 def test_zoh_of_gravity_is_the_double_integrator_formula():
-    # paper-notes erratum: g_d = [-g Ts^2 / 2, -g Ts] for the altitude model
+    # erratum of the paper's (35) (docs/paper.md): g_d = [-g Ts^2 / 2, -g Ts] for the altitude model
     m = LinearModel(np.array([[0.0, 1], [0, 0]]), np.array([[0.0], [1 / 1.5]]), np.array([[1.0, 0]]),
                     np.array([0, -9.81]))
     d = zoh(m, 0.25)
@@ -76,7 +76,7 @@ def test_gradient_of_rollout_vanishes_at_condensed_optimum(seed):
     x, w, ud = rng.normal(size=nx), rng.normal(size=N * ny), rng.normal(size=nu)
     u_opt = -np.linalg.solve(qp.H, qp.gradient(x, w, ud))
     h = 1e-6
-    J = lambda u: rollout_cost(d, N, Q, R, x, u.reshape(N, nu), w, ud)  # noqa: E731
+    J = lambda u: rollout_cost(d, N, Q, R, x, u.reshape(N, nu), w, ud)
     scale = max(1.0, abs(J(u_opt)))
     for i in range(N * nu):
         e = np.zeros(N * nu)

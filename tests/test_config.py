@@ -1,4 +1,4 @@
-"""Configuration validation and ``mpcgen check`` (issue 2, "Bad input" and the valid cases).
+"""Configuration validation and ``mpcgen check``: bad input and the valid cases.
 
 Every invalid config must give exactly one line on stderr naming the key path, the value
 seen and what was expected, exit status 2 and no traceback. Each case below is one small

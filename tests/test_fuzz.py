@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the C entry points (issue 7, item 3), with hypothesis.
+"""Property-based fuzzing of the C entry points, with hypothesis.
 
 Inputs are arbitrary doubles (NaN, ±Inf, subnormals, values up to and beyond the guard, any
 float hypothesis draws) mixed into otherwise plausible states, references and u^d, for every
@@ -29,8 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from helpers import sample_instance
 from mpcgen.config import Law

@@ -52,7 +52,7 @@ def test_linearisation_matches_finite_differences_of_the_nonlinear_model():
     lin = linearise_at_hover(v)
     f = quadrotor_dynamics(v, inertia=v.model_inertia, drag=False, gyro=False)
     X0, U0 = np.zeros(12), np.array([v.mass * v.g, 0, 0, 0])
-    fx = lambda X, U: np.array(f(X, U, 0, np.zeros(3))).ravel()  # noqa: E731
+    fx = lambda X, U: np.array(f(X, U, 0, np.zeros(3))).ravel()
     h = 1e-6
     for i in range(12):
         e = np.zeros(12)

@@ -1,4 +1,4 @@
-"""Planted-solution box QPs (issue 7, item 2): the generated QP solver against optima known
+"""Planted-solution box QPs: the generated QP solver against optima known
 by construction, not against another solver.
 
 A controller given as matrices with N = 1 and one dummy state (A = [[0]], B = 0, C = [[1]],

@@ -1,4 +1,4 @@
-"""Runtime guards of the generated C (issue 7, item 1), through the public API only.
+"""Runtime guards of the generated C, through the public API only.
 
 tests/test_codegen.py already checks the xy controller's qp/solve/explicit with NaN, ±Inf
 and 1e7 at index 1 of x, w or u^d, the altitude safe output, and an iteration cap of 1 on

@@ -1,4 +1,4 @@
-"""Sanitizers and analysers on the generated C (issue 7, item 4).
+"""Sanitizers and analysers on the generated C.
 
 - The C agreement checks as a standalone driver (tests/c/agreement_driver.c) with golden
   vectors from the Python reference written to a file: the explicit law (linear solve with H)
@@ -105,7 +105,7 @@ def golden_records(cfg, mod, precision: str, n_ok: int, seed: int = 7):
     """Records for the driver (see its header): a list of (instance index, line), the index
     -1 for the special records (bad inputs, caps, the guard, overflow)."""
     real = np.float64 if precision == "double" else np.float32
-    rnd = lambda a: np.asarray(a, float).astype(real).astype(float)  # noqa: E731
+    rnd = lambda a: np.asarray(a, float).astype(real).astype(float)
     rng = np.random.default_rng(seed)
     datas = all_law_data(cfg)
     lines = []

@@ -1,4 +1,4 @@
-"""Closed loop through the compiled C against the Python reference law (issue 4).
+"""Closed loop through the compiled C against the Python reference law.
 
 The same flight (same seed, noise on, ``sim.deadline_policy = "count"`` so that host timing
 cannot change what is applied) is flown with ``--law python`` (OSQP + active-set polish) and
@@ -12,9 +12,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from firmware_sim import run as simrun
 from mpcgen.config import load
 from mpcgen.laws import SOLVED_ACTIVE
-from firmware_sim import run as simrun
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
 TOL_M = 1e-6

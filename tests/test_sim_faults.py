@@ -1,4 +1,4 @@
-"""SIL faults (issue 7, item 5): the cascade (compiled C laws) flown through the faults of
+"""SIL faults: the cascade (compiled C laws) flown through the faults of
 :mod:`firmware_sim.faults`, a few seeds each (the 20-seed campaign is
 ``python -m firmware_sim.faults config.toml``).
 
@@ -22,8 +22,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim import faults as F
-from firmware_sim import harness
+from firmware_sim import faults as F, harness
 from firmware_sim.plant import Plant
 from firmware_sim.sensors import Sensors
 

@@ -6,12 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from mpcgen.config import load
 from firmware_sim import run as simrun
 from firmware_sim.harness import fly
 from firmware_sim.piv import PIV, routh_x_paper
 from firmware_sim.scenarios import SAMPLES, scenario
-from firmware_sim.stack import MPCStack
+from mpcgen.config import load
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
 

@@ -1,4 +1,4 @@
-"""The float build in the loop (issue 8, item 1).
+"""The float build in the loop.
 
 The full 50 s helix (noise on, seed 0, ``deadline_policy = "count"``) is flown with the double
 and with the float build of the shipped config; the float flight's 3-D RMSE must stay within
@@ -19,10 +19,10 @@ import warnings
 import numpy as np
 import pytest
 
-from mpcgen.config import load
-from mpcgen.runtime import c_laws
 from firmware_sim import run as simrun
 from firmware_sim.metrics import rmse_xyz
+from mpcgen.config import load
+from mpcgen.runtime import c_laws
 from test_sim_agreement import tight_bounds
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"

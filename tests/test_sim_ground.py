@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mpcgen.config import SimSettings, Vehicle, load
 from firmware_sim import run as simrun
 from firmware_sim.harness import Loop, actuator_chain, fly
 from firmware_sim.metrics import summarize
 from firmware_sim.plant import Plant
 from firmware_sim.scenarios import scenario
+from mpcgen.config import Vehicle, load
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
 V = Vehicle()
@@ -61,8 +61,8 @@ def test_drop_from_hover_is_a_crash_at_the_right_time():
     log = fly(cfg, sc, MotorsOff(), seed=0, noise=False)
     # Then it hits the ground when an independent 1-D model (motor lag, drag) says so
     m, g, k, tau, h = V.mass, V.g, V.drag_linear[2], V.motor_tau, sc.h0
-    ode = lambda t, y: [y[1], y[2] / m - g - k / m * y[1], -y[2] / tau]  # noqa: E731
-    hit = lambda t, y: y[0]  # noqa: E731
+    ode = lambda t, y: [y[1], y[2] / m - g - k / m * y[1], -y[2] / tau]
+    hit = lambda t, y: y[0]
     hit.terminal = True
     sol = solve_ivp(ode, (0, 2), [h, 0.0, m * g], events=hit, rtol=1e-10, atol=1e-12)
     t_exact, v_exact = sol.t_events[0][0], abs(sol.y_events[0][0][1])

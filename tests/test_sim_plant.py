@@ -5,10 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpcgen.config import SimSettings, Vehicle
 from firmware_sim.harness import actuator_chain
 from firmware_sim.plant import Plant, dynamics
 from firmware_sim.sensors import Sensors
+from mpcgen.config import SimSettings, Vehicle
 
 V = Vehicle()
 
@@ -26,7 +26,7 @@ def test_mixer_round_trip_against_pwm_map(plant):
         U = np.array([14.7, 0.1, -0.2, 0.02]) + rng.normal(0, 0.1, 4)
         f = P.F1 * (T_m @ U)  # thrusts T_m asks for
         assert np.allclose(P.mixer @ f, U, atol=1e-12)
-    # independent geometry: arms and layout from the paper-notes (X frame)
+    # independent geometry: arms and layout of the X frame the PWM map implies
     assert P.F1 == pytest.approx(5.112, abs=1e-3)  # PWM 1.0 ~ 5.11 N per motor
     f = np.array([1.0, 2.0, 3.0, 4.0])  # M1 rear-right, M2 front-right, M3 rear-left, M4 front-left
     U = P.mixer @ f

@@ -1,4 +1,4 @@
-"""Embedded targets (issue 8): the aarch64 build run under qemu against golden vectors of the
+"""Embedded targets: the aarch64 build run under qemu against golden vectors of the
 Python reference, the compile-only Cortex-M4 build and its size/stack report, and the
 firmware-shaped example templates/firmware_main.c flown on the host."""
 

@@ -34,8 +34,7 @@ from .drivers import DRIVER_CFLAGS, Driver, generate_sources, render_plain_loop,
 from .peers import DAQP_SPEC, fetch_daqp
 from .reference import OFF_TOL, accuracy, gradients, reference_plans
 from .report import format_tables
-from .sequences import (TARGET_ACTIVE, Sequence, generate_sequence, load_sequences,
-                        save_sequences, sequences_for)
+from .sequences import TARGET_ACTIVE, Sequence, generate_sequence, load_sequences, save_sequences, sequences_for
 from .toolchain import BenchError
 
 __all__ = [

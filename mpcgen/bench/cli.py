@@ -170,7 +170,7 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
                 raise BenchError(f"unknown peer {peer!r} (known: daqp, osqp)")
             drivers.update(dr)
             peer_info[peer] = {"available": True, "info": info}
-        except Exception as e:  # noqa: BLE001 - a peer that cannot be built is reported
+        except Exception as e:  # a peer that cannot be built is reported
             reason = f"{type(e).__name__}: {e}" if not isinstance(e, BenchError) else str(e)
             for solver in PEER_SOLVERS.get(peer, (peer,)):
                 unavailable[solver] = _available(reason)

@@ -21,7 +21,6 @@ from .sequences import Sequence
 from .toolchain import BenchError, run
 
 
-
 def run_timing(drv: Driver, n: int, reps: int, workdir: Path) -> dict:
     """Run a driver in "time" mode; returns solutions, statuses, iterations and times."""
     outf = workdir / f"{drv.controller}_{drv.solver}.time.bin"

@@ -49,7 +49,7 @@ def fetch_daqp(cache: Path, spec: str | None = None) -> Path:
             try:
                 tf.extractall(cache, filter="data")
             except TypeError:  # Python without extraction filters
-                tf.extractall(cache)  # noqa: S202 - a PyPI sdist into our own build dir
+                tf.extractall(cache)  # a PyPI sdist into our own build dir
     if not (root / "csrc" / "src").is_dir():
         raise BenchError(f"{sdist.name} has no csrc/src (DAQP layout changed?)")
     return root

@@ -40,6 +40,8 @@ def _first_moves(result: dict, nu: int) -> np.ndarray:
 
 
 def summarize(name, data, seq, runs, instr, ref, ref_unc, ref_res) -> dict:
+    """The report entry of one controller: per solver its time statistics, statuses,
+    accuracy against the reference plans and instruction counts."""
     s = data.spec
     span = s.u_max - s.u_min
     out = {}
@@ -166,6 +168,7 @@ def _size_cell(t: dict | None) -> str:
 
 
 def format_tables(report: dict) -> str:
+    """The report of ``mpcgen bench`` as text tables (per-solve time, accuracy, sizes, targets)."""
     lines = []
     head = (f"{'solver':<18} {'median':>8} {'p99':>8} {'max':>8} {'mean':>8} "
             f"{'instr':>8} {'instr':>8} {'max err':>8} {'off':>5} {'x QP':>7} {'x QP':>7}")

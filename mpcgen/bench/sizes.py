@@ -11,7 +11,6 @@ from .drivers import generate_sources
 from .peers import build_daqp_lib, osqp_codegen, osqp_includes, osqp_sources
 from .toolchain import BenchError, cc, compile_many, run
 
-
 _SIZE_KEYS = ("text", "rodata", "data", "bss")
 
 
@@ -82,7 +81,7 @@ def code_sizes(cfg: Config, datas, build: Path, peers: dict, want_osqp: bool) ->
                                          "-o", o])
                             plan.append(("osqp", prec, opt, name, o,
                                          s.name == f"{name}_workspace.c"))
-        except Exception as e:  # noqa: BLE001 - reported, not fatal
+        except Exception as e:  # reported, not fatal
             osqp_err = f"{type(e).__name__}: {e}"
             plan = [p for p in plan if p[0] == "mpcgen"]
             jobs = jobs[: len(plan)]
