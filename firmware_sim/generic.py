@@ -141,7 +141,8 @@ def _term(key: str, t, spec: ControllerSpec) -> Term:
     if isinstance(o, str) and o in outs:
         o = outs.index(o)
     if isinstance(o, bool) or not isinstance(o, int) or not 0 <= o < spec.ny:
-        raise ConfigError(f"{key}.output", o, f"an output of {spec.name!r}: one of {list(outs)} or an index below {spec.ny}")
+        raise ConfigError(f"{key}.output", o,
+                          f"an output of {spec.name!r}: one of {list(outs)} or an index below {spec.ny}")
     if ("step" in t) == ("sine" in t):
         raise ConfigError(key, t, "exactly one of step = AMPLITUDE or sine = AMPLITUDE")
     kind = "step" if "step" in t else "sine"

@@ -22,16 +22,15 @@ import numpy as np
 
 from ..config import Config, load
 from ..laws import all_law_data, solve_refined
+from .compare import compare_targets, run_compare
 from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
 from .measure import profile, run_callgrind, run_timing, time_python
 from .peers import build_daqp_drivers, build_osqp_drivers
 from .reference import gradients, reference_plans
-from .compare import compare_targets, run_compare
 from .report import evaluate_targets, format_tables, summarize
 from .sequences import load_sequences, save_sequences, sequences_for
 from .sizes import code_sizes
 from .toolchain import BenchError, cc_version, log
-
 
 # The solver entries of each peer
 PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",)}
