@@ -13,11 +13,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-from test_general import CONFIGS, ROOT, controller_toml, one_line_error
 
 from mpcgen.cli import main
 from mpcgen.config import load
 from mpcgen.laws import law_data
+from test_general import CONFIGS, ROOT, controller_toml, one_line_error
 
 # ------------------------------------------------------------------------------------------
 # The Python API
@@ -218,7 +218,8 @@ def test_sim_of_a_matrix_cascade_or_an_unknown_scenario_is_one_line(tmp_path, ca
     p = tmp_path / "c.toml"
     two = controller_toml("A = [[-1.0]]\nB = [[1.0]]\nC = [[1.0]]", name="a") + \
         controller_toml("A = [[-1.0]]\nB = [[1.0]]\nC = [[1.0]]", name="b")
-    p.write_text(two + '[[cascade]]\nfrom = "a"\nto = "b"\ninto = [0]\n[[sim.scenario]]\nname = "s"\ncontroller = "a"\n')
+    p.write_text(two + '[[cascade]]\nfrom = "a"\nto = "b"\ninto = [0]\n'
+                 '[[sim.scenario]]\nname = "s"\ncontroller = "a"\n')
     one_line_error(capsys, ["sim", p, "--out", tmp_path / "o"], "cascade", "no [[cascade]]")
     p.write_text(MATRIX_SIM)
     one_line_error(capsys, ["sim", p, "--out", tmp_path / "o", "--scenario", "helix"], "--scenario", "'step'")
