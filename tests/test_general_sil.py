@@ -225,3 +225,45 @@ def test_sim_of_a_matrix_cascade_or_an_unknown_scenario_is_one_line(tmp_path, ca
     one_line_error(capsys, ["sim", p, "--out", tmp_path / "o", "--scenario", "helix"], "--scenario", "'step'")
     one_line_error(capsys, ["sim", ROOT / "config.toml", "--out", tmp_path / "o", "--scenario", "step"],
                    "--scenario", "helix")
+
+
+def test_generic_sil_flies_the_compiled_c_as_the_reference_law(tmp_path):
+    """The same noisy flight with the compiled C and with the Python reference law."""
+    from firmware_sim.generic import fly, scenarios
+    from mpcgen.laws import PythonLaw
+    from mpcgen.runtime import c_laws
+
+    cfg = load(CONFIGS / "dcmotor.toml")
+    sc = next(s for s in scenarios(cfg) if s.name == "step")  # the voltage saturates
+    spec = cfg.controllers["servo"]
+    c = fly(cfg, sc, c_laws(cfg, tmp_path)["servo"])
+    p = fly(cfg, sc, PythonLaw(law_data(spec, None)))
+    assert (c.u == spec.u_max).any() and (c.u == spec.u_min).any()
+    np.testing.assert_allclose(c.u, p.u, atol=1e-7)
+    np.testing.assert_allclose(c.y, p.y, atol=1e-8)
+    np.testing.assert_array_equal(c.status, p.status)
+
+
+def test_discrete_matrix_model_is_flown_as_given(tmp_path, capsys):
+    """A discrete-time model with feedthrough: the logged states follow x+ = A x + B u + c and
+    the logged outputs y = C x + D u, with the matrices as written in the config."""
+    import csv as _csv
+
+    model = ("A = [[0.9, 0.1], [0.0, 0.8]]\nB = [[0.0], [0.1]]\nC = [[1.0, 0.0]]\nD = [[0.05]]\n"
+             "affine = [0.01, 0.0]\ndiscrete = true\n"
+             'states = ["a", "b"]\ninputs = ["v"]\noutputs = ["y"]\n')
+    p = tmp_path / "d.toml"
+    p.write_text(controller_toml(model, 'terminal = "dare"')
+                 + '[[sim.scenario]]\nname = "s"\nduration = 3.0\nnoise = 0.01\n'
+                 'reference = [{ output = "y", step = 1.0, at = 0.5 }]\n')
+    summary, _ = sim(capsys, p, tmp_path / "o", "--law", "python")
+    e = summary["s"]["c"]
+    assert e["plant"] == "linear model (discrete)" and not e["diverged"]
+    with open(tmp_path / "o" / "s_c.csv") as fh:
+        rows = list(_csv.DictReader(fh))
+    x = np.array([[float(r["x_a"]), float(r["x_b"])] for r in rows])
+    u = np.array([float(r["u_v"]) for r in rows])
+    y = np.array([float(r["y_y"]) for r in rows])
+    A, B, c = np.array([[0.9, 0.1], [0.0, 0.8]]), np.array([0.0, 0.1]), np.array([0.01, 0.0])
+    np.testing.assert_allclose(x[1:], x[:-1] @ A.T + np.outer(u[:-1], B) + c, atol=1e-12)
+    np.testing.assert_allclose(y, x[:, 0] + 0.05 * u, atol=1e-12)
