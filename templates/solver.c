@@ -231,10 +231,14 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
 {
     const int n = b->nz;
     int i, j;
-    if (!CFG_PACKED(b)) { /* row by row: the active columns of row i */
+    if (!CFG_PACKED(b)) { /* row by row: the active columns of the free rows (the active
+                           * rows are set to their bounds below) */
         for (i = 0; i < n; ++i) {
             const mpcgen_real *Mi = b->M + i * n;
             mpcgen_real acc = s->zunc[i];
+            if (active[i] != 0) {
+                continue;
+            }
             for (j = 0; j < k; ++j) {
                 acc -= Mi[s->list[j]] * s->mult[j];
             }
@@ -355,10 +359,15 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                 s->tmp[j] = cfg_m(b, s->list[j], q);
             }
             cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = M[A,A]^-1 M[A,q] */
-            if (!CFG_PACKED(b)) { /* primal direction per unit multiplier, row by row */
+            if (!CFG_PACKED(b)) { /* primal direction per unit multiplier, row by row; zero
+                                   * on the active rows (exactly: they stay at their bounds) */
                 for (i = 0; i < n; ++i) {
                     const mpcgen_real *Mi = b->M + i * n;
                     mpcgen_real acc = Mi[q];
+                    if (active[i] != 0) {
+                        s->zdir[i] = CFG_ZERO;
+                        continue;
+                    }
                     for (j = 0; j < k; ++j) {
                         acc -= Mi[s->list[j]] * s->dvec[j];
                     }

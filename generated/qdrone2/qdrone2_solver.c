@@ -241,10 +241,14 @@ static void qdrone2_primal(const qdrone2_block *b, const qdrone2_scratch *s, int
 {
     const int n = b->nz;
     int i, j;
-    if (!QDRONE2_PACKED(b)) { /* row by row: the active columns of row i */
+    if (!QDRONE2_PACKED(b)) { /* row by row: the active columns of the free rows (the active
+                           * rows are set to their bounds below) */
         for (i = 0; i < n; ++i) {
             const mpcgen_real *Mi = b->M + i * n;
             mpcgen_real acc = s->zunc[i];
+            if (active[i] != 0) {
+                continue;
+            }
             for (j = 0; j < k; ++j) {
                 acc -= Mi[s->list[j]] * s->mult[j];
             }
@@ -365,10 +369,15 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
                 s->tmp[j] = qdrone2_m(b, s->list[j], q);
             }
             qdrone2_chol_solve(s, k, s->tmp, s->dvec); /* d = M[A,A]^-1 M[A,q] */
-            if (!QDRONE2_PACKED(b)) { /* primal direction per unit multiplier, row by row */
+            if (!QDRONE2_PACKED(b)) { /* primal direction per unit multiplier, row by row; zero
+                                   * on the active rows (exactly: they stay at their bounds) */
                 for (i = 0; i < n; ++i) {
                     const mpcgen_real *Mi = b->M + i * n;
                     mpcgen_real acc = Mi[q];
+                    if (active[i] != 0) {
+                        s->zdir[i] = QDRONE2_ZERO;
+                        continue;
+                    }
                     for (j = 0; j < k; ++j) {
                         acc -= Mi[s->list[j]] * s->dvec[j];
                     }
