@@ -387,3 +387,27 @@ def test_config_hash_covers_the_model_function(model_dir):
     h1, h2 = load(p).sha256, load(p).sha256
     (model_dir / "usermod.py").write_text(USERMOD.replace("- 0.2 * x[1]", "- 0.25 * x[1]"))
     assert h1 == h2 != load(p).sha256
+
+
+def test_trim_of_the_quadrotor_is_the_hover_thrust():
+    """The nonlinear quadrotor as a user's CasADi function: at rest, level, the trim input is
+    (m g, 0, 0, 0), and the linearisation there is the built-in hover model's."""
+    import mpcgen
+    from mpcgen.config import Vehicle
+    from mpcgen.models import linearise_at_hover, quadrotor_dynamics
+
+    v = Vehicle()
+    q = quadrotor_dynamics(v, inertia=v.model_inertia, drag=False, gyro=False)
+    x, u = ca.SX.sym("x", 12), ca.SX.sym("u", 4)
+    f = ca.Function("quad", [x, u], [q(x, u, 0, ca.DM.zeros(3))])
+    C = np.zeros((3, 12))
+    C[0, 0] = C[1, 1] = C[2, 2] = 1.0
+    cfg = mpcgen.parse({"controllers": {"quad": {
+        "Ts": 0.02, "N": 10, "Q": np.ones(3), "R": np.ones(4), "u_min": [0.0, -1, -1, -1],
+        "u_max": [40.0, 1, 1, 1], "model": {"casadi": f, "C": C}}}})
+    m = cfg.controllers["quad"].model
+    np.testing.assert_allclose(m.u_op, [v.mass * v.g, 0, 0, 0], atol=1e-9)
+    hover = linearise_at_hover(v)
+    np.testing.assert_allclose(m.A, hover.A, atol=1e-12)
+    np.testing.assert_allclose(m.B, hover.B, atol=1e-12)
+    np.testing.assert_allclose(m.affine, hover.c, atol=1e-9)
