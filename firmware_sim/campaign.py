@@ -97,6 +97,7 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from mpcgen.config import Config, ConfigError, parse
+from mpcgen.progress import bar
 
 from . import harness
 from .harness import POLICIES, FlightLog, fly
@@ -670,30 +671,15 @@ def is_error(row: dict) -> bool:
 
 # -- progress ------------------------------------------------------------------------------
 class CampaignProgress:
-    """Flights done / failed and the running worst case, on stderr."""
+    """Flights done / failed and the running worst case (a :func:`mpcgen.progress.bar`)."""
 
-    def __init__(self, total: int, done: int = 0, quiet: bool = False, width: int = 24):
-        self.total, self.done, self.quiet, self.width = total, done, quiet, width
-        self.start_done = done
-        self.failed = 0
+    def __init__(self, total: int, done: int = 0, quiet: bool = False):
+        self.total, self.done, self.start_done, self.failed = total, done, done, 0
         self.worst: tuple[float, int, str] | None = None
-        self.t0 = time.monotonic()
-        self.tty = sys.stderr.isatty()
-        self.every = max(1, total // 20)
-
-    def line(self) -> str:
-        n = int(self.width * self.done / self.total) if self.total else self.width
-        rate = (self.done - self.start_done) / max(time.monotonic() - self.t0, 1e-9)
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        worst = "-"
-        if self.worst is not None:
-            w, i, c = self.worst
-            worst = f"{w:.3f} m (#{i} {c})"
-        eta_s = f"{eta / 60:.1f} min" if math.isfinite(eta) else "?"
-        return (f"campaign [{'#' * n}{'.' * (self.width - n)}] {self.done}/{self.total} "
-                f"failed {self.failed}  worst RMSE {worst}  {rate:.2f} flights/s  ETA {eta_s}")
+        self.bar = bar(total, "campaign", unit="flight", quiet=quiet, initial=done)
 
     def __call__(self, row: dict) -> None:
+        """Count one finished flight (a results row)."""
         self.done += 1
         if row.get("status") != "ok":
             self.failed += 1
@@ -701,13 +687,11 @@ class CampaignProgress:
         if r is not None and (self.worst is None or r > self.worst[0] or
                               (math.isnan(self.worst[0]) and not math.isnan(r))):
             self.worst = (r, row["flight"], row["controller"])
-        if self.quiet:
-            return
-        if self.tty:
-            sys.stderr.write("\r" + self.line() + ("\n" if self.done >= self.total else ""))
-        elif self.done % self.every == 0 or self.done >= self.total:
-            sys.stderr.write(self.line() + "\n")
-        sys.stderr.flush()
+        worst = "-" if self.worst is None else f"{self.worst[0]:.3f} m (#{self.worst[1]} {self.worst[2]})"
+        self.bar.set_postfix_str(f"failed {self.failed}, worst RMSE {worst}", refresh=False)
+        self.bar.update(1)
+        if self.done >= self.total:
+            self.bar.close()
 
 
 # -- running -------------------------------------------------------------------------------

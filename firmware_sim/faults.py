@@ -84,6 +84,7 @@ from pathlib import Path
 import numpy as np
 
 from mpcgen.config import Config, ConfigError, load
+from mpcgen.progress import bar
 
 from . import harness
 from .plant import Plant
@@ -738,19 +739,18 @@ def main(argv=None) -> int:
             return 2
     so = build_c(cfg, a.build_dir) if a.law == "c" else None
 
-    def progress(i, n, r):
-        if a.quiet:
-            return
-        flag = "EXC" if r["exception"] else ("NaN" if r["nan"] else "")
-        sys.stderr.write(f"\r[{i:4d}/{n}] {r['fault']:<16} seed {r['seed']:3d} {flag:<4}")
-        if i == n:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+    pb = bar(len(faults) * a.seeds, "faults", unit="flight", quiet=a.quiet)
 
-    res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
-                       workers=a.workers, law=a.law, so_path=so,
-                       deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
-                       pwm_max=a.pwm_max, progress=progress)
+    def progress(i, n, r):
+        flag = " exception" if r["exception"] else (" NaN" if r["nan"] else "")
+        pb.set_postfix_str(f"{r['fault']} seed {r['seed']}{flag}", refresh=False)
+        pb.update(i - pb.n)
+
+    with pb:
+        res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
+                           workers=a.workers, law=a.law, so_path=so,
+                           deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
+                           pwm_max=a.pwm_max, progress=progress)
     md = table(res)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -758,6 +758,7 @@ def main(argv=None) -> int:
     with open(out / "faults.json", "w") as f:
         json.dump(res, f, indent=1, default=_json_default, allow_nan=True)
     print(md)
+    print(f"wrote faults.md and faults.json to {out}/")
     return 0
 
 

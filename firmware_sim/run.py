@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from mpcgen.config import Config, ConfigError, load
+from mpcgen.progress import Fraction, bar
 
 from .harness import FlightLog, fly
 from .metrics import summarize
@@ -83,32 +84,6 @@ def write_csv(log: FlightLog, path: Path) -> None:
             w.writerow([f"{v:.9g}" for v in row])
 
 
-class Progress:
-    """A text progress bar on stderr."""
-
-    def __init__(self, label: str, quiet: bool = False, width: int = 30):
-        self.label, self.quiet, self.width = label, quiet, width
-        self.last = -1
-
-    def __call__(self, frac: float) -> None:
-        if self.quiet:
-            return
-        pct = int(frac * 100)
-        if pct == self.last:
-            return
-        self.last = pct
-        if not sys.stderr.isatty():  # a log file gets one line per flight, not 100 redraws
-            if frac >= 1.0:
-                sys.stderr.write(f"{self.label:<24} done\n")
-                sys.stderr.flush()
-            return
-        n = int(frac * self.width)
-        sys.stderr.write(f"\r{self.label:<24} [{'#' * n}{'.' * (self.width - n)}] {pct:3d}%")
-        if frac >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
 def table(summary: dict) -> str:
     """The terminal table: our 3-D RMSE beside the paper's."""
     lines = [f"{'scenario':<11} {'controller':<10} {'x':>7} {'y':>7} {'z':>7} {'3-D':>7} "
@@ -164,23 +139,30 @@ def main(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     quiet = bool(getattr(args, "quiet", False))
     law = getattr(args, "law", "c")
+    from .plots import plot_all, plot_rmse  # matplotlib only where figures are drawn
+
+    scenarios = {s: make_scenario(s, cfg.sim) for s in scen}
     summary: dict = {}
-    for s in scen:
-        logs = {}
-        for c in ctls:
-            laws = make_laws(cfg, law, getattr(args, "build_dir", None)) if c == "mpc" else None
-            log = run_flight(cfg, s, c, laws=laws, seed=args.seed,
-                             progress=Progress(f"{s}/{c}", quiet))
-            write_csv(log, out / f"{s}_{c}.csv")
-            entry = summarize(log, cfg.target.scale)
-            if c == "mpc":
-                entry["law"] = law
-            summary.setdefault(s, {})[c] = entry
-            logs[c] = log
-        from .plots import plot_scenario
-        plot_scenario(s, logs, out)
-    from .plots import plot_rmse
-    plot_rmse(summary, out)
+    written: list[Path] = []
+    total = sum(sc.duration for sc in scenarios.values()) * len(ctls)
+    with bar(total, "mpcgen sim", unit="s", quiet=quiet,
+             bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s flown [{elapsed}<{remaining}]{postfix}") as pb:
+        for s, sc in scenarios.items():
+            logs = {}
+            for c in ctls:
+                pb.set_postfix_str(f"{s}/{c}")
+                laws = make_laws(cfg, law, getattr(args, "build_dir", None)) if c == "mpc" else None
+                log = run_flight(cfg, s, c, laws=laws, seed=args.seed,
+                                 progress=Fraction(pb, sc.duration))
+                write_csv(log, out / f"{s}_{c}.csv")
+                written.append(out / f"{s}_{c}.csv")
+                entry = summarize(log, cfg.target.scale)
+                if c == "mpc":
+                    entry["law"] = law
+                summary.setdefault(s, {})[c] = entry
+                logs[c] = log
+            written += plot_all(s, logs, cfg, out, sc)
+    written.append(plot_rmse(summary, out))
     meta = {"config": str(cfg.path), "config_sha256": cfg.sha256,
             "preview": cfg.sim.preview, "attitude_reference": cfg.sim.attitude_reference,
             "deadline_policy": cfg.sim.deadline_policy, "gust_intervals": cfg.sim.gust_intervals}
@@ -188,8 +170,20 @@ def main(args: argparse.Namespace) -> int:
         json.dump(summary, f, indent=2, allow_nan=True)
     with open(out / "sim_settings.json", "w") as f:
         json.dump(meta, f, indent=2)
+    written += [out / "summary.json", out / "sim_settings.json"]
     print(table(summary))
+    print(wrote_line(out, written))
     return 0
+
+
+def wrote_line(out: Path, files: list[Path]) -> str:
+    """The closing line of a command: what it wrote, by kind, and where."""
+    kinds: dict[str, list[str]] = {}
+    for f in files:
+        kinds.setdefault(Path(f).suffix.lstrip(".") or "file", []).append(Path(f).name)
+    parts = [f"{len(v)} {k.upper()}" + (f" ({', '.join(v)})" if len(v) <= 3 else "")
+             for k, v in sorted(kinds.items())]
+    return f"wrote {', '.join(parts)} to {out}/"
 
 
 if __name__ == "__main__":  # pragma: no cover

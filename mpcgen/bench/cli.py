@@ -30,7 +30,7 @@ from .reference import gradients, reference_plans
 from .report import evaluate_targets, format_tables, summarize
 from .sequences import load_sequences, save_sequences, sequences_for
 from .sizes import code_sizes
-from .toolchain import BenchError, cc_version, log
+from .toolchain import BenchError, bar_over, cc_version, log
 
 # The solver entries of each peer
 PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",)}
@@ -179,7 +179,7 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
     # 4. timing, one driver at a time (nothing else running), then the Python reference
     log(f"timing ({reps} repetitions of {n} solves per solver and controller)")
     runs: dict[str, dict[str, dict]] = {c: {} for c in cfg.controllers}
-    for (solver, name), drv in drivers.items():
+    for (solver, name), drv in bar_over(drivers.items(), "timing", "driver"):
         try:
             runs[name][solver] = run_timing(drv, seqs[name].n, reps, io_dir)
         except BenchError as e:
@@ -211,7 +211,7 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
                         p = out / f"profile_{name}_{law}.txt"
                         futs[ex.submit(profile, drivers[k], seqs[name].n, p)] = ("profile", name)
                         profiles[f"{name}_{law}"] = str(p)
-            for fut in cf.as_completed(futs):
+            for fut in bar_over(cf.as_completed(futs), "callgrind", "run", total=len(futs)):
                 solver, name = futs[fut]
                 try:
                     res = fut.result()

@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+from ..progress import bar
+
 
 class BenchError(RuntimeError):
     """A step of the benchmark that could not be done (a peer that cannot be built, ...)."""
@@ -19,6 +21,15 @@ class BenchError(RuntimeError):
 def log(msg: str) -> None:
     """One timestamped progress line on stderr."""
     print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def bar_over(items, desc: str, unit: str, total: int | None = None):
+    """``items`` with a progress bar on a terminal (:func:`mpcgen.progress.bar`)."""
+    items = list(items) if total is None else items
+    with bar(len(items) if total is None else total, f"bench {desc}", unit=unit, leave=False) as pb:
+        for it in items:
+            yield it
+            pb.update(1)
 
 
 def run(cmd: list, cwd: Path | None = None, env: dict | None = None, timeout: float = 900):
