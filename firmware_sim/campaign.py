@@ -718,7 +718,7 @@ def _run_serial(spec, todo, on_row) -> None:
 
 # Dask's own periodic work, slowed down: on a machine with as many cores as workers, every
 # cycle the scheduler, the nannies and the workers' event loops spend is taken from a flight
-# (measured: README, "Robustness campaign"). The statistical profiler samples the flight's
+# (measured: docs/campaigns.md, "Scaling"). The statistical profiler samples the flight's
 # thread every 10 ms by default, the event-loop health check ticks every 20 ms, the system
 # monitor every 500 ms.
 DASK_QUIET = {
@@ -936,7 +936,7 @@ def _f(v, digits: int = 3) -> str:
 
 
 def summary_table(st: dict) -> str:
-    """The README table: one column per controller."""
+    """The summary table of a campaign (docs/campaigns.md): one column per controller."""
     cs = list(st)
     lines = ["| | " + " | ".join(f"`{c}`" for c in cs) + " |",
              "|---|" + "---:|" * len(cs)]

@@ -634,7 +634,7 @@ def report_command(cfg: Config, build_dir: Path) -> int:
     return 0
 
 
-README_BEGIN = "<!-- mpcgen-cortex-m4-report:begin (python -m mpcgen.targets --readme README.md) -->"
+README_BEGIN = "<!-- mpcgen-cortex-m4-report:begin (python -m mpcgen.targets --readme docs/targets.md) -->"
 README_END = "<!-- mpcgen-cortex-m4-report:end -->"
 
 
@@ -650,13 +650,13 @@ def update_readme(readme: Path, table_md: str) -> bool:
 
 
 def main(argv=None) -> int:
-    """``python -m mpcgen.targets``: print (or write into the README) the Cortex-M4 table."""
+    """``python -m mpcgen.targets``: print (or write into a Markdown page) the Cortex-M4 table."""
     p = argparse.ArgumentParser(prog="python -m mpcgen.targets",
                                 description="Cortex-M4 size/stack table of a config; with "
-                                "--readme, write it between the README's report markers.")
+                                "--readme PAGE, write it between the page's report markers (docs/targets.md).")
     p.add_argument("config", nargs="?", default="config.toml")
     p.add_argument("--build-dir", default=None, help="default build/<config name>")
-    p.add_argument("--readme", help="README to update between its markers")
+    p.add_argument("--readme", help="Markdown page to update between its markers (docs/targets.md)")
     a = p.parse_args(argv)
     cfg = load(a.config)
     build = Path(a.build_dir) if a.build_dir else Path("build") / cfg.name
