@@ -36,7 +36,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from mpcgen.config import Config, ConfigError, ControllerSpec, MatrixModel
+from mpcgen.progress import bar, wrote
 
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _SCENARIO_KEYS = {"name", "controller", "duration", "x0", "noise", "offset", "reference"}
@@ -433,19 +433,23 @@ def main(cfg: Config, args) -> int:
     law_kind = getattr(args, "law", "c")
     laws = _laws(cfg, law_kind, getattr(args, "build_dir", None))
     summary: dict = {}
-    for sc in scen:
-        f = fly(cfg, sc, laws[sc.controller](), seed=args.seed)
-        write_csv(f, out / f"{sc.name}_{sc.controller}.csv")
-        plot(f, out / f"{sc.name}.png")
-        entry = summarize(f, cfg.target.scale)
-        entry["law"] = law_kind
-        summary.setdefault(sc.name, {})[sc.controller] = entry
-        if not getattr(args, "quiet", False):
-            print(f"{sc.name}/{sc.controller} done", file=sys.stderr)
+    written: list[Path] = []
+    with bar(len(scen), "mpcgen sim", unit="flight", quiet=getattr(args, "quiet", False)) as pb:
+        for sc in scen:
+            pb.set_postfix_str(f"{sc.name}/{sc.controller}")
+            f = fly(cfg, sc, laws[sc.controller](), seed=args.seed)
+            written += [out / f"{sc.name}_{sc.controller}.csv", out / f"{sc.name}.png"]
+            write_csv(f, written[-2])
+            plot(f, written[-1])
+            entry = summarize(f, cfg.target.scale)
+            entry["law"] = law_kind
+            summary.setdefault(sc.name, {})[sc.controller] = entry
+            pb.update(1)
     with open(out / "summary.json", "w") as fh:
         json.dump(summary, fh, indent=2, allow_nan=True)
     with open(out / "sim_settings.json", "w") as fh:
         json.dump({"config": str(cfg.path), "config_sha256": cfg.sha256, "preview": cfg.sim.preview,
                    "seed": cfg.sim.seed if args.seed is None else args.seed}, fh, indent=2)
     print(table(summary))
+    print(wrote(out, sorted(set(written)) + [out / "summary.json", out / "sim_settings.json"]))
     return 0

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from mpcgen.config import Config, ConfigError, load
-from mpcgen.progress import Fraction, bar
+from mpcgen.progress import Fraction, bar, wrote
 
 from .harness import FlightLog, fly
 from .metrics import summarize
@@ -172,18 +172,8 @@ def main(args: argparse.Namespace) -> int:
         json.dump(meta, f, indent=2)
     written += [out / "summary.json", out / "sim_settings.json"]
     print(table(summary))
-    print(wrote_line(out, written))
+    print(wrote(out, written))
     return 0
-
-
-def wrote_line(out: Path, files: list[Path]) -> str:
-    """The closing line of a command: what it wrote, by kind, and where."""
-    kinds: dict[str, list[str]] = {}
-    for f in files:
-        kinds.setdefault(Path(f).suffix.lstrip(".") or "file", []).append(Path(f).name)
-    parts = [f"{len(v)} {k.upper()}" + (f" ({', '.join(v)})" if len(v) <= 3 else "")
-             for k, v in sorted(kinds.items())]
-    return f"wrote {', '.join(parts)} to {out}/"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,10 +1,11 @@
 """The progress bars of the long commands (``mpcgen sim``, ``faults``, ``campaign``,
 ``bench``): tqdm bars on stderr, drawn only when stderr is a terminal (and not ``--quiet``),
-so that logs and pipes get no redraws."""
+so that logs and pipes get no redraws; and the closing line saying what a command wrote."""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -29,3 +30,13 @@ class Fraction:
         if target > self.done:
             self.bar.update(target - self.done)
             self.done = target
+
+
+def wrote(out: Path, files) -> str:
+    """The closing line of a command: what it wrote, by kind, and where."""
+    kinds: dict[str, list[str]] = {}
+    for f in files:
+        kinds.setdefault(Path(f).suffix.lstrip(".") or "file", []).append(Path(f).name)
+    parts = [f"{len(v)} {k.upper()}" + (f" ({', '.join(v)})" if len(v) <= 3 else "")
+             for k, v in sorted(kinds.items())]
+    return f"wrote {', '.join(parts)} to {out}/"
