@@ -102,8 +102,9 @@ DELEGATED = (
      "resumes."),
     ("bench", "mpcgen.bench", "time and count instructions per solve, beside peer solvers",
      "Side-by-side per-solve timing (median/p99/max µs) and callgrind instruction counts of "
-     "mpcgen's explicit and QP laws, DAQP, OSQP's generated C and the Python reference, on the "
-     "same instances."),
+     "mpcgen's explicit and QP laws, DAQP (on the same blocks as mpcgen and on the whole QP), "
+     "OSQP's generated C and the Python reference, on the same instances; then mpcgen's QP "
+     "against DAQP on sequences at several active fractions and seeds (see docs/bench.md)."),
 )
 
 
