@@ -40,15 +40,28 @@ int {p}_qp({p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 int {p}_solve({p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);
 """
 
+_SETTER = "int {p}_set_{what}({p}_workspace *ws, const mpcgen_real *lo, const mpcgen_real *hi);\n"
+_SET_U_PREV = "int {p}_set_u_prev({p}_workspace *ws, const mpcgen_real *u_prev);\n"
+
 _FIELDS = """typedef struct {{
-    signed char active[{nz}];
+    signed char active[{nact}];
     mpcgen_real z[{nz}];
     int iterations;
     int max_iter;
     int warm_start;
+    mpcgen_real u_min[{nu}];
+    mpcgen_real u_max[{nu}];
+    mpcgen_real u_safe[{nu}];{general}
     ...;
 }} {p}_workspace;
 """
+_GENERAL_FIELDS = """
+    mpcgen_real u_prev[{nu}];
+    mpcgen_real lo0[{nact}];
+    mpcgen_real hi0[{nact}];
+    mpcgen_real lo[{nact}];
+    mpcgen_real hi[{nact}];
+    mpcgen_real zs[{nv}];"""
 
 
 def controllers_in(src_dir: Path) -> dict[str, dict]:
@@ -74,6 +87,7 @@ def build_extension(
     for f in sources + [src_dir / f for f in sorted(manifest["files"]) if f.endswith(".h")]:
         h.update(f.name.encode() + f.read_bytes())
     h.update(" ".join(cflags).encode())
+    h.update((src_dir / "manifest.json").read_bytes())  # the interface cdef'd from it
     modname = f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"
     build_dir.mkdir(parents=True, exist_ok=True)
     with _locked(build_dir / f"{modname}.lock"):
@@ -83,8 +97,14 @@ def build_extension(
         ffi = cffi.FFI()
         cdef = [f"typedef {real} mpcgen_real;"]
         for n, s in ctl.items():
-            cdef.append(_FIELDS.format(p=n, nz=s["nz"]))
+            nact = s.get("nact", s["nz"])
+            general = _GENERAL_FIELDS.format(nu=s["nu"], nact=nact, nv=s.get("nv", 0)) \
+                if "u_prev" in s.get("setters", ()) else ""
+            cdef.append(_FIELDS.format(p=n, nz=s["nz"], nact=nact, nu=s["nu"], general=general))
             cdef.append(_PROTOS.format(p=n))
+            for what in s.get("setters", ()):
+                cdef.append(_SET_U_PREV.format(p=n) if what == "u_prev"
+                            else _SETTER.format(p=n, what=what))
             for m in ("NX", "NU", "NY", "N", "NZ", "NP", "MAX_ITER"):
                 cdef.append(f"#define {n.upper()}_{m} ...")
         ffi.cdef("\n".join(cdef))

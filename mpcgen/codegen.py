@@ -30,6 +30,7 @@ import casadi
 import numpy as np
 
 from . import __version__
+from .codegen_constraints import general_terms, render_general_header, render_general_source, solver_parts
 from .config import Config, Law
 from .laws import LawData, all_law_data
 
@@ -152,7 +153,8 @@ def _about(cfg: Config, data: LawData) -> str:
     y = "C x_i" + (" + D u_min(i,N-1)" if feed else "") + (" + e" if offset else "")
     stage = "||C x_i - w_i||_Q^2" if y == "C x_i" else "||y_i - w_i||_Q^2"
     term = " + ||x_N - x_s||_P^2" if s.terminal is not None else ""
-    formula = [f"     J = sum_{{i=1..N}} {stage} + sum_{{i=0..N-1}} ||u_i - u^d||_R^2{term},",
+    extra_cost, subject = general_terms(data) if s.general else ("", None)
+    formula = [f"     J = sum_{{i=1..N}} {stage} + sum_{{i=0..N-1}} ||u_i - u^d||_R^2{term}{extra_cost},",
                "     x_{i+1} = A x_i + B u_i + c,"
                + (f"   y_i = {y}," if y != "C x_i" else "") + "   ||v||_W^2 = v' W v,",
                f"     Q = {_weight_text(s.Q)}, R = {_weight_text(s.R)},"]
@@ -168,8 +170,12 @@ def _about(cfg: Config, data: LawData) -> str:
         how = ("with P the discrete Riccati solution less C'QC" if isinstance(s.terminal, str)
                else "with P the configured terminal weight") + (
             " and x_s the steady state whose output is w_N, ")
+    if subject is not None:
+        paras += [f"{how}subject to", *subject]
+        return "\n".join(_comment(*paras))
     paras.append(
-        f"{how}subject to U_MIN <= u_i <= U_MAX for every move ({s.name}_qp), and applies u_0 "
+        f"{how}subject to U_MIN <= u_i <= U_MAX for every move ({s.name}_qp; the bounds in force, "
+        f"set by {s.name}_set_u_bounds, U_MIN and U_MAX by default), and applies u_0 "
         f'({s.name}_solve with law{NBSP}={NBSP}"qp": the box-constrained optimum; with '
         f'law{NBSP}={NBSP}"explicit": the unconstrained optimum\'s u_0 clipped to the bounds).')
     return "\n".join(_comment(*paras))
@@ -363,6 +369,8 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f"#define CTL_LAW_QP {int(s.law is Law.QP)}",
         f"#define CTL_FABS {prec.fabs}",
         f"#define CTL_ZERO {lit(0.0)}",
+        f"#define CTL_ONE {lit(1.0)}",
+        f"#define CTL_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
         f"#define CTL_GUARD {lit(s.input_guard)}",
         f"#define CTL_SPEED {int(s.optimize == 'speed')} /* optimize = \"{s.optimize}\" */",
         "",
@@ -445,8 +453,11 @@ def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
     """The block solver shared by the config's controllers: CONFIG_solver.h / .c."""
     lit = prec.literal
     routes = {c.optimize for c in cfg.controllers.values()}
+    status, decls, code = solver_parts(any(c.general for c in cfg.controllers.values()), TEMPLATES,
+                                       prec)
     h = string.Template((TEMPLATES / "solver.h").read_text()).substitute(
-        banner=banner(cfg), is_double=int(prec.name == "double"), real=prec.real)
+        banner=banner(cfg), is_double=int(prec.name == "double"), real=prec.real,
+        general_status=status, general=decls)
     consts = "\n".join([
         f"/* {banner(cfg)} */",
         "/* Constants of the solver in this precision. */",
@@ -460,7 +471,7 @@ def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
         f"#define CFG_SPEED_ROUTE {int('speed' in routes)} /* ... optimize = \"speed\" */",
         "",
     ])
-    c = consts + (TEMPLATES / "solver.c").read_text()
+    c = consts + (TEMPLATES / "solver.c").read_text() + code
     return {f"{cfg.name}_solver.h": _prefix(h, None, cfg.name),
             f"{cfg.name}_solver.c": _prefix(c, None, cfg.name)}
 
@@ -488,14 +499,24 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
                 f"{d.cond_H * 2**-24:.1g} relative, or build it in double",
                 PrecisionWarning, stacklevel=2,
             )
-        files[f"{name}.h"] = render_header(cfg, d, prec)
-        files[f"{name}.c"] = render_source(cfg, d, prec)
         s = d.spec
+        if s.general:
+            files[f"{name}.h"] = render_general_header(cfg, d, prec, banner(cfg, name), TEMPLATES)
+            files[f"{name}.c"] = render_general_source(cfg, d, prec, banner(cfg, name), TEMPLATES,
+                                                       _prefix)
+        else:
+            files[f"{name}.h"] = render_header(cfg, d, prec)
+            files[f"{name}.c"] = render_source(cfg, d, prec)
         sizes[name] = {
             "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": d.nz, "np": d.n_param,
             "Ts": s.Ts, "law": s.law.value, "cond_H": float(f"{d.cond_H:.6g}"),
             "blocks": [list(b.umap) for b in d.blocks],
-        "optimize": s.optimize,
+            "optimize": s.optimize,
+            "nact": d.rows.m if s.general else d.nz,
+            "nv": d.rows.G.shape[1] if s.general else d.nz,
+            "setters": (["u_bounds"] + (["du_bounds"] if s.du_min is not None else [])
+                        + (["y_bounds"] if s.y_min is not None else [])
+                        + (["u_prev"] if s.general else [])),
         }
     files.update(render_solver(cfg, prec))  # one solver shared by the config's controllers
     manifest = {

@@ -50,15 +50,17 @@ class CondensedQP:
     F3: np.ndarray
     F4: np.ndarray
     P: np.ndarray | None = None  # the terminal weight, None without a terminal term
+    F5: np.ndarray | None = None  # (N·nu, nu): the previous input's term, with a weight Rd
 
     @property
     def nz(self) -> int:
         """Number of decision variables N·nu."""
         return self.H.shape[0]
 
-    def gradient(self, x, w, ud) -> np.ndarray:
-        """Linear term ``F1 x + F2 w̃ + F3 u^d + F4`` of the cost."""
-        return self.F1 @ x + self.F2 @ w + self.F3 @ ud + self.F4
+    def gradient(self, x, w, ud, u_prev=None) -> np.ndarray:
+        """Linear term ``F1 x + F2 w̃ + F3 u^d + F4 (+ F5 u_prev with Rd)`` of the cost."""
+        f = self.F1 @ x + self.F2 @ w + self.F3 @ ud + self.F4
+        return f if self.F5 is None else f + self.F5 @ np.ravel(u_prev)
 
     def cost(self, u, x, w, ud) -> float:
         """``½ ũᵀHũ + fᵀũ`` (the constant term is left out)."""
@@ -116,9 +118,11 @@ def dare_terminal_weight(model: DiscreteModel, Q: np.ndarray, R: np.ndarray) -> 
 
 
 def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
-             P: np.ndarray | None = None) -> CondensedQP:
+             P: np.ndarray | None = None, Rd: np.ndarray | None = None) -> CondensedQP:
     """Build Φ, Ψ, Θg̃, H and F1..F4 for horizon ``N``, with the terminal weight ``P``
-    (the term ``‖x(k+N) - x_s‖²_P``) when given."""
+    (the term ``‖x(k+N) - x_s‖²_P``) when given; with a rate weight ``Rd`` the cost gains
+    Σ_{i=0..N-1} ‖u(k+i) - u(k+i-1)‖²_Rd (u(k-1) the previous input): H gets 2 Dᵀ(I⊗Rd)D
+    (D the move differences) and F5 = -2 Rd on the first move."""
     A, B, C, c = model.A, model.B, model.C, model.c
     nx, nu, ny = model.nx, model.nu, model.ny
     Phi = np.zeros((N * nx, nx))
@@ -171,5 +175,131 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
         F2 = F2.copy()
         F2[:, (N - 1) * ny :] += -2 * PsiP @ S
         F4 = F4 + 2 * PsiP @ (Theta_g[rows] - s0)
+    F5 = None
+    if Rd is not None:
+        Dm = np.eye(N * nu) - np.eye(N * nu, k=-nu)
+        H = H + 2 * Dm.T @ np.kron(np.eye(N), Rd) @ Dm
+        F5 = np.zeros((N * nu, nu))
+        F5[:nu] = -2 * Rd
     H = 0.5 * (H + H.T)
-    return CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P)
+    return CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P, F5)
+
+
+@dataclass(frozen=True)
+class ConstraintRows:
+    """The QP's inequality rows ``lo <= G z <= hi`` over z = [moves (N·nu); slacks].
+
+    ``lo = lo0 + E q`` and ``hi = hi0 + E q`` with q = [x; u(k-1)]; ``lo0 = base + off``
+    where ``base`` is the configured bound of the row (u_min, du_min, y_min or a
+    constraint's lb, ±inf when absent) and ``off`` a constant of the model (the affine
+    term's share). Rows, in order: input bounds (move i, input a at i·nu + a), rate bounds
+    (same order), output bounds (step i = 1..N, output j), then the constraint tables (per
+    table, per step, per row; a soft row becomes one row per finite side, with its own
+    slack, whose cost is ρ s²). ``kind`` names the row's group: 0 input, 1 rate, 2 output,
+    3 table; ``comp`` the input/output/table row; ``nxt[r]`` the row of the same
+    constraint one step later (r itself at its last step), for the shifted warm start.
+    """
+
+    G: np.ndarray  # (m, nz)
+    E: np.ndarray  # (m, nx + nu)
+    off: np.ndarray  # (m,)
+    lo_base: np.ndarray
+    hi_base: np.ndarray
+    kind: np.ndarray
+    comp: np.ndarray
+    nxt: np.ndarray
+    slack_weight: np.ndarray  # (n_slack,) ρ of each slack: Hessian entry 2ρ
+
+    @property
+    def m(self) -> int:
+        """Number of rows."""
+        return self.G.shape[0]
+
+    @property
+    def lo0(self) -> np.ndarray:
+        """Lower sides before the state's share: ``lo_base + off``."""
+        return self.lo_base + self.off
+
+    @property
+    def hi0(self) -> np.ndarray:
+        """Upper sides before the state's share: ``hi_base + off``."""
+        return self.hi_base + self.off
+
+    def bounds(self, x, u_prev) -> tuple[np.ndarray, np.ndarray]:
+        """``lo, hi`` of the rows for state x and previous input u_prev."""
+        q = np.concatenate([np.ravel(x), np.ravel(u_prev)])
+        e = self.E @ q
+        return self.lo0 + e, self.hi0 + e
+
+
+def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
+    """The inequality rows of controller ``spec`` (see :class:`ConstraintRows`)."""
+    m_ = qp.model
+    nx, nu, ny, N = m_.nx, m_.nu, m_.ny, qp.N
+    nzm = N * nu
+    rows = []  # (G row over moves, slack coefficient or None, E row, off, lo, hi, kind, comp, key)
+
+    def pred(i):  # x(k+i) = P z + Px x + p0
+        if i == 0:
+            return np.zeros((nx, nzm)), np.eye(nx), np.zeros(nx)
+        r = slice((i - 1) * nx, i * nx)
+        return qp.Psi[r], qp.Phi[r], qp.Theta_g[r]
+
+    def sel(i):
+        S = np.zeros((nu, nzm))
+        S[:, i * nu:(i + 1) * nu] = np.eye(nu)
+        return S
+
+    for i in range(N):
+        for a in range(nu):
+            rows.append((sel(i)[a], None, np.zeros(nx + nu), 0.0, spec.u_min[a], spec.u_max[a], 0, a, (0, a), i))
+    if spec.du_min is not None:
+        for i in range(N):
+            D = sel(i) - (sel(i - 1) if i > 0 else 0)
+            for a in range(nu):
+                e = np.zeros(nx + nu)
+                if i == 0:
+                    e[nx + a] = 1.0
+                rows.append((D[a], None, e, 0.0, spec.du_min[a], spec.du_max[a], 1, a, (1, a), i))
+    if spec.y_min is not None:
+        Yx, Yu, Yc = qp.output_prediction()  # with the feedthrough of a model with D
+        for i in range(1, N + 1):
+            for j in range(ny):
+                r = (i - 1) * ny + j
+                e = np.concatenate([-Yx[r], np.zeros(nu)])
+                rows.append((Yu[r], None, e, -Yc[r], spec.y_min[j], spec.y_max[j], 2, j, (2, j), i))
+    n_slack = 0
+    weights = []
+    for t, c in enumerate(spec.constraints):
+        for i in c.steps:
+            P, Px, p0 = pred(i)
+            Gm = c.Ax @ P + (c.Au @ sel(i) if i < N else 0.0)  # Au = 0 on step N (config)
+            for r in range(c.Ax.shape[0]):
+                e = np.concatenate([-(c.Ax @ Px)[r], np.zeros(nu)])
+                off = -(c.Ax @ p0)[r]
+                key = (3, t, r)
+                if c.soft is None:
+                    rows.append((Gm[r], None, e, off, c.lb[r], c.ub[r], 3, r, key, i))
+                    continue
+                s = n_slack
+                n_slack += 1
+                weights.append(c.soft)
+                if np.isfinite(c.ub[r]):
+                    rows.append((Gm[r], (s, -1.0), e, off, -np.inf, c.ub[r], 3, r, key + (1,), i))
+                if np.isfinite(c.lb[r]):
+                    rows.append((Gm[r], (s, 1.0), e, off, c.lb[r], np.inf, 3, r, key + (-1,), i))
+    m = len(rows)
+    G = np.zeros((m, nzm + n_slack))
+    for k, row in enumerate(rows):
+        G[k, :nzm] = row[0]
+        if row[1] is not None:
+            G[k, nzm + row[1][0]] = row[1][1]
+    # the same constraint one step later (slacks: the slack of the same table row)
+    where = {(row[8], row[9]): k for k, row in enumerate(rows)}
+    nxt = np.array([where.get((row[8], row[9] + 1), k) for k, row in enumerate(rows)], dtype=int)
+    return ConstraintRows(
+        G=G, E=np.array([r[2] for r in rows]).reshape(m, nx + nu),
+        off=np.array([r[3] for r in rows], float), lo_base=np.array([r[4] for r in rows], float),
+        hi_base=np.array([r[5] for r in rows], float), kind=np.array([r[6] for r in rows], int),
+        comp=np.array([r[7] for r in rows], int), nxt=nxt, slack_weight=np.array(weights, float),
+    )

@@ -207,6 +207,20 @@ class MatrixModel:
 
 
 @dataclass(frozen=True)
+class Constraint:
+    """``lb <= Ax x(k+i) + Au u(k+i) <= ub`` on the predicted steps ``steps``
+    (``[[controllers.NAME.constraint]]``); an absent side is ±inf. ``soft``: the weight ρ of
+    the quadratic penalty ρ s² on the slack s of each row and step (None: hard)."""
+
+    Ax: np.ndarray
+    Au: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    steps: tuple[int, ...]
+    soft: float | None = None
+
+
+@dataclass(frozen=True)
 class ControllerSpec:
     """One MPC (``[controllers.NAME]``)."""
 
@@ -227,6 +241,18 @@ class ControllerSpec:
     input_guard: float  # |x|, |w|, |ud| above this are rejected as absurd by the C
     optimize: str = "speed"  # "speed": dense gains per block; "size": Toeplitz gradient, less data
     terminal: str | np.ndarray | None = None  # "dare", a (nx, nx) weight P, or None (no term)
+    y_min: np.ndarray | None = None  # output bounds on steps 1..N (absent side: -inf / +inf)
+    y_max: np.ndarray | None = None
+    du_min: np.ndarray | None = None  # bounds on u(k+i) - u(k+i-1), i = 0..N-1
+    du_max: np.ndarray | None = None
+    Rd: np.ndarray | None = None  # weight on the same differences
+    constraints: tuple[Constraint, ...] = ()
+
+    @property
+    def general(self) -> bool:
+        """Whether the QP has more than input bounds (the general-inequality solver)."""
+        return (self.y_min is not None or self.du_min is not None or self.Rd is not None
+                or bool(self.constraints))
 
     @property
     def labels(self) -> dict[str, tuple[str, ...]]:
@@ -396,7 +422,7 @@ def _dataclass_table(key: str, table: Any, cls: type):
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
-    "optimize", "terminal",
+    "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint",
 }
 
 
@@ -465,10 +491,22 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
             raise ConfigError(f"{key}.terminal", t["terminal"], 'no terminal cost with optimize = "size"')
         if isinstance(model, MatrixModel) and model.D is not None and np.any(model.D != 0):
             raise ConfigError(f"{key}.model.D", model.D.tolist(), 'D = 0 with optimize = "size"')
+    from .config_constraints import constraint_keys  # it reads with this module's helpers
+
+    extra = constraint_keys(key, t, nx, nu, ny, N)
+    if extra and law is not Law.QP:
+        raise ConfigError(f"{key}.law", law.value,
+                          '"qp" (output, rate and general constraints and Rd need the QP law)')
+    if extra and optimize == "size":
+        raise ConfigError(f"{key}.optimize", optimize,
+                          '"speed" (output, rate and general constraints and Rd use the dense form)')
+    if extra and "qp_max_iter" not in t:
+        m = sum(2 * c.Ax.shape[0] * len(c.steps) for c in extra.get("constraints", ()))
+        qp_max_iter = 4 * nz + 2 * m + 10
     return ControllerSpec(
         name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
         model=model, nx=nx, nu=nu, ny=ny, qp_max_iter=qp_max_iter, input_guard=guard,
-        optimize=optimize, terminal=terminal,
+        optimize=optimize, terminal=terminal, **extra,
     )
 
 

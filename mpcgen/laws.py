@@ -21,9 +21,10 @@ from functools import cached_property
 import numpy as np
 import osqp
 import scipy.linalg
+import scipy.optimize
 import scipy.sparse as sp
 
-from .condense import CondensedQP, condense, dare_terminal_weight
+from .condense import CondensedQP, ConstraintRows, condense, constraint_rows, dare_terminal_weight
 from .config import Config, ConfigError, ControllerSpec, Law, Vehicle
 from .discretise import DiscreteModel, discrete_model
 
@@ -33,6 +34,7 @@ SOLVED_ACTIVE = 1
 MAX_ITER = 2
 OUT_OF_BOUNDS = 3  # NAME_explicit only: the unclipped move lies outside the bounds
 BAD_INPUT = -1
+INFEASIBLE = -3
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,29 @@ class LawData:
         return tuple(out)
 
     @cached_property
+    def rows(self) -> ConstraintRows | None:
+        """The inequality rows of a controller with more than input bounds, else None."""
+        return constraint_rows(self.spec, self.qp) if self.spec.general else None
+
+    @cached_property
+    def H_full(self) -> np.ndarray:
+        """Hessian over [moves; slacks]: H, then 2ρ for each slack (general controllers)."""
+        w = self.rows.slack_weight if self.rows is not None else np.zeros(0)
+        return scipy.linalg.block_diag(self.qp.H, np.diag(2 * w))
+
+    @cached_property
+    def M_full(self) -> np.ndarray:
+        """H_full⁻¹, symmetrised."""
+        return _sym(solve_refined(self.H_full, np.eye(self.H_full.shape[0])))
+
+    @cached_property
+    def G_prev(self) -> np.ndarray:
+        """(nz, nu): the previous input's share of the unconstrained plan (with Rd)."""
+        if self.qp.F5 is None:
+            return np.zeros((self.nz, self.spec.nu))
+        return -solve_refined(self.qp.H, self.qp.F5)
+
+    @cached_property
     def cond_H(self) -> float:
         """2-norm condition number of the condensed Hessian H."""
         return float(np.linalg.cond(self.qp.H))
@@ -190,7 +215,7 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         ok = dm is not None and bool(np.isfinite(dm.A).all() and np.isfinite(dm.B).all())
         P = terminal_weight(spec, dm) if ok else None
         try:
-            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P)) if ok else None
+            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P, Rd=spec.Rd)) if ok else None
             ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
         except (ValueError, np.linalg.LinAlgError):
             ok = False
@@ -247,18 +272,24 @@ def solve_refined(H: np.ndarray, B: np.ndarray, steps: int = 3) -> np.ndarray:
 # Reference computations
 
 
-def gradient_extended(data: LawData, x, w, ud) -> np.ndarray:
+def gradient_extended(data: LawData, x, w, ud, u_prev=None) -> np.ndarray:
     """``F1 x + F2 w̃ + F3 u^d + F4`` accumulated in extended precision: with large gains
     (R = 1e-5 on the altitude thrust) its terms cancel heavily, and a double sum would
     lose several digits before the solve with H amplifies the loss by κ(H)."""
     q, ld = data.qp, np.longdouble
-    return (q.F1.astype(ld) @ np.asarray(x, ld) + q.F2.astype(ld) @ np.asarray(w, ld)
-            + q.F3.astype(ld) @ np.asarray(ud, ld) + q.F4.astype(ld))
+    f = (q.F1.astype(ld) @ np.asarray(x, ld) + q.F2.astype(ld) @ np.asarray(w, ld)
+         + q.F3.astype(ld) @ np.asarray(ud, ld) + q.F4.astype(ld))
+    if q.F5 is not None:
+        f = f + q.F5.astype(ld) @ np.asarray(np.ravel(u_prev), ld)
+    return f
 
 
-def explicit_plan(data: LawData, x, w, ud) -> np.ndarray:
-    """Unconstrained optimum of all moves, ``-H⁻¹ f``, by a Cholesky solve with H."""
-    return -solve_refined(data.qp.H, gradient_extended(data, x, w, ud))
+def explicit_plan(data: LawData, x, w, ud, u_prev=None) -> np.ndarray:
+    """Unconstrained optimum of all moves, ``-H⁻¹ f``, by a Cholesky solve with H (u_prev:
+    the previous input, read with a rate weight Rd; u_ref clipped when not given)."""
+    if data.qp.F5 is not None and u_prev is None:
+        u_prev = np.clip(data.spec.u_ref, data.spec.u_min, data.spec.u_max)
+    return -solve_refined(data.qp.H, gradient_extended(data, x, w, ud, u_prev))
 
 
 def explicit_move(data: LawData, x, w, ud) -> np.ndarray:
@@ -340,18 +371,148 @@ class BoxQP:
         return solve_on_active_set(self.H, f, self.lb, self.ub, z)
 
 
+def kkt_residual_general(H, f, G, lo, hi, z, lam) -> float:
+    """Largest violation of the optimality conditions of ``min ½zᵀHz + fᵀz, lo <= Gz <= hi``
+    at (z, λ) with ``Hz + f + Gᵀλ = 0``, λ_j >= 0 only at an upper side, <= 0 only at a lower
+    side: stationarity relative to 1 + |f| + |H|(1 + |z|), primal violation and
+    complementarity (|λ_j| times the distance to its side) absolutely."""
+    z, lam = np.asarray(z, float), np.asarray(lam, float)
+    g = G @ z
+    scale = 1.0 + np.abs(f).max() + np.abs(H).max() * (1 + np.abs(z).max())
+    stat = float(np.abs(H @ z + f + G.T @ lam).max()) / scale
+    prim = max(0.0, float(np.max(lo - g, initial=0.0)), float(np.max(g - hi, initial=0.0)))
+    with np.errstate(invalid="ignore"):
+        dist = np.where(lam > 0, hi - g, np.where(lam < 0, g - lo, 0.0))
+    comp = float(np.max(np.abs(lam) * np.nan_to_num(dist, posinf=1e300), initial=0.0))
+    return max(stat, prim, comp / scale)
+
+
+class GeneralQP:
+    """The reference solver of ``min ½ zᵀHz + fᵀz, lo <= Gz <= hi`` (None: infeasible).
+
+    OSQP at tight tolerance, then an exact solve of the KKT system on the active set its
+    multipliers show, kept when it meets the optimality conditions at least as well."""
+
+    def __init__(self, H: np.ndarray, G: np.ndarray):
+        self.H, self.G = H, G
+        self._solver = osqp.OSQP()
+        m = G.shape[0]
+        self._solver.setup(
+            P=sp.csc_matrix(np.triu(H)), q=np.zeros(H.shape[0]), A=sp.csc_matrix(G),
+            l=-np.inf * np.ones(m), u=np.inf * np.ones(m), eps_abs=1e-12, eps_rel=1e-12,
+            eps_prim_inf=1e-9, eps_dual_inf=1e-9, max_iter=400000, polishing=False,
+            verbose=False,
+        )
+        self.residual = 0.0
+
+    def solve(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+        """The optimum for linear term ``f`` and sides ``lo``, ``hi`` (±inf: absent), or None
+        when no point meets every row; ``residual`` receives its KKT residual."""
+        self._solver.update(q=f, l=lo, u=hi)
+        res = self._solver.solve(raise_error=False)
+        if "infeasible" in str(res.info.status).lower():
+            return None
+        z, lam = res.x, res.y
+        best = (kkt_residual_general(self.H, f, self.G, lo, hi, z, lam), z)
+        g = self.G @ z
+        near = np.maximum(1.0, np.abs(g))
+        candidates = []
+        for tol in (1e-7, 1e-9, 1e-5):  # active sets from the multipliers, then the sides
+            scale = tol * (1 + np.abs(lam).max())
+            candidates.append((lam > scale, lam < -scale))
+            candidates.append((hi - g <= tol * near, (g - lo <= tol * near) & ~(hi - g <= tol * near)))
+        for up, dn in candidates:
+            r = self._refine(f, lo, hi, up & np.isfinite(hi), dn & np.isfinite(lo) & ~up)
+            if r is not None:
+                k = kkt_residual_general(self.H, f, self.G, lo, hi, *r)
+                if k <= best[0]:
+                    best = (k, r[0])
+        self.residual = best[0]
+        if best[0] > 1e-8 and not self.feasible(lo, hi):
+            return None  # OSQP may stop without a certificate: a linear program decides
+        return best[1]
+
+    def feasible(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """Whether some z meets every row (HiGHS on the feasibility linear program)."""
+        A = np.vstack([self.G, -self.G])
+        b = np.concatenate([hi, -lo])
+        ok = np.isfinite(b)
+        res = scipy.optimize.linprog(np.zeros(self.G.shape[1]), A_ub=A[ok], b_ub=b[ok],
+                                     bounds=[(None, None)] * self.G.shape[1], method="highs")
+        return res.status != 2
+
+    def _refine(self, f, lo, hi, up, dn):
+        """The KKT system on the rows ``up`` (at hi) and ``dn`` (at lo), reduced to a linearly
+        independent subset of them (QR with column pivoting), or None when singular."""
+        act = np.flatnonzero(up | dn)
+        n = self.H.shape[0]
+        if act.size:
+            _, Rq, piv = scipy.linalg.qr(self.G[act].T, mode="economic", pivoting=True)
+            d = np.abs(np.diag(Rq))
+            rank = int(np.sum(d > 1e-10 * max(1.0, d.max())))
+            act = np.sort(act[piv[:rank]])
+        k = act.size
+        b = np.where(up, hi, lo)[act]
+        K = np.block([[self.H, self.G[act].T], [self.G[act], np.zeros((k, k))]])
+        try:
+            z = np.linalg.solve(K, np.concatenate([-f, b]))[:n]
+        except np.linalg.LinAlgError:
+            return None
+        # multipliers of the right signs over all the given rows (with dependent rows they
+        # are not unique): non-negative least squares on Hz + f + Gᵀλ = 0
+        rows = np.flatnonzero(up | dn)
+        lam_full = np.zeros(self.G.shape[0])
+        if rows.size:
+            sign = np.where(up[rows], 1.0, -1.0)
+            mu, _ = scipy.optimize.nnls((self.G[rows] * sign[:, None]).T, -(self.H @ z + f),
+                                        maxiter=50 * rows.size)
+            lam_full[rows] = sign * mu
+        return z, lam_full
+
+
 class PythonLaw:
     """The reference implementation of ``NAME_solve`` for one controller.
 
     ``solve(x, w, ud)`` returns ``(u, status)``: the first move of the plan chosen by the
-    config's ``law``; ``plan`` is the last plan as an (N, nu) array.
+    config's ``law``; ``plan`` is the last plan as an (N, nu) array. Controllers with
+    more than input bounds keep the previous input (``u_prev``: u_ref after construction,
+    then each solve's output; ``set_u_prev`` overrides it) and their row bounds, which
+    ``set_bounds`` changes as the generated setters do.
     """
 
     def __init__(self, data: LawData):
         self.data = data
         self.spec = data.spec
-        self._qp = BoxQP(data.qp.H, data.lb, data.ub) if data.spec.law is Law.QP else None
-        self._plan = np.tile(np.clip(data.spec.u_ref, data.spec.u_min, data.spec.u_max), (data.spec.N, 1))
+        s = data.spec
+        self._qp = BoxQP(data.qp.H, data.lb, data.ub) if s.law is Law.QP and not s.general else None
+        self._gqp = GeneralQP(data.H_full, data.rows.G) if s.general else None
+        self.u_min, self.u_max = s.u_min.copy(), s.u_max.copy()
+        if s.general:
+            self.lo_base, self.hi_base = data.rows.lo_base.copy(), data.rows.hi_base.copy()
+        self._lb, self._ub = data.lb, data.ub
+        self.u_prev = np.clip(s.u_ref, s.u_min, s.u_max)
+        self._plan = np.tile(np.clip(s.u_ref, s.u_min, s.u_max), (s.N, 1))
+
+    def set_u_prev(self, u) -> None:
+        """The previous input u(k-1) of the next solve (as ``NAME_set_u_prev``)."""
+        self.u_prev = np.array(u, float)
+
+    def set_bounds(self, kind: str, lo, hi) -> None:
+        """Bounds "u" (inputs), "du" (rates) or "y" (outputs) from the next solve on."""
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        if kind == "u":
+            self.u_min, self.u_max = lo.copy(), hi.copy()
+            self._lb, self._ub = np.tile(lo, self.spec.N), np.tile(hi, self.spec.N)
+            if self._qp is not None:
+                self._qp = BoxQP(self.data.qp.H, self._lb, self._ub)
+        if self.spec.general:
+            sel = self.data.rows.kind == {"u": 0, "du": 1, "y": 2}[kind]
+            comp = self.data.rows.comp[sel]
+            self.lo_base[sel], self.hi_base[sel] = lo[comp], hi[comp]
+
+    def _safe(self) -> np.ndarray:
+        """u_ref clipped to the input bounds in force."""
+        return np.clip(self.spec.u_ref, self.u_min, self.u_max)
 
     def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
         """The first move and status of the configured law for state ``x``, references
@@ -359,19 +520,38 @@ class PythonLaw:
         s = self.spec
         vals = np.concatenate([np.ravel(x), np.ravel(w), np.ravel(ud)])
         if not np.all(np.isfinite(vals)) or np.abs(vals).max() > s.input_guard:
-            return np.clip(s.u_ref, s.u_min, s.u_max), BAD_INPUT
+            return self._safe(), BAD_INPUT
+        if self._gqp is not None:
+            return self._solve_general(np.ravel(x), np.ravel(w), np.ravel(ud))
         if self._qp is None:
-            z = np.clip(explicit_plan(self.data, x, w, ud), self.data.lb, self.data.ub)
+            z = np.clip(explicit_plan(self.data, x, w, ud), self._lb, self._ub)
         else:
             f = gradient_extended(self.data, np.ravel(x), np.ravel(w), np.ravel(ud))
             z = self._qp.solve(np.asarray(f, dtype=float))
         self._plan = z.reshape(s.N, s.nu)
-        tol = 1e-9 * (1 + np.maximum(np.abs(self.data.lb), np.abs(self.data.ub)))
-        active = np.any((z <= self.data.lb + tol) | (z >= self.data.ub - tol))
+        tol = 1e-9 * (1 + np.maximum(np.abs(self._lb), np.abs(self._ub)))
+        active = np.any((z <= self._lb + tol) | (z >= self._ub - tol))
         if self._qp is None:  # explicit law: "active" means the first move was clipped
             u_unc = explicit_move(self.data, x, w, ud)
             active = np.any(np.abs(u_unc - z[: s.nu]) > 0)
         return z[: s.nu].copy(), SOLVED_ACTIVE if active else SOLVED
+
+    def _solve_general(self, x, w, ud):
+        d, s, rows = self.data, self.spec, self.data.rows
+        f = np.asarray(gradient_extended(d, x, w, ud, self.u_prev), dtype=float)
+        f = np.concatenate([f, np.zeros(rows.G.shape[1] - d.nz)])
+        e = rows.E @ np.concatenate([x, self.u_prev])
+        lo, hi = self.lo_base + rows.off + e, self.hi_base + rows.off + e
+        z = self._gqp.solve(f, lo, hi)
+        if z is None:
+            return self._safe(), INFEASIBLE
+        self._plan = z[: d.nz].reshape(s.N, s.nu)
+        g = rows.G @ z
+        tol = 1e-9 * (1 + np.abs(g))
+        active = np.any((g >= hi - tol) | (g <= lo + tol))
+        u = np.clip(z[: s.nu], self.u_min, self.u_max)
+        self.u_prev = u.copy()
+        return u, SOLVED_ACTIVE if active else SOLVED
 
     @property
     def plan(self) -> np.ndarray:

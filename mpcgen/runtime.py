@@ -65,6 +65,44 @@ class CController:
         st = self._solve(self.ws, *self._args(x, w, ud), self._u_ptr)
         return self._u.astype(np.float64), st
 
+    def _vec(self, v, n: int, what: str):
+        a = np.ascontiguousarray(np.ravel(v), dtype=self.dtype)
+        if a.size != n:
+            raise ValueError(f"{self.name}: {what} has {a.size} entries, expected {n}")
+        return a, self.ffi.from_buffer(f"{self.real}[]", a)
+
+    def _set(self, what: str, lo, hi, n: int) -> int:
+        fn = getattr(self.lib, f"{self.name}_set_{what}", None)
+        if fn is None:
+            raise AttributeError(f"{self.name}: no {what} setter (the config has no such bounds)")
+        (_, plo), (_, phi) = self._vec(lo, n, "lower"), self._vec(hi, n, "upper")
+        return int(fn(self.ws, plo, phi))
+
+    def set_u_bounds(self, u_min, u_max) -> int:
+        """``NAME_set_u_bounds``: input bounds from the next solve on; returns the status."""
+        return self._set("u_bounds", u_min, u_max, self.nu)
+
+    def set_du_bounds(self, du_min, du_max) -> int:
+        """``NAME_set_du_bounds`` (controllers with rate bounds)."""
+        return self._set("du_bounds", du_min, du_max, self.nu)
+
+    def set_y_bounds(self, y_min, y_max) -> int:
+        """``NAME_set_y_bounds`` (controllers with output bounds)."""
+        return self._set("y_bounds", y_min, y_max, self.ny)
+
+    def set_u_prev(self, u) -> int:
+        """``NAME_set_u_prev`` (controllers with rate terms or general constraints)."""
+        fn = getattr(self.lib, f"{self.name}_set_u_prev", None)
+        if fn is None:
+            raise AttributeError(f"{self.name}: no previous input (no rate terms or constraints)")
+        _, pu = self._vec(u, self.nu, "u_prev")
+        return int(fn(self.ws, pu))
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """The previous input kept by a controller with rate terms or constraints."""
+        return np.frombuffer(self.ffi.buffer(self.ws.u_prev), dtype=self.dtype).astype(float)
+
     @property
     def plan(self) -> np.ndarray:
         """The last plan, (N, nu)."""

@@ -81,11 +81,12 @@ static int ctl_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
     return ctl_check(x, w, ud);
 }
 
-static void ctl_safe_output(mpcgen_real *u)
+/* The safe output: u_ref clipped to the bounds (src: the config's or the run-time one). */
+static void ctl_safe_output(const mpcgen_real *src, mpcgen_real *u)
 {
     int i;
     for (i = 0; i < CTL_NU; ++i) {
-        u[i] = ctl_uref_clipped[i];
+        u[i] = src[i];
     }
 }
 
@@ -100,23 +101,23 @@ static int ctl_finite_moves(const mpcgen_real *u)
     return 1;
 }
 
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int ctl_clip_moves(mpcgen_real *u)
+/* Clip the first move to the bounds in force; 1 when that changed it. */
+static int ctl_clip_moves(const ctl_workspace *ws, mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < CTL_NU; ++i) {
-        if (u[i] < ctl_u_min[i]) {
-            u[i] = ctl_u_min[i];
+        if (u[i] < ws->u_min[i]) {
+            u[i] = ws->u_min[i];
             clipped = 1;
-        } else if (u[i] > ctl_u_max[i]) {
-            u[i] = ctl_u_max[i];
+        } else if (u[i] > ws->u_max[i]) {
+            u[i] = ws->u_max[i];
             clipped = 1;
         }
     }
     return clipped;
 }
 
-/* 1 when some entry of the first move lies outside the bounds. */
+/* 1 when some entry of the first move lies outside the config's bounds. */
 static int ctl_outside(const mpcgen_real *u)
 {
     int i, out = 0;
@@ -132,28 +133,75 @@ int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *
                  mpcgen_real *u)
 {
     if (ctl_check(x, w, ud) != 0) {
-        ctl_safe_output(u);
+        ctl_safe_output(ctl_uref_clipped, u);
         return CTL_BAD_INPUT;
     }
     ctl_first_move(x, w, ud, u);
     if (!ctl_finite_moves(u)) {
-        ctl_safe_output(u);
+        ctl_safe_output(ctl_uref_clipped, u);
         return CTL_NUMERICAL_ERROR;
     }
     return ctl_outside(u) ? CTL_OUT_OF_BOUNDS : CTL_SOLVED;
 }
 
-void ctl_init(ctl_workspace *ws)
+/* No bound active in the warm start; the plan at the safe output. */
+static void ctl_reset(ctl_workspace *ws)
 {
     int i;
     for (i = 0; i < CTL_NZ; ++i) {
         ws->active[i] = 0;
-        ws->z[i] = ctl_uref_clipped[i % CTL_NU];
+        ws->z[i] = ws->u_safe[i % CTL_NU];
         ws->zb[i] = ws->z[i];
     }
     ws->iterations = 0;
+}
+
+void ctl_init(ctl_workspace *ws)
+{
+    int i, k, off = 0;
+    for (i = 0; i < CTL_NU; ++i) {
+        ws->u_min[i] = ctl_u_min[i];
+        ws->u_max[i] = ctl_u_max[i];
+        ws->u_safe[i] = ctl_uref_clipped[i];
+    }
+    for (k = 0; k < CTL_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
+        for (i = 0; i < 4 * ctl_blocks[k].nu; ++i) {
+            ws->bounds[off + i] = ctl_blocks[k].bounds[i];
+        }
+        off += 4 * ctl_blocks[k].nu;
+    }
+    ctl_reset(ws);
     ws->max_iter = CTL_MAX_ITER;
     ws->warm_start = 1;
+}
+
+int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
+{
+    int i, k, off = 0;
+    for (i = 0; i < CTL_NU; ++i) { /* false for NaN and for an infinite bound */
+        if (!(u_min[i] <= u_max[i] && u_min[i] - u_min[i] == CTL_ZERO
+              && u_max[i] - u_max[i] == CTL_ZERO)) {
+            return CTL_BAD_INPUT;
+        }
+    }
+    for (i = 0; i < CTL_NU; ++i) {
+        const mpcgen_real r = ctl_u_ref[i];
+        ws->u_min[i] = u_min[i];
+        ws->u_max[i] = u_max[i];
+        ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
+    }
+    for (k = 0; k < CTL_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (cfg_block.bounds) */
+        const int nub = ctl_blocks[k].nu;
+        for (i = 0; i < nub; ++i) {
+            const mpcgen_real lb = u_min[ctl_blocks[k].map[i]], ub = u_max[ctl_blocks[k].map[i]];
+            ws->bounds[off + i] = lb;
+            ws->bounds[off + nub + i] = ub;
+            ws->bounds[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
+            ws->bounds[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
+        }
+        off += 4 * nub;
+    }
+    return CTL_SOLVED;
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
@@ -167,6 +215,7 @@ static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
+    s.bounds = ws->bounds;
 #if CTL_SPEED
     ctl_gains(p, ws->zunc);
 #endif
@@ -180,7 +229,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     mpcgen_real p[CTL_NP];
     int status;
     if (ctl_gather(x, w, ud, p) != 0) {
-        ctl_safe_output(u);
+        ctl_safe_output(ws->u_safe, u);
         return CTL_BAD_INPUT; /* the workspace is left untouched */
     }
     status = ctl_solve_blocks(ws, p, 1);
@@ -188,7 +237,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
         ctl_first_move(x, w, ud, u);
-        if (ctl_clip_moves(u)) {
+        if (ctl_clip_moves(ws, u)) {
             status = CTL_SOLVED_ACTIVE;
         }
     } else {
@@ -198,8 +247,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         }
     }
     if (status == CTL_NUMERICAL_ERROR || !ctl_finite_moves(u)) {
-        ctl_init(ws);
-        ctl_safe_output(u);
+        ctl_reset(ws);
+        ctl_safe_output(ws->u_safe, u);
         return CTL_NUMERICAL_ERROR;
     }
     return status;
@@ -216,21 +265,21 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
     mpcgen_real p[CTL_NP];
     int clipped;
     if (ctl_gather(x, w, ud, p) != 0) {
-        ctl_safe_output(u);
+        ctl_safe_output(ws->u_safe, u);
         return CTL_BAD_INPUT;
     }
     if (ctl_solve_blocks(ws, p, 0) == CTL_NUMERICAL_ERROR) {
-        ctl_init(ws);
-        ctl_safe_output(u);
+        ctl_reset(ws);
+        ctl_safe_output(ws->u_safe, u);
         return CTL_NUMERICAL_ERROR;
     }
     ctl_first_move(x, w, ud, u);
     if (!ctl_finite_moves(u)) {
-        ctl_init(ws);
-        ctl_safe_output(u);
+        ctl_reset(ws);
+        ctl_safe_output(ws->u_safe, u);
         return CTL_NUMERICAL_ERROR;
     }
-    clipped = ctl_clip_moves(u);
+    clipped = ctl_clip_moves(ws, u);
     return clipped ? CTL_SOLVED_ACTIVE : CTL_SOLVED;
 #endif
 }

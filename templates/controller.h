@@ -41,7 +41,7 @@ ${cascade}
 #define ${P}_OUT_OF_BOUNDS 3       /* ${p}_explicit only: u is returned unclipped and some
                                       entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output */
-#define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset */
+#define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, warm start reset */
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
@@ -58,10 +58,20 @@ typedef struct {
     mpcgen_real dvec[${P}_NZB];
     mpcgen_real zdir[${P}_NZB];
     mpcgen_real zunc[${P}_NZ];      /* the blocks' unconstrained plans */
+    mpcgen_real u_min[${P}_NU];     /* the input bounds in force (${p}_set_u_bounds) */
+    mpcgen_real u_max[${P}_NU];
+    mpcgen_real u_safe[${P}_NU];    /* u_ref clipped to them: the safe output */
+    mpcgen_real bounds[4 * ${P}_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
 } ${p}_workspace;
 
-/* Set the warm start to "no bound active" and the cap to ${P}_MAX_ITER. */
+/* Set the warm start to "no bound active", the cap to ${P}_MAX_ITER and the input bounds to
+ * the config's. */
 void ${p}_init(${p}_workspace *ws);
+
+/* Input bounds from the next solve on: u_min[j] <= every move of input j <= u_max[j], both
+ * finite. Returns ${P}_SOLVED, or ${P}_BAD_INPUT (NaN, infinite, or u_min[j] > u_max[j]:
+ * nothing changed). The safe output becomes u_ref clipped to the new bounds. */
+int ${p}_set_u_bounds(${p}_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max);
 
 /* x: NX states; w[i*NY + j]: reference of output j at step k+1+i (i < N); ud: NU desired
  * inputs; u: receives NU inputs. */

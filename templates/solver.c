@@ -19,6 +19,8 @@
  * Cholesky factor extended by one row per added bound. It starts from the unconstrained
  * optimum or from the previous call's active set (shifted by one move), and stops at the
  * optimum (every bound met to TOL (1 + |bound|): the widened bounds lbt, ubt) or at the cap.
+ * The bounds are read from the caller's workspace (cfg_scratch.bounds), so that they can
+ * change at run time; the block's own bounds are their defaults.
  */
 #include <math.h>
 #include "cfg_solver.h"
@@ -119,13 +121,15 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
 
 #endif /* CFG_SIZE_ROUTE */
 
-/* z = src clipped to the block's bounds; -1 (z unfinished) when an entry of src is NaN or
- * Inf, checked before the clip would hide it. z may be src. */
-static int cfg_clip_plan(const cfg_block *b, const mpcgen_real *src, mpcgen_real *z)
+/* z = src clipped to the block's bounds (bounds: its [4 nu] run-time bounds, see
+ * cfg_scratch); -1 (z unfinished) when an entry of src is NaN or Inf, checked before the
+ * clip would hide it. z may be src. */
+static int cfg_clip_plan(const cfg_block *b, const mpcgen_real *bounds, const mpcgen_real *src,
+                         mpcgen_real *z)
 {
     int i, a;
     for (i = 0, a = 0; i < b->nz; ++i) { /* a: the input of move entry i */
-        const mpcgen_real lo = b->bounds[a], hi = b->bounds[b->nu + a], v = src[i];
+        const mpcgen_real lo = bounds[a], hi = bounds[b->nu + a], v = src[i];
         if (!(v - v == CFG_ZERO)) {
             return -1;
         }
@@ -137,9 +141,9 @@ static int cfg_clip_plan(const cfg_block *b, const mpcgen_real *src, mpcgen_real
     return 0;
 }
 
-static mpcgen_real cfg_bound(const cfg_block *b, int i, int sign)
+static mpcgen_real cfg_bound(const cfg_block *b, const cfg_scratch *s, int i, int sign)
 {
-    return b->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
+    return s->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
@@ -219,7 +223,7 @@ static void cfg_multipliers(const cfg_block *b, const cfg_scratch *s, int k, con
     int j;
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        s->tmp[j] = s->zunc[q] - cfg_bound(b, q, active[q]);
+        s->tmp[j] = s->zunc[q] - cfg_bound(b, s, q, active[q]);
     }
     cfg_chol_solve(s, k, s->tmp, s->mult);
 }
@@ -254,7 +258,7 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
     }
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        z[q] = cfg_bound(b, q, active[q]);
+        z[q] = cfg_bound(b, s, q, active[q]);
     }
 }
 
@@ -312,7 +316,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
 #if CFG_SPEED_ROUTE
         if (nu == 1) { /* one input per block (decoupled axes): bounds hoisted, no input
                         * counter (the general loop below costs ~7 % more QP instructions) */
-            const mpcgen_real lbt = b->bounds[2], ubt = b->bounds[3];
+            const mpcgen_real lbt = s->bounds[2], ubt = s->bounds[3];
             for (i = 0; i < n; ++i) {
                 const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];
                 if (hi > worst && active[i] == 0) {
@@ -328,8 +332,8 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                 int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
-                        const mpcgen_real hi = z[i] - b->bounds[3 * nu + a];
-                        const mpcgen_real lo = b->bounds[2 * nu + a] - z[i];
+                        const mpcgen_real hi = z[i] - s->bounds[3 * nu + a];
+                        const mpcgen_real lo = s->bounds[2 * nu + a] - z[i];
                         if (hi > worst) {
                             worst = hi; q = i; sq = 1;
                         } else if (lo > worst) {
@@ -339,7 +343,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                 }
             }
         }
-        bq = q >= 0 ? cfg_bound(b, q, sq) : CFG_ZERO;
+        bq = q >= 0 ? cfg_bound(b, s, q, sq) : CFG_ZERO;
         if (q < 0) {
             break; /* primal and dual feasible: optimal */
         }
@@ -448,7 +452,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         }
     }
     *iters = iter;
-    if (cfg_clip_plan(b, z, z) != 0) {
+    if (cfg_clip_plan(b, s->bounds, z, z) != 0) {
         return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
     }
     if (capped) {
@@ -462,6 +466,7 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
                      const cfg_scratch *s)
 {
     int bi, m, a, status = CFG_SOLVED, total = 0;
+    const mpcgen_real *bounds = s->bounds;
     for (bi = 0; bi < c->nblocks; ++bi) {
         const cfg_block *b = &c->blocks[bi];
         signed char *act = active + c->offset[bi];
@@ -469,6 +474,8 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
         int st = CFG_SOLVED, it = 0;
         cfg_scratch sb = *s;
         sb.zunc = s->zunc + c->offset[bi];
+        sb.bounds = bounds; /* 4 nu per block, in block order */
+        bounds += 4 * b->nu;
 #if CFG_SIZE_ROUTE
         if (CFG_PACKED(b)) {
             cfg_block_unconstrained(b, p, c->nx, c->ny, &sb);
@@ -478,7 +485,7 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
 #endif
         if (qp) {
             st = cfg_block_qp(b, act, zbb, max_iter - total, warm, &it, &sb);
-        } else if (cfg_clip_plan(b, sb.zunc, zbb) != 0) {
+        } else if (cfg_clip_plan(b, sb.bounds, sb.zunc, zbb) != 0) {
             st = CFG_NUMERICAL_ERROR;
         }
         total += it;
@@ -488,10 +495,12 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
         if (st > status) {
             status = st;
         }
-        if (b->nu == 1) { /* the block's moves into the controller's plan (strided copy) */
+        if (b->nu == 1) { /* the block's moves into the controller's plan (strided copy; the
+                           * sizes in locals, which the stores cannot alias) */
             mpcgen_real *zc = z + b->map[0];
-            for (m = 0; m < b->N; ++m) {
-                zc[m * c->nu] = zbb[m];
+            const int nmove = b->N, stride = c->nu;
+            for (m = 0; m < nmove; ++m) {
+                zc[m * stride] = zbb[m];
             }
         } else {
             for (m = 0; m < b->N; ++m) {

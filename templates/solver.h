@@ -20,7 +20,7 @@ extern "C" {
 #define CFG_SOLVED_ACTIVE 1
 #define CFG_MAX_ITER_REACHED 2
 #define CFG_NUMERICAL_ERROR (-2)
-
+${general_status}
 /*
  * One independent block of a controller's condensed QP. The QP of a controller separates
  * into blocks when its inputs fall into groups that share no cost term (H is block
@@ -49,8 +49,8 @@ typedef struct {
                                   R2 [nu * nu] (-2 R of the block inputs), F4 [nz] if has_f4 */
     const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
-    const mpcgen_real *bounds; /* [4 nu]: lb, ub, then lbt = lb - TOL (1 + |lb|) (below it a
-                                  bound is violated) and ubt = ub + TOL (1 + |ub|) */
+    const mpcgen_real *bounds; /* [4 nu] default bounds: lb, ub, then lbt = lb - TOL (1 + |lb|)
+                                  (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;
 
 /* Scratch of the block solver, sized by the caller for its largest block (nzb). */
@@ -62,6 +62,8 @@ typedef struct {
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
     mpcgen_real *zunc;         /* [nzb] unconstrained optimum ([nz]: all blocks in cfg_blocks_solve) */
+    const mpcgen_real *bounds; /* [4 nu] the block's bounds in force (as cfg_block.bounds; in
+                                  cfg_blocks_solve: [4 nu] per block, in block order) */
 } cfg_scratch;
 
 /* Unconstrained optimum of the block's moves into s->zunc (the size route; defined only when
@@ -95,7 +97,7 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s);
 
-#ifdef __cplusplus
+${general}#ifdef __cplusplus
 }
 #endif
 

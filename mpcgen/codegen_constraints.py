@@ -1,0 +1,200 @@
+"""Render the C of a controller with more than input bounds (the general-inequality QP).
+
+A controller with output bounds, rate bounds, a rate weight or ``[[constraint]]`` tables gets
+``NAME.h`` from ``templates/controller_general.h`` and ``NAME.c``: its data (the dense gain
+K of the unconstrained plan over [x; w; ud; u_prev], the rows G and W = G M of
+:class:`mpcgen.condense.ConstraintRows`, the rows' sides and their state shares E) followed
+by ``templates/controller_general.c``. The config's shared solver gets
+``templates/solver_general.c`` appended (:func:`solver_parts`). Whatever ``optimize`` says,
+these controllers use this one dense form.
+"""
+
+from __future__ import annotations
+
+import string
+
+import numpy as np
+
+from .laws import LawData
+
+GENERAL_DECLS = """
+/*
+ * The general-inequality QP of one controller (cfg_general_qp, in CFG_solver.c):
+ * min 1/2 z'Hz + f'z subject to lo <= G z <= hi over z = [moves; slacks], from the
+ * unconstrained optimum s->zunc = -M f (M = inv(H)).
+ */
+typedef struct {
+    int nz;                  /* variables: the moves, then the slacks */
+    int m;                   /* rows */
+    const mpcgen_real *G;    /* [m * nz] the rows, row-major */
+    const mpcgen_real *W;    /* [m * nz] row r is M G_r' */
+    const int *nxt;          /* [m] the row of the same constraint one step later (>= r) */
+} cfg_general;
+
+/* The optimum into z[nz] (s: list, mult, L, tmp, dvec, zdir of nz entries, zunc), sides
+ * lo, hi [m] (+-Inf: absent) and the same widened by the tolerance, lot, hit; active[m]
+ * (0, +1 at hi, -1 at lo) is the warm start when warm != 0 and receives the active set.
+ * Returns a CFG_ status: CFG_INFEASIBLE when no z meets every row. */
+int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_real *hi,
+                   const mpcgen_real *lot, const mpcgen_real *hit, signed char *active,
+                   mpcgen_real *z, int max_iter, int warm, int *iters, const cfg_scratch *s);
+
+"""
+GENERAL_STATUS = "#define CFG_INFEASIBLE (-3)\n"
+
+# Smallest Schur complement of a row against the active rows, relative to its diagonal of
+# S = G M G', below which the row counts as dependent on them. Larger than the box path's
+# pivot tolerance: S is formed from the rounded W = G M, and the rate, input and output rows
+# of one move are often exactly dependent.
+GENERAL_PIVOT_TOL = {"double": 1e-10, "float": 1e-4}
+
+
+def solver_parts(any_general: bool, templates, prec) -> tuple[str, str, str]:
+    """(status line, declarations for CFG_solver.h, code appended to CFG_solver.c)."""
+    if not any_general:
+        return "", "", ""
+    tol = f"#define CFG_GPIVOT_TOL {prec.literal(GENERAL_PIVOT_TOL[prec.name])} /* general rows */\n"
+    return GENERAL_STATUS, GENERAL_DECLS, tol + (templates / "solver_general.c").read_text()
+
+
+def _literal(prec, v: float) -> str:
+    if np.isposinf(v):
+        return "HUGE_VAL" if prec.name == "double" else "HUGE_VALF"
+    if np.isneginf(v):
+        return "-HUGE_VAL" if prec.name == "double" else "-HUGE_VALF"
+    return prec.literal(v)
+
+
+def _vec(prec, values, per_line: int = 6) -> str:
+    vals = [_literal(prec, v) for v in np.ravel(values)]
+    lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
+    return "{\n" + ",\n".join("    " + ln for ln in lines) + "\n}"
+
+
+def general_terms(data: LawData) -> tuple[str, list[str]]:
+    """For the header's comment: the cost's extra terms, and the constraints paragraphs."""
+    s = data.spec
+    cost = ""
+    if s.Rd is not None:
+        cost += " + sum_{i=0..N-1} ||u_i - u_{i-1}||_Rd^2"
+    soft = [c for c in s.constraints if c.soft is not None]
+    if soft:
+        cost += " + sum_t rho_t sum s^2"
+    lines = ["     u_min <= u_i <= u_max                            i = 0..N-1"]
+    if s.du_min is not None:
+        lines.append("     du_min <= u_i - u_{i-1} <= du_max                i = 0..N-1")
+    if s.y_min is not None:
+        lines.append("     y_min <= y_i <= y_max                            i = 1..N")
+    for t, c in enumerate(s.constraints):
+        what = f"soft, rho_{t} = {c.soft:g}" if c.soft is not None else "hard"
+        steps = list(c.steps)
+        shown = (f"{steps[0]}..{steps[-1]}" if steps == list(range(steps[0], steps[-1] + 1))
+                 else ", ".join(map(str, steps)))
+        lines.append(f"     lb_{t} <= Ax_{t} x_i + Au_{t} u_i <= ub_{t}  ({c.Ax.shape[0]} rows, {what})"
+                     f"   i = {shown}")
+    paras = ["\n".join(lines)]
+    if soft:
+        paras.append("A soft row's sides are moved by a slack s >= its violation, and the cost "
+                     "grows by rho s^2 per row and step (the QP is then feasible whatever the "
+                     "state, as far as the soft rows go).")
+    paras.append(
+        f"u_{{-1}} is the previous input (ws->u_prev: the last output, u_ref clipped after "
+        f"{s.name}_init, or set by {s.name}_set_u_prev). The bounds in force start at the "
+        f"config's and change with the setters below. {s.name}_solve applies u_0 of the "
+        "exact optimum.")
+    return cost, paras
+
+
+def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> str:
+    """``NAME.h`` of a general controller."""
+    s, rows = data.spec, data.rows
+    lab = s.labels
+    counts = [int(np.sum(rows.kind == k)) for k in range(4)]
+    summary = (f"{counts[0]} input, {counts[1]} rate, {counts[2]} output, "
+               f"{counts[3]} constraint-table rows")
+    protos = []
+    if s.du_min is not None:
+        protos += ["", "/* Rate bounds: du_min[j] <= u_i[j] - u_{i-1}[j] <= du_max[j] (+-Inf: none). */",
+                   f"int {s.name}_set_du_bounds({s.name}_workspace *ws, const mpcgen_real *du_min, "
+                   "const mpcgen_real *du_max);"]
+    if s.y_min is not None:
+        protos += ["", "/* Output bounds: y_min[j] <= y_i[j] <= y_max[j], i = 1..N (+-Inf: none). */",
+                   f"int {s.name}_set_y_bounds({s.name}_workspace *ws, const mpcgen_real *y_min, "
+                   "const mpcgen_real *y_max);"]
+    from .codegen import _about, _cascade_text  # codegen imports this module
+
+    def init(v, inward=0):
+        return "{" + ", ".join(prec.literal(e, inward) for e in v) + "}"
+
+    tmpl = string.Template((templates / "controller_general.h").read_text())
+    return tmpl.substitute(
+        banner=banner, about=_about(cfg, data), P=s.name.upper(), p=s.name, name=s.name,
+        cfg=cfg.name, u_min=init(s.u_min, 1), u_max=init(s.u_max, -1), u_ref=init(s.u_ref),
+        cascade=_cascade_text(cfg, s.name)[0],
+        nx=s.nx, nu=s.nu, ny=s.ny, N=s.N, nz=data.nz, nv=rows.G.shape[1],
+        nslack=rows.slack_weight.size, nc=rows.m, rows=summary, np=data.n_param,
+        Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter, guard=f"{s.input_guard:g}",
+        states=", ".join(lab["states"]), inputs=", ".join(lab["inputs"]),
+        outputs=", ".join(lab["outputs"]),
+        setter_protos="\n".join(protos) + ("\n" if protos else ""),
+    )
+
+
+def render_general_source(cfg, data: LawData, prec, banner: str, templates, prefix) -> str:
+    """``NAME.c`` of a general controller."""
+    from .codegen import _cascade_text  # codegen imports this module
+
+    s, rows = data.spec, data.rows
+    lit = prec.literal
+    real = "static const mpcgen_real"
+    u_safe = np.clip(s.u_ref, s.u_min, s.u_max)
+    K = np.hstack([data.G, data.G_prev])  # (nz, np + nu) over [x; w; ud; u_prev]
+    has_k0 = bool(np.any(data.g0 != 0))
+    W = rows.G @ data.M_full  # row r: (M G_r')' (M symmetric)
+    first = {k: int(np.flatnonzero(rows.kind == k)[0]) if np.any(rows.kind == k) else 0
+             for k in (1, 2)}
+    parts = [
+        f"/* {banner} */",
+        "#include <math.h>",
+        f'#include "{s.name}.h"',
+        "",
+        "/* Private constants of this controller. */",
+        f"#define CTL_FABS {prec.fabs}",
+        f"#define CTL_ZERO {lit(0.0)}",
+        f"#define CTL_ONE {lit(1.0)}",
+        f"#define CTL_TOL {lit(prec.tol)} /* rows met to TOL * (1 + |side|) */",
+        f"#define CTL_GUARD {lit(s.input_guard)}",
+        f"#define CTL_HAS_DU {int(s.du_min is not None)}",
+        f"#define CTL_HAS_Y {int(s.y_min is not None)}",
+        f"#define CTL_ROW_DU {first[1]} /* first rate row */",
+        f"#define CTL_ROW_Y {first[2]} /* first output row */",
+        f"#define CTL_K0(i) {'ctl_k0[i]' if has_k0 else 'CTL_ZERO'}",
+        "",
+        "/* The configured inputs (NAME.h) and the safe output: u_ref clipped to the bounds. */",
+        "const mpcgen_real ctl_u_min[CTL_NU] = CTL_U_MIN;",
+        "const mpcgen_real ctl_u_max[CTL_NU] = CTL_U_MAX;",
+        "const mpcgen_real ctl_u_ref[CTL_NU] = CTL_U_REF;",
+        *_cascade_text(cfg, s.name)[1],
+        f"{real} ctl_uref_clipped[CTL_NU] = {_vec(prec, u_safe)};",
+        "",
+        f"/* unconstrained plan K [x; w; ud; u_prev] + k0, K column-major ({data.nz} x {K.shape[1]}) */",
+        f"{real} ctl_K[{K.size}] = {_vec(prec, K.T)};",
+    ]
+    if has_k0:
+        parts.append(f"{real} ctl_k0[{data.nz}] = {_vec(prec, data.g0)};")
+    parts += [
+        f"/* the rows G ({rows.m} x {rows.G.shape[1]}, row-major) and W = G M */",
+        f"{real} ctl_G[{rows.G.size}] = {_vec(prec, rows.G)};",
+        f"{real} ctl_W[{W.size}] = {_vec(prec, W)};",
+        "/* the rows' default sides lo0, hi0 (+ E [x; u_prev] at each solve), and the model's",
+        " * constant share of each (off: lo0 = the configured bound + off) */",
+        f"{real} ctl_lo0[{rows.m}] = {_vec(prec, rows.lo0)};",
+        f"{real} ctl_hi0[{rows.m}] = {_vec(prec, rows.hi0)};",
+        *([f"{real} ctl_off[{rows.m}] = {_vec(prec, rows.off)};"] if s.y_min is not None else []),
+        f"{real} ctl_E[{rows.E.size}] = {_vec(prec, rows.E)};",
+        f"static const int ctl_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
+        f"static const cfg_general ctl_rowqp = {{{rows.G.shape[1]}, {rows.m}, ctl_G, ctl_W, ctl_nxt}};",
+        "",
+        (templates / "controller_general.c").read_text(),
+    ]
+    return prefix("\n".join(parts), s.name, cfg.name)

@@ -1,0 +1,78 @@
+"""The constraint keys of a controller table: ``y_min``/``y_max``, ``du_min``/``du_max``,
+``Rd`` and the ``[[controllers.NAME.constraint]]`` tables (read by :mod:`mpcgen.config`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .config import ConfigError, Constraint, _check_keys, _integer, _matrix, _positive, _vector, _weight
+
+
+def _bound_pair(key: str, t: dict, lo: str, hi: str, n: int):
+    """Optional lower/upper bound vectors of length n: (None, None) when both are absent,
+    else arrays with an absent side at -inf / +inf."""
+    if lo not in t and hi not in t:
+        return None, None
+    a = _vector(f"{key}.{lo}", t[lo], n) if lo in t else np.full(n, -np.inf)
+    b = _vector(f"{key}.{hi}", t[hi], n) if hi in t else np.full(n, np.inf)
+    for i in range(n):
+        if a[i] > b[i]:
+            raise ConfigError(f"{key}.{lo}[{i}]", float(a[i]), f"<= {hi}[{i}] = {b[i]}")
+    return a, b
+
+
+def constraint_keys(key: str, t: dict, nx: int, nu: int, ny: int, N: int) -> dict:
+    """The optional constraint keys of a controller (y_min/y_max, du_min/du_max, Rd and the
+    [[constraint]] tables), as ControllerSpec keyword arguments (only those given)."""
+    out: dict[str, Any] = {}
+    y_min, y_max = _bound_pair(key, t, "y_min", "y_max", ny)
+    du_min, du_max = _bound_pair(key, t, "du_min", "du_max", nu)
+    if y_min is not None:
+        out.update(y_min=y_min, y_max=y_max)
+    if du_min is not None:
+        out.update(du_min=du_min, du_max=du_max)
+    if "Rd" in t:
+        out["Rd"] = _weight(f"{key}.Rd", t["Rd"], nu, definite=False)
+    tabs = t.get("constraint", [])
+    if not isinstance(tabs, list):
+        raise ConfigError(f"{key}.constraint", tabs, "an array of tables [[constraint]]")
+    cons = []
+    for i, c in enumerate(tabs):
+        ck = f"{key}.constraint[{i}]"
+        _check_keys(ck, c, {"Ax", "Au", "lb", "ub", "steps", "soft"})
+        if "Ax" not in c and "Au" not in c:
+            raise ConfigError(f"{ck}.Ax", None, "Ax or Au (or both)")
+        Ax = _matrix(f"{ck}.Ax", c["Ax"]) if "Ax" in c else None
+        Au = _matrix(f"{ck}.Au", c["Au"]) if "Au" in c else None
+        r = (Ax if Ax is not None else Au).shape[0]
+        Ax = np.zeros((r, nx)) if Ax is None else Ax
+        Au = np.zeros((r, nu)) if Au is None else Au
+        if Ax.shape != (r, nx):
+            raise ConfigError(f"{ck}.Ax", c["Ax"], f"a {r}x{nx} matrix ({nx} states)")
+        if Au.shape != (r, nu):
+            raise ConfigError(f"{ck}.Au", c["Au"], f"a {r}x{nu} matrix ({nu} inputs)")
+        if "lb" not in c and "ub" not in c:
+            raise ConfigError(f"{ck}.ub", None, "lb or ub (or both)")
+        lb, ub = _bound_pair(ck, c, "lb", "ub", r)
+        has_u = bool(np.any(Au != 0))
+        first, last = (0, N - 1) if has_u else (1, N)
+        what = "steps in 0..N-1 (Au is nonzero; u(k+N) is no move)" if has_u else \
+            "steps in 1..N (Au is zero, and x(k) is not decided by the moves)"
+        if "steps" in c:
+            st = c["steps"]
+            if not isinstance(st, list) or not st:
+                raise ConfigError(f"{ck}.steps", st, "a non-empty list of " + what)
+            for j, e in enumerate(st):
+                _integer(f"{ck}.steps[{j}]", e, first, last)
+            steps = tuple(sorted(set(st)))
+        else:
+            steps = tuple(range(first, last + 1))
+        if any(not first <= e <= last for e in steps):
+            raise ConfigError(f"{ck}.steps", list(steps), what)
+        soft = _positive(f"{ck}.soft", c["soft"]) if "soft" in c else None
+        cons.append(Constraint(Ax, Au, lb, ub, steps, soft))
+    if cons:
+        out["constraints"] = tuple(cons)
+    return out

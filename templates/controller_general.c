@@ -1,0 +1,283 @@
+/*
+ * mpcgen controller entry points of a controller with output, rate or general constraints
+ * (or a rate weight): the QP "min 1/2 z'Hz + f'z, lo <= G z <= hi" over the moves and the
+ * slacks of its soft rows, solved by the shared solver's general-inequality path
+ * (cfg_general_qp). Copied into NAME.c after the controller's data, its prefix "ctl_" /
+ * "CTL_" replaced by the controller's name and "cfg_" by the config's.
+ *
+ * Rows (mpcgen/condense.py, ConstraintRows): input bounds (move i, input a: row i NU + a),
+ * then rate bounds (from CTL_ROW_DU, same order), output bounds (from CTL_ROW_Y: step i =
+ * 1..N, output j at CTL_ROW_Y + (i - 1) NY + j), then the constraint tables. Their sides are
+ * lo = lo0 + E [x; u_prev] and hi = hi0 + E [x; u_prev]; lo0 and hi0 live in the workspace
+ * (the setters change them).
+ */
+
+static int ctl_check_each(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= CTL_FABS(v[i]) <= CTL_GUARD; /* false for NaN, +-Inf and absurd values */
+    }
+    return ok;
+}
+
+static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
+{
+    return ctl_check_each(x, CTL_NX) && ctl_check_each(w, CTL_N * CTL_NY)
+           && ctl_check_each(ud, CTL_NU) ? 0 : -1;
+}
+
+static int ctl_finite(const mpcgen_real *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!(v[i] - v[i] == CTL_ZERO)) { /* NaN or Inf */
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* The first `rows` entries of the unconstrained plan K [x; w; ud; u_prev] + k0 into z. */
+static void ctl_plan_unc(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                         const mpcgen_real *u_prev, int rows, mpcgen_real *z)
+{
+    const mpcgen_real *K = ctl_K;
+    int i, j;
+    for (i = 0; i < rows; ++i) {
+        z[i] = CTL_K0(i);
+    }
+    for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
+        for (i = 0; i < rows; ++i) {
+            z[i] += K[i] * x[j];
+        }
+    }
+    for (j = 0; j < CTL_N * CTL_NY; ++j, K += CTL_NZ) {
+        for (i = 0; i < rows; ++i) {
+            z[i] += K[i] * w[j];
+        }
+    }
+    for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
+        for (i = 0; i < rows; ++i) {
+            z[i] += K[i] * ud[j];
+        }
+    }
+    for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
+        for (i = 0; i < rows; ++i) {
+            z[i] += K[i] * u_prev[j];
+        }
+    }
+}
+
+int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                 mpcgen_real *u)
+{
+    int i;
+    if (ctl_check(x, w, ud) == 0) {
+        ctl_plan_unc(x, w, ud, ctl_uref_clipped, CTL_NU, u);
+        if (ctl_finite(u, CTL_NU)) {
+            int out = 0;
+            for (i = 0; i < CTL_NU; ++i) {
+                out |= u[i] < ctl_u_min[i] || u[i] > ctl_u_max[i];
+            }
+            return out ? CTL_OUT_OF_BOUNDS : CTL_SOLVED;
+        }
+    }
+    for (i = 0; i < CTL_NU; ++i) {
+        u[i] = ctl_uref_clipped[i];
+    }
+    return ctl_check(x, w, ud) == 0 ? CTL_NUMERICAL_ERROR : CTL_BAD_INPUT;
+}
+
+/* No row active in the warm start; the plan at the safe output. */
+static void ctl_reset(ctl_workspace *ws)
+{
+    int i;
+    for (i = 0; i < CTL_NC; ++i) {
+        ws->active[i] = 0;
+    }
+    for (i = 0; i < CTL_NZ; ++i) {
+        ws->z[i] = ws->u_safe[i % CTL_NU];
+    }
+    ws->iterations = 0;
+}
+
+void ctl_init(ctl_workspace *ws)
+{
+    int i;
+    for (i = 0; i < CTL_NU; ++i) {
+        ws->u_min[i] = ctl_u_min[i];
+        ws->u_max[i] = ctl_u_max[i];
+        ws->u_safe[i] = ctl_uref_clipped[i];
+        ws->u_prev[i] = ctl_uref_clipped[i];
+    }
+    for (i = 0; i < CTL_NC; ++i) {
+        ws->lo0[i] = ctl_lo0[i];
+        ws->hi0[i] = ctl_hi0[i];
+    }
+    ctl_reset(ws);
+    ws->max_iter = CTL_MAX_ITER;
+    ws->warm_start = 1;
+}
+
+/* 1 when lo[j] <= hi[j] for every j (false for NaN); finite: both finite too. */
+static int ctl_bounds_ok(const mpcgen_real *lo, const mpcgen_real *hi, int n, int finite)
+{
+    int j;
+    for (j = 0; j < n; ++j) {
+        if (!(lo[j] <= hi[j]) || (finite && !(lo[j] - lo[j] == CTL_ZERO && hi[j] - hi[j] == CTL_ZERO))) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
+{
+    int i, a;
+    if (!ctl_bounds_ok(u_min, u_max, CTL_NU, 1)) {
+        return CTL_BAD_INPUT;
+    }
+    for (a = 0; a < CTL_NU; ++a) {
+        const mpcgen_real r = ctl_u_ref[a];
+        ws->u_min[a] = u_min[a];
+        ws->u_max[a] = u_max[a];
+        ws->u_safe[a] = r < u_min[a] ? u_min[a] : (r > u_max[a] ? u_max[a] : r);
+    }
+    for (i = 0; i < CTL_N; ++i) {
+        for (a = 0; a < CTL_NU; ++a) {
+            ws->lo0[i * CTL_NU + a] = u_min[a];
+            ws->hi0[i * CTL_NU + a] = u_max[a];
+        }
+    }
+    return CTL_SOLVED;
+}
+
+#if CTL_HAS_DU
+int ctl_set_du_bounds(ctl_workspace *ws, const mpcgen_real *du_min, const mpcgen_real *du_max)
+{
+    int i, a;
+    if (!ctl_bounds_ok(du_min, du_max, CTL_NU, 0)) {
+        return CTL_BAD_INPUT;
+    }
+    for (i = 0; i < CTL_N; ++i) {
+        for (a = 0; a < CTL_NU; ++a) {
+            ws->lo0[CTL_ROW_DU + i * CTL_NU + a] = du_min[a];
+            ws->hi0[CTL_ROW_DU + i * CTL_NU + a] = du_max[a];
+        }
+    }
+    return CTL_SOLVED;
+}
+#endif
+
+#if CTL_HAS_Y
+int ctl_set_y_bounds(ctl_workspace *ws, const mpcgen_real *y_min, const mpcgen_real *y_max)
+{
+    int i, j;
+    if (!ctl_bounds_ok(y_min, y_max, CTL_NY, 0)) {
+        return CTL_BAD_INPUT;
+    }
+    for (i = 0; i < CTL_N; ++i) {
+        for (j = 0; j < CTL_NY; ++j) {
+            const int r = CTL_ROW_Y + i * CTL_NY + j;
+            ws->lo0[r] = y_min[j] + ctl_off[r];
+            ws->hi0[r] = y_max[j] + ctl_off[r];
+        }
+    }
+    return CTL_SOLVED;
+}
+#endif
+
+int ctl_set_u_prev(ctl_workspace *ws, const mpcgen_real *u_prev)
+{
+    int a;
+    if (!ctl_check_each(u_prev, CTL_NU)) {
+        return CTL_BAD_INPUT;
+    }
+    for (a = 0; a < CTL_NU; ++a) {
+        ws->u_prev[a] = u_prev[a];
+    }
+    return CTL_SOLVED;
+}
+
+int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+           mpcgen_real *u)
+{
+    cfg_scratch s;
+    mpcgen_real q[CTL_NX + CTL_NU];
+    int i, j, status, iters = 0, clipped = 0;
+    if (ctl_check(x, w, ud) != 0) {
+        for (i = 0; i < CTL_NU; ++i) {
+            u[i] = ws->u_safe[i];
+        }
+        return CTL_BAD_INPUT; /* the workspace is left untouched */
+    }
+    ctl_plan_unc(x, w, ud, ws->u_prev, CTL_NZ, ws->zunc);
+    for (i = CTL_NZ; i < CTL_NV; ++i) {
+        ws->zunc[i] = CTL_ZERO; /* slacks */
+    }
+    for (j = 0; j < CTL_NX; ++j) {
+        q[j] = x[j];
+    }
+    for (j = 0; j < CTL_NU; ++j) {
+        q[CTL_NX + j] = ws->u_prev[j];
+    }
+    for (i = 0; i < CTL_NC; ++i) { /* the sides of the rows for this state */
+        const mpcgen_real *Ei = ctl_E + i * (CTL_NX + CTL_NU);
+        mpcgen_real e = CTL_ZERO, lo, hi;
+        for (j = 0; j < CTL_NX + CTL_NU; ++j) {
+            e += Ei[j] * q[j];
+        }
+        lo = ws->lo0[i] + e;
+        hi = ws->hi0[i] + e;
+        ws->lo[i] = lo;
+        ws->hi[i] = hi;
+        ws->lot[i] = lo - CTL_TOL * (CTL_ONE + CTL_FABS(lo));
+        ws->hit[i] = hi + CTL_TOL * (CTL_ONE + CTL_FABS(hi));
+        ws->act[i] = ws->active[i];
+    }
+    s.list = ws->list;
+    s.mult = ws->mult;
+    s.L = ws->L;
+    s.tmp = ws->tmp;
+    s.dvec = ws->dvec;
+    s.zdir = ws->zdir;
+    s.zunc = ws->zunc;
+    s.bounds = 0;
+    status = cfg_general_qp(&ctl_rowqp, ws->lo, ws->hi, ws->lot, ws->hit, ws->act, ws->zs,
+                            ws->max_iter, ws->warm_start, &iters, &s);
+    if (status == CTL_INFEASIBLE || status == CTL_NUMERICAL_ERROR) {
+        if (status == CTL_NUMERICAL_ERROR) {
+            ctl_reset(ws);
+        }
+        for (i = 0; i < CTL_NU; ++i) {
+            u[i] = ws->u_safe[i];
+        }
+        return status; /* infeasible: warm start, plan and u_prev untouched */
+    }
+    for (i = 0; i < CTL_NC; ++i) {
+        ws->active[i] = ws->act[i];
+    }
+    for (i = 0; i < CTL_NZ; ++i) { /* the plan, within the input bounds */
+        const int a = i % CTL_NU;
+        const mpcgen_real v = ws->zs[i];
+        ws->z[i] = v < ws->u_min[a] ? ws->u_min[a] : (v > ws->u_max[a] ? ws->u_max[a] : v);
+        if (i < CTL_NU) {
+            clipped |= ws->z[i] != v;
+            u[i] = ws->z[i];
+            ws->u_prev[i] = u[i];
+        }
+    }
+    ws->iterations = iters;
+    if (status == CTL_SOLVED && clipped) {
+        status = CTL_SOLVED_ACTIVE;
+    }
+    return status;
+}
+
+/* The law of the config: the QP (constraints beyond input bounds need it). */
+int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
+              const mpcgen_real *ud, mpcgen_real *u)
+{
+    return ctl_qp(ws, x, w, ud, u);
+}

@@ -1,0 +1,266 @@
+
+/*
+ * The general-inequality QP of a controller with output, rate or general constraints (or a
+ * rate weight): appended to this file only when some controller of the config has them.
+ *
+ *     min  1/2 z'Hz + f'z   subject to   lo <= G z <= hi   (rows r < m; a side may be +-Inf)
+ *
+ * over z = [moves; slacks of the soft rows]. The same dual active-set method as the box QP
+ * above, with rows in place of bounds: the data are the rows G and W = G M (row r of W is
+ * M G_r', M = inv(H)), and S = G M G' (entry S_ij = G_i . W_j) takes the place of M. With an
+ * active set A (signs +1 at hi, -1 at lo) the primal point is z = zunc - W_A' mult, where
+ * S_AA mult = G_A zunc - b_A. Each iteration adds the most violated row (beyond the sides
+ * widened by the tolerance, lot and hit); a row whose multiplier would change sign first
+ * leaves. A violated row that depends linearly on the active rows moves only the
+ * multipliers; when none of them can leave, no point meets every row: CFG_INFEASIBLE.
+ */
+
+static mpcgen_real cfg_dot(const mpcgen_real *a, const mpcgen_real *b, int n)
+{
+    mpcgen_real acc = CFG_ZERO;
+    int i;
+    for (i = 0; i < n; ++i) {
+        acc += a[i] * b[i];
+    }
+    return acc;
+}
+
+/* Entry (i, j) of S = G M G'. */
+static mpcgen_real cfg_gs(const cfg_general *g, int i, int j)
+{
+    return cfg_dot(g->G + i * g->nz, g->W + j * g->nz, g->nz);
+}
+
+/* Append row q as row k of the factor of S_AA; 0 on success (cfg_chol_append with S). */
+static int cfg_gchol_append(const cfg_general *g, const cfg_scratch *s, int k, int q)
+{
+    mpcgen_real *row = s->L + CFG_TRI(k);
+    const mpcgen_real sqq = cfg_gs(g, q, q);
+    mpcgen_real diag = sqq;
+    int j, l;
+    for (j = 0; j < k; ++j) {
+        const mpcgen_real *rj = s->L + CFG_TRI(j);
+        mpcgen_real acc = cfg_gs(g, s->list[j], q);
+        for (l = 0; l < j; ++l) {
+            acc -= rj[l] * row[l];
+        }
+        row[j] = acc / rj[j];
+        diag -= row[j] * row[j];
+    }
+    if (!(diag > CFG_GPIVOT_TOL * sqq)) {
+        return -1; /* numerically dependent on the active rows */
+    }
+    row[k] = CFG_SQRT(diag);
+    return 0;
+}
+
+/* Remove list position r (of k entries), rebuilding the later rows (cfg_chol_remove with S). */
+static void cfg_gchol_remove(const cfg_general *g, const cfg_scratch *s, int k, int r)
+{
+    int i, j, l;
+    for (i = r; i < k - 1; ++i) {
+        mpcgen_real *ri = s->L + CFG_TRI(i);
+        s->list[i] = s->list[i + 1];
+        s->mult[i] = s->mult[i + 1];
+        for (j = 0; j <= i; ++j) {
+            const mpcgen_real *rj = s->L + CFG_TRI(j);
+            mpcgen_real acc = cfg_gs(g, s->list[i], s->list[j]);
+            for (l = 0; l < j; ++l) {
+                acc -= ri[l] * rj[l];
+            }
+            if (j < i) {
+                ri[j] = acc / rj[j];
+            } else {
+                ri[i] = CFG_SQRT(acc > CFG_ZERO ? acc : CFG_GPIVOT_TOL * cfg_gs(g, s->list[i], s->list[i]));
+            }
+        }
+    }
+}
+
+/* The multipliers of the active rows, S_AA mult = G_A zunc - b_A, then the primal point
+ * z = zunc - W_A' mult. */
+static void cfg_gpoint(const cfg_general *g, const cfg_scratch *s, int k, const signed char *active,
+                       const mpcgen_real *lo, const mpcgen_real *hi, mpcgen_real *z)
+{
+    const int n = g->nz;
+    int i, j;
+    for (j = 0; j < k; ++j) {
+        const int q = s->list[j];
+        s->tmp[j] = cfg_dot(g->G + q * n, s->zunc, n) - (active[q] > 0 ? hi[q] : lo[q]);
+    }
+    cfg_chol_solve(s, k, s->tmp, s->mult);
+    for (i = 0; i < n; ++i) {
+        z[i] = s->zunc[i];
+    }
+    for (j = 0; j < k; ++j) {
+        const mpcgen_real *Wj = g->W + s->list[j] * n;
+        for (i = 0; i < n; ++i) {
+            z[i] -= s->mult[j] * Wj[i];
+        }
+    }
+}
+
+int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_real *hi,
+                   const mpcgen_real *lot, const mpcgen_real *hit, signed char *active,
+                   mpcgen_real *z, int max_iter, int warm, int *iters, const cfg_scratch *s)
+{
+    const int n = g->nz, m = g->m;
+    int i, j, r, k = 0, iter = 0, capped = 0, fresh = 0;
+
+    /* Warm start: each row takes the previous activity of the same constraint one step
+     * later (nxt[r] >= r, so forward in place is safe). */
+    for (r = 0; r < m; ++r) {
+        const signed char a = warm ? active[g->nxt[r]] : 0;
+        active[r] = a;
+        if (a != 0) {
+            s->list[k] = r;
+            if (k < n && cfg_gchol_append(g, s, k, r) == 0) {
+                ++k;
+            } else {
+                active[r] = 0;
+            }
+        }
+    }
+    while (k > 0) { /* drop warm-start rows until the multipliers are dual feasible */
+        int worst = -1;
+        mpcgen_real most = CFG_ZERO;
+        cfg_gpoint(g, s, k, active, lo, hi, z);
+        for (j = 0; j < k; ++j) {
+            const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
+            if (!(s_nu >= most)) {
+                most = s_nu;
+                worst = j;
+            }
+        }
+        if (worst < 0) {
+            fresh = 1;
+            break;
+        }
+        active[s->list[worst]] = 0;
+        cfg_gchol_remove(g, s, k, worst);
+        --k;
+    }
+    if (k == 0) {
+        for (i = 0; i < n; ++i) {
+            z[i] = s->zunc[i];
+        }
+    }
+
+    for (;;) {
+        int q = -1, sq = 0;
+        mpcgen_real worst = CFG_ZERO, bq, t_acc = CFG_ZERO;
+        for (r = 0; r < m; ++r) { /* the most violated inactive row */
+            if (active[r] == 0) {
+                const mpcgen_real v = cfg_dot(g->G + r * n, z, n);
+                const mpcgen_real up = v - hit[r], dn = lot[r] - v;
+                if (up > worst) {
+                    worst = up; q = r; sq = 1;
+                } else if (dn > worst) {
+                    worst = dn; q = r; sq = -1;
+                }
+            }
+        }
+        if (q < 0) {
+            break; /* primal and dual feasible: optimal */
+        }
+        bq = sq > 0 ? hi[q] : lo[q];
+        for (;;) {
+            const mpcgen_real *Gq = g->G + q * n;
+            mpcgen_real sigma, t_full = CFG_ZERO, t_dual = CFG_ZERO, step;
+            int block = -1, dependent;
+            if (iter >= max_iter) {
+                capped = 1;
+                break;
+            }
+            ++iter;
+            fresh = 0;
+            for (j = 0; j < k; ++j) {
+                s->tmp[j] = cfg_gs(g, s->list[j], q);
+            }
+            cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = S_AA^-1 S_Aq */
+            for (i = 0; i < n; ++i) {
+                s->zdir[i] = g->W[q * n + i];
+            }
+            for (j = 0; j < k; ++j) { /* primal direction per unit multiplier */
+                const mpcgen_real *Wj = g->W + s->list[j] * n;
+                for (i = 0; i < n; ++i) {
+                    s->zdir[i] -= s->dvec[j] * Wj[i];
+                }
+            }
+            sigma = cfg_dot(Gq, s->zdir, n);
+            dependent = k >= n || !(sigma > CFG_GPIVOT_TOL * cfg_gs(g, q, q));
+            if (!dependent) {
+                const mpcgen_real v = cfg_dot(Gq, z, n);
+                t_full = (sq > 0 ? v - bq : bq - v) / sigma;
+            }
+            for (j = 0; j < k; ++j) {
+                const int sj = active[s->list[j]];
+                const mpcgen_real rate = (sj * sq > 0) ? s->dvec[j] : -s->dvec[j];
+                if (rate > CFG_ZERO) {
+                    const mpcgen_real s_nu = sj > 0 ? s->mult[j] : -s->mult[j];
+                    const mpcgen_real t = (s_nu > CFG_ZERO ? s_nu : CFG_ZERO) / rate;
+                    if (block < 0 || t < t_dual) {
+                        t_dual = t;
+                        block = j;
+                    }
+                }
+            }
+            if (dependent && block < 0) {
+                *iters = iter;
+                return CFG_INFEASIBLE; /* row q cannot be met together with the active rows */
+            }
+            if (block >= 0 && (dependent || t_dual < t_full)) { /* row `block` leaves */
+                step = sq > 0 ? t_dual : -t_dual;
+                if (!dependent) {
+                    for (i = 0; i < n; ++i) {
+                        z[i] -= step * s->zdir[i];
+                    }
+                }
+                for (j = 0; j < k; ++j) {
+                    s->mult[j] -= step * s->dvec[j];
+                }
+                t_acc += t_dual;
+                active[s->list[block]] = 0;
+                cfg_gchol_remove(g, s, k, block);
+                --k;
+                continue;
+            }
+            step = sq > 0 ? t_full : -t_full; /* full step: row q joins */
+            for (i = 0; i < n; ++i) {
+                z[i] -= step * s->zdir[i];
+            }
+            for (j = 0; j < k; ++j) {
+                s->mult[j] -= step * s->dvec[j];
+            }
+            s->list[k] = q;
+            if (cfg_gchol_append(g, s, k, q) != 0) {
+                capped = 1;
+                break;
+            }
+            active[q] = (signed char)sq;
+            s->mult[k] = sq > 0 ? t_acc + t_full : -(t_acc + t_full);
+            ++k;
+            break;
+        }
+        if (capped) {
+            break;
+        }
+    }
+    if (k > 0 && !fresh) { /* the final point from the active set, for accuracy */
+        cfg_gpoint(g, s, k, active, lo, hi, z);
+    } else if (k == 0 && capped) {
+        for (i = 0; i < n; ++i) {
+            z[i] = s->zunc[i];
+        }
+    }
+    *iters = iter;
+    for (i = 0; i < n; ++i) {
+        if (!(z[i] - z[i] == CFG_ZERO)) {
+            return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown */
+        }
+    }
+    if (capped) {
+        return CFG_MAX_ITER_REACHED;
+    }
+    return k > 0 ? CFG_SOLVED_ACTIVE : CFG_SOLVED;
+}
