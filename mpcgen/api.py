@@ -146,8 +146,24 @@ class Controller:
         self.status = int(status)
         return np.asarray(u, dtype=float).copy(), self.status
 
+    def set_bounds(self, kind: str, lo, hi) -> int:
+        """Input (``kind = "u"``), rate (``"du"``, with du_min/du_max in the config) or output
+        (``"y"``, with y_min/y_max) bounds from the next solve on, as ``NAME_set_KIND_bounds``
+        in C; returns 0, or -1 (nothing changed) for a NaN or a minimum above its maximum."""
+        ctl = getattr(self._law, "ctl", None)
+        if ctl is not None:
+            return getattr(ctl, f"set_{kind}_bounds")(lo, hi)
+        return self._law.set_bounds(kind, lo, hi)
+
+    def set_u_prev(self, u) -> int:
+        """The previous input of the rate terms (controllers with du bounds, Rd or
+        constraints), when the input applied differs from the last one returned."""
+        ctl = getattr(self._law, "ctl", None)
+        return ctl.set_u_prev(u) if ctl is not None else self._law.set_u_prev(u)
+
     def reset(self) -> None:
-        """Forget the warm start and the last plan, as after ``NAME_init`` in C."""
+        """Forget the warm start and the last plan, as after ``NAME_init`` in C (which also
+        restores the config's bounds and u_prev)."""
         self._law = self._reset(self._law)
         self.status = None
 

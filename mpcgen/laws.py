@@ -493,13 +493,22 @@ class PythonLaw:
         self.u_prev = np.clip(s.u_ref, s.u_min, s.u_max)
         self._plan = np.tile(np.clip(s.u_ref, s.u_min, s.u_max), (s.N, 1))
 
-    def set_u_prev(self, u) -> None:
-        """The previous input u(k-1) of the next solve (as ``NAME_set_u_prev``)."""
-        self.u_prev = np.array(u, float)
+    def set_u_prev(self, u) -> int:
+        """The previous input u(k-1) of the next solve, as ``NAME_set_u_prev``: SOLVED, or
+        BAD_INPUT (nothing changed) for a NaN, Inf or |u| above the input guard."""
+        u = np.array(np.ravel(u), float)
+        if not np.all(np.abs(u) <= self.spec.input_guard):
+            return BAD_INPUT
+        self.u_prev = u
+        return SOLVED
 
-    def set_bounds(self, kind: str, lo, hi) -> None:
-        """Bounds "u" (inputs), "du" (rates) or "y" (outputs) from the next solve on."""
-        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    def set_bounds(self, kind: str, lo, hi) -> int:
+        """Bounds "u" (inputs), "du" (rates) or "y" (outputs) from the next solve on, as
+        ``NAME_set_KIND_bounds``: SOLVED, or BAD_INPUT (nothing changed) for a NaN, a minimum
+        above its maximum or an infinite input bound."""
+        lo, hi = np.array(np.ravel(lo), float), np.array(np.ravel(hi), float)
+        if not np.all(lo <= hi) or (kind == "u" and not np.all(np.isfinite(lo) & np.isfinite(hi))):
+            return BAD_INPUT
         if kind == "u":
             self.u_min, self.u_max = lo.copy(), hi.copy()
             self._lb, self._ub = np.tile(lo, self.spec.N), np.tile(hi, self.spec.N)
@@ -509,6 +518,7 @@ class PythonLaw:
             sel = self.data.rows.kind == {"u": 0, "du": 1, "y": 2}[kind]
             comp = self.data.rows.comp[sel]
             self.lo_base[sel], self.hi_base[sel] = lo[comp], hi[comp]
+        return SOLVED
 
     def _safe(self) -> np.ndarray:
         """u_ref clipped to the input bounds in force."""

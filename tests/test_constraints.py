@@ -451,3 +451,24 @@ def test_reference_qp_meets_kkt_on_general_rows():
         qp = GeneralQP(H, G)
         z = qp.solve(f, lo, hi)
         assert z is not None and qp.residual < 1e-9
+
+
+def test_python_api_setters_on_both_backends(servo_module, tmp_path):
+    """mpcgen.compile's controllers take the bounds and u_prev at run time, the compiled and
+    the reference backend alike, with the same guards."""
+    import mpcgen
+
+    cfg, _ = servo_module
+    c = mpcgen.compile(cfg, build_dir=tmp_path)["hard"]
+    p = mpcgen.compile(cfg, backend="python")["hard"]
+    for ctl in (c, p):
+        assert ctl.set_bounds("u", [-0.1], [0.1]) == 0
+        assert ctl.set_bounds("du", [-0.05], [0.05]) == 0
+        assert ctl.set_bounds("y", [-0.3], [np.inf]) == 0
+        assert ctl.set_bounds("y", [0.3], [-0.3]) == -1
+        assert ctl.set_u_prev([np.nan]) == -1 and ctl.set_u_prev([0.02]) == 0
+    for k in range(20):
+        x = [0.1 * np.sin(k), 0.0]
+        (uc, sc), (up, sp) = c.solve(x, [0.45]), p.solve(x, [0.45])
+        assert sc == sp and rel_err(c.plan, p.plan) <= TOL
+        assert abs(uc[0]) <= 0.1
