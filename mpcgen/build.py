@@ -87,7 +87,6 @@ def build_extension(
     for f in sources + [src_dir / f for f in sorted(manifest["files"]) if f.endswith(".h")]:
         h.update(f.name.encode() + f.read_bytes())
     h.update(" ".join(cflags).encode())
-    h.update((src_dir / "manifest.json").read_bytes())  # the interface cdef'd from it
     modname = f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"
     build_dir.mkdir(parents=True, exist_ok=True)
     with _locked(build_dir / f"{modname}.lock"):

@@ -371,6 +371,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         f"#define CTL_ZERO {lit(0.0)}",
         f"#define CTL_ONE {lit(1.0)}",
         f"#define CTL_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
+        f"#define CTL_INF {'HUGE_VAL' if prec.name == 'double' else 'HUGE_VALF'}",
         f"#define CTL_GUARD {lit(s.input_guard)}",
         f"#define CTL_SPEED {int(s.optimize == 'speed')} /* optimize = \"{s.optimize}\" */",
         "",

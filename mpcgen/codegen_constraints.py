@@ -163,6 +163,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         f"#define CTL_ZERO {lit(0.0)}",
         f"#define CTL_ONE {lit(1.0)}",
         f"#define CTL_TOL {lit(prec.tol)} /* rows met to TOL * (1 + |side|) */",
+        f"#define CTL_INF {'HUGE_VAL' if prec.name == 'double' else 'HUGE_VALF'}",
         f"#define CTL_GUARD {lit(s.input_guard)}",
         f"#define CTL_HAS_DU {int(s.du_min is not None)}",
         f"#define CTL_HAS_Y {int(s.y_min is not None)}",

@@ -144,7 +144,8 @@ int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *
     return ctl_outside(u) ? CTL_OUT_OF_BOUNDS : CTL_SOLVED;
 }
 
-/* No bound active in the warm start; the plan at the safe output. */
+/* The workspace as after init, but for the bounds in force: no bound active in the warm
+ * start, the plan at the safe output, the default cap. */
 static void ctl_reset(ctl_workspace *ws)
 {
     int i;
@@ -154,6 +155,8 @@ static void ctl_reset(ctl_workspace *ws)
         ws->zb[i] = ws->z[i];
     }
     ws->iterations = 0;
+    ws->max_iter = CTL_MAX_ITER;
+    ws->warm_start = 1;
 }
 
 void ctl_init(ctl_workspace *ws)
@@ -171,16 +174,13 @@ void ctl_init(ctl_workspace *ws)
         off += 4 * ctl_blocks[k].nu;
     }
     ctl_reset(ws);
-    ws->max_iter = CTL_MAX_ITER;
-    ws->warm_start = 1;
 }
 
 int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
 {
     int i, k, off = 0;
     for (i = 0; i < CTL_NU; ++i) { /* false for NaN and for an infinite bound */
-        if (!(u_min[i] <= u_max[i] && u_min[i] - u_min[i] == CTL_ZERO
-              && u_max[i] - u_max[i] == CTL_ZERO)) {
+        if (!(u_min[i] <= u_max[i] && u_min[i] > -CTL_INF && u_max[i] < CTL_INF)) {
             return CTL_BAD_INPUT;
         }
     }

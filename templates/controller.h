@@ -41,7 +41,7 @@ ${cascade}
 #define ${P}_OUT_OF_BOUNDS 3       /* ${p}_explicit only: u is returned unclipped and some
                                       entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output */
-#define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, warm start reset */
+#define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {

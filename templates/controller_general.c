@@ -89,7 +89,8 @@ int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *
     return ctl_check(x, w, ud) == 0 ? CTL_NUMERICAL_ERROR : CTL_BAD_INPUT;
 }
 
-/* No row active in the warm start; the plan at the safe output. */
+/* The workspace as after init, but for the bounds in force and u_prev: no row active in
+ * the warm start, the plan at the safe output, the default cap. */
 static void ctl_reset(ctl_workspace *ws)
 {
     int i;
@@ -100,6 +101,8 @@ static void ctl_reset(ctl_workspace *ws)
         ws->z[i] = ws->u_safe[i % CTL_NU];
     }
     ws->iterations = 0;
+    ws->max_iter = CTL_MAX_ITER;
+    ws->warm_start = 1;
 }
 
 void ctl_init(ctl_workspace *ws)
@@ -116,8 +119,6 @@ void ctl_init(ctl_workspace *ws)
         ws->hi0[i] = ctl_hi0[i];
     }
     ctl_reset(ws);
-    ws->max_iter = CTL_MAX_ITER;
-    ws->warm_start = 1;
 }
 
 /* 1 when lo[j] <= hi[j] for every j (false for NaN); finite: both finite too. */
@@ -125,7 +126,7 @@ static int ctl_bounds_ok(const mpcgen_real *lo, const mpcgen_real *hi, int n, in
 {
     int j;
     for (j = 0; j < n; ++j) {
-        if (!(lo[j] <= hi[j]) || (finite && !(lo[j] - lo[j] == CTL_ZERO && hi[j] - hi[j] == CTL_ZERO))) {
+        if (!(lo[j] <= hi[j]) || (finite && !(lo[j] > -CTL_INF && hi[j] < CTL_INF))) {
             return 0;
         }
     }

@@ -469,6 +469,23 @@ def test_python_api_setters_on_both_backends(servo_module, tmp_path):
         assert ctl.set_u_prev([np.nan]) == -1 and ctl.set_u_prev([0.02]) == 0
     for k in range(20):
         x = [0.1 * np.sin(k), 0.0]
-        (uc, sc), (up, sp) = c.solve(x, [0.45]), p.solve(x, [0.45])
+        (uc, sc), (ur, sp) = c.solve(x, [0.45]), p.solve(x, [0.45])
         assert sc == sp and rel_err(c.plan, p.plan) <= TOL
-        assert abs(uc[0]) <= 0.1
+        assert abs(uc[0]) <= 0.1 and rel_err(uc, ur) <= TOL
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_cppcheck_reports_nothing_on_general_controllers(servo_module, tmp_path, precision):
+    """cppcheck (as tests/test_sanitizers.py runs it, same false-positive suppressions) on
+    a config with a general, a soft and a box-only controller."""
+    if shutil.which("cppcheck") is None:
+        pytest.skip("cppcheck is not installed")
+    from test_sanitizers import run_cppcheck
+
+    cfg, _ = servo_module
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        generate(cfg, tmp_path, precision=precision)
+    r = run_cppcheck(tmp_path)
+    lines = [ln for ln in (r.stderr + r.stdout).splitlines() if ln.strip()]
+    assert r.returncode == 0 and not lines, lines
