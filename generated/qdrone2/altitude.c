@@ -6,6 +6,9 @@
 #define ALTITUDE_LAW_QP 1
 #define ALTITUDE_FABS fabs
 #define ALTITUDE_ZERO 0.0
+#define ALTITUDE_ONE 1.0
+#define ALTITUDE_TOL 1e-10 /* bounds met to TOL * (1 + |bound|) */
+#define ALTITUDE_INF HUGE_VAL
 #define ALTITUDE_GUARD 1000000.0
 #define ALTITUDE_SPEED 1 /* optimize = "speed" */
 
@@ -162,11 +165,12 @@ static int altitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpc
     return altitude_check(x, w, ud);
 }
 
-static void altitude_safe_output(mpcgen_real *u)
+/* The safe output: u_ref clipped to the bounds (src: the config's or the run-time one). */
+static void altitude_safe_output(const mpcgen_real *src, mpcgen_real *u)
 {
     int i;
     for (i = 0; i < ALTITUDE_NU; ++i) {
-        u[i] = altitude_uref_clipped[i];
+        u[i] = src[i];
     }
 }
 
@@ -181,23 +185,23 @@ static int altitude_finite_moves(const mpcgen_real *u)
     return 1;
 }
 
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int altitude_clip_moves(mpcgen_real *u)
+/* Clip the first move to the bounds in force; 1 when that changed it. */
+static int altitude_clip_moves(const altitude_workspace *ws, mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < ALTITUDE_NU; ++i) {
-        if (u[i] < altitude_u_min[i]) {
-            u[i] = altitude_u_min[i];
+        if (u[i] < ws->u_min[i]) {
+            u[i] = ws->u_min[i];
             clipped = 1;
-        } else if (u[i] > altitude_u_max[i]) {
-            u[i] = altitude_u_max[i];
+        } else if (u[i] > ws->u_max[i]) {
+            u[i] = ws->u_max[i];
             clipped = 1;
         }
     }
     return clipped;
 }
 
-/* 1 when some entry of the first move lies outside the bounds. */
+/* 1 when some entry of the first move lies outside the config's bounds. */
 static int altitude_outside(const mpcgen_real *u)
 {
     int i, out = 0;
@@ -289,28 +293,75 @@ int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
                  mpcgen_real *u)
 {
     if (altitude_check(x, w, ud) != 0) {
-        altitude_safe_output(u);
+        altitude_safe_output(altitude_uref_clipped, u);
         return ALTITUDE_BAD_INPUT;
     }
     altitude_first_move(x, w, ud, u);
     if (!altitude_finite_moves(u)) {
-        altitude_safe_output(u);
+        altitude_safe_output(altitude_uref_clipped, u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
     return altitude_outside(u) ? ALTITUDE_OUT_OF_BOUNDS : ALTITUDE_SOLVED;
 }
 
-void altitude_init(altitude_workspace *ws)
+/* The workspace as after init, but for the bounds in force: no bound active in the warm
+ * start, the plan at the safe output, the default cap. */
+static void altitude_reset(altitude_workspace *ws)
 {
     int i;
     for (i = 0; i < ALTITUDE_NZ; ++i) {
         ws->active[i] = 0;
-        ws->z[i] = altitude_uref_clipped[i % ALTITUDE_NU];
+        ws->z[i] = ws->u_safe[i % ALTITUDE_NU];
         ws->zb[i] = ws->z[i];
     }
     ws->iterations = 0;
     ws->max_iter = ALTITUDE_MAX_ITER;
     ws->warm_start = 1;
+}
+
+void altitude_init(altitude_workspace *ws)
+{
+    int i, k, off = 0;
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        ws->u_min[i] = altitude_u_min[i];
+        ws->u_max[i] = altitude_u_max[i];
+        ws->u_safe[i] = altitude_uref_clipped[i];
+    }
+    for (k = 0; k < ALTITUDE_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
+        for (i = 0; i < 4 * altitude_blocks[k].nu; ++i) {
+            ws->bounds[off + i] = altitude_blocks[k].bounds[i];
+        }
+        off += 4 * altitude_blocks[k].nu;
+    }
+    altitude_reset(ws);
+}
+
+int altitude_set_u_bounds(altitude_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
+{
+    int i, k, off = 0;
+    for (i = 0; i < ALTITUDE_NU; ++i) { /* false for NaN and for an infinite bound */
+        if (!(u_min[i] <= u_max[i] && u_min[i] > -ALTITUDE_INF && u_max[i] < ALTITUDE_INF)) {
+            return ALTITUDE_BAD_INPUT;
+        }
+    }
+    for (i = 0; i < ALTITUDE_NU; ++i) {
+        const mpcgen_real r = altitude_u_ref[i];
+        ws->u_min[i] = u_min[i];
+        ws->u_max[i] = u_max[i];
+        ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
+    }
+    for (k = 0; k < ALTITUDE_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (qdrone2_block.bounds) */
+        const int nub = altitude_blocks[k].nu;
+        for (i = 0; i < nub; ++i) {
+            const mpcgen_real lb = u_min[altitude_blocks[k].map[i]], ub = u_max[altitude_blocks[k].map[i]];
+            ws->bounds[off + i] = lb;
+            ws->bounds[off + nub + i] = ub;
+            ws->bounds[off + 2 * nub + i] = lb - ALTITUDE_TOL * (ALTITUDE_ONE + ALTITUDE_FABS(lb));
+            ws->bounds[off + 3 * nub + i] = ub + ALTITUDE_TOL * (ALTITUDE_ONE + ALTITUDE_FABS(ub));
+        }
+        off += 4 * nub;
+    }
+    return ALTITUDE_SOLVED;
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
@@ -324,6 +375,7 @@ static int altitude_solve_blocks(altitude_workspace *ws, const mpcgen_real *p, i
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
+    s.bounds = ws->bounds;
 #if ALTITUDE_SPEED
     altitude_gains(p, ws->zunc);
 #endif
@@ -337,7 +389,7 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
     mpcgen_real p[ALTITUDE_NP];
     int status;
     if (altitude_gather(x, w, ud, p) != 0) {
-        altitude_safe_output(u);
+        altitude_safe_output(ws->u_safe, u);
         return ALTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
     status = altitude_solve_blocks(ws, p, 1);
@@ -345,7 +397,7 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
         altitude_first_move(x, w, ud, u);
-        if (altitude_clip_moves(u)) {
+        if (altitude_clip_moves(ws, u)) {
             status = ALTITUDE_SOLVED_ACTIVE;
         }
     } else {
@@ -355,8 +407,8 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
         }
     }
     if (status == ALTITUDE_NUMERICAL_ERROR || !altitude_finite_moves(u)) {
-        altitude_init(ws);
-        altitude_safe_output(u);
+        altitude_reset(ws);
+        altitude_safe_output(ws->u_safe, u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
     return status;
@@ -373,21 +425,21 @@ int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
     mpcgen_real p[ALTITUDE_NP];
     int clipped;
     if (altitude_gather(x, w, ud, p) != 0) {
-        altitude_safe_output(u);
+        altitude_safe_output(ws->u_safe, u);
         return ALTITUDE_BAD_INPUT;
     }
     if (altitude_solve_blocks(ws, p, 0) == ALTITUDE_NUMERICAL_ERROR) {
-        altitude_init(ws);
-        altitude_safe_output(u);
+        altitude_reset(ws);
+        altitude_safe_output(ws->u_safe, u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
     altitude_first_move(x, w, ud, u);
     if (!altitude_finite_moves(u)) {
-        altitude_init(ws);
-        altitude_safe_output(u);
+        altitude_reset(ws);
+        altitude_safe_output(ws->u_safe, u);
         return ALTITUDE_NUMERICAL_ERROR;
     }
-    clipped = altitude_clip_moves(u);
+    clipped = altitude_clip_moves(ws, u);
     return clipped ? ALTITUDE_SOLVED_ACTIVE : ALTITUDE_SOLVED;
 #endif
 }

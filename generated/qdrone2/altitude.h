@@ -11,9 +11,10 @@
  *     x_{i+1} = A x_i + B u_i + c,   ||v||_W^2 = v' W v,
  *     Q = diag(10), R = diag(0.01),
  *
- * subject to U_MIN <= u_i <= U_MAX for every move (altitude_qp), and applies u_0
- * (altitude_solve with law = "qp": the box-constrained optimum; with law = "explicit": the
- * unconstrained optimum's u_0 clipped to the bounds).
+ * subject to U_MIN <= u_i <= U_MAX for every move (altitude_qp; the bounds in force, set by
+ * altitude_set_u_bounds, U_MIN and U_MAX by default), and applies u_0 (altitude_solve with
+ * law = "qp": the box-constrained optimum; with law = "explicit": the unconstrained optimum's
+ * u_0 clipped to the bounds).
  */
 #ifndef ALTITUDE_H
 #define ALTITUDE_H
@@ -54,7 +55,7 @@ extern const mpcgen_real altitude_u_ref[ALTITUDE_NU];
 #define ALTITUDE_OUT_OF_BOUNDS 3       /* altitude_explicit only: u is returned unclipped and some
                                       entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ALTITUDE_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
-#define ALTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset */
+#define ALTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
@@ -71,10 +72,20 @@ typedef struct {
     mpcgen_real dvec[ALTITUDE_NZB];
     mpcgen_real zdir[ALTITUDE_NZB];
     mpcgen_real zunc[ALTITUDE_NZ];      /* the blocks' unconstrained plans */
+    mpcgen_real u_min[ALTITUDE_NU];     /* the input bounds in force (altitude_set_u_bounds) */
+    mpcgen_real u_max[ALTITUDE_NU];
+    mpcgen_real u_safe[ALTITUDE_NU];    /* u_ref clipped to them: the safe output */
+    mpcgen_real bounds[4 * ALTITUDE_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
 } altitude_workspace;
 
-/* Set the warm start to "no bound active" and the cap to ALTITUDE_MAX_ITER. */
+/* Set the warm start to "no bound active", the cap to ALTITUDE_MAX_ITER and the input bounds to
+ * the config's. */
 void altitude_init(altitude_workspace *ws);
+
+/* Input bounds from the next solve on: u_min[j] <= every move of input j <= u_max[j], both
+ * finite. Returns ALTITUDE_SOLVED, or ALTITUDE_BAD_INPUT (NaN, infinite, or u_min[j] > u_max[j]:
+ * nothing changed). The safe output becomes u_ref clipped to the new bounds. */
+int altitude_set_u_bounds(altitude_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max);
 
 /* x: NX states; w[i*NY + j]: reference of output j at step k+1+i (i < N); ud: NU desired
  * inputs; u: receives NU inputs. */

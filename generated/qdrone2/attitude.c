@@ -6,6 +6,9 @@
 #define ATTITUDE_LAW_QP 1
 #define ATTITUDE_FABS fabs
 #define ATTITUDE_ZERO 0.0
+#define ATTITUDE_ONE 1.0
+#define ATTITUDE_TOL 1e-10 /* bounds met to TOL * (1 + |bound|) */
+#define ATTITUDE_INF HUGE_VAL
 #define ATTITUDE_GUARD 1000000.0
 #define ATTITUDE_SPEED 1 /* optimize = "speed" */
 
@@ -398,11 +401,12 @@ static int attitude_gather(const mpcgen_real *x, const mpcgen_real *w, const mpc
     return attitude_check(x, w, ud);
 }
 
-static void attitude_safe_output(mpcgen_real *u)
+/* The safe output: u_ref clipped to the bounds (src: the config's or the run-time one). */
+static void attitude_safe_output(const mpcgen_real *src, mpcgen_real *u)
 {
     int i;
     for (i = 0; i < ATTITUDE_NU; ++i) {
-        u[i] = attitude_uref_clipped[i];
+        u[i] = src[i];
     }
 }
 
@@ -417,23 +421,23 @@ static int attitude_finite_moves(const mpcgen_real *u)
     return 1;
 }
 
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int attitude_clip_moves(mpcgen_real *u)
+/* Clip the first move to the bounds in force; 1 when that changed it. */
+static int attitude_clip_moves(const attitude_workspace *ws, mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < ATTITUDE_NU; ++i) {
-        if (u[i] < attitude_u_min[i]) {
-            u[i] = attitude_u_min[i];
+        if (u[i] < ws->u_min[i]) {
+            u[i] = ws->u_min[i];
             clipped = 1;
-        } else if (u[i] > attitude_u_max[i]) {
-            u[i] = attitude_u_max[i];
+        } else if (u[i] > ws->u_max[i]) {
+            u[i] = ws->u_max[i];
             clipped = 1;
         }
     }
     return clipped;
 }
 
-/* 1 when some entry of the first move lies outside the bounds. */
+/* 1 when some entry of the first move lies outside the config's bounds. */
 static int attitude_outside(const mpcgen_real *u)
 {
     int i, out = 0;
@@ -588,28 +592,75 @@ int attitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_r
                  mpcgen_real *u)
 {
     if (attitude_check(x, w, ud) != 0) {
-        attitude_safe_output(u);
+        attitude_safe_output(attitude_uref_clipped, u);
         return ATTITUDE_BAD_INPUT;
     }
     attitude_first_move(x, w, ud, u);
     if (!attitude_finite_moves(u)) {
-        attitude_safe_output(u);
+        attitude_safe_output(attitude_uref_clipped, u);
         return ATTITUDE_NUMERICAL_ERROR;
     }
     return attitude_outside(u) ? ATTITUDE_OUT_OF_BOUNDS : ATTITUDE_SOLVED;
 }
 
-void attitude_init(attitude_workspace *ws)
+/* The workspace as after init, but for the bounds in force: no bound active in the warm
+ * start, the plan at the safe output, the default cap. */
+static void attitude_reset(attitude_workspace *ws)
 {
     int i;
     for (i = 0; i < ATTITUDE_NZ; ++i) {
         ws->active[i] = 0;
-        ws->z[i] = attitude_uref_clipped[i % ATTITUDE_NU];
+        ws->z[i] = ws->u_safe[i % ATTITUDE_NU];
         ws->zb[i] = ws->z[i];
     }
     ws->iterations = 0;
     ws->max_iter = ATTITUDE_MAX_ITER;
     ws->warm_start = 1;
+}
+
+void attitude_init(attitude_workspace *ws)
+{
+    int i, k, off = 0;
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        ws->u_min[i] = attitude_u_min[i];
+        ws->u_max[i] = attitude_u_max[i];
+        ws->u_safe[i] = attitude_uref_clipped[i];
+    }
+    for (k = 0; k < ATTITUDE_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
+        for (i = 0; i < 4 * attitude_blocks[k].nu; ++i) {
+            ws->bounds[off + i] = attitude_blocks[k].bounds[i];
+        }
+        off += 4 * attitude_blocks[k].nu;
+    }
+    attitude_reset(ws);
+}
+
+int attitude_set_u_bounds(attitude_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
+{
+    int i, k, off = 0;
+    for (i = 0; i < ATTITUDE_NU; ++i) { /* false for NaN and for an infinite bound */
+        if (!(u_min[i] <= u_max[i] && u_min[i] > -ATTITUDE_INF && u_max[i] < ATTITUDE_INF)) {
+            return ATTITUDE_BAD_INPUT;
+        }
+    }
+    for (i = 0; i < ATTITUDE_NU; ++i) {
+        const mpcgen_real r = attitude_u_ref[i];
+        ws->u_min[i] = u_min[i];
+        ws->u_max[i] = u_max[i];
+        ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
+    }
+    for (k = 0; k < ATTITUDE_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (qdrone2_block.bounds) */
+        const int nub = attitude_blocks[k].nu;
+        for (i = 0; i < nub; ++i) {
+            const mpcgen_real lb = u_min[attitude_blocks[k].map[i]], ub = u_max[attitude_blocks[k].map[i]];
+            ws->bounds[off + i] = lb;
+            ws->bounds[off + nub + i] = ub;
+            ws->bounds[off + 2 * nub + i] = lb - ATTITUDE_TOL * (ATTITUDE_ONE + ATTITUDE_FABS(lb));
+            ws->bounds[off + 3 * nub + i] = ub + ATTITUDE_TOL * (ATTITUDE_ONE + ATTITUDE_FABS(ub));
+        }
+        off += 4 * nub;
+    }
+    return ATTITUDE_SOLVED;
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
@@ -623,6 +674,7 @@ static int attitude_solve_blocks(attitude_workspace *ws, const mpcgen_real *p, i
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
+    s.bounds = ws->bounds;
 #if ATTITUDE_SPEED
     attitude_gains(p, ws->zunc);
 #endif
@@ -636,7 +688,7 @@ int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
     mpcgen_real p[ATTITUDE_NP];
     int status;
     if (attitude_gather(x, w, ud, p) != 0) {
-        attitude_safe_output(u);
+        attitude_safe_output(ws->u_safe, u);
         return ATTITUDE_BAD_INPUT; /* the workspace is left untouched */
     }
     status = attitude_solve_blocks(ws, p, 1);
@@ -644,7 +696,7 @@ int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
         attitude_first_move(x, w, ud, u);
-        if (attitude_clip_moves(u)) {
+        if (attitude_clip_moves(ws, u)) {
             status = ATTITUDE_SOLVED_ACTIVE;
         }
     } else {
@@ -654,8 +706,8 @@ int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
         }
     }
     if (status == ATTITUDE_NUMERICAL_ERROR || !attitude_finite_moves(u)) {
-        attitude_init(ws);
-        attitude_safe_output(u);
+        attitude_reset(ws);
+        attitude_safe_output(ws->u_safe, u);
         return ATTITUDE_NUMERICAL_ERROR;
     }
     return status;
@@ -672,21 +724,21 @@ int attitude_solve(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_re
     mpcgen_real p[ATTITUDE_NP];
     int clipped;
     if (attitude_gather(x, w, ud, p) != 0) {
-        attitude_safe_output(u);
+        attitude_safe_output(ws->u_safe, u);
         return ATTITUDE_BAD_INPUT;
     }
     if (attitude_solve_blocks(ws, p, 0) == ATTITUDE_NUMERICAL_ERROR) {
-        attitude_init(ws);
-        attitude_safe_output(u);
+        attitude_reset(ws);
+        attitude_safe_output(ws->u_safe, u);
         return ATTITUDE_NUMERICAL_ERROR;
     }
     attitude_first_move(x, w, ud, u);
     if (!attitude_finite_moves(u)) {
-        attitude_init(ws);
-        attitude_safe_output(u);
+        attitude_reset(ws);
+        attitude_safe_output(ws->u_safe, u);
         return ATTITUDE_NUMERICAL_ERROR;
     }
-    clipped = attitude_clip_moves(u);
+    clipped = attitude_clip_moves(ws, u);
     return clipped ? ATTITUDE_SOLVED_ACTIVE : ATTITUDE_SOLVED;
 #endif
 }

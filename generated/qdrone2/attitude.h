@@ -11,9 +11,10 @@
  *     x_{i+1} = A x_i + B u_i + c,   ||v||_W^2 = v' W v,
  *     Q = diag(1500, 750, 1500), R = diag(100, 100, 250),
  *
- * subject to U_MIN <= u_i <= U_MAX for every move (attitude_qp), and applies u_0
- * (attitude_solve with law = "qp": the box-constrained optimum; with law = "explicit": the
- * unconstrained optimum's u_0 clipped to the bounds).
+ * subject to U_MIN <= u_i <= U_MAX for every move (attitude_qp; the bounds in force, set by
+ * attitude_set_u_bounds, U_MIN and U_MAX by default), and applies u_0 (attitude_solve with
+ * law = "qp": the box-constrained optimum; with law = "explicit": the unconstrained optimum's
+ * u_0 clipped to the bounds).
  */
 #ifndef ATTITUDE_H
 #define ATTITUDE_H
@@ -59,7 +60,7 @@ extern const mpcgen_real attitude_u_ref[ATTITUDE_NU];
 #define ATTITUDE_OUT_OF_BOUNDS 3       /* attitude_explicit only: u is returned unclipped and some
                                       entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ATTITUDE_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
-#define ATTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset */
+#define ATTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
@@ -76,10 +77,20 @@ typedef struct {
     mpcgen_real dvec[ATTITUDE_NZB];
     mpcgen_real zdir[ATTITUDE_NZB];
     mpcgen_real zunc[ATTITUDE_NZ];      /* the blocks' unconstrained plans */
+    mpcgen_real u_min[ATTITUDE_NU];     /* the input bounds in force (attitude_set_u_bounds) */
+    mpcgen_real u_max[ATTITUDE_NU];
+    mpcgen_real u_safe[ATTITUDE_NU];    /* u_ref clipped to them: the safe output */
+    mpcgen_real bounds[4 * ATTITUDE_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
 } attitude_workspace;
 
-/* Set the warm start to "no bound active" and the cap to ATTITUDE_MAX_ITER. */
+/* Set the warm start to "no bound active", the cap to ATTITUDE_MAX_ITER and the input bounds to
+ * the config's. */
 void attitude_init(attitude_workspace *ws);
+
+/* Input bounds from the next solve on: u_min[j] <= every move of input j <= u_max[j], both
+ * finite. Returns ATTITUDE_SOLVED, or ATTITUDE_BAD_INPUT (NaN, infinite, or u_min[j] > u_max[j]:
+ * nothing changed). The safe output becomes u_ref clipped to the new bounds. */
+int attitude_set_u_bounds(attitude_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max);
 
 /* x: NX states; w[i*NY + j]: reference of output j at step k+1+i (i < N); ud: NU desired
  * inputs; u: receives NU inputs. */

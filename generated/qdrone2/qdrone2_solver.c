@@ -29,6 +29,8 @@
  * Cholesky factor extended by one row per added bound. It starts from the unconstrained
  * optimum or from the previous call's active set (shifted by one move), and stops at the
  * optimum (every bound met to TOL (1 + |bound|): the widened bounds lbt, ubt) or at the cap.
+ * The bounds are read from the caller's workspace (qdrone2_scratch.bounds), so that they can
+ * change at run time; the block's own bounds are their defaults.
  */
 #include <math.h>
 #include "qdrone2_solver.h"
@@ -129,13 +131,15 @@ void qdrone2_block_unconstrained(const qdrone2_block *b, const mpcgen_real *p, i
 
 #endif /* QDRONE2_SIZE_ROUTE */
 
-/* z = src clipped to the block's bounds; -1 (z unfinished) when an entry of src is NaN or
- * Inf, checked before the clip would hide it. z may be src. */
-static int qdrone2_clip_plan(const qdrone2_block *b, const mpcgen_real *src, mpcgen_real *z)
+/* z = src clipped to the block's bounds (bounds: its [4 nu] run-time bounds, see
+ * qdrone2_scratch); -1 (z unfinished) when an entry of src is NaN or Inf, checked before the
+ * clip would hide it. z may be src. */
+static int qdrone2_clip_plan(const qdrone2_block *b, const mpcgen_real *bounds, const mpcgen_real *src,
+                         mpcgen_real *z)
 {
     int i, a;
     for (i = 0, a = 0; i < b->nz; ++i) { /* a: the input of move entry i */
-        const mpcgen_real lo = b->bounds[a], hi = b->bounds[b->nu + a], v = src[i];
+        const mpcgen_real lo = bounds[a], hi = bounds[b->nu + a], v = src[i];
         if (!(v - v == QDRONE2_ZERO)) {
             return -1;
         }
@@ -147,9 +151,9 @@ static int qdrone2_clip_plan(const qdrone2_block *b, const mpcgen_real *src, mpc
     return 0;
 }
 
-static mpcgen_real qdrone2_bound(const qdrone2_block *b, int i, int sign)
+static mpcgen_real qdrone2_bound(const qdrone2_block *b, const qdrone2_scratch *s, int i, int sign)
 {
-    return b->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
+    return s->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
@@ -229,7 +233,7 @@ static void qdrone2_multipliers(const qdrone2_block *b, const qdrone2_scratch *s
     int j;
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        s->tmp[j] = s->zunc[q] - qdrone2_bound(b, q, active[q]);
+        s->tmp[j] = s->zunc[q] - qdrone2_bound(b, s, q, active[q]);
     }
     qdrone2_chol_solve(s, k, s->tmp, s->mult);
 }
@@ -264,7 +268,7 @@ static void qdrone2_primal(const qdrone2_block *b, const qdrone2_scratch *s, int
     }
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        z[q] = qdrone2_bound(b, q, active[q]);
+        z[q] = qdrone2_bound(b, s, q, active[q]);
     }
 }
 
@@ -322,7 +326,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
 #if QDRONE2_SPEED_ROUTE
         if (nu == 1) { /* one input per block (decoupled axes): bounds hoisted, no input
                         * counter (the general loop below costs ~7 % more QP instructions) */
-            const mpcgen_real lbt = b->bounds[2], ubt = b->bounds[3];
+            const mpcgen_real lbt = s->bounds[2], ubt = s->bounds[3];
             for (i = 0; i < n; ++i) {
                 const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];
                 if (hi > worst && active[i] == 0) {
@@ -338,8 +342,8 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
                 int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
-                        const mpcgen_real hi = z[i] - b->bounds[3 * nu + a];
-                        const mpcgen_real lo = b->bounds[2 * nu + a] - z[i];
+                        const mpcgen_real hi = z[i] - s->bounds[3 * nu + a];
+                        const mpcgen_real lo = s->bounds[2 * nu + a] - z[i];
                         if (hi > worst) {
                             worst = hi; q = i; sq = 1;
                         } else if (lo > worst) {
@@ -349,7 +353,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
                 }
             }
         }
-        bq = q >= 0 ? qdrone2_bound(b, q, sq) : QDRONE2_ZERO;
+        bq = q >= 0 ? qdrone2_bound(b, s, q, sq) : QDRONE2_ZERO;
         if (q < 0) {
             break; /* primal and dual feasible: optimal */
         }
@@ -458,7 +462,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
         }
     }
     *iters = iter;
-    if (qdrone2_clip_plan(b, z, z) != 0) {
+    if (qdrone2_clip_plan(b, s->bounds, z, z) != 0) {
         return QDRONE2_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
     }
     if (capped) {
@@ -472,6 +476,7 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
                      const qdrone2_scratch *s)
 {
     int bi, m, a, status = QDRONE2_SOLVED, total = 0;
+    const mpcgen_real *bounds = s->bounds;
     for (bi = 0; bi < c->nblocks; ++bi) {
         const qdrone2_block *b = &c->blocks[bi];
         signed char *act = active + c->offset[bi];
@@ -479,6 +484,8 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
         int st = QDRONE2_SOLVED, it = 0;
         qdrone2_scratch sb = *s;
         sb.zunc = s->zunc + c->offset[bi];
+        sb.bounds = bounds; /* 4 nu per block, in block order */
+        bounds += 4 * b->nu;
 #if QDRONE2_SIZE_ROUTE
         if (QDRONE2_PACKED(b)) {
             qdrone2_block_unconstrained(b, p, c->nx, c->ny, &sb);
@@ -488,7 +495,7 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
 #endif
         if (qp) {
             st = qdrone2_block_qp(b, act, zbb, max_iter - total, warm, &it, &sb);
-        } else if (qdrone2_clip_plan(b, sb.zunc, zbb) != 0) {
+        } else if (qdrone2_clip_plan(b, sb.bounds, sb.zunc, zbb) != 0) {
             st = QDRONE2_NUMERICAL_ERROR;
         }
         total += it;
@@ -498,10 +505,16 @@ int qdrone2_blocks_solve(const qdrone2_controller *c, const mpcgen_real *p, int 
         if (st > status) {
             status = st;
         }
-        if (b->nu == 1) { /* the block's moves into the controller's plan (strided copy) */
+        if (b->nu == 1) { /* the block's moves into the controller's plan: a strided copy,
+                           * two moves per pass (a third fewer instructions than one) */
             mpcgen_real *zc = z + b->map[0];
-            for (m = 0; m < b->N; ++m) {
-                zc[m * c->nu] = zbb[m];
+            const int nmove = b->N, stride = c->nu;
+            for (m = 0; m + 1 < nmove; m += 2) {
+                zc[m * stride] = zbb[m];
+                zc[(m + 1) * stride] = zbb[m + 1];
+            }
+            if (m < nmove) {
+                zc[m * stride] = zbb[m];
             }
         } else {
             for (m = 0; m < b->N; ++m) {

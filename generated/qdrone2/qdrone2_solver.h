@@ -49,8 +49,8 @@ typedef struct {
                                   R2 [nu * nu] (-2 R of the block inputs), F4 [nz] if has_f4 */
     const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
-    const mpcgen_real *bounds; /* [4 nu]: lb, ub, then lbt = lb - TOL (1 + |lb|) (below it a
-                                  bound is violated) and ubt = ub + TOL (1 + |ub|) */
+    const mpcgen_real *bounds; /* [4 nu] default bounds: lb, ub, then lbt = lb - TOL (1 + |lb|)
+                                  (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } qdrone2_block;
 
 /* Scratch of the block solver, sized by the caller for its largest block (nzb). */
@@ -62,6 +62,8 @@ typedef struct {
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
     mpcgen_real *zunc;         /* [nzb] unconstrained optimum ([nz]: all blocks in qdrone2_blocks_solve) */
+    const mpcgen_real *bounds; /* [4 nu] the block's bounds in force (as qdrone2_block.bounds; in
+                                  qdrone2_blocks_solve: [4 nu] per block, in block order) */
 } qdrone2_scratch;
 
 /* Unconstrained optimum of the block's moves into s->zunc (the size route; defined only when

@@ -6,6 +6,9 @@
 #define XY_LAW_QP 1
 #define XY_FABS fabs
 #define XY_ZERO 0.0
+#define XY_ONE 1.0
+#define XY_TOL 1e-10 /* bounds met to TOL * (1 + |bound|) */
+#define XY_INF HUGE_VAL
 #define XY_GUARD 1000000.0
 #define XY_SPEED 1 /* optimize = "speed" */
 
@@ -213,11 +216,12 @@ static int xy_gather(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_re
     return xy_check(x, w, ud);
 }
 
-static void xy_safe_output(mpcgen_real *u)
+/* The safe output: u_ref clipped to the bounds (src: the config's or the run-time one). */
+static void xy_safe_output(const mpcgen_real *src, mpcgen_real *u)
 {
     int i;
     for (i = 0; i < XY_NU; ++i) {
-        u[i] = xy_uref_clipped[i];
+        u[i] = src[i];
     }
 }
 
@@ -232,23 +236,23 @@ static int xy_finite_moves(const mpcgen_real *u)
     return 1;
 }
 
-/* Clip the first move to the bounds; 1 when that changed it. */
-static int xy_clip_moves(mpcgen_real *u)
+/* Clip the first move to the bounds in force; 1 when that changed it. */
+static int xy_clip_moves(const xy_workspace *ws, mpcgen_real *u)
 {
     int i, clipped = 0;
     for (i = 0; i < XY_NU; ++i) {
-        if (u[i] < xy_u_min[i]) {
-            u[i] = xy_u_min[i];
+        if (u[i] < ws->u_min[i]) {
+            u[i] = ws->u_min[i];
             clipped = 1;
-        } else if (u[i] > xy_u_max[i]) {
-            u[i] = xy_u_max[i];
+        } else if (u[i] > ws->u_max[i]) {
+            u[i] = ws->u_max[i];
             clipped = 1;
         }
     }
     return clipped;
 }
 
-/* 1 when some entry of the first move lies outside the bounds. */
+/* 1 when some entry of the first move lies outside the config's bounds. */
 static int xy_outside(const mpcgen_real *u)
 {
     int i, out = 0;
@@ -356,28 +360,75 @@ int xy_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *u
                  mpcgen_real *u)
 {
     if (xy_check(x, w, ud) != 0) {
-        xy_safe_output(u);
+        xy_safe_output(xy_uref_clipped, u);
         return XY_BAD_INPUT;
     }
     xy_first_move(x, w, ud, u);
     if (!xy_finite_moves(u)) {
-        xy_safe_output(u);
+        xy_safe_output(xy_uref_clipped, u);
         return XY_NUMERICAL_ERROR;
     }
     return xy_outside(u) ? XY_OUT_OF_BOUNDS : XY_SOLVED;
 }
 
-void xy_init(xy_workspace *ws)
+/* The workspace as after init, but for the bounds in force: no bound active in the warm
+ * start, the plan at the safe output, the default cap. */
+static void xy_reset(xy_workspace *ws)
 {
     int i;
     for (i = 0; i < XY_NZ; ++i) {
         ws->active[i] = 0;
-        ws->z[i] = xy_uref_clipped[i % XY_NU];
+        ws->z[i] = ws->u_safe[i % XY_NU];
         ws->zb[i] = ws->z[i];
     }
     ws->iterations = 0;
     ws->max_iter = XY_MAX_ITER;
     ws->warm_start = 1;
+}
+
+void xy_init(xy_workspace *ws)
+{
+    int i, k, off = 0;
+    for (i = 0; i < XY_NU; ++i) {
+        ws->u_min[i] = xy_u_min[i];
+        ws->u_max[i] = xy_u_max[i];
+        ws->u_safe[i] = xy_uref_clipped[i];
+    }
+    for (k = 0; k < XY_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
+        for (i = 0; i < 4 * xy_blocks[k].nu; ++i) {
+            ws->bounds[off + i] = xy_blocks[k].bounds[i];
+        }
+        off += 4 * xy_blocks[k].nu;
+    }
+    xy_reset(ws);
+}
+
+int xy_set_u_bounds(xy_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
+{
+    int i, k, off = 0;
+    for (i = 0; i < XY_NU; ++i) { /* false for NaN and for an infinite bound */
+        if (!(u_min[i] <= u_max[i] && u_min[i] > -XY_INF && u_max[i] < XY_INF)) {
+            return XY_BAD_INPUT;
+        }
+    }
+    for (i = 0; i < XY_NU; ++i) {
+        const mpcgen_real r = xy_u_ref[i];
+        ws->u_min[i] = u_min[i];
+        ws->u_max[i] = u_max[i];
+        ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
+    }
+    for (k = 0; k < XY_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (qdrone2_block.bounds) */
+        const int nub = xy_blocks[k].nu;
+        for (i = 0; i < nub; ++i) {
+            const mpcgen_real lb = u_min[xy_blocks[k].map[i]], ub = u_max[xy_blocks[k].map[i]];
+            ws->bounds[off + i] = lb;
+            ws->bounds[off + nub + i] = ub;
+            ws->bounds[off + 2 * nub + i] = lb - XY_TOL * (XY_ONE + XY_FABS(lb));
+            ws->bounds[off + 3 * nub + i] = ub + XY_TOL * (XY_ONE + XY_FABS(ub));
+        }
+        off += 4 * nub;
+    }
+    return XY_SOLVED;
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
@@ -391,6 +442,7 @@ static int xy_solve_blocks(xy_workspace *ws, const mpcgen_real *p, int qp)
     s.dvec = ws->dvec;
     s.zdir = ws->zdir;
     s.zunc = ws->zunc;
+    s.bounds = ws->bounds;
 #if XY_SPEED
     xy_gains(p, ws->zunc);
 #endif
@@ -404,7 +456,7 @@ int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mp
     mpcgen_real p[XY_NP];
     int status;
     if (xy_gather(x, w, ud, p) != 0) {
-        xy_safe_output(u);
+        xy_safe_output(ws->u_safe, u);
         return XY_BAD_INPUT; /* the workspace is left untouched */
     }
     status = xy_solve_blocks(ws, p, 1);
@@ -412,7 +464,7 @@ int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mp
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
         xy_first_move(x, w, ud, u);
-        if (xy_clip_moves(u)) {
+        if (xy_clip_moves(ws, u)) {
             status = XY_SOLVED_ACTIVE;
         }
     } else {
@@ -422,8 +474,8 @@ int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mp
         }
     }
     if (status == XY_NUMERICAL_ERROR || !xy_finite_moves(u)) {
-        xy_init(ws);
-        xy_safe_output(u);
+        xy_reset(ws);
+        xy_safe_output(ws->u_safe, u);
         return XY_NUMERICAL_ERROR;
     }
     return status;
@@ -440,21 +492,21 @@ int xy_solve(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
     mpcgen_real p[XY_NP];
     int clipped;
     if (xy_gather(x, w, ud, p) != 0) {
-        xy_safe_output(u);
+        xy_safe_output(ws->u_safe, u);
         return XY_BAD_INPUT;
     }
     if (xy_solve_blocks(ws, p, 0) == XY_NUMERICAL_ERROR) {
-        xy_init(ws);
-        xy_safe_output(u);
+        xy_reset(ws);
+        xy_safe_output(ws->u_safe, u);
         return XY_NUMERICAL_ERROR;
     }
     xy_first_move(x, w, ud, u);
     if (!xy_finite_moves(u)) {
-        xy_init(ws);
-        xy_safe_output(u);
+        xy_reset(ws);
+        xy_safe_output(ws->u_safe, u);
         return XY_NUMERICAL_ERROR;
     }
-    clipped = xy_clip_moves(u);
+    clipped = xy_clip_moves(ws, u);
     return clipped ? XY_SOLVED_ACTIVE : XY_SOLVED;
 #endif
 }

@@ -11,9 +11,10 @@
  *     x_{i+1} = A x_i + B u_i + c,   ||v||_W^2 = v' W v,
  *     Q = diag(1000, 500), R = diag(150, 100),
  *
- * subject to U_MIN <= u_i <= U_MAX for every move (xy_qp), and applies u_0 (xy_solve with
- * law = "qp": the box-constrained optimum; with law = "explicit": the unconstrained optimum's
- * u_0 clipped to the bounds).
+ * subject to U_MIN <= u_i <= U_MAX for every move (xy_qp; the bounds in force, set by
+ * xy_set_u_bounds, U_MIN and U_MAX by default), and applies u_0 (xy_solve with law = "qp": the
+ * box-constrained optimum; with law = "explicit": the unconstrained optimum's u_0 clipped to
+ * the bounds).
  */
 #ifndef XY_H
 #define XY_H
@@ -62,7 +63,7 @@ extern const int xy_into_attitude[XY_NU];
 #define XY_OUT_OF_BOUNDS 3       /* xy_explicit only: u is returned unclipped and some
                                       entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define XY_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
-#define XY_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset */
+#define XY_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
 /* Caller-owned memory of one controller: the warm start and the solver's scratch. */
 typedef struct {
@@ -79,10 +80,20 @@ typedef struct {
     mpcgen_real dvec[XY_NZB];
     mpcgen_real zdir[XY_NZB];
     mpcgen_real zunc[XY_NZ];      /* the blocks' unconstrained plans */
+    mpcgen_real u_min[XY_NU];     /* the input bounds in force (xy_set_u_bounds) */
+    mpcgen_real u_max[XY_NU];
+    mpcgen_real u_safe[XY_NU];    /* u_ref clipped to them: the safe output */
+    mpcgen_real bounds[4 * XY_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
 } xy_workspace;
 
-/* Set the warm start to "no bound active" and the cap to XY_MAX_ITER. */
+/* Set the warm start to "no bound active", the cap to XY_MAX_ITER and the input bounds to
+ * the config's. */
 void xy_init(xy_workspace *ws);
+
+/* Input bounds from the next solve on: u_min[j] <= every move of input j <= u_max[j], both
+ * finite. Returns XY_SOLVED, or XY_BAD_INPUT (NaN, infinite, or u_min[j] > u_max[j]:
+ * nothing changed). The safe output becomes u_ref clipped to the new bounds. */
+int xy_set_u_bounds(xy_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max);
 
 /* x: NX states; w[i*NY + j]: reference of output j at step k+1+i (i < N); ud: NU desired
  * inputs; u: receives NU inputs. */
