@@ -7,6 +7,7 @@ the SIL's CVODES plant, the exact ZOH of the double integrator by hand for the l
 
 from __future__ import annotations
 
+import csv as _csv
 import json
 from pathlib import Path
 
@@ -48,28 +49,30 @@ def test_parse_takes_numpy_and_a_casadi_function_like_the_file():
 def test_compiled_controller_solves_like_the_reference_and_reset_clears_the_warm_start(tmp_path):
     import mpcgen
 
-    cfg = mpcgen.load(CONFIGS / "cartpole.toml")
-    ctl = mpcgen.compile(cfg, build_dir=tmp_path / "a")["cartpole"]
-    ref = mpcgen.compile(cfg, backend="python")["cartpole"]
-    assert ctl.states == ("p", "v", "theta", "omega") and ctl.inputs == ("u",)
+    cfg = mpcgen.load(CONFIGS / "dcmotor.toml")
+    ctl = mpcgen.compile(cfg, build_dir=tmp_path / "a")["servo"]
+    ref = mpcgen.compile(cfg, backend="python")["servo"]
+    assert ctl.states == ("theta", "omega", "i") and ctl.inputs == ("V",)
     rng = np.random.default_rng(3)
-    xs = [rng.normal(size=4) * [0.5, 0.5, 0.2, 0.5] for _ in range(6)]
-    for x in xs:  # one output reference held (ny,), or the full (N, ny) array
-        w = rng.normal(size=2) * 0.3
+    saturated = 0
+    for _ in range(8):  # one output reference held (ny,), or the full (N, ny) array
+        x, w = rng.normal(size=3) * [0.5, 5.0, 0.2], rng.normal(size=1) * 0.5
         u, st = ctl.solve(x, w)
-        u_ref, st_ref = ref.solve(x, np.tile(w, (50, 1)))
+        u_ref, st_ref = ref.solve(x, np.tile(w, (40, 1)))
         assert st == st_ref and st >= 0
+        saturated += st == 1
         np.testing.assert_allclose(u, u_ref, atol=1e-8)
         np.testing.assert_allclose(ctl.plan, ref.plan, atol=1e-8)
-        assert ctl.plan.shape == (50, 1) and np.all(np.abs(ctl.plan) <= 2.0)
+        assert ctl.plan.shape == (40, 1) and np.all(np.abs(ctl.plan) <= 10.0)
+    assert saturated >= 2
     # after reset() the next solve is a cold start: bit for bit the one of a fresh controller
-    x, w = np.array([0.0, 0.0, 0.0, 6.0]), np.zeros(2)  # a fast pole: the first moves saturate
+    x, w = np.array([3.0, 0.0, 0.0]), np.zeros(1)  # 3 rad off: the first moves saturate
     ctl.solve(x, w)
     ctl.solve(x, w)  # warm: the active set of the same instance
     warm_iters = ctl.iterations
     ctl.reset()
     u1, _ = ctl.solve(x, w)
-    fresh = mpcgen.compile(cfg, build_dir=tmp_path / "b")["cartpole"]
+    fresh = mpcgen.compile(cfg, build_dir=tmp_path / "b")["servo"]
     u2, _ = fresh.solve(x, w)
     assert np.array_equal(u1, u2) and np.array_equal(ctl.plan, fresh.plan)
     assert ctl.iterations == fresh.iterations > warm_iters
@@ -121,9 +124,18 @@ def test_shipped_example_checks_builds_and_flies(example, tmp_path, capsys):
             assert set(entry["statuses"]) <= {"0", "1"}
     if example == "cartpole":
         tilt, step = summary["tilt"]["cartpole"]["outputs"], summary["step"]["cartpole"]["outputs"]
-        assert tilt["theta"]["settling_s"] < 2.5 and tilt["theta"]["final_abs_error"] < 0.01
+        assert tilt["theta"]["settling_s"] < 2.8 and tilt["theta"]["final_abs_error"] < 0.01
         assert step["p"]["settling_s"] < 2.0 and step["p"]["final_abs_error"] < 0.01
-        assert step["theta"]["max_abs_error"] < 0.7  # the pole swings but is caught
+        # the state constraints hold on the nonlinear plant, and they are active: the cart
+        # stops at -0.1 m in the tilt scenario, the pole at -0.2 rad in the step
+        def column(scen, name):
+            with open(tmp_path / "sim" / f"{scen}_cartpole.csv") as fh:
+                return np.array([float(r[name]) for r in _csv.DictReader(fh)])
+        assert -0.1 - 2e-3 <= column("tilt", "y_p").min() <= -0.1 + 2e-3
+        assert -0.2 - 2e-3 <= column("step", "y_theta").min() <= -0.2 + 2e-3
+        assert np.abs(column("step", "y_theta")).max() <= 0.2 + 2e-3
+        assert column("step", "y_p").max() <= 1.05
+        assert summary["tilt"]["cartpole"]["statuses"]["1"] > 10
     else:
         step, sine = summary["step"]["servo"]["outputs"]["theta"], summary["sine"]["servo"]["outputs"]["theta"]
         assert step["settling_s"] < 0.4 and step["final_abs_error"] < 0.01
@@ -177,7 +189,6 @@ def test_matrix_config_without_vehicle_is_flown_on_its_linear_model(tmp_path, ca
     assert "step" in table and "sine" in table
     # the logged flight, against an independent closed loop: the exact ZOH of the double
     # integrator by hand and the reference law, with the logged (noisy) measurements
-    import csv as _csv
     with open(tmp_path / "out" / "step_di.csv") as fh:
         rows = list(_csv.DictReader(fh))
     t = np.array([float(r["t"]) for r in rows])
@@ -247,8 +258,6 @@ def test_generic_sil_flies_the_compiled_c_as_the_reference_law(tmp_path):
 def test_discrete_matrix_model_is_flown_as_given(tmp_path, capsys):
     """A discrete-time model with feedthrough: the logged states follow x+ = A x + B u + c and
     the logged outputs y = C x + D u, with the matrices as written in the config."""
-    import csv as _csv
-
     model = ("A = [[0.9, 0.1], [0.0, 0.8]]\nB = [[0.0], [0.1]]\nC = [[1.0, 0.0]]\nD = [[0.05]]\n"
              "affine = [0.01, 0.0]\ndiscrete = true\n"
              'states = ["a", "b"]\ninputs = ["v"]\noutputs = ["y"]\n')
