@@ -24,8 +24,8 @@ extern "C" {
 #define ${P}_NZB ${nzb} /* variables of the largest block */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
- * ${p}_u_min[j] is ${P}_U_MIN's entry j. The controller uses exactly these bounds; the
- * safe output (below) is u_ref clipped to them. */
+ * ${p}_u_min[j] is ${P}_U_MIN's entry j. ${p}_init puts these bounds in force (${p}_set_u_bounds
+ * changes them at run time); ${p}_explicit, which has no workspace, reports against them. */
 #define ${P}_U_MIN ${u_min}
 #define ${P}_U_MAX ${u_max}
 #define ${P}_U_REF ${u_ref}
@@ -77,7 +77,8 @@ int ${p}_set_u_bounds(${p}_workspace *ws, const mpcgen_real *u_min, const mpcgen
  * inputs; u: receives NU inputs. */
 
 /* The first move of the unconstrained optimum (the paper's law (52)-(53)), not clipped:
- * ${P}_SOLVED when it lies within the bounds, ${P}_OUT_OF_BOUNDS when not. */
+ * ${P}_SOLVED when it lies within the configured bounds (${P}_U_MIN, ${P}_U_MAX),
+ * ${P}_OUT_OF_BOUNDS when not. */
 int ${p}_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                   mpcgen_real *u);
 

@@ -38,8 +38,8 @@ extern "C" {
 #define ALTITUDE_NZB 10 /* variables of the largest block */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
- * altitude_u_min[j] is ALTITUDE_U_MIN's entry j. The controller uses exactly these bounds; the
- * safe output (below) is u_ref clipped to them. */
+ * altitude_u_min[j] is ALTITUDE_U_MIN's entry j. altitude_init puts these bounds in force (altitude_set_u_bounds
+ * changes them at run time); altitude_explicit, which has no workspace, reports against them. */
 #define ALTITUDE_U_MIN {0.0}
 #define ALTITUDE_U_MAX {34.0}
 #define ALTITUDE_U_REF {14.754239999999999}
@@ -91,7 +91,8 @@ int altitude_set_u_bounds(altitude_workspace *ws, const mpcgen_real *u_min, cons
  * inputs; u: receives NU inputs. */
 
 /* The first move of the unconstrained optimum (the paper's law (52)-(53)), not clipped:
- * ALTITUDE_SOLVED when it lies within the bounds, ALTITUDE_OUT_OF_BOUNDS when not. */
+ * ALTITUDE_SOLVED when it lies within the configured bounds (ALTITUDE_U_MIN, ALTITUDE_U_MAX),
+ * ALTITUDE_OUT_OF_BOUNDS when not. */
 int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                   mpcgen_real *u);
 

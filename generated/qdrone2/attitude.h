@@ -38,8 +38,8 @@ extern "C" {
 #define ATTITUDE_NZB 15 /* variables of the largest block */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
- * attitude_u_min[j] is ATTITUDE_U_MIN's entry j. The controller uses exactly these bounds; the
- * safe output (below) is u_ref clipped to them. */
+ * attitude_u_min[j] is ATTITUDE_U_MIN's entry j. attitude_init puts these bounds in force (attitude_set_u_bounds
+ * changes them at run time); attitude_explicit, which has no workspace, reports against them. */
 #define ATTITUDE_U_MIN {-1.0900000000000001, -0.90000000000000002, -0.098000000000000004}
 #define ATTITUDE_U_MAX {1.0900000000000001, 0.90000000000000002, 0.098000000000000004}
 #define ATTITUDE_U_REF {0.0, 0.0, 0.0}
@@ -96,7 +96,8 @@ int attitude_set_u_bounds(attitude_workspace *ws, const mpcgen_real *u_min, cons
  * inputs; u: receives NU inputs. */
 
 /* The first move of the unconstrained optimum (the paper's law (52)-(53)), not clipped:
- * ATTITUDE_SOLVED when it lies within the bounds, ATTITUDE_OUT_OF_BOUNDS when not. */
+ * ATTITUDE_SOLVED when it lies within the configured bounds (ATTITUDE_U_MIN, ATTITUDE_U_MAX),
+ * ATTITUDE_OUT_OF_BOUNDS when not. */
 int attitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                   mpcgen_real *u);
 

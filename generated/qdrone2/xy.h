@@ -38,8 +38,8 @@ extern "C" {
 #define XY_NZB 10 /* variables of the largest block */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
- * xy_u_min[j] is XY_U_MIN's entry j. The controller uses exactly these bounds; the
- * safe output (below) is u_ref clipped to them. */
+ * xy_u_min[j] is XY_U_MIN's entry j. xy_init puts these bounds in force (xy_set_u_bounds
+ * changes them at run time); xy_explicit, which has no workspace, reports against them. */
 #define XY_U_MIN {-0.78539816339744828, -0.78539816339744828}
 #define XY_U_MAX {0.78539816339744828, 0.78539816339744828}
 #define XY_U_REF {0.0, 0.0}
@@ -99,7 +99,8 @@ int xy_set_u_bounds(xy_workspace *ws, const mpcgen_real *u_min, const mpcgen_rea
  * inputs; u: receives NU inputs. */
 
 /* The first move of the unconstrained optimum (the paper's law (52)-(53)), not clipped:
- * XY_SOLVED when it lies within the bounds, XY_OUT_OF_BOUNDS when not. */
+ * XY_SOLVED when it lies within the configured bounds (XY_U_MIN, XY_U_MAX),
+ * XY_OUT_OF_BOUNDS when not. */
 int xy_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                   mpcgen_real *u);
 
