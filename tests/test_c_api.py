@@ -141,7 +141,11 @@ def test_cpp_program_links_every_controller_and_reads_the_api(root, tmp_path, co
             assert st == expect, f"{n} case {k}: u {u}, bounds {s.u_min}..{s.u_max}, status {st}"
             assert np.allclose(u, ref, rtol=1e-9, atol=1e-12), f"{n} case {k}: not the unclipped move"
             st_s, *u_s = out[(n, "solve", str(k))]
-            assert st_s >= 0 and np.all(np.array(u_s) >= s.u_min) and np.all(np.array(u_s) <= s.u_max)
+            # a controller with hard state or output constraints may find them infeasible
+            # this far out: then the safe output, within the bounds too
+            infeasible = re.search(rf"#define {n.upper()}_INFEASIBLE \((-\d+)\)", (gen / f"{n}.h").read_text())
+            assert st_s >= 0 or (infeasible and st_s == int(infeasible.group(1))), (n, k, st_s)
+            assert np.all(np.array(u_s) >= s.u_min) and np.all(np.array(u_s) <= s.u_max)
     for link in cfg.cascade:
         assert out[(link.source, "into", link.target)] == list(link.into)
 
