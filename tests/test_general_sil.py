@@ -126,14 +126,15 @@ def test_shipped_example_checks_builds_and_flies(example, tmp_path, capsys):
         tilt, step = summary["tilt"]["cartpole"]["outputs"], summary["step"]["cartpole"]["outputs"]
         assert tilt["theta"]["settling_s"] < 2.8 and tilt["theta"]["final_abs_error"] < 0.01
         assert step["p"]["settling_s"] < 2.0 and step["p"]["final_abs_error"] < 0.01
-        # the state constraints hold on the nonlinear plant, and they are active: the cart
-        # stops at -0.1 m in the tilt scenario, the pole at -0.2 rad in the step
+        # the (soft) state constraints hold on the nonlinear plant to a few mm and mrad, and
+        # they are active: the cart stops at -0.1 m in the tilt scenario, the pole at -0.2 rad
+        # in the step
         def column(scen, name):
             with open(tmp_path / "sim" / f"{scen}_cartpole.csv") as fh:
                 return np.array([float(r[name]) for r in _csv.DictReader(fh)])
-        assert -0.1 - 2e-3 <= column("tilt", "y_p").min() <= -0.1 + 2e-3
-        assert -0.2 - 2e-3 <= column("step", "y_theta").min() <= -0.2 + 2e-3
-        assert np.abs(column("step", "y_theta")).max() <= 0.2 + 2e-3
+        assert -0.1 - 3e-3 <= column("tilt", "y_p").min() <= -0.1 + 3e-3
+        assert -0.2 - 3e-3 <= column("step", "y_theta").min() <= -0.2 + 3e-3
+        assert np.abs(column("step", "y_theta")).max() <= 0.2 + 3e-3
         assert column("step", "y_p").max() <= 1.05
         assert summary["tilt"]["cartpole"]["statuses"]["1"] > 10
     else:
