@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +18,8 @@ from mpcgen.codegen import generate
 from mpcgen.config import load
 from mpcgen.laws import OUT_OF_BOUNDS, SOLVED, all_law_data, explicit_move
 
-CONFIGS = ["config.toml", "configs/paper_table4.toml", "configs/cartpole.toml"]
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ["config.toml"] + sorted(f"configs/{p.name}" for p in (ROOT / "configs").glob("*.toml"))
 
 
 def _instances(d, rng):
