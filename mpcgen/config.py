@@ -457,7 +457,9 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     Ts = _positive(f"{key}.Ts", t["Ts"])
     N = _integer(f"{key}.N", t["N"], 1, MAX_HORIZON)
     Q = _weight(f"{key}.Q", t["Q"], ny, definite=False)
-    R = _weight(f"{key}.R", t["R"], nu, definite=True)
+    # R may be only semi-definite when a positive definite rate weight Rd is given (the
+    # Hessian is then positive definite through the move differences)
+    R = _weight(f"{key}.R", t["R"], nu, definite="Rd" not in t)
     u_min = _vector(f"{key}.u_min", t["u_min"], nu)
     u_max = _vector(f"{key}.u_max", t["u_max"], nu)
     for i in range(nu):
@@ -494,6 +496,9 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     from .config_constraints import constraint_keys  # it reads with this module's helpers
 
     extra = constraint_keys(key, t, nx, nu, ny, N)
+    if "Rd" in t and np.linalg.eigvalsh(R).min() <= 1e-12 * max(1.0, float(np.abs(R).max())):
+        if np.linalg.eigvalsh(extra["Rd"]).min() <= 1e-12 * max(1.0, float(np.abs(extra["Rd"]).max())):
+            raise ConfigError(f"{key}.R", t["R"], "a positive definite matrix (or a positive definite Rd)")
     if extra and law is not Law.QP:
         raise ConfigError(f"{key}.law", law.value,
                           '"qp" (output, rate and general constraints and Rd need the QP law)')
