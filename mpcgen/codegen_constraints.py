@@ -24,11 +24,15 @@ GENERAL_DECLS = """
  * unconstrained optimum s->zunc = -M f (M = inv(H)).
  */
 typedef struct {
-    int nz;                  /* variables: the moves, then the slacks */
+    int nz;                  /* variables: the nm moves, then the slacks */
+    int nm;                  /* moves */
     int m;                   /* rows */
-    const mpcgen_real *G;    /* [m * nz] the rows, row-major */
-    const mpcgen_real *W;    /* [m * nz] row r is M G_r' */
+    const mpcgen_real *G;    /* [m * nm] the rows over the moves, row-major */
+    const mpcgen_real *W;    /* [m * nm] row r is (M G_r') over the moves */
     const int *nxt;          /* [m] the row of the same constraint one step later (>= r) */
+    const int *slack;        /* [m] the slack of a soft row (its entry coef[r]), -1: none */
+    const mpcgen_real *coef; /* [m] */
+    const mpcgen_real *hs;   /* [nz - nm] M's slack diagonal, 1 / (2 rho) */
 } cfg_general;
 
 /* The optimum into z[nz] (s: list, mult, L, tmp, dvec, zdir of nz entries, zunc), sides
@@ -150,7 +154,16 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
     u_safe = np.clip(s.u_ref, s.u_min, s.u_max)
     K = np.hstack([data.G, data.G_prev])  # (nz, np + nu) over [x; w; ud; u_prev]
     has_k0 = bool(np.any(data.g0 != 0))
-    W = rows.G @ data.M_full  # row r: (M G_r')' (M symmetric)
+    nm = data.nz
+    Gm = rows.G[:, :nm]
+    W = Gm @ data.M_full[:nm, :nm]  # row r: (M G_r')' over the moves (M block diagonal)
+    sl = np.full(rows.m, -1)
+    coef = np.zeros(rows.m)
+    for r in range(rows.m):
+        nzs = np.flatnonzero(rows.G[r, nm:])
+        if nzs.size:
+            sl[r], coef[r] = nzs[0], rows.G[r, nm + nzs[0]]
+    hs = 1.0 / (2.0 * rows.slack_weight) if rows.slack_weight.size else np.zeros(1)
     first = {k: int(np.flatnonzero(rows.kind == k)[0]) if np.any(rows.kind == k) else 0
              for k in (1, 2)}
     parts = [
@@ -184,9 +197,13 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
     if has_k0:
         parts.append(f"{real} ctl_k0[{data.nz}] = {_vec(prec, data.g0)};")
     parts += [
-        f"/* the rows G ({rows.m} x {rows.G.shape[1]}, row-major) and W = G M */",
-        f"{real} ctl_G[{rows.G.size}] = {_vec(prec, rows.G)};",
+        f"/* the rows G over the moves ({rows.m} x {nm}, row-major), W = G M, the slack and",
+        " * its coefficient of each soft row, M's slack diagonal 1 / (2 rho) */",
+        f"{real} ctl_G[{Gm.size}] = {_vec(prec, Gm)};",
         f"{real} ctl_W[{W.size}] = {_vec(prec, W)};",
+        f"static const int ctl_slack[{rows.m}] = {{{', '.join(str(int(v)) for v in sl)}}};",
+        f"{real} ctl_coef[{rows.m}] = {_vec(prec, coef)};",
+        f"{real} ctl_hs[{hs.size}] = {_vec(prec, hs)};",
         "/* the rows' default sides lo0, hi0 (+ E [x; u_prev] at each solve), and the model's",
         " * constant share of each (off: lo0 = the configured bound + off) */",
         f"{real} ctl_lo0[{rows.m}] = {_vec(prec, rows.lo0)};",
@@ -194,7 +211,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         *([f"{real} ctl_off[{rows.m}] = {_vec(prec, rows.off)};"] if s.y_min is not None else []),
         f"{real} ctl_E[{rows.E.size}] = {_vec(prec, rows.E)};",
         f"static const int ctl_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
-        f"static const cfg_general ctl_rowqp = {{{rows.G.shape[1]}, {rows.m}, ctl_G, ctl_W, ctl_nxt}};",
+        f"static const cfg_general ctl_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, ctl_G, ctl_W, "
+        "ctl_nxt, ctl_slack, ctl_coef, ctl_hs};",
         "",
         (templates / "controller_general.c").read_text(),
     ]

@@ -7,7 +7,9 @@
  *
  * over z = [moves; slacks of the soft rows]. The same dual active-set method as the box QP
  * above, with rows in place of bounds: the data are the rows G and W = G M (row r of W is
- * M G_r', M = inv(H)), and S = G M G' (entry S_ij = G_i . W_j) takes the place of M. With an
+ * M G_r', M = inv(H)), and S = G M G' (entry S_ij = G_i . W_j) takes the place of M. Both
+ * are stored over the moves only: a soft row has one slack entry (coef at its slack), and
+ * M's slack part is diagonal (hs = 1 / (2 rho)), so the slack terms are added sparsely. With an
  * active set A (signs +1 at hi, -1 at lo) the primal point is z = zunc - W_A' mult, where
  * S_AA mult = G_A zunc - b_A. Each iteration adds the most violated row (beyond the sides
  * widened by the tolerance, lot and hit); a row whose multiplier would change sign first
@@ -28,7 +30,31 @@ static mpcgen_real cfg_dot(const mpcgen_real *a, const mpcgen_real *b, int n)
 /* Entry (i, j) of S = G M G'. */
 static mpcgen_real cfg_gs(const cfg_general *g, int i, int j)
 {
-    return cfg_dot(g->G + i * g->nz, g->W + j * g->nz, g->nz);
+    const int si = g->slack[i];
+    const mpcgen_real d = cfg_dot(g->G + i * g->nm, g->W + j * g->nm, g->nm);
+    return (si >= 0 && si == g->slack[j]) ? d + g->coef[i] * g->coef[j] * g->hs[si] : d;
+}
+
+/* G_r z over the moves and the row's slack. */
+static mpcgen_real cfg_grow(const cfg_general *g, int r, const mpcgen_real *z)
+{
+    const int sr = g->slack[r];
+    const mpcgen_real d = cfg_dot(g->G + r * g->nm, z, g->nm);
+    return sr >= 0 ? d + g->coef[r] * z[g->nm + sr] : d;
+}
+
+/* out -= alpha W_r' (the row's column of M G'): dense over the moves, one slack entry. */
+static void cfg_wsub(const cfg_general *g, int r, mpcgen_real alpha, mpcgen_real *out)
+{
+    const mpcgen_real *Wr = g->W + r * g->nm;
+    const int sr = g->slack[r];
+    int i;
+    for (i = 0; i < g->nm; ++i) {
+        out[i] -= alpha * Wr[i];
+    }
+    if (sr >= 0) {
+        out[g->nm + sr] -= alpha * g->coef[r] * g->hs[sr];
+    }
 }
 
 /* Append row q as row k of the factor of S_AA; 0 on success (cfg_chol_append with S). */
@@ -86,17 +112,14 @@ static void cfg_gpoint(const cfg_general *g, const cfg_scratch *s, int k, const 
     int i, j;
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        s->tmp[j] = cfg_dot(g->G + q * n, s->zunc, n) - (active[q] > 0 ? hi[q] : lo[q]);
+        s->tmp[j] = cfg_grow(g, q, s->zunc) - (active[q] > 0 ? hi[q] : lo[q]);
     }
     cfg_chol_solve(s, k, s->tmp, s->mult);
     for (i = 0; i < n; ++i) {
         z[i] = s->zunc[i];
     }
     for (j = 0; j < k; ++j) {
-        const mpcgen_real *Wj = g->W + s->list[j] * n;
-        for (i = 0; i < n; ++i) {
-            z[i] -= s->mult[j] * Wj[i];
-        }
+        cfg_wsub(g, s->list[j], s->mult[j], z);
     }
 }
 
@@ -151,7 +174,7 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
         mpcgen_real worst = CFG_ZERO, bq, t_acc = CFG_ZERO;
         for (r = 0; r < m; ++r) { /* the most violated inactive row */
             if (active[r] == 0) {
-                const mpcgen_real v = cfg_dot(g->G + r * n, z, n);
+                const mpcgen_real v = cfg_grow(g, r, z);
                 const mpcgen_real up = v - hit[r], dn = lot[r] - v;
                 if (up > worst) {
                     worst = up; q = r; sq = 1;
@@ -165,7 +188,6 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
         }
         bq = sq > 0 ? hi[q] : lo[q];
         for (;;) {
-            const mpcgen_real *Gq = g->G + q * n;
             mpcgen_real sigma, t_full = CFG_ZERO, t_dual = CFG_ZERO, step;
             int block = -1, dependent;
             if (iter >= max_iter) {
@@ -179,18 +201,16 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
             }
             cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = S_AA^-1 S_Aq */
             for (i = 0; i < n; ++i) {
-                s->zdir[i] = g->W[q * n + i];
+                s->zdir[i] = CFG_ZERO;
             }
+            cfg_wsub(g, q, -CFG_ONE, s->zdir);
             for (j = 0; j < k; ++j) { /* primal direction per unit multiplier */
-                const mpcgen_real *Wj = g->W + s->list[j] * n;
-                for (i = 0; i < n; ++i) {
-                    s->zdir[i] -= s->dvec[j] * Wj[i];
-                }
+                cfg_wsub(g, s->list[j], s->dvec[j], s->zdir);
             }
-            sigma = cfg_dot(Gq, s->zdir, n);
+            sigma = cfg_grow(g, q, s->zdir);
             dependent = k >= n || !(sigma > CFG_GPIVOT_TOL * cfg_gs(g, q, q));
             if (!dependent) {
-                const mpcgen_real v = cfg_dot(Gq, z, n);
+                const mpcgen_real v = cfg_grow(g, q, z);
                 t_full = (sq > 0 ? v - bq : bq - v) / sigma;
             }
             for (j = 0; j < k; ++j) {
