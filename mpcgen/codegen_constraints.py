@@ -33,6 +33,7 @@ typedef struct {
     const int *slack;        /* [m] the slack of a soft row (its entry coef[r]), -1: none */
     const mpcgen_real *coef; /* [m] */
     const mpcgen_real *hs;   /* [nz - nm] M's slack diagonal, 1 / (2 rho) */
+    const int *span;         /* [2 m] first and one past the last nonzero move entry of row r */
 } cfg_general;
 
 /* The optimum into z[nz] (s: list, mult, L, tmp, dvec, zdir of nz entries, zunc), sides
@@ -164,6 +165,10 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         if nzs.size:
             sl[r], coef[r] = nzs[0], rows.G[r, nm + nzs[0]]
     hs = 1.0 / (2.0 * rows.slack_weight) if rows.slack_weight.size else np.zeros(1)
+    span = []
+    for r in range(rows.m):
+        nzr = np.flatnonzero(Gm[r])
+        span += [int(nzr[0]), int(nzr[-1]) + 1] if nzr.size else [0, 0]
     first = {k: int(np.flatnonzero(rows.kind == k)[0]) if np.any(rows.kind == k) else 0
              for k in (1, 2)}
     parts = [
@@ -204,6 +209,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         f"static const int ctl_slack[{rows.m}] = {{{', '.join(str(int(v)) for v in sl)}}};",
         f"{real} ctl_coef[{rows.m}] = {_vec(prec, coef)};",
         f"{real} ctl_hs[{hs.size}] = {_vec(prec, hs)};",
+        f"static const int ctl_span[{2 * rows.m}] = {{{', '.join(map(str, span))}}};",
         "/* the rows' default sides lo0, hi0 (+ E [x; u_prev] at each solve), and the model's",
         " * constant share of each (off: lo0 = the configured bound + off) */",
         f"{real} ctl_lo0[{rows.m}] = {_vec(prec, rows.lo0)};",
@@ -212,7 +218,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         f"{real} ctl_E[{rows.E.size}] = {_vec(prec, rows.E)};",
         f"static const int ctl_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
         f"static const cfg_general ctl_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, ctl_G, ctl_W, "
-        "ctl_nxt, ctl_slack, ctl_coef, ctl_hs};",
+        "ctl_nxt, ctl_slack, ctl_coef, ctl_hs, ctl_span};",
         "",
         (templates / "controller_general.c").read_text(),
     ]

@@ -38,34 +38,59 @@ static int ctl_finite(const mpcgen_real *v, int n)
     return 1;
 }
 
-/* The first `rows` entries of the unconstrained plan K [x; w; ud; u_prev] + k0 into z. */
+/* The unconstrained plan K [x; w; ud; u_prev] + k0 into z (compile-time sizes, and z
+ * restrict: it aliases neither K nor the parameters, so the column updates vectorise). */
 static void ctl_plan_unc(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                         const mpcgen_real *u_prev, int rows, mpcgen_real *z)
+                         const mpcgen_real *u_prev, mpcgen_real *restrict z)
 {
-    const mpcgen_real *K = ctl_K;
+    const mpcgen_real *restrict K = ctl_K;
     int i, j;
-    for (i = 0; i < rows; ++i) {
+    for (i = 0; i < CTL_NZ; ++i) {
         z[i] = CTL_K0(i);
     }
     for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
-        for (i = 0; i < rows; ++i) {
+        for (i = 0; i < CTL_NZ; ++i) {
             z[i] += K[i] * x[j];
         }
     }
     for (j = 0; j < CTL_N * CTL_NY; ++j, K += CTL_NZ) {
-        for (i = 0; i < rows; ++i) {
+        for (i = 0; i < CTL_NZ; ++i) {
             z[i] += K[i] * w[j];
         }
     }
     for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
-        for (i = 0; i < rows; ++i) {
+        for (i = 0; i < CTL_NZ; ++i) {
             z[i] += K[i] * ud[j];
         }
     }
     for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
-        for (i = 0; i < rows; ++i) {
+        for (i = 0; i < CTL_NZ; ++i) {
             z[i] += K[i] * u_prev[j];
         }
+    }
+}
+
+/* The first move of that plan (row a of K for each input a). */
+static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                           const mpcgen_real *u_prev, mpcgen_real *u)
+{
+    int a, j;
+    for (a = 0; a < CTL_NU; ++a) {
+        const mpcgen_real *K = ctl_K + a;
+        mpcgen_real acc = CTL_K0(a);
+        for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
+            acc += *K * x[j];
+        }
+        for (j = 0; j < CTL_N * CTL_NY; ++j, K += CTL_NZ) {
+            acc += *K * w[j];
+        }
+        for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
+            acc += *K * ud[j];
+        }
+        for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
+            acc += *K * u_prev[j];
+        }
+        u[a] = acc;
     }
 }
 
@@ -74,7 +99,7 @@ int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *
 {
     int i;
     if (ctl_check(x, w, ud) == 0) {
-        ctl_plan_unc(x, w, ud, ctl_uref_clipped, CTL_NU, u);
+        ctl_first_move(x, w, ud, ctl_uref_clipped, u);
         if (ctl_finite(u, CTL_NU)) {
             int out = 0;
             for (i = 0; i < CTL_NU; ++i) {
@@ -213,7 +238,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         }
         return CTL_BAD_INPUT; /* the workspace is left untouched */
     }
-    ctl_plan_unc(x, w, ud, ws->u_prev, CTL_NZ, ws->zunc);
+    ctl_plan_unc(x, w, ud, ws->u_prev, ws->zunc);
     for (i = CTL_NZ; i < CTL_NV; ++i) {
         ws->zunc[i] = CTL_ZERO; /* slacks */
     }

@@ -17,29 +17,37 @@
  * multipliers; when none of them can leave, no point meets every row: CFG_INFEASIBLE.
  */
 
+/* a . b in four partial sums (which compilers pair into vector instructions; the rows'
+ * dot products are most of the general path's work). */
 static mpcgen_real cfg_dot(const mpcgen_real *a, const mpcgen_real *b, int n)
 {
-    mpcgen_real acc = CFG_ZERO;
+    mpcgen_real s0 = CFG_ZERO, s1 = CFG_ZERO, s2 = CFG_ZERO, s3 = CFG_ZERO;
     int i;
-    for (i = 0; i < n; ++i) {
-        acc += a[i] * b[i];
+    for (i = 0; i + 4 <= n; i += 4) {
+        s0 += a[i] * b[i];
+        s1 += a[i + 1] * b[i + 1];
+        s2 += a[i + 2] * b[i + 2];
+        s3 += a[i + 3] * b[i + 3];
     }
-    return acc;
+    for (; i < n; ++i) {
+        s0 += a[i] * b[i];
+    }
+    return (s0 + s1) + (s2 + s3);
 }
 
-/* Entry (i, j) of S = G M G'. */
+/* Entry (i, j) of S = G M G' (over the span of row i's nonzero move entries). */
 static mpcgen_real cfg_gs(const cfg_general *g, int i, int j)
 {
-    const int si = g->slack[i];
-    const mpcgen_real d = cfg_dot(g->G + i * g->nm, g->W + j * g->nm, g->nm);
+    const int si = g->slack[i], c0 = g->span[2 * i];
+    const mpcgen_real d = cfg_dot(g->G + i * g->nm + c0, g->W + j * g->nm + c0, g->span[2 * i + 1] - c0);
     return (si >= 0 && si == g->slack[j]) ? d + g->coef[i] * g->coef[j] * g->hs[si] : d;
 }
 
 /* G_r z over the moves and the row's slack. */
 static mpcgen_real cfg_grow(const cfg_general *g, int r, const mpcgen_real *z)
 {
-    const int sr = g->slack[r];
-    const mpcgen_real d = cfg_dot(g->G + r * g->nm, z, g->nm);
+    const int sr = g->slack[r], c0 = g->span[2 * r];
+    const mpcgen_real d = cfg_dot(g->G + r * g->nm + c0, z + c0, g->span[2 * r + 1] - c0);
     return sr >= 0 ? d + g->coef[r] * z[g->nm + sr] : d;
 }
 
