@@ -489,3 +489,53 @@ def test_cppcheck_reports_nothing_on_general_controllers(servo_module, tmp_path,
     r = run_cppcheck(tmp_path)
     lines = [ln for ln in (r.stderr + r.stdout).splitlines() if ln.strip()]
     assert r.returncode == 0 and not lines, lines
+
+
+def test_bench_refuses_general_controllers_in_one_line(tmp_path, capsys):
+    from mpcgen.cli import main
+
+    path = tmp_path / "g.toml"
+    path.write_text('name = "g"\n[controllers.c]\nTs = 0.1\nN = 5\nQ = [1.0]\nR = [1.0]\n'
+                    "u_min = [-1.0]\nu_max = [1.0]\ny_max = [0.5]\n[controllers.c.model]\n"
+                    "A = [[-1.0]]\nB = [[1.0]]\nC = [[1.0]]\n")
+    assert main(["bench", str(path), "--peers", "none", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mpcgen: error: controllers.c:"), err
+
+
+def test_float_build_of_general_controllers_agrees_with_reference(servo_module, tmp_path):
+    """The float build in closed loop (double integrator: the soft controller to references
+    beyond its soft bound, the hard one to references within its output bounds, rate and
+    velocity rows active): statuses equal but at the margin of feasibility (feasible with the
+    rows widened by 1e-5, not with them narrowed), plans within 1e-4 of the double reference
+    (the float tolerance of the solver is 1e-6 relative; kappa(H) here is about 1e3). Riding
+    the hard velocity bound with rate bounds, the float loop leaves the feasible set by a hair
+    on about a fifth of the steps (then NAME_INFEASIBLE): hard state constraints are best
+    made soft in float."""
+    cfg, _ = servo_module
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mod = compile_config(cfg, tmp_path, precision="float")
+    for name, level in (("hard", 0.45), ("soft", 0.8)):
+        law, ctl = python_laws(cfg)[name], CController(mod, name)
+        assert ctl.real == "float"
+        d, s = law.data, law.spec
+        x, worst, active, marginal = np.zeros(s.nx), 0.0, 0, 0
+        for k in range(120):
+            w = np.full(s.N * s.ny, level if (k // 30) % 2 == 0 else -level)
+            law.set_u_prev(ctl.u_prev)  # the same QP: u_prev as the float controller holds it
+            lo, hi = d.rows.bounds(x, ctl.u_prev)
+            u, st = ctl.solve(x, w, s.u_ref)
+            ur, sr = law.solve(x, w, s.u_ref)
+            if st != sr or st == INFEASIBLE:  # only at the margin: feasible or not by less
+                tol = 1e-5 * (1 + np.abs(np.where(np.isfinite(lo), lo, 0)))  # than float's tol
+                loose = law._gqp.feasible(lo - tol, hi + tol)
+                tight = law._gqp.feasible(lo + tol, hi - tol)
+                assert loose and not tight, f"{name} step {k}: status {st}, reference {sr}"
+                marginal += 1
+                continue
+            worst = max(worst, rel_err(ctl.plan, law.plan))
+            active += st == 1
+            x = d.model.A @ x + d.model.B @ u + d.model.c
+        assert worst <= 1e-4, f"{name}: float plan off by {worst:.3g}"
+        assert active >= 30, f"{name}: {active} steps active ({marginal} at the margin)"

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Config, load
+from ..config import Config, ConfigError, load
 from ..laws import all_law_data, solve_refined
 from .compare import compare_targets, run_compare
 from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
@@ -290,6 +290,11 @@ def _json_default(o):
 def main(args) -> int:
     """``mpcgen bench`` with parsed ``args``: run, print the tables, say where it wrote."""
     cfg = load(args.config)
+    for n, c in cfg.controllers.items():
+        if c.general:  # its drivers, peers and references are the box-constrained QP's
+            raise ConfigError(f"controllers.{n}", "output, rate or general constraints or Rd",
+                              "a controller with input bounds only (mpcgen bench measures the "
+                              "box-constrained QP)")
     out = Path(args.out) if args.out else Path("out") / "bench"
     build = Path(args.build_dir) if args.build_dir else Path("build") / "bench" / cfg.name
     cache = Path(args.build_dir) / "cache" if args.build_dir else Path("build") / "bench" / "cache"
