@@ -96,7 +96,8 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from mpcgen.config import Config, ConfigError, parse
+from mpcgen.cli import count_arg, seed_arg
+from mpcgen.config import MAX_SIM_DURATION, Config, ConfigError, parse
 from mpcgen.progress import bar
 
 from . import harness
@@ -343,8 +344,12 @@ def make_spec(config: str | Path, *, scenario: str = "helix", vary=None, seed: i
         raise CampaignError(f'--law: {law!r}, expected "c" or "python"')
     if deadline_policy not in POLICIES:
         raise CampaignError(f"--deadline-policy: {deadline_policy!r}, expected one of {POLICIES}")
-    if duration is not None and not duration > 0:
-        raise CampaignError(f"--duration: {duration}, expected a time > 0 s")
+    shortest = 4 * max(s.Ts for s in cfg.controllers.values())  # 4 samples of the slowest loop
+    if duration is not None and not shortest <= duration <= MAX_SIM_DURATION:
+        raise CampaignError(f"--duration: {duration}, expected a time in [{shortest:g}, "
+                            f"{MAX_SIM_DURATION:g}] s (at least 4 samples of the slowest loop)")
+    if seed is not None and seed < 0:
+        raise CampaignError(f"--seed: {seed}, expected an integer seed >= 0")
     if not diverge_m > 0:
         raise CampaignError(f"--diverge-m: {diverge_m}, expected a distance > 0 m")
     if not (isinstance(vary, tuple) and all(isinstance(v, Variation) for v in vary)):
@@ -614,11 +619,24 @@ def read_rows(path: Path) -> list[dict]:
     if not lines:
         return []
     header, out = lines[0], []
-    for r in lines[1:]:
+    for n, r in enumerate(lines[1:], start=2):
         if len(r) != len(header):
             continue
-        out.append({c: _parse_cell(c, s) for c, s in zip(header, r)})
+        try:
+            out.append({c: _parse_cell(c, s) for c, s in zip(header, r)})
+        except ValueError:
+            bad = next(c for c, s in zip(header, r) if not _parses(c, s))
+            raise CampaignError(f"{path}: line {n}: {bad} = {r[header.index(bad)]!r} is not a "
+                                "number: the table is damaged (fix or remove that line)") from None
     return out
+
+
+def _parses(col: str, s: str) -> bool:
+    try:
+        _parse_cell(col, s)
+        return True
+    except ValueError:
+        return False
 
 
 class ResultsTable:
@@ -699,7 +717,13 @@ def _check_meta(spec: CampaignSpec, out: Path) -> None:
     meta = out / META
     ident = spec.identity()
     if meta.exists():
-        old = json.loads(meta.read_text())
+        try:
+            old = json.loads(meta.read_text())
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+        except (ValueError, UnicodeDecodeError) as e:
+            raise CampaignError(f"{meta} is damaged ({e}): it is not the settings of a campaign; "
+                                "move it away, or use another --out") from None
         old_ident = old.get("identity", {})
         diff = sorted(k for k in set(ident) | set(old_ident) if ident.get(k) != old_ident.get(k))
         if diff:
@@ -707,8 +731,10 @@ def _check_meta(spec: CampaignSpec, out: Path) -> None:
             raise CampaignError(f"{out} holds a campaign with other settings ({shown}); "
                                 "use another --out to start a new one")
     else:
-        meta.write_text(json.dumps({"identity": ident, "columns": spec.columns,
-                                    "config": spec.config_arg}, indent=2) + "\n")
+        tmp = meta.with_name(f".{META}.tmp")  # written whole, then renamed: never torn
+        tmp.write_text(json.dumps({"identity": ident, "columns": spec.columns,
+                                   "config": spec.config_arg}, indent=2) + "\n")
+        os.replace(tmp, meta)
 
 
 def _run_serial(spec, todo, on_row) -> None:
@@ -750,6 +776,33 @@ class _Background:
         return self._value
 
 
+SCHEDULER_TIMEOUT_S = 10
+
+
+def _connect(Client, scheduler: str):
+    """A client of the Dask scheduler at ``scheduler``; nothing answering like one within
+    SCHEDULER_TIMEOUT_S (a closed port, another server) is a :class:`CampaignError`."""
+    import dask
+
+    t = f"{SCHEDULER_TIMEOUT_S}s"
+    try:
+        with dask.config.set({"distributed.comm.timeouts.connect": t,
+                              "distributed.comm.timeouts.tcp": t}):
+            return Client(scheduler, timeout=t)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise CampaignError(f"--scheduler {scheduler}: no Dask scheduler answered within "
+                            f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})") from None
+
+
+def scheduler_address(text: str) -> str:
+    """An argparse type: a Dask scheduler address, ``[PROTOCOL://]HOST:PORT``."""
+    m = re.fullmatch(r"(?:(?:tcp|tls|ws|wss|ucx)://)?([^\s:/\[\]]+|\[[0-9a-fA-F:]+\]):(\d{1,5})", text)
+    if not m or not 0 < int(m.group(2)) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a Dask scheduler address, "
+                                         "e.g. tcp://scheduler-host:8786")
+    return text
+
+
 def _run_dask(spec, todo, on_row, workers: int, scheduler: str | None, retries: int,
               batch: int = 1) -> None:
     try:
@@ -774,7 +827,7 @@ def _run_dask(spec, todo, on_row, workers: int, scheduler: str | None, retries: 
             build = _Background(_compiled, spec, spec.config())
         with dask.config.set(settings):
             if scheduler:
-                client = Client(scheduler)
+                client = _connect(Client, scheduler)
             else:
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=logging.ERROR)
@@ -1364,7 +1417,7 @@ def _indices(text: str) -> list[int]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the arguments of ``mpcgen campaign``."""
     parser.add_argument("config", help="configuration file (config.toml)")
-    parser.add_argument("--flights", type=int, help="number of flights K (flight indices 0..K-1)")
+    parser.add_argument("--flights", type=count_arg, help="number of flights K (flight indices 0..K-1)")
     parser.add_argument("--only", type=_indices, metavar="I[,J...]",
                         help="fly only these flights, in this process, and write their rows "
                         "(replay.csv), time series and plot to --out (replays a campaign's flight)")
@@ -1375,18 +1428,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vary", action="append", metavar="NAME=RANGE,...",
                         help="varied plant parameters, e.g. mass=±20%%,inertia=±30%%,wind=0..4N,"
                         f"latency=0..0.1s; names: {', '.join(PARAMS)}")
-    parser.add_argument("--seed", type=int, default=None, help="campaign seed (default sim.seed)")
+    parser.add_argument("--seed", type=seed_arg, default=None, help="campaign seed (default sim.seed)")
     parser.add_argument("--duration", type=float, default=None,
                         help="flight length, s (default: the whole scenario)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                         help="local Dask worker processes, 1 thread each (default: cores); "
                         "0 flies in this process without Dask")
-    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS", type=scheduler_address,
                         help="an existing Dask scheduler, e.g. tcp://scheduler-host:8786")
     parser.add_argument("--out", default="out/campaign", help="output directory (default out/campaign)")
     parser.add_argument("--law", default="c", choices=("c", "python"),
                         help="MPC law: the compiled C (default) or the Python reference")
-    parser.add_argument("--deadline-policy", dest="deadline_policy", default="count",
+    parser.add_argument("--deadline-policy", dest="deadline_policy", default=None,
                         choices=POLICIES, help="harness deadline policy (default count: "
                         "misses counted, commands on time, rows exactly reproducible)")
     parser.add_argument("--diverge-m", dest="diverge_m", type=float, default=1.0,
@@ -1452,9 +1505,14 @@ def main(args: argparse.Namespace) -> int:
             raise CampaignError("--batch: a number of flights per task >= 1")
         spec = make_spec(args.config, scenario=args.scenario, vary=args.vary, seed=args.seed,
                          duration=args.duration, law=args.law,
-                         deadline_policy=args.deadline_policy, diverge_m=args.diverge_m)
+                         deadline_policy=args.deadline_policy or "count", diverge_m=args.diverge_m)
+        if args.deadline_policy is None and spec.config().sim.deadline_policy != "count":
+            print(f"note: deadline policy count (misses counted, commands on time: rows "
+                  f"reproducible), where mpcgen sim flies sim.deadline_policy = "
+                  f"{spec.config().sim.deadline_policy}; --deadline-policy to choose",
+                  file=sys.stderr)
     except (CampaignError, ConfigError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"mpcgen: error: {e}", file=sys.stderr)
         return 2
     if any(v.name == "wind" for v in spec.vary):
         dur = spec.duration if spec.duration is not None else \
@@ -1464,17 +1522,20 @@ def main(args: argparse.Namespace) -> int:
         if dur <= start:
             print(f"warning: the gust blows from {start:g} s on: flights of {dur:g} s see no wind",
                   file=sys.stderr)
+    from mpcgen.cli import out_dir
+
+    out_dir(args.out, "--out")  # a file, or a path under one, is one line from mpcgen.cli
     if args.only is not None:
         return _replay(spec, args, controllers)
     if args.scaling:
         if args.workers < 2 or args.scheduler or args.repeat < 1:
-            print("error: --scaling compares 1 with --workers >= 2 local workers, "
+            print("mpcgen: error: --scaling compares 1 with --workers >= 2 local workers, "
                   "--repeat >= 1 times", file=sys.stderr)
             return 2
         try:
             measure_scaling(spec, args.out, args.flights, controllers, args.workers, args.repeat)
         except CampaignError as e:
-            print(f"error: {e}", file=sys.stderr)
+            print(f"mpcgen: error: {e}", file=sys.stderr)
             return 2
         return 0
     t0 = time.monotonic()
@@ -1484,7 +1545,7 @@ def main(args: argparse.Namespace) -> int:
                             scheduler=args.scheduler, retries=args.retries,
                             retry_errors=args.retry_errors, quiet=args.quiet, batch=args.batch)
     except CampaignError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"mpcgen: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"\ninterrupted: the finished flights are in {out / RESULTS}; "

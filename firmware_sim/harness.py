@@ -138,7 +138,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     if sim.deadline_policy not in POLICIES:
         raise ValueError(f"sim.deadline_policy: got {sim.deadline_policy!r}, expected one of {POLICIES}")
     dt = sim.physics_dt
-    log_every = _ticks(LOG_DT, dt, "the 5 ms log period")
+    log_every = _ticks(LOG_DT, dt, "the 5 ms log period", "sim.physics_dt", dt)
     n_ticks = int(round(scenario.duration / dt))
     n_ticks -= n_ticks % log_every
     seed = sim.seed if seed is None else seed
@@ -289,7 +289,10 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
         cols[f"status_{lp.name}"] = ST_hist[idx, j]
     stats = {
         lp.name: {
-            "period_s": lp.period * dt, "budget_us": lp.budget_us, "solves": len(lp.solve_ns),
+            # solves: every computation of the loop (as its statuses count them); timed: those
+            # with a measured solve time (a compiled law's)
+            "period_s": lp.period * dt, "budget_us": lp.budget_us,
+            "solves": sum(lp.statuses.values()), "timed": len(lp.solve_ns),
             "solve_ns": np.asarray(lp.solve_ns, dtype=np.int64), "deadline_misses": lp.misses,
             "dropped": lp.dropped, "statuses": dict(sorted(lp.statuses.items())),
         }

@@ -43,13 +43,14 @@ def summarize(log: FlightLog, scale: float = 1.0) -> dict:
     pos = np.column_stack([C["x"], C["y"], C["z"]])
     finite = bool(np.all(np.isfinite(pos)))
     r = rmse_xyz(ref, pos) if finite else {k: float("inf") for k in ("x", "y", "z", "xyz")}
-    timed = [lp for lp in log.loops.values() if lp["solves"] and lp["budget_us"] is not None]
+    timed = [lp for lp in log.loops.values() if len(lp["solve_ns"]) and lp["budget_us"] is not None]
     all_ns = np.concatenate([lp["solve_ns"] for lp in timed]) if timed else np.zeros(0)
     pwm = np.column_stack([C[f"pwm{i}"] for i in range(1, 5)])
     loops = {}
     for name, lp in log.loops.items():
         loops[name] = {
             "period_s": lp["period_s"], "budget_us": lp["budget_us"], "solves": lp["solves"],
+            "timed": len(lp["solve_ns"]),
             "deadline_misses": lp["deadline_misses"], "dropped": lp["dropped"],
             "statuses": {str(k): v for k, v in lp["statuses"].items()},
             "solve_us": solve_stats(lp["solve_ns"]),

@@ -112,7 +112,8 @@ class PIV:
         self.cfg, self.scenario = cfg, scenario
         v = cfg.vehicle
         self.m, self.g = v.mass, v.g
-        self.period = _ticks(1.0 / cfg.sim.piv_rate, cfg.sim.physics_dt, "1/sim.piv_rate")
+        self.period = _ticks(1.0 / cfg.sim.piv_rate, cfg.sim.physics_dt, "1/sim.piv_rate",
+                             "sim.piv_rate", cfg.sim.piv_rate)
         self.dt = self.period * cfg.sim.physics_dt
         if form == "paper":
             self.kp, self.ki, self.kv = KP_POS, KI_POS, KV_POS

@@ -110,7 +110,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", default="all",
                         help=f"the quadrotor's {', '.join(CONTROLLERS)}, or for any other config one "
                         "of its controllers, or all")
-    parser.add_argument("--seed", type=int, default=None, help="noise seed (default: sim.seed)")
+    from mpcgen.cli import seed_arg
+
+    parser.add_argument("--seed", type=seed_arg, default=None, help="noise seed (default: sim.seed)")
     parser.add_argument("--out", default="out/sim", help="output directory (default out/sim)")
     parser.add_argument("--law", default="c", choices=("c", "python"),
                         help="MPC law: the compiled C (default) or the Python reference")
@@ -121,22 +123,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``mpcgen sim``; returns the exit status."""
-    try:
-        cfg = load(args.config)
-        if not is_quadrotor(cfg):  # any other config: each controller against its own model
-            from .generic import main as generic_main
-            return generic_main(cfg, args)
-        for key, v, known in (("--scenario", args.scenario, SCENARIOS),
-                              ("--controller", args.controller, CONTROLLERS)):
-            if v != "all" and v not in known:
-                raise ConfigError(key, v, f"one of {list(known)} or all (the quadrotor's)")
-    except ConfigError as e:
-        print(f"mpcgen: error: {e}", file=sys.stderr)
-        return 2
+    from mpcgen.cli import out_dir
+
+    cfg = load(args.config)  # a ConfigError is one line from mpcgen.cli.main
+    out = out_dir(args.out, "--out")
+    if getattr(args, "build_dir", None):
+        out_dir(args.build_dir, "--build-dir")
+    if not is_quadrotor(cfg):  # any other config: each controller against its own model
+        from .generic import main as generic_main
+        return generic_main(cfg, args)
+    for key, v, known in (("--scenario", args.scenario, SCENARIOS),
+                          ("--controller", args.controller, CONTROLLERS)):
+        if v != "all" and v not in known:
+            raise ConfigError(key, v, f"one of {list(known)} or all (the quadrotor's)")
     scen = SCENARIOS if args.scenario == "all" else (args.scenario,)
     ctls = CONTROLLERS if args.controller == "all" else (args.controller,)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     quiet = bool(getattr(args, "quiet", False))
     law = getattr(args, "law", "c")
     from .plots import plot_all, plot_rmse  # matplotlib only where figures are drawn

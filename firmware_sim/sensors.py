@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from mpcgen.config import SimSettings
+from mpcgen.config import ConfigError, SimSettings
 
 VOLTAGE_TAU = 0.5  # s
 
@@ -36,7 +36,8 @@ class Sensors:
         self.rng = rng
         self.noise = noise
         dt = sim.physics_dt
-        self.mocap_every = _ticks(1.0 / sim.mocap_rate, dt, "1/sim.mocap_rate")
+        self.mocap_every = _ticks(1.0 / sim.mocap_rate, dt, "1/sim.mocap_rate", "sim.mocap_rate",
+                                  sim.mocap_rate)
         self.latency_ticks = int(round(sim.mocap_latency / dt))
         self.mocap_dt = self.mocap_every * dt
         wc = 2 * math.pi * sim.velocity_filter_hz
@@ -93,9 +94,15 @@ class Sensors:
         self.voltage += a * (voltage - self.voltage)
 
 
-def _ticks(period: float, dt: float, what: str) -> int:
+def _ticks(period: float, dt: float, what: str, key: str | None = None, value=None) -> int:
+    """``period`` in physics steps of ``dt``; a period that is not a whole number of them is
+    a :class:`ConfigError` of ``key`` (its config value ``value``) when given."""
     n = period / dt
     k = int(round(n))
     if k < 1 or abs(n - k) > 1e-6 * max(1.0, n):
+        why = (f"a value that makes {what} = {period:g} s a whole number of physics steps "
+               f"(sim.physics_dt = {dt:g} s)")
+        if key is not None:
+            raise ConfigError(key, value, why)
         raise ValueError(f"{what} = {period} s is not a whole number of physics steps of {dt} s")
     return k

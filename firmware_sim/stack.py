@@ -70,7 +70,7 @@ class MPCStack:
         dt = cfg.sim.physics_dt
         self.dt = dt
         self.loops = [
-            Loop(s.name, _ticks(s.Ts, dt, f"controllers.{s.name}.Ts"), fn, ap,
+            Loop(s.name, _ticks(s.Ts, dt, f"controllers.{s.name}.Ts", f"controllers.{s.name}.Ts", s.Ts), fn, ap,
                  budget_us(cfg, s.name, s.Ts))
             for s, fn, ap in (
                 (self.alt, self._alt, self._apply_alt),

@@ -84,6 +84,16 @@ def _model_lines(s) -> list[str]:
     return out
 
 
+def _precision_notes(d: LawData) -> str:
+    """What cond(H) means for the builds: too large for float, or for an accurate double."""
+    from .codegen import precision_warning
+
+    notes = [what for what, prec in (("too large for a float build", "float"),
+                                      ("results in double may be inaccurate", "double"))
+             if precision_warning(d, prec)]
+    return f"  ({'; '.join(notes)})" if notes else ""
+
+
 def format_report(d: LawData, r: ControllerReport) -> str:
     """``controller_report`` as the text ``mpcgen check`` prints."""
     s = d.spec
@@ -99,7 +109,7 @@ def format_report(d: LawData, r: ControllerReport) -> str:
         f"  Q diag {np.diag(s.Q).tolist()}, R diag {np.diag(s.R).tolist()}",
         f"  bounds u_min {s.u_min.tolist()}, u_max {s.u_max.tolist()}, u_ref {s.u_ref.tolist()}",
         *_model_lines(s),
-        f"  cond(H) {r.cond_H:.3g}" + ("  (too large for a float build)" if r.cond_H * 2**-24 > 1e-5 else ""),
+        f"  cond(H) {r.cond_H:.3g}" + _precision_notes(d),
         f"  controllable {'yes' if r.controllable else 'no'}, stabilizable {'yes' if r.stabilizable else 'NO'}",
         "  first-move gains u = Kx x + Kw w + Kud ud + k0 (Kw summed over the horizon):",
     ]

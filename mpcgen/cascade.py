@@ -174,36 +174,33 @@ class LiftedCascade:
 
     def monodromy(self) -> np.ndarray:
         """The state-transition matrix of the lifted loop over one period of the cascade
-        (all rates, holds and delays): the cascade is stable when its spectral radius is < 1."""
-        n = self.n
-        Mono = np.eye(n)
+        (all rates, holds and delays): the cascade is stable when its spectral radius is < 1.
+        Built by updating only the rows each event changes."""
+        Mono = np.eye(self.n)
         for step in range(self.n_period):
             # 1. delayed outputs that fall due, then new samples (outer to inner)
             for p in self.parts:
                 h0, h1, p0, p1 = self.idx[p.name]
                 if p.delay > 0 and (step - p.delay) % p.period == 0 and step >= 0:
-                    T = np.eye(n)
-                    T[h0:h1] = 0
-                    T[h0:h1, p0:p1] = np.eye(h1 - h0)
-                    Mono = T @ Mono
+                    Mono[h0:h1] = Mono[p0:p1]
                     self._route(p, Mono)
                 if step % p.period == 0:
-                    T = np.eye(n)
-                    rows = self._law_rows(p, step)
-                    tgt = (h0, h1) if p.delay == 0 else (p0, p1)
-                    T[tgt[0]:tgt[1]] = rows
+                    rows = self._law_rows(p, step) @ Mono
                     if p.delay == 0:
-                        T[p0:p1] = 0  # the pending register is unused
-                    Mono = T @ Mono
-                    if p.delay == 0:
+                        Mono[h0:h1] = rows
+                        Mono[p0:p1] = 0  # the pending register is unused
                         self._route(p, Mono)
+                    else:
+                        Mono[p0:p1] = rows
             # 2. plant over one fine step with the held plant inputs
-            T = np.eye(n)
-            T[:16] = 0
-            T[:16, :16] = self.Phi
-            T[:16, 16:20] = self.Gam
-            Mono = T @ Mono
+            Mono[:16] = self.Phi @ Mono[:16] + self.Gam @ Mono[16:20]
         return Mono
+
+    def work(self) -> float:
+        """Floating-point operations of one :meth:`monodromy` (an estimate)."""
+        law = sum(self.n_period / p.period * (self.idx[p.name][1] - self.idx[p.name][0])
+                  for p in self.parts)
+        return 2.0 * self.n * self.n * (law + self.n_period * 20.0 / self.n * 16.0 + 1.0)
 
     def _route(self, p: LoopPart, Mono: np.ndarray) -> None:
         """Copy a plant-driving loop's held output into the held plant inputs (in place)."""
@@ -216,6 +213,47 @@ class LiftedCascade:
     def rho(self) -> float:
         """Spectral radius of the monodromy matrix."""
         return float(np.abs(np.linalg.eigvals(self.monodromy())).max())
+
+
+# Bounds of the analysis, so that `mpcgen check` ends within a minute on any accepted config:
+# the common period of the loops on the grid (the shipped cascade needs 250 steps), and the
+# estimated floating-point work of the spectral radius and of the margin search (the shipped
+# cascade needs about 1e7 and 5e9, a few seconds). Beyond them check says what it skipped and why.
+MAX_PERIOD_STEPS = 4000
+MAX_WORK = 1e9
+MAX_MARGIN_WORK = 1.5e10
+
+
+def not_analysable(cfg: Config, datas: dict[str, LawData] | None = None) -> str | None:
+    """Why the cascade of ``cfg`` cannot be analysed within the bounds, or None."""
+    if cfg.vehicle is None or any(not isinstance(s.model, str) for s in cfg.controllers.values()):
+        return "it needs the quadrotor models (named models and [vehicle])"
+    h = cfg.analysis.resolution
+    for name, s in cfg.controllers.items():
+        if abs(round(s.Ts / h) * h - s.Ts) > 1e-9 * s.Ts:
+            return (f"controllers.{name}.Ts = {s.Ts:g} s is not a multiple of "
+                    f"analysis.resolution = {h:g} s")
+    links = {l.source for l in cfg.cascade}
+    for name, s in cfg.controllers.items():
+        if NAMED_MODELS[s.model]["inputs"][0] not in PLANT_INPUTS and name not in links:
+            return f"controller {name!r} drives no plant input and feeds no loop (no [[cascade]] from it)"
+    steps = math.lcm(*(round(s.Ts / h) for s in cfg.controllers.values()))
+    if steps > MAX_PERIOD_STEPS:
+        return (f"the loops' common period is {steps} steps of analysis.resolution = {h:g} s, "
+                f"more than {MAX_PERIOD_STEPS} (choose sample times with a shorter common multiple)")
+    with np.errstate(all="ignore"):
+        try:
+            Phi, Gam = discrete_plant(cfg.vehicle, h)
+            finite = bool(np.isfinite(Phi).all() and np.isfinite(Gam).all())
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+            finite = False
+    if not finite:
+        return "the linearised plant over one grid step is not finite (extreme [vehicle] values)"
+    lifted = LiftedCascade(cfg, datas)
+    if lifted.work() > MAX_WORK:
+        return (f"the lifted model has {lifted.n} states over {lifted.n_period} steps: about "
+                f"{lifted.work():.2g} operations, more than {MAX_WORK:g}")
+    return None
 
 
 def loop_time_constant(d: LawData) -> float:
@@ -239,9 +277,10 @@ def _bisect(f, lo, hi, iters=30):
     return lo
 
 
-def analyse(cfg: Config, margins: bool = True) -> CascadeReport:
-    """Spectral radius, stability, time-scale separation and margins of the cascade."""
-    datas = all_law_data(cfg)
+def analyse(cfg: Config, margins: bool = True, datas: dict[str, LawData] | None = None) -> CascadeReport:
+    """Spectral radius, stability, time-scale separation and margins of the cascade (see
+    :func:`not_analysable` for the configs it can analyse)."""
+    datas = datas or all_law_data(cfg)
     base = LiftedCascade(cfg, datas)
     Mono = base.monodromy()
     lam, vecs = np.linalg.eig(Mono)
@@ -261,6 +300,11 @@ def analyse(cfg: Config, margins: bool = True) -> CascadeReport:
     for l in cfg.cascade:
         to, ti = rep.loops[l.source]["tau"], rep.loops[l.target]["tau"]
         rep.separation[f"{l.source}->{l.target}"] = to / ti if ti > 0 else math.inf
+    trials = sum(p.period for p in base.parts) + 40 * len(base.parts)
+    if margins and trials * base.work() > MAX_MARGIN_WORK:
+        rep.notes.append(f"margins not computed: about {trials * base.work():.2g} operations, "
+                         f"more than {MAX_MARGIN_WORK:g}")
+        margins = False
     if not margins:
         return rep
 
@@ -308,6 +352,8 @@ def strict_failures(cfg: Config, rep: CascadeReport) -> list[str]:
         out.append(f"the cascade is unstable (spectral radius {rep.rho:.4f} >= 1)")
         return out
     for name, r in rep.loops.items():
+        if "delay_margin" not in r:  # margins not computed (see the report's notes)
+            continue
         if r["delay_margin"] < an.min_delay_margin - 1e-12:
             out.append(f"{name}: delay margin {r['delay_margin'] * 1e3:g} ms is below "
                        f"analysis.min_delay_margin = {an.min_delay_margin * 1e3:g} ms")
@@ -339,4 +385,5 @@ def format_report(rep: CascadeReport) -> str:
         lines.append(s)
     for k, v in rep.separation.items():
         lines.append(f"  time-scale separation {k}: {v:.3g}x")
+    lines += [f"  note: {n}" for n in rep.notes]
     return "\n".join(lines)

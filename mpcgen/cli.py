@@ -10,9 +10,48 @@ from pathlib import Path
 
 from . import __version__
 from .config import ConfigError, load
+from .outputs import OutputError
 
 EXIT_CHECK_FAILED = 1  # mpcgen check --strict: unstable cascade or margins below the config's
 EXIT_BAD_CONFIG = 2
+
+
+class UsageError(Exception):
+    """A bad argument or path on the command line: printed as one line, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line ``mpcgen: error: [COMMAND: ]...``."""
+
+    def error(self, message):  # noqa: D401 - argparse's hook
+        sub = self.prog.split(" ", 1)[1] if " " in self.prog else ""
+        self.exit(EXIT_BAD_CONFIG, f"mpcgen: error: {sub + ': ' if sub else ''}{message} "
+                                   f"(see {self.prog} --help)\n")
+
+
+def out_dir(path: str | Path, option: str) -> Path:
+    """``path`` as an output directory, created if missing; a path that is a file, or under
+    one, or cannot be created is a :class:`UsageError`."""
+    p = Path(path)
+    for q in [p, *p.parents]:
+        if q.exists() and not q.is_dir():
+            raise UsageError(f"{option} {path}: {q} is a file, not a directory")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"{option} {path}: {e.strerror or e}") from None
+    return p
+
+
+def seed_arg(text: str) -> int:
+    """An argparse type: a seed >= 0 (numpy's generators take no negative seed)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer seed >= 0") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer seed >= 0")
+    return v
 
 
 def _cmd_check(args) -> int:
@@ -20,9 +59,10 @@ def _cmd_check(args) -> int:
     from .laws import all_law_data
 
     cfg = load(args.config)
+    datas = all_law_data(cfg)  # part of the validation: weights and model give a solvable QP
     print(f"config {cfg.name} ({args.config}): {len(cfg.controllers)} controller(s), valid")
     status = 0
-    for name, d in all_law_data(cfg).items():
+    for name, d in datas.items():
         r = controller_report(d)
         print()
         print(format_report(d, r))
@@ -35,10 +75,11 @@ def _cmd_check(args) -> int:
         pairs = ", ".join(f"{a} -> {b}" for a, b in zip(src.labels["inputs"], outs))
         print(f"\ncascade {link.source} -> {link.target}: {pairs}"
               f" (rates {1 / src.Ts:g} Hz -> {1 / dst.Ts:g} Hz)")
-    if cfg.vehicle is not None and all(isinstance(s.model, str) for s in cfg.controllers.values()):
-        from .cascade import analyse, format_report as format_cascade, strict_failures
+    from .cascade import analyse, format_report as format_cascade, not_analysable, strict_failures
 
-        rep = analyse(cfg)
+    why_not = not_analysable(cfg, datas)
+    if why_not is None:
+        rep = analyse(cfg, datas=datas)
         print()
         print(format_cascade(rep))
         failures = strict_failures(cfg, rep)
@@ -46,8 +87,8 @@ def _cmd_check(args) -> int:
             print(f"  {'FAIL' if args.strict else 'warning'}: {f}")
         if failures and args.strict:
             status = EXIT_CHECK_FAILED
-    elif args.strict:
-        print("\nno cascade analysis: it needs the quadrotor models (named models and [vehicle])")
+    else:
+        print(f"\nno cascade analysis: {why_not}")
     if not args.no_certify:
         import tempfile
 
@@ -69,7 +110,8 @@ def _cmd_build(args) -> int:
     from .codegen import PrecisionWarning, generate
 
     cfg = load(args.config)
-    out = Path(args.out) if args.out else Path("generated") / cfg.name
+    out = out_dir(args.out if args.out else Path("generated") / cfg.name, "--out")
+    build_dir = out_dir(args.build_dir, "--build-dir") if args.build_dir else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", PrecisionWarning)
         files = generate(cfg, out, precision=args.precision)
@@ -80,13 +122,12 @@ def _cmd_build(args) -> int:
     if not args.no_compile:
         from .build import build_extension
 
-        build_dir = Path(args.build_dir) if args.build_dir else Path("build") / cfg.name / args.precision
-        so = build_extension(out, build_dir)
+        so = build_extension(out, build_dir or Path("build") / cfg.name / args.precision)
         print(f"compiled {so}")
     if args.report:  # Cortex-M4 size and stack table (mpcgen/targets.py), under build/, not out
         from .targets import report_command
 
-        return report_command(cfg, Path(args.build_dir) if args.build_dir else Path("build") / cfg.name)
+        return report_command(cfg, build_dir or Path("build") / cfg.name)
     return 0
 
 
@@ -108,9 +149,20 @@ DELEGATED = (
 )
 
 
+def count_arg(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1")
+    return v
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``mpcgen`` argument parser with one subparser per command."""
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="mpcgen",
         description="Turn linear MPCs described in a TOML config into dependency-free C, "
         "and check, fly and benchmark them.",
@@ -119,6 +171,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"mpcgen {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p.subcommands = sub.choices  # name -> parser, for errors in the subcommand's own words
 
     c = sub.add_parser("check", help="validate a config and report on each controller",
                        description="Validate CONFIG, then print per controller its dimensions, "
@@ -132,7 +185,7 @@ def make_parser() -> argparse.ArgumentParser:
                    "exceeds its iteration cap or time budget")
     c.add_argument("--no-certify", action="store_true",
                    help="skip the sampled QP work bound (it compiles the C, ~2 s)")
-    c.add_argument("--samples", type=int, default=5000,
+    c.add_argument("--samples", type=count_arg, default=5000,
                    help="instances per controller for the QP work bound (default 5000)")
     c.set_defaults(func=_cmd_check)
 
@@ -159,12 +212,20 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``mpcgen`` with ``argv`` (default: the command line); returns the exit status."""
-    args = make_parser().parse_args(argv)
+    """Run the command line; returns the exit status (2 for any bad config, argument or path,
+    printed as one line ``mpcgen: error: ...``)."""
+    parser = make_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # in the words of the subcommand that was given them
+        parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
-    except ConfigError as e:
+    except (ConfigError, UsageError, OutputError) as e:
         print(f"mpcgen: error: {e}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    except OSError as e:  # a path of the command line that cannot be read or written
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"mpcgen: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
 
 

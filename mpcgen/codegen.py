@@ -17,6 +17,7 @@ M's packed lower triangle, about half the bytes, at two to three times the instr
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import re
@@ -31,8 +32,9 @@ import numpy as np
 
 from . import __version__
 from .codegen_constraints import general_terms, render_general_header, render_general_source, solver_parts
-from .config import Config, Law
+from .config import Config, ConfigError, Law
 from .laws import LawData, all_law_data
+from .outputs import write_files
 
 # The C templates: package data of an installed mpcgen (mpcgen/templates/, pyproject.toml),
 # else the repository's templates/ (a source checkout or an editable install).
@@ -44,7 +46,7 @@ PRECISIONS = ("double", "float")
 
 
 class PrecisionWarning(UserWarning):
-    """A float build of a controller whose H is too ill-conditioned for single precision."""
+    """A build of a controller whose H is too ill-conditioned for its precision."""
 
 
 @dataclass(frozen=True)
@@ -95,10 +97,71 @@ def _prefix(text: str, name: str | None, cfg_name: str) -> str:
     return re.sub(r"\bCFG_", f"{cfg_name.upper()}_", text)
 
 
+@functools.lru_cache(maxsize=1)
+def _template_names():
+    """The C identifiers of the templates after their prefix, as (case, suffix) pairs: of a
+    controller's header (seen by every controller's and the extension's translation unit),
+    of its source, and of the solver's header (included by every controller); and the macro
+    definitions of both headers by identifier (a macro defined identically twice is valid C)."""
+    texts = {f: (TEMPLATES / f).read_text() for f in ("controller.h", "controller.c", "solver.h")}
+
+    def scan(text, pattern):
+        return frozenset(("lower" if m.group(1).islower() else "upper", m.group(2))
+                         for m in re.finditer(pattern, text))
+
+    header = scan(texts["controller.h"], r"\$\{?([pP])\}?_(\w+)")
+    source = header | scan(texts["controller.c"], r"\b(ctl|CTL)_(\w+)")
+    solver = scan(texts["solver.h"], r"\b(cfg|CFG)_(\w+)")
+    macros = {}
+    for f, pattern in (("controller.h", r"\$\{?P\}?_(\w+)"), ("solver.h", r"CFG_(\w+)")):
+        for m in re.finditer(rf"^#define {pattern}(.*)$", texts[f], re.M):
+            macros.setdefault(m.group(1), set()).add(re.sub(r"/\*.*?\*/", "", m.group(2)).strip())
+    return header, source, solver, {k: v for k, v in macros.items() if len(v) == 1}
+
+
+def name_clash(cfg_name: str, name: str, others=()) -> str | None:
+    """Why controller ``name`` of config ``cfg_name`` cannot be generated, or None: its files
+    would overwrite the shared solver's, the prefix rewrite would change its own identifiers
+    or include, or one of its C identifiers would be one of the solver's or of the
+    controllers ``others``."""
+    if name.lower() == f"{cfg_name}_solver".lower():
+        return f"its files would be the shared solver's {cfg_name}_solver.c/.h"
+    probe = f'#include "{name}.h" ctl_q CTL_Q'
+    if _prefix(probe, name, cfg_name) != f'#include "{name}.h" {name}_q {name.upper()}_Q':
+        return "the ctl_/cfg_ prefixes of the templates would be rewritten inside it"
+    header, source, solver, same_macros = _template_names()
+
+    def ids(prefix, suffixes):
+        return {(prefix if case == "lower" else prefix.upper()) + "_" + s: s for case, s in suffixes}
+
+    mine, theirs = ids(name, source), ids(cfg_name, solver)
+    both = sorted(i for i in set(mine) & set(theirs)
+                  if not (mine[i] == theirs[i] and mine[i] in same_macros and i.isupper()))
+    if both:
+        return f"{both[0]} would be defined by the controller and by the solver"
+    for other in others:
+        both = sorted(set(ids(name, header)) & set(ids(other, header)))
+        if both:
+            return f"{both[0]} would be defined by controllers {name!r} and {other!r}"
+    return None
+
+
 def _vector(prec: Precision, values, per_line: int = 6, indent: str = "    ", inward: int = 0) -> str:
     vals = [prec.literal(v, inward) for v in np.ravel(values)]
     lines = [", ".join(vals[i : i + per_line]) for i in range(0, len(vals), per_line)]
     return "{\n" + ",\n".join(indent + ln for ln in lines) + "\n}"
+
+
+def _box_literals(prec: Precision, lb, ub) -> tuple[list[str], list[str]]:
+    """The bounds as literals, rounded inward (the box never widens), except where rounding
+    inward would invert a box narrower than the precision (u_min == u_max, not representable):
+    there both ends are the nearest value of the precision."""
+    lo = [prec.literal(v, 1) for v in lb]
+    hi = [prec.literal(v, -1) for v in ub]
+    for i, (a, b) in enumerate(zip(lo, hi)):
+        if float(a.rstrip("f")) > float(b.rstrip("f")):
+            lo[i] = hi[i] = prec.literal(0.5 * (lb[i] + ub[i]))
+    return lo, hi
 
 
 def banner(cfg: Config, name: str | None = None) -> str:
@@ -218,6 +281,8 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
     def init(v, inward=0):
         return "{" + ", ".join(prec.literal(e, inward) for e in v) + "}"
 
+    box = _box_literals(prec, s.u_min, s.u_max)
+
     return tmpl.substitute(
         banner=banner(cfg, s.name), about=_about(cfg, data), P=s.name.upper(), p=s.name,
         name=s.name, cfg=cfg.name,
@@ -226,7 +291,7 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
         N=s.N, nz=data.nz, np=data.n_param, Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter,
         guard=f"{s.input_guard:g}", law=s.law.value, states=", ".join(lab["states"]),
         inputs=", ".join(lab["inputs"]), outputs=", ".join(lab["outputs"]),
-        u_min=init(s.u_min, 1), u_max=init(s.u_max, -1), u_ref=init(s.u_ref),
+        u_min="{" + ", ".join(box[0]) + "}", u_max="{" + ", ".join(box[1]) + "}", u_ref=init(s.u_ref),
         cascade=_cascade_text(cfg, s.name)[0],
     )
 
@@ -423,7 +488,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
                 f"{real} {nm}_grad[{sum(g.size for g in grad)}] = "
                 f"{_vector(prec, np.concatenate(grad))};",
             ]
-        lits = ([prec.literal(v, 1) for v in b.lb] + [prec.literal(v, -1) for v in b.ub]
+        lits = (sum(_box_literals(prec, b.lb, b.ub), [])
                 + [prec.literal(v) for v in b.lb - prec.tol * (1 + np.abs(b.lb))]
                 + [prec.literal(v) for v in b.ub + prec.tol * (1 + np.abs(b.ub))])
         parts += [
@@ -479,7 +544,42 @@ def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
 
 def float_ok(data: LawData) -> bool:
     """Single precision is adequate where κ(H)·2⁻²⁴ <= 1e-5."""
-    return data.cond_H * 2.0**-24 <= 1e-5
+    return data.cond_H <= FLOAT_KAPPA_LIMIT
+
+
+FLOAT_KAPPA_LIMIT = 1e-5 * 2.0**24  # κ(H) of a float build: κ·2⁻²⁴ <= 1e-5
+# κ(H) above which the double solver's result may be inaccurate, per route: from the error
+# of the generated solver against planted optima (docs/reliability.md), the κ where its worst
+# relative error passes 1e-6 (the size route forms the gradient from the Toeplitz data and
+# loses about κ² eps) or the end of the measured range (the speed route).
+DOUBLE_KAPPA_WARN = {"speed": 1e11, "size": 1e7}
+FLOAT_MAX = float(np.finfo(np.float32).max)
+
+
+def precision_warning(data: LawData, precision: str) -> str | None:
+    """The warning a build of ``data`` in ``precision`` deserves, or None."""
+    k, s = data.cond_H, data.spec
+    if precision == "float" and not float_ok(data):
+        return (f"controller {s.name!r}: kappa(H) = {k:.4g} is above {FLOAT_KAPPA_LIMIT:.4g}, the "
+                f"limit of a float build (kappa * 2^-24 <= 1e-5); expect errors near "
+                f"{k * 2**-24:.1g} relative, or build it in double")
+    if precision == "double" and k > DOUBLE_KAPPA_WARN[s.optimize]:
+        return (f"controller {s.name!r}: kappa(H) = {k:.3g} is above {DOUBLE_KAPPA_WARN[s.optimize]:g}, "
+                f"where the solver's results on the {s.optimize!r} route may be inaccurate "
+                "(relative errors above 1e-6); scale the weights or shorten the horizon"
+                + (', or use optimize = "speed"' if s.optimize == "size" else ""))
+    return None
+
+
+def _float_range(data: LawData) -> None:
+    """Refuse a float build whose constant data is beyond the float range (it would saturate)."""
+    arrays = [data.qp.H] + [v for b in getattr(data, "blocks", ()) for v in vars(b).values()
+                            if isinstance(v, np.ndarray) and v.dtype.kind == "f" and v.size]
+    worst = float(max(np.abs(a).max() for a in arrays))
+    if not worst <= FLOAT_MAX / 1e3:
+        raise ConfigError(f"controllers.{data.spec.name}", f"data up to {worst:.3g}",
+                          f"values within the float range (<= {FLOAT_MAX / 1e3:.3g}) for a float "
+                          "build; build it in double or scale the weights")
 
 
 def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, str]:
@@ -493,13 +593,11 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
     files: dict[str, str] = {}
     sizes = {}
     for name, d in datas.items():
-        if precision == "float" and not float_ok(d):
-            warnings.warn(
-                f"controller {name!r}: kappa(H) = {d.cond_H:.3g} is too large for float "
-                f"(kappa * 2^-24 = {d.cond_H * 2**-24:.2g} > 1e-5); expect errors near "
-                f"{d.cond_H * 2**-24:.1g} relative, or build it in double",
-                PrecisionWarning, stacklevel=2,
-            )
+        if precision == "float":
+            _float_range(d)
+        message = precision_warning(d, precision)
+        if message:
+            warnings.warn(message, PrecisionWarning, stacklevel=2)
         s = d.spec
         if s.general:
             files[f"{name}.h"] = render_general_header(cfg, d, prec, banner(cfg, name), TEMPLATES)
@@ -531,7 +629,5 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         "files": {f: hashlib.sha256(t.encode()).hexdigest() for f, t in sorted(files.items())},
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"
-    outdir.mkdir(parents=True, exist_ok=True)
-    for fname, text in files.items():
-        (outdir / fname).write_text(text)
+    write_files(Path(outdir), files)  # only files mpcgen owns (mpcgen/outputs.py)
     return files

@@ -70,7 +70,8 @@ class Block:
 def _input_groups(H: np.ndarray, nu: int, N: int) -> list[list[int]]:
     """Connected components of the inputs under "some move of a and some move of b share a
     nonzero entry of H" (exact structural zeros, with a 1e-14 relative floor)."""
-    scale = np.sqrt(np.outer(np.diag(H), np.diag(H)))
+    root_diag = np.sqrt(np.diag(H))
+    scale = np.outer(root_diag, root_diag)  # sqrt(H_aa H_bb), without overflow
     coupled = np.abs(H) > 1e-14 * scale
     parent = list(range(nu))
 
@@ -224,6 +225,10 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
             f"controllers.{spec.name}", {"Q": np.diag(spec.Q).tolist(), "R": np.diag(spec.R).tolist()},
             "weights and a model whose condensed Hessian is finite and positive definite in double",
         )
+    if not d.cond_H <= KAPPA_MAX:
+        raise ConfigError(f"controllers.{spec.name}", f"kappa(H) = {d.cond_H:.3g}",
+                          f"a condensed Hessian with kappa(H) <= {KAPPA_MAX:g}, which the solver "
+                          "can factor (scale the weights, shorten the horizon or stabilise the model)")
     return d
 
 
@@ -243,6 +248,10 @@ def terminal_weight(spec: ControllerSpec, dm: DiscreteModel) -> np.ndarray | Non
         raise ConfigError(f"controllers.{spec.name}.terminal", "dare",
                           "a model and Q, R whose discrete Riccati equation has a stabilising "
                           "solution ((A, B) stabilisable, (C'QC, A) detectable), or a matrix") from None
+
+
+# Largest κ(H) accepted: the solver's factor updates refuse pivots below 1e-14 of the diagonal.
+KAPPA_MAX = 1e13
 
 
 def all_law_data(cfg: Config) -> dict[str, LawData]:

@@ -306,6 +306,46 @@ BAD = [
                  '"late"', id="value-sim-deadline_policy"),
     pytest.param(controller() + '[sim]\ngust_intervals = "all"\n', "sim.gust_intervals", "'all'",
                  '"common"', id="value-sim-gust_intervals"),
+    # -- names whose generated files or C symbols collide (config "cfg" below)
+    *[pytest.param('name = "q"\n' + controller(n), f"controllers.{n}", f"'{n}'", why, id=f"name-{n}")
+      for n, why in [("q_solver", "q_solver.c"), ("Q_Solver", "q_solver.c"), ("q_block", "q_block_qp"),
+                     ("q_blocks", "q_blocks_solve"), ("cfg", "prefixes"), ("CFG", "prefixes"),
+                     ("Cfg", "prefixes"), ("cfg_x", "prefixes"), ("ctl_x", "prefixes"),
+                     ("CTL_x", "prefixes")]],
+    pytest.param(controller("c" * 65), "controllers." + "c" * 20 + "...", "'ccc",
+                 "at most 64 characters", id="name-too-long"),
+    pytest.param(f'name = "{"n" * 300}"\n' + controller(), "name", "'nnn", "at most 64 characters",
+                 id="config-name-too-long"),
+    # -- values the generated C cannot represent
+    pytest.param(controller(ctl={"u_max": "[1.7976931348623157e308]"}), "controllers.c.u_max[0]",
+                 "1.797", "within +-1e+300", id="bound-near-DBL_MAX"),
+    pytest.param(controller(ctl={"u_min": "[-1.7976931348e308]"}), "controllers.c.u_min[0]",
+                 "-1.797", "within +-1e+300", id="lower-bound-near-minus-DBL_MAX"),
+    pytest.param(controller(ctl={"qp_max_iter": str(2**31)}), "controllers.c.qp_max_iter",
+                 "2147483648", "<= 32767", id="qp_max_iter-beyond-int"),
+    pytest.param(controller(ctl={"qp_max_iter": "32768"}), "controllers.c.qp_max_iter",
+                 "32768", "<= 32767", id="qp_max_iter-beyond-16-bit-int"),
+    # -- sizes beyond the bounds that keep check within a minute
+    pytest.param(controller(ctl={"N": "1000"}), "controllers.c.N", "1000", "<= 100", id="N-1000"),
+    pytest.param(controller(ctl={"N": "61", "Q": "[1.0, 1.0]", "R": "[1.0, 1.0]",
+                                 "u_min": "[-1.0, -1.0]", "u_max": "[1.0, 1.0]"}, model=TWO_MODEL),
+                 "controllers.c.N", "61", "at most 120", id="qp-size"),
+    pytest.param(controller(ctl={"N": "100"}, model={"A": "[[-1.0]]", "B": "[[1.0]]",
+                                                     "C": "[" + ", ".join(["[1.0]"] * 3) + "]"})
+                 .replace("Q = [1.0]", "Q = [1.0, 1.0, 1.0]"),
+                 "controllers.c.N", "100", "parameters at most 300", id="parameter-count"),
+    pytest.param(controller(model={"A": "[" + ", ".join(["[" + ", ".join(["0.0"] * 61) + "]"] * 61) + "]",
+                                   "B": "[" + ", ".join(["[1.0]"] * 61) + "]",
+                                   "C": "[[" + ", ".join(["1.0"] * 61) + "]]"}),
+                 "controllers.c.model.A", "61 states", "at most 60", id="too-many-states"),
+    pytest.param("".join(controller(f"c{i}", ctl={"N": "100"}) for i in range(4)), "controllers",
+                 "400 QP variables", "at most 360", id="total-qp-size"),
+    pytest.param("".join(controller(f"c{i}") for i in range(17)), "controllers",
+                 "17 controllers", "at most 16", id="controller-count"),
+    # -- a Hessian the solver cannot factor: an unstable model over a long horizon
+    pytest.param(controller(ctl={"N": "60", "Ts": "0.5", "R": "[1e-6]"},
+                            model={"A": "[[0.5]]", "B": "[[1.0]]", "C": "[[1.0]]"}),
+                 "controllers.c", "kappa(H)", "kappa(H) <= 1e+13", id="kappa-beyond-factor"),
 ]
 
 

@@ -38,16 +38,18 @@ PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",)}
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The arguments of ``mpcgen bench``."""
+    from ..cli import count_arg, seed_arg
+
     p.add_argument("config", help="path of the TOML config")
     p.add_argument("--out", help="output directory for bench.json (default out/bench)")
     p.add_argument("--build-dir", help="where everything is built (default build/bench/<name>)")
-    p.add_argument("--instances", type=int, default=1000,
+    p.add_argument("--instances", type=count_arg, default=1000,
                    help="instances per controller (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the instance generator")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the instance generator")
     p.add_argument("--sequence", metavar="NPZ",
                    help="use a recorded sequence (NAME.x, NAME.w, NAME.ud arrays) instead of "
                    "generating one; its first --instances instances are used")
-    p.add_argument("--reps", type=int, default=10,
+    p.add_argument("--reps", type=count_arg, default=10,
                    help="repetitions of the timed sequence; per instance the least time is kept")
     p.add_argument("--no-callgrind", action="store_true", help="skip instruction counts")
     p.add_argument("--no-sizes", action="store_true", help="skip the code-size builds")
@@ -289,17 +291,25 @@ def _json_default(o):
 
 def main(args) -> int:
     """``mpcgen bench`` with parsed ``args``: run, print the tables, say where it wrote."""
+    from ..cli import UsageError, out_dir
+
     cfg = load(args.config)
     for n, c in cfg.controllers.items():
         if c.general:  # its drivers, peers and references are the box-constrained QP's
             raise ConfigError(f"controllers.{n}", "output, rate or general constraints or Rd",
                               "a controller with input bounds only (mpcgen bench measures the "
                               "box-constrained QP)")
-    out = Path(args.out) if args.out else Path("out") / "bench"
-    build = Path(args.build_dir) if args.build_dir else Path("build") / "bench" / cfg.name
-    cache = Path(args.build_dir) / "cache" if args.build_dir else Path("build") / "bench" / "cache"
     peers = tuple(p.strip() for p in (args.peers or "").split(",")
                   if p.strip() and p.strip() != "none")
+    unknown = [p for p in peers if p not in PEER_SOLVERS]
+    if unknown:
+        raise UsageError(f"--peers: {', '.join(unknown)}: expected {', '.join(PEER_SOLVERS)} or none")
+    if args.sequence and not Path(args.sequence).is_file():
+        raise UsageError(f"--sequence {args.sequence}: no such file")
+    out = out_dir(args.out or Path("out") / "bench", "--out")
+    build = out_dir(Path(args.build_dir) if args.build_dir else Path("build") / "bench" / cfg.name,
+                    "--build-dir")
+    cache = Path(args.build_dir) / "cache" if args.build_dir else Path("build") / "bench" / "cache"
     report = run_bench(cfg, out, build, n=args.instances, seed=args.seed,
                        sequence=args.sequence, reps=args.reps, callgrind=not args.no_callgrind,
                        sizes=not args.no_sizes, peers=peers, cache=cache,
