@@ -781,17 +781,28 @@ SCHEDULER_TIMEOUT_S = 10
 
 def _connect(Client, scheduler: str):
     """A client of the Dask scheduler at ``scheduler``; nothing answering like one within
-    SCHEDULER_TIMEOUT_S (a closed port, another server) is a :class:`CampaignError`."""
+    SCHEDULER_TIMEOUT_S (a closed port, another server) is a :class:`CampaignError`. The
+    client is made in a thread with a deadline: against a server that accepts the connection
+    and never answers, distributed's own timeout does not end the handshake."""
     import dask
 
-    t = f"{SCHEDULER_TIMEOUT_S}s"
-    try:
-        with dask.config.set({"distributed.comm.timeouts.connect": t,
-                              "distributed.comm.timeouts.tcp": t}):
-            return Client(scheduler, timeout=t)
-    except (OSError, TimeoutError, ValueError) as e:
-        raise CampaignError(f"--scheduler {scheduler}: no Dask scheduler answered within "
-                            f"{SCHEDULER_TIMEOUT_S} s ({type(e).__name__})") from None
+    got: dict = {}
+
+    def attempt():
+        try:
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{SCHEDULER_TIMEOUT_S}s"}):
+                got["client"] = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+        except Exception as e:  # reported below, in one line
+            got["error"] = e
+
+    t = threading.Thread(target=attempt, name="dask-connect", daemon=True)
+    t.start()
+    t.join(SCHEDULER_TIMEOUT_S + 2)
+    if "client" in got:
+        return got["client"]
+    why = type(got["error"]).__name__ if "error" in got else "no answer"
+    raise CampaignError(f"--scheduler {scheduler}: no Dask scheduler answered within "
+                        f"{SCHEDULER_TIMEOUT_S} s ({why})")
 
 
 def scheduler_address(text: str) -> str:

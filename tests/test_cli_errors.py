@@ -162,7 +162,7 @@ def test_sim_that_cannot_fly_the_config_is_one_line(tmp_path):
 def fast_scheduler_timeout(monkeypatch):
     from firmware_sim import campaign as cp
 
-    monkeypatch.setattr(cp, "SCHEDULER_TIMEOUT_S", 2)
+    monkeypatch.setattr(cp, "SCHEDULER_TIMEOUT_S", 5)
 
 
 def _free_port() -> int:

@@ -167,3 +167,51 @@ def _modname(src: Path) -> str:
 def test_load_of_the_built_object(small_src, tmp_path):
     mod = load_extension(build_extension(small_src, tmp_path / "b"))
     assert mod.lib.C_NZ == 3
+
+
+# ---- build --out -----------------------------------------------------------------------------
+
+
+def _build(out: Path) -> int:
+    from mpcgen.cli import main
+
+    return main(["build", CONFIG, "--out", str(out), "--no-compile"])
+
+
+def test_build_out_never_writes_through_a_symlink(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    precious = tmp_path / "precious.c"
+    precious.write_text("my work\n")
+    (out / "xy.c").symlink_to("../precious.c")
+    assert _build(out) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mpcgen: error: ") and "symlink" in err and len(err.splitlines()) == 1
+    assert precious.read_text() == "my work\n"
+
+
+def test_build_out_refuses_files_it_did_not_write(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "xy.h").write_text("a user's header\n")
+    assert _build(out) == 2
+    assert "did not write it" in capsys.readouterr().err
+    assert (out / "xy.h").read_text() == "a user's header\n"
+    assert not (out / "manifest.json").exists()  # nothing written before the refusal
+    (out / "xy.h").unlink()
+    (out / "manifest.json").write_text('{"name": "a manifest of something else"}')
+    assert _build(out) == 2
+    assert "not a manifest mpcgen wrote" in capsys.readouterr().err
+
+
+def test_build_out_overwrites_its_own_files(tmp_path):
+    out = tmp_path / "out"
+    assert _build(out) == 0
+    first = {p.name: p.read_bytes() for p in out.iterdir()}
+    (out / "xy.c").write_text("edited\n")  # a generated file edited by hand is still mpcgen's
+    (out / "notes.txt").write_text("a user's file beside the generated ones\n")
+    assert _build(out) == 0
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "notes.txt"} == first
+    assert (out / "notes.txt").exists()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert set(manifest["files"]) | {"manifest.json", "notes.txt"} == {p.name for p in out.iterdir()}
