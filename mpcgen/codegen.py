@@ -103,7 +103,12 @@ def _template_names():
     controller's header (seen by every controller's and the extension's translation unit),
     of its source, and of the solver's header (included by every controller); and the macro
     definitions of both headers by identifier (a macro defined identically twice is valid C)."""
-    texts = {f: (TEMPLATES / f).read_text() for f in ("controller.h", "controller.c", "solver.h")}
+    def read(*names):
+        return "\n".join((TEMPLATES / n).read_text() for n in names if (TEMPLATES / n).is_file())
+
+    texts = {"controller.h": read("controller.h", "controller_general.h"),
+             "controller.c": read("controller.c", "controller_general.c"),
+             "solver.h": read("solver.h")}
 
     def scan(text, pattern):
         return frozenset(("lower" if m.group(1).islower() else "upper", m.group(2))

@@ -94,7 +94,7 @@ BAD = [
     (["sim", CONFIG, "--out", "{FILE}"], ["--out", "is a file"]),
     (["sim", CONFIG, "--out", "{OUT}", "--build-dir", "{FILE}"], ["--build-dir", "is a file"]),
     (["sim", CONFIG, "--seed", "-1"], ["sim:", "--seed"]),
-    (["sim", CONFIG, "--scenario", "loop"], ["sim:", "--scenario"]),
+    (["sim", CONFIG, "--scenario", "loop"], ["--scenario", "loop"]),
     (["sim", CONFIG, "--bogus"], ["sim: unrecognized arguments: --bogus"]),
     (["sim", "{MATRIX}", "--out", "{FILE}"], ["--out", "is a file"]),
     # bench

@@ -223,3 +223,169 @@ def test_fuzz_entry_points(modules, shipped_module, shipped_cfg, precision, reco
     assert stats["rejected"] >= 0.1 * stats["cases"]
     assert stats["status0"] > 0 and stats["status1"] > 0
     assert stats["status3"] > 0  # explicit moves beyond a bound were reached and flagged
+
+
+# ---- configs derived from the shipped one, through check, build and a compile ----------------
+#
+# Each example mutates the shipped config.toml (values replaced by odd numbers, strings,
+# lists or tables, scaled, deleted, lists resized, controllers renamed, horizons changed), then
+# runs `mpcgen check` (which compiles the C and solves sampled QPs) and, when check accepts
+# it, `mpcgen build --no-compile`. Every config is either refused in one line
+# `mpcgen: error: ...` with exit 2 or accepted by both, within the time bound of check;
+# nothing escapes as a traceback. [sim] and [vehicle] mutations fly a short flight (the
+# Python law) or are refused in one line. MPCGEN_FUZZ_CONFIGS / MPCGEN_FUZZ_SIMS set the
+# number of examples (CI sizes below; docs/reliability.md gives a bigger run).
+
+import contextlib  # noqa: E402
+import io  # noqa: E402
+import os  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import dataclasses  # noqa: E402
+
+from config_variants import SHIPPED, mutate, mutations, toml_text  # noqa: E402
+from mpcgen.config import SimSettings, Vehicle  # noqa: E402
+
+CONFIG_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_CONFIGS", "40"))
+SIM_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_SIMS", "25"))
+CHECK_SECONDS = 60
+
+
+def _cli(argv) -> tuple[int, str]:
+    from mpcgen.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            rc = main(argv)
+        except SystemExit as e:
+            rc = e.code
+    return rc, err.getvalue()
+
+
+def _one_line(rc, err, what):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("mpcgen: error: "), (what, rc, err)
+
+
+def _fuzz_settings(n):
+    return settings(max_examples=n, deadline=None, database=None, derandomize=True,
+                    suppress_health_check=list(HealthCheck), print_blob=True)
+
+
+def test_fuzz_configs_through_check_build_and_compile(record_property):
+    stats = {"examples": 0, "accepted": 0, "refused": 0, "slowest_check_s": 0.0}
+    refused_keys: dict = {}
+
+    @_fuzz_settings(CONFIG_EXAMPLES)
+    @given(mutations(st))
+    def fuzz(changes):
+        data = mutate(changes)
+        with tempfile.TemporaryDirectory(prefix="mpcgen-fuzz-") as tmp:
+            path = Path(tmp) / "fuzz.toml"
+            path.write_text(toml_text(data))
+            t0 = time.perf_counter()
+            rc, err = _cli(["check", str(path), "--samples", "20"])
+            took = time.perf_counter() - t0
+            stats["examples"] += 1
+            stats["slowest_check_s"] = max(stats["slowest_check_s"], round(took, 1))
+            assert took < CHECK_SECONDS, (changes, took)
+            if rc == 2:
+                _one_line(rc, err, changes)
+                stats["refused"] += 1
+                key = err.split("mpcgen: error: ", 1)[1].split(":", 1)[0].split("[")[0]
+                refused_keys[key] = refused_keys.get(key, 0) + 1
+                return
+            assert rc == 0 and "Traceback" not in err, (changes, rc, err)
+            stats["accepted"] += 1
+            rc, err = _cli(["build", str(path), "--out", str(Path(tmp) / "out"), "--no-compile"])
+            assert rc == 0, (changes, rc, err)
+
+    fuzz()
+    for k, v in stats.items():
+        record_property(f"fuzz_configs_{k}", v)
+    print(f"\nfuzz (configs): {stats['examples']} mutated configs, {stats['accepted']} accepted "
+          f"(checked, compiled, built), {stats['refused']} refused in one line; slowest check "
+          f"{stats['slowest_check_s']} s; refused keys {dict(sorted(refused_keys.items()))}")
+    assert stats["examples"] >= CONFIG_EXAMPLES * 0.9
+    assert stats["accepted"] > 0 and stats["refused"] > 0
+
+
+SIM_KEYS = [k for k in SHIPPED.get("sim", {})] + [
+    "physics_dt", "mocap_rate", "mocap_noise", "mocap_latency", "imu_angle_noise",
+    "imu_rate_noise", "velocity_filter_hz", "gust_force", "gust_noise", "gust_tau", "gust_ramp",
+    "gust_direction_deg", "wind_duration", "hover_current", "battery_soc0",
+    "battery_thrust_exponent", "piv_rate", "takeoff_altitude", "lemniscate_altitude", "seed",
+    "deadline_policy", "attitude_reference", "gust_intervals", "battery_compensation"]
+VEHICLE_KEYS = list(SHIPPED["vehicle"])
+
+
+def test_fuzz_sim_settings_through_a_short_flight(record_property):
+    """[sim] and [vehicle] values through the validator and a 0.4 s flight of each kind of
+    controller (the Python law, the PIV baseline) in a drawn scenario."""
+    from firmware_sim.run import run_flight
+    from mpcgen.config import ConfigError, parse
+
+    stats = {"examples": 0, "flown": 0, "refused": 0, "refused_at_flight": 0}
+    value = st.one_of(st.sampled_from(ODD_NUMBERS_SIM), st.floats(-1e3, 1e3),
+                      st.integers(-5, 10**6), st.booleans(),
+                      st.sampled_from(("late", "hold", "count", "held", "x")))
+    defaults = {**{f.name: f.default for f in dataclasses.fields(SimSettings)},
+                **{f.name: f.default for f in dataclasses.fields(Vehicle)}}
+    mild = st.sampled_from((0.0, 0.3, 0.5, 0.9, 1.1, 2.0, 3.0))
+    change = st.one_of(  # a default scaled (mostly valid), or an odd value (mostly refused)
+        st.tuples(st.sampled_from(("sim", "vehicle")), st.sampled_from(sorted(set(SIM_KEYS))),
+                  mild.map(lambda f: ("scale", f))),
+        st.tuples(st.just("sim"), st.sampled_from(sorted(set(SIM_KEYS))), value),
+        st.tuples(st.just("vehicle"), st.sampled_from(VEHICLE_KEYS),
+                  st.one_of(value, st.lists(value, min_size=3, max_size=4))))
+
+    @_fuzz_settings(SIM_EXAMPLES)
+    @given(st.lists(change, min_size=1, max_size=3),
+           st.sampled_from(("helix", "lemniscate", "wind")), st.sampled_from(("mpc", "piv_stock")))
+    def fuzz(changes, scenario, controller):
+        data = mutate([])
+        for table, key, v in changes:
+            if isinstance(v, tuple):  # scale the key's default (of [sim] or [vehicle])
+                table = "vehicle" if key in VEHICLE_KEYS else "sim"
+                v = _scale(defaults.get(key), v[1])
+                if v is None:
+                    continue
+            data.setdefault(table, {})[key] = v
+        stats["examples"] += 1
+        try:
+            cfg = parse(data, name="fuzz")
+        except ConfigError as e:
+            assert "\n" not in str(e)
+            stats["refused"] += 1
+            return
+        try:
+            log = run_flight(cfg, scenario, controller, duration=0.4, law="python")
+        except ConfigError as e:  # a period the physics step does not divide, say
+            assert "\n" not in str(e)
+            stats["refused_at_flight"] += 1
+            return
+        assert log.sim_s > 0 or log.crashed_t is not None, changes
+        stats["flown"] += 1
+
+    fuzz()
+    for k, v in stats.items():
+        record_property(f"fuzz_sims_{k}", v)
+    print(f"\nfuzz (sim settings): {stats['examples']} examples, {stats['flown']} flown, "
+          f"{stats['refused']} refused by the validator, {stats['refused_at_flight']} refused "
+          "in one line when flying")
+    assert stats["flown"] > 0 and stats["refused"] > 0
+
+
+def _scale(v, f):
+    if isinstance(v, bool) or not isinstance(v, (int, float, tuple)):
+        return None
+    if isinstance(v, tuple):
+        return [_scale(e, f) for e in v] if all(isinstance(e, (int, float)) for e in v) else None
+    return type(v)(v * f) if isinstance(v, float) else int(v * f)
+
+
+ODD_NUMBERS_SIM = (0, -1, 1, 0.0, -0.0, 1e-300, 1e300, float("nan"), float("inf"), 0.004,
+                   0.001, 1 / 600, 0.005, 1e-4, 120.0, 200.0, 7.0, 0.5, 1e6, 2**31, 30.0)
