@@ -97,7 +97,8 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from mpcgen.cli import count_arg, seed_arg
-from mpcgen.config import MAX_SIM_DURATION, Config, ConfigError, parse
+from mpcgen.config import Config, ConfigError, parse
+from mpcgen.limits import MAX_SIM_DURATION
 from mpcgen.progress import bar
 
 from . import harness

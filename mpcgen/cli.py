@@ -23,7 +23,7 @@ class UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line ``mpcgen: error: [COMMAND: ]...``."""
 
-    def error(self, message):  # noqa: D401 - argparse's hook
+    def error(self, message):
         sub = self.prog.split(" ", 1)[1] if " " in self.prog else ""
         self.exit(EXIT_BAD_CONFIG, f"mpcgen: error: {sub + ': ' if sub else ''}{message} "
                                    f"(see {self.prog} --help)\n")

@@ -17,7 +17,6 @@ M's packed lower triangle, about half the bytes, at two to three times the instr
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import re
@@ -95,60 +94,6 @@ def _prefix(text: str, name: str | None, cfg_name: str) -> str:
         text = re.sub(r"\bCTL_", f"{name.upper()}_", text)
     text = re.sub(r"\bcfg_", f"{cfg_name}_", text)
     return re.sub(r"\bCFG_", f"{cfg_name.upper()}_", text)
-
-
-@functools.lru_cache(maxsize=1)
-def _template_names():
-    """The C identifiers of the templates after their prefix, as (case, suffix) pairs: of a
-    controller's header (seen by every controller's and the extension's translation unit),
-    of its source, and of the solver's header (included by every controller); and the macro
-    definitions of both headers by identifier (a macro defined identically twice is valid C)."""
-    def read(*names):
-        return "\n".join((TEMPLATES / n).read_text() for n in names if (TEMPLATES / n).is_file())
-
-    texts = {"controller.h": read("controller.h", "controller_general.h"),
-             "controller.c": read("controller.c", "controller_general.c"),
-             "solver.h": read("solver.h")}
-
-    def scan(text, pattern):
-        return frozenset(("lower" if m.group(1).islower() else "upper", m.group(2))
-                         for m in re.finditer(pattern, text))
-
-    header = scan(texts["controller.h"], r"\$\{?([pP])\}?_(\w+)")
-    source = header | scan(texts["controller.c"], r"\b(ctl|CTL)_(\w+)")
-    solver = scan(texts["solver.h"], r"\b(cfg|CFG)_(\w+)")
-    macros = {}
-    for f, pattern in (("controller.h", r"\$\{?P\}?_(\w+)"), ("solver.h", r"CFG_(\w+)")):
-        for m in re.finditer(rf"^#define {pattern}(.*)$", texts[f], re.M):
-            macros.setdefault(m.group(1), set()).add(re.sub(r"/\*.*?\*/", "", m.group(2)).strip())
-    return header, source, solver, {k: v for k, v in macros.items() if len(v) == 1}
-
-
-def name_clash(cfg_name: str, name: str, others=()) -> str | None:
-    """Why controller ``name`` of config ``cfg_name`` cannot be generated, or None: its files
-    would overwrite the shared solver's, the prefix rewrite would change its own identifiers
-    or include, or one of its C identifiers would be one of the solver's or of the
-    controllers ``others``."""
-    if name.lower() == f"{cfg_name}_solver".lower():
-        return f"its files would be the shared solver's {cfg_name}_solver.c/.h"
-    probe = f'#include "{name}.h" ctl_q CTL_Q'
-    if _prefix(probe, name, cfg_name) != f'#include "{name}.h" {name}_q {name.upper()}_Q':
-        return "the ctl_/cfg_ prefixes of the templates would be rewritten inside it"
-    header, source, solver, same_macros = _template_names()
-
-    def ids(prefix, suffixes):
-        return {(prefix if case == "lower" else prefix.upper()) + "_" + s: s for case, s in suffixes}
-
-    mine, theirs = ids(name, source), ids(cfg_name, solver)
-    both = sorted(i for i in set(mine) & set(theirs)
-                  if not (mine[i] == theirs[i] and mine[i] in same_macros and i.isupper()))
-    if both:
-        return f"{both[0]} would be defined by the controller and by the solver"
-    for other in others:
-        both = sorted(set(ids(name, header)) & set(ids(other, header)))
-        if both:
-            return f"{both[0]} would be defined by controllers {name!r} and {other!r}"
-    return None
 
 
 def _vector(prec: Precision, values, per_line: int = 6, indent: str = "    ", inward: int = 0) -> str:

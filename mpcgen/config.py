@@ -66,19 +66,6 @@ NAMED_MODELS: dict[str, dict[str, tuple[str, ...]]] = {
     },
 }
 
-# Size bounds. Condensing, the generated data and `mpcgen check` grow with the QP size nz = N nu
-# (as nz^2 to nz^3) and the parameters np = nx + N ny + nu: these keep `mpcgen check` of the
-# largest accepted config within a minute (docs/reliability.md) and sit far above the
-# paper's horizons of 10 to 15 and the few tens of variables of a flight MPC.
-MAX_HORIZON = 100
-MAX_QP_SIZE = 120  # nz = N nu per controller
-MAX_PARAMS = 300  # np = nx + N ny + nu per controller
-MAX_DIM = 60  # nx, nu, ny each
-MAX_CONTROLLERS = 16
-MAX_TOTAL_QP_SIZE = 360  # sum of nz over the controllers of a config
-MAX_NAME = 64  # characters of a config or controller name (file names, C identifiers)
-MAX_ITER_CAP = 32767  # qp_max_iter: the smallest INT_MAX C99 allows (ws.max_iter is an int)
-MAX_BOUND = 1e300  # |u_min|, |u_max|: the solver's bounds widened by its tolerance stay finite
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if "
@@ -447,6 +434,8 @@ def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, i
     from .models import model_from_table  # models.py builds on this module's types
 
     m = model_from_table(key, v, base)
+    from .limits import MAX_DIM
+
     for mat, dim, what in (("A", m.A.shape[0], "states"), ("B", m.B.shape[1], "inputs"),
                            ("C", m.C.shape[0], "outputs")):
         if dim > MAX_DIM:
@@ -471,13 +460,15 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     if isinstance(model, str) and not has_vehicle:
         raise ConfigError(f"{key}.model", model, "a [vehicle] table, which a named model needs")
     Ts = _positive(f"{key}.Ts", t["Ts"])
-    N = _integer(f"{key}.N", t["N"], 1, MAX_HORIZON)
+    from . import limits  # limits.py builds on this module's types
+
+    N = _integer(f"{key}.N", t["N"], 1, limits.MAX_HORIZON)
     Q = _weight(f"{key}.Q", t["Q"], ny, definite=False)
     # R may be only semi-definite when a positive definite rate weight Rd is given (the
     # Hessian is then positive definite through the move differences)
     R = _weight(f"{key}.R", t["R"], nu, definite="Rd" not in t)
-    u_min = _bounds(f"{key}.u_min", t["u_min"], nu)
-    u_max = _bounds(f"{key}.u_max", t["u_max"], nu)
+    u_min = limits.bounds(f"{key}.u_min", _vector(f"{key}.u_min", t["u_min"], nu))
+    u_max = limits.bounds(f"{key}.u_max", _vector(f"{key}.u_max", t["u_max"], nu))
     for i in range(nu):
         if u_min[i] > u_max[i]:
             raise ConfigError(f"{key}.u_min[{i}]", float(u_min[i]), f"<= u_max[{i}] = {u_max[i]}")
@@ -498,9 +489,9 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     except ValueError:
         raise ConfigError(f"{key}.law", law_v, '"explicit" or "qp"') from None
     nz = N * nu
-    _sizes(key, N, nx, nu, ny)
+    limits.sizes(key, N, nx, nu, ny)
     qp_max_iter = _integer(f"{key}.qp_max_iter", t.get("qp_max_iter", default_max_iter(nz)), 1,
-                           MAX_ITER_CAP)
+                           limits.MAX_ITER_CAP)
     guard = _positive(f"{key}.input_guard", t.get("input_guard", 1e6))
     optimize = t.get("optimize", "speed")
     if optimize not in ("speed", "size"):
@@ -538,39 +529,6 @@ def default_max_iter(nz: int) -> int:
     return 4 * nz + 10
 
 
-def _bounds(key: str, v: Any, nu: int) -> np.ndarray:
-    b = _vector(key, v, nu)
-    for i, e in enumerate(b):
-        if abs(e) > MAX_BOUND:
-            raise ConfigError(f"{key}[{i}]", float(e), f"a bound within +-{MAX_BOUND:g} "
-                              "(beyond it is no bound, and the solver's widened bound overflows)")
-    return b
-
-
-def _sizes(key: str, N: int, nx: int, nu: int, ny: int) -> None:
-    """The size bounds of one controller (see MAX_QP_SIZE)."""
-    nz, npar = N * nu, nx + N * ny + nu
-    if nz > MAX_QP_SIZE:
-        raise ConfigError(f"{key}.N", N, f"N * {nu} inputs = {nz} QP variables at most {MAX_QP_SIZE}")
-    if npar > MAX_PARAMS:
-        raise ConfigError(f"{key}.N", N, f"{nx} states + N * {ny} outputs + {nu} inputs = {npar} "
-                          f"parameters at most {MAX_PARAMS}")
-
-
-def _check_names(cname: str, names: list[str]) -> None:
-    """Refuse controller names whose generated files or C symbols would collide."""
-    from .codegen import name_clash  # codegen owns the templates and the prefix rewrite
-
-    if len(cname) > MAX_NAME:
-        raise ConfigError("name", cname, f"a name of at most {MAX_NAME} characters")
-    for n in names:
-        if len(n) > MAX_NAME:
-            raise ConfigError(f"controllers.{n[:20]}...", n, f"a name of at most {MAX_NAME} characters")
-        clash = name_clash(cname, n, [m for m in names if m != n])
-        if clash:
-            raise ConfigError(f"controllers.{n}", n, f"a name whose generated code does not collide ({clash})")
-
-
 def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLink, ...]:
     if not isinstance(v, list):
         raise ConfigError("cascade", v, "an array of tables [[cascade]]")
@@ -596,52 +554,6 @@ def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLin
     return tuple(links)
 
 
-def _check_vehicle(v: Vehicle) -> None:
-    """Physical ranges of [vehicle] that the models and the simulator rely on."""
-    for f in ("mass", "g", "thrust_max", "motor_tau", "battery_capacity_ah", "pwm_map_voltage",
-              "arm_roll", "arm_pitch", "lift_constant", "yaw_coefficient", "battery_v_full",
-              "battery_v_cutoff"):
-        _positive(f"vehicle.{f}", getattr(v, f))
-    for f in ("inertia", "model_inertia"):
-        for i, e in enumerate(getattr(v, f)):
-            if not 1e-9 <= e <= 1e6:
-                raise ConfigError(f"vehicle.{f}[{i}]", e, "an inertia in [1e-9, 1e6] kg m^2")
-    for f in ("rotor_inertia", "battery_r_internal"):
-        if getattr(v, f) < 0:
-            raise ConfigError(f"vehicle.{f}", getattr(v, f), "a number >= 0")
-    for f in ("drag_linear", "drag_angular"):
-        for i, e in enumerate(getattr(v, f)):
-            if e < 0:
-                raise ConfigError(f"vehicle.{f}[{i}]", e, "a drag coefficient >= 0")
-    if v.battery_v_cutoff >= v.battery_v_full:
-        raise ConfigError("vehicle.battery_v_cutoff", v.battery_v_cutoff,
-                          f"a voltage below vehicle.battery_v_full = {v.battery_v_full}")
-    if np.linalg.cond(np.array(v.pwm_map)) > 1e12:
-        raise ConfigError("vehicle.pwm_map", [list(r) for r in v.pwm_map],
-                          "an invertible 4x4 matrix (the stack solves it for the thrusts)")
-
-
-MAX_SIM_DURATION = 600.0  # s: the harness keeps every step of a flight in memory
-
-
-def _check_sim(sim: SimSettings) -> None:
-    """Ranges of [sim] that the simulator relies on (its step divides every period: checked
-    when it flies, against the controllers it flies)."""
-    if not 0 < sim.physics_dt <= 0.005:
-        raise ConfigError("sim.physics_dt", sim.physics_dt, "a step in (0, 0.005] s")
-    for f in ("mocap_rate", "piv_rate", "gust_tau", "velocity_filter_hz", "takeoff_altitude",
-              "lemniscate_altitude", "wind_duration"):
-        _positive(f"sim.{f}", getattr(sim, f))
-    for f in ("mocap_latency", "mocap_noise", "imu_angle_noise", "imu_rate_noise", "gust_force",
-              "gust_noise", "gust_ramp", "hover_current", "battery_thrust_exponent"):
-        if getattr(sim, f) < 0:
-            raise ConfigError(f"sim.{f}", getattr(sim, f), "a number >= 0")
-    if sim.wind_duration > MAX_SIM_DURATION:
-        raise ConfigError("sim.wind_duration", sim.wind_duration, f"at most {MAX_SIM_DURATION:g} s")
-    if not 0 < sim.battery_soc0 <= 1:
-        raise ConfigError("sim.battery_soc0", sim.battery_soc0, "a state of charge in (0, 1]")
-
-
 def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes = b"",
           base: Path | None = None) -> Config:
     """Validate an already-parsed TOML document.
@@ -649,6 +561,8 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
     Files a model names (``casadi = "PATH"``, ``python = "module:function"``) are found
     relative to ``base``, by default the folder of ``path``, else the working directory.
     """
+    from . import limits  # limits.py builds on this module's types
+
     base = Path(base) if base is not None else (Path(path).parent if path is not None else Path.cwd())
     _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim", "analysis"},
                 {"controllers"})
@@ -657,24 +571,24 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
         raise ConfigError("name", cname, "a name made of letters, digits and _ (a C identifier)")
     vehicle = _dataclass_table("vehicle", data["vehicle"], Vehicle) if "vehicle" in data else None
     if vehicle is not None:
-        _check_vehicle(vehicle)
+        limits.check_vehicle(vehicle)
     ctl = data["controllers"]
     if not isinstance(ctl, dict) or not ctl:
         raise ConfigError("controllers", ctl, "at least one [controllers.NAME] table")
-    if len(ctl) > MAX_CONTROLLERS:
-        raise ConfigError("controllers", f"{len(ctl)} controllers", f"at most {MAX_CONTROLLERS}")
+    if len(ctl) > limits.MAX_CONTROLLERS:
+        raise ConfigError("controllers", f"{len(ctl)} controllers", f"at most {limits.MAX_CONTROLLERS}")
     controllers = {n: _controller(n, t, vehicle is not None, base) for n, t in ctl.items()}
     total = sum(c.N * c.nu for c in controllers.values())
-    if total > MAX_TOTAL_QP_SIZE:
+    if total > limits.MAX_TOTAL_QP_SIZE:
         raise ConfigError("controllers", f"{total} QP variables in all",
-                          f"at most {MAX_TOTAL_QP_SIZE} (sum of N * nu over the controllers)")
+                          f"at most {limits.MAX_TOTAL_QP_SIZE} (sum of N * nu over the controllers)")
     prefixes = {}
     for n in controllers:  # C macros are upper-cased: names must stay distinct
         if n.upper() in prefixes:
             raise ConfigError(f"controllers.{n}", n,
                               f"a name distinct from {prefixes[n.upper()]!r} when upper-cased")
         prefixes[n.upper()] = n
-    _check_names(cname, list(controllers))
+    limits.check_names(cname, list(controllers))
     cascade = _cascade(data.get("cascade", []), controllers)
     target = _dataclass_table("target", data.get("target", {}), Target)
     for k in target.budget_us:
@@ -694,7 +608,7 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
         v = getattr(sim, fname)
         if v not in choices:
             raise ConfigError(f"sim.{fname}", v, " or ".join(f'"{c}"' for c in choices))
-    _check_sim(sim)
+    limits.check_sim(sim)
     if vehicle is not None and vehicle.motor_tau < sim.physics_dt / 2.5:
         raise ConfigError("vehicle.motor_tau", vehicle.motor_tau,
                           f">= sim.physics_dt / 2.5 = {sim.physics_dt / 2.5:.3g} s (the plant's RK4 "

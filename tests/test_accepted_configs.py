@@ -16,8 +16,8 @@ import warnings
 
 import numpy as np
 import pytest
-
 from config_variants import DELETE, SHIPPED, variant, write
+
 from mpcgen.cli import main
 from mpcgen.codegen import PrecisionWarning, generate
 from mpcgen.config import ConfigError, parse
@@ -126,11 +126,58 @@ def test_float_build_beyond_the_float_range_is_refused(tmp_path):
 
 def test_float_warning_does_not_contradict_itself():
     """kappa(H) = 168 was reported as 'kappa * 2^-24 = 1e-05 > 1e-5'."""
-    from mpcgen.codegen import precision_warning
-    from mpcgen.laws import all_law_data
-    from mpcgen.config import load
     from config_variants import ROOT
+
+    from mpcgen.codegen import precision_warning
+    from mpcgen.config import load
+    from mpcgen.laws import all_law_data
 
     d = all_law_data(load(ROOT / "config.toml"))["attitude"]
     text = precision_warning(d, "float")
     assert text and "1e-05 > 1e-5" not in text and f"{d.cond_H:.4g} is above 167.8" in text, text
+
+
+def _planted_errors(tmp_path, route: str, kappas, sizes=(12, 30), qps: int = 40):
+    """Worst relative error of the plan against planted optima, per kappa (tests/test_planted_qp)."""
+    import test_planted_qp as tp
+
+    rng = np.random.default_rng(11)
+    controllers, planted = {}, []
+    for i, kap in enumerate(kappas):
+        for n in sizes:
+            H = tp.planted_hessian(rng, n, kap, 1, float(10.0 ** rng.uniform(-2, 2)))
+            lb, ub = tp.planted_box(rng, n, "centred", 0, False)
+            name = f"k{i}n{n}"
+            controllers[name] = {
+                "Ts": 0.1, "N": 1, "Q": [0.0], "R": (H / 2).tolist(), "u_min": lb.tolist(),
+                "u_max": ub.tolist(), "u_ref": ((lb + ub) / 2).tolist(), "input_guard": 1e300,
+                "optimize": route, "qp_max_iter": 1000,
+                "model": {"A": [[0.0]], "B": [[0.0] * n], "C": [[1.0]]}}
+            planted.append((kap, tp.Planted(name, H, lb, ub, kap, 1, 1.0)))
+    cfg = parse({"name": f"kappa_{route}", "controllers": controllers}, name="k")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PrecisionWarning)
+        mod = compile_config(cfg, tmp_path / route)
+    worst = dict.fromkeys(kappas, 0.0)
+    for kap, p in planted:
+        ctl = CController(mod, p.name)
+        for k in range(qps):
+            if k % 3 == 0:
+                ctl.init()
+            ud, z, _, _ = tp.plant(rng, p)
+            _, st = ctl.qp([0.0], [0.0], ud)
+            assert st in (0, 1), (p.name, st)
+            err = float(np.abs(ctl.plan.ravel() - z).max() / (1 + np.abs(z).max()))
+            worst[kap] = max(worst[kap], err)
+    return worst
+
+
+def test_double_warning_thresholds_follow_the_measured_error(tmp_path):
+    """Below its threshold each route is accurate to 1e-6 relative; the size route past its
+    threshold is not (the error the warning announces)."""
+    from mpcgen.codegen import DOUBLE_KAPPA_WARN
+
+    size = _planted_errors(tmp_path, "size", (DOUBLE_KAPPA_WARN["size"], 1e9))
+    assert size[DOUBLE_KAPPA_WARN["size"]] <= 1e-6 < size[1e9], size
+    speed = _planted_errors(tmp_path, "speed", (DOUBLE_KAPPA_WARN["speed"],))
+    assert speed[DOUBLE_KAPPA_WARN["speed"]] <= 1e-6, speed

@@ -27,12 +27,21 @@ cases run is printed and recorded as a junit property.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import io
+import os
+import tempfile
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
+from config_variants import SHIPPED, mutate, mutations, toml_text
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from helpers import sample_instance
-from mpcgen.config import Law
+from mpcgen.config import Law, SimSettings, Vehicle
 from mpcgen.laws import OUT_OF_BOUNDS, gradient_extended, kkt_residual, law_data
 from mpcgen.runtime import CController
 from test_reliability import GUARDED, box, call, guard_modules, safe_output, ws_bytes
@@ -235,18 +244,6 @@ def test_fuzz_entry_points(modules, shipped_module, shipped_cfg, precision, reco
 # nothing escapes as a traceback. [sim] and [vehicle] mutations fly a short flight (the
 # Python law) or are refused in one line. MPCGEN_FUZZ_CONFIGS / MPCGEN_FUZZ_SIMS set the
 # number of examples (CI sizes below; docs/reliability.md gives a bigger run).
-
-import contextlib  # noqa: E402
-import io  # noqa: E402
-import os  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import dataclasses  # noqa: E402
-
-from config_variants import SHIPPED, mutate, mutations, toml_text  # noqa: E402
-from mpcgen.config import SimSettings, Vehicle  # noqa: E402
 
 CONFIG_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_CONFIGS", "40"))
 SIM_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_SIMS", "25"))

@@ -1,0 +1,166 @@
+"""What mpcgen accepts beyond types: sizes, names, numeric ranges.
+
+The bounds keep every command within bounded time and memory on any accepted config
+(``mpcgen check`` of the largest within a minute: docs/reliability.md), names clear of the
+generated files and symbols, and the values the models, the generated C and the simulator
+rely on. Each check raises :class:`~mpcgen.config.ConfigError` naming the key.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+
+import numpy as np
+
+from .config import ConfigError, SimSettings, Vehicle, _positive
+
+# Size bounds. Condensing, the generated data and `mpcgen check` grow with the QP size nz = N nu
+# (as nz^2 to nz^3) and the parameters np = nx + N ny + nu: these keep `mpcgen check` of the
+# largest accepted config within a minute (docs/reliability.md) and sit far above the
+# paper's horizons of 10 to 15 and the few tens of variables of a flight MPC.
+MAX_HORIZON = 100
+MAX_QP_SIZE = 120  # nz = N nu per controller
+MAX_PARAMS = 300  # np = nx + N ny + nu per controller
+MAX_DIM = 60  # nx, nu, ny each
+MAX_CONTROLLERS = 16
+MAX_TOTAL_QP_SIZE = 360  # sum of nz over the controllers of a config
+MAX_NAME = 64  # characters of a config or controller name (file names, C identifiers)
+MAX_ITER_CAP = 32767  # qp_max_iter: the smallest INT_MAX C99 allows (ws.max_iter is an int)
+MAX_BOUND = 1e300  # |u_min|, |u_max|: the solver's bounds widened by its tolerance stay finite
+
+
+def bounds(key: str, b: np.ndarray) -> np.ndarray:
+    """``b`` (the bounds at ``key``) within +-MAX_BOUND."""
+    for i, e in enumerate(b):
+        if abs(e) > MAX_BOUND:
+            raise ConfigError(f"{key}[{i}]", float(e), f"a bound within +-{MAX_BOUND:g} "
+                              "(beyond it is no bound, and the solver's widened bound overflows)")
+    return b
+
+
+def sizes(key: str, N: int, nx: int, nu: int, ny: int) -> None:
+    """The size bounds of one controller (see MAX_QP_SIZE)."""
+    nz, npar = N * nu, nx + N * ny + nu
+    if nz > MAX_QP_SIZE:
+        raise ConfigError(f"{key}.N", N, f"N * {nu} inputs = {nz} QP variables at most {MAX_QP_SIZE}")
+    if npar > MAX_PARAMS:
+        raise ConfigError(f"{key}.N", N, f"{nx} states + N * {ny} outputs + {nu} inputs = {npar} "
+                          f"parameters at most {MAX_PARAMS}")
+
+
+def check_names(cname: str, names: list[str]) -> None:
+    """Refuse controller names whose generated files or C symbols would collide."""
+    if len(cname) > MAX_NAME:
+        raise ConfigError("name", cname, f"a name of at most {MAX_NAME} characters")
+    for n in names:
+        if len(n) > MAX_NAME:
+            raise ConfigError(f"controllers.{n[:20]}...", n, f"a name of at most {MAX_NAME} characters")
+        clash = name_clash(cname, n, [m for m in names if m != n])
+        if clash:
+            raise ConfigError(f"controllers.{n}", n, f"a name whose generated code does not collide ({clash})")
+
+
+@functools.lru_cache(maxsize=1)
+def _template_names():
+    """The C identifiers of the templates after their prefix, as (case, suffix) pairs: of a
+    controller's header (seen by every controller's and the extension's translation unit),
+    of its source, and of the solver's header (included by every controller); and the macro
+    definitions of both headers by identifier (a macro defined identically twice is valid C)."""
+    def read(*names):
+        return "\n".join((TEMPLATES / n).read_text() for n in names if (TEMPLATES / n).is_file())
+
+    from .codegen import TEMPLATES
+
+    texts = {"controller.h": read("controller.h", "controller_general.h"),
+             "controller.c": read("controller.c", "controller_general.c"),
+             "solver.h": read("solver.h")}
+
+    def scan(text, pattern):
+        return frozenset(("lower" if m.group(1).islower() else "upper", m.group(2))
+                         for m in re.finditer(pattern, text))
+
+    header = scan(texts["controller.h"], r"\$\{?([pP])\}?_(\w+)")
+    source = header | scan(texts["controller.c"], r"\b(ctl|CTL)_(\w+)")
+    solver = scan(texts["solver.h"], r"\b(cfg|CFG)_(\w+)")
+    macros = {}
+    for f, pattern in (("controller.h", r"\$\{?P\}?_(\w+)"), ("solver.h", r"CFG_(\w+)")):
+        for m in re.finditer(rf"^#define {pattern}(.*)$", texts[f], re.M):
+            macros.setdefault(m.group(1), set()).add(re.sub(r"/\*.*?\*/", "", m.group(2)).strip())
+    return header, source, solver, {k: v for k, v in macros.items() if len(v) == 1}
+
+
+def name_clash(cfg_name: str, name: str, others=()) -> str | None:
+    """Why controller ``name`` of config ``cfg_name`` cannot be generated, or None: its files
+    would overwrite the shared solver's, the prefix rewrite would change its own identifiers
+    or include, or one of its C identifiers would be one of the solver's or of the
+    controllers ``others``."""
+    from .codegen import _prefix  # the prefix rewrite of the generated code
+
+    if name.lower() == f"{cfg_name}_solver".lower():
+        return f"its files would be the shared solver's {cfg_name}_solver.c/.h"
+    probe = f'#include "{name}.h" ctl_q CTL_Q'
+    if _prefix(probe, name, cfg_name) != f'#include "{name}.h" {name}_q {name.upper()}_Q':
+        return "the ctl_/cfg_ prefixes of the templates would be rewritten inside it"
+
+    header, source, solver, same_macros = _template_names()
+
+    def ids(prefix, suffixes):
+        return {(prefix if case == "lower" else prefix.upper()) + "_" + s: s for case, s in suffixes}
+
+    mine, theirs = ids(name, source), ids(cfg_name, solver)
+    both = sorted(i for i in set(mine) & set(theirs)
+                  if not (mine[i] == theirs[i] and mine[i] in same_macros and i.isupper()))
+    if both:
+        return f"{both[0]} would be defined by the controller and by the solver"
+    for other in others:
+        both = sorted(set(ids(name, header)) & set(ids(other, header)))
+        if both:
+            return f"{both[0]} would be defined by controllers {name!r} and {other!r}"
+    return None
+
+
+def check_vehicle(v: Vehicle) -> None:
+    """Physical ranges of [vehicle] that the models and the simulator rely on."""
+    for f in ("mass", "g", "thrust_max", "motor_tau", "battery_capacity_ah", "pwm_map_voltage",
+              "arm_roll", "arm_pitch", "lift_constant", "yaw_coefficient", "battery_v_full",
+              "battery_v_cutoff"):
+        _positive(f"vehicle.{f}", getattr(v, f))
+    for f in ("inertia", "model_inertia"):
+        for i, e in enumerate(getattr(v, f)):
+            if not 1e-9 <= e <= 1e6:
+                raise ConfigError(f"vehicle.{f}[{i}]", e, "an inertia in [1e-9, 1e6] kg m^2")
+    for f in ("rotor_inertia", "battery_r_internal"):
+        if getattr(v, f) < 0:
+            raise ConfigError(f"vehicle.{f}", getattr(v, f), "a number >= 0")
+    for f in ("drag_linear", "drag_angular"):
+        for i, e in enumerate(getattr(v, f)):
+            if e < 0:
+                raise ConfigError(f"vehicle.{f}[{i}]", e, "a drag coefficient >= 0")
+    if v.battery_v_cutoff >= v.battery_v_full:
+        raise ConfigError("vehicle.battery_v_cutoff", v.battery_v_cutoff,
+                          f"a voltage below vehicle.battery_v_full = {v.battery_v_full}")
+    if np.linalg.cond(np.array(v.pwm_map)) > 1e12:
+        raise ConfigError("vehicle.pwm_map", [list(r) for r in v.pwm_map],
+                          "an invertible 4x4 matrix (the stack solves it for the thrusts)")
+
+
+MAX_SIM_DURATION = 600.0  # s: the harness keeps every step of a flight in memory
+
+
+def check_sim(sim: SimSettings) -> None:
+    """Ranges of [sim] that the simulator relies on (its step divides every period: checked
+    when it flies, against the controllers it flies)."""
+    if not 0 < sim.physics_dt <= 0.005:
+        raise ConfigError("sim.physics_dt", sim.physics_dt, "a step in (0, 0.005] s")
+    for f in ("mocap_rate", "piv_rate", "gust_tau", "velocity_filter_hz", "takeoff_altitude",
+              "lemniscate_altitude", "wind_duration"):
+        _positive(f"sim.{f}", getattr(sim, f))
+    for f in ("mocap_latency", "mocap_noise", "imu_angle_noise", "imu_rate_noise", "gust_force",
+              "gust_noise", "gust_ramp", "hover_current", "battery_thrust_exponent"):
+        if getattr(sim, f) < 0:
+            raise ConfigError(f"sim.{f}", getattr(sim, f), "a number >= 0")
+    if sim.wind_duration > MAX_SIM_DURATION:
+        raise ConfigError("sim.wind_duration", sim.wind_duration, f"at most {MAX_SIM_DURATION:g} s")
+    if not 0 < sim.battery_soc0 <= 1:
+        raise ConfigError("sim.battery_soc0", sim.battery_soc0, "a state of charge in (0, 1]")
