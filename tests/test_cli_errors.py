@@ -182,7 +182,11 @@ def test_campaign_with_a_closed_scheduler_port(tmp_path, fast_scheduler_timeout)
 
 
 def test_campaign_with_an_http_server_on_the_scheduler_port(tmp_path, fast_scheduler_timeout):
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):  # the scheduler's bytes are a bad HTTP request: no log
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
     server.daemon_threads = True
     threading.Thread(target=server.serve_forever, daemon=True).start()
     try:
