@@ -97,7 +97,7 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from mpcgen.cli import count_arg, seed_arg
-from mpcgen.config import Config, ConfigError, parse
+from mpcgen.config import Config, ConfigError, parse, read_config_bytes
 from mpcgen.limits import MAX_SIM_DURATION
 from mpcgen.progress import bar
 
@@ -330,9 +330,7 @@ def make_spec(config: str | Path, *, scenario: str = "helix", vary=None, seed: i
     """A validated :class:`CampaignSpec` for the config file ``config``."""
     p = Path(config)
     try:
-        text = p.read_bytes().decode("utf-8")  # bytes as load() hashes them
-    except OSError as e:
-        raise ConfigError(str(p), e.strerror or str(e), "a readable TOML file") from None
+        text = read_config_bytes(p).decode("utf-8")  # bytes as load() hashes them
     except UnicodeDecodeError as e:
         raise ConfigError(str(p), str(e), "valid TOML") from None
     name = re.sub(r"\W", "_", p.stem) or "config"
@@ -424,6 +422,8 @@ def _config(text: str, name: str) -> Config:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(name, str(e), "valid TOML") from None
+        except RecursionError:
+            raise ConfigError(name, "nesting too deep to read", "valid TOML of a config") from None
         cfg = _CONFIGS[key] = parse(data, name=name, raw=text.encode())
     return cfg
 

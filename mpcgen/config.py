@@ -37,7 +37,7 @@ class ConfigError(ValueError):
     def __init__(self, key: str, value: Any, expected: str):
         key = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in key)
         self.key, self.value, self.expected = key, value, expected
-        shown = repr(value)
+        shown = "no value" if value is None else repr(value)  # None: a missing key
         if len(shown) > 80:
             shown = shown[:77] + "..."
         super().__init__(f"{key}: got {shown}, expected {expected}")
@@ -525,8 +525,10 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
 
 
 def default_max_iter(nz: int) -> int:
-    """The default ``qp_max_iter`` of a QP of nz variables."""
-    return 4 * nz + 10
+    """The default ``qp_max_iter`` of a QP of nz variables: 6 nz + 10, a margin of 30 % or
+    more over the cold-start iterations seen on ill-conditioned problems (4 nz + 10 fell
+    short there: docs/reliability.md)."""
+    return 6 * nz + 10
 
 
 def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLink, ...]:
@@ -636,6 +638,25 @@ def _digest(raw: bytes, controllers: dict[str, ControllerSpec]) -> str:
     return h.hexdigest()
 
 
+MAX_CONFIG_BYTES = 10_000_000  # far beyond any config (the largest accepted is ~1 MB of matrices)
+
+
+def read_config_bytes(p: Path) -> bytes:
+    """The bytes of the config file ``p``: a regular file (a FIFO or a device would block or
+    never end) of at most MAX_CONFIG_BYTES."""
+    try:
+        if p.exists() and not p.is_file():
+            what = "Is a directory" if p.is_dir() else "not a regular file"
+            raise ConfigError(str(p), what, "a readable TOML file")
+        with open(p, "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
+    except OSError as e:
+        raise ConfigError(str(p), e.strerror or str(e), "a readable TOML file") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(str(p), f"more than {MAX_CONFIG_BYTES} bytes", "a TOML config file")
+    return raw
+
+
 def load(path: str | Path) -> Config:
     """Read and validate a configuration file.
 
@@ -645,12 +666,11 @@ def load(path: str | Path) -> Config:
         On an unreadable file, a file that is not TOML, or any invalid value.
     """
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as e:
-        raise ConfigError(str(p), e.strerror or str(e), "a readable TOML file") from None
+    raw = read_config_bytes(p)
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(str(p), str(e), "valid TOML") from None
+    except RecursionError:  # arrays or tables nested thousands deep
+        raise ConfigError(str(p), "nesting too deep to read", "valid TOML of a config") from None
     return parse(data, name=re.sub(r"\W", "_", p.stem) or "config", path=p, raw=raw)

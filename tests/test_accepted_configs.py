@@ -181,3 +181,16 @@ def test_double_warning_thresholds_follow_the_measured_error(tmp_path):
     assert size[DOUBLE_KAPPA_WARN["size"]] <= 1e-6 < size[1e9], size
     speed = _planted_errors(tmp_path, "speed", (DOUBLE_KAPPA_WARN["speed"],))
     assert speed[DOUBLE_KAPPA_WARN["speed"]] <= 1e-6, speed
+
+
+def test_summary_counts_every_computation_of_a_loop():
+    """A PIV flight (no timed solves) said "solves": 0 beside "statuses": {"0": 625}."""
+    from config_variants import ROOT
+    from firmware_sim.metrics import summarize
+    from firmware_sim.run import run_flight
+    from mpcgen.config import load
+
+    cfg = load(ROOT / "config.toml")
+    entry = summarize(run_flight(cfg, "helix", "piv_stock", duration=0.5, seed=0), 5.0)
+    for lp in entry["loops"].values():
+        assert lp["solves"] == sum(lp["statuses"].values()) > 0 and lp["timed"] == 0, lp

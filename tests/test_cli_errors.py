@@ -219,3 +219,23 @@ def test_campaign_prints_where_its_deadline_policy_differs_from_sim(tmp_path):
     rc, err = _campaign(tmp_path, "--workers", "0")
     assert rc == 0
     assert "note: deadline policy count" in err and "sim.deadline_policy = late" in err, err
+
+
+# ---- config paths that are not config files ---------------------------------------------------
+
+
+def test_config_paths_that_would_block_or_never_end(tmp_path):
+    import os
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    huge = tmp_path / "huge.toml"
+    with open(huge, "wb") as f:
+        f.truncate(20_000_000)  # sparse: 20 MB of zero bytes
+    for path, words in ((fifo, ["not a regular file"]), ("/dev/zero", ["not a regular file"]),
+                        (deep, ["nesting too deep"]), (huge, ["more than 10000000 bytes"])):
+        for cmd in (["check"], ["build"], ["sim"], ["campaign", "--flights", "1"]):
+            rc, err = run([cmd[0], str(path), *cmd[1:]])
+            assert_one_line_error(rc, err, *words)

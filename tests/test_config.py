@@ -109,9 +109,9 @@ BAD = [
                  "known keys", id="unknown-key-model"),
     pytest.param(cascade(extra="via = 1\n"), "cascade[0].via", "1", "known keys",
                  id="unknown-key-cascade"),
-    pytest.param(controller(ctl={"Ts": None}), "controllers.c.Ts", "None", "required",
+    pytest.param(controller(ctl={"Ts": None}), "controllers.c.Ts", "no value", "required",
                  id="missing-key-Ts"),
-    pytest.param(controller(model={"C": None}), "controllers.c.model.C", "None", "required",
+    pytest.param(controller(model={"C": None}), "controllers.c.model.C", "no value", "required",
                  id="missing-key-model-C"),
     # -- wrong types
     pytest.param(controller(ctl={"N": '"10"'}), "controllers.c.N", "'10'", "an integer",
@@ -291,7 +291,7 @@ BAD = [
                  id="cascade-index-negative"),
     pytest.param(cascade(into="[0, 0]"), "cascade[0].into", "[0, 0]", "a list of 1",
                  id="cascade-into-length-vs-inputs"),
-    pytest.param(cascade(into=None), "cascade[0].into", "None", "required", id="cascade-missing-into"),
+    pytest.param(cascade(into=None), "cascade[0].into", "no value", "required", id="cascade-missing-into"),
     pytest.param(controller("outer", two=True) + controller("inner", two=True)
                  + '[[cascade]]\nfrom = "outer"\nto = "inner"\ninto = [0, 0]\n',
                  "cascade[0].into", "[0, 0]", "distinct", id="cascade-into-duplicate"),

@@ -33,7 +33,7 @@ extern "C" {
 #define ALTITUDE_NZ 10 /* decision variables N*NU */
 #define ALTITUDE_NP 13 /* parameters NX + N*NY + NU */
 #define ALTITUDE_TS 0.25 /* sample time, s */
-#define ALTITUDE_MAX_ITER 50 /* default QP iteration cap (ws->max_iter), all blocks together */
+#define ALTITUDE_MAX_ITER 70 /* default QP iteration cap (ws->max_iter), all blocks together */
 #define ALTITUDE_NBLOCKS 1 /* independent blocks of the QP: inputs U1 */
 #define ALTITUDE_NZB 10 /* variables of the largest block */
 

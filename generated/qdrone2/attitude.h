@@ -33,7 +33,7 @@ extern "C" {
 #define ATTITUDE_NZ 45 /* decision variables N*NU */
 #define ATTITUDE_NP 54 /* parameters NX + N*NY + NU */
 #define ATTITUDE_TS 0.025000000000000001 /* sample time, s */
-#define ATTITUDE_MAX_ITER 190 /* default QP iteration cap (ws->max_iter), all blocks together */
+#define ATTITUDE_MAX_ITER 280 /* default QP iteration cap (ws->max_iter), all blocks together */
 #define ATTITUDE_NBLOCKS 3 /* independent blocks of the QP: inputs U2; inputs U3; inputs U4 */
 #define ATTITUDE_NZB 15 /* variables of the largest block */
 

@@ -33,7 +33,7 @@ extern "C" {
 #define XY_NZ 20 /* decision variables N*NU */
 #define XY_NP 26 /* parameters NX + N*NY + NU */
 #define XY_TS 0.050000000000000003 /* sample time, s */
-#define XY_MAX_ITER 90 /* default QP iteration cap (ws->max_iter), all blocks together */
+#define XY_MAX_ITER 130 /* default QP iteration cap (ws->max_iter), all blocks together */
 #define XY_NBLOCKS 2 /* independent blocks of the QP: inputs theta_d; inputs phi_d */
 #define XY_NZB 10 /* variables of the largest block */
 
