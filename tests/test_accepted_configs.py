@@ -186,6 +186,7 @@ def test_double_warning_thresholds_follow_the_measured_error(tmp_path):
 def test_summary_counts_every_computation_of_a_loop():
     """A PIV flight (no timed solves) said "solves": 0 beside "statuses": {"0": 625}."""
     from config_variants import ROOT
+
     from firmware_sim.metrics import summarize
     from firmware_sim.run import run_flight
     from mpcgen.config import load
