@@ -141,9 +141,9 @@ static int cfg_clip_plan(const cfg_block *b, const mpcgen_real *bounds, const mp
     return 0;
 }
 
-static mpcgen_real cfg_bound(const cfg_block *b, const cfg_scratch *s, int i, int sign)
+static mpcgen_real cfg_bound(const cfg_block *b, const mpcgen_real *bounds, int i, int sign)
 {
-    return s->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
+    return bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
@@ -223,7 +223,7 @@ static void cfg_multipliers(const cfg_block *b, const cfg_scratch *s, int k, con
     int j;
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        s->tmp[j] = s->zunc[q] - cfg_bound(b, s, q, active[q]);
+        s->tmp[j] = s->zunc[q] - cfg_bound(b, s->bounds, q, active[q]);
     }
     cfg_chol_solve(s, k, s->tmp, s->mult);
 }
@@ -258,7 +258,7 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
     }
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        z[q] = cfg_bound(b, s, q, active[q]);
+        z[q] = cfg_bound(b, s->bounds, q, active[q]);
     }
 }
 
@@ -328,12 +328,13 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         } else
 #endif
         {
+            const mpcgen_real *const lbt = s->bounds + 2 * nu, *const ubt = s->bounds + 3 * nu;
             for (m = 0, i = 0; m < b->N; ++m) {
                 int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
-                        const mpcgen_real hi = z[i] - s->bounds[3 * nu + a];
-                        const mpcgen_real lo = s->bounds[2 * nu + a] - z[i];
+                        const mpcgen_real hi = z[i] - ubt[a];
+                        const mpcgen_real lo = lbt[a] - z[i];
                         if (hi > worst) {
                             worst = hi; q = i; sq = 1;
                         } else if (lo > worst) {
@@ -343,7 +344,7 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                 }
             }
         }
-        bq = q >= 0 ? cfg_bound(b, s, q, sq) : CFG_ZERO;
+        bq = q >= 0 ? cfg_bound(b, s->bounds, q, sq) : CFG_ZERO;
         if (q < 0) {
             break; /* primal and dual feasible: optimal */
         }

@@ -151,9 +151,9 @@ static int qdrone2_clip_plan(const qdrone2_block *b, const mpcgen_real *bounds, 
     return 0;
 }
 
-static mpcgen_real qdrone2_bound(const qdrone2_block *b, const qdrone2_scratch *s, int i, int sign)
+static mpcgen_real qdrone2_bound(const qdrone2_block *b, const mpcgen_real *bounds, int i, int sign)
 {
-    return s->bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
+    return bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
 /* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
@@ -233,7 +233,7 @@ static void qdrone2_multipliers(const qdrone2_block *b, const qdrone2_scratch *s
     int j;
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        s->tmp[j] = s->zunc[q] - qdrone2_bound(b, s, q, active[q]);
+        s->tmp[j] = s->zunc[q] - qdrone2_bound(b, s->bounds, q, active[q]);
     }
     qdrone2_chol_solve(s, k, s->tmp, s->mult);
 }
@@ -268,7 +268,7 @@ static void qdrone2_primal(const qdrone2_block *b, const qdrone2_scratch *s, int
     }
     for (j = 0; j < k; ++j) {
         const int q = s->list[j];
-        z[q] = qdrone2_bound(b, s, q, active[q]);
+        z[q] = qdrone2_bound(b, s->bounds, q, active[q]);
     }
 }
 
@@ -338,12 +338,13 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
         } else
 #endif
         {
+            const mpcgen_real *const lbt = s->bounds + 2 * nu, *const ubt = s->bounds + 3 * nu;
             for (m = 0, i = 0; m < b->N; ++m) {
                 int a;
                 for (a = 0; a < nu; ++a, ++i) {
                     if (active[i] == 0) {
-                        const mpcgen_real hi = z[i] - s->bounds[3 * nu + a];
-                        const mpcgen_real lo = s->bounds[2 * nu + a] - z[i];
+                        const mpcgen_real hi = z[i] - ubt[a];
+                        const mpcgen_real lo = lbt[a] - z[i];
                         if (hi > worst) {
                             worst = hi; q = i; sq = 1;
                         } else if (lo > worst) {
@@ -353,7 +354,7 @@ int qdrone2_block_qp(const qdrone2_block *b, signed char *active, mpcgen_real *z
                 }
             }
         }
-        bq = q >= 0 ? qdrone2_bound(b, s, q, sq) : QDRONE2_ZERO;
+        bq = q >= 0 ? qdrone2_bound(b, s->bounds, q, sq) : QDRONE2_ZERO;
         if (q < 0) {
             break; /* primal and dual feasible: optimal */
         }
