@@ -539,3 +539,14 @@ def test_float_build_of_general_controllers_agrees_with_reference(servo_module, 
             x = d.model.A @ x + d.model.B @ u + d.model.c
         assert worst <= 1e-4, f"{name}: float plan off by {worst:.3g}"
         assert active >= 30, f"{name}: {active} steps active ({marginal} at the margin)"
+
+
+def test_zero_input_weight_needs_a_definite_rate_weight():
+    """R = 0 with Rd > 0: the Hessian is positive definite through the move differences
+    (its smallest eigenvalue checked); with Rd = 0 as well, R names the problem."""
+    spec = parse({"controllers": {"c": _servo({"R": [0.0], "Rd": [1.0]})}}).controllers["c"]
+    assert np.linalg.eigvalsh(law_data(spec, None).qp.H).min() > 0
+    for extra in ({"R": [0.0], "Rd": [0.0]}, {"R": [0.0]}):
+        with pytest.raises(ConfigError) as e:
+            parse({"controllers": {"c": _servo(extra)}})
+        assert e.value.key == "controllers.c.R"
