@@ -727,6 +727,13 @@ def main(argv=None) -> int:
     if cfg.vehicle is None:
         print("error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
         return 2
+    if a.seeds < 1 or not 0 < a.duration <= 600:
+        print("error: --seeds: a number >= 1; --duration: a time in (0, 600] s", file=sys.stderr)
+        return 2
+    if a.deadline_policy == "count" and cfg.sim.deadline_policy != "count":
+        print(f"note: deadline policy count (misses counted, commands on time), where mpcgen sim "
+              f"flies sim.deadline_policy = {cfg.sim.deadline_policy}; --deadline-policy config "
+              "to fly that", file=sys.stderr)
     known = {**FAULTS, **EXTRA}
     faults = []
     for n in (n.strip() for n in a.faults.split(",")):
