@@ -65,6 +65,9 @@ def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "pytho
                start_offset=None) -> FlightLog:
     """Fly one scenario with one controller; returns the :class:`FlightLog`.
 
+    ``law`` is "python" (the reference law, no compiler needed) unless given, where
+    ``mpcgen sim`` and ``mpcgen campaign`` fly "c" (the compiled C) by default.
+
     ``record``: keep the MPC's solve instances in ``log.instances``; ``start_offset``: start
     hovering that far (m, (3,)) from the reference's initial position."""
     sc = make_scenario(scenario, cfg.sim, duration)
