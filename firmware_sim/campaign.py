@@ -107,9 +107,9 @@ from .metrics import summarize
 from .scenarios import LOG_DT, NAMES as SCENARIOS, scenario as make_scenario
 
 CONTROLLER_CHOICES = {
-    "mpc": ("mpc",), "piv": ("piv",), "piv_stock": ("piv_stock",),
+    "mpc": ("mpc",), "piv": ("piv",), "piv_stock": ("piv_stock",), "se3": ("se3",),
     "both": ("mpc", "piv_stock"),  # the MPC and the PIV baseline that flies (piv_stock)
-    "all": ("mpc", "piv", "piv_stock"),
+    "all": ("mpc", "piv", "piv_stock", "se3"),
 }
 METRIC_COLUMNS = ("status", "rmse_x", "rmse_y", "rmse_z", "rmse_xyz", "max_dev_m",
                   "sat_time_s", "crash_t", "deadline_misses", "wall_s")

@@ -14,6 +14,12 @@ flight and 9.645-23 s to the MPC flight. By default (``sim.gust_intervals = "com
 controller gets the same gust over 7.005-23 s, the union of both rows, with the same noise
 sequence (same seed), so the comparison is fair. ``"table5"`` uses each controller's own row
 (PIV's for ``piv`` and ``piv_stock``).
+
+The two rows differ only because the paper's two flights were two experiments with the blower
+switched by hand; nothing about a controller sets them. A baseline the paper did not fly
+(``se3``) gets the row of the paper's baseline flight, the PIV's: the same gust as the other
+baselines, and the longer of the two (it starts 2.6 s earlier), so no baseline is given an
+easier gust than the one the MPC is compared against in the paper.
 """
 
 from __future__ import annotations
@@ -25,15 +31,16 @@ import numpy as np
 from mpcgen.config import SimSettings
 
 TABLE5 = {"piv": (7.005, 22.965), "mpc": (9.645, 23.0)}
+TABLE5_ROW = {"mpc": "mpc", "piv": "piv", "se3": "piv"}  # controller kind -> its Table 5 row
 COMMON = (7.005, 23.0)
 
 
 def gust_interval(sim: SimSettings, controller: str) -> tuple[float, float]:
-    """The gust interval a controller's wind flight uses."""
+    """The gust interval a wind flight of a controller of kind ``controller`` uses."""
     if sim.gust_intervals == "common":
         return COMMON
     if sim.gust_intervals == "table5":
-        return TABLE5["mpc" if controller == "mpc" else "piv"]
+        return TABLE5[TABLE5_ROW.get(controller, "piv")]
     raise ValueError(f'sim.gust_intervals: got {sim.gust_intervals!r}, expected "common" or "table5"')
 
 

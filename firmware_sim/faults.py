@@ -90,6 +90,7 @@ from . import harness
 from .plant import Plant
 from .scenarios import scenario as make_scenario
 from .sensors import Sensors
+from .run import CONTROLLERS, make_controller
 from .stack import MPCStack
 
 SKIPPED = 99  # status of a skipped solve (fault injection, not a solver status)
@@ -432,22 +433,49 @@ def flight_scenario(cfg: Config, name: str, duration: float):
 # Flying and measuring
 def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str = "helix",
               duration: float = 12.0, deadline_policy: str | None = "count",
-              pwm_max: float | None = None):
-    """Fly ``fault`` once with the MPC stack on ``laws`` (cold-started first); returns
-    ``(log, injection, stack, pwm clip in force)``."""
+              pwm_max: float | None = None, controller: str = "mpc"):
+    """Fly ``fault`` once with the MPC stack on ``laws`` (cold-started first), or with the
+    baseline ``controller`` (``laws`` unused); returns ``(log, injection, stack, pwm clip in
+    force)``. A baseline's skipped solve holds its previous command (it has no plan)."""
     cfg2, inj = realize(cfg, fault, seed, deadline_policy)
-    reset_laws(laws)
-    use = dict(laws)
-    if fault.kind == "skip":
-        for name, first in inj.skip_first.items():
-            spec = cfg2.controllers[name]
-            use[name] = SkippingLaw(laws[name], spec.N, spec.nu, first, int(fault.value))
     sc = flight_scenario(cfg2, scenario, duration)
-    stack = MPCStack(cfg2, use, sc)
+    if controller != "mpc":
+        stack = make_controller(cfg2, controller, sc)
+        if fault.kind == "skip":
+            inj.end = inj.onset
+            for lp in stack.loops:
+                Ts = lp.period * cfg2.sim.physics_dt
+                first = math.ceil(inj.onset / Ts - 1e-9)
+                _skip_holding(lp, first, int(fault.value))
+                inj.end = max(inj.end, (first + int(fault.value)) * Ts)
+    else:
+        reset_laws(laws)
+        use = dict(laws)
+        if fault.kind == "skip":
+            for name, first in inj.skip_first.items():
+                spec = cfg2.controllers[name]
+                use[name] = SkippingLaw(laws[name], spec.N, spec.nu, first, int(fault.value))
+        stack = MPCStack(cfg2, use, sc)
     with installed(inj, pwm_max):
         log = harness.fly(cfg2, sc, stack, seed=seed)
         pwm_clip = harness_pwm_max()
     return log, inj, stack, pwm_clip
+
+
+def _skip_holding(loop, first: int, count: int) -> None:
+    """Make calls ``first .. first+count-1`` of ``loop`` skipped: its previous output holds."""
+    compute, calls, last = loop.compute, [0], [None]
+
+    def skipping(tick, t):
+        i = calls[0]
+        calls[0] += 1
+        if first <= i < first + count and last[0] is not None:
+            return last[0], SKIPPED, None
+        out = compute(tick, t)
+        last[0] = out[0]
+        return out
+
+    loop.compute = skipping
 
 
 def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = None) -> dict:
@@ -602,16 +630,18 @@ def _worker_run(job) -> dict:
 def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duration: float = 12.0,
                  workers: int = 2, law: str = "c", so_path: str | Path | None = None,
                  deadline_policy: str | None = "count", pwm_max: float | None = None,
-                 progress=None) -> dict:
+                 progress=None, controller: str = "mpc") -> dict:
     """Fly every fault with every seed. Returns ``{"settings", "faults": {name: {"fault",
     "summary", "runs"}}}``."""
     faults = list(faults)
     seeds = [int(s) for s in seeds]
+    if controller != "mpc":
+        law = "python"  # a baseline flies no MPC law: nothing to compile
     if law == "c" and so_path is None:
         so_path = build_c(cfg)
     so = None if so_path is None else str(so_path)
     kw = {"scenario": scenario, "duration": duration, "deadline_policy": deadline_policy,
-          "pwm_max": pwm_max}
+          "pwm_max": pwm_max, "controller": controller}
     jobs = [(f, s, kw) for f in faults for s in seeds]
     records: list[dict] = []
     t0 = time.perf_counter()
@@ -640,6 +670,7 @@ def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duratio
                        "summary": summarize(rs), "runs": rs}
     settings = {"config": str(cfg.path) if getattr(cfg, "path", None) else None,
                 "scenario": scenario, "duration_s": duration, "seeds": seeds, "law": law,
+                "controller": controller,
                 "deadline_policy": deadline_policy or cfg.sim.deadline_policy,
                 "attitude_reference": cfg.sim.attitude_reference,
                 "recovery_tol_m": RECOVERY_TOL, "recovery_hold_s": RECOVERY_HOLD,
@@ -676,7 +707,8 @@ def table(result: dict) -> str:
             f"| {s['status_rejected']} | {s['status_skipped']} |")
     st = result["settings"]
     foot = (f"\n{st['scenario']} segment of {st['duration_s']:g} s, seeds {st['seeds'][0]}.."
-            f"{st['seeds'][-1]} ({len(st['seeds'])}), {st['law']} laws, deadline policy "
+            f"{st['seeds'][-1]} ({len(st['seeds'])}), controller {st.get('controller', 'mpc')}, "
+            f"{st['law']} laws, deadline policy "
             f"{st['deadline_policy']}, attitude reference {st['attitude_reference']}, PWM clipped "
             f"at {st['pwm_max']:g}; recovered = "
             f"within {st['recovery_tol_m']:g} m of the reference from some time on, at least "
@@ -709,6 +741,9 @@ def main(argv=None) -> int:
                    help='comma-separated fault names, "all" (the campaign, default), "extra" '
                         '(the limit-finding variants) or "all,extra"')
     p.add_argument("--law", default="c", choices=("c", "python"))
+    p.add_argument("--controller", default="mpc", choices=CONTROLLERS,
+                   help="controller flying the faults (default mpc; the baselines hold their "
+                        "previous command through a skipped solve)")
     p.add_argument("--build-dir", dest="build_dir", default=None,
                    help="where to compile the C (default: a temporary directory)")
     p.add_argument("--deadline-policy", dest="deadline_policy", default="count",
@@ -744,7 +779,7 @@ def main(argv=None) -> int:
         elif n:
             print(f"error: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
             return 2
-    so = build_c(cfg, a.build_dir) if a.law == "c" else None
+    so = build_c(cfg, a.build_dir) if a.law == "c" and a.controller == "mpc" else None
 
     pb = bar(len(faults) * a.seeds, "faults", unit="flight", quiet=a.quiet)
 
@@ -757,7 +792,7 @@ def main(argv=None) -> int:
         res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
                            workers=a.workers, law=a.law, so_path=so,
                            deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
-                           pwm_max=a.pwm_max, progress=progress)
+                           pwm_max=a.pwm_max, progress=progress, controller=a.controller)
     md = table(res)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

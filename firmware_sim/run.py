@@ -21,9 +21,10 @@ from .harness import FlightLog, fly
 from .metrics import summarize
 from .piv import PIV
 from .scenarios import NAMES as SCENARIOS, scenario as make_scenario
+from .se3 import SE3
 from .stack import MPCStack
 
-CONTROLLERS = ("mpc", "piv", "piv_stock")
+CONTROLLERS = ("mpc", "piv", "piv_stock", "se3")
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
 
 
@@ -47,7 +48,7 @@ def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = N
 
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
                     build_dir=None, record: bool = False):
-    """The flight controller ``name`` (mpc, piv, piv_stock) for scenario ``sc``; ``record``
+    """The flight controller ``name`` (mpc, piv, piv_stock, se3) for scenario ``sc``; ``record``
     keeps the MPC's solve instances (:class:`~firmware_sim.stack.MPCStack`)."""
     if name == "mpc":
         return MPCStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
@@ -56,6 +57,8 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
         return PIV(cfg, sc, "paper")
     if name == "piv_stock":
         return PIV(cfg, sc, "stock")
+    if name == "se3":
+        return SE3(cfg, sc)
     raise ValueError(f"unknown controller {name!r}, expected one of {CONTROLLERS}")
 
 
