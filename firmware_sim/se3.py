@@ -32,14 +32,19 @@ to ``b3d``; ``Rd = [b2d x b3d, b3d x b1c / |.|, b3d]``. Errors on SO(3)::
     e_R = 1/2 vee(Rd^T R - R^T Rd),  e_W = W - R^T Rd W_d
     tau = -kR e_R - kW e_W + W x J W - J (hat(W) R^T Rd W_d - R^T Rd dW_d)
 
-clipped to the vehicle's torque limits (the PIV's, Quanser's stock). ``W_d`` and ``dW_d``
+clipped to the vehicle's torque limits (the PIV's, Quanser's stock). Written as
+``kW (w_sp - e_W)`` with the rate set-point ``w_sp = -(KR / KW) e_R``, which is the same law,
+``w_sp`` is limited in norm to ``rate_max`` (default the PIV's 600 deg/s, Quanser's rate
+limit), as a stack with an angle loop feeding a rate loop limits it. ``W_d`` and ``dW_d``
 (``angular_ff``) are those of the attitude the reference alone asks for (``F`` without the
 feedback terms), by central differences of that smooth function of time: differentiating the
 full ``Rd`` would differentiate the sensor noise.
 
 Gains are given per unit mass / inertia (:class:`Gains`): ``kx = m Kx``, ``kv = m Kv``,
-``kR = J KR``, ``kW = J KW`` with ``J`` the controller's model inertia
-(``vehicle.model_inertia``, the one the MPC's attitude model uses). The defaults come from the
+``kR = J KR``, ``kW = J KW`` with ``J = vehicle.inertia``, the physically consistent inertia
+(``vehicle.model_inertia``, the MPC setup script's, has a Jzz 32 % higher that breaks the
+triangle inequality: with it the yaw loop's effective rate gain is that much higher, against
+a 40 ms motor lag). The defaults come from the
 documented sweep ``python tools/tune_se3.py config.toml`` (see ``docs/baselines.md``).
 """
 
@@ -53,7 +58,7 @@ import numpy as np
 from mpcgen.config import Config
 
 from .harness import Loop
-from .piv import TORQUE_MAX
+from .piv import RATE_MAX, TORQUE_MAX
 from .scenarios import Scenario
 from .sensors import _ticks
 
@@ -132,15 +137,16 @@ class SE3:
 
     def __init__(self, cfg: Config, scenario: Scenario, gains: Gains | None = None,
                  rate: float | None = None, drag_ff: bool = True, angular_ff: bool = True,
-                 align: bool = True, name: str = "se3"):
+                 align: bool = True, rate_max: float = RATE_MAX, name: str = "se3"):
         self.name = name
         self.cfg, self.scenario = cfg, scenario
         self.gains = gains if gains is not None else Gains()
         v = cfg.vehicle
         self.m, self.g = v.mass, v.g
-        self.J = np.array(v.model_inertia, float)
+        self.J = np.array(v.inertia, float)
         self.D = np.array(v.drag_linear, float) if drag_ff else np.zeros(3)
         self.angular_ff = angular_ff
+        self.rate_max = rate_max
         sim = cfg.sim
         half = 0.5 / sim.mocap_rate
         self.age_x = sim.mocap_latency + half if align else 0.0
@@ -195,7 +201,12 @@ class SE3:
         e_R = attitude_error(R, Rd)
         e_W = W - RtRd @ Wd
         JW = self.J * W
-        tau = (-self.kR * e_R - self.kW * e_W + np.cross(W, JW)
+        # -kR e_R - kW e_W = kW (w_sp - e_W) with w_sp = -(KR / KW) e_R, limited to rate_max
+        w_sp = -(self.gains.KR / self.gains.KW) * e_R
+        n = np.linalg.norm(w_sp)
+        if n > self.rate_max:
+            w_sp *= self.rate_max / n
+        tau = (self.kW * (w_sp - e_W) + np.cross(W, JW)
                - self.J * (hat(W) @ RtRd @ Wd - RtRd @ dWd))
         tau = np.clip(tau, -TORQUE_MAX, TORQUE_MAX)
         return np.array([U1, tau[0], tau[1], tau[2]])
