@@ -70,12 +70,14 @@ FF_STEP = 0.01  # s, central-difference step of the reference attitude (angular 
 @dataclass(frozen=True)
 class Gains:
     """SE(3) gains per unit mass (``Kx`` s^-2, ``Kv`` s^-1) and per unit inertia (``KR`` s^-2,
-    ``KW`` s^-1). Defaults: the sweep's choice (``python tools/tune_se3.py config.toml``)."""
+    ``KW`` s^-1). Defaults: the sweep's choice, from
+    ``PYTHONPATH=. python tools/tune_se3.py config.toml --rates 100,200,600 --ablate``
+    (three stages from 25 / 8 / 300 / 40, robustness corners, seeds 0-2; docs/baselines.md)."""
 
-    Kx: float = 25.0
-    Kv: float = 8.0
-    KR: float = 300.0
-    KW: float = 40.0
+    Kx: float = 36.0
+    Kv: float = 10.0
+    KR: float = 375.0
+    KW: float = 50.0
 
 
 def hat(w) -> np.ndarray:
