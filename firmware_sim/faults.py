@@ -88,9 +88,9 @@ from mpcgen.progress import bar
 
 from . import harness
 from .plant import Plant
+from .run import CONTROLLERS, make_controller
 from .scenarios import scenario as make_scenario
 from .sensors import Sensors
-from .run import CONTROLLERS, make_controller
 from .stack import MPCStack
 
 SKIPPED = 99  # status of a skipped solve (fault injection, not a solver status)

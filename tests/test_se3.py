@@ -10,8 +10,7 @@ from scipy.spatial.transform import Rotation
 from firmware_sim import run as simrun
 from firmware_sim.harness import fly
 from firmware_sim.scenarios import scenario
-from firmware_sim.se3 import (SE3, Gains, attitude_error, desired_attitude, hat, limit_tilt,
-                              rotation_zyx, vee)
+from firmware_sim.se3 import SE3, Gains, attitude_error, desired_attitude, hat, limit_tilt, rotation_zyx, vee
 
 
 @pytest.fixture(scope="module")

@@ -36,8 +36,7 @@ import numpy as np
 
 from firmware_sim.harness import fly
 from firmware_sim.metrics import rmse_xyz
-from firmware_sim.scenarios import NAMES as SCENARIOS
-from firmware_sim.scenarios import scenario as make_scenario
+from firmware_sim.scenarios import NAMES as SCENARIOS, scenario as make_scenario
 from firmware_sim.se3 import SE3, Gains
 from mpcgen.config import ConfigError, load
 
