@@ -3,8 +3,8 @@ control of a quadrotor UAV on SE(3)"), flown in the SIL beside the MPC and the P
 
 One loop at ``rate`` (default ``sim.piv_rate``, 200 Hz: the rate the PIV baselines' commander
 and stabilizer run at on the same flight computer, above the 120 Hz motion capture that bounds
-the position loop and well above the attitude loop's ~17 rad/s, so the sample-and-hold costs
-little phase; :mod:`tools.tune_se3` ``--rates`` shows how the error moves with it). Same
+the position loop and well above the attitude loop's ~20 rad/s, so the sample-and-hold costs
+little phase; ``tools/tune_se3.py --rates`` shows how the error moves with it). Same
 sensors as the other controllers: mocap position and yaw (with their latency), the stack's
 filtered-difference velocity, IMU roll, pitch and body rates; the output ``[U1, tau]`` goes
 through the same T_m / battery-compensation chain.
