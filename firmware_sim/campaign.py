@@ -463,14 +463,13 @@ def _laws(spec: CampaignSpec, cfg: Config) -> dict:
     if spec.law == "python":
         from mpcgen.laws import PythonLaw
         return {n: PythonLaw(d) for n, d in got.items()}
-    from mpcgen.runtime import CController, CLaw
+    from mpcgen.runtime import laws_of_module
     cache = getattr(_LOCAL, "laws", None)
     if cache is None:
         cache = _LOCAL.laws = {}
     laws = cache.get(cfg.sha256)
     if laws is None:
-        laws = cache[cfg.sha256] = {n: CLaw(CController(got, n), cfg.controllers[n])
-                                    for n in cfg.controllers}
+        laws = cache[cfg.sha256] = laws_of_module(got, cfg)
     for law in laws.values():
         law.ctl.init()
     return laws

@@ -59,7 +59,7 @@ anywhere in the log; a ground contact (the harness ends the flight there: a cras
 before the end. The recovery time is that time minus the end of the fault (0 if ``e`` never
 left the band after it).
 
-CLI: ``python -m firmware_sim.faults CONFIG [--seeds 20] [--out DIR]`` flies the campaign
+CLI: ``mpcgen faults CONFIG [--seeds 20] [--out DIR]`` (or ``python -m firmware_sim.faults``) flies the campaign
 with the compiled C laws (built once into a temporary directory), on ``--workers`` processes
 (default 2), prints the markdown table and writes ``DIR/faults.md`` and ``DIR/faults.json``
 (every run's numbers and the per-fault summaries). By default the flights use
@@ -97,8 +97,9 @@ SKIPPED = 99  # status of a skipped solve (fault injection, not a solver status)
 RECOVERY_TOL = 0.1  # m
 RECOVERY_HOLD = 2.0  # s, the drone must stay within RECOVERY_TOL at least this long at the end
 KINDS = ("none", "mocap_loss", "mocap_delay", "skip", "motor", "battery", "tilt", "imu_noise",
-         "imu_bias")
-FROM_START = ("none", "mocap_delay", "tilt", "imu_noise", "imu_bias")  # present from t = 0
+         "imu_bias", "mocap_glitch", "mocap_nan", "accel_bias")
+FROM_START = ("none", "mocap_delay", "tilt", "imu_noise", "imu_bias", "mocap_glitch", "mocap_nan",
+              "accel_bias")  # present from t = 0
 SCENARIOS = ("helix", "hover", "lemniscate")
 
 
@@ -151,6 +152,9 @@ class Fault:
             "tilt": f"initial tilt {v:g} deg (seeded axis)",
             "imu_noise": f"{v:g}x IMU noise",
             "imu_bias": f"IMU bias {v:g} deg roll/pitch, {self.rate_bias:g} rad/s rates",
+            "mocap_glitch": f"1 m mocap jumps in {v * 100:g} % of frames",
+            "mocap_nan": f"NaN mocap frames, {v * 100:g} % of frames",
+            "accel_bias": f"accelerometer bias {v:g} m/s^2 on each axis",
         }[k]
         return text
 
@@ -172,6 +176,9 @@ FAULTS: dict[str, Fault] = {f.name: f for f in (
     Fault("imu_noise_5", "imu_noise", 5.0),
     Fault("imu_noise_10", "imu_noise", 10.0),
     Fault("imu_bias", "imu_bias", 1.0, rate_bias=0.02),
+    Fault("mocap_glitch", "mocap_glitch", 0.01),
+    Fault("mocap_nan", "mocap_nan", 0.01),
+    Fault("accel_bias", "accel_bias", 0.3),
 )}
 
 # Variants that locate the limits and separate causes (``--faults extra``).
@@ -208,6 +215,9 @@ class Injection:
     att_bias: np.ndarray | None = None
     rate_bias: np.ndarray | None = None
     skip_first: dict = field(default_factory=dict)  # loop name -> index of the first skipped solve
+    frame_p: float = 0.0  # mocap_glitch / mocap_nan: probability of a bad frame
+    frame_rng: np.random.Generator | None = None  # which frames are bad (and the jump's direction)
+    accel_bias: np.ndarray | None = None
 
     def soc_limit(self, t: float) -> float | None:
         if self.soc_sag is None or t < self.onset:
@@ -265,6 +275,11 @@ def realize(cfg: Config, fault: Fault, seed: int, deadline_policy: str | None = 
     elif k == "imu_bias":
         inj.att_bias = math.radians(v) * rng.choice([-1.0, 1.0], 2)
         inj.rate_bias = fault.rate_bias * rng.choice([-1.0, 1.0], 3)
+    elif k in ("mocap_glitch", "mocap_nan"):
+        inj.frame_p = float(v)
+        inj.frame_rng = np.random.default_rng([int(seed), 0x6C17])
+    elif k == "accel_bias":
+        inj.accel_bias = float(v) * rng.choice([-1.0, 1.0], 3)
     return dataclasses.replace(cfg, sim=sim), inj
 
 
@@ -324,11 +339,36 @@ class FaultySensors(Sensors):
             self._k = k
             yield k
 
+    def reset(self, x0, voltage) -> None:
+        super().reset(x0, voltage)
+        inj = self.injection
+        if inj is not None and inj.accel_bias is not None:
+            self.accel_bias = inj.accel_bias.copy()
+
+    def _bad_frame(self, state_then: np.ndarray) -> np.ndarray:
+        """A 1 m jump in a seeded direction, or NaN, on a seeded fraction of frames."""
+        inj = self.injection
+        if inj is None or inj.frame_rng is None:
+            return state_then
+        r = inj.frame_rng
+        bad = r.random() < inj.frame_p
+        direction = r.normal(size=3)
+        if not bad:
+            return state_then
+        state = np.array(state_then, float)
+        if inj.fault.kind == "mocap_nan":
+            state[0:3] = np.nan
+            state[8] = np.nan
+        else:
+            state[0:3] += direction / np.linalg.norm(direction)
+        self.lost += 1
+        return state
+
     def mocap(self, state_then: np.ndarray) -> None:
         self._calls += 1
         inj = self.injection
         if inj is None or inj.loss is None:
-            return super().mocap(state_then)
+            return super().mocap(self._bad_frame(state_then))
         if self._k != self._calls * self.mocap_every:
             raise RuntimeError("faults: the harness no longer delivers mocap samples one per "
                                "mocap_ticks() tick, in order; the loss window cannot be timed")
@@ -348,8 +388,8 @@ class FaultySensors(Sensors):
                 np.asarray(state_then[0:3], float) - self._last_pos)
         return super().mocap(state_then)
 
-    def imu(self, state_now: np.ndarray) -> None:
-        super().imu(state_now)
+    def imu(self, state_now: np.ndarray, specific_force=None) -> None:
+        super().imu(state_now, specific_force)
         inj = self.injection
         if inj is not None and inj.att_bias is not None:
             self.att = self.att + inj.att_bias
@@ -508,7 +548,9 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
     sat_by_motor = [float(np.mean(pwm[flying & fin, i] >= clip - 1e-9)) if np.any(flying & fin)
                     else 0.0 for i in range(4)]
     statuses = {name: {int(k): int(v) for k, v in lp["statuses"].items()}
-                for name, lp in log.loops.items()}
+                for name, lp in log.loops.items() if lp.get("kind", "control") == "control"}
+    observed = {name: {int(k): int(v) for k, v in lp["statuses"].items()}
+                for name, lp in log.loops.items() if lp.get("kind") == "observer"}
     solves = sum(sum(s.values()) for s in statuses.values())
     count = lambda pred: sum(v for s in statuses.values() for k, v in s.items() if pred(k))
     tail = t >= T - 1.0
@@ -532,6 +574,9 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
         "status_rejected": int(count(lambda k: k < 0)),
         "status_skipped": int(count(lambda k: k == SKIPPED)),
         "statuses": statuses,
+        "observer_statuses": observed,  # 0 corrected, 1 predicted, 2 gated, -1 bad frame
+        "frames_gated": int(sum(v for s in observed.values() for k, v in s.items() if k == 2)),
+        "frames_rejected": int(sum(v for s in observed.values() for k, v in s.items() if k < 0)),
         "deadline_misses": int(sum(lp["deadline_misses"] for lp in log.loops.values())),
         "mocap_lost": int(getattr(getattr(stack, "sensors", None), "lost", 0)),
         "wall_s": float(log.wall_s),
@@ -605,12 +650,12 @@ def build_c(cfg: Config, build_dir: str | Path | None = None) -> Path:
 def c_laws_from(cfg: Config, so_path: str | Path) -> dict:
     """Fresh C laws (own workspaces) of every controller, from a compiled extension."""
     from mpcgen.build import load_extension
-    from mpcgen.runtime import CController, CLaw
+    from mpcgen.runtime import laws_of_module
     key = str(Path(so_path).resolve())
     mod = _MODULES.get(key)
     if mod is None:
         mod = _MODULES[key] = load_extension(Path(key))
-    return {n: CLaw(CController(mod, n), cfg.controllers[n]) for n in cfg.controllers}
+    return laws_of_module(mod, cfg)
 
 
 def _worker_init(cfg: Config, so_path: str | None, law: str) -> None:
@@ -728,10 +773,9 @@ def _json_default(o):
     raise TypeError(type(o))
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_sim.faults",
-                                description="Fly the SIL fault campaign.")
-    p.add_argument("config")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Declare the arguments of ``mpcgen faults`` (and ``python -m firmware_sim.faults``)."""
+    p.add_argument("config", help="configuration file (config.toml)")
     p.add_argument("--seeds", type=int, default=20, help="seeds per fault (0..n-1; default 20)")
     p.add_argument("--out", default="out/faults", help="output directory (default out/faults)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
@@ -753,14 +797,25 @@ def main(argv=None) -> int:
                    help="diagnosis: clip PWM at this value instead of the harness's PWM_MAX "
                         "(inf: no clip)")
     p.add_argument("--quiet", action="store_true")
-    a = p.parse_args(argv)
+
+
+def main(a) -> int:
+    """Run the fault catalogue: ``a`` is the parsed namespace, or an argv list."""
+    if not isinstance(a, argparse.Namespace):
+        p = argparse.ArgumentParser(prog="python -m firmware_sim.faults",
+                                    description="Fly the SIL fault catalogue.")
+        add_arguments(p)
+        a = p.parse_args(a)
     try:
         cfg = load(a.config)
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"mpcgen: error: {e}", file=sys.stderr)
         return 2
     if cfg.vehicle is None:
-        print("error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
+        print("mpcgen: error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
+        return 2
+    if a.seeds < 1:
+        print("mpcgen: error: --seeds: a number of seeds >= 1", file=sys.stderr)
         return 2
     if a.seeds < 1 or not 0 < a.duration <= 600:
         print("error: --seeds: a number >= 1; --duration: a time in (0, 600] s", file=sys.stderr)
@@ -777,7 +832,7 @@ def main(argv=None) -> int:
         elif n in known:
             faults.append(known[n])
         elif n:
-            print(f"error: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
+            print(f"mpcgen: error: --faults: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
             return 2
     so = build_c(cfg, a.build_dir) if a.law == "c" and a.controller == "mpc" else None
 
@@ -805,4 +860,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -67,6 +67,7 @@ class Loop:
     compute: Callable[[int, float], tuple[Any, int, int | None]]
     apply: Callable[[Any], None]
     budget_us: float | None = None
+    kind: str = "control"  # "control" (a solve: its status is a solver status) or "observer"
     # statistics
     solve_ns: list = field(default_factory=list)
     statuses: dict = field(default_factory=dict)
@@ -191,7 +192,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
         running = [lp for lp in loops if tick % lp.period == 0]
         if running:
             changed = True
-            sensors.imu(X[tick])
+            sensors.imu(X[tick], plant.specific_force(X[tick], fext_all[min(tick, n_ticks - 1)]))
             sensors.battery(plant.battery(X[tick])[1], tick)
             for order, lp in enumerate(running):
                 out, status, ns = lp.compute(tick, tick * dt)
@@ -294,7 +295,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
             "period_s": lp.period * dt, "budget_us": lp.budget_us,
             "solves": sum(lp.statuses.values()), "timed": len(lp.solve_ns),
             "solve_ns": np.asarray(lp.solve_ns, dtype=np.int64), "deadline_misses": lp.misses,
-            "dropped": lp.dropped, "statuses": dict(sorted(lp.statuses.items())),
+            "dropped": lp.dropped, "statuses": dict(sorted(lp.statuses.items())), "kind": lp.kind,
         }
         for lp in loops
     }

@@ -120,6 +120,18 @@ def _rotation(phi, theta, psi):
     )
 
 
+def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R_L of (7) (body -> inertial) as a numpy array."""
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    return np.array([
+        [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+        [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+        [-st, ct * sf, ct * cf],
+    ])
+
+
 def battery_expr(P: PlantParams, f, soc):
     """Battery current (A) and terminal voltage (V) for rotor thrusts ``f`` (CasADi or numpy)."""
     fpos = ca.fmax(f, 0) if isinstance(f, (ca.SX, ca.MX)) else np.maximum(f, 0.0)
@@ -243,6 +255,16 @@ class Plant:
         y[IDX_RATE] = 0.0
         y[IDX_THRUST] = 0.0
         return y
+
+    def specific_force(self, x, fext=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """What an accelerometer at the centre of mass measures at state ``x``: the non-
+        gravitational force per unit mass (thrust, drag, the external force ``fext``) in the
+        body frame, m/s^2 (at hover: ``[0, 0, g]``)."""
+        P = self.params
+        x = np.asarray(x, float)
+        R = rotation(*x[6:9])
+        f_world = R[:, 2] * float(np.sum(x[12:16])) - P.drag_linear * x[3:6] + np.asarray(fext, float)
+        return R.T @ f_world / P.mass
 
     def thrust_command(self, pwm, voltage: float) -> np.ndarray:
         """Steady-state rotor thrusts that ``pwm`` gives at battery ``voltage``."""

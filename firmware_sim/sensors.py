@@ -6,7 +6,12 @@
 - Velocity: the flight stack does not see the plant's velocity. It differentiates successive
   mocap positions and low-pass filters the result (first order, cut-off ``sim.velocity_filter_hz``).
 - IMU: roll, pitch and body rates p, q, r of the plant now, plus Gaussian noise
-  (``sim.imu_angle_noise``, ``sim.imu_rate_noise``).
+  (``sim.imu_angle_noise``, ``sim.imu_rate_noise``), and an accelerometer: the specific force
+  in the body frame (:meth:`~firmware_sim.plant.Plant.specific_force`) plus Gaussian noise
+  ``sim.accel_noise`` and a constant bias ``accel_bias`` (zero unless a fault sets it).
+- Frame counter: ``frame`` counts the motion-capture frames delivered, so that the stack can
+  tell a new frame from a missing or repeated one (:meth:`Sensors.deliver`,
+  :meth:`Sensors.miss`).
 - Battery: terminal voltage through a first-order filter (time constant ``VOLTAGE_TAU``), no noise.
 
 All noise comes from one seeded ``numpy.random.Generator``: same seed, same flight.
@@ -28,12 +33,16 @@ class Sensors:
     """The measurements the flight stack sees.
 
     Attributes (the latest values): ``pos`` (3,), ``yaw``, ``vel`` (3,), ``att`` (phi, theta),
-    ``rates`` (p, q, r), ``voltage``.
+    ``rates`` (p, q, r), ``accel`` (3,), ``voltage``, ``frame`` (frames delivered).
     """
 
     def __init__(self, sim: SimSettings, rng: np.random.Generator, noise: bool = True):
         self.sim = sim
         self.rng = rng
+        # the accelerometer's noise has a stream of its own, so that adding it leaves the
+        # other sensors' noise (and every flight without an accelerometer user) unchanged
+        seq = getattr(rng.bit_generator, "seed_seq", None)
+        self.rng_accel = np.random.default_rng(seq.spawn(1)[0] if seq is not None else 0)
         self.noise = noise
         dt = sim.physics_dt
         self.mocap_every = _ticks(1.0 / sim.mocap_rate, dt, "1/sim.mocap_rate", "sim.mocap_rate",
@@ -47,6 +56,9 @@ class Sensors:
         self.vel = np.zeros(3)
         self.att = np.zeros(2)
         self.rates = np.zeros(3)
+        self.accel = np.zeros(3)
+        self.accel_bias = np.zeros(3)
+        self.frame = 0
         self.voltage = 0.0
         self._last_pos = None
         self._v_tick = None
@@ -60,6 +72,7 @@ class Sensors:
         self.att = x0[6:8].copy()
         self.rates = x0[9:12].copy()
         self.voltage = voltage
+        self.frame = 0
         self._v_tick = 0
 
     def _n(self, sigma: float, size=None):
@@ -73,18 +86,37 @@ class Sensors:
         return range(first, k1 + 1, self.mocap_every)
 
     def mocap(self, state_then: np.ndarray) -> None:
-        """One mocap sample of the (delayed) plant state ``state_then``."""
+        """One mocap sample of the (delayed) plant state ``state_then``: measured, then
+        delivered (:meth:`deliver`)."""
         pos = state_then[0:3] + self._n(self.sim.mocap_noise, 3)
         yaw = float(state_then[8]) + self._n(self.sim.mocap_noise)
+        self.deliver(pos, yaw)
+
+    def deliver(self, pos, yaw: float, gap: int = 1) -> None:
+        """A frame reaches the stack: position, yaw, the frame counter advanced by ``gap``
+        (frames since the last delivered one), and the filtered-difference velocity (the
+        difference over one mocap period, as a stack without a counter computes it)."""
+        pos = np.asarray(pos, float)
         raw = (pos - self._last_pos) / self.mocap_dt
         self.vel = self.vel + self.vel_alpha * (raw - self.vel)
         self._last_pos = pos
-        self.pos, self.yaw = pos, yaw
+        self.pos, self.yaw = pos, float(yaw)
+        self.frame += gap
 
-    def imu(self, state_now: np.ndarray) -> None:
-        """Sample the IMU at the current plant state."""
+    def repeat(self) -> None:
+        """The link repeats its last frame (the counter does not advance; the differenced
+        velocity sees a zero difference)."""
+        self.deliver(self._last_pos.copy(), self.yaw, gap=0)
+
+    def imu(self, state_now: np.ndarray, specific_force=None) -> None:
+        """Sample the IMU at the current plant state (and the accelerometer, given the
+        plant's specific force there)."""
         self.att = state_now[6:8] + self._n(self.sim.imu_angle_noise, 2)
         self.rates = state_now[9:12] + self._n(self.sim.imu_rate_noise, 3)
+        if specific_force is not None:
+            noise = (self.rng_accel.normal(0.0, self.sim.accel_noise, 3)
+                     if self.noise and self.sim.accel_noise > 0 else 0.0)
+            self.accel = np.asarray(specific_force, float) + self.accel_bias + noise
 
     def battery(self, voltage: float, tick: int) -> None:
         """Filter the battery voltage (exact discretisation over the ticks since the last call)."""

@@ -19,6 +19,22 @@ past its horizon); with ``"held"`` the current x-y command is held.
 Each ``law.solve`` is timed (the harness holds it against the loop's budget). A status < 0 is a
 rejected (bad) input: the law's safe output is applied as it returned it, and the status counted.
 
+Observers: a controller whose law carries an observer (``law.observer``, from
+``[controllers.NAME.observer]``) is fed at the observer's own rate (a loop ``obs_NAME`` of the
+scheduler, run before the MPCs in a tick): its measurement is the model's outputs (mocap
+position) and, for its ``derivative_of`` states, the accelerometer turned into the world frame
+(``R(phi, theta, psi) f - g e3``, delayed by the observer's delay so that it is aligned with the
+mocap frame); a frame is fresh when the mocap frame counter advanced. Its input is the input
+actually applied: U1 for the altitude model, the IMU's measured theta and phi for the x-y model
+(whose inputs are attitudes). The MPC then takes ``[x; d]`` and ``ud = u_ref + T d`` from the
+estimate (``observer.mpc_input``).
+
+Sensor loss: while an observer's estimate is not healthy (an output's std above
+``observer.max_std``, as when motion capture is lost long enough), the position references of
+every loop hold the estimated position at that moment instead of chasing the trajectory; once
+healthy again, the references blend back onto the trajectory over ``sim.rejoin_time``
+(a smoothstep from the hold point), so the commands do not jump (:class:`ReferenceGovernor`).
+
 With ``record=True`` the stack keeps every solve's instance in ``self.instances`` as tuples
 ``(controller name, x, w, ud, u, status)`` (the recorded instance sequence of a flight, for
 replaying it through another build, e.g. float vs double).
@@ -34,11 +50,53 @@ import numpy as np
 from mpcgen.config import Config
 
 from .harness import Loop, budget_us
+from .plant import rotation
 from .scenarios import Scenario
 from .sensors import _ticks
 
 MODELS = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
 clock = time.perf_counter_ns  # the solve timer (a module attribute, so tests can replace it)
+
+
+def smoothstep(a: np.ndarray) -> np.ndarray:
+    """0 below 0, 1 above 1, 3a^2 - 2a^3 between (zero slope at both ends)."""
+    a = np.clip(a, 0.0, 1.0)
+    return a * a * (3.0 - 2.0 * a)
+
+
+class ReferenceGovernor:
+    """The position references the loops see: the trajectory, a hold point while the estimate
+    is unreliable, and a blend back onto the trajectory afterwards (see the module doc)."""
+
+    def __init__(self, scenario: Scenario, rejoin: float):
+        self.scenario, self.rejoin = scenario, rejoin
+        self.mode = "track"
+        self.hold = np.zeros(3)
+        self.t_rejoin = 0.0
+        self.holds = 0  # times the stack entered a hold
+
+    def update(self, t: float, healthy: bool, position: np.ndarray) -> None:
+        if not healthy and self.mode != "hold":
+            self.hold = self.position(np.array([t]))[0] if self.mode == "rejoin" else position.copy()
+            self.mode = "hold"
+            self.holds += 1
+        elif healthy and self.mode == "hold":
+            self.mode, self.t_rejoin = "rejoin", t
+        elif self.mode == "rejoin" and t >= self.t_rejoin + self.rejoin:
+            self.mode = "track"
+
+    def position(self, times: np.ndarray) -> np.ndarray:
+        traj = self.scenario.position(times)
+        if self.mode == "track":
+            return traj
+        if self.mode == "hold":
+            return np.tile(self.hold, (np.size(times), 1))
+        a = smoothstep((np.asarray(times) - self.t_rejoin) / max(self.rejoin, 1e-9))[:, None]
+        return (1.0 - a) * self.hold + a * traj
+
+
+_SENSOR_OF = {"x": ("pos", 0), "y": ("pos", 1), "z": ("pos", 2),
+              "xdot": ("acc", 0), "ydot": ("acc", 1), "zdot": ("acc", 2)}
 
 
 class MPCStack:
@@ -69,7 +127,24 @@ class MPCStack:
         self.into = tuple(into)
         dt = cfg.sim.physics_dt
         self.dt = dt
-        self.loops = [
+        self.observers = {s.name: law.observer for s, law in
+                          ((s, self.laws[s.name]) for s in specs)
+                          if getattr(law, "observer", None) is not None}
+        obs_loops = []
+        for name, ob in self.observers.items():
+            spec = cfg.controllers[name]
+            if spec.name == self.att.name and (
+                    tuple(spec.labels["outputs"]) != ("phi", "theta", "psi")
+                    or spec.observer.derivative_of not in ((), (0, 2, 4))):
+                raise ValueError("the attitude observer measures phi, theta, psi (IMU and mocap) "
+                                 "and, with derivative_of = [0, 2, 4], the body rates p, q, r")
+            h = 1.0 / (spec.observer.rate if spec.observer.rate is not None else cfg.sim.mocap_rate)
+            key = f"controllers.{name}.observer.rate"
+            obs_loops.append(Loop(f"obs_{name}", _ticks(h, dt, key, key, 1.0 / h),
+                                  lambda tick, t, n=name: self._observe(n), lambda out: None,
+                                  kind="observer"))
+        self.governor = ReferenceGovernor(scenario, cfg.sim.rejoin_time)
+        self.loops = obs_loops + [
             Loop(s.name, _ticks(s.Ts, dt, f"controllers.{s.name}.Ts", f"controllers.{s.name}.Ts", s.Ts), fn, ap,
                  budget_us(cfg, s.name, s.Ts))
             for s, fn, ap in (
@@ -90,6 +165,119 @@ class MPCStack:
     def reset(self, sensors, x0) -> None:
         self.sensors = sensors
         self._reset_outputs()
+        self.governor = ReferenceGovernor(self.scenario, self.cfg.sim.rejoin_time)
+        self._frame_seen = {n: sensors.frame for n in self.observers}
+        self._h_obs, self._r_buf = 0.0, []
+        att = self.cfg.controllers[self.att.name].observer
+        self._h_att = 1.0 / (att.rate if att is not None and att.rate is not None else self.cfg.sim.mocap_rate)
+        self._last_yaw = float(x0[8])
+        self._acc_buf = {}
+        for name, ob in self.observers.items():
+            spec = self.cfg.controllers[name]
+            x_model = self._model_state(spec, x0)
+            ob.reset(x_model)
+            # the known latency of the position source: the observer's own, else the mocap's
+            delay = spec.observer.delay if spec.observer.delay is not None else self.cfg.sim.mocap_latency
+            h = 1.0 / (spec.observer.rate if spec.observer.rate is not None else self.cfg.sim.mocap_rate)
+            n = int(round(delay / h))
+            if ob.set_delay(n) < 0:
+                raise ValueError(f"controllers.{name}.observer: a delay of {delay} s is more than "
+                                 "its max_delay")
+            self._acc_buf[name] = [np.zeros(3)] * (n + 1)
+            if name == self.xy.name:
+                self._h_obs, self._r_buf = h, [0.0] * n
+
+    @staticmethod
+    def _model_state(spec, x0) -> np.ndarray:
+        """The model states of a plant state (position/velocity labels of the SIL plant)."""
+        idx = {"x": 0, "y": 1, "z": 2, "xdot": 3, "ydot": 4, "zdot": 5, "phi": 6, "theta": 7,
+               "psi": 8, "p": 9, "q": 10, "r": 11}
+        return np.array([x0[idx[s]] for s in spec.labels["states"][: spec.nx_model]])
+
+    # ---------------------------------------------------------------------------------------
+    def _yaw(self) -> float:
+        """The latest finite mocap yaw (a NaN frame does not reach the attitude loop), carried
+        over the known latency by the gyro's yaw rate when the stack has observers."""
+        y = float(self.sensors.yaw)
+        if math.isfinite(y):
+            self._last_yaw = y
+        return getattr(self, "_last_yaw", 0.0) + self._h_obs * float(sum(getattr(self, "_r_buf", ())))
+
+    def _to_world(self, theta: float, phi: float) -> tuple[float, float]:
+        """Body pitch and roll as the x-y model's world-frame inputs at the measured yaw
+        (x'' = g theta_w, y'' = -g phi_w for any yaw)."""
+        c, s = math.cos(self._yaw()), math.sin(self._yaw())
+        return c * theta + s * phi, -s * theta + c * phi
+
+    def _to_body(self, moves: np.ndarray) -> np.ndarray:
+        """The x-y MPC's world-frame moves (theta_w, phi_w columns) as body pitch and roll."""
+        lab = self.xy.labels["inputs"]
+        if set(lab) != {"theta_d", "phi_d"} or not self.observers:
+            return moves
+        it, ip = lab.index("theta_d"), lab.index("phi_d")
+        c, s = math.cos(self._yaw()), math.sin(self._yaw())
+        out = np.array(moves, float)
+        out[..., it] = c * moves[..., it] - s * moves[..., ip]
+        out[..., ip] = s * moves[..., it] + c * moves[..., ip]
+        return out
+
+    def _world_accel(self) -> np.ndarray:
+        s = self.sensors
+        R = rotation(float(s.att[0]), float(s.att[1]), self._yaw())
+        return R @ np.asarray(s.accel, float) - np.array([0.0, 0.0, self.cfg.vehicle.g])
+
+    def _observe(self, name: str):
+        """One observer step: the latest frame (if new), the delayed accelerometer, the input
+        actually applied."""
+        ob, spec, s = self.observers[name], self.cfg.controllers[name], self.sensors
+        buf = self._acc_buf[name]
+        buf.append(self._world_accel())
+        buf.pop(0)
+        acc = buf[0]
+        lab = spec.labels
+        if spec.name == self.att.name:  # IMU angles, the latency-compensated yaw, IMU rates
+            y = [s.att[0], s.att[1], self._yaw()][: spec.ny]
+            y += [float(s.rates[(0, 2, 4).index(k)]) for k in spec.observer.derivative_of]
+        else:
+            y = [s.pos[_SENSOR_OF[o][1]] for o in lab["outputs"]]
+            y += [acc[_SENSOR_OF[lab["states"][k]][1]] for k in spec.observer.derivative_of]
+        if spec.name == self.att.name:
+            u = list(self.tau)
+        elif spec.name == self.alt.name:
+            u = [self.U1]
+        else:  # the x-y model's inputs are attitudes: the IMU measures them (in the world frame)
+            th_w, ph_w = self._to_world(float(s.att[1]), float(s.att[0]))
+            u = [th_w if lab_u == "theta_d" else ph_w for lab_u in lab["inputs"]]
+        fresh = s.frame != self._frame_seen[name]
+        self._frame_seen[name] = s.frame
+        if spec.name == self.att.name:  # the IMU is always fresh; a missing mocap yaw is
+            if not fresh:               # replaced by the estimate's own prediction of it
+                y[2] = float(ob.x[4] + ob.x[5] * self._h_att)
+            fresh = True
+        if name == self.xy.name and self._r_buf:  # yaw rates over the latency window
+            self._r_buf.append(float(s.rates[2]))
+            self._r_buf.pop(0)
+        status = ob.update(np.array(y, float), fresh, np.array(u, float))
+        if status < 0:  # a bad frame: rejected, then predicted through
+            ob.update(np.array(y, float), False, np.array(u, float))
+        return None, int(status), None
+
+    def _estimate(self, spec, fallback: np.ndarray):
+        """The MPC's state and input target: from the observer when there is one."""
+        ob = self.observers.get(spec.name)
+        if ob is None:
+            return fallback, spec.u_ref
+        return ob.mpc_input(spec.u_ref)
+
+    def _govern(self, t: float) -> None:
+        healthy = all(ob.healthy for ob in self.observers.values())
+        pos = np.array(self.sensors.pos, float)
+        for name, ob in self.observers.items():
+            spec = self.cfg.controllers[name]
+            for i, st in enumerate(spec.labels["states"][: spec.nx_model]):
+                if st in ("x", "y", "z"):
+                    pos["xyz".index(st)] = ob.x[i]
+        self.governor.update(t, healthy, pos)
 
     # ---------------------------------------------------------------------------------------
     def _horizon(self, t: float, spec) -> np.ndarray:
@@ -98,22 +286,24 @@ class MPCStack:
             return t + spec.Ts * np.arange(1, spec.N + 1)
         return np.full(spec.N, t)
 
-    def _timed(self, spec, x, w):
+    def _timed(self, spec, x, w, ud=None):
         law = self.laws[spec.name]
+        ud = spec.u_ref if ud is None else ud
         t0 = clock()
-        u, status = law.solve(x, w, spec.u_ref)
+        u, status = law.solve(x, w, ud)
         ns = clock() - t0
         u = np.array(u, dtype=float).ravel()
         if self.instances is not None:
             self.instances.append((spec.name, np.array(x, float), np.array(w, float),
-                                   np.array(spec.u_ref, float), u.copy(), int(status)))
+                                   np.array(ud, float), u.copy(), int(status)))
         return u, int(status), ns
 
     def _alt(self, tick: int, t: float):
         s = self.sensors
-        x = np.array([s.pos[2], s.vel[2]])
-        w = self.scenario.position(self._horizon(t, self.alt))[:, 2].copy()
-        u, st, ns = self._timed(self.alt, x, w)
+        x, ud = self._estimate(self.alt, np.array([s.pos[2], s.vel[2]]))
+        self._govern(t)
+        w = self.governor.position(self._horizon(t, self.alt))[:, 2].copy()
+        u, st, ns = self._timed(self.alt, x, w, ud)
         return u, st, ns
 
     def _apply_alt(self, u) -> None:
@@ -121,9 +311,10 @@ class MPCStack:
 
     def _xy(self, tick: int, t: float):
         s = self.sensors
-        x = np.array([s.pos[0], s.vel[0], s.pos[1], s.vel[1]])
-        w = self.scenario.position(self._horizon(t, self.xy))[:, 0:2].ravel()
-        u, st, ns = self._timed(self.xy, x, w)
+        x, ud = self._estimate(self.xy, np.array([s.pos[0], s.vel[0], s.pos[1], s.vel[1]]))
+        self._govern(t)
+        w = self.governor.position(self._horizon(t, self.xy))[:, 0:2].ravel()
+        u, st, ns = self._timed(self.xy, x, w, ud)
         plan = None
         if self.cfg.sim.attitude_reference == "planned":
             plan = np.asarray(self.laws[self.xy.name].plan, float).reshape(self.xy.N, self.xy.nu)
@@ -145,6 +336,7 @@ class MPCStack:
             moves = self.xy_plan[np.clip(m, 0, self.xy.N - 1)]
         else:
             moves = np.tile(self.ang_cmd, (spec.N, 1))
+        moves = self._to_body(moves)
         for j, k in enumerate(self.into):
             W[:, k] = moves[:, j]
         return W  # psi reference stays 0
@@ -152,9 +344,13 @@ class MPCStack:
     def _att(self, tick: int, t: float):
         s = self.sensors
         x = np.array([s.att[0], s.rates[0], s.att[1], s.rates[1],
-                      math.remainder(s.yaw, 2 * math.pi), s.rates[2]])
+                      math.remainder(self._yaw(), 2 * math.pi), s.rates[2]])
         w = self.attitude_references(t).ravel()
-        return self._timed(self.att, x, w)
+        x, ud = self._estimate(self.att, x)
+        if self.att.name in self.observers:
+            x = np.array(x, float)
+            x[4] = math.remainder(x[4], 2 * math.pi)
+        return self._timed(self.att, x, w, ud)
 
     def _apply_att(self, u) -> None:
         self.tau = u

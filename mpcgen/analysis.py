@@ -54,10 +54,12 @@ def controller_report(d: LawData) -> ControllerReport:
     Kx = K[:, : s.nx]
     Kw = K[:, s.nx : s.nx + s.N * s.ny].reshape(s.nu, s.N, s.ny).sum(axis=1)
     Kud = K[:, s.nx + s.N * s.ny :]
+    n = s.nx_model
     return ControllerReport(
         name=s.name, nx=s.nx, nu=s.nu, ny=s.ny, N=s.N, Ts=s.Ts, nz=d.nz, cond_H=d.cond_H,
-        controllable=controllability_rank(m.A, m.B) == s.nx,
-        stabilizable=is_stabilizable(m.A, m.B), Kx=Kx, Kw=Kw, Kud=Kud, k0=d.g0[: s.nu],
+        # of the model's own states: the disturbance states are constant by design
+        controllable=controllability_rank(m.A[:n, :n], m.B[:n]) == n,
+        stabilizable=is_stabilizable(m.A[:n, :n], m.B[:n]), Kx=Kx, Kw=Kw, Kud=Kud, k0=d.g0[: s.nu],
     )
 
 

@@ -64,6 +64,22 @@ _GENERAL_FIELDS = """
     mpcgen_real zs[{nv}];"""
 
 
+_OBS = """typedef struct {{
+    mpcgen_real x[{ns}];
+    mpcgen_real xd[{ns}];
+    mpcgen_real P[{ns2}];
+    mpcgen_real ystd[{ny}];
+    int gated;
+    ...;
+}} {p}_observer;
+void {p}_observer_init({p}_observer *o, const mpcgen_real *x0);
+int {p}_observer_update({p}_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u);
+void {p}_observer_mpc_input(const {p}_observer *o, const mpcgen_real *u_ref, mpcgen_real *x, mpcgen_real *ud);
+int {p}_observer_healthy(const {p}_observer *o);
+int {p}_observer_set_delay({p}_observer *o, int steps);
+"""
+
+
 def controllers_in(src_dir: Path) -> dict[str, dict]:
     """Controller sizes recorded in ``src_dir/manifest.json``."""
     return json.loads((src_dir / "manifest.json").read_text())["controllers"]
@@ -106,9 +122,13 @@ def build_extension(
                             else _SETTER.format(p=n, what=what))
             for m in ("NX", "NU", "NY", "N", "NZ", "NP", "MAX_ITER"):
                 cdef.append(f"#define {n.upper()}_{m} ...")
+            if "observer" in s:
+                o = s["observer"]
+                cdef.append(_OBS.format(p=n, ns=o["ns"], ns2=o["ns"] ** 2, ny=s["ny"]))
         ffi.cdef("\n".join(cdef))
+        includes = [f"{n}.h" for n in ctl] + [f"{n}_observer.h" for n, s in ctl.items() if "observer" in s]
         ffi.set_source(
-            modname, "\n".join(f'#include "{n}.h"' for n in ctl),
+            modname, "\n".join(f'#include "{h}"' for h in includes),
             sources=[str(s) for s in sources], include_dirs=[str(src_dir)],
             extra_compile_args=list(cflags), libraries=["m"],
         )

@@ -147,7 +147,7 @@ class LiftedCascade:
         """Rows giving the loop's new output (or plan) from the lifted state at ``step``."""
         d, s = p.data, p.data.spec
         G = d.G if p.plant_inputs is None else d.K  # plan or first move, unconstrained
-        Gx = G[:, : s.nx]
+        Gx = G[:, : s.nx_model]  # disturbance estimates are 0 in the linear analysis
         Gw = G[:, s.nx : s.nx + s.N * s.ny]
         rows = np.zeros((G.shape[0], self.n))
         rows[:, p.states] += p.gain * Gx
@@ -259,7 +259,8 @@ def not_analysable(cfg: Config, datas: dict[str, LawData] | None = None) -> str 
 def loop_time_constant(d: LawData) -> float:
     """Slowest closed-loop time constant of the loop on its own model with its explicit law, s."""
     s, m = d.spec, d.model
-    Acl = m.A + m.B @ d.K[:, : s.nx]
+    n = s.nx_model  # the model's own states (not its constant disturbances)
+    Acl = m.A[:n, :n] + m.B[:n] @ d.K[:, :n]
     lam = np.abs(np.linalg.eigvals(Acl)).max()
     if lam >= 1:
         return math.inf

@@ -59,6 +59,11 @@ def region_of(spec: ControllerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray,
         lab = spec.labels
         desc = ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(lab["states"], xl, xh))
         desc += "; references " + ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(lab["outputs"], wl, wh))
+        if spec.nd:  # disturbance estimates: a tenth of each input's range either way
+            span = 0.1 * (spec.u_max - spec.u_min) if spec.observer.disturbance == "input" else np.ones(spec.nd)
+            xl, xh = np.concatenate([xl, -span]), np.concatenate([xh, span])
+            desc += "; disturbance estimates " + ", ".join(
+                f"{n} in [{-a:g}, {a:g}]" for n, a in zip(lab["states"][spec.nx_model:], span))
         return xl, xh, wl, wh, desc
     return (-np.ones(spec.nx), np.ones(spec.nx), -np.ones(spec.ny), np.ones(spec.ny),
             "every state and reference in [-1, 1]")

@@ -141,6 +141,10 @@ DELEGATED = (
      "K SIL flights, each with its own seed and sampled plant parameters (the controllers keep "
      "their nominal model), run as Dask tasks; results are written incrementally and a rerun "
      "resumes."),
+    ("faults", "firmware_sim.faults", "fly the fault catalogue (sensor loss, delays, motor, ...)",
+     "Fly every fault of the catalogue (motion-capture loss, glitches and NaN frames, extra "
+     "latency, skipped solves, a weak motor, battery sag, initial tilt, IMU and accelerometer "
+     "faults) with many seeds, with the compiled C; writes faults.md and faults.json."),
     ("bench", "mpcgen.bench", "time and count instructions per solve, beside peer solvers",
      "Side-by-side per-solve timing (median/p99/max µs) and callgrind instruction counts of "
      "mpcgen's explicit and QP laws, DAQP (on the same blocks as mpcgen and on the whole QP), "

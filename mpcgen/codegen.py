@@ -568,6 +568,12 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
                         + (["u_prev"] if s.general else [])),
         }
     files.update(render_solver(cfg, prec))  # one solver shared by the config's controllers
+    from .observer_codegen import render_observers
+
+    obs_files, obs_sizes = render_observers(cfg, prec)
+    files.update(obs_files)
+    for name, o in obs_sizes.items():
+        sizes[name]["observer"] = o
     manifest = {
         "config": cfg.name,
         "config_sha256": cfg.sha256,

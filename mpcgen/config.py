@@ -92,6 +92,7 @@ class Vehicle:
     rotor_inertia: float = 2e-5
     drag_linear: tuple[float, float, float] = (0.5, 0.5, 0.3)
     drag_angular: tuple[float, float, float] = (0.005, 0.005, 0.01)
+    model_drag: bool = False  # the controllers' named models include the linear drag above
     pwm_map: tuple[tuple[float, ...], ...] = (
         (0.0489, -0.4581, 0.5566, 5.1335),
         (0.0489, -0.4581, -0.5566, -5.1335),
@@ -135,6 +136,7 @@ class SimSettings:
     mocap_latency: float = 0.005  # s
     imu_angle_noise: float = 0.002  # rad, 1-sigma
     imu_rate_noise: float = 0.01  # rad/s, 1-sigma
+    accel_noise: float = 0.05  # m/s^2, 1-sigma, accelerometer (specific force, body frame)
     velocity_filter_hz: float = 15.0  # cut-off of the filtered-difference velocity estimate
     gust_force: float = 2.5  # N, peak of the wind gust (scenario 3)
     gust_noise: float = 0.25  # relative amplitude of the gust's coloured noise (clip; sigma = half)
@@ -152,6 +154,7 @@ class SimSettings:
     # [[sim.scenario]] tables of a config that is not the quadrotor cascade, read by
     # firmware_sim.generic (which validates them).
     scenario: tuple[dict, ...] = ()
+    rejoin_time: float = 1.0  # s, the MPC stack's blend back onto the trajectory after a hold
 
 
 @dataclass(frozen=True)
@@ -205,6 +208,41 @@ class MatrixModel:
     u_op: np.ndarray | None = None
 
 
+DISTURBANCE_MODELS = ("input", "output", "none")
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    """An offset-free Kalman observer of one controller (``[controllers.NAME.observer]``).
+
+    The observer's state is ``[x; d; b]``: the model's states, ``nd`` constant disturbances
+    (``"input"``: one on each input, entering as ``B d``; ``"output"``: a bias on each output;
+    ``"none"``) and one constant bias on each derivative measurement. It measures the model's
+    outputs ``C x`` (plus ``d`` for output disturbances) and, for each state index ``k`` of
+    ``derivative_of``, the state's time derivative ``(A x + B (u + d) + c)_k + b_k`` (an
+    accelerometer, for a velocity state). ``rate`` (Hz) and ``delay`` (s) default to the
+    simulator's motion-capture rate and latency (``None`` here).
+    """
+
+    disturbance: str
+    nd: int
+    rate: float | None
+    delay: float | None
+    derivative_of: tuple[int, ...]
+    derivative_bias: bool
+    process_noise: np.ndarray  # (ns, ns) covariance per observer step, ns = nx + nd + nb
+    measurement_noise: np.ndarray  # (nm, nm)
+    gate: float  # innovations beyond gate sigmas on any channel are rejected; 0: no gate
+    max_std: float  # an output's std above this marks the estimate unreliable
+    gate_reset: int  # after this many gated frames in a row, the next frame is accepted
+    max_delay: float = 0.25  # s, the longest delay the C's input buffer holds (set at run time)
+
+    @property
+    def nb(self) -> int:
+        """Bias states (one per derivative measurement, when estimated)."""
+        return len(self.derivative_of) if self.derivative_bias else 0
+
+
 @dataclass(frozen=True)
 class Constraint:
     """``lb <= Ax x(k+i) + Au u(k+i) <= ub`` on the predicted steps ``steps``
@@ -252,18 +290,34 @@ class ControllerSpec:
         """Whether the QP has more than input bounds (the general-inequality solver)."""
         return (self.y_min is not None or self.du_min is not None or self.Rd is not None
                 or bool(self.constraints))
+    observer: ObserverSpec | None = None  # offset-free state estimator ([controllers.NAME.observer])
+
+    @property
+    def nd(self) -> int:
+        """Disturbance states the MPC's model is augmented with (0 without an observer)."""
+        return 0 if self.observer is None else self.observer.nd
+
+    @property
+    def nx_model(self) -> int:
+        """States of the model itself; ``nx`` (what the C takes) adds the ``nd`` disturbances."""
+        return self.nx - self.nd
 
     @property
     def labels(self) -> dict[str, tuple[str, ...]]:
         """State, input and output labels (the model's names, else x0.., u0.., y0..)."""
         if isinstance(self.model, str):
-            return NAMED_MODELS[self.model]
-        default = {
-            "states": tuple(f"x{i}" for i in range(self.nx)),
-            "inputs": tuple(f"u{i}" for i in range(self.nu)),
-            "outputs": tuple(f"y{i}" for i in range(self.ny)),
-        }
-        return {k: self.model.names.get(k, v) for k, v in default.items()}
+            lab = dict(NAMED_MODELS[self.model])
+        else:
+            default = {
+                "states": tuple(f"x{i}" for i in range(self.nx_model)),
+                "inputs": tuple(f"u{i}" for i in range(self.nu)),
+                "outputs": tuple(f"y{i}" for i in range(self.ny)),
+            }
+            lab = {k: self.model.names.get(k, v) for k, v in default.items()}
+        if self.observer is not None:
+            on = lab["inputs"] if self.observer.disturbance == "input" else lab["outputs"]
+            lab["states"] = tuple(lab["states"]) + tuple(f"d_{n}" for n in on)
+        return lab
 
 
 @dataclass(frozen=True)
@@ -421,8 +475,55 @@ def _dataclass_table(key: str, table: Any, cls: type):
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
-    "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint",
+    "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint", "observer",
 }
+_OBSERVER_KEYS = {
+    "disturbance", "rate", "delay", "derivative_of", "derivative_bias", "process_noise",
+    "measurement_noise", "gate", "max_std", "gate_reset", "max_delay",
+}
+
+
+def _observer(key: str, t: Any, nx: int, nu: int, ny: int) -> ObserverSpec:
+    """``[controllers.NAME.observer]``; detectability is checked with the model (laws)."""
+    _check_keys(key, t, _OBSERVER_KEYS)
+    dist = t.get("disturbance", "input")
+    if dist not in DISTURBANCE_MODELS:
+        raise ConfigError(f"{key}.disturbance", dist, " or ".join(f'"{c}"' for c in DISTURBANCE_MODELS))
+    nd = {"input": nu, "output": ny, "none": 0}[dist]
+    rate = _positive(f"{key}.rate", t["rate"]) if "rate" in t else None
+    delay = None
+    if "delay" in t:
+        delay = _finite_number(f"{key}.delay", t["delay"])
+        if not 0 <= delay <= 1.0:
+            raise ConfigError(f"{key}.delay", delay, "a delay in [0, 1] s")
+    der = t.get("derivative_of", [])
+    if not isinstance(der, list):
+        raise ConfigError(f"{key}.derivative_of", der, "a list of state indices")
+    for i, k in enumerate(der):
+        _integer(f"{key}.derivative_of[{i}]", k, 0, nx - 1)
+    if len(set(der)) != len(der):
+        raise ConfigError(f"{key}.derivative_of", der, "distinct state indices")
+    bias = t.get("derivative_bias", bool(der))
+    if not isinstance(bias, bool):
+        raise ConfigError(f"{key}.derivative_bias", bias, "true or false")
+    ns = nx + nd + (len(der) if bias else 0)
+    nm = ny + len(der)
+    Qw = (_weight(f"{key}.process_noise", t["process_noise"], ns, definite=False)
+          if "process_noise" in t else np.eye(ns))
+    Rv = (_weight(f"{key}.measurement_noise", t["measurement_noise"], nm, definite=True)
+          if "measurement_noise" in t else np.eye(nm))
+    gate = _finite_number(f"{key}.gate", t.get("gate", 6.0))
+    if gate < 0:
+        raise ConfigError(f"{key}.gate", gate, "a number of sigmas >= 0 (0: no gate)")
+    max_std = t.get("max_std", math.inf)
+    if max_std != math.inf:
+        max_std = _positive(f"{key}.max_std", max_std)
+    gate_reset = _integer(f"{key}.gate_reset", t.get("gate_reset", 12), 1, 1_000_000)
+    max_delay = _finite_number(f"{key}.max_delay", t.get("max_delay", 0.25))
+    if not 0 <= max_delay <= 1.0:
+        raise ConfigError(f"{key}.max_delay", max_delay, "a delay in [0, 1] s")
+    return ObserverSpec(dist, nd, rate, delay, tuple(der), bias, Qw, Rv, gate, max_std, gate_reset,
+                        max_delay)
 
 
 def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, int]:
@@ -517,10 +618,18 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     if extra and "qp_max_iter" not in t:
         m = sum(2 * c.Ax.shape[0] * len(c.steps) for c in extra.get("constraints", ()))
         qp_max_iter = 4 * nz + 2 * m + 10
+    obs = _observer(f"{key}.observer", t["observer"], nx, nu, ny) if "observer" in t else None
+    if obs is not None and isinstance(model, MatrixModel) and model.discrete:
+        raise ConfigError(f"{key}.observer", t["observer"], "a continuous-time model (not discrete = true)")
+    if obs is not None and terminal is not None:
+        raise ConfigError(f"{key}.terminal", t["terminal"], "no terminal cost on a controller with an observer")
+    if obs is not None and extra.get("constraints"):
+        raise ConfigError(f"{key}.constraint", t["constraint"],
+                          "no [[constraint]] tables on a controller with an observer (y and du bounds are fine)")
     return ControllerSpec(
         name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
-        model=model, nx=nx, nu=nu, ny=ny, qp_max_iter=qp_max_iter, input_guard=guard,
-        optimize=optimize, terminal=terminal, **extra,
+        model=model, nx=nx + (obs.nd if obs else 0), nu=nu, ny=ny, qp_max_iter=qp_max_iter,
+        input_guard=guard, optimize=optimize, terminal=terminal, observer=obs, **extra,
     )
 
 

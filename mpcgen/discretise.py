@@ -17,7 +17,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .config import ControllerSpec, MatrixModel, Vehicle
-from .models import LinearModel, continuous_model
+from .models import LinearModel, augment, continuous_model
 
 
 @dataclass(frozen=True)
@@ -95,4 +95,4 @@ def discrete_model(spec: ControllerSpec, vehicle: Vehicle | None) -> DiscreteMod
         return DiscreteModel(A=m.A.copy(), B=m.B.copy(), C=m.C.copy(), c=m.affine.copy(), Ts=spec.Ts,
                              D=None if m.D is None else m.D.copy(),
                              e=None if m.y_offset is None else m.y_offset.copy())
-    return zoh(continuous_model(spec, vehicle), spec.Ts)
+    return zoh(augment(continuous_model(spec, vehicle), spec.observer), spec.Ts)

@@ -489,9 +489,10 @@ class PythonLaw:
     ``set_bounds`` changes as the generated setters do.
     """
 
-    def __init__(self, data: LawData):
+    def __init__(self, data: LawData, observer=None):
         self.data = data
         self.spec = data.spec
+        self.observer = observer  # its mpcgen.observer.PythonObserver, or None
         s = data.spec
         self._qp = BoxQP(data.qp.H, data.lb, data.ub) if s.law is Law.QP and not s.general else None
         self._gqp = GeneralQP(data.H_full, data.rows.G) if s.general else None
@@ -580,4 +581,7 @@ class PythonLaw:
 
 def python_laws(cfg: Config) -> dict[str, PythonLaw]:
     """The reference laws of every controller of ``cfg``, by name."""
-    return {n: PythonLaw(d) for n, d in all_law_data(cfg).items()}
+    from .observer import PythonObserver, observer_designs
+
+    obs = {n: PythonObserver(d) for n, d in observer_designs(cfg).items()}
+    return {n: PythonLaw(d, obs.get(n)) for n, d in all_law_data(cfg).items()}

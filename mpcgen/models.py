@@ -30,6 +30,7 @@ from .config import (
     ConfigError,
     ControllerSpec,
     MatrixModel,
+    ObserverSpec,
     Vehicle,
     _check_keys,
     _matrix,
@@ -111,10 +112,11 @@ def linearise_at_hover(vehicle: Vehicle) -> LinearModel:
     """Jacobians of the controller model at hover, in affine form with absolute inputs.
 
     Uses the controller's inertia (``vehicle.model_inertia``) and the paper's assumptions
-    (26). Returns ``A = df/dX``, ``B = df/dU`` and ``c = f0 - A X0 - B U0`` with X0 = 0 and
+    (26), except that with ``vehicle.model_drag`` the linear drag terms are kept. Returns
+    ``A = df/dX``, ``B = df/dU`` and ``c = f0 - A X0 - B U0`` with X0 = 0 and
     U0 = (m g, 0, 0, 0), so that ``Xdot ≈ A X + B U + c`` with U the absolute thrust.
     """
-    f = quadrotor_dynamics(vehicle, inertia=vehicle.model_inertia, drag=False, gyro=False)
+    f = quadrotor_dynamics(vehicle, inertia=vehicle.model_inertia, drag=vehicle.model_drag, gyro=False)
     X = ca.SX.sym("X", 12)
     U = ca.SX.sym("U", 4)
     xdot = f(X, U, 0, ca.DM.zeros(3))
@@ -371,3 +373,22 @@ def _function_model(key: str, t: dict, base: Path) -> MatrixModel:
     return MatrixModel(A, B, C, c, D=D if D is not None and np.any(D != 0) else None,
                        y_offset=e if np.any(e != 0) else None, names=_names(key, t, nx, nu, C.shape[0]),
                        source=source, function=f, x_op=x_op, u_op=u_op)
+
+
+def augment(model: LinearModel, obs: ObserverSpec | None) -> LinearModel:
+    """The model with the constant disturbance states of its observer (``mpcgen.observer``):
+    ``"input"``: ``xdot = A x + B (u + d)``; ``"output"``: ``y = C x + d``."""
+    if obs is None or obs.nd == 0:
+        return model
+    n, m = model.B.shape
+    p = model.C.shape[0]
+    nd = obs.nd
+    A = np.zeros((n + nd, n + nd))
+    A[:n, :n] = model.A
+    B = np.vstack([model.B, np.zeros((nd, m))])
+    C = np.hstack([model.C, np.zeros((p, nd))])
+    if obs.disturbance == "input":
+        A[:n, n:] = model.B
+    else:
+        C[:, n:] = np.eye(p)
+    return LinearModel(A, B, C, np.concatenate([model.c, np.zeros(nd)]), model.D, model.e)

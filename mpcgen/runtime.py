@@ -128,11 +128,90 @@ class CController:
         self.ws.max_iter = int(value)
 
 
-class CLaw:
-    """A compiled controller with the interface of :class:`mpcgen.laws.PythonLaw`."""
+class CObserver:
+    """A controller's generated observer (``NAME_observer_*``), with the interface of
+    :class:`mpcgen.observer.PythonObserver`."""
 
-    def __init__(self, ctl: CController, spec: ControllerSpec):
-        self.ctl, self.spec = ctl, spec
+    def __init__(self, mod, name: str, x0=None):
+        self.ffi, self.lib, self.name = mod.ffi, mod.lib, name
+        self.real = self.ffi.typeof("mpcgen_real").cname
+        self.dtype = np.float64 if self.real == "double" else np.float32
+        self.o = self.ffi.new(f"{name}_observer *")
+        self._update = getattr(self.lib, f"{name}_observer_update")
+        self._mpc_input = getattr(self.lib, f"{name}_observer_mpc_input")
+        self._healthy = getattr(self.lib, f"{name}_observer_healthy")
+        self.ns = len(self.o.x)
+        self.reset(x0)
+
+    def _buf(self, a):
+        a = np.ascontiguousarray(np.ravel(a), dtype=self.dtype)
+        return a, self.ffi.from_buffer(f"{self.real}[]", a)
+
+    def reset(self, x0=None) -> None:
+        """Estimate ``[x0; 0; 0]``, P at its steady state (``NAME_observer_init``)."""
+        if x0 is None:
+            getattr(self.lib, f"{self.name}_observer_init")(self.o, self.ffi.NULL)
+        else:
+            keep, p = self._buf(x0)
+            getattr(self.lib, f"{self.name}_observer_init")(self.o, p)
+
+    def set_delay(self, steps: int) -> int:
+        """``NAME_observer_set_delay``: the measurement delay in observer steps."""
+        return int(getattr(self.lib, f"{self.name}_observer_set_delay")(self.o, int(steps)))
+
+    def update(self, y, fresh: bool, u) -> int:
+        """``NAME_observer_update``: one step with measurement ``y`` (read when ``fresh``) and
+        the input ``u`` applied over the step that just ended; returns the status."""
+        ya, yp = self._buf(y)
+        ua, up = self._buf(u)
+        return int(self._update(self.o, yp, 1 if fresh else 0, up))
+
+    def _arr(self, field) -> np.ndarray:
+        return np.frombuffer(self.ffi.buffer(field), dtype=self.dtype).astype(float)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The current estimate [x; d; b]."""
+        return self._arr(self.o.x)
+
+    @property
+    def xd(self) -> np.ndarray:
+        """The estimate at the measurement time."""
+        return self._arr(self.o.xd)
+
+    @property
+    def P(self) -> np.ndarray:
+        """The covariance of ``xd``."""
+        return self._arr(self.o.P).reshape(self.ns, self.ns)
+
+    @property
+    def ystd(self) -> np.ndarray:
+        """The std of each model output."""
+        return self._arr(self.o.ystd)
+
+    @property
+    def healthy(self) -> bool:
+        """Every output's std within the configured max_std."""
+        return bool(self._healthy(self.o))
+
+    def mpc_input(self, u_ref, nx: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The MPC's state ``[x; d]`` and input target from the estimate."""
+        ua, up = self._buf(u_ref)
+        nx = nx if nx is not None else self._nx
+        xa, xp = self._buf(np.zeros(nx))
+        da, dp = self._buf(np.zeros(ua.size))
+        self._mpc_input(self.o, up, xp, dp)
+        return xa.astype(float), da.astype(float)
+
+
+class CLaw:
+    """A compiled controller with the interface of :class:`mpcgen.laws.PythonLaw`;
+    ``observer`` is its compiled observer (:class:`CObserver`) or None."""
+
+    def __init__(self, ctl: CController, spec: ControllerSpec, observer: CObserver | None = None):
+        self.ctl, self.spec, self.observer = ctl, spec, observer
+        if observer is not None:
+            observer._nx = spec.nx
 
     def solve(self, x, w, ud) -> tuple[np.ndarray, int]:
         """The first move and status of the configured law (``NAME_solve``)."""
@@ -164,5 +243,10 @@ def c_controllers(mod, cfg: Config) -> dict[str, CController]:
 
 def c_laws(cfg: Config, build_dir: Path | None = None, precision: str = "double") -> dict[str, CLaw]:
     """The compiled laws of every controller of ``cfg`` (same interface as ``python_laws``)."""
-    mod = compile_config(cfg, build_dir, precision)
-    return {n: CLaw(CController(mod, n), cfg.controllers[n]) for n in cfg.controllers}
+    return laws_of_module(compile_config(cfg, build_dir, precision), cfg)
+
+
+def laws_of_module(mod, cfg: Config) -> dict[str, CLaw]:
+    """The laws of every controller of ``cfg`` in a loaded module, each with its observer."""
+    return {n: CLaw(CController(mod, n), s, CObserver(mod, n) if s.observer is not None else None)
+            for n, s in cfg.controllers.items()}

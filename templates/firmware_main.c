@@ -120,6 +120,9 @@ static void run_altitude(const struct sensors *s, uint32_t tick)
     int i;
     x[0] = (mpcgen_real)s->pos[2];
     x[1] = (mpcgen_real)s->vel[2];
+    for (i = 2; i < ALTITUDE_NX; ++i) { /* disturbance estimates: none in this example */
+        x[i] = (mpcgen_real)0.0;
+    }
     for (i = 0; i < ALTITUDE_N; ++i) { /* references at the next N samples (preview) */
         reference_position(tick + (uint32_t)(i + 1) * ALT_PERIOD, p);
         w[i * ALTITUDE_NY] = (mpcgen_real)p[2];
@@ -138,6 +141,9 @@ static void run_xy(const struct sensors *s, uint32_t tick)
     x[1] = (mpcgen_real)s->vel[0];
     x[2] = (mpcgen_real)s->pos[1];
     x[3] = (mpcgen_real)s->vel[1];
+    for (i = 4; i < XY_NX; ++i) {
+        x[i] = (mpcgen_real)0.0;
+    }
     for (i = 0; i < XY_N; ++i) {
         reference_position(tick + (uint32_t)(i + 1) * XY_PERIOD, p);
         w[i * XY_NY + 0] = (mpcgen_real)p[0];
@@ -164,6 +170,9 @@ static void run_attitude(const struct sensors *s, uint32_t tick)
     x[3] = (mpcgen_real)s->rates[1];
     x[4] = (mpcgen_real)s->att[2];
     x[5] = (mpcgen_real)s->rates[2];
+    for (i = 6; i < ATTITUDE_NX; ++i) {
+        x[i] = (mpcgen_real)0.0;
+    }
     for (i = 0; i < ATTITUDE_N; ++i) {
         /* move m of the x-y plan holds from xy_plan_tick + m XY_PERIOD on; last move held */
         uint32_t m = (tick + (uint32_t)(i + 1) * ATT_PERIOD - xy_plan_tick) / XY_PERIOD;

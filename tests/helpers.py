@@ -66,6 +66,6 @@ def sample_instance(rng, spec, scale: float = 1.0):
     x = rng.normal(size=spec.nx) * scale
     w = rng.normal(size=spec.N * spec.ny) * scale
     if spec.model == "quadrotor.altitude":  # around a hover at 1 m, metres off to saturate
-        x = 4 * x + np.array([1.0, 0.0])
+        x = 4 * x + np.r_[1.0, np.zeros(spec.nx - 1)]
         w = w + 1.0
     return x, w, spec.u_ref.copy()

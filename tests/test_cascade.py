@@ -57,11 +57,12 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
             if step % r[s.name]:
                 continue
             X = xi[:12]
+            pad = lambda v, s=s: np.concatenate([v, np.zeros(s.nd)])
             if s is alt:
-                u = explicit_move(datas[s.name], [HOVER_Z + X[2], X[5]], np.full(s.N, HOVER_Z), s.u_ref)
+                u = explicit_move(datas[s.name], pad([HOVER_Z + X[2], X[5]]), np.full(s.N, HOVER_Z), s.u_ref)
                 res = ("alt", u, step)
             elif s is xy:
-                res = ("xy", explicit_plan(datas[s.name], [X[0], X[3], X[1], X[4]], np.zeros(s.N * 2), s.u_ref)
+                res = ("xy", explicit_plan(datas[s.name], pad([X[0], X[3], X[1], X[4]]), np.zeros(s.N * 2), s.u_ref)
                        .reshape(s.N, s.nu), step)
             else:
                 W = np.zeros((s.N, 3))
@@ -70,7 +71,7 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
                     if mode == "planned":
                         m = min((step - plan_step + (i + 1) * r[att.name]) // r[xy.name], xy.N - 1)
                     W[i, 1], W[i, 0] = plan[m, 0], plan[m, 1]  # theta_d -> theta, phi_d -> phi
-                u = explicit_move(datas[s.name], [X[6], X[9], X[7], X[10], X[8], X[11]], W.ravel(), s.u_ref)
+                u = explicit_move(datas[s.name], pad([X[6], X[9], X[7], X[10], X[8], X[11]]), W.ravel(), s.u_ref)
                 res = ("att", u, step)
             if dl[s.name]:
                 pending[s.name] = res
@@ -104,8 +105,12 @@ def test_lifted_model_reproduces_the_multirate_simulation(shipped_cfg, mode, del
 
 
 def variant(root, path, **changes):
-    """A config read from ``path`` with some controller keys or [sim] keys replaced."""
+    """A config read from ``path`` with some controller keys or [sim] keys replaced, and its
+    observers removed: the analysis is of the state-feedback cascade (the filtered-difference
+    velocity and the configured delay), so the SIL flight that confirms it flies that stack."""
     d = tomllib.loads((root / path).read_text())
+    for c in d["controllers"].values():
+        c.pop("observer", None)
     for key, value in changes.items():
         table, name = key.split("__")
         if table == "sim":

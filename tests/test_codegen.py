@@ -186,7 +186,7 @@ def ws_bytes(ctl: CController) -> bytes:
 @pytest.mark.parametrize("where", ["x", "w", "ud"])
 def test_bad_input_gives_status_and_safe_output_and_keeps_workspace(shipped_module, bad, where):
     ctl = CController(shipped_module, "xy")
-    x, w, ud = np.array([0.5, 0.0, -0.3, 0.0]), np.zeros(20), np.zeros(2)
+    x, w, ud = np.array([0.5, 0.0, -0.3, 0.0, 0.01, -0.01]), np.zeros(20), np.zeros(2)
     ctl.qp(x, w, ud)  # a warm start worth keeping
     before = ws_bytes(ctl)
     args = {"x": x.copy(), "w": w.copy(), "ud": ud.copy()}
@@ -203,14 +203,14 @@ def test_bad_input_gives_status_and_safe_output_and_keeps_workspace(shipped_modu
 def test_safe_output_is_u_ref_clipped(shipped_module, shipped_cfg):
     ctl = CController(shipped_module, "altitude")
     u_ref = shipped_cfg.controllers["altitude"].u_ref[0]
-    u, st = ctl.qp([np.nan, 0.0], np.ones(10), [u_ref])
+    u, st = ctl.qp([np.nan, 0.0, 0.0], np.ones(10), [u_ref])
     assert st == -1 and u[0] == u_ref
 
 
 def test_iteration_cap_gives_status_2_and_a_feasible_output(shipped_module, shipped_cfg):
     ctl = CController(shipped_module, "attitude")
     s = shipped_cfg.controllers["attitude"]
-    x = np.array([0.6, 0.0, -0.6, 0.0, 0.5, 0.0])  # far from level: many bounds active
+    x = np.r_[0.6, 0.0, -0.6, 0.0, 0.5, 0.0, np.zeros(s.nx - 6)]  # far from level: many bounds active
     ctl.init()
     u_full, st_full = ctl.qp(x, np.zeros(45), np.zeros(3))
     assert st_full == 1 and ctl.iterations > 1

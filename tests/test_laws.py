@@ -28,7 +28,7 @@ def test_qp_equals_explicit_when_no_bound_is_active(datas, name):
     for _ in range(50):
         x, w, ud = sample(rng, s, 0.01)
         if name == "altitude":  # hover: small errors around 1 m
-            x = x + [1.0, 0.0]
+            x = x + np.r_[1.0, np.zeros(s.nx - 1)]
             w = w + 1.0
         z = qp.solve(np.asarray(d.qp.gradient(x, w, ud)))
         if np.all((z > d.lb + 1e-6) & (z < d.ub - 1e-6)):

@@ -75,3 +75,20 @@ def test_thrust_tilts_with_pitch_as_eq_17(angle):
     xdot = np.array(f(X, [10.0, 0, 0, 0], 0, np.zeros(3))).ravel()
     assert xdot[3] == pytest.approx(10.0 / v.mass * np.sin(angle), rel=1e-12)
     assert xdot[5] == pytest.approx(10.0 / v.mass * np.cos(angle) - v.g, rel=1e-12)
+
+
+def test_model_drag_adds_the_linear_drag_to_the_named_models(shipped_cfg):
+    """With vehicle.model_drag, the x-y and altitude models' velocity rows carry -k_d / m
+    (the values of [vehicle] drag_linear), and nothing else changes."""
+    import dataclasses
+
+    v = shipped_cfg.vehicle
+    vd = dataclasses.replace(v, model_drag=True)
+    for name, axis_rows in (("xy", ((1, 0), (3, 1))), ("altitude", ((1, 2),))):
+        spec = shipped_cfg.controllers[name]
+        a, b = continuous_model(spec, v), continuous_model(spec, vd)
+        diff = b.A - a.A
+        for row, axis in axis_rows:
+            assert diff[row, row] == pytest.approx(-v.drag_linear[axis] / v.mass, rel=1e-12)
+            diff[row, row] = 0.0
+        assert not diff.any() and np.array_equal(a.B, b.B)

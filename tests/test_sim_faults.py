@@ -34,9 +34,8 @@ ALL = {**F.FAULTS, **F.EXTRA}
 @pytest.fixture(scope="module")
 def laws(shipped_cfg, shipped_module):
     """The shipped config's C laws (compiled once per session by conftest)."""
-    from mpcgen.runtime import CController, CLaw
-    return {n: CLaw(CController(shipped_module, n), shipped_cfg.controllers[n])
-            for n in shipped_cfg.controllers}
+    from mpcgen.runtime import laws_of_module
+    return laws_of_module(shipped_module, shipped_cfg)
 
 
 @pytest.fixture(scope="module")
@@ -230,14 +229,18 @@ def test_mocap_loss_on_the_helix_is_sound(flights, name):
     sound(flights(name))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the stack has no mocap-loss handling: with the position frozen and the reference moving "
-    "on, the x-y MPC sees a drone falling behind and tilts it harder and harder (15-20 deg "
-    "within 0.3 s), and after reconnection its +-45 deg commands flip it (16/20 crash even "
-    "with --pwm-max inf; a gap-aware velocity estimate alone does not help: faults EXTRA)"))
-@pytest.mark.parametrize("name", ["mocap_loss_0.5", "mocap_loss_2"])
-def test_mocap_loss_on_the_helix_recovers(flights, name):
-    recovered(flights(name))
+def test_mocap_loss_on_the_helix_recovers(flights):
+    # 0.5 s: flown through on the accelerometer-fused estimate, no hold
+    runs = flights("mocap_loss_0.5")
+    recovered(runs, worst=0.1)
+    for r in runs:
+        assert r["frames_rejected"] == 0
+
+
+def test_long_mocap_loss_on_the_helix_holds_and_rejoins(flights):
+    # 2 s: the estimate's std passes max_std, the stack holds the estimated position while the
+    # trajectory moves on (so the distance to it grows, to ~0.7 m), then blends back on
+    recovered(flights("mocap_loss_2"), worst=1.0)
 
 
 @pytest.mark.parametrize("name", ["delay_20", "delay_50"])
@@ -247,14 +250,25 @@ def test_mocap_delay_recovers(flights, name):
     recovered(runs, worst=0.15)
 
 
-def test_mocap_delay_150_is_unstable(flights):
-    # Not recoverable with this tuning: 150 ms more latency on position, velocity and yaw is
-    # far beyond the loops' delay margin (`mpcgen check`: x-y 34 ms; the SIL holds up to
-    # ~75 ms): the x-y loop oscillates with growing amplitude until it saturates and crashes.
-    runs = flights("delay_150")
+@pytest.mark.parametrize("name", ["delay_100", "delay_150"])
+def test_known_mocap_delay_is_compensated(flights, name):
+    # the observers predict the delayed frames forward over the inputs applied since (the
+    # latency is known: the stack sets it from sim.mocap_latency), and the yaw is carried over
+    # it by the gyro; without that, 150 ms is far beyond the loops' delay margin and crashes
+    runs = flights(name)
     sound(runs)
-    for r in runs:
-        assert not r["recovered"] and r["worst_dev_m"] > 0.3, r
+    recovered(runs, worst=0.5)
+
+
+@pytest.mark.parametrize("name", ["mocap_glitch", "mocap_nan", "accel_bias"])
+def test_sensor_faults_recover(flights, name):
+    runs = flights(name)
+    sound(runs)
+    recovered(runs, worst=0.15)
+    if name == "mocap_glitch":  # every 1 m jump is gated out
+        assert all(r["frames_gated"] >= 1 for r in runs)
+    if name == "mocap_nan":  # every NaN frame is rejected by the C and predicted through
+        assert all(r["frames_rejected"] >= r["mocap_lost"] > 0 for r in runs)
 
 
 @pytest.mark.parametrize("n", [1, 3, 10])
@@ -268,15 +282,11 @@ def test_skipped_solves_recover(flights, n):
 
 def test_motor_at_70_percent(flights):
     # PWM 1.0 gives thrust_max (8.5 N) at full charge, so a 70 % motor still has ~5.9 N, above
-    # its hover share m g / 4 = 3.69 N: the drone keeps flying. But the MPCs have no integral
-    # action, and a constant torque and thrust deficit leaves a steady offset of ~0.17 m:
-    # what is true is no crash and a bounded offset that does not get back within 0.1 m.
+    # its hover share m g / 4 = 3.69 N: the drone keeps flying, and the observers estimate the
+    # constant torque and thrust deficit as input loads, so no offset is left.
     runs = flights("motor_70")
     sound(runs)
-    for r in runs:
-        assert not r["crashed"], r["seed"]
-        assert r["worst_dev_m"] < 0.4, (r["seed"], r["worst_dev_m"])
-        assert not r["recovered"]
+    recovered(runs, worst=0.4)
 
 
 def test_motor_at_90_percent_recovers(flights):

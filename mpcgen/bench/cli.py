@@ -260,6 +260,14 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
         cmp = run_compare(cfg, datas, drivers, build, n, fractions, seeds, profile_dir=out)
         profiles.update(cmp["profiles"])
 
+    # 9. the observers' updates
+    obs = {}
+    if callgrind_reason is None:
+        from .observers import observer_counts
+
+        log("observer updates (callgrind)")
+        obs = observer_counts(cfg, src, shared, bindir, n=n, seed=seed)
+
     report = {
         "config": cfg.name, "config_sha256": cfg.sha256,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
@@ -271,7 +279,7 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
                      "mean: of the per-solve times; mean_seq: whole sequence without per-solve "
                      "clock reads"},
         "peers": peer_info, "controllers": results, "sizes": size_report,
-        "profiles": profiles, "compare": cmp, "elapsed_s": None,
+        "profiles": profiles, "compare": cmp, "observers": obs, "elapsed_s": None,
     }
     report["targets"] = evaluate_targets(results, size_report) + (
         compare_targets(cmp) if cmp else [])
@@ -314,6 +322,9 @@ def main(args) -> int:
                        sequence=args.sequence, reps=args.reps, callgrind=not args.no_callgrind,
                        sizes=not args.no_sizes, peers=peers, cache=cache,
                        fractions=args.active, seeds=args.seeds, compare=not args.no_compare)
+    from .observers import format_observer_table
+
     print(format_tables(report))
+    print(format_observer_table(report.get("observers") or {}))
     print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
     return 0

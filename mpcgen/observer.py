@@ -1,0 +1,325 @@
+"""Offset-free state estimation: the disturbance model, the Kalman observer and its reference.
+
+A controller with ``[controllers.NAME.observer]`` is designed on its model augmented with
+``nd`` constant disturbances (:func:`augment`):
+
+- ``disturbance = "input"``: ``xdot = A x + B (u + d) + c``: a constant load on each input;
+- ``disturbance = "output"``: ``y = C x + d``: a constant bias on each output;
+- ``"none"``: no disturbance states (a plain Kalman filter).
+
+The MPC's own model is this augmented model: its state is ``[x; d]`` (``NAME_NX`` = nx + nd),
+so the prediction carries the estimated disturbance, and the steady-state input target moves
+with it (:func:`target_shift`): ``u^d = u_ref + T d`` (input disturbance: ``T = -I``, the
+input that cancels the load; output disturbance: the change of the steady-state input that
+moves the outputs by ``-d``, zero for integrating plants). With a constant disturbance, a
+steady state of the closed loop with a converged estimate therefore has zero tracking error.
+
+The observer runs at its own period ``h`` (``observer.rate``, default the motion capture's).
+Its state ``s = [x; d; b]`` adds one bias ``b`` per derivative measurement (an accelerometer
+measures a velocity state's derivative plus a bias). Discrete model at ``h`` (exact ZOH):
+``s+ = Ao s + Bo u + co``; measurement ``y = Cm s + Dm u + em + v``. The filter:
+
+1. *predict*: ``s = Ao s + Bo u + co``, ``P = Ao P Aoᵀ + W`` (W: ``process_noise``);
+2. *correct* (fresh frame only): innovation ``ν = y - (Cm s + Dm u + em)``,
+   ``S = Cm P Cmᵀ + V``; rejected (gated) when ``|ν_i| > gate sqrt(S_ii)`` on any channel
+   unless ``gate_reset`` frames in a row were gated; else ``K = P Cmᵀ S⁻¹``,
+   ``s += K ν``, ``P = (I - K Cm) P (I - K Cm)ᵀ + K V Kᵀ`` (Joseph form).
+
+``P`` starts at the steady-state posterior of the discrete Riccati equation (scipy's
+``solve_discrete_are``): with a fresh frame every step it stays there, so in normal operation
+this *is* the steady-state Kalman filter; during a sensor gap ``P`` grows, which widens the
+gate for the frame that ends the gap and tells the flight stack how far the estimate can be
+trusted (``ystd``, the std of each model output, against ``max_std``).
+
+Delay: measurements are ``nd_delay = round(delay / h)`` steps old. The filter runs at the
+measurement time; the current estimate is its prediction over the last ``nd_delay`` applied
+inputs, kept in a ring buffer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .config import Config, ConfigError, ControllerSpec, ObserverSpec
+from .discretise import zoh
+from .models import LinearModel, augment
+
+CORRECTED = 0  # fresh measurement used
+PREDICTED = 1  # no fresh measurement: predicted through
+GATED = 2  # fresh measurement rejected by the innovation gate
+BAD_INPUT = -1  # non-finite or absurd measurement or input: nothing changed
+STEADY_TOL = 1e-2  # |P - P_post| <= this * max|P_post| entry by entry: the steady state again
+
+
+def target_shift(model: LinearModel, obs: ObserverSpec | None) -> np.ndarray:
+    """``T`` (nu, nd) with ``u^d = u_ref + T d``: the steady-state input target's shift."""
+    n, m = model.B.shape
+    if obs is None or obs.nd == 0:
+        return np.zeros((m, 0))
+    if obs.disturbance == "input":
+        return -np.eye(m)
+    # 0 = A dx + B du, C dx = -d: least-squares (exact where a steady state exists; an
+    # integrating plant needs no input change, and gets none)
+    p = model.C.shape[0]
+    K = np.block([[model.A, model.B], [model.C, np.zeros((p, m))]])
+    rhs = np.vstack([np.zeros((n, p)), -np.eye(p)])
+    sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+    T = sol[n:]
+    T[np.abs(T) < 1e-12 * max(1.0, np.abs(T).max(initial=0.0))] = 0.0
+    return T
+
+
+@dataclass(frozen=True)
+class ObserverDesign:
+    """The discrete observer of one controller (everything its generated C is made from)."""
+
+    spec: ControllerSpec
+    h: float  # s, observer period
+    delay_steps: int
+    max_delay_steps: int  # the buffer's length: the largest delay set_delay accepts
+    Ao: np.ndarray  # (ns, ns)
+    Bo: np.ndarray  # (ns, nu)
+    co: np.ndarray  # (ns,)
+    Cm: np.ndarray  # (nm, ns)
+    Dm: np.ndarray  # (nm, nu)
+    em: np.ndarray  # (nm,)
+    W: np.ndarray  # process noise (ns, ns)
+    V: np.ndarray  # measurement noise (nm, nm)
+    P_prior: np.ndarray  # steady-state prior covariance (the DARE's solution)
+    P_post: np.ndarray  # steady-state posterior covariance
+    L: np.ndarray  # steady-state gain (ns, nm)
+    T: np.ndarray  # (nu, nd) target shift
+    Cy: np.ndarray  # (ny, ns): the model outputs of the observer state (for ystd)
+
+    @property
+    def ns(self) -> int:
+        """Observer states (model states, disturbances, biases)."""
+        return self.Ao.shape[0]
+
+    @property
+    def nm(self) -> int:
+        """Measured values (outputs, then derivative measurements)."""
+        return self.Cm.shape[0]
+
+    @property
+    def obs(self) -> ObserverSpec:
+        """The observer's configuration."""
+        return self.spec.observer
+
+
+def _detectable(A: np.ndarray, C: np.ndarray) -> bool:
+    """PBH test: every mode with |λ| >= 1 is seen by C (discrete time)."""
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if abs(lam) >= 1 - 1e-9:
+            M = np.vstack([lam * np.eye(n) - A, C])
+            if np.linalg.matrix_rank(M, tol=1e-9 * max(1.0, np.abs(M).max())) < n:
+                return False
+    return True
+
+
+def design(spec: ControllerSpec, model: LinearModel, rate: float, delay: float) -> ObserverDesign:
+    """The observer of ``spec`` on its continuous model ``model`` (not augmented).
+
+    ``rate`` and ``delay`` are used where the config leaves ``observer.rate`` / ``.delay``
+    out (the simulator's motion-capture rate and latency).
+
+    Raises
+    ------
+    ConfigError
+        Naming the controller's observer, when the disturbance model is not detectable from
+        the measurements (the augmented pair fails the rank test), or when the Riccati
+        equation has no stabilising solution.
+    """
+    obs = spec.observer
+    key = f"controllers.{spec.name}.observer"
+    h = 1.0 / (obs.rate if obs.rate is not None else rate)
+    delay = obs.delay if obs.delay is not None else delay
+    aug = augment(model, obs)
+    n, m = model.B.shape
+    nd, nb = obs.nd, obs.nb
+    ns = n + nd + nb
+    # continuous augmented model with the bias states (constant)
+    Ac = np.zeros((ns, ns))
+    Ac[: n + nd, : n + nd] = aug.A
+    Bc = np.vstack([aug.B, np.zeros((nb, m))])
+    cc = np.concatenate([aug.c, np.zeros(nb)])
+    dm = zoh(LinearModel(Ac, Bc, np.zeros((0, ns)), cc), h)
+    rows_C = np.hstack([aug.C, np.zeros((aug.C.shape[0], nb))])
+    der = list(obs.derivative_of)
+    rows_D = np.hstack([Ac[der], np.zeros((len(der), 0))]) if der else np.zeros((0, ns))
+    if der and nb:
+        rows_D[:, n + nd:] = np.eye(nb)
+    Cm = np.vstack([rows_C, rows_D])
+    p = aug.C.shape[0]
+    D_out = aug.D if aug.D is not None else np.zeros((p, m))
+    e_out = aug.e if aug.e is not None else np.zeros(p)
+    Dm = np.vstack([D_out, Bc[der] if der else np.zeros((0, m))])
+    em = np.concatenate([e_out, cc[der] if der else np.zeros(0)])
+    if not _detectable(dm.A, Cm):
+        raise ConfigError(key, obs.disturbance,
+                          "a disturbance model detectable from the measurements (the augmented "
+                          "model fails the rank test: fewer independent measurements than "
+                          "disturbances, or a disturbance the outputs cannot see)")
+    W, V = obs.process_noise, obs.measurement_noise
+    try:
+        with np.errstate(all="ignore"):
+            P = scipy.linalg.solve_discrete_are(dm.A.T, Cm.T, W, V)
+        P = 0.5 * (P + P.T)
+        if not np.all(np.isfinite(P)):
+            raise ValueError
+    except (ValueError, np.linalg.LinAlgError):
+        raise ConfigError(key, {"process_noise": np.diag(W).tolist()},
+                          "noise covariances for which the Riccati equation has a stabilising "
+                          "solution (every unstable or constant mode excited and measured)") from None
+    S = Cm @ P @ Cm.T + V
+    L = np.linalg.solve(S, Cm @ P).T
+    I_KC = np.eye(ns) - L @ Cm
+    P_post = I_KC @ P @ I_KC.T + L @ V @ L.T
+    Cy = np.hstack([model.C, np.zeros((model.C.shape[0], nd + nb))])
+    return ObserverDesign(
+        spec=spec, h=h, delay_steps=int(round(delay / h)),
+        max_delay_steps=max(int(round(delay / h)), int(round(obs.max_delay / h))), Ao=dm.A, Bo=dm.B, co=dm.c,
+        Cm=Cm, Dm=Dm, em=em, W=W, V=V, P_prior=P, P_post=0.5 * (P_post + P_post.T), L=L,
+        T=target_shift(model, obs), Cy=Cy,
+    )
+
+
+class PythonObserver:
+    """The reference implementation of the generated ``NAME_observer_*`` functions.
+
+    ``update(y, fresh, u)`` takes the measurement (``nm`` values: the outputs, then the
+    derivative measurements), whether it is a new frame, and the input applied over the
+    step that just ended; returns a status (:data:`CORRECTED`, :data:`PREDICTED`,
+    :data:`GATED`, :data:`BAD_INPUT`). ``x`` is the current estimate ``[x; d; b]``.
+    """
+
+    def __init__(self, d: ObserverDesign, x0=None):
+        self.d = d
+        self.guard = d.spec.input_guard
+        self.reset(x0)
+
+    def reset(self, x0=None) -> None:
+        """Estimate ``[x0; 0; 0]`` (x0 = 0 when left out), P at its steady-state posterior,
+        the input history ``u_ref``."""
+        d = self.d
+        self.xd = np.zeros(d.ns)
+        if x0 is not None:
+            self.xd[: d.spec.nx_model] = np.ravel(x0)
+        self.P = d.P_post.copy()
+        # applied inputs, oldest first; as if u_ref had been applied before
+        self.ubuf = np.tile(np.asarray(d.spec.u_ref, float), (d.max_delay_steps + 1, 1))
+        self.delay = d.delay_steps
+        self.gated = 0
+        self.steady = True
+        self.x = self._now()
+
+    def set_delay(self, steps: int) -> int:
+        """The measurement delay in observer steps (0..max_delay_steps), else BAD_INPUT."""
+        if not 0 <= int(steps) <= self.d.max_delay_steps:
+            return BAD_INPUT
+        self.delay = int(steps)
+        self.x = self._now()
+        return CORRECTED
+
+    def _now(self) -> np.ndarray:
+        d, s = self.d, self.xd.copy()
+        M = d.max_delay_steps
+        for j in range(M - self.delay + 1, M + 1):
+            s = d.Ao @ s + d.Bo @ self.ubuf[j] + d.co
+        return s
+
+    def update(self, y, fresh: bool, u) -> int:
+        """One step: predict with the input ``u`` applied over the step that just ended, then
+        correct with ``y`` when ``fresh`` (see the class doc); returns the status."""
+        d = self.d
+        y, u = np.ravel(np.asarray(y, float)), np.ravel(np.asarray(u, float))
+        vals = np.concatenate([u, y]) if fresh else u
+        if not np.all(np.isfinite(vals)) or np.abs(vals).max(initial=0.0) > self.guard:
+            return BAD_INPUT
+        self.ubuf = np.vstack([self.ubuf[1:], u])
+        u_del = self.ubuf[self.d.max_delay_steps - self.delay]
+        self.xd = d.Ao @ self.xd + d.Bo @ u_del + d.co
+        status = PREDICTED
+        gate = d.obs.gate
+        nu_ = y - (d.Cm @ self.xd + d.Dm @ u_del + d.em) if fresh else None
+        if self.steady:  # the steady-state filter: precomputed gain and covariances
+            S_ss = np.diag(d.Cm @ d.P_prior @ d.Cm.T + d.V)
+            out = fresh and gate > 0 and self.gated < d.obs.gate_reset and bool(
+                np.any(nu_ * nu_ > gate * gate * S_ss))
+            if fresh and not out:
+                self.xd = self.xd + d.L @ nu_
+                status = CORRECTED
+            elif fresh:
+                status = GATED
+            P = d.P_post if status == CORRECTED else d.P_prior
+        else:
+            P = d.Ao @ self.P @ d.Ao.T + d.W
+            if fresh:
+                S = d.Cm @ P @ d.Cm.T + d.V
+                if gate > 0 and self.gated < d.obs.gate_reset and np.any(
+                        nu_ * nu_ > gate * gate * np.diag(S)):
+                    status = GATED
+                else:
+                    K = np.linalg.solve(S, d.Cm @ P).T
+                    self.xd = self.xd + K @ nu_
+                    I_KC = np.eye(d.ns) - K @ d.Cm
+                    P = I_KC @ P @ I_KC.T + K @ d.V @ K.T
+                    status = CORRECTED
+        self.gated = self.gated + 1 if status == GATED else (0 if status == CORRECTED else self.gated)
+        if self.steady:
+            self.steady = status == CORRECTED
+        elif status == CORRECTED and np.all(
+                np.abs(P - d.P_post) <= STEADY_TOL * np.abs(d.P_post).max()):
+            P, self.steady = d.P_post, True
+        self.P = 0.5 * (P + P.T)
+        self.x = self._now()
+        return status
+
+    @property
+    def ystd(self) -> np.ndarray:
+        """Std of each model output of the estimate (at the measurement time)."""
+        return np.sqrt(np.maximum(np.diag(self.d.Cy @ self.P @ self.d.Cy.T), 0.0))
+
+    @property
+    def healthy(self) -> bool:
+        """Every output's std within ``max_std``."""
+        return bool(np.all(self.ystd <= self.d.obs.max_std))
+
+    def mpc_input(self, u_ref) -> tuple[np.ndarray, np.ndarray]:
+        """The MPC's state ``[x; d]`` and input target ``u_ref + T d`` from the estimate."""
+        s = self.d.spec
+        xm = self.x[: s.nx]
+        dist = self.x[s.nx_model: s.nx]
+        return xm.copy(), np.ravel(u_ref) + self.d.T @ dist
+
+
+def steady_state_by_iteration(d: ObserverDesign, steps: int = 200000, tol: float = 1e-15):
+    """The prior covariance by iterating the Riccati recursion from P = W (brute force)."""
+    P = d.W.copy()
+    for _ in range(steps):
+        S = d.Cm @ P @ d.Cm.T + d.V
+        K = np.linalg.solve(S, d.Cm @ P).T
+        Pn = d.Ao @ (P - K @ d.Cm @ P) @ d.Ao.T + d.W
+        Pn = 0.5 * (Pn + Pn.T)
+        if np.abs(Pn - P).max() <= tol * max(1.0, np.abs(P).max()):
+            return Pn
+        P = Pn
+    return P
+
+
+def period_ok(h: float, Ts: float) -> bool:
+    """Whether the controller's period is a whole number of observer periods."""
+    k = Ts / h
+    return abs(k - round(k)) <= 1e-6 * max(1.0, k) and round(k) >= 1
+
+
+def observer_designs(cfg: Config) -> dict[str, ObserverDesign]:
+    """The observers of every controller of ``cfg`` that has one, by controller name."""
+    from .models import continuous_model
+
+    return {n: design(s, continuous_model(s, cfg.vehicle), cfg.sim.mocap_rate, cfg.sim.mocap_latency)
+            for n, s in cfg.controllers.items() if s.observer is not None}

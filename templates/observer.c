@@ -1,0 +1,317 @@
+/*
+ * The observer's entry points (see CTL_observer.h). Dense loops over compile-time sizes,
+ * scratch in the caller's struct; results are committed only after every check passed.
+ */
+
+static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
+                           int n, int k, int m, int transB)
+{
+    /* C (n x m) = A (n x k) * B (k x m), or A * B' with B (m x k) when transB */
+    int i, j, l;
+    for (i = 0; i < n; ++i) {
+        for (j = 0; j < m; ++j) {
+            mpcgen_real acc = CTL_OBS_ZERO;
+            for (l = 0; l < k; ++l) {
+                acc += A[i * k + l] * (transB ? B[j * k + l] : B[l * m + j]);
+            }
+            C[i * m + j] = acc;
+        }
+    }
+}
+
+static void ctl_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
+{
+    int i, j;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        mpcgen_real acc = ctl_obs_co[i];
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            acc += ctl_obs_Ao[i * CTL_OBS_NS + j] * s[j];
+        }
+        for (j = 0; j < CTL_OBS_NU; ++j) {
+            acc += ctl_obs_Bo[i * CTL_OBS_NU + j] * u[j];
+        }
+        out[i] = acc;
+    }
+}
+
+static int ctl_obs_valid(const mpcgen_real *v, int n)
+{
+    int i, ok = 1;
+    for (i = 0; i < n; ++i) {
+        ok &= CTL_OBS_FABS(v[i]) <= CTL_OBS_GUARD;
+    }
+    return ok;
+}
+
+/* The input applied j steps before the newest one in the ring. */
+static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
+{
+    return &o->ubuf[((o->head + CTL_OBS_MAX_DELAY - j) % (CTL_OBS_MAX_DELAY + 1)) * CTL_OBS_NU];
+}
+
+/* x = the prediction of xd over the buffered inputs, ystd from P */
+static void ctl_obs_refresh(ctl_observer *o)
+{
+    int i, j, k;
+    mpcgen_real *a = o->x;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        a[i] = o->xd[i];
+    }
+    for (k = o->delay - 1; k >= 0; --k) {
+        ctl_obs_predict(a, ctl_obs_back(o, k), o->s_xd);
+        for (i = 0; i < CTL_OBS_NS; ++i) {
+            a[i] = o->s_xd[i];
+        }
+    }
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        mpcgen_real v = CTL_OBS_ZERO;
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            for (k = 0; k < CTL_OBS_NS; ++k) {
+                v += ctl_obs_Cy[i * CTL_OBS_NS + j] * o->P[j * CTL_OBS_NS + k]
+                     * ctl_obs_Cy[i * CTL_OBS_NS + k];
+            }
+        }
+        o->ystd[i] = v > CTL_OBS_ZERO ? CTL_OBS_SQRT(v) : CTL_OBS_ZERO;
+    }
+}
+
+void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+{
+    int i;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_P0[i];
+    }
+    for (i = 0; i < (CTL_OBS_MAX_DELAY + 1) * CTL_OBS_NU; ++i) {
+        o->ubuf[i] = ctl_obs_u0[i % CTL_OBS_NU]; /* as if u_ref had been applied */
+    }
+    o->gated = 0;
+    o->steady = 1;
+    o->head = 0;
+    o->delay = CTL_OBS_DELAY;
+    ctl_obs_refresh(o);
+}
+
+int ctl_observer_set_delay(ctl_observer *o, int steps)
+{
+    if (steps < 0 || steps > CTL_OBS_MAX_DELAY) {
+        return CTL_OBS_BAD_INPUT;
+    }
+    o->delay = steps;
+    ctl_obs_refresh(o);
+    return CTL_OBS_CORRECTED;
+}
+
+/* Cholesky of S in place (lower triangle); 0 when a pivot is not positive */
+static int ctl_obs_cholesky(mpcgen_real *S)
+{
+    int i, j, k;
+    for (j = 0; j < CTL_OBS_NM; ++j) {
+        mpcgen_real d = S[j * CTL_OBS_NM + j];
+        for (k = 0; k < j; ++k) {
+            d -= S[j * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
+        }
+        if (!(d > CTL_OBS_ZERO)) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        S[j * CTL_OBS_NM + j] = d;
+        for (i = j + 1; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = S[i * CTL_OBS_NM + j];
+            for (k = 0; k < j; ++k) {
+                v -= S[i * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
+            }
+            S[i * CTL_OBS_NM + j] = v / d;
+        }
+    }
+    return 1;
+}
+
+int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
+{
+    int i, j, status = CTL_OBS_PREDICTED;
+    const mpcgen_real *u_del;
+    mpcgen_real *P = o->s_P, *T = o->s_T, *K = o->s_K, *S = o->s_S, *nu = o->s_nu;
+    if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
+        return CTL_OBS_BAD_INPUT;
+    }
+    /* u_del: the input applied over the step that ends at the measurement time (the buffer
+     * is shifted by one at the commit) */
+    u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
+    /* predict into scratch: s_xd, then the innovation of a fresh frame */
+    ctl_obs_predict(o->xd, u_del, o->s_xd);
+    if (fresh) {
+        for (i = 0; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = y[i] - ctl_obs_em[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->s_xd[j];
+            }
+            for (j = 0; j < CTL_OBS_NU; ++j) {
+                v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
+            }
+            nu[i] = v;
+        }
+    }
+    if (o->steady) { /* the steady-state filter: precomputed gain and covariances */
+        int out = 0;
+        if (fresh && CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * ctl_obs_Sss[i];
+            }
+        }
+        if (fresh && !out) {
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (j = 0; j < CTL_OBS_NM; ++j) {
+                    v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
+                }
+                o->s_xd[i] += v;
+            }
+            status = CTL_OBS_CORRECTED;
+        } else {
+            status = fresh ? CTL_OBS_GATED : CTL_OBS_PREDICTED;
+        }
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            P[i] = status == CTL_OBS_CORRECTED ? ctl_obs_P0[i] : ctl_obs_Pp[i];
+        }
+    } else {
+    /* P = Ao P Ao' + W */
+    ctl_obs_matmul(ctl_obs_Ao, o->P, T, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+    ctl_obs_matmul(T, ctl_obs_Ao, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        P[i] += ctl_obs_W[i];
+    }
+    if (fresh) {
+        int out = 0;
+        /* K' (NM x NS) = Cm P, then S = Cm P Cm' + V */
+        ctl_obs_matmul(ctl_obs_Cm, P, K, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NS, 0);
+        ctl_obs_matmul(K, ctl_obs_Cm, S, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NM, 1);
+        for (i = 0; i < CTL_OBS_NM * CTL_OBS_NM; ++i) {
+            S[i] += ctl_obs_V[i];
+        }
+        if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                mpcgen_real s2 = S[i * CTL_OBS_NM + i];
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2;
+            }
+        }
+        if (out) {
+            status = CTL_OBS_GATED;
+        } else {
+            if (!ctl_obs_cholesky(S)) {
+                return CTL_OBS_NUMERICAL_ERROR;
+            }
+            /* solve S K' = Cm P column by column (forward, then backward substitution) */
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                int k;
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
+                    for (k = 0; k < i; ++k) {
+                        v -= S[i * CTL_OBS_NM + k] * K[k * CTL_OBS_NS + j];
+                    }
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
+                }
+                for (i = CTL_OBS_NM - 1; i >= 0; --i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
+                    for (k = i + 1; k < CTL_OBS_NM; ++k) {
+                        v -= S[k * CTL_OBS_NM + i] * K[k * CTL_OBS_NS + j];
+                    }
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
+                }
+            }
+            /* K' is now S^-1 Cm P; s_xd += K nu */
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    v += K[i * CTL_OBS_NS + j] * nu[i];
+                }
+                o->s_xd[j] += v;
+            }
+            /* Joseph form: T = I - K Cm; P = T P T' + K V K' */
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
+                    int k;
+                    mpcgen_real v = (i == j) ? CTL_OBS_ONE : CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
+                        v -= K[k * CTL_OBS_NS + i] * ctl_obs_Cm[k * CTL_OBS_NS + j];
+                    }
+                    T[i * CTL_OBS_NS + j] = v;
+                }
+            }
+            ctl_obs_matmul(T, P, o->s_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+            ctl_obs_matmul(o->s_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
+                    int k;
+                    mpcgen_real v = CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
+                        int l;
+                        mpcgen_real kv = CTL_OBS_ZERO;
+                        for (l = 0; l < CTL_OBS_NM; ++l) {
+                            kv += ctl_obs_V[k * CTL_OBS_NM + l] * K[l * CTL_OBS_NS + j];
+                        }
+                        v += K[k * CTL_OBS_NS + i] * kv;
+                    }
+                    P[i * CTL_OBS_NS + j] += v;
+                }
+            }
+            status = CTL_OBS_CORRECTED;
+        }
+    }
+    }
+    /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
+    o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    if (o->steady) {
+        o->steady = status == CTL_OBS_CORRECTED;
+    } else if (status == CTL_OBS_CORRECTED) {
+        int near = 1;
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            near &= CTL_OBS_FABS(P[i] - ctl_obs_P0[i]) <= CTL_OBS_STEADY_TOL;
+        }
+        if (near) {
+            for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+                P[i] = ctl_obs_P0[i];
+            }
+            o->steady = 1;
+        }
+    }
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = o->s_xd[i];
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * (P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i]);
+        }
+    }
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
+    }
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
+    return status;
+}
+
+void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
+                            mpcgen_real *ud)
+{
+    int i, j;
+    for (i = 0; i < CTL_OBS_NXM + CTL_OBS_ND; ++i) {
+        x[i] = o->x[i];
+    }
+    for (i = 0; i < CTL_OBS_NU; ++i) {
+        mpcgen_real v = u_ref[i];
+        for (j = 0; j < CTL_OBS_ND; ++j) {
+            v += ctl_obs_T[i * CTL_OBS_ND + j] * o->x[CTL_OBS_NXM + j];
+        }
+        ud[i] = v;
+    }
+}
+
+int ctl_observer_healthy(const ctl_observer *o)
+{
+    int i, ok = 1;
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
+    }
+    return ok;
+}
