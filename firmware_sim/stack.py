@@ -47,7 +47,7 @@ import time
 
 import numpy as np
 
-from mpcgen.config import Config
+from mpcgen.config import Config, ConfigError
 
 from .harness import Loop, budget_us
 from .plant import rotation
@@ -181,8 +181,9 @@ class MPCStack:
             h = 1.0 / (spec.observer.rate if spec.observer.rate is not None else self.cfg.sim.mocap_rate)
             n = int(round(delay / h))
             if ob.set_delay(n) < 0:
-                raise ValueError(f"controllers.{name}.observer: a delay of {delay} s is more than "
-                                 "its max_delay")
+                raise ConfigError(f"controllers.{name}.observer.max_delay", spec.observer.max_delay,
+                                  f"at least the measurement delay {delay:g} s (sim.mocap_latency "
+                                  "or observer.delay)")
             self._acc_buf[name] = [np.zeros(3)] * (n + 1)
             if name == self.xy.name:
                 self._h_obs, self._r_buf = h, [0.0] * n

@@ -156,8 +156,9 @@ def check_sim(sim: SimSettings) -> None:
     for f in ("mocap_rate", "piv_rate", "gust_tau", "velocity_filter_hz", "takeoff_altitude",
               "lemniscate_altitude", "wind_duration"):
         _positive(f"sim.{f}", getattr(sim, f))
-    for f in ("mocap_latency", "mocap_noise", "imu_angle_noise", "imu_rate_noise", "gust_force",
-              "gust_noise", "gust_ramp", "hover_current", "battery_thrust_exponent"):
+    for f in ("mocap_latency", "mocap_noise", "imu_angle_noise", "imu_rate_noise", "accel_noise",
+              "gust_force", "gust_noise", "gust_ramp", "hover_current", "battery_thrust_exponent",
+              "rejoin_time"):
         if getattr(sim, f) < 0:
             raise ConfigError(f"sim.{f}", getattr(sim, f), "a number >= 0")
     if sim.wind_duration > MAX_SIM_DURATION:

@@ -315,7 +315,8 @@ SIM_KEYS = [k for k in SHIPPED.get("sim", {})] + [
     "imu_rate_noise", "velocity_filter_hz", "gust_force", "gust_noise", "gust_tau", "gust_ramp",
     "gust_direction_deg", "wind_duration", "hover_current", "battery_soc0",
     "battery_thrust_exponent", "piv_rate", "takeoff_altitude", "lemniscate_altitude", "seed",
-    "deadline_policy", "attitude_reference", "gust_intervals", "battery_compensation"]
+    "deadline_policy", "attitude_reference", "gust_intervals", "battery_compensation",
+    "accel_noise", "rejoin_time"]
 VEHICLE_KEYS = list(SHIPPED["vehicle"])
 
 
