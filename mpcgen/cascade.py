@@ -35,6 +35,7 @@ from .models import STATES, quadrotor_dynamics
 
 _RENAME = {"theta_d": "theta", "phi_d": "phi"}
 PLANT_INPUTS = ("U1", "U2", "U3", "U4")
+LATENCY_CAP = 0.25  # s, the largest extra latency the margin search tries
 
 
 @dataclass
@@ -60,6 +61,9 @@ class CascadeReport:
     separation: dict = field(default_factory=dict)  # "outer->inner" -> ratio of time constants
     notes: list = field(default_factory=list)
     dominant: tuple | None = None  # (|eigenvalue|, plant states, loops owning them)
+    observers: list = field(default_factory=list)  # controllers with an observer in the loop
+    dominant_observers: list = field(default_factory=list)  # observers carrying that mode
+    latency_margin: float | None = None  # s, extra unknown latency of every position frame
 
 
 def _lcm_time(periods: list[float], h: float) -> int:
@@ -147,10 +151,8 @@ class LiftedCascade:
         """Rows giving the loop's new output (or plan) from the lifted state at ``step``."""
         d, s = p.data, p.data.spec
         G = d.G if p.plant_inputs is None else d.K  # plan or first move, unconstrained
-        Gx = G[:, : s.nx_model]  # disturbance estimates are 0 in the linear analysis
         Gw = G[:, s.nx : s.nx + s.N * s.ny]
-        rows = np.zeros((G.shape[0], self.n))
-        rows[:, p.states] += p.gain * Gx
+        rows = p.gain * self._state_rows(p, G)
         link = self.feeds.get(p.name)
         if link is not None:  # references from the source loop's plan or held command
             src = next(q for q in self.parts if q.name == link.source)
@@ -170,6 +172,13 @@ class LiftedCascade:
                 for j, k in enumerate(link.into):
                     col = h0 + m * ss.nu + j
                     rows[:, col] += p.gain * Gw[:, i * s.ny + k]
+        return rows
+
+    def _state_rows(self, p: LoopPart, G: np.ndarray) -> np.ndarray:
+        """The law's state and input-target part ``G_x x + G_ud (ud - u_ref)`` as rows over
+        the lifted state: here the plant's states (state feedback, disturbance estimates 0)."""
+        rows = np.zeros((G.shape[0], self.n))
+        rows[:, p.states] = G[:, : p.data.spec.nx_model]
         return rows
 
     def monodromy(self) -> np.ndarray:
@@ -280,9 +289,22 @@ def _bisect(f, lo, hi, iters=30):
 
 def analyse(cfg: Config, margins: bool = True, datas: dict[str, LawData] | None = None) -> CascadeReport:
     """Spectral radius, stability, time-scale separation and margins of the cascade (see
-    :func:`not_analysable` for the configs it can analyse)."""
+    :func:`not_analysable` for the configs it can analyse); with observers, of the output-
+    feedback cascade (:mod:`mpcgen.cascade_observers`)."""
     datas = datas or all_law_data(cfg)
-    base = LiftedCascade(cfg, datas)
+    designs = {}
+    if cfg.vehicle is not None and all(isinstance(s.model, str) for s in cfg.controllers.values()):
+        from .observer import observer_designs
+        designs = observer_designs(cfg)
+    if designs:  # output feedback: the observers in the loop
+        from .cascade_observers import ObservedCascade, latency_margin
+
+        def make(**kw):
+            return ObservedCascade(cfg, datas, designs=designs, **kw)
+    else:
+        def make(**kw):
+            return LiftedCascade(cfg, datas, **kw)
+    base = make()
     Mono = base.monodromy()
     lam, vecs = np.linalg.eig(Mono)
     k = int(np.argmax(np.abs(lam)))
@@ -294,6 +316,12 @@ def analyse(cfg: Config, margins: bool = True, datas: dict[str, LawData] | None 
         big = [i for i in np.argsort(-v) if v[i] >= 0.25 * v.max()][:4]
         owners = [p.name for p in base.parts if set(big) & set(p.states)]
         rep.dominant = (abs(lam[k]), [STATES[i] for i in big], owners)
+    if designs:
+        rep.observers = list(designs)
+        blocks = {n: np.abs(vecs[a:b, k]).max() for n, (a, b) in
+                  ((n, op.xd) for n, op in base.obs.items())}
+        top = max([v.max(initial=0.0)] + list(blocks.values()))
+        rep.dominant_observers = [n for n, b in blocks.items() if b >= 0.25 * top]
     for p in base.parts:
         tau = loop_time_constant(p.data)
         rep.loops[p.name] = {"tau": tau, "bandwidth_hz": (1 / (2 * math.pi * tau)) if tau > 0 else math.inf,
@@ -310,24 +338,37 @@ def analyse(cfg: Config, margins: bool = True, datas: dict[str, LawData] | None 
         return rep
 
     def stable_with(**kw) -> bool:
-        return LiftedCascade(cfg, datas, **kw).rho() < 1
+        return make(**kw).rho() < 1
+
+    if designs and rep.stable:  # an unknown extra latency of every position frame
+        h_o = min(d.h for d in designs.values())
+        rep.latency_margin = latency_margin(lambda e: make(extra_latency={"all": e}), h_o,
+                                            LATENCY_CAP, base.h)
 
     for p in base.parts:
         if not rep.stable:
             rep.loops[p.name].update(delay_margin=0.0, gain_low=math.nan, gain_high=math.nan)
             continue
-        # delay margin on the grid, up to one period of the loop
-        d0 = p.delay
+        op = getattr(base, "obs", {}).get(p.name)
+        if op is not None and op.mocap:
+            # an unknown extra latency of this observer's position frames
+            rep.loops[p.name]["delay_margin"] = latency_margin(
+                lambda e, n=p.name: make(extra_latency={n: e}), op.d.h, LATENCY_CAP, base.h)
+            rep.loops[p.name]["margin_kind"] = "latency"
+            d0 = None
+        else:  # delay margin on the grid, up to one period of the loop
+            d0 = p.delay
         extra = 0
-        while extra + d0 + 1 < p.period:
+        while d0 is not None and extra + d0 + 1 < p.period:
             trial = {p.name: (d0 + extra + 1) * base.h}
             if not stable_with(delays=trial):
                 break
             extra += 1
-        rep.loops[p.name]["delay_margin"] = extra * base.h
+        if d0 is not None:
+            rep.loops[p.name]["delay_margin"] = extra * base.h
 
         def with_gain(g, name=p.name):
-            c = LiftedCascade(cfg, datas)
+            c = make()
             for q in c.parts:
                 if q.name == name:
                     q.gain = g
@@ -367,22 +408,32 @@ def strict_failures(cfg: Config, rep: CascadeReport) -> list[str]:
 
 def format_report(rep: CascadeReport) -> str:
     """The cascade analysis as the text ``mpcgen check`` prints."""
+    fb = (f"output feedback (observers: {', '.join(rep.observers)})" if rep.observers
+          else "state feedback")
     lines = [
-        f"cascade closed loop (linearised plant with motor lag, explicit laws, grid {rep.h * 1e3:g} ms, "
-        f"lifted over {rep.period:g} s):",
+        f"cascade closed loop (linearised plant with motor lag, explicit laws, {fb}, "
+        f"grid {rep.h * 1e3:.4g} ms, lifted over {rep.period:g} s):",
         f"  spectral radius {rep.rho:.4f}: {'STABLE' if rep.stable else 'UNSTABLE'}",
     ]
     if rep.dominant:
         mag, states, owners = rep.dominant
         lines.append(f"  slowest mode |lambda| {mag:.4f} per period, in {', '.join(states)}"
-                     f" (loops: {', '.join(owners) or 'none'})")
+                     f" (loops: {', '.join(owners) or 'none'})"
+                     + (f"; mostly the estimation error of the {', '.join(rep.dominant_observers)}"
+                        " observer" if rep.dominant_observers else ""))
+    if rep.latency_margin is not None:
+        lines.append(f"  extra unknown latency of every motion-capture frame tolerated: "
+                     f"{rep.latency_margin * 1e3:.3g} ms")
     for name, r in rep.loops.items():
         s = f"  {name:<10} closed-loop time constant {r['tau']:.3g} s"
         if "delay_margin" in r:
             gh = "inf" if math.isinf(r["gain_high"]) else f"{r['gain_high']:.3g}"
             gl = "<1/64" if r["gain_low"] == 0 else f"{r['gain_low']:.3g}"
-            s += (f", delay {r['delay'] * 1e3:g} ms + margin {r['delay_margin'] * 1e3:g} ms,"
-                  f" gain range [{gl}, {gh}]")
+            if r.get("margin_kind") == "latency":
+                s += f", extra position latency margin {r['delay_margin'] * 1e3:.3g} ms,"
+            else:
+                s += f", delay {r['delay'] * 1e3:.3g} ms + margin {r['delay_margin'] * 1e3:.3g} ms,"
+            s += f" gain range [{gl}, {gh}]"
         lines.append(s)
     for k, v in rep.separation.items():
         lines.append(f"  time-scale separation {k}: {v:.3g}x")

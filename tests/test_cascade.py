@@ -3,6 +3,7 @@ of the same linear multi-rate loop, and its verdicts against SIL flights."""
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 
 import numpy as np
@@ -11,8 +12,10 @@ import scipy.linalg
 
 from firmware_sim.run import run_flight
 from mpcgen.cascade import LiftedCascade, analyse, plant_model
+from mpcgen.cascade_observers import ObservedCascade
 from mpcgen.config import parse
 from mpcgen.laws import all_law_data, explicit_move, explicit_plan
+from mpcgen.observer import CORRECTED, PythonObserver, observer_designs
 from mpcgen.runtime import c_laws
 
 HOVER_Z = 1.0
@@ -30,10 +33,30 @@ def apply(result, U, plan, plan_step):
     return plan, plan_step
 
 
-def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
+def reference_observers(cfg):
+    """The Python reference observers of ``cfg`` (gate off: the linear analysis has none),
+    started at the hover estimate."""
+    out = {}
+    for n, d in observer_designs(cfg).items():
+        spec = dataclasses.replace(d.spec, observer=dataclasses.replace(d.spec.observer, gate=0.0))
+        ob = PythonObserver(dataclasses.replace(d, spec=spec))
+        ob.reset([HOVER_Z, 0.0] if n == "altitude" else None)
+        out[n] = ob
+    return out
+
+
+def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None, observers=None, latency=0.0):
     """Step-by-step simulation with the Python reference laws in absolute coordinates: the
-    linearised plant (deviation from a hover at z = 1 m), each loop at its own rate."""
+    linearised plant (deviation from a hover at z = 1 m), each loop at its own rate.
+
+    With ``observers`` (:func:`reference_observers`), each runs at its period as the SIL feeds
+    it: mocap positions ``latency`` s old, the accelerometer (the plant's acceleration) delayed
+    by the observer's own delay, IMU angles and rates now; inputs U1, the plant's theta and
+    phi, the torques; the MPCs take ``[x; d]`` and ``ud`` from the estimates."""
     delays = delays or {}
+    observers = observers or {}
+    hist = []  # plant states at every fine step (before the step's update)
+    acc_buf = {n: [np.zeros(3)] * (ob.delay + 1) for n, ob in observers.items()}
     datas = all_law_data(cfg)
     v = cfg.vehicle
     Ac, Bc = plant_model(v)
@@ -50,20 +73,42 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
     pending = {}
     out = []
     n_steps = periods * np.lcm.reduce(list(r.values()))
+    lat = round(latency / h)
     for step in range(n_steps):
         for s in (alt, xy, att):
             if dl[s.name] and (step - dl[s.name]) % r[s.name] == 0 and s.name in pending:
                 plan, plan_step = apply(pending.pop(s.name), U, plan, plan_step)
+        hist.append(xi[:12].copy())
+        X, Xm = xi[:12], (hist[step - lat] if step >= lat else np.zeros(12))
+        acc = (Ac @ xi)[3:6]
+        for n, ob in observers.items():
+            if step % round(ob.d.h / h):
+                continue
+            acc_buf[n] = acc_buf[n][1:] + [acc]
+            a = acc_buf[n][0]
+            if n == alt.name:
+                y, u = [HOVER_Z + Xm[2], a[2]], [U[0]]
+            elif n == xy.name:
+                y, u = [Xm[0], Xm[1], a[0], a[1]], [X[7], X[6]]
+            else:
+                y, u = list(X[6:12]), U[1:]
+            assert ob.update(np.array(y), True, np.array(u)) == CORRECTED
+        for s in (alt, xy, att):
             if step % r[s.name]:
                 continue
             X = xi[:12]
-            pad = lambda v, s=s: np.concatenate([v, np.zeros(s.nd)])
+
+            def state(v, s=s):  # the MPC's state and input target
+                if s.name in observers:
+                    return observers[s.name].mpc_input(s.u_ref)
+                return np.concatenate([v, np.zeros(s.nd)]), s.u_ref
             if s is alt:
-                u = explicit_move(datas[s.name], pad([HOVER_Z + X[2], X[5]]), np.full(s.N, HOVER_Z), s.u_ref)
+                x, ud = state([HOVER_Z + X[2], X[5]])
+                u = explicit_move(datas[s.name], x, np.full(s.N, HOVER_Z), ud)
                 res = ("alt", u, step)
             elif s is xy:
-                res = ("xy", explicit_plan(datas[s.name], pad([X[0], X[3], X[1], X[4]]), np.zeros(s.N * 2), s.u_ref)
-                       .reshape(s.N, s.nu), step)
+                x, ud = state([X[0], X[3], X[1], X[4]])
+                res = ("xy", explicit_plan(datas[s.name], x, np.zeros(s.N * 2), ud).reshape(s.N, s.nu), step)
             else:
                 W = np.zeros((s.N, 3))
                 for i in range(s.N):
@@ -71,7 +116,8 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None):
                     if mode == "planned":
                         m = min((step - plan_step + (i + 1) * r[att.name]) // r[xy.name], xy.N - 1)
                     W[i, 1], W[i, 0] = plan[m, 0], plan[m, 1]  # theta_d -> theta, phi_d -> phi
-                u = explicit_move(datas[s.name], pad([X[6], X[9], X[7], X[10], X[8], X[11]]), W.ravel(), s.u_ref)
+                x, ud = state([X[6], X[9], X[7], X[10], X[8], X[11]])
+                u = explicit_move(datas[s.name], x, W.ravel(), ud)
                 res = ("att", u, step)
             if dl[s.name]:
                 pending[s.name] = res
@@ -98,6 +144,37 @@ def test_lifted_model_reproduces_the_multirate_simulation(shipped_cfg, mode, del
     for k in range(6):
         xi = Mono @ xi
         np.testing.assert_allclose(xi[:12], sim[k], atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("mode", ["planned", "held"])
+@pytest.mark.parametrize("extra", [0.0, 0.0123])
+def test_lifted_model_with_observers_reproduces_the_multirate_simulation(shipped_cfg, mode, extra):
+    """Output feedback: plant, the three observers (with their delays, and an extra unknown
+    latency of the position frames), the explicit laws, each at its rate."""
+    h = 1 / 1200
+    lc = ObservedCascade(shipped_cfg, resolution=h, attitude_reference=mode, extra_latency={"all": extra})
+    assert lc.h == pytest.approx(h) and set(lc.obs) == {"altitude", "xy", "attitude"}
+    Mono = lc.monodromy()
+    rng = np.random.default_rng(4)
+    X0 = rng.normal(size=12) * np.array([0.2, 0.2, 0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05, 0.1, 0.1, 0.1])
+    obs = reference_observers(shipped_cfg)
+    sim = simulate_linear_cascade(shipped_cfg, X0, 6, h, mode, observers=obs,
+                                  latency=shipped_cfg.sim.mocap_latency + extra)
+    xi = np.zeros(lc.n)
+    xi[:12] = X0
+    for k in range(6):
+        xi = Mono @ xi
+        np.testing.assert_allclose(xi[:12], sim[k], atol=1e-9, rtol=0)
+    # and the observers' own states (at the measurement time) agree too
+    for n, ob in obs.items():
+        a, b = lc.obs[n].xd
+        hover = np.zeros(ob.d.ns)
+        if n == "altitude":
+            hover[0] = HOVER_Z
+        np.testing.assert_allclose(xi[a:b], ob.xd - hover, atol=1e-9, rtol=0)
+    # the output-feedback loop differs from the state-feedback one (the observers matter)
+    sf = simulate_linear_cascade(shipped_cfg, X0, 6, h, mode)
+    assert np.abs(sf[-1] - sim[-1]).max() > 1e-3
 
 
 # ---- verdicts of the analysis, confirmed in SIL flights --------------------------------------
