@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 
 from firmware_sim.run import run_flight
-from mpcgen.cascade import LiftedCascade, analyse, plant_model
+from mpcgen.cascade import LiftedCascade, analyse, format_report, plant_model
 from mpcgen.cascade_observers import ObservedCascade
 from mpcgen.config import parse
 from mpcgen.laws import all_law_data, explicit_move, explicit_plan
@@ -233,3 +233,39 @@ def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path, mon
     expected = {"shipped": True, "paper_table4": False, "altitude_R_1e-5": False,
                 "table4_xy_attitude_held": False, "shipped_held": True}[case]
     assert stable == expected
+
+
+def _late_error(log):
+    c = log.columns
+    err = np.sqrt((c["x"] - c["x_ref"]) ** 2 + (c["y"] - c["y_ref"]) ** 2 + (c["z"] - c["z_ref"]) ** 2)
+    return err[len(err) // 2:]
+
+
+def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path, monkeypatch):
+    """The shipped stack with its observers: stable as analysed, and its computed margin on an
+    extra unknown latency of the motion-capture frames brackets what the SIL flies. The
+    observers keep their configured (nominal) delay; only the plant's frames are later."""
+    import firmware_sim.harness as harness
+    from firmware_sim.run import make_controller
+    from firmware_sim.scenarios import scenario
+    monkeypatch.setattr(harness, "PWM_MAX", float("inf"))
+    cfg = parse(tomllib.loads((root / "config.toml").read_text()))
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy="count"))
+    rep = analyse(cfg)
+    assert rep.stable and rep.observers == ["altitude", "xy", "attitude"]
+    assert "output feedback (observers: altitude, xy, attitude)" in format_report(rep)
+    margin = rep.latency_margin
+    assert margin == min(rep.loops["altitude"]["delay_margin"], rep.loops["xy"]["delay_margin"])
+    laws = c_laws(cfg, tmp_path)
+    for factor, stable in ((0.0, True), (0.8, True), (1.2, False)):
+        extra = factor * margin
+        assert (ObservedCascade(cfg, extra_latency={"all": extra}).rho() < 1) == stable
+        pcfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, mocap_latency=cfg.sim.mocap_latency + extra))
+        sc = scenario("helix", cfg.sim, 30.0)
+        log = harness.fly(pcfg, sc, make_controller(cfg, "mpc", sc, laws), seed=1)
+        late = _late_error(log)
+        if stable:
+            assert np.all(np.isfinite(late)) and late.max() < 0.15, f"+{extra * 1e3:.0f} ms: flew {late.max():.3g} m off"
+        else:
+            assert not np.all(np.isfinite(late)) or late.max() > 0.3, \
+                f"+{extra * 1e3:.0f} ms: predicted unstable, flew within {late.max():.3g} m"
