@@ -34,7 +34,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from .cascade import PLANT_INPUTS, _RENAME, LiftedCascade, LoopPart, plant_model
+from .cascade import _RENAME, PLANT_INPUTS, LiftedCascade, LoopPart, plant_model
 from .config import Config
 from .models import STATES
 from .observer import ObserverDesign, observer_designs

@@ -265,7 +265,8 @@ def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path, monk
         log = harness.fly(pcfg, sc, make_controller(cfg, "mpc", sc, laws), seed=1)
         late = _late_error(log)
         if stable:
-            assert np.all(np.isfinite(late)) and late.max() < 0.15, f"+{extra * 1e3:.0f} ms: flew {late.max():.3g} m off"
+            assert np.all(np.isfinite(late)) and late.max() < 0.15, \
+                f"+{extra * 1e3:.0f} ms: flew {late.max():.3g} m off"
         else:
             assert not np.all(np.isfinite(late)) or late.max() > 0.3, \
                 f"+{extra * 1e3:.0f} ms: predicted unstable, flew within {late.max():.3g} m"
