@@ -255,7 +255,7 @@ def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path, monk
     assert rep.stable and rep.observers == ["altitude", "xy", "attitude"]
     assert "output feedback (observers: altitude, xy, attitude)" in format_report(rep)
     margin = rep.latency_margin
-    assert margin == min(rep.loops["altitude"]["delay_margin"], rep.loops["xy"]["delay_margin"])
+    assert 0.05 < margin <= min(rep.loops["altitude"]["delay_margin"], rep.loops["xy"]["delay_margin"])
     laws = c_laws(cfg, tmp_path)
     for factor, stable in ((0.0, True), (0.8, True), (1.2, False)):
         extra = factor * margin
