@@ -72,7 +72,8 @@ def test_c_and_python_agree_in_closed_loop_with_active_bounds(tmp_path):
                       start_offset=(0.5, -0.5, 0.3))
     # Then every loop ran with active bounds (the QP path, not only the unconstrained one) ...
     for name, lp in py.loops.items():
-        assert lp["statuses"].get(SOLVED_ACTIVE, 0) > 0, name
+        if lp.get("kind") == "control":  # the MPCs (an observer's status 1 is "predicted")
+            assert lp["statuses"].get(SOLVED_ACTIVE, 0) > 0, name
     # ... and the two laws still flew the same flight
     _assert_same_flight(py, c)
     assert not py.crashed

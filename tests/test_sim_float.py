@@ -106,7 +106,7 @@ def test_float_build_agrees_per_solve_with_active_bounds(tmp_path):
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy="count"))
     log = simrun.run_flight(cfg, "helix", "mpc", laws=_laws(cfg, tmp_path, "double"), seed=5,
                             duration=10.0, start_offset=(0.5, -0.5, 0.3), record=True)
-    assert all(lp["statuses"].get(1, 0) > 0 for lp in log.loops.values())
+    assert all(lp["statuses"].get(1, 0) > 0 for lp in log.loops.values() if lp.get("kind") == "control")
     # When its instances are replayed through the float build
     dev = per_solve_deviation(cfg, log.instances, _replay(_laws(cfg, tmp_path, "float"), log.instances))
     # Then the moves agree as on the unconstrained helix
