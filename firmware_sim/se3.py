@@ -59,6 +59,7 @@ from mpcgen.config import Config
 
 from .harness import Loop
 from .piv import RATE_MAX, TORQUE_MAX
+from .plant import rotation as rotation_zyx  # the plant's Rz(psi) Ry(theta) Rx(phi)
 from .scenarios import Scenario
 from .sensors import _ticks
 
@@ -89,18 +90,6 @@ def vee(S) -> np.ndarray:
     """Inverse of :func:`hat`, applied to the skew-symmetric part of ``S``."""
     A = 0.5 * (np.asarray(S, float) - np.asarray(S, float).T)
     return np.array([A[2, 1], A[0, 2], A[1, 0]])
-
-
-def rotation_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
-    """Body -> inertial rotation of ZYX Euler angles, ``Rz(psi) Ry(theta) Rx(phi)`` (the plant's)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array([
-        [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-        [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-        [-st, ct * sf, ct * cf],
-    ])
 
 
 def attitude_error(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
