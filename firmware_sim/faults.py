@@ -59,7 +59,8 @@ anywhere in the log; a ground contact (the harness ends the flight there: a cras
 before the end. The recovery time is that time minus the end of the fault (0 if ``e`` never
 left the band after it).
 
-CLI: ``mpcgen faults CONFIG [--seeds 20] [--out DIR]`` (or ``python -m firmware_sim.faults``) flies the campaign
+CLI (:mod:`firmware_sim.fault_campaign`): ``mpcgen faults CONFIG [--seeds 20] [--out DIR]``
+(or ``python -m firmware_sim.faults``) flies the campaign
 with the compiled C laws (built once into a temporary directory), on ``--workers`` processes
 (default 2), prints the markdown table and writes ``DIR/faults.md`` and ``DIR/faults.json``
 (every run's numbers and the per-fault summaries). By default the flights use
@@ -69,26 +70,20 @@ is reproducible and host load does not mix into the faults.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
-import json
 import math
 import sys
-import tempfile
-import time
 import traceback
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from mpcgen.config import Config, ConfigError, load
-from mpcgen.progress import bar
+from mpcgen.config import Config
 
 from . import harness
 from .plant import Plant
-from .run import CONTROLLERS, make_controller
+from .run import make_controller
 from .scenarios import scenario as make_scenario
 from .sensors import Sensors
 from .stack import MPCStack
@@ -601,263 +596,7 @@ def run_one(cfg: Config, fault: Fault, laws: dict, seed: int, **kw) -> dict:
     return rec
 
 
-def summarize(records: list[dict]) -> dict:
-    """Per-fault aggregates over seeds."""
-    ok = [r for r in records if r["exception"] is None]
-    worst = [r["worst_dev_m"] for r in ok]
-    rec_t = [r["recovery_s"] for r in ok if r["recovered"]]
-    solves = sum(r["solves"] for r in ok)
-    return {
-        "runs": len(records),
-        "exceptions": len(records) - len(ok),
-        "nan": sum(r["nan"] for r in ok),
-        "crashed": sum(r["crashed"] for r in ok),
-        "worst_dev_m": float(np.max(worst)) if worst else float("nan"),
-        "median_worst_dev_m": float(np.median(worst)) if worst else float("nan"),
-        "recovered": sum(r["recovered"] for r in ok),
-        "recovery_s_max": float(max(rec_t)) if rec_t else None,
-        "final_err_m_max": float(max(r["final_err_m"] for r in ok)) if ok else float("nan"),
-        "max_tilt_deg": float(max(r["max_tilt_deg"] for r in ok)) if ok else float("nan"),
-        "min_z_m": float(min(r["min_z_m"] for r in ok)) if ok else float("nan"),
-        "pwm_max": float(max(r["pwm_max"] for r in ok)) if ok else float("nan"),
-        "pwm_saturated_frac": float(np.mean([r["pwm_saturated_frac"] for r in ok])) if ok else 0.0,
-        "solves": int(solves),
-        "status_active_frac": (sum(r["status_active"] for r in ok) / solves) if solves else 0.0,
-        "status_max_iter": sum(r["status_max_iter"] for r in ok),
-        "status_rejected": sum(r["status_rejected"] for r in ok),
-        "status_skipped": sum(r["status_skipped"] for r in ok),
-        "deadline_misses": sum(r["deadline_misses"] for r in ok),
-    }
-
-
-# ---------------------------------------------------------------------------------------------
-# Laws and the campaign
-_MODULES: dict[str, object] = {}
-_WORKER: dict = {}
-
-
-def build_c(cfg: Config, build_dir: str | Path | None = None) -> Path:
-    """Generate and compile ``cfg``'s C once (into a temporary directory by default); returns
-    the extension's path."""
-    from mpcgen.runtime import compile_config
-    bd = Path(build_dir) if build_dir is not None else Path(tempfile.mkdtemp(prefix="mpcgen-faults-"))
-    mod = compile_config(cfg, bd)
-    so = str(Path(mod.__file__).resolve())
-    _MODULES[so] = mod
-    return Path(so)
-
-
-def c_laws_from(cfg: Config, so_path: str | Path) -> dict:
-    """Fresh C laws (own workspaces) of every controller, from a compiled extension."""
-    from mpcgen.build import load_extension
-    from mpcgen.runtime import laws_of_module
-    key = str(Path(so_path).resolve())
-    mod = _MODULES.get(key)
-    if mod is None:
-        mod = _MODULES[key] = load_extension(Path(key))
-    return laws_of_module(mod, cfg)
-
-
-def _worker_init(cfg: Config, so_path: str | None, law: str) -> None:
-    _WORKER["cfg"] = cfg
-    if law == "c":
-        _WORKER["laws"] = c_laws_from(cfg, so_path)
-    else:
-        from mpcgen.laws import python_laws
-        _WORKER["laws"] = python_laws(cfg)
-
-
-def _worker_run(job) -> dict:
-    fault, seed, kw = job
-    return run_one(_WORKER["cfg"], fault, _WORKER["laws"], seed, **kw)
-
-
-def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duration: float = 12.0,
-                 workers: int = 2, law: str = "c", so_path: str | Path | None = None,
-                 deadline_policy: str | None = "count", pwm_max: float | None = None,
-                 progress=None, controller: str = "mpc") -> dict:
-    """Fly every fault with every seed. Returns ``{"settings", "faults": {name: {"fault",
-    "summary", "runs"}}}``."""
-    faults = list(faults)
-    seeds = [int(s) for s in seeds]
-    if controller != "mpc":
-        law = "python"  # a baseline flies no MPC law: nothing to compile
-    if law == "c" and so_path is None:
-        so_path = build_c(cfg)
-    so = None if so_path is None else str(so_path)
-    kw = {"scenario": scenario, "duration": duration, "deadline_policy": deadline_policy,
-          "pwm_max": pwm_max, "controller": controller}
-    jobs = [(f, s, kw) for f in faults for s in seeds]
-    records: list[dict] = []
-    t0 = time.perf_counter()
-    if workers <= 1:
-        _worker_init(cfg, so, law)
-        it = map(_worker_run, jobs)
-        pool = None
-    else:
-        import multiprocessing as mp
-        pool = mp.Pool(workers, initializer=_worker_init, initargs=(cfg, so, law))
-        it = pool.imap_unordered(_worker_run, jobs, chunksize=1)
-    try:
-        for i, r in enumerate(it, 1):
-            records.append(r)
-            if progress is not None:
-                progress(i, len(jobs), r)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-    wall = time.perf_counter() - t0
-    out = {}
-    for f in faults:
-        rs = sorted((r for r in records if r["fault"] == f.name), key=lambda r: r["seed"])
-        out[f.name] = {"fault": dataclasses.asdict(f), "description": f.describe(),
-                       "summary": summarize(rs), "runs": rs}
-    settings = {"config": str(cfg.path) if getattr(cfg, "path", None) else None,
-                "scenario": scenario, "duration_s": duration, "seeds": seeds, "law": law,
-                "controller": controller,
-                "deadline_policy": deadline_policy or cfg.sim.deadline_policy,
-                "attitude_reference": cfg.sim.attitude_reference,
-                "recovery_tol_m": RECOVERY_TOL, "recovery_hold_s": RECOVERY_HOLD,
-                "pwm_max": harness_pwm_max() if pwm_max is None else float(pwm_max),
-                "workers": workers, "wall_s": wall,
-                "sim_s": duration * len(jobs)}
-    return {"settings": settings, "faults": out}
-
-
-def _fmt(v, spec=".3f", none="-"):
-    if v is None:
-        return none
-    if isinstance(v, float) and not math.isfinite(v):
-        return "inf" if v > 0 else "nan"
-    return format(v, spec)
-
-
-def table(result: dict) -> str:
-    """The markdown fault table."""
-    hdr = ("| fault | what | runs | exceptions | NaN | ground crash | worst dev m (max / median) "
-           "| recovered | recovery s (max) | final err m (max) | max tilt deg | PWM max "
-           "| PWM sat % | bound-active % | max-iter | rejected | skipped |")
-    sep = "|" + "|".join(["---"] * (hdr.count("|") - 1)) + "|"
-    lines = [hdr, sep]
-    for name, d in result["faults"].items():
-        s = d["summary"]
-        lines.append(
-            f"| {name} | {d['description']} | {s['runs']} | {s['exceptions']} | {s['nan']} "
-            f"| {s['crashed']} | {_fmt(s['worst_dev_m'])} / {_fmt(s['median_worst_dev_m'])} "
-            f"| {s['recovered']}/{s['runs']} | {_fmt(s['recovery_s_max'], '.2f')} "
-            f"| {_fmt(s['final_err_m_max'])} | {_fmt(s['max_tilt_deg'], '.1f')} "
-            f"| {_fmt(s['pwm_max'], '.3f')} | {_fmt(100 * s['pwm_saturated_frac'], '.1f')} "
-            f"| {_fmt(100 * s['status_active_frac'], '.1f')} | {s['status_max_iter']} "
-            f"| {s['status_rejected']} | {s['status_skipped']} |")
-    st = result["settings"]
-    foot = (f"\n{st['scenario']} segment of {st['duration_s']:g} s, seeds {st['seeds'][0]}.."
-            f"{st['seeds'][-1]} ({len(st['seeds'])}), controller {st.get('controller', 'mpc')}, "
-            f"{st['law']} laws, deadline policy "
-            f"{st['deadline_policy']}, attitude reference {st['attitude_reference']}, PWM clipped "
-            f"at {st['pwm_max']:g}; recovered = "
-            f"within {st['recovery_tol_m']:g} m of the reference from some time on, at least "
-            f"{st['recovery_hold_s']:g} s before the end; worst dev from the fault's onset; "
-            f"{st['sim_s']:.0f} s simulated in {st['wall_s']:.0f} s on {st['workers']} "
-            f"process(es).")
-    return "\n".join(lines) + "\n" + foot
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """Declare the arguments of ``mpcgen faults`` (and ``python -m firmware_sim.faults``)."""
-    p.add_argument("config", help="configuration file (config.toml)")
-    p.add_argument("--seeds", type=int, default=20, help="seeds per fault (0..n-1; default 20)")
-    p.add_argument("--out", default="out/faults", help="output directory (default out/faults)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    p.add_argument("--duration", type=float, default=12.0, help="flight length, s (default 12)")
-    p.add_argument("--scenario", default="helix", choices=SCENARIOS)
-    p.add_argument("--faults", default="all",
-                   help='comma-separated fault names, "all" (the campaign, default), "extra" '
-                        '(the limit-finding variants) or "all,extra"')
-    p.add_argument("--law", default="c", choices=("c", "python"))
-    p.add_argument("--controller", default="mpc", choices=CONTROLLERS,
-                   help="controller flying the faults (default mpc; the baselines hold their "
-                        "previous command through a skipped solve)")
-    p.add_argument("--build-dir", dest="build_dir", default=None,
-                   help="where to compile the C (default: a temporary directory)")
-    p.add_argument("--deadline-policy", dest="deadline_policy", default="count",
-                   choices=("count", "late", "hold", "config"),
-                   help='sim.deadline_policy for the flights (default "count"; "config": as configured)')
-    p.add_argument("--pwm-max", dest="pwm_max", type=float, default=None,
-                   help="diagnosis: clip PWM at this value instead of the harness's PWM_MAX "
-                        "(inf: no clip)")
-    p.add_argument("--quiet", action="store_true")
-
-
-def main(a) -> int:
-    """Run the fault catalogue: ``a`` is the parsed namespace, or an argv list."""
-    if not isinstance(a, argparse.Namespace):
-        p = argparse.ArgumentParser(prog="python -m firmware_sim.faults",
-                                    description="Fly the SIL fault catalogue.")
-        add_arguments(p)
-        a = p.parse_args(a)
-    try:
-        cfg = load(a.config)
-    except ConfigError as e:
-        print(f"mpcgen: error: {e}", file=sys.stderr)
-        return 2
-    if cfg.vehicle is None:
-        print("mpcgen: error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
-        return 2
-    if a.seeds < 1:
-        print("mpcgen: error: --seeds: a number of seeds >= 1", file=sys.stderr)
-        return 2
-    if a.seeds < 1 or not 0 < a.duration <= 600:
-        print("error: --seeds: a number >= 1; --duration: a time in (0, 600] s", file=sys.stderr)
-        return 2
-    if a.deadline_policy == "count" and cfg.sim.deadline_policy != "count":
-        print(f"note: deadline policy count (misses counted, commands on time), where mpcgen sim "
-              f"flies sim.deadline_policy = {cfg.sim.deadline_policy}; --deadline-policy config "
-              "to fly that", file=sys.stderr)
-    known = {**FAULTS, **EXTRA}
-    faults = []
-    for n in (n.strip() for n in a.faults.split(",")):
-        if n in ("all", "extra"):
-            faults += list((FAULTS if n == "all" else EXTRA).values())
-        elif n in known:
-            faults.append(known[n])
-        elif n:
-            print(f"mpcgen: error: --faults: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
-            return 2
-    so = build_c(cfg, a.build_dir) if a.law == "c" and a.controller == "mpc" else None
-
-    pb = bar(len(faults) * a.seeds, "faults", unit="flight", quiet=a.quiet)
-
-    def progress(i, n, r):
-        flag = " exception" if r["exception"] else (" NaN" if r["nan"] else "")
-        pb.set_postfix_str(f"{r['fault']} seed {r['seed']}{flag}", refresh=False)
-        pb.update(i - pb.n)
-
-    with pb:
-        res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
-                           workers=a.workers, law=a.law, so_path=so,
-                           deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
-                           pwm_max=a.pwm_max, progress=progress, controller=a.controller)
-    md = table(res)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "faults.md").write_text("# SIL fault campaign\n\n" + md + "\n")
-    with open(out / "faults.json", "w") as f:
-        json.dump(res, f, indent=1, default=_json_default, allow_nan=True)
-    print(md)
-    print(f"wrote faults.md and faults.json to {out}/")
-    return 0
-
-
 if __name__ == "__main__":  # pragma: no cover
+    from .fault_campaign import main
+
     sys.exit(main(sys.argv[1:]))

@@ -141,7 +141,7 @@ DELEGATED = (
      "K SIL flights, each with its own seed and sampled plant parameters (the controllers keep "
      "their nominal model), run as Dask tasks; results are written incrementally and a rerun "
      "resumes."),
-    ("faults", "firmware_sim.faults", "fly the fault catalogue (sensor loss, delays, motor, ...)",
+    ("faults", "firmware_sim.fault_campaign", "fly the fault catalogue (sensor loss, delays, motor, ...)",
      "Fly every fault of the catalogue (motion-capture loss, glitches and NaN frames, extra "
      "latency, skipped solves, a weak motor, battery sag, initial tilt, IMU and accelerometer "
      "faults) with many seeds, with the compiled C; writes faults.md and faults.json."),

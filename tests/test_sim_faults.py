@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim import faults as F, harness
+from firmware_sim import fault_campaign as FC, faults as F, harness
 from firmware_sim.plant import Plant
 from firmware_sim.sensors import Sensors
 
@@ -183,7 +183,7 @@ def test_faulty_plant_weakens_a_motor_and_sags_the_battery(shipped_cfg):
 
 def test_cli_writes_the_table(tmp_path, shipped_cfg, root):
     out = tmp_path / "out"
-    rc = F.main([str(root / "config.toml"), "--seeds", "2", "--faults", "none,skip_3",
+    rc = FC.main([str(root / "config.toml"), "--seeds", "2", "--faults", "none,skip_3",
                  "--out", str(out), "--build-dir", str(tmp_path / "build"), "--quiet"])
     assert rc == 0
     md = (out / "faults.md").read_text()
@@ -193,7 +193,7 @@ def test_cli_writes_the_table(tmp_path, shipped_cfg, root):
     assert res["faults"]["skip_3"]["summary"]["runs"] == 2
     assert res["faults"]["skip_3"]["summary"]["status_skipped"] == 2 * 3 * 3
     assert res["settings"]["workers"] == 2  # the default: a process pool
-    assert F.main([str(root / "config.toml"), "--faults", "nope"]) == 2
+    assert FC.main([str(root / "config.toml"), "--faults", "nope"]) == 2
 
 
 # ---------------------------------------------------------------------------------------------
