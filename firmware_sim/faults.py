@@ -596,7 +596,5 @@ def run_one(cfg: Config, fault: Fault, laws: dict, seed: int, **kw) -> dict:
     return rec
 
 
-if __name__ == "__main__":  # pragma: no cover
-    from .fault_campaign import main
-
-    sys.exit(main(sys.argv[1:]))
+if __name__ == "__main__":  # pragma: no cover: the CLI lives in fault_campaign
+    sys.exit(__import__("firmware_sim.fault_campaign", fromlist=["main"]).main(sys.argv[1:]))
