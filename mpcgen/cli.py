@@ -43,15 +43,20 @@ def out_dir(path: str | Path, option: str) -> Path:
     return p
 
 
-def seed_arg(text: str) -> int:
-    """An argparse type: a seed >= 0 (numpy's generators take no negative seed)."""
+def _int_at_least(text: str, minimum: int, what: str) -> int:
+    """``text`` as an integer >= ``minimum``, else an argparse type error naming ``what``."""
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer seed >= 0") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer seed >= 0")
+        v = minimum - 1
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}")
     return v
+
+
+def seed_arg(text: str) -> int:
+    """An argparse type: a seed >= 0 (numpy's generators take no negative seed)."""
+    return _int_at_least(text, 0, "an integer seed >= 0")
 
 
 def _cmd_check(args) -> int:
@@ -155,13 +160,7 @@ DELEGATED = (
 
 def count_arg(text: str) -> int:
     """An argparse type: a whole number >= 1."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1")
-    return v
+    return _int_at_least(text, 1, "a whole number >= 1")
 
 
 def make_parser() -> argparse.ArgumentParser:

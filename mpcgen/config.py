@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import enum
 import hashlib
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -20,27 +19,15 @@ from typing import Any
 
 import numpy as np
 
-
-class ConfigError(ValueError):
-    """An invalid configuration value.
-
-    Parameters
-    ----------
-    key : str
-        Dotted key path, e.g. ``controllers.xy.R``.
-    value : object
-        The value seen (shortened when long).
-    expected : str
-        What was expected instead.
-    """
-
-    def __init__(self, key: str, value: Any, expected: str):
-        key = "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in key)
-        self.key, self.value, self.expected = key, value, expected
-        shown = "no value" if value is None else repr(value)  # None: a missing key
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
-        super().__init__(f"{key}: got {shown}, expected {expected}")
+from .config_readers import (  # ConfigError: also this module's, as callers import it from here
+    ConfigError,
+    _check_keys,
+    _dataclass_table,
+    _integer,
+    _positive,
+    _vector,
+    _weight,
+)
 
 
 class Law(enum.Enum):
@@ -352,180 +339,12 @@ class Config:
 
 
 # ------------------------------------------------------------------------------------------
-# Small typed readers. Each takes the key path so that errors can name it.
-
-
-def _finite_number(key: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(key, v, "a number")
-    try:
-        x = float(v)
-    except OverflowError:  # an integer literal beyond the float range
-        raise ConfigError(key, v, "a finite number") from None
-    if not math.isfinite(x):
-        raise ConfigError(key, v, "a finite number")
-    return x
-
-
-def _positive(key: str, v: Any) -> float:
-    x = _finite_number(key, v)
-    if x <= 0:
-        raise ConfigError(key, v, "a number > 0")
-    return x
-
-
-def _integer(key: str, v: Any, minimum: int, maximum: int | None = None) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise ConfigError(key, v, f"an integer >= {minimum}")
-    if v < minimum:
-        raise ConfigError(key, v, f"an integer >= {minimum}")
-    if maximum is not None and v > maximum:
-        raise ConfigError(key, v, f"an integer <= {maximum}")
-    return v
-
-
-def _vector(key: str, v: Any, length: int | None = None) -> np.ndarray:
-    if not isinstance(v, list) or not v:
-        raise ConfigError(key, v, "a non-empty list of numbers")
-    out = np.array([_finite_number(f"{key}[{i}]", e) for i, e in enumerate(v)])
-    if length is not None and out.size != length:
-        raise ConfigError(key, v, f"a list of {length} numbers")
-    return out
-
-
-def _matrix(key: str, v: Any) -> np.ndarray:
-    if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
-        raise ConfigError(key, v, "a non-empty list of lists of numbers (a matrix)")
-    rows = [_vector(f"{key}[{i}]", r) for i, r in enumerate(v)]
-    if len({r.size for r in rows}) != 1:
-        raise ConfigError(key, v, "rows of equal length")
-    return np.vstack(rows)
-
-
-def _weight(key: str, v: Any, size: int, definite: bool) -> np.ndarray:
-    """A weight: a list is a diagonal, a list of lists a full matrix."""
-    if isinstance(v, list) and v and all(isinstance(r, list) for r in v):
-        W = _matrix(key, v)
-        if W.shape != (size, size):
-            raise ConfigError(key, v, f"a {size}x{size} matrix")
-        if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(W).max())):
-            raise ConfigError(key, v, "a symmetric matrix")
-    else:
-        W = np.diag(_vector(key, v, size))
-    eig = np.linalg.eigvalsh(W)
-    tol = 1e-12 * max(1.0, float(np.abs(eig).max()))
-    if definite and eig.min() <= tol:
-        raise ConfigError(key, v, "a positive definite matrix")
-    if not definite and eig.min() < -tol:
-        raise ConfigError(key, v, "a positive semi-definite matrix")
-    return W
-
-
-def _check_keys(key: str, table: Any, allowed: set[str], required: set[str] = frozenset()):
-    if not isinstance(table, dict):
-        raise ConfigError(key, table, "a table")
-    for k in table:
-        if k not in allowed:
-            path = f"{key}.{k}" if key else k
-            raise ConfigError(path, table[k], f"one of the known keys {sorted(allowed)}")
-    for k in sorted(required):
-        if k not in table:
-            path = f"{key}.{k}" if key else k
-            raise ConfigError(path, None, "a value (this key is required)")
-
-
-def _dataclass_table(key: str, table: Any, cls: type):
-    """Fill dataclass ``cls`` from a TOML table, typed by its defaults."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    _check_keys(key, table, set(fields))
-    kwargs = {}
-    for name, value in table.items():
-        path = f"{key}.{name}"
-        f = fields[name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ConfigError(path, value, "true or false")
-            kwargs[name] = value
-        elif isinstance(default, int):
-            kwargs[name] = _integer(path, value, 0)
-        elif isinstance(default, float):
-            kwargs[name] = _finite_number(path, value)
-        elif isinstance(default, str):
-            if not isinstance(value, str):
-                raise ConfigError(path, value, "a string")
-            kwargs[name] = value
-        elif isinstance(default, dict):
-            _check_keys(path, value, set(value) if isinstance(value, dict) else set())
-            kwargs[name] = {k: _positive(f"{path}.{k}", v) for k, v in value.items()}
-        elif isinstance(default, tuple) and default and isinstance(default[0], tuple):
-            M = _matrix(path, value)
-            if M.shape != (len(default), len(default[0])):
-                raise ConfigError(path, value, f"a {len(default)}x{len(default[0])} matrix")
-            kwargs[name] = tuple(tuple(float(e) for e in r) for r in M)
-        elif isinstance(default, tuple):
-            kwargs[name] = tuple(float(e) for e in _vector(path, value, len(default)))
-        else:  # pragma: no cover - a field type this reader does not know
-            raise TypeError(f"unsupported field type for {cls.__name__}.{name}")
-    return cls(**kwargs)
-
-
-# ------------------------------------------------------------------------------------------
 
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
     "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint", "observer",
 }
-_OBSERVER_KEYS = {
-    "disturbance", "rate", "delay", "derivative_of", "derivative_bias", "process_noise",
-    "measurement_noise", "gate", "max_std", "gate_reset", "max_delay",
-}
-
-
-def _observer(key: str, t: Any, nx: int, nu: int, ny: int) -> ObserverSpec:
-    """``[controllers.NAME.observer]``; detectability is checked with the model (laws)."""
-    _check_keys(key, t, _OBSERVER_KEYS)
-    dist = t.get("disturbance", "input")
-    if dist not in DISTURBANCE_MODELS:
-        raise ConfigError(f"{key}.disturbance", dist, " or ".join(f'"{c}"' for c in DISTURBANCE_MODELS))
-    nd = {"input": nu, "output": ny, "none": 0}[dist]
-    rate = _positive(f"{key}.rate", t["rate"]) if "rate" in t else None
-    delay = None
-    if "delay" in t:
-        delay = _finite_number(f"{key}.delay", t["delay"])
-        if not 0 <= delay <= 1.0:
-            raise ConfigError(f"{key}.delay", delay, "a delay in [0, 1] s")
-    der = t.get("derivative_of", [])
-    if not isinstance(der, list):
-        raise ConfigError(f"{key}.derivative_of", der, "a list of state indices")
-    for i, k in enumerate(der):
-        _integer(f"{key}.derivative_of[{i}]", k, 0, nx - 1)
-    if len(set(der)) != len(der):
-        raise ConfigError(f"{key}.derivative_of", der, "distinct state indices")
-    bias = t.get("derivative_bias", bool(der))
-    if not isinstance(bias, bool):
-        raise ConfigError(f"{key}.derivative_bias", bias, "true or false")
-    ns = nx + nd + (len(der) if bias else 0)
-    nm = ny + len(der)
-    Qw = (_weight(f"{key}.process_noise", t["process_noise"], ns, definite=False)
-          if "process_noise" in t else np.eye(ns))
-    Rv = (_weight(f"{key}.measurement_noise", t["measurement_noise"], nm, definite=True)
-          if "measurement_noise" in t else np.eye(nm))
-    gate = _finite_number(f"{key}.gate", t.get("gate", 6.0))
-    if gate < 0:
-        raise ConfigError(f"{key}.gate", gate, "a number of sigmas >= 0 (0: no gate)")
-    max_std = t.get("max_std", math.inf)
-    if max_std != math.inf:
-        max_std = _positive(f"{key}.max_std", max_std)
-    gate_reset = _integer(f"{key}.gate_reset", t.get("gate_reset", 12), 1, 1_000_000)
-    max_delay = _finite_number(f"{key}.max_delay", t.get("max_delay", 0.25))
-    if not 0 <= max_delay <= 1.0:
-        raise ConfigError(f"{key}.max_delay", max_delay, "a delay in [0, 1] s")
-    return ObserverSpec(dist, nd, rate, delay, tuple(der), bias, Qw, Rv, gate, max_std, gate_reset,
-                        max_delay)
-
-
 def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, int]:
     if isinstance(v, str):
         if v not in NAMED_MODELS:
@@ -618,7 +437,11 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     if extra and "qp_max_iter" not in t:
         m = sum(2 * c.Ax.shape[0] * len(c.steps) for c in extra.get("constraints", ()))
         qp_max_iter = 4 * nz + 2 * m + 10
-    obs = _observer(f"{key}.observer", t["observer"], nx, nu, ny) if "observer" in t else None
+    obs = None
+    if "observer" in t:
+        from .config_observer import observer_spec  # it reads with this module's helpers
+
+        obs = observer_spec(f"{key}.observer", t["observer"], nx, nu, ny)
     if obs is not None and isinstance(model, MatrixModel) and model.discrete:
         raise ConfigError(f"{key}.observer", t["observer"], "a continuous-time model (not discrete = true)")
     if obs is not None and terminal is not None:

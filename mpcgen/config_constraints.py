@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import ConfigError, Constraint, _check_keys, _integer, _matrix, _positive, _vector, _weight
+from .config import Constraint
+from .config_readers import ConfigError, _check_keys, _integer, _matrix, _positive, _vector, _weight
 
 
 def _bound_pair(key: str, t: dict, lo: str, hi: str, n: int):

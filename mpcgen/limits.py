@@ -13,7 +13,8 @@ import re
 
 import numpy as np
 
-from .config import ConfigError, SimSettings, Vehicle, _positive
+from .config import SimSettings, Vehicle
+from .config_readers import ConfigError, _positive
 
 # Size bounds. Condensing, the generated data and `mpcgen check` grow with the QP size nz = N nu
 # (as nz^2 to nz^3) and the parameters np = nx + N ny + nu: these keep `mpcgen check` of the

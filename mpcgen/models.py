@@ -24,18 +24,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .config import (
-    _C_IDENT,
-    NAMED_MODELS,
-    ConfigError,
-    ControllerSpec,
-    MatrixModel,
-    ObserverSpec,
-    Vehicle,
-    _check_keys,
-    _matrix,
-    _vector,
-)
+from .config import _C_IDENT, NAMED_MODELS, ControllerSpec, MatrixModel, ObserverSpec, Vehicle
+from .config_readers import ConfigError, _check_keys, _matrix, _vector
 
 # Order of the 12 states of (24) and of the inputs U of (23).
 STATES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
