@@ -58,7 +58,7 @@ def summarize(log: FlightLog, scale: float = 1.0) -> dict:
     return {
         "rmse": r,
         "samples": log.samples,
-        "deadline_misses": int(sum(lp["deadline_misses"] for lp in log.loops.values())),
+        "deadline_misses": deadline_misses(log),
         "solve_us": solve_stats(all_ns),
         "target_solve_us_p99": solve_stats(all_ns)["p99"] * scale,
         "realtime_factor": float(log.sim_s / log.wall_s) if log.wall_s > 0 else float("inf"),
@@ -71,3 +71,25 @@ def summarize(log: FlightLog, scale: float = 1.0) -> dict:
         "battery_v": [float(C["vbat"][0]), float(C["vbat"][-1])],
         "loops": loops,
     }
+
+
+def deviation(log: FlightLog) -> np.ndarray:
+    """The 3-D distance between the position and the reference at every sample."""
+    C = log.columns
+    err = np.column_stack([C[a] - C[f"{a}_ref"] for a in "xyz"])
+    return np.sqrt(np.sum(err * err, axis=1))
+
+
+def pwm(log: FlightLog) -> np.ndarray:
+    """The four motors' PWM at every sample, (n, 4)."""
+    return np.column_stack([log.columns[f"pwm{i}"] for i in range(1, 5)])
+
+
+def at_clip(pwm: np.ndarray, clip: float) -> np.ndarray:
+    """Where a PWM is at its clip (within 1e-9)."""
+    return pwm >= clip - 1e-9
+
+
+def deadline_misses(log: FlightLog) -> int:
+    """The deadline misses of every loop of a flight."""
+    return int(sum(lp["deadline_misses"] for lp in log.loops.values()))

@@ -15,7 +15,7 @@ The flight starts hovering at ``reference(0)`` position, at rest.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -80,3 +80,14 @@ def scenario(name: str, sim: SimSettings, duration: float | None = None) -> Scen
     if duration is not None:
         s = Scenario(s.name, float(duration), s.kind, s.h0, s.wind)
     return s
+
+
+def flight_scenario(name: str, sim: SimSettings, duration: float | None = None, *,
+                    wind: bool = False) -> Scenario:
+    """The scenario a campaign flight flies: a named one, or ``"hover"`` (the wind scenario's
+    hover point without its gust); ``wind`` turns the gust on where the scenario has none."""
+    if name == "hover":
+        sc = replace(scenario("wind", sim, duration), name="hover", wind=False)
+    else:
+        sc = scenario(name, sim, duration)
+    return replace(sc, wind=True) if wind and not sc.wind else sc

@@ -69,3 +69,16 @@ def sample_instance(rng, spec, scale: float = 1.0):
         x = 4 * x + np.r_[1.0, np.zeros(spec.nx - 1)]
         w = w + 1.0
     return x, w, spec.u_ref.copy()
+
+
+def tool(name: str):
+    """The module ``tools/NAME.py`` of the repository (tools/ joins ``sys.path``, so that the
+    processes a tool spawns import it too)."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    tools = str(Path(__file__).resolve().parent.parent / "tools")
+    if tools not in sys.path:
+        sys.path.insert(0, tools)
+    return importlib.import_module(name)

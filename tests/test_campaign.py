@@ -6,13 +6,20 @@ reference the Dask, resumed and replayed runs are compared with.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import math
+import os
 import shlex
+from pathlib import Path
 
 import pytest
 
 from firmware_sim import campaign as cp
+from firmware_sim.campaign import laws as campaign_laws
+from firmware_sim.campaign.runner import exclusive
+from firmware_sim.run import make_controller
 from mpcgen.cli import make_parser
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
@@ -27,6 +34,42 @@ def _spec(**kw):
     return cp.make_spec(CONFIG, vary=VARY, duration=DURATION, seed=SEED, **kw)
 
 
+@dataclasses.dataclass(frozen=True)
+class FaultyJob(cp.CampaignJob):
+    """The campaign's job with test faults: ``faults`` maps a flight index to ``"raise"``,
+    ``"exit"`` or ``"exit-once"`` (optionally ``":CONTROLLER"``, that controller only): the
+    flight raises, or kills its worker process (always, or on its first attempt only, marked
+    by a file in ``fault_dir``)."""
+
+    faults: tuple = ()
+    fault_dir: str = ""
+
+    def fly(self, item):
+        index, controller = item
+        mode, _, only = dict(self.faults).get(index, "").partition(":")
+        if not mode or (only and only != controller):
+            return super().fly(item)
+
+        def failing(cfg, name, scenario, laws):  # fails inside the flight, as a controller would
+            if mode == "raise":
+                raise RuntimeError(f"injected fault in flight {index}")
+            if mode == "exit":
+                os._exit(70)
+            marker = Path(self.fault_dir) / f"exit-once-{index}-{name}"
+            if not marker.exists():
+                marker.touch()
+                os._exit(70)
+            return make_controller(cfg, name, scenario, laws)
+
+        return cp.fly_one(self.spec, index, controller, failing)
+
+
+def faulty(faults: dict, fault_dir="") -> functools.partial:
+    """A ``run_campaign(job=...)`` that flies ``faults`` (see :class:`FaultyJob`)."""
+    return functools.partial(FaultyJob, faults=tuple(sorted(faults.items())),
+                             fault_dir=str(fault_dir))
+
+
 def _strip(rows):
     """Rows without host timing (deadline misses, wall time), keyed by (flight, controller)."""
     return {(r["flight"], r["controller"]): {c: v for c, v in r.items()
@@ -37,7 +80,7 @@ def _strip(rows):
 def serial(tmp_path_factory):
     """K flights plus one that raises (flight K), flown in this process."""
     out = tmp_path_factory.mktemp("serial")
-    rows = cp.run_campaign(_spec(faults={K: "raise"}), out, K + 1, BOTH, workers=0)
+    rows = cp.run_campaign(_spec(), out, K + 1, BOTH, workers=0, job=faulty({K: "raise"}))
     return out, rows
 
 
@@ -117,8 +160,8 @@ def test_local_cluster_of_two_workers_gives_the_same_rows(serial, tmp_path):
     _, ref = serial
     # piv_stock's flight K kills its worker process every time: after one retry it is an
     # error row; its flight K+1 kills it on the first attempt only: the retry flies it
-    spec = _spec(faults={K: "exit:piv_stock", K + 1: "exit-once:piv_stock"}, fault_dir=tmp_path)
-    rows = cp.run_campaign(spec, tmp_path / "out", K + 2, BOTH, workers=2, retries=1)
+    job = faulty({K: "exit:piv_stock", K + 1: "exit-once:piv_stock"}, tmp_path)
+    rows = cp.run_campaign(_spec(), tmp_path / "out", K + 2, BOTH, workers=2, retries=1, job=job)
     got = _strip(rows)
     want = _strip(r for r in ref if r["flight"] < K)
     assert {k: got[k] for k in want} == want
@@ -148,8 +191,8 @@ def test_batched_tasks_give_the_same_rows_and_a_killed_batch_is_split(serial, tm
     # batches of 5 pairs: the second one, (2, piv_stock) .. (K, piv_stock), ends with a flight
     # that kills its worker every time; split into single flights, it loses only that one
     assert cp.batches([(i, c) for i in range(K + 1) for c in BOTH], 5)[1][-1] == (K, "piv_stock")
-    spec = _spec(faults={K: "exit:piv_stock"}, fault_dir=tmp_path)
-    rows = cp.run_campaign(spec, tmp_path / "out", K + 1, BOTH, workers=2, retries=0, batch=5)
+    rows = cp.run_campaign(_spec(), tmp_path / "out", K + 1, BOTH, workers=2, retries=0, batch=5,
+                           job=faulty({K: "exit:piv_stock"}, tmp_path))
     got = _strip(rows)
     want = _strip(ref)
     del want[(K, "mpc")], want[(K, "piv_stock")]
@@ -163,8 +206,8 @@ def test_batched_tasks_give_the_same_rows_and_a_killed_batch_is_split(serial, tm
 
 
 def _load_laws_in_a_fresh_process(spec, q):
-    laws = cp._laws(spec, spec.config())
-    q.put((bool(cp._BUILD_ROOT), {n: type(law).__name__ for n, law in laws.items()},
+    laws = campaign_laws.flight_laws(spec.config(), spec.law, spec.c_module)
+    q.put((bool(campaign_laws._BUILD_ROOT), {n: type(law).__name__ for n, law in laws.items()},
            getattr(next(iter(laws.values())).ctl.mod, "__file__", None)))
 
 
@@ -174,11 +217,11 @@ def test_workers_load_the_laws_the_parent_built(tmp_path):
     import multiprocessing as mp
 
     spec = _spec()
-    mod = cp._compiled(spec, spec.config())
+    mod = campaign_laws.compiled(spec.config())
     ctx = mp.get_context("spawn")
     results = []
-    for s in (cp.dataclasses.replace(spec, c_module=mod.__file__),
-              cp.dataclasses.replace(spec, c_module=str(tmp_path / "not-here.so"))):
+    for s in (dataclasses.replace(spec, c_module=mod.__file__),
+              dataclasses.replace(spec, c_module=str(tmp_path / "not-here.so"))):
         q = ctx.Queue()
         p = ctx.Process(target=_load_laws_in_a_fresh_process, args=(s, q))
         p.start()
@@ -188,41 +231,13 @@ def test_workers_load_the_laws_the_parent_built(tmp_path):
     assert not built0 and file0 == mod.__file__
     assert built1 and file1 != mod.__file__ and file1.startswith(tempfile_root())
     assert laws0 == laws1 == {n: "CLaw" for n in spec.config().controllers}
-    assert spec.identity() == cp.dataclasses.replace(spec, c_module="x").identity()
+    assert spec.identity() == dataclasses.replace(spec, c_module="x").identity()
 
 
 def tempfile_root():
     import tempfile
 
     return tempfile.gettempdir()
-
-
-def test_scaling_measures_the_same_flights_every_way(tmp_path):
-    """--scaling: each run flies the same rows (compared here with flights flown in this
-    process), the speed-ups are the ratios of the recorded wall times."""
-    pytest.importorskip("distributed")
-    spec = cp.make_spec(CONFIG, vary=VARY, duration=1.0, seed=SEED)
-    lines = []
-    res = cp.measure_scaling(spec, tmp_path / "sc", 3, ("piv_stock",), workers=2, repeat=1,
-                             spin=10_000, log=lines.append, patience=0)
-    assert json.loads((tmp_path / "sc" / "scaling.json").read_text()) == res
-    run = res["runs"][0]
-    assert run["rows_identical"]
-    for k in ("spin", "plain", "campaign"):
-        r = run[k]
-        assert r["t1"] > 0 and r["tw"] > 0
-        assert r["speedup"] == pytest.approx((2 if k == "spin" else 1) * r["t1"] / r["tw"])
-        assert res["summary"][k]["median"] == r["speedup"]
-    here = _strip(cp.run_campaign(spec, tmp_path / "here", 3, ("piv_stock",), workers=0))
-    rep = tmp_path / "sc" / "rep0"
-    assert _strip(cp.read_rows(rep / "dask-2" / cp.RESULTS)) == here
-    split = {**_strip(cp.read_rows(rep / "plain-2-0" / cp.RESULTS)),
-             **_strip(cp.read_rows(rep / "plain-2-1" / cp.RESULTS))}
-    assert split == here and sorted(k[0] for k in split) == [0, 1, 2]
-    assert {k[0] for k in _strip(cp.read_rows(rep / "plain-2-1" / cp.RESULTS))} == {1}
-    assert "rows identical in every run: yes" in lines[-1]
-    with pytest.raises(cp.CampaignError, match="holds a campaign"):  # never over a campaign
-        cp.measure_scaling(spec, tmp_path / "here", 1, ("piv_stock",), patience=0)
 
 
 def test_resume_after_an_interruption(serial, tmp_path):
@@ -240,7 +255,7 @@ def test_resume_after_an_interruption(serial, tmp_path):
     assert (tmp_path / cp.RESULTS).read_text().splitlines() == lines
     with pytest.raises(cp.CampaignError, match="other settings"):
         cp.run_campaign(_spec(deadline_policy="late"), tmp_path, K, BOTH, workers=0)
-    with cp._exclusive(tmp_path):  # another campaign is flying into this directory
+    with exclusive(tmp_path):  # another campaign is flying into this directory
         with pytest.raises(cp.CampaignError, match="another campaign is running"):
             cp.run_campaign(spec, tmp_path, K, BOTH, workers=0)
 
@@ -276,8 +291,7 @@ def test_cli_rejects_bad_arguments(tmp_path, capsys):
     for argv, msg in [([CONFIG, "--out", str(tmp_path)], "--flights"),
                       ([CONFIG, "--flights", "2", "--vary", "mass=lots"], "--vary"),
                       ([CONFIG, "--flights", "2", "--duration", "-1"], "--duration"),
-                      ([CONFIG, "--flights", "2", "--batch", "0"], "--batch"),
-                      ([CONFIG, "--flights", "2", "--scaling", "--workers", "1"], "--scaling")]:
+                      ([CONFIG, "--flights", "2", "--batch", "0"], "--batch")]:
         args = make_parser().parse_args(["campaign", *argv])
         assert args.func(args) == 2
         assert msg in capsys.readouterr().err

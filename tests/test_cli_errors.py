@@ -160,9 +160,9 @@ def test_sim_that_cannot_fly_the_config_is_one_line(tmp_path):
 
 @pytest.fixture()
 def fast_scheduler_timeout(monkeypatch):
-    from firmware_sim import campaign as cp
+    from firmware_sim.campaign import executors
 
-    monkeypatch.setattr(cp, "SCHEDULER_TIMEOUT_S", 5)
+    monkeypatch.setattr(executors, "SCHEDULER_TIMEOUT_S", 5)
 
 
 def _free_port() -> int:

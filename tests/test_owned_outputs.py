@@ -1,6 +1,6 @@
 """Outputs are written only where the tool owns them, and survive interruptions.
 
-- ``campaign --scaling --out DIR`` removes only the ``rep0..`` directories of an earlier
+- ``tools/campaign_scaling.py --out DIR`` removes only the ``rep0..`` directories of an earlier
   measurement, never a user's ``DIR/repository`` or a ``DIR/rep0`` it did not write;
 - the build cache: a shared object left empty or truncated by an interrupted build is never
   reused, a complete one is, and builds of one module into one directory are serialised;
@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from firmware_sim import campaign as cp
+from helpers import tool
 from mpcgen.build import build_extension, load_extension
 from mpcgen.codegen import generate
 from mpcgen.config import parse
@@ -36,7 +37,7 @@ SMALL = {
 }
 
 
-# ---- campaign --scaling ----------------------------------------------------------------------
+# ---- tools/campaign_scaling.py ----------------------------------------------------------------------
 
 
 def test_scaling_keeps_what_it_did_not_write(tmp_path):
@@ -48,8 +49,8 @@ def test_scaling_keeps_what_it_did_not_write(tmp_path):
     (out / "rep0").mkdir()
     (out / "rep0" / "notes.txt").write_text("a user's rep0")
     spec = cp.make_spec(CONFIG, duration=1.0, seed=1)
-    with pytest.raises(cp.CampaignError, match="rep0 is not an earlier --scaling run"):
-        cp.measure_scaling(spec, out, 1, ("piv_stock",), workers=2, repeat=2, patience=0)
+    with pytest.raises(cp.CampaignError, match="rep0 is not an earlier scaling run"):
+        tool("campaign_scaling").measure_scaling(spec, out, 1, ("piv_stock",), workers=2, repeat=2, patience=0)
     assert (out / "repository" / "keep.txt").read_text() == "mine"
     assert (out / "reports" / "r.md").read_text() == "mine too"
     assert (out / "rep0" / "notes.txt").read_text() == "a user's rep0"
@@ -65,12 +66,12 @@ def test_scaling_removes_its_own_earlier_runs_only(tmp_path):
             (d / cp.META).write_text("{}")
     (out / "rep7").mkdir()  # not among rep0..rep1 of this measurement: kept
     (out / "repository").mkdir()
-    cp._remove_scaling_runs(out, 2)
+    tool("campaign_scaling")._remove_scaling_runs(out, 2)
     assert sorted(p.name for p in out.iterdir()) == ["rep7", "repository"]
     (out / "rep0" / "dask-1").mkdir(parents=True)
     (out / "rep0" / "dask-1" / "plot.png").write_text("")  # a file a run does not write
     with pytest.raises(cp.CampaignError):
-        cp._remove_scaling_runs(out, 1)
+        tool("campaign_scaling")._remove_scaling_runs(out, 1)
     assert (out / "rep0" / "dask-1" / "plot.png").exists()
 
 
