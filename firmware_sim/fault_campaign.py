@@ -1,7 +1,9 @@
-"""The fault campaign: every fault of :mod:`firmware_sim.faults` flown with many seeds over
-worker processes, the per-fault summaries, the markdown table, and the CLI
-(``mpcgen faults CONFIG [--seeds 20] [--out DIR]``, ``python -m firmware_sim.fault_campaign``,
-or ``python -m firmware_sim.faults``), which writes ``DIR/faults.md`` and ``DIR/faults.json``.
+"""The fault campaign: every fault of :mod:`firmware_sim.faults` flown with many seeds by the
+campaign's executor (:mod:`firmware_sim.campaign.executors`: in this process with
+``--workers 1``, else as Dask tasks on ``--workers`` local processes), the per-fault
+summaries, the markdown table, and the CLI (``mpcgen faults CONFIG [--seeds 20] [--out DIR]``,
+``python -m firmware_sim.fault_campaign``, or ``python -m firmware_sim.faults``), which writes
+``DIR/faults.md`` and ``DIR/faults.json``.
 """
 
 from __future__ import annotations
@@ -11,8 +13,8 @@ import dataclasses
 import json
 import math
 import sys
-import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,8 @@ import numpy as np
 from mpcgen.config import Config, ConfigError, load
 from mpcgen.progress import bar
 
+from .campaign.executors import run_dask, run_serial
+from .campaign.laws import compiled, flight_laws
 from .faults import EXTRA, FAULTS, RECOVERY_HOLD, RECOVERY_TOL, SCENARIOS, harness_pwm_max, run_one
 from .run import CONTROLLERS
 
@@ -54,89 +58,77 @@ def summarize(records: list[dict]) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-# Laws and the campaign
-_MODULES: dict[str, object] = {}
-_WORKER: dict = {}
+# The campaign: the faults x seeds, flown by the campaign's executor
+@dataclass(frozen=True)
+class FaultJob:
+    """The fault catalogue for the executors (:mod:`firmware_sim.campaign.executors`): an item
+    is a ``(fault, seed)`` pair, its result the flight's record (:func:`run_one`)."""
 
+    cfg: Config
+    law: str = "c"
+    c_module: str | None = None  # the C laws as built by the parent process
+    flight: tuple = ()  # run_one's settings, as (name, value) pairs
 
-def build_c(cfg: Config, build_dir: str | Path | None = None) -> Path:
-    """Generate and compile ``cfg``'s C once (into a temporary directory by default); returns
-    the extension's path."""
-    from mpcgen.runtime import compile_config
-    bd = Path(build_dir) if build_dir is not None else Path(tempfile.mkdtemp(prefix="mpcgen-faults-"))
-    mod = compile_config(cfg, bd)
-    so = str(Path(mod.__file__).resolve())
-    _MODULES[so] = mod
-    return Path(so)
+    def fly(self, item) -> dict:
+        """The record of one (fault, seed), flown on cold-started laws of this process."""
+        fault, seed = item
+        kw = dict(self.flight)
+        laws = flight_laws(self.cfg, self.law, self.c_module) if kw["controller"] == "mpc" else {}
+        return run_one(self.cfg, fault, laws, seed, **kw)
 
+    def error_row(self, item, e: BaseException) -> dict:
+        """The record of a (fault, seed) whose task failed (its worker died)."""
+        fault, seed = item
+        return {"fault": fault.name, "seed": int(seed), "exception": f"{type(e).__name__}: {e}",
+                "traceback": "", "nan": False, "crashed": False, "recovered": False,
+                "worst_dev_m": float("nan")}
 
-def c_laws_from(cfg: Config, so_path: str | Path) -> dict:
-    """Fresh C laws (own workspaces) of every controller, from a compiled extension."""
-    from mpcgen.build import load_extension
-    from mpcgen.runtime import laws_of_module
-    key = str(Path(so_path).resolve())
-    mod = _MODULES.get(key)
-    if mod is None:
-        mod = _MODULES[key] = load_extension(Path(key))
-    return laws_of_module(mod, cfg)
+    def task_name(self, item) -> str:
+        """A readable name of the item's task."""
+        return f"fault-{item[0].name}-{item[1]}"
 
-
-def _worker_init(cfg: Config, so_path: str | None, law: str) -> None:
-    _WORKER["cfg"] = cfg
-    if law == "c":
-        _WORKER["laws"] = c_laws_from(cfg, so_path)
-    else:
-        from mpcgen.laws import python_laws
-        _WORKER["laws"] = python_laws(cfg)
-
-
-def _worker_run(job) -> dict:
-    fault, seed, kw = job
-    return run_one(_WORKER["cfg"], fault, _WORKER["laws"], seed, **kw)
+    def prepared(self, items) -> FaultJob:
+        """Itself: :func:`run_campaign` builds the C laws before it flies."""
+        return self
 
 
 def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duration: float = 12.0,
-                 workers: int = 2, law: str = "c", so_path: str | Path | None = None,
+                 workers: int = 2, law: str = "c", build_dir: str | Path | None = None,
                  deadline_policy: str | None = "count", pwm_max: float | None = None,
                  progress=None, controller: str = "mpc") -> dict:
-    """Fly every fault with every seed. Returns ``{"settings", "faults": {name: {"fault",
+    """Fly every fault with every seed, in this process (``workers <= 1``) or as Dask tasks on
+    ``workers`` local processes. Returns ``{"settings", "faults": {name: {"fault",
     "summary", "runs"}}}``."""
     faults = list(faults)
     seeds = [int(s) for s in seeds]
     if controller != "mpc":
         law = "python"  # a baseline flies no MPC law: nothing to compile
-    if law == "c" and so_path is None:
-        so_path = build_c(cfg)
-    so = None if so_path is None else str(so_path)
+    c_module = None
+    if law == "c":  # built once, here; workers on this host load it
+        c_module = str(Path(compiled(cfg, "c", build_dir=build_dir).__file__).resolve())
     kw = {"scenario": scenario, "duration": duration, "deadline_policy": deadline_policy,
           "pwm_max": pwm_max, "controller": controller}
-    jobs = [(f, s, kw) for f in faults for s in seeds]
+    job = FaultJob(cfg, law, c_module, tuple(kw.items()))
+    todo = [(f, s) for f in faults for s in seeds]
     records: list[dict] = []
+
+    def on_row(r: dict) -> None:
+        records.append(r)
+        if progress is not None:
+            progress(len(records), len(todo), r)
+
     t0 = time.perf_counter()
     if workers <= 1:
-        _worker_init(cfg, so, law)
-        it = map(_worker_run, jobs)
-        pool = None
+        run_serial(job, todo, on_row)
     else:
-        import multiprocessing as mp
-        pool = mp.Pool(workers, initializer=_worker_init, initargs=(cfg, so, law))
-        it = pool.imap_unordered(_worker_run, jobs, chunksize=1)
-    try:
-        for i, r in enumerate(it, 1):
-            records.append(r)
-            if progress is not None:
-                progress(i, len(jobs), r)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
+        run_dask(job, todo, on_row, workers, hint="fly in this process with --workers 1")
     wall = time.perf_counter() - t0
     out = {}
     for f in faults:
         rs = sorted((r for r in records if r["fault"] == f.name), key=lambda r: r["seed"])
         out[f.name] = {"fault": dataclasses.asdict(f), "description": f.describe(),
                        "summary": summarize(rs), "runs": rs}
-    settings = {"config": str(cfg.path) if getattr(cfg, "path", None) else None,
+    settings = {"config": str(cfg.path) if cfg.path else None,
                 "scenario": scenario, "duration_s": duration, "seeds": seeds, "law": law,
                 "controller": controller,
                 "deadline_policy": deadline_policy or cfg.sim.deadline_policy,
@@ -144,7 +136,7 @@ def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duratio
                 "recovery_tol_m": RECOVERY_TOL, "recovery_hold_s": RECOVERY_HOLD,
                 "pwm_max": harness_pwm_max() if pwm_max is None else float(pwm_max),
                 "workers": workers, "wall_s": wall,
-                "sim_s": duration * len(jobs)}
+                "sim_s": duration * len(todo)}
     return {"settings": settings, "faults": out}
 
 
@@ -201,7 +193,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="configuration file (config.toml)")
     p.add_argument("--seeds", type=int, default=20, help="seeds per fault (0..n-1; default 20)")
     p.add_argument("--out", default="out/faults", help="output directory (default out/faults)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="local Dask worker processes (default 2); 1 flies in this process")
     p.add_argument("--duration", type=float, default=12.0, help="flight length, s (default 12)")
     p.add_argument("--scenario", default="helix", choices=SCENARIOS)
     p.add_argument("--faults", default="all",
@@ -257,8 +250,6 @@ def main(a) -> int:
         elif n:
             print(f"mpcgen: error: --faults: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
             return 2
-    so = build_c(cfg, a.build_dir) if a.law == "c" and a.controller == "mpc" else None
-
     pb = bar(len(faults) * a.seeds, "faults", unit="flight", quiet=a.quiet)
 
     def progress(i, n, r):
@@ -268,7 +259,7 @@ def main(a) -> int:
 
     with pb:
         res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
-                           workers=a.workers, law=a.law, so_path=so,
+                           workers=a.workers, law=a.law, build_dir=a.build_dir,
                            deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
                            pwm_max=a.pwm_max, progress=progress, controller=a.controller)
     md = table(res)

@@ -82,9 +82,10 @@ import numpy as np
 from mpcgen.config import Config
 
 from . import harness
+from .metrics import at_clip, deadline_misses, deviation, pwm as pwm_of
 from .plant import Plant
 from .run import make_controller
-from .scenarios import scenario as make_scenario
+from .scenarios import flight_scenario
 from .sensors import Sensors
 from .stack import MPCStack
 
@@ -459,11 +460,6 @@ def reset_laws(laws: dict) -> None:
             ctl.init()
 
 
-def flight_scenario(cfg: Config, name: str, duration: float):
-    sc = make_scenario("wind" if name == "hover" else name, cfg.sim, duration)
-    return dataclasses.replace(sc, name="hover", wind=False) if name == "hover" else sc
-
-
 # ---------------------------------------------------------------------------------------------
 # Flying and measuring
 def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str = "helix",
@@ -473,7 +469,7 @@ def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str
     baseline ``controller`` (``laws`` unused); returns ``(log, injection, stack, pwm clip in
     force)``. A baseline's skipped solve holds its previous command (it has no plan)."""
     cfg2, inj = realize(cfg, fault, seed, deadline_policy)
-    sc = flight_scenario(cfg2, scenario, duration)
+    sc = flight_scenario(scenario, cfg2.sim, duration)
     if controller != "mpc":
         stack = make_controller(cfg2, controller, sc)
         if fault.kind == "skip":
@@ -517,11 +513,9 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
     """The per-flight numbers of the fault table (see the module doc)."""
     C = log.columns
     t = np.asarray(C["t"])
-    pos = np.column_stack([C["x"], C["y"], C["z"]])
-    ref = np.column_stack([C["x_ref"], C["y_ref"], C["z_ref"]])
-    e = np.linalg.norm(pos - ref, axis=1)
+    e = deviation(log)
     nan = not all(np.all(np.isfinite(np.asarray(v, float))) for v in C.values())
-    crash_t = getattr(log, "crashed_t", None)
+    crash_t = log.crashed_t
     after = t >= inj.onset - 1e-9
     ea = np.where(np.isfinite(e[after]), e[after], np.inf)
     worst = float(np.max(ea)) if ea.size else float("nan")
@@ -536,11 +530,11 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
         rec_time = 0.0 if t_last_out is None else max(0.0, t_last_out - inj.end)
     phi, theta = np.asarray(C["phi"]), np.asarray(C["theta"])
     tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1, 1)))
-    pwm = np.column_stack([C[f"pwm{i}"] for i in range(1, 5)])
+    pwm = pwm_of(log)
     fin = np.all(np.isfinite(pwm), axis=1)
     clip = harness_pwm_max() if pwm_clip is None else pwm_clip
     flying = (t >= inj.onset - 1e-9) & (t <= (T if crash_t is None else crash_t))
-    sat_by_motor = [float(np.mean(pwm[flying & fin, i] >= clip - 1e-9)) if np.any(flying & fin)
+    sat_by_motor = [float(np.mean(at_clip(pwm[flying & fin, i], clip))) if np.any(flying & fin)
                     else 0.0 for i in range(4)]
     statuses = {name: {int(k): int(v) for k, v in lp["statuses"].items()}
                 for name, lp in log.loops.items() if lp.get("kind", "control") == "control"}
@@ -560,7 +554,7 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
         "max_tilt_deg": float(np.nanmax(tilt)) if np.any(np.isfinite(tilt)) else float("nan"),
         "min_z_m": float(np.nanmin(C["z"])),
         "pwm_max": float(np.max(pwm[fin])) if fin.any() else float("nan"),
-        "pwm_saturated_frac": float(np.mean(np.any(pwm[fin] >= clip - 1e-9, axis=1)))
+        "pwm_saturated_frac": float(np.mean(np.any(at_clip(pwm[fin], clip), axis=1)))
         if fin.any() else float("nan"),
         "pwm_saturated_by_motor": sat_by_motor,  # from the onset to the end (or the crash)
         "solves": int(solves),
@@ -572,7 +566,7 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
         "observer_statuses": observed,  # 0 corrected, 1 predicted, 2 gated, -1 bad frame
         "frames_gated": int(sum(v for s in observed.values() for k, v in s.items() if k == 2)),
         "frames_rejected": int(sum(v for s in observed.values() for k, v in s.items() if k < 0)),
-        "deadline_misses": int(sum(lp["deadline_misses"] for lp in log.loops.values())),
+        "deadline_misses": deadline_misses(log),
         "mocap_lost": int(getattr(getattr(stack, "sensors", None), "lost", 0)),
         "wall_s": float(log.wall_s),
     }

@@ -192,7 +192,18 @@ def test_cli_writes_the_table(tmp_path, shipped_cfg, root):
     res = json.loads((out / "faults.json").read_text())
     assert res["faults"]["skip_3"]["summary"]["runs"] == 2
     assert res["faults"]["skip_3"]["summary"]["status_skipped"] == 2 * 3 * 3
-    assert res["settings"]["workers"] == 2  # the default: a process pool
+    assert res["settings"]["workers"] == 2  # the default: Dask tasks on 2 local workers
+    # the same flights flown in this process give the same records (host timing aside)
+    here = FC.run_campaign(shipped_cfg, [F.FAULTS["none"], F.FAULTS["skip_3"]], range(2),
+                           workers=1, build_dir=tmp_path / "build-here")
+    timing = ("wall_s", "deadline_misses")
+
+    def untimed(runs):
+        return [{k: v for k, v in r.items() if k not in timing} for r in runs]
+
+    for name in ("none", "skip_3"):
+        assert untimed(res["faults"][name]["runs"]) == json.loads(json.dumps(
+            untimed(here["faults"][name]["runs"]), default=FC._json_default))
     assert FC.main([str(root / "config.toml"), "--faults", "nope"]) == 2
 
 
