@@ -129,7 +129,7 @@ def _cmd_build(args) -> int:
 
         so = build_extension(out, build_dir or Path("build") / cfg.name / args.precision)
         print(f"compiled {so}")
-    if args.report:  # Cortex-M4 size and stack table (mpcgen/targets.py), under build/, not out
+    if args.report:  # Cortex-M4 size and stack table (mpcgen/targets/), under build/, not out
         from .targets import report_command
 
         return report_command(cfg, build_dir or Path("build") / cfg.name)

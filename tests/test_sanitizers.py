@@ -1,7 +1,7 @@
 """Sanitizers and analysers on the generated C.
 
-- The C agreement checks as a standalone driver (tests/c/agreement_driver.c) with golden
-  vectors from the Python reference written to a file: the explicit law (linear solve with H)
+- The C agreement checks as a standalone driver (mpcgen/targets/driver.c, the cross builds'
+  driver too) with golden vectors from the Python reference written to a file: the explicit law (linear solve with H)
   and the box QP (OSQP, polished) to 1e-9 in double (1e-4 in float, where κ(H) allows it),
   plus bad inputs (safe output, workspace unchanged), iteration caps (status 2), overflow
   (NUMERICAL_ERROR), values at the guard and subnormals. Controllers: the shipped ones as
@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 
 from helpers import sample_instance
+from mpcgen import targets
 from mpcgen.codegen import float_ok, generate
 from mpcgen.config import Law, load
 from mpcgen.laws import BoxQP, all_law_data, explicit_move, explicit_plan
@@ -38,7 +39,7 @@ from mpcgen.runtime import CController
 from test_reliability import VARIANTS, guard_modules
 
 ROOT = Path(__file__).resolve().parent.parent
-DRIVER = Path(__file__).resolve().parent / "c" / "agreement_driver.c"
+DRIVER = targets.DRIVER  # the one golden-vector driver, shared with the cross builds
 
 # -O0: instrumentation finds the same errors and the large constant tables compile twice as
 # fast. float-divide-by-zero is not undefined behaviour under IEEE 754 (C99 Annex F), but
@@ -71,9 +72,7 @@ def builds(tmp_path_factory):
 def compile_driver(src_dir: Path, out_dir: Path, flags, names) -> Path:
     """Compile every *.c of ``src_dir`` and the driver (objects in parallel), link them."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    header = [f'#include "{n}.h"' for n in names]
-    header.append("#define DRIVER_CONTROLLERS(X) " + " ".join(f"X({n}, {n.upper()})" for n in names))
-    (out_dir / "driver_controllers.h").write_text("\n".join(header) + "\n")
+    (out_dir / "driver_controllers.h").write_text(targets.driver_header(names))
     sources = sorted(src_dir.glob("*.c")) + [DRIVER]
     assert len(sources) > len(names), f"no generated sources in {src_dir}"
 

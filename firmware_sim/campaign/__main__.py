@@ -5,6 +5,7 @@ import sys
 
 from firmware_sim.campaign import add_arguments, main
 
-p = argparse.ArgumentParser(prog="python -m firmware_sim.campaign")
-add_arguments(p)
-sys.exit(main(p.parse_args()))
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(prog="python -m firmware_sim.campaign")
+    add_arguments(p)
+    sys.exit(main(p.parse_args()))

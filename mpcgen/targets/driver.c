@@ -1,7 +1,8 @@
 /*
- * Agreement driver of tests/test_sanitizers.py: the C agreement checks as a standalone
- * program, so that they can run in a build with -fsanitize=address,undefined and under
- * valgrind memcheck.
+ * The golden-vector driver of mpcgen's C: the agreement checks as a standalone program. It is
+ * the one driver of the cross builds (mpcgen/targets: aarch64 under qemu, in "print" mode) and
+ * of tests/test_sanitizers.py (a build with -fsanitize=address,undefined, and valgrind
+ * memcheck).
  *
  * Built with every *.c of one generated directory and a header "driver_controllers.h" that
  * the test writes, e.g.
@@ -11,8 +12,11 @@
  * It uses only the public API of the controllers' headers: the sizes, NAME_workspace with its
  * documented fields z, max_iter, warm_start, and the four entry points.
  *
- * usage: agreement_driver RECORDS TOL [nows]
+ * usage: driver RECORDS TOL [nows|print]
  *
+ * print: print every call's outputs, one line per record, "name op status iterations u[NU]"
+ * and, for Q and S, "z[NZ]" (%.17g; iterations 0 for E), and exit 0 unless the file is
+ * malformed: the caller compares them (mpcgen.targets.golden).
  * nows: do not compare the workspace byte for byte on "bad" records (under valgrind: the
  * driver allocates workspaces uninitialised so that memcheck sees any read of scratch
  * before it is written, and the comparison would read the bytes nobody ever wrote).
@@ -65,6 +69,7 @@ typedef struct {
     mpcgen_real *(*z)(void *);
     int *(*max_iter)(void *);
     int *(*warm_start)(void *);
+    int *(*iterations)(void *);
 } controller;
 
 #define DRIVER_WRAP(p, P)                                                                   \
@@ -81,14 +86,15 @@ typedef struct {
     }                                                                                       \
     static mpcgen_real *p##_z_v(void *ws) { return ((p##_workspace *)ws)->z; }              \
     static int *p##_max_iter_v(void *ws) { return &((p##_workspace *)ws)->max_iter; }       \
-    static int *p##_warm_v(void *ws) { return &((p##_workspace *)ws)->warm_start; }
+    static int *p##_warm_v(void *ws) { return &((p##_workspace *)ws)->warm_start; }       \
+    static int *p##_iterations_v(void *ws) { return &((p##_workspace *)ws)->iterations; }
 DRIVER_CONTROLLERS(DRIVER_WRAP)
 
 #define DRIVER_ENTRY(p, P)                                                                  \
     {#p, P##_NX, P##_N * P##_NY, P##_NU, P##_NZ, P##_BAD_INPUT, P##_NUMERICAL_ERROR,        \
      P##_MAX_ITER_REACHED, P##_OUT_OF_BOUNDS, p##_u_min, p##_u_max, sizeof(p##_workspace),    \
      p##_init_v, p##_explicit, p##_qp_v,                                                      \
-     p##_solve_v, p##_z_v, p##_max_iter_v, p##_warm_v},
+     p##_solve_v, p##_z_v, p##_max_iter_v, p##_warm_v, p##_iterations_v},
 static const controller table[] = {DRIVER_CONTROLLERS(DRIVER_ENTRY)};
 #define N_CONTROLLERS ((int)(sizeof table / sizeof table[0]))
 
@@ -139,6 +145,14 @@ static int finite_all(const mpcgen_real *v, int n)
     return 1;
 }
 
+static void print_reals(const mpcgen_real *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        printf(" %.17g", (double)v[i]);
+    }
+}
+
 /* max |a - b| / (1 + max |b|) */
 static double rel_err(const mpcgen_real *a, const mpcgen_real *b, int n)
 {
@@ -162,13 +176,14 @@ int main(int argc, char **argv)
     double tol, worst = 0.0;
     long records = 0, mismatches = 0;
     char name[64], op[4], expect[8];
-    int i, compare_ws;
+    int i, compare_ws, print;
 
-    if (argc != 3 && !(argc == 4 && strcmp(argv[3], "nows") == 0)) {
-        fprintf(stderr, "usage: %s RECORDS TOL [nows]\n", argv[0]);
+    if (argc != 3 && !(argc == 4 && (strcmp(argv[3], "nows") == 0 || strcmp(argv[3], "print") == 0))) {
+        fprintf(stderr, "usage: %s RECORDS TOL [nows|print]\n", argv[0]);
         return 2;
     }
     compare_ws = argc == 3;
+    print = argc == 4 && strcmp(argv[3], "print") == 0;
     tol = strtod(argv[2], NULL);
     f = fopen(argv[1], "r");
     if (f == NULL) {
@@ -243,6 +258,14 @@ int main(int argc, char **argv)
             status = c->solve(ws, x, w, ud, u);
         }
 
+        if (print) {
+            printf("%s %s %d %d", name, op, status, op[0] == 'E' ? 0 : *c->iterations(ws));
+            print_reals(u, c->nu);
+            if (op[0] != 'E') {
+                print_reals(c->z(ws), c->nz);
+            }
+            printf("\n");
+        }
         if (!finite_all(u, c->nu)) {
             bad = 1;
         }
@@ -299,6 +322,9 @@ int main(int argc, char **argv)
     fclose(f);
     for (i = 0; i < N_CONTROLLERS; ++i) {
         free(workspaces[i]);
+    }
+    if (print) {
+        return 0;
     }
     printf("records %ld mismatches %ld worst %.3g\n", records, mismatches, worst);
     return mismatches == 0 ? 0 : 1;

@@ -1,0 +1,65 @@
+"""The toolchain of the cross builds: the tools and the Debian packages that provide them, the
+compiler flags, running a tool (:class:`TargetError` with its output when it fails), the C
+files of a generated directory, and generating quietly."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import warnings
+from pathlib import Path
+
+from ..codegen import generate
+from ..config import Config
+
+# Tool -> Debian package (the Makefile's system-deps installs the same).
+DEBIAN_PACKAGES = {
+    "aarch64-linux-gnu-gcc": "gcc-aarch64-linux-gnu",
+    "qemu-aarch64": "qemu-user",
+    "arm-none-eabi-gcc": "gcc-arm-none-eabi",
+    "arm-none-eabi-size": "binutils-arm-none-eabi",
+    "arm-none-eabi-nm": "binutils-arm-none-eabi",
+}
+AARCH64_TOOLS = ("aarch64-linux-gnu-gcc", "qemu-aarch64")
+CORTEX_M4_TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm")
+
+WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wvla", "-Wshadow", "-Wconversion")
+AARCH64_CFLAGS = ("-O2", "-static", *WARNINGS)
+CORTEX_M4_CFLAGS = (
+    "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os",
+    "-fstack-usage", "-fcallgraph-info=su", *WARNINGS, "-Wdouble-promotion",
+)
+ENTRY_POINTS = ("init", "explicit", "qp", "solve")
+
+
+class TargetError(RuntimeError):
+    """A cross build or run failed; the message carries the tool's output."""
+
+
+def missing_tools(tools) -> list[str]:
+    """The tools of ``tools`` not on PATH, each with the Debian package that provides it."""
+    return [f"{t} (Debian package {DEBIAN_PACKAGES.get(t, '?')})" for t in tools
+            if shutil.which(t) is None]
+
+
+def c_sources(src_dir: Path) -> list[Path]:
+    """Every C file of a generated directory, in a stable order."""
+    return sorted(Path(src_dir).glob("*.c"))
+
+
+def run(cmd, **kw) -> subprocess.CompletedProcess:
+    """Run a tool (arguments turned into text); a failure is a :class:`TargetError` with its output."""
+    r = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
+    if r.returncode != 0:
+        raise TargetError(f"{' '.join(map(str, cmd))} failed ({r.returncode}):\n{r.stdout}{r.stderr}")
+    return r
+
+
+def generate_quiet(cfg: Config, outdir: Path, precision: str) -> Path:
+    """``generate`` without the float build's PrecisionWarning (callers check float_ok)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        generate(cfg, Path(outdir), precision=precision)
+    return Path(outdir)
+
+
