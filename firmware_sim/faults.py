@@ -87,7 +87,7 @@ from .plant import Plant
 from .run import make_controller
 from .scenarios import flight_scenario
 from .sensors import Sensors
-from .stack import MPCStack
+from .stack import FlightStack
 
 SKIPPED = 99  # status of a skipped solve (fault injection, not a solver status)
 RECOVERY_TOL = 0.1  # m
@@ -214,6 +214,7 @@ class Injection:
     frame_p: float = 0.0  # mocap_glitch / mocap_nan: probability of a bad frame
     frame_rng: np.random.Generator | None = None  # which frames are bad (and the jump's direction)
     accel_bias: np.ndarray | None = None
+    sensors: object = None  # the flight's FaultySensors, once the harness has built them
 
     def soc_limit(self, t: float) -> float | None:
         if self.soc_sag is None or t < self.onset:
@@ -329,6 +330,8 @@ class FaultySensors(Sensors):
         self._calls = 0
         self._fresh_k = 0  # tick of the last sample that reached the estimator
         self.lost = 0  # mocap samples lost (or stale) to the fault
+        if self.injection is not None:
+            self.injection.sensors = self
 
     def mocap_ticks(self, k0: int, k1: int):
         for k in super().mocap_ticks(k0, k1):
@@ -486,7 +489,7 @@ def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str
             for name, first in inj.skip_first.items():
                 spec = cfg2.controllers[name]
                 use[name] = SkippingLaw(laws[name], spec.N, spec.nu, first, int(fault.value))
-        stack = MPCStack(cfg2, use, sc)
+        stack = FlightStack(cfg2, use, sc)
     with installed(inj, pwm_max):
         log = harness.fly(cfg2, sc, stack, seed=seed)
         pwm_clip = harness_pwm_max()
@@ -567,7 +570,7 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
         "frames_gated": int(sum(v for s in observed.values() for k, v in s.items() if k == 2)),
         "frames_rejected": int(sum(v for s in observed.values() for k, v in s.items() if k < 0)),
         "deadline_misses": deadline_misses(log),
-        "mocap_lost": int(getattr(getattr(stack, "sensors", None), "lost", 0)),
+        "mocap_lost": int(getattr(inj.sensors, "lost", 0)),
         "wall_s": float(log.wall_s),
     }
 

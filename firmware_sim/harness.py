@@ -1,4 +1,9 @@
-"""The multi-rate scheduler of the SIL harness: plant, sensors, loops, timing budgets, logging.
+"""The SIL harness: plant, sensors, wind and logging around a flight controller's ``step``.
+
+The flight controller (:class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) schedules its
+own loops and deadline policy (:mod:`firmware_sim.stepping`); the harness calls its
+``step(t, measurements)`` at every event and drives the plant with the PWM of the command
+(:func:`firmware_sim.mixer.pwm`), as any other simulator would.
 
 Time base: one tick = ``sim.physics_dt`` (1/600 s). Everything happens on ticks:
 
@@ -9,14 +14,15 @@ Time base: one tick = ``sim.physics_dt`` (1/600 s). Everything happens on ticks:
   200 Hz); the IMU and the battery voltage are sampled when a loop runs;
 - logging every 5 ms (3 ticks): state, reference, U1..U4, PWM, battery voltage, statuses.
 
-Order inside a tick: pending late commands that fall due are applied, then the due loops run
-(outer to inner: altitude, x-y, attitude, so the attitude loop sees a fresh x-y command), then
-U1..U4 go through T_m and the battery compensation to PWM, which holds until the next event.
+Order inside a tick (the controller's ``step``): pending late commands that fall due are
+applied, then the due loops run (outer to inner: altitude, x-y, attitude, so the attitude loop
+sees a fresh x-y command); then U1..U4 go through T_m and the battery compensation to PWM,
+which holds until the next event.
 
-Timing: each ``law.solve`` is timed with ``time.perf_counter_ns``; its target time is
-``host time * cfg.target.scale``; the budget of a loop is ``cfg.target.budget_us[name]`` or
-``cfg.target.default_budget_fraction * Ts``. A solve over budget is a deadline miss, counted,
-and with ``sim.deadline_policy``:
+Timing (in the controller's ``step``): each ``law.solve`` is timed with
+``time.perf_counter_ns``; its target time is ``host time * cfg.target.scale``; the budget of a
+loop is ``cfg.target.budget_us[name]`` or ``cfg.target.default_budget_fraction * Ts``. A solve
+over budget is a deadline miss, counted, and with ``sim.deadline_policy``:
 
 - ``"late"`` (default): its command takes effect ``ceil(target time / dt)`` ticks after the
   loop's tick (the previous command holds meanwhile); if that is a full period or more, the
@@ -36,44 +42,23 @@ touch the ground (take-off altitude 1 m, lowest reference 0.5 m), so any contact
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from mpcgen.config import Config
 
 from .disturbances import gust_force, gust_interval
+from .mixer import actuator_chain, pwm as pwm_of
 from .plant import Plant
 from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
+from .stepping import POLICIES, Loop, budget_us
 
-POLICIES = ("late", "hold", "count")
-PWM_MAX = 1.0  # full duty cycle
-
-
-@dataclass
-class Loop:
-    """One periodic loop of a flight controller.
-
-    ``compute(tick, t)`` returns ``(output, status, solve_ns)``; ``apply(output)`` makes the
-    output the loop's command. ``solve_ns`` is None for loops that are not timed.
-    """
-
-    name: str
-    period: int  # ticks
-    compute: Callable[[int, float], tuple[Any, int, int | None]]
-    apply: Callable[[Any], None]
-    budget_us: float | None = None
-    kind: str = "control"  # "control" (a solve: its status is a solver status) or "observer"
-    # statistics
-    solve_ns: list = field(default_factory=list)
-    statuses: dict = field(default_factory=dict)
-    misses: int = 0
-    dropped: int = 0
-    last_status: int = 0
+__all__ = ["FlightLog", "Loop", "actuator_chain", "budget_us", "fly"]
+PWM_MAX = 1.0  # full duty cycle (faults and tests override it to fly without the clip)
 
 
 @dataclass
@@ -86,7 +71,7 @@ class FlightLog:
     loops: dict  # name -> dict of statistics
     wall_s: float
     sim_s: float
-    instances: list | None = None  # the MPC's recorded solves (MPCStack(record=True))
+    instances: list | None = None  # the MPC's recorded solves (FlightStack(record=True))
     crashed_t: float | None = None  # time of ground contact (a crash: see the module doc)
     impact_speed: float | None = None  # m/s, speed at the ground contact
 
@@ -99,38 +84,11 @@ class FlightLog:
         return len(self.columns["t"])
 
 
-def actuator_chain(T_m: np.ndarray, U: np.ndarray, voltage: float, v_nom: float,
-                   exponent: float, compensate: bool) -> np.ndarray:
-    """PWM = T_m U (55), scaled by the battery compensation (paper step 5), clipped to [0, 1].
-
-    The compensation inverts the plant's voltage law: ``PWM * (v_nom / V_measured)^exponent``.
-    A motor's PWM is a duty cycle: each one is clipped to [0, 1] on its own (no desaturation
-    mixing), so a saturated command loses torque and thrust as a real ESC would.
-
-    Headroom: the plant is calibrated (:mod:`.plant`) so that PWM 1.0 gives ``F1 = 1 / (4
-    T_m[0,0])`` = 5.11 N per rotor at ``v_nom = vehicle.pwm_map_voltage`` = 12.9 V, i.e.
-    ``thrust_max`` (8.5 N) at full charge: hover takes PWM ~0.45, and Quanser's stock torque
-    limits [1.09, 0.90, 0.098] N m, each exactly +-0.50 PWM through T_m (1.09 x 0.4581,
-    0.90 x 0.5566, 0.098 x 5.1335), fit in [0, 1] around it. (Calibrated at 16.6 V instead,
-    hover would take PWM 0.77 and leave a thrust-to-weight of only ~1.3.)
-    """
-    pwm = T_m @ U
-    if compensate and voltage > 0:
-        pwm = pwm * (v_nom / voltage) ** exponent
-    return np.clip(pwm, 0.0, PWM_MAX)
-
-
-def budget_us(cfg: Config, name: str, Ts: float) -> float:
-    """The time budget of a loop on the target, µs."""
-    if name in cfg.target.budget_us:
-        return float(cfg.target.budget_us[name])
-    return cfg.target.default_budget_fraction * Ts * 1e6
-
-
 def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
         noise: bool = True, progress: Callable[[float], None] | None = None,
         start_offset=None) -> FlightLog:
-    """Fly ``controller`` (an :class:`~firmware_sim.stack.MPCStack` or a PIV) on ``scenario``.
+    """Fly ``controller`` (a :class:`~firmware_sim.stepping.Stepper`: the
+    :class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) on ``scenario``.
 
     The drone starts at rest, hovering at the reference's initial position plus
     ``start_offset`` (m, default none), rotors at m g / 4.
@@ -154,7 +112,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     plant.x = plant.hover_state(p0, soc=sim.battery_soc0)
     sensors = Sensors(sim, rng_sensors, noise=noise)
     sensors.reset(plant.x, plant.battery()[1])
-    controller.reset(sensors, plant.x)
+    controller.reset(sensors.measurements())
     loops: list[Loop] = controller.loops
 
     if scenario.wind:
@@ -167,7 +125,6 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     U_hist = np.empty((n_ticks + 1, 4))
     PWM_hist = np.empty((n_ticks + 1, 4))
     ST_hist = np.zeros((n_ticks + 1, len(loops)), dtype=np.int32)
-    pending: list[tuple[int, int, Loop, Any]] = []  # (apply tick, order, loop, output)
     lat = sensors.latency_ticks
     pwm = np.zeros(4)
     U = np.zeros(4)
@@ -179,56 +136,20 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     t_wall = time.perf_counter()
     tick = 0
     while tick < n_ticks:
-        changed = False
-        # 1. late commands that fall due now
-        if pending:
-            due = [p for p in pending if p[0] <= tick]
-            if due:
-                pending = [p for p in pending if p[0] > tick]
-                for _, _, lp, out in sorted(due, key=lambda p: (p[0], p[1])):
-                    lp.apply(out)
-                changed = True
-        # 2. loops due now
-        running = [lp for lp in loops if tick % lp.period == 0]
-        if running:
-            changed = True
+        # 1. the flight software's step: late commands due, then the loops due (the IMU and
+        # the battery voltage are sampled for the loops that run)
+        t = tick * dt
+        if controller.due(t):
             sensors.imu(X[tick], plant.specific_force(X[tick], fext_all[min(tick, n_ticks - 1)]))
             sensors.battery(plant.battery(X[tick])[1], tick)
-            for order, lp in enumerate(running):
-                out, status, ns = lp.compute(tick, tick * dt)
-                lp.last_status = status
-                lp.statuses[status] = lp.statuses.get(status, 0) + 1
-                delay = 0
-                if ns is not None:
-                    lp.solve_ns.append(ns)
-                    target_us = ns * 1e-3 * cfg.target.scale
-                    if lp.budget_us is not None and target_us > lp.budget_us:
-                        lp.misses += 1
-                        if sim.deadline_policy == "late":
-                            delay = max(1, math.ceil(target_us * 1e-6 / dt - 1e-9))
-                            if delay >= lp.period:
-                                delay = -1
-                        elif sim.deadline_policy == "hold":
-                            delay = -1
-                if delay == 0:
-                    lp.apply(out)
-                elif delay > 0:
-                    pending.append((tick + delay, order, lp, out))
-                else:
-                    lp.dropped += 1
-        if changed:
-            U = controller.command()
-            pwm = actuator_chain(P.T_m, U, sensors.voltage, P.v_nom, P.thrust_exponent,
-                                 sim.battery_compensation)
-        # 3. next event: next loop tick or next pending command
-        nxt = min(((tick // lp.period) + 1) * lp.period for lp in loops)
-        if pending:
-            nxt = min(nxt, min(p[0] for p in pending))
-        nxt = min(nxt, n_ticks)
+        U = controller.step(t, sensors.measurements())
+        pwm = pwm_of(U, cfg.vehicle, sim, sensors.voltage, PWM_MAX)
+        # 2. next event: next loop release or late command
+        nxt = min(int(round(controller.next_event() / dt)), n_ticks)
         U_hist[tick:nxt] = U
         PWM_hist[tick:nxt] = pwm
         ST_hist[tick:nxt] = [lp.last_status for lp in loops]
-        # 4. integrate
+        # 3. integrate
         X[tick + 1: nxt + 1] = plant.run(pwm, fext_all[tick:nxt])
         contact = plant.ground_contact(X[tick: nxt + 1])
         if contact is not None:  # crash: freeze the wreck on the ground, motors off
@@ -247,7 +168,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
             PWM_hist[nxt:] = np.nan
             tick = nxt
             break
-        # 5. motion capture samples in (tick, nxt]
+        # 4. motion capture samples in (tick, nxt]
         for k in sensors.mocap_ticks(tick, nxt):
             sensors.mocap(X[max(k - lat, 0)])
         tick = nxt

@@ -75,9 +75,9 @@ import numpy as np
 
 from mpcgen.config import Config
 
-from .harness import Loop
 from .scenarios import Scenario
 from .sensors import _ticks
+from .stepping import Loop, Measurements, Stepper
 
 DEG = math.pi / 180.0
 KP_POS = np.array([math.pi / 2, math.pi / 2, 35.0])
@@ -98,7 +98,7 @@ LPF_WN, LPF_ZETA = 100.0, 0.707
 RATE_DIFF_HZ = 50.0
 
 
-class PIV:
+class PIV(Stepper):
     """A PIV flight controller; ``form`` is ``"paper"`` or ``"stock"``."""
 
     kind = "piv"
@@ -125,10 +125,11 @@ class PIV:
         if not rate_derivative:
             self.kv_rate = np.zeros(3)
         self.loops = [Loop(self.name, self.period, self._compute, self._apply, None)]
+        self._schedule(cfg)
         self._U = np.array([self.m * self.g, 0.0, 0.0, 0.0])
 
-    def reset(self, sensors, x0) -> None:
-        self.sensors = sensors
+    def reset(self, meas: Measurements) -> None:
+        self._start(meas)
         self.integ = np.zeros(3)
         self.lpf = np.zeros((3, 2))  # state (y, ydot) of each 2nd-order filter
         self.lpf[2, 0] = self.m * self.g
@@ -147,11 +148,11 @@ class PIV:
         return y[:, 0].copy()
 
     def _compute(self, tick: int, t: float):
-        s = self.sensors
+        s = self.meas
         ref = self.scenario.position(t)
-        e = ref - s.pos
+        e = ref - s.position
         self.integ += e * self.dt
-        out = self.kp * e + self.ki * self.integ - self.kv * s.vel
+        out = self.kp * e + self.ki * self.integ - self.kv * s.velocity
         cmd = np.array([out[0], -out[1], self.m * self.g + out[2]])  # theta_d, phi_d, U1
         if self.form == "stock":
             cmd = self._lowpass(cmd)
@@ -159,7 +160,7 @@ class PIV:
         phi_d = min(max(cmd[1], -ANGLE_MAX), ANGLE_MAX)
         U1 = min(max(cmd[2], 0.0), THRUST_MAX)
 
-        ang = np.array([s.att[0], s.att[1], s.yaw])
+        ang = np.array([s.attitude[0], s.attitude[1], s.yaw])
         e_ang = np.array([phi_d, theta_d, 0.0]) - ang
         e_ang[2] = (e_ang[2] + math.pi) % (2 * math.pi) - math.pi
         om = s.rates

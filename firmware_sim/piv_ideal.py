@@ -25,14 +25,13 @@ from mpcgen.config import Config, load
 from .metrics import rmse_xyz
 from .piv import PIV
 from .scenarios import LOG_DT, scenario
+from .stepping import Measurements
 
 
-class PerfectSensors:
+def perfect(x: np.ndarray, frame: int) -> Measurements:
     """The true state as measurements (position, yaw, velocity, roll/pitch, body rates)."""
-
-    def set(self, x: np.ndarray) -> None:
-        self.pos, self.vel = x[0:3].copy(), x[3:6].copy()
-        self.att, self.yaw, self.rates = x[6:8].copy(), float(x[8]), x[9:12].copy()
+    return Measurements(position=x[0:3], yaw=float(x[8]), frame=frame, velocity=x[3:6],
+                        attitude=x[6:8], rates=x[9:12])
 
 
 def rigid_body(x: np.ndarray, U: np.ndarray, m: float, g: float, J: np.ndarray,
@@ -63,22 +62,15 @@ def fly_ideal(cfg: Config, scenario_name: str = "helix", *, form: str = "paper",
     kl = np.array(v.drag_linear, float) if drag else np.zeros(3)
     ka = np.array(v.drag_angular, float) if drag else np.zeros(3)
     ctl = PIV(c, sc, form, rate_derivative=rate_derivative)
-    sens = PerfectSensors()
     x = np.zeros(12)
     x[0:3] = sc.position(0.0)
-    sens.set(x)
-    ctl.reset(sens, x)
+    ctl.reset(perfect(x, 0))
     n = int(round(sc.duration / dt))
     log_every = int(round(LOG_DT / dt))
     f = lambda x, U: rigid_body(x, U, v.mass, v.g, J, kl, ka)
     E, pitch = [], 0.0
-    U = ctl.command()
     for k in range(n + 1):
-        if k % ctl.period == 0:
-            sens.set(x)
-            out, _, _ = ctl._compute(k, k * dt)
-            ctl._apply(out)
-            U = ctl.command()
+        U = ctl.step(k * dt, perfect(x, k))  # the PIV runs when its period is due
         if k % log_every == 0:
             E.append(sc.position(k * dt) - x[0:3])
         if not np.all(np.isfinite(x)) or abs(x[2]) > 1e3:

@@ -57,11 +57,11 @@ import numpy as np
 
 from mpcgen.config import Config
 
-from .harness import Loop
 from .piv import RATE_MAX, TORQUE_MAX
 from .plant import rotation as rotation_zyx  # the plant's Rz(psi) Ry(theta) Rx(phi)
 from .scenarios import Scenario
 from .sensors import _ticks
+from .stepping import Loop, Measurements, Stepper
 
 E3 = np.array([0.0, 0.0, 1.0])
 TILT_MAX = math.radians(45.0)  # same limit as the PIV's angle saturation
@@ -121,7 +121,7 @@ def desired_attitude(F: np.ndarray, yaw: float = 0.0) -> np.ndarray:
     return np.column_stack([np.cross(b2, b3), b2, b3])
 
 
-class SE3:
+class SE3(Stepper):
     """The geometric tracking controller on SE(3) as a SIL flight controller."""
 
     kind = "se3"
@@ -151,11 +151,12 @@ class SE3:
         self.period = _ticks(1.0 / rate, cfg.sim.physics_dt, "1/(SE(3) rate)")
         self.dt = self.period * cfg.sim.physics_dt
         self.loops = [Loop(self.name, self.period, self._compute, self._apply, None)]
+        self._schedule(cfg)
         self._U = np.array([self.m * self.g, 0.0, 0.0, 0.0])
 
-    def reset(self, sensors, x0) -> None:
-        """Start a flight on ``sensors`` (hover command until the first loop runs)."""
-        self.sensors = sensors
+    def reset(self, meas: Measurements) -> None:
+        """Start a flight from the measurements ``meas`` (hover command until the first loop runs)."""
+        self._start(meas)
         self._U = np.array([self.m * self.g, 0.0, 0.0, 0.0])
 
     def _reference_attitude(self, t: float):
@@ -203,8 +204,8 @@ class SE3:
         return np.array([U1, tau[0], tau[1], tau[2]])
 
     def _compute(self, tick: int, t: float):
-        s = self.sensors
-        return self.control(t, s.pos, s.vel, s.att, s.yaw, s.rates), 0, None
+        s = self.meas
+        return self.control(t, s.position, s.velocity, s.attitude, s.yaw, s.rates), 0, None
 
     def _apply(self, U) -> None:
         self._U = U

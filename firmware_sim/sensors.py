@@ -26,6 +26,8 @@ import numpy as np
 
 from mpcgen.config import ConfigError, SimSettings
 
+from .stepping import Measurements
+
 VOLTAGE_TAU = 0.5  # s
 
 
@@ -117,6 +119,11 @@ class Sensors:
             noise = (self.rng_accel.normal(0.0, self.sim.accel_noise, 3)
                      if self.noise and self.sim.accel_noise > 0 else 0.0)
             self.accel = np.asarray(specific_force, float) + self.accel_bias + noise
+
+    def measurements(self) -> Measurements:
+        """The latest values as the flight software's :class:`~firmware_sim.stepping.Measurements`."""
+        return Measurements(position=self.pos, yaw=self.yaw, frame=self.frame, velocity=self.vel,
+                            attitude=self.att, rates=self.rates, specific_force=self.accel)
 
     def battery(self, voltage: float, tick: int) -> None:
         """Filter the battery voltage (exact discretisation over the ticks since the last call)."""

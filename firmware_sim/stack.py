@@ -16,8 +16,11 @@ References over a horizon: with ``sim.preview`` the trajectory's known future at
 (``law.plan``, zero-order hold at the x-y rate, resampled at the attitude rate, last move held
 past its horizon); with ``"held"`` the current x-y command is held.
 
-Each ``law.solve`` is timed (the harness holds it against the loop's budget). A status < 0 is a
-rejected (bad) input: the law's safe output is applied as it returned it, and the status counted.
+The stack is a :class:`~firmware_sim.stepping.Stepper`: any simulator (the SIL harness
+included) flies it with ``reset(meas)`` and ``U = step(t, meas)``, ``meas`` the named
+:class:`~firmware_sim.stepping.Measurements`; the loops run when due. Each ``law.solve`` is
+timed and held against the loop's budget there. A status < 0 is a rejected (bad) input: the
+law's safe output is applied as it returned it, and the status counted.
 
 Observers: a controller whose law carries an observer (``law.observer``, from
 ``[controllers.NAME.observer]``) is fed at the observer's own rate (a loop ``obs_NAME`` of the
@@ -49,10 +52,10 @@ import numpy as np
 
 from mpcgen.config import Config, ConfigError
 
-from .harness import Loop, budget_us
 from .plant import rotation
 from .scenarios import Scenario
 from .sensors import _ticks
+from .stepping import Loop, Measurements, Stepper, budget_us
 
 MODELS = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
 clock = time.perf_counter_ns  # the solve timer (a module attribute, so tests can replace it)
@@ -99,8 +102,20 @@ _SENSOR_OF = {"x": ("pos", 0), "y": ("pos", 1), "z": ("pos", 2),
               "xdot": ("acc", 0), "ydot": ("acc", 1), "zdot": ("acc", 2)}
 
 
-class MPCStack:
-    """The cascaded MPC; ``laws`` maps controller name -> law (``python_laws`` or ``c_laws``)."""
+class FlightStack(Stepper):
+    """The cascaded MPC as flight software: ``reset(meas)``, then ``step(t, meas) -> U``
+    (:mod:`firmware_sim.stepping`).
+
+    Parameters
+    ----------
+    cfg : mpcgen.config.Config
+        The quadrotor config (its three controllers, ``[sim]`` for the sensing and timing).
+    laws : dict
+        Controller name -> law (:func:`firmware_sim.run.make_laws`: the compiled C or the
+        Python reference, each with its observer).
+    scenario : object with ``position(times) -> (n, 3)``
+        The position reference (a :class:`~firmware_sim.scenarios.Scenario`).
+    """
 
     kind = "mpc"
 
@@ -116,6 +131,9 @@ class MPCStack:
                 raise ValueError(f"the MPC stack needs a controller with model {m!r}")
             if spec.name not in laws:
                 raise ValueError(f"no law for controller {spec.name!r}")
+            if spec.observer is not None and getattr(laws[spec.name], "observer", None) is None:
+                raise ValueError(f"controller {spec.name!r} has an observer table but its law no "
+                                 "observer (build the laws with firmware_sim.run.make_laws)")
             specs.append(spec)
         self.alt, self.xy, self.att = specs
         self.laws = {s.name: laws[s.name] for s in specs}
@@ -125,6 +143,7 @@ class MPCStack:
             if link.source == self.xy.name and link.target == self.att.name:
                 into = link.into
         self.into = tuple(into)
+        self._schedule(cfg)
         dt = cfg.sim.physics_dt
         self.dt = dt
         self.observers = {s.name: law.observer for s, law in
@@ -162,19 +181,21 @@ class MPCStack:
         self.xy_t = 0.0
         self.tau = np.zeros(3)
 
-    def reset(self, sensors, x0) -> None:
-        self.sensors = sensors
+    def reset(self, meas: Measurements) -> None:
+        """Start a flight from the measurements ``meas`` (at rest: the observers start at the
+        measured state, every loop runs at the first :meth:`step`)."""
+        self._start(meas)
         self._reset_outputs()
         self.governor = ReferenceGovernor(self.scenario, self.cfg.sim.rejoin_time)
-        self._frame_seen = {n: sensors.frame for n in self.observers}
+        self._frame_seen = {n: meas.frame for n in self.observers}
         self._h_obs, self._r_buf = 0.0, []
         att = self.cfg.controllers[self.att.name].observer
         self._h_att = 1.0 / (att.rate if att is not None and att.rate is not None else self.cfg.sim.mocap_rate)
-        self._last_yaw = float(x0[8])
+        self._last_yaw = meas.yaw
         self._acc_buf = {}
         for name, ob in self.observers.items():
             spec = self.cfg.controllers[name]
-            x_model = self._model_state(spec, x0)
+            x_model = self._model_state(spec, meas)
             ob.reset(x_model)
             # the known latency of the position source: the observer's own, else the mocap's
             delay = spec.observer.delay if spec.observer.delay is not None else self.cfg.sim.mocap_latency
@@ -189,17 +210,20 @@ class MPCStack:
                 self._h_obs, self._r_buf = h, [0.0] * n
 
     @staticmethod
-    def _model_state(spec, x0) -> np.ndarray:
-        """The model states of a plant state (position/velocity labels of the SIL plant)."""
-        idx = {"x": 0, "y": 1, "z": 2, "xdot": 3, "ydot": 4, "zdot": 5, "phi": 6, "theta": 7,
-               "psi": 8, "p": 9, "q": 10, "r": 11}
-        return np.array([x0[idx[s]] for s in spec.labels["states"][: spec.nx_model]])
+    def _model_state(spec, meas: Measurements) -> np.ndarray:
+        """The model states as measured (by the model's state labels)."""
+        m = meas
+        val = {"x": m.position[0], "y": m.position[1], "z": m.position[2],
+               "xdot": m.velocity[0], "ydot": m.velocity[1], "zdot": m.velocity[2],
+               "phi": m.attitude[0], "theta": m.attitude[1], "psi": m.yaw,
+               "p": m.rates[0], "q": m.rates[1], "r": m.rates[2]}
+        return np.array([val[s] for s in spec.labels["states"][: spec.nx_model]])
 
     # ---------------------------------------------------------------------------------------
     def _yaw(self) -> float:
         """The latest finite mocap yaw (a NaN frame does not reach the attitude loop), carried
         over the known latency by the gyro's yaw rate when the stack has observers."""
-        y = float(self.sensors.yaw)
+        y = float(self.meas.yaw)
         if math.isfinite(y):
             self._last_yaw = y
         return getattr(self, "_last_yaw", 0.0) + self._h_obs * float(sum(getattr(self, "_r_buf", ())))
@@ -223,31 +247,31 @@ class MPCStack:
         return out
 
     def _world_accel(self) -> np.ndarray:
-        s = self.sensors
-        R = rotation(float(s.att[0]), float(s.att[1]), self._yaw())
-        return R @ np.asarray(s.accel, float) - np.array([0.0, 0.0, self.cfg.vehicle.g])
+        s = self.meas
+        R = rotation(float(s.attitude[0]), float(s.attitude[1]), self._yaw())
+        return R @ s.specific_force - np.array([0.0, 0.0, self.cfg.vehicle.g])
 
     def _observe(self, name: str):
         """One observer step: the latest frame (if new), the delayed accelerometer, the input
         actually applied."""
-        ob, spec, s = self.observers[name], self.cfg.controllers[name], self.sensors
+        ob, spec, s = self.observers[name], self.cfg.controllers[name], self.meas
         buf = self._acc_buf[name]
         buf.append(self._world_accel())
         buf.pop(0)
         acc = buf[0]
         lab = spec.labels
         if spec.name == self.att.name:  # IMU angles, the latency-compensated yaw, IMU rates
-            y = [s.att[0], s.att[1], self._yaw()][: spec.ny]
+            y = [s.attitude[0], s.attitude[1], self._yaw()][: spec.ny]
             y += [float(s.rates[(0, 2, 4).index(k)]) for k in spec.observer.derivative_of]
         else:
-            y = [s.pos[_SENSOR_OF[o][1]] for o in lab["outputs"]]
+            y = [s.position[_SENSOR_OF[o][1]] for o in lab["outputs"]]
             y += [acc[_SENSOR_OF[lab["states"][k]][1]] for k in spec.observer.derivative_of]
         if spec.name == self.att.name:
             u = list(self.tau)
         elif spec.name == self.alt.name:
             u = [self.U1]
         else:  # the x-y model's inputs are attitudes: the IMU measures them (in the world frame)
-            th_w, ph_w = self._to_world(float(s.att[1]), float(s.att[0]))
+            th_w, ph_w = self._to_world(float(s.attitude[1]), float(s.attitude[0]))
             u = [th_w if lab_u == "theta_d" else ph_w for lab_u in lab["inputs"]]
         fresh = s.frame != self._frame_seen[name]
         self._frame_seen[name] = s.frame
@@ -272,7 +296,7 @@ class MPCStack:
 
     def _govern(self, t: float) -> None:
         healthy = all(ob.healthy for ob in self.observers.values())
-        pos = np.array(self.sensors.pos, float)
+        pos = np.array(self.meas.position, float)
         for name, ob in self.observers.items():
             spec = self.cfg.controllers[name]
             for i, st in enumerate(spec.labels["states"][: spec.nx_model]):
@@ -300,8 +324,8 @@ class MPCStack:
         return u, int(status), ns
 
     def _alt(self, tick: int, t: float):
-        s = self.sensors
-        x, ud = self._estimate(self.alt, np.array([s.pos[2], s.vel[2]]))
+        s = self.meas
+        x, ud = self._estimate(self.alt, np.array([s.position[2], s.velocity[2]]))
         self._govern(t)
         w = self.governor.position(self._horizon(t, self.alt))[:, 2].copy()
         u, st, ns = self._timed(self.alt, x, w, ud)
@@ -311,8 +335,9 @@ class MPCStack:
         self.U1 = float(u[0])
 
     def _xy(self, tick: int, t: float):
-        s = self.sensors
-        x, ud = self._estimate(self.xy, np.array([s.pos[0], s.vel[0], s.pos[1], s.vel[1]]))
+        s = self.meas
+        x, ud = self._estimate(self.xy, np.array([s.position[0], s.velocity[0], s.position[1],
+                                                  s.velocity[1]]))
         self._govern(t)
         w = self.governor.position(self._horizon(t, self.xy))[:, 0:2].ravel()
         u, st, ns = self._timed(self.xy, x, w, ud)
@@ -343,8 +368,8 @@ class MPCStack:
         return W  # psi reference stays 0
 
     def _att(self, tick: int, t: float):
-        s = self.sensors
-        x = np.array([s.att[0], s.rates[0], s.att[1], s.rates[1],
+        s = self.meas
+        x = np.array([s.attitude[0], s.rates[0], s.attitude[1], s.rates[1],
                       math.remainder(self._yaw(), 2 * math.pi), s.rates[2]])
         w = self.attitude_references(t).ravel()
         x, ud = self._estimate(self.att, x)
@@ -357,4 +382,5 @@ class MPCStack:
         self.tau = u
 
     def command(self) -> np.ndarray:
+        """The command in force, ``[U1, tau_phi, tau_theta, tau_psi]`` (N, N m)."""
         return np.array([self.U1, self.tau[0], self.tau[1], self.tau[2]])

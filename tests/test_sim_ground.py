@@ -9,6 +9,7 @@ from firmware_sim.harness import Loop, actuator_chain, fly
 from firmware_sim.metrics import summarize
 from firmware_sim.plant import Plant
 from firmware_sim.scenarios import scenario
+from firmware_sim.stepping import Stepper
 from mpcgen.config import Vehicle, load
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
@@ -39,16 +40,17 @@ def test_ground_contact_is_interpolated_between_steps():
     assert wreck[2] == 0.0 and np.all(wreck[3:6] == 0) and np.all(wreck[12:16] == 0)
 
 
-class MotorsOff:
+class MotorsOff(Stepper):
     """A flight controller that commands nothing: the drone drops from hover."""
 
     kind, name = "test", "motors_off"
 
-    def __init__(self):
+    def __init__(self, cfg):
         self.loops = [Loop("off", 3, lambda tick, t: (None, 0, None), lambda out: None)]
+        self._schedule(cfg)
 
-    def reset(self, sensors, x0):
-        pass
+    def reset(self, meas):
+        self._start(meas)
 
     def command(self):
         return np.zeros(4)
@@ -58,7 +60,7 @@ def test_drop_from_hover_is_a_crash_at_the_right_time():
     # Given the drone hovering at 1 m (rotors at m g / 4) when the motors are cut
     cfg = load(CONFIG)
     sc = scenario("wind", cfg.sim, duration=2.0)
-    log = fly(cfg, sc, MotorsOff(), seed=0, noise=False)
+    log = fly(cfg, sc, MotorsOff(cfg), seed=0, noise=False)
     # Then it hits the ground when an independent 1-D model (motor lag, drag) says so
     m, g, k, tau, h = V.mass, V.g, V.drag_linear[2], V.motor_tau, sc.h0
     ode = lambda t, y: [y[1], y[2] / m - g - k / m * y[1], -y[2] / tau]
