@@ -156,15 +156,18 @@ def _term(key: str, t, spec: ControllerSpec) -> Term:
     return Term(o, kind, _number(f"{key}.step", t["step"]), at)
 
 
-def scenarios(cfg: Config) -> list[Scenario]:
-    """The validated ``[[sim.scenario]]`` tables of ``cfg``.
+def scenarios(cfg: Config, flying: bool = True) -> list[Scenario]:
+    """The validated ``[[sim.scenario]]`` tables of ``cfg``; with ``flying`` (``mpcgen sim``)
+    also what this simulator cannot fly (:func:`can_fly`), without it the tables alone
+    (``mpcgen check``).
 
     Raises
     ------
     ConfigError
         Naming the key of the first invalid entry.
     """
-    can_fly(cfg)
+    if flying:
+        can_fly(cfg)
     out, seen = [], set()
     for i, t in enumerate(cfg.sim.scenario):
         key = f"sim.scenario[{i}]"
@@ -182,7 +185,8 @@ def scenarios(cfg: Config) -> list[Scenario]:
             raise ConfigError(f"{key}.controller", ctl, f"a controller name, one of {sorted(cfg.controllers)}")
         spec = cfg.controllers[ctl]
         m = spec.model
-        x_op = m.x_op if m.x_op is not None else np.zeros(spec.nx)
+        x_op = getattr(m, "x_op", None)
+        x_op = x_op if x_op is not None else np.zeros(spec.nx)
         terms = t.get("reference", [])
         if not isinstance(terms, list):
             raise ConfigError(f"{key}.reference", terms, "a list of reference terms")

@@ -59,13 +59,30 @@ def seed_arg(text: str) -> int:
     return _int_at_least(text, 0, "an integer seed >= 0")
 
 
+def _check_scenarios(cfg) -> str:
+    """Validate the ``[[sim.scenario]]`` tables as ``mpcgen sim`` reads them (a ConfigError
+    names the first bad key); returns the count for the summary line."""
+    if not cfg.sim.scenario:
+        return ""
+    from firmware_sim.run import is_quadrotor
+
+    if is_quadrotor(cfg):
+        print("  warning: [[sim.scenario]] tables are not flown for the quadrotor cascade "
+              "(mpcgen sim flies its own scenarios)", file=sys.stderr)
+        return ""
+    from firmware_sim.generic import scenarios
+
+    return f", {len(scenarios(cfg, flying=False))} sim scenario(s)"
+
+
 def _cmd_check(args) -> int:
     from .analysis import controller_report, format_report
     from .laws import all_law_data
 
     cfg = load(args.config)
     datas = all_law_data(cfg)  # part of the validation: weights and model give a solvable QP
-    print(f"config {cfg.name} ({args.config}): {len(cfg.controllers)} controller(s), valid")
+    flown = _check_scenarios(cfg)
+    print(f"config {cfg.name} ({args.config}): {len(cfg.controllers)} controller(s){flown}, valid")
     status = 0
     for name, d in datas.items():
         r = controller_report(d)

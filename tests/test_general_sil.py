@@ -226,6 +226,26 @@ def test_sim_of_what_it_cannot_fly_is_one_line_exit_2(tmp_path, capsys, extra, k
     one_line_error(capsys, ["sim", p, "--out", tmp_path / "o", "--law", "python"], key, expected)
 
 
+@pytest.mark.parametrize(("extra", "key", "expected"), SIM_ERRORS[1:])
+def test_check_finds_a_bad_scenario_table_as_sim_does(tmp_path, capsys, extra, key, expected):
+    # a config without [[sim.scenario]] checks (it only cannot be flown); a bad table does not
+    p = tmp_path / "c.toml"
+    base = MATRIX_SIM[: MATRIX_SIM.index("[sim]")]
+    p.write_text(base + extra)
+    one_line_error(capsys, ["check", p, "--no-certify"], key, expected)
+
+
+def test_check_counts_good_scenario_tables_and_ignores_none(tmp_path, capsys):
+    p = tmp_path / "c.toml"
+    p.write_text(MATRIX_SIM)
+    assert main(["check", str(p), "--no-certify"]) == 0
+    n = MATRIX_SIM.count("[[sim.scenario]]")
+    assert f"1 controller(s), {n} sim scenario(s), valid" in capsys.readouterr().out
+    p.write_text(MATRIX_SIM[: MATRIX_SIM.index("[sim]")])
+    assert main(["check", str(p), "--no-certify"]) == 0
+    assert "1 controller(s), valid" in capsys.readouterr().out
+
+
 def test_sim_of_a_matrix_cascade_or_an_unknown_scenario_is_one_line(tmp_path, capsys):
     p = tmp_path / "c.toml"
     two = controller_toml("A = [[-1.0]]\nB = [[1.0]]\nC = [[1.0]]", name="a") + \
