@@ -57,7 +57,7 @@ from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
 from .stepping import POLICIES, Loop, budget_us
 
-__all__ = ["FlightLog", "Loop", "actuator_chain", "budget_us", "fly"]
+__all__ = ["POLICIES", "FlightLog", "Loop", "actuator_chain", "budget_us", "fly"]
 PWM_MAX = 1.0  # full duty cycle (faults and tests override it to fly without the clip)
 
 
@@ -112,6 +112,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     plant.x = plant.hover_state(p0, soc=sim.battery_soc0)
     sensors = Sensors(sim, rng_sensors, noise=noise)
     sensors.reset(plant.x, plant.battery()[1])
+    controller.set_timing(sim.deadline_policy, cfg.target.scale)  # this flight's target
     controller.reset(sensors.measurements())
     loops: list[Loop] = controller.loops
 

@@ -125,12 +125,16 @@ class Stepper:
 
     def _schedule(self, cfg: Config) -> None:
         """Take the base tick, the deadline policy and the target's time scale from ``cfg``."""
-        if cfg.sim.deadline_policy not in POLICIES:
-            raise ValueError(f"sim.deadline_policy: got {cfg.sim.deadline_policy!r}, "
-                             f"expected one of {POLICIES}")
         self.base_dt = cfg.sim.physics_dt
-        self.policy = cfg.sim.deadline_policy
-        self.scale = cfg.target.scale
+        self.set_timing(cfg.sim.deadline_policy, cfg.target.scale)
+
+    def set_timing(self, policy: str, scale: float) -> None:
+        """The deadline policy (``"late"``, ``"hold"`` or ``"count"``) and the target's time
+        scale (target time = host time x ``scale``) that solve times are held to. The SIL
+        sets its own (a flight's simulated target may differ from the stack's config)."""
+        if policy not in POLICIES:
+            raise ValueError(f"sim.deadline_policy: got {policy!r}, expected one of {POLICIES}")
+        self.policy, self.scale = policy, float(scale)
 
     def _start(self, meas: Measurements) -> None:
         """Every loop released at the first step; no late command; ``meas`` the latest."""
