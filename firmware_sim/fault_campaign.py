@@ -24,7 +24,8 @@ from mpcgen.progress import bar
 
 from .campaign.executors import run_dask, run_serial
 from .campaign.laws import compiled, flight_laws
-from .faults import EXTRA, FAULTS, RECOVERY_HOLD, RECOVERY_TOL, SCENARIOS, harness_pwm_max, run_one
+from .faults import EXTRA, FAULTS, RECOVERY_HOLD, RECOVERY_TOL, SCENARIOS, run_one
+from .harness import WORLD
 from .run import CONTROLLERS
 
 
@@ -134,7 +135,7 @@ def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duratio
                 "deadline_policy": deadline_policy or cfg.sim.deadline_policy,
                 "attitude_reference": cfg.sim.attitude_reference,
                 "recovery_tol_m": RECOVERY_TOL, "recovery_hold_s": RECOVERY_HOLD,
-                "pwm_max": harness_pwm_max() if pwm_max is None else float(pwm_max),
+                "pwm_max": WORLD.pwm_max if pwm_max is None else float(pwm_max),
                 "workers": workers, "wall_s": wall,
                 "sim_s": duration * len(todo)}
     return {"settings": settings, "faults": out}
@@ -210,7 +211,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    choices=("count", "late", "hold", "config"),
                    help='sim.deadline_policy for the flights (default "count"; "config": as configured)')
     p.add_argument("--pwm-max", dest="pwm_max", type=float, default=None,
-                   help="diagnosis: clip PWM at this value instead of the harness's PWM_MAX "
+                   help="diagnosis: clip PWM at this value instead of full duty cycle "
                         "(inf: no clip)")
     p.add_argument("--quiet", action="store_true")
 

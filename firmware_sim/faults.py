@@ -41,14 +41,13 @@ sensor and wind noise: same seed, same flight.
 How they are injected, without changing the harness, the plant, the sensors or the stack:
 the control laws are wrapped (:class:`SkippingLaw`); settings go through a copy of the config
 (latency, IMU noise, ``sim.deadline_policy``); the plant and the sensors are subclasses
-(:class:`FaultyPlant`, :class:`FaultySensors`) that :func:`installed` puts in
-``firmware_sim.harness`` for the duration of one flight (the harness builds them as
-``Plant`` and ``Sensors``) and then restores, so a flight here is the harness's own
-``fly()``. The plant's faults act from the first ``run()`` call that starts at or after the
-onset (the harness integrates one event, at most 25 ms, per call). The swap is
-process-global (not thread-safe): flights run one at a time per process, and the campaign
-parallelises over processes. With ``pwm_max`` (CLI ``--pwm-max``) the harness's ``PWM_MAX``
-is swapped too: ``inf`` flies without the PWM clip, a diagnosis.
+(:class:`FaultyPlant`, :class:`FaultySensors`) built for one flight by the world the harness
+flies it in (:func:`fault_world`, a :class:`~firmware_sim.harness.World`), so a flight here is
+the harness's own ``fly()`` and nothing global changes (flights in threads do not interfere).
+The faulty sensors are written in the sensors' public API (measure, deliver, repeat, miss).
+The plant's faults act from the first ``run()`` call that starts at or after the onset (the
+harness integrates one event, at most 25 ms, per call). With ``pwm_max`` (CLI ``--pwm-max``)
+the world clips the PWM there instead: ``inf`` flies without the PWM clip, a diagnosis.
 
 Metrics of a flight (:func:`flight_metrics`), with the error ``e(t)`` the 3-D distance between
 the position and the reference: the worst ``e`` from the fault's onset (from the start for
@@ -70,8 +69,8 @@ is reproducible and host load does not mix into the faults.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
+import functools
 import math
 import sys
 import traceback
@@ -81,7 +80,7 @@ import numpy as np
 
 from mpcgen.config import Config
 
-from . import harness
+from .harness import WORLD, World, fly
 from .metrics import at_clip, deadline_misses, deviation, pwm as pwm_of
 from .plant import Plant
 from .run import make_controller
@@ -214,7 +213,7 @@ class Injection:
     frame_p: float = 0.0  # mocap_glitch / mocap_nan: probability of a bad frame
     frame_rng: np.random.Generator | None = None  # which frames are bad (and the jump's direction)
     accel_bias: np.ndarray | None = None
-    sensors: object = None  # the flight's FaultySensors, once the harness has built them
+    lost: int = 0  # mocap samples lost, stale or bad during the flight (FaultySensors counts)
 
     def soc_limit(self, t: float) -> float | None:
         if self.soc_sag is None or t < self.onset:
@@ -283,19 +282,23 @@ def realize(cfg: Config, fault: Fault, seed: int, deadline_policy: str | None = 
 # ---------------------------------------------------------------------------------------------
 # The wrappers
 class FaultyPlant(Plant):
-    """The harness's plant with the motor, battery and initial-tilt faults of ``injection``
-    (a class attribute: :func:`installed` makes a subclass per flight)."""
+    """The harness's plant with the motor, battery and initial-tilt faults of ``injection``."""
 
-    injection: Injection | None = None
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+    def __init__(self, vehicle, sim, injection: Injection):
+        super().__init__(vehicle, sim)
+        self.injection = injection
         self._tick = 0
 
+    @classmethod
+    def from_config(cls, cfg: Config, injection: Injection) -> FaultyPlant:
+        """The faulty plant of ``cfg``'s vehicle and sim settings."""
+        return cls(cfg.vehicle, cfg.sim, injection)
+
     def hover_state(self, *args, **kwargs) -> np.ndarray:
+        """The hover state, tilted by the injection's initial tilt."""
         x = super().hover_state(*args, **kwargs)
         inj = self.injection
-        if inj is not None and inj.tilt is not None:
+        if inj.tilt is not None:
             x[6:9] = inj.tilt + np.array([0.0, 0.0, x[8]])
         return x
 
@@ -304,8 +307,6 @@ class FaultyPlant(Plant):
         t = self._tick * self.dt
         self._tick += n
         pwm = np.array(pwm, float)
-        if inj is None:
-            return pwm
         if inj.motor is not None and t >= inj.onset:
             pwm[inj.motor] *= inj.motor_gain
         lim = inj.soc_limit(t)
@@ -315,39 +316,32 @@ class FaultyPlant(Plant):
         return pwm
 
     def run(self, pwm, fext):
+        """The plant's run with the faulty motor and the sagging battery."""
         n = np.asarray(fext).reshape(-1, 3).shape[0]
         return super().run(self._fault(pwm, n), fext)
 
 
 class FaultySensors(Sensors):
-    """The harness's sensors with the mocap-loss and IMU-bias faults of ``injection``."""
+    """The harness's sensors with the mocap-loss, bad-frame and IMU-bias faults of
+    ``injection``, in the sensors' public API: a lost frame is missed (``"drop"``) or the
+    last one repeated (``"stale"``); the gap-aware estimator delivers the first frame after a
+    loss with its true interval (a frame counter tells the stack how many frames it missed)."""
 
-    injection: Injection | None = None
-
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._k = None  # tick of the mocap sample being delivered
-        self._calls = 0
+    def __init__(self, sim, rng, noise: bool = True, *, injection: Injection):
+        super().__init__(sim, rng, noise=noise)
+        self.injection = injection
         self._fresh_k = 0  # tick of the last sample that reached the estimator
-        self.lost = 0  # mocap samples lost (or stale) to the fault
-        if self.injection is not None:
-            self.injection.sensors = self
-
-    def mocap_ticks(self, k0: int, k1: int):
-        for k in super().mocap_ticks(k0, k1):
-            self._k = k
-            yield k
 
     def reset(self, x0, voltage) -> None:
+        """Reset, with the injection's accelerometer bias."""
         super().reset(x0, voltage)
-        inj = self.injection
-        if inj is not None and inj.accel_bias is not None:
-            self.accel_bias = inj.accel_bias.copy()
+        if self.injection.accel_bias is not None:
+            self.accel_bias = self.injection.accel_bias.copy()
 
     def _bad_frame(self, state_then: np.ndarray) -> np.ndarray:
         """A 1 m jump in a seeded direction, or NaN, on a seeded fraction of frames."""
         inj = self.injection
-        if inj is None or inj.frame_rng is None:
+        if inj.frame_rng is None:
             return state_then
         r = inj.frame_rng
         bad = r.random() < inj.frame_p
@@ -360,37 +354,32 @@ class FaultySensors(Sensors):
             state[8] = np.nan
         else:
             state[0:3] += direction / np.linalg.norm(direction)
-        self.lost += 1
+        inj.lost += 1
         return state
 
-    def mocap(self, state_then: np.ndarray) -> None:
-        self._calls += 1
+    def mocap(self, state_then: np.ndarray, tick: int | None = None) -> None:
+        """A mocap sample at physics tick ``tick``, through the faulty link."""
         inj = self.injection
-        if inj is None or inj.loss is None:
-            return super().mocap(self._bad_frame(state_then))
-        if self._k != self._calls * self.mocap_every:
-            raise RuntimeError("faults: the harness no longer delivers mocap samples one per "
-                               "mocap_ticks() tick, in order; the loss window cannot be timed")
-        t = self._k * self.sim.physics_dt
-        gap_aware = inj.fault.estimator == "gap-aware"
-        if inj.loss[0] <= t < inj.loss[1]:
-            self.lost += 1
-            if inj.fault.mode == "stale":  # the last sample again: a zero difference
-                self.vel = self.vel + self.vel_alpha * (0.0 - self.vel)
-            return None
-        gap = self._k - self._fresh_k
-        self._fresh_k = self._k
-        if gap_aware and gap > self.mocap_every:
+        if inj.loss is None:
+            return super().mocap(self._bad_frame(state_then), tick)
+        if tick is None:
+            raise ValueError("faults: a mocap loss is timed by the sample's tick; the harness "
+                             "passes it to Sensors.mocap")
+        if inj.loss[0] <= tick * self.sim.physics_dt < inj.loss[1]:
+            inj.lost += 1
+            return self.repeat() if inj.fault.mode == "stale" else self.miss()
+        gap = tick - self._fresh_k
+        self._fresh_k = tick
+        if inj.fault.estimator == "gap-aware" and gap > self.mocap_every:
             # the prototype fix: difference over the true time since the last fresh sample
-            # (a mocap frame counter tells the stack how many frames it missed)
-            self._last_pos = self._last_pos + (gap - self.mocap_every) / gap * (
-                np.asarray(state_then[0:3], float) - self._last_pos)
-        return super().mocap(state_then)
+            return self.deliver(*self.measure(state_then), interval=gap * self.sim.physics_dt)
+        return super().mocap(state_then, tick)
 
     def imu(self, state_now: np.ndarray, specific_force=None) -> None:
+        """The IMU sample, with the injection's attitude and rate biases."""
         super().imu(state_now, specific_force)
         inj = self.injection
-        if inj is not None and inj.att_bias is not None:
+        if inj.att_bias is not None:
             self.att = self.att + inj.att_bias
             self.rates = self.rates + inj.rate_bias
 
@@ -434,25 +423,12 @@ class SkippingLaw:
         return self._plan[idx].copy()
 
 
-@contextlib.contextmanager
-def installed(inj: Injection, pwm_max: float | None = None):
-    """Make ``firmware_sim.harness`` build the faulty plant and sensors of ``inj``, and, with
-    ``pwm_max``, clip the PWM there instead of at the harness's ``PWM_MAX`` (a diagnosis:
-    ``inf`` flies without the clip). Everything is restored on exit."""
-    old = harness.Plant, harness.Sensors
-    old_pwm = getattr(harness, "PWM_MAX", None)
-    if pwm_max is not None and old_pwm is None:
-        raise ValueError("pwm_max: this harness has no PWM_MAX to override")
-    harness.Plant = type("FaultyPlant", (FaultyPlant,), {"injection": inj})
-    harness.Sensors = type("FaultySensors", (FaultySensors,), {"injection": inj})
-    if pwm_max is not None:
-        harness.PWM_MAX = float(pwm_max)
-    try:
-        yield
-    finally:
-        harness.Plant, harness.Sensors = old
-        if pwm_max is not None:
-            harness.PWM_MAX = old_pwm
+def fault_world(inj: Injection, pwm_max: float | None = None) -> World:
+    """The world a flight with ``inj`` flies in: its faulty plant and sensors, and the PWM
+    clipped at ``pwm_max`` (default: the harness's full duty cycle)."""
+    return World(plant=functools.partial(FaultyPlant.from_config, injection=inj),
+                 sensors=functools.partial(FaultySensors, injection=inj),
+                 pwm_max=WORLD.pwm_max if pwm_max is None else float(pwm_max))
 
 
 def reset_laws(laws: dict) -> None:
@@ -469,8 +445,9 @@ def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str
               duration: float = 12.0, deadline_policy: str | None = "count",
               pwm_max: float | None = None, controller: str = "mpc"):
     """Fly ``fault`` once with the MPC stack on ``laws`` (cold-started first), or with the
-    baseline ``controller`` (``laws`` unused); returns ``(log, injection, stack, pwm clip in
-    force)``. A baseline's skipped solve holds its previous command (it has no plan)."""
+    baseline ``controller`` (``laws`` unused), in the fault's world (:func:`fault_world`);
+    returns ``(log, injection, stack)``. A baseline's skipped solve holds its previous command
+    (it has no plan)."""
     cfg2, inj = realize(cfg, fault, seed, deadline_policy)
     sc = flight_scenario(scenario, cfg2.sim, duration)
     if controller != "mpc":
@@ -490,10 +467,8 @@ def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str
                 spec = cfg2.controllers[name]
                 use[name] = SkippingLaw(laws[name], spec.N, spec.nu, first, int(fault.value))
         stack = FlightStack(cfg2, use, sc)
-    with installed(inj, pwm_max):
-        log = harness.fly(cfg2, sc, stack, seed=seed)
-        pwm_clip = harness_pwm_max()
-    return log, inj, stack, pwm_clip
+    log = fly(cfg2, sc, stack, world=fault_world(inj, pwm_max), seed=seed)
+    return log, inj, stack
 
 
 def _skip_holding(loop, first: int, count: int) -> None:
@@ -512,7 +487,7 @@ def _skip_holding(loop, first: int, count: int) -> None:
     loop.compute = skipping
 
 
-def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = None) -> dict:
+def flight_metrics(log, inj: Injection) -> dict:
     """The per-flight numbers of the fault table (see the module doc)."""
     C = log.columns
     t = np.asarray(C["t"])
@@ -535,7 +510,7 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
     tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1, 1)))
     pwm = pwm_of(log)
     fin = np.all(np.isfinite(pwm), axis=1)
-    clip = harness_pwm_max() if pwm_clip is None else pwm_clip
+    clip = log.pwm_max
     flying = (t >= inj.onset - 1e-9) & (t <= (T if crash_t is None else crash_t))
     sat_by_motor = [float(np.mean(at_clip(pwm[flying & fin, i], clip))) if np.any(flying & fin)
                     else 0.0 for i in range(4)]
@@ -570,22 +545,17 @@ def flight_metrics(log, inj: Injection, stack=None, pwm_clip: float | None = Non
         "frames_gated": int(sum(v for s in observed.values() for k, v in s.items() if k == 2)),
         "frames_rejected": int(sum(v for s in observed.values() for k, v in s.items() if k < 0)),
         "deadline_misses": deadline_misses(log),
-        "mocap_lost": int(getattr(inj.sensors, "lost", 0)),
+        "mocap_lost": int(inj.lost),
         "wall_s": float(log.wall_s),
     }
-
-
-def harness_pwm_max() -> float:
-    """The harness's PWM clip (1.0 when it clips; +inf for a harness that does not)."""
-    return float(getattr(harness, "PWM_MAX", math.inf))
 
 
 def run_one(cfg: Config, fault: Fault, laws: dict, seed: int, **kw) -> dict:
     """Fly one (fault, seed); exceptions are caught and reported, never raised."""
     rec = {"fault": fault.name, "seed": int(seed), "exception": None}
     try:
-        log, inj, stack, clip = fly_fault(cfg, fault, laws, seed=seed, **kw)
-        rec.update(flight_metrics(log, inj, stack, clip))
+        log, inj, _ = fly_fault(cfg, fault, laws, seed=seed, **kw)
+        rec.update(flight_metrics(log, inj))
     except Exception as e:  # a crash of the software is a result
         rec["exception"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc()

@@ -38,27 +38,74 @@ the wreck's distance to the reference. The contact time (interpolated between th
 and the speed at impact are in ``FlightLog.crashed_t`` / ``impact_speed`` and in summary.json
 (``"crashed"``, ``"crash_t"``, ``"impact_speed"``). None of the scenarios asks the drone to
 touch the ground (take-off altitude 1 m, lowest reference 0.5 m), so any contact is a crash.
+
+Seams: :func:`fly` takes the world it flies in (:class:`World`: how its plant and its sensors
+are built, and the PWM clip) and the controller by its protocol (:class:`FlightController`,
+which every :class:`~firmware_sim.stepping.Stepper` follows). The fault campaign flies faulty
+plants and sensors (:mod:`firmware_sim.faults`) by passing them in; nothing of this module
+is swapped at run time, so flights in different threads do not interfere.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
 from mpcgen.config import Config
 
 from .disturbances import gust_force, gust_interval
-from .mixer import actuator_chain, pwm as pwm_of
+from .mixer import PWM_MAX, actuator_chain, pwm as pwm_of
 from .plant import Plant
 from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
-from .stepping import POLICIES, Loop, budget_us
+from .stepping import POLICIES, Loop, Measurements, budget_us
 
-__all__ = ["POLICIES", "FlightLog", "Loop", "actuator_chain", "budget_us", "fly"]
-PWM_MAX = 1.0  # full duty cycle (faults and tests override it to fly without the clip)
+__all__ = ["POLICIES", "PWM_MAX", "WORLD", "FlightController", "FlightLog", "Loop", "World",
+           "actuator_chain", "budget_us", "fly"]
+
+
+class FlightController(Protocol):
+    """What :func:`fly` flies: a :class:`~firmware_sim.stepping.Stepper` (the
+    :class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) or anything with its methods.
+    ``instances`` (the recorded solves, or None) goes into the log."""
+
+    name: str
+    kind: str  # "mpc" or a baseline's kind: which gust interval of sim.gust_intervals it flies
+    loops: list[Loop]
+    instances: list | None
+
+    def set_timing(self, policy: str, scale: float) -> None:
+        """The deadline policy and target time scale of this flight."""
+
+    def reset(self, meas: Measurements) -> None:
+        """Start from the measurements at t = 0."""
+
+    def due(self, t: float) -> bool:
+        """Whether a step at ``t`` runs a loop (the IMU and battery are sampled then)."""
+
+    def step(self, t: float, meas: Measurements) -> np.ndarray:
+        """The command ``U`` in force after the loops due at ``t`` ran."""
+
+    def next_event(self) -> float:
+        """The time of the next loop release or late command."""
+
+
+@dataclass(frozen=True)
+class World:
+    """The world a flight flies in: ``plant(cfg)`` builds its plant (a
+    :class:`~firmware_sim.plant.Plant`), ``sensors(sim, rng, noise=...)`` its sensors (a
+    :class:`~firmware_sim.sensors.Sensors`), and the motors' PWM is clipped to
+    [0, ``pwm_max``] (``inf``: no clip, for analyses that model no saturation)."""
+
+    plant: Callable[[Config], Plant] = Plant.from_config
+    sensors: Callable[..., Sensors] = Sensors
+    pwm_max: float = PWM_MAX
+
+
+WORLD = World()  # the nominal world: the config's plant, its sensors, full duty cycle
 
 
 @dataclass
@@ -74,6 +121,7 @@ class FlightLog:
     instances: list | None = None  # the MPC's recorded solves (FlightStack(record=True))
     crashed_t: float | None = None  # time of ground contact (a crash: see the module doc)
     impact_speed: float | None = None  # m/s, speed at the ground contact
+    pwm_max: float = PWM_MAX  # the PWM clip the flight flew with (World.pwm_max)
 
     @property
     def crashed(self) -> bool:
@@ -84,11 +132,12 @@ class FlightLog:
         return len(self.columns["t"])
 
 
-def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
-        noise: bool = True, progress: Callable[[float], None] | None = None,
-        start_offset=None) -> FlightLog:
-    """Fly ``controller`` (a :class:`~firmware_sim.stepping.Stepper`: the
-    :class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) on ``scenario``.
+def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world: World = WORLD,
+        seed: int | None = None, noise: bool = True,
+        progress: Callable[[float], None] | None = None, start_offset=None) -> FlightLog:
+    """Fly ``controller`` (a :class:`FlightController`: the
+    :class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) on ``scenario``, in ``world``
+    (default: the config's plant and sensors, PWM clipped at full duty cycle).
 
     The drone starts at rest, hovering at the reference's initial position plus
     ``start_offset`` (m, default none), rotors at m g / 4.
@@ -104,13 +153,13 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     ss = np.random.SeedSequence(seed)
     rng_sensors, rng_wind = (np.random.default_rng(s) for s in ss.spawn(2))
 
-    plant = Plant.from_config(cfg)
+    plant = world.plant(cfg)
     P = plant.params
     p0 = scenario.position(0.0)
     if start_offset is not None:
         p0 = p0 + np.asarray(start_offset, float)
     plant.x = plant.hover_state(p0, soc=sim.battery_soc0)
-    sensors = Sensors(sim, rng_sensors, noise=noise)
+    sensors = world.sensors(sim, rng_sensors, noise=noise)
     sensors.reset(plant.x, plant.battery()[1])
     controller.set_timing(sim.deadline_policy, cfg.target.scale)  # this flight's target
     controller.reset(sensors.measurements())
@@ -144,7 +193,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
             sensors.imu(X[tick], plant.specific_force(X[tick], fext_all[min(tick, n_ticks - 1)]))
             sensors.battery(plant.battery(X[tick])[1], tick)
         U = controller.step(t, sensors.measurements())
-        pwm = pwm_of(U, cfg.vehicle, sim, sensors.voltage, PWM_MAX)
+        pwm = pwm_of(U, cfg.vehicle, sim, sensors.voltage, world.pwm_max)
         # 2. next event: next loop release or late command
         nxt = min(int(round(controller.next_event() / dt)), n_ticks)
         U_hist[tick:nxt] = U
@@ -171,7 +220,7 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
             break
         # 4. motion capture samples in (tick, nxt]
         for k in sensors.mocap_ticks(tick, nxt):
-            sensors.mocap(X[max(k - lat, 0)])
+            sensors.mocap(X[max(k - lat, 0)], k)
         tick = nxt
         if progress is not None and tick >= next_report:
             progress(tick / n_ticks)
@@ -223,5 +272,5 @@ def fly(cfg: Config, scenario: Scenario, controller, *, seed: int | None = None,
     }
     # sim_s: the simulated time actually integrated (up to a crash or a non-finite state)
     return FlightLog(scenario.name, controller.name, cols, stats, wall, tick * dt,
-                     instances=getattr(controller, "instances", None), crashed_t=crashed_t,
-                     impact_speed=impact_speed)
+                     instances=controller.instances, crashed_t=crashed_t,
+                     impact_speed=impact_speed, pwm_max=float(world.pwm_max))

@@ -17,7 +17,7 @@ import numpy as np
 from mpcgen.config import Config, ConfigError, load
 from mpcgen.progress import Fraction, bar, wrote
 
-from .harness import FlightLog, fly
+from .harness import WORLD, FlightLog, World, fly
 from .metrics import summarize
 from .piv import PIV
 from .scenarios import NAMES as SCENARIOS, scenario as make_scenario
@@ -65,17 +65,18 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
 def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "python",
                laws: dict | None = None, seed: int | None = None, duration: float | None = None,
                noise: bool = True, build_dir=None, progress=None, record: bool = False,
-               start_offset=None) -> FlightLog:
+               start_offset=None, world: World = WORLD) -> FlightLog:
     """Fly one scenario with one controller; returns the :class:`FlightLog`.
 
     ``law`` is "python" (the reference law, no compiler needed) unless given, where
     ``mpcgen sim`` and ``mpcgen campaign`` fly "c" (the compiled C) by default.
 
     ``record``: keep the MPC's solve instances in ``log.instances``; ``start_offset``: start
-    hovering that far (m, (3,)) from the reference's initial position."""
+    hovering that far (m, (3,)) from the reference's initial position; ``world``: the plant,
+    sensors and PWM clip it flies with (:class:`~firmware_sim.harness.World`)."""
     sc = make_scenario(scenario, cfg.sim, duration)
     ctl = make_controller(cfg, controller, sc, laws, law, build_dir, record)
-    return fly(cfg, sc, ctl, seed=seed, noise=noise, progress=progress,
+    return fly(cfg, sc, ctl, world=world, seed=seed, noise=noise, progress=progress,
                start_offset=start_offset)
 
 

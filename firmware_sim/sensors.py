@@ -10,8 +10,10 @@
   in the body frame (:meth:`~firmware_sim.plant.Plant.specific_force`) plus Gaussian noise
   ``sim.accel_noise`` and a constant bias ``accel_bias`` (zero unless a fault sets it).
 - Frame counter: ``frame`` counts the motion-capture frames delivered, so that the stack can
-  tell a new frame from a missing or repeated one (:meth:`Sensors.deliver`,
-  :meth:`Sensors.miss`).
+  tell a new frame from a missing or repeated one. A link delivers frames (:meth:`Sensors.deliver`,
+  what :meth:`Sensors.mocap` does with each measured frame), repeats the last one
+  (:meth:`Sensors.repeat`) or misses one (:meth:`Sensors.miss`): the public API a faulty link
+  (:mod:`firmware_sim.faults`) is written in.
 - Battery: terminal voltage through a first-order filter (time constant ``VOLTAGE_TAU``), no noise.
 
 All noise comes from one seeded ``numpy.random.Generator``: same seed, same flight.
@@ -61,6 +63,7 @@ class Sensors:
         self.accel = np.zeros(3)
         self.accel_bias = np.zeros(3)
         self.frame = 0
+        self.missed = 0  # frames that did not arrive (miss)
         self.voltage = 0.0
         self._last_pos = None
         self._v_tick = None
@@ -75,6 +78,7 @@ class Sensors:
         self.rates = x0[9:12].copy()
         self.voltage = voltage
         self.frame = 0
+        self.missed = 0
         self._v_tick = 0
 
     def _n(self, sigma: float, size=None):
@@ -87,19 +91,25 @@ class Sensors:
         first = (k0 // self.mocap_every + 1) * self.mocap_every
         return range(first, k1 + 1, self.mocap_every)
 
-    def mocap(self, state_then: np.ndarray) -> None:
-        """One mocap sample of the (delayed) plant state ``state_then``: measured, then
-        delivered (:meth:`deliver`)."""
+    def mocap(self, state_then: np.ndarray, tick: int | None = None) -> None:
+        """One mocap sample of the (delayed) plant state ``state_then``, taken at physics tick
+        ``tick`` (the harness says which; a faulty link times its faults by it): measured
+        (:meth:`measure`), then delivered (:meth:`deliver`)."""
+        self.deliver(*self.measure(state_then))
+
+    def measure(self, state_then: np.ndarray) -> tuple[np.ndarray, float]:
+        """The position and yaw a mocap frame of ``state_then`` measures (with noise)."""
         pos = state_then[0:3] + self._n(self.sim.mocap_noise, 3)
         yaw = float(state_then[8]) + self._n(self.sim.mocap_noise)
-        self.deliver(pos, yaw)
+        return pos, yaw
 
-    def deliver(self, pos, yaw: float, gap: int = 1) -> None:
+    def deliver(self, pos, yaw: float, gap: int = 1, interval: float | None = None) -> None:
         """A frame reaches the stack: position, yaw, the frame counter advanced by ``gap``
-        (frames since the last delivered one), and the filtered-difference velocity (the
-        difference over one mocap period, as a stack without a counter computes it)."""
+        (frames since the last delivered one), and the filtered-difference velocity: the
+        difference to the last delivered position over ``interval`` seconds (default one mocap
+        period, as a stack without a frame counter computes it)."""
         pos = np.asarray(pos, float)
-        raw = (pos - self._last_pos) / self.mocap_dt
+        raw = (pos - self._last_pos) / (self.mocap_dt if interval is None else interval)
         self.vel = self.vel + self.vel_alpha * (raw - self.vel)
         self._last_pos = pos
         self.pos, self.yaw = pos, float(yaw)
@@ -109,6 +119,11 @@ class Sensors:
         """The link repeats its last frame (the counter does not advance; the differenced
         velocity sees a zero difference)."""
         self.deliver(self._last_pos.copy(), self.yaw, gap=0)
+
+    def miss(self) -> None:
+        """A frame that does not arrive: nothing reaches the stack (position, yaw, velocity
+        estimate and frame counter hold); counted in ``missed``."""
+        self.missed += 1
 
     def imu(self, state_now: np.ndarray, specific_force=None) -> None:
         """Sample the IMU at the current plant state (and the accelerometer, given the

@@ -122,6 +122,7 @@ class Stepper:
 
     loops: list[Loop]
     meas: Measurements | None = None
+    instances: list | None = None  # the recorded solves (FlightStack(record=True))
 
     def _schedule(self, cfg: Config) -> None:
         """Take the base tick, the deadline policy and the target's time scale from ``cfg``."""

@@ -211,15 +211,15 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path, monkeypatch):
+def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path):
     path, changes = CASES[case]
     cfg = variant(root, path, **changes)
     # The analysis models the QPs' bounds, not the motors' PWM range [0, 1]: its verdict is
     # confirmed in a SIL flight without PWM saturation (the limits: tests/test_sim_ground.py).
-    import firmware_sim.harness as harness
-    monkeypatch.setattr(harness, "PWM_MAX", float("inf"))
+    from firmware_sim.harness import World
     stable = analyse(cfg, margins=False).stable
-    log = run_flight(cfg, "helix", "mpc", laws=c_laws(cfg, tmp_path), seed=1, duration=30.0)
+    log = run_flight(cfg, "helix", "mpc", laws=c_laws(cfg, tmp_path), seed=1, duration=30.0,
+                     world=World(pwm_max=float("inf")))
     c = log.columns
     err = np.sqrt((c["x"] - c["x_ref"]) ** 2 + (c["y"] - c["y_ref"]) ** 2 + (c["z"] - c["z_ref"]) ** 2)
     late = err[len(err) // 2:]  # the second half of the flight: settled, or not
@@ -241,14 +241,14 @@ def _late_error(log):
     return err[len(err) // 2:]
 
 
-def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path, monkeypatch):
+def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path):
     """The shipped stack with its observers: stable as analysed, and its computed margin on an
     extra unknown latency of the motion-capture frames brackets what the SIL flies. The
     observers keep their configured (nominal) delay; only the plant's frames are later."""
     import firmware_sim.harness as harness
     from firmware_sim.run import make_controller
     from firmware_sim.scenarios import scenario
-    monkeypatch.setattr(harness, "PWM_MAX", float("inf"))
+    unclipped = harness.World(pwm_max=float("inf"))
     cfg = parse(tomllib.loads((root / "config.toml").read_text()))
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy="count"))
     rep = analyse(cfg)
@@ -262,7 +262,7 @@ def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path, monk
         assert (ObservedCascade(cfg, extra_latency={"all": extra}).rho() < 1) == stable
         pcfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, mocap_latency=cfg.sim.mocap_latency + extra))
         sc = scenario("helix", cfg.sim, 30.0)
-        log = harness.fly(pcfg, sc, make_controller(cfg, "mpc", sc, laws), seed=1)
+        log = harness.fly(pcfg, sc, make_controller(cfg, "mpc", sc, laws), world=unclipped, seed=1)
         late = _late_error(log)
         if stable:
             assert np.all(np.isfinite(late)) and late.max() < 0.15, \

@@ -173,8 +173,8 @@ def test_se3_gets_the_baselines_gust_interval(cfg):
 
 def test_se3_flies_the_fault_catalogue_holding_through_skipped_solves(cfg):
     from firmware_sim.faults import FAULTS, SKIPPED, fly_fault
-    log, inj, ctl, _ = fly_fault(cfg, FAULTS["skip_10"], {}, seed=0, duration=5.0,
-                                 controller="se3")
+    log, inj, ctl = fly_fault(cfg, FAULTS["skip_10"], {}, seed=0, duration=5.0,
+                            controller="se3")
     assert isinstance(ctl, SE3)
     assert log.loops["se3"]["statuses"].get(SKIPPED) == 10
     C = log.columns

@@ -97,14 +97,23 @@ def test_skipping_law_applies_the_previous_plan():
     assert law2.plan.ravel().tolist() == [101, 102, 103, 103]
 
 
-def test_installed_restores_the_harness(shipped_cfg):
+def test_a_fault_flies_in_its_own_world(shipped_cfg):
+    """The faulty plant and sensors are built by the world the flight is given: nothing of
+    the harness changes, and the log says which PWM clip it flew with."""
     _, inj = F.realize(shipped_cfg, F.FAULTS["motor_70"], 0)
-    pwm = getattr(harness, "PWM_MAX", None)
-    with F.installed(inj, pwm_max=None if pwm is None else 7.0):
-        assert issubclass(harness.Plant, F.FaultyPlant) and harness.Plant.injection is inj
-        assert issubclass(harness.Sensors, F.FaultySensors)
-    assert harness.Plant is Plant and harness.Sensors is Sensors
-    assert getattr(harness, "PWM_MAX", None) == pwm
+    world = F.fault_world(inj, pwm_max=7.0)
+    plant = world.plant(shipped_cfg)
+    sensors = world.sensors(shipped_cfg.sim, np.random.default_rng(0), noise=False)
+    assert isinstance(plant, F.FaultyPlant) and plant.injection is inj
+    assert isinstance(sensors, F.FaultySensors) and sensors.injection is inj
+    assert world.pwm_max == 7.0 and F.fault_world(inj).pwm_max == harness.PWM_MAX == 1.0
+    before = dict(vars(harness))
+    log, _, _ = F.fly_fault(shipped_cfg, F.FAULTS["motor_70"], {}, seed=0, duration=0.5,
+                            controller="piv_stock", pwm_max=float("inf"))
+    assert log.pwm_max == float("inf") and np.max(log.columns["pwm1"]) > 0
+    assert vars(harness) == before
+    assert harness.fly.__kwdefaults__["world"] is harness.WORLD
+    assert (harness.WORLD.plant, harness.WORLD.sensors) == (Plant.from_config, Sensors)
 
 
 def test_mocap_loss_freezes_the_measurement(shipped_cfg):
@@ -112,8 +121,7 @@ def test_mocap_loss_freezes_the_measurement(shipped_cfg):
     for mode in ("stale", "drop"):
         f = F.Fault("loss", "mocap_loss", 0.1, at=0.051, jitter=0.0, mode=mode)
         _, inj = F.realize(shipped_cfg, f, 0)
-        cls = type("S", (F.FaultySensors,), {"injection": inj})
-        s = cls(sim, np.random.default_rng(0), noise=False)
+        s = F.FaultySensors(sim, np.random.default_rng(0), noise=False, injection=inj)
         x = np.zeros(17)
         s.reset(x, 16.0)
         every = s.mocap_every
@@ -121,11 +129,12 @@ def test_mocap_loss_freezes_the_measurement(shipped_cfg):
         for k in s.mocap_ticks(0, int(round(0.3 / sim.physics_dt))):
             x = x.copy()
             x[0] = 1.0 * k * sim.physics_dt  # flying at 1 m/s in x
-            s.mocap(x)
+            s.mocap(x, k)
             seen.append((k * sim.physics_dt, s.pos[0], s.vel[0]))
         t, px, vx = map(np.array, zip(*seen))
         lost = (t >= inj.loss[0]) & (t < inj.loss[1])
-        assert s.lost == lost.sum() == 12  # 0.1 s at 120 Hz
+        assert inj.lost == lost.sum() == 12  # 0.1 s at 120 Hz
+        assert s.missed == (12 if mode == "drop" else 0)  # a dropped frame is missed
         assert np.all(px[lost] == px[np.flatnonzero(lost)[0] - 1])  # frozen at the last sample
         if mode == "stale":
             assert vx[lost][-1] < 0.01  # zero differences: the estimate decays
@@ -161,7 +170,7 @@ def test_faulty_plant_weakens_a_motor_and_sags_the_battery(shipped_cfg):
     ref = Plant.from_config(cfg)
     for name in ("motor_70", "battery_14.4"):
         _, inj = F.realize(cfg, F.FAULTS[name], 3)
-        p = type("P", (F.FaultyPlant,), {"injection": inj}).from_config(cfg)
+        p = F.FaultyPlant.from_config(cfg, inj)
         x0 = p.hover_state(np.zeros(3))
         p.x, ref.x = x0.copy(), x0.copy()
         pwm = np.full(4, 0.7)

@@ -12,7 +12,6 @@ from typing import Sequence
 
 import numpy as np
 
-from .. import harness
 from ..harness import FlightLog, fly
 from ..metrics import at_clip, deviation, pwm, summarize
 from ..scenarios import LOG_DT
@@ -52,7 +51,7 @@ def flight_metrics(log: FlightLog, diverge_m: float) -> dict:
     flying = np.ones(len(t), bool) if log.crashed_t is None else t < log.crashed_t
     p = pwm(log)
     with np.errstate(invalid="ignore"):
-        sat = np.any(at_clip(p, harness.PWM_MAX) | (p <= 1e-9), axis=1) & flying
+        sat = np.any(at_clip(p, log.pwm_max) | (p <= 1e-9), axis=1) & flying
     ok = finite and log.crashed_t is None and max_dev <= diverge_m
     r = s["rmse"]
     return {"status": "ok" if ok else "diverged", "rmse_x": r["x"], "rmse_y": r["y"],
