@@ -421,8 +421,11 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
                 parts.append(f"{real} {nm}_g0[{b.g0.size}] = {_vector(prec, b.g0)};")
         else:
             grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
-            if np.any(b.F4 != 0):
-                grad.append(b.F4)
+            names = ["F1 (row-major)", "T (Toeplitz)", "R2"]
+            for g, what in ((b.F4, "F4"), (b.Dt, "Dt"), (b.WN, "WN (row-major)")):
+                if np.any(g != 0):
+                    grad.append(g.ravel())
+                    names.append(what)
             nub = len(b.umap)
             parts += [
                 f"static const {_index_type(data.n_param)} {nm}_pmap[{len(b.pmap)}] = "
@@ -433,8 +436,7 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
             if np.any(b.g0[:nub] != 0):
                 parts.append(f"{real} {nm}_k0[{nub}] = {_vector(prec, b.g0[:nub])};")
             parts += [
-                "/* the gradient: F1 (row-major), T (Toeplitz), R2" +
-                (", F4 */" if len(grad) == 4 else " */"),
+                f"/* the gradient: {', '.join(names)} */",
                 f"{real} {nm}_grad[{sum(g.size for g in grad)}] = "
                 f"{_vector(prec, np.concatenate(grad))};",
             ]
@@ -451,9 +453,11 @@ def render_source(cfg: Config, data: LawData, prec: Precision) -> str:
         nm = f"ctl_b{k}"
         nxb, nyb = (len(b.xmap), len(b.ymap)) if size else (0, 0)
         grad = f"{nm}_grad" if size else "0"
+        more = "".join(f", .{flag} = 1" for flag, g in (("has_d", b.Dt), ("has_wn", b.WN))
+                       if size and np.any(g != 0))
         parts.append(
             f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nxb}, .ny = {nyb}, .nz = {b.nz}, "
-            f".packed = {int(size)}, .has_f4 = {int(size and bool(np.any(b.F4 != 0)))},\n"
+            f".packed = {int(size)}, .has_f4 = {int(size and bool(np.any(b.F4 != 0)))}{more},\n"
             f"      .map = {nm}_map, .grad = {grad}, .M = {nm}_M, .bounds = {nm}_bounds }},")
     parts += [
         "};",

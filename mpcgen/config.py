@@ -417,11 +417,6 @@ def _controller(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerS
     if optimize not in ("speed", "size"):
         raise ConfigError(f"{key}.optimize", optimize, '"speed" or "size"')
     terminal = _terminal(f"{key}.terminal", t["terminal"], nx) if "terminal" in t else None
-    if optimize == "size":  # its Toeplitz gradient holds only the stage terms of y = C x
-        if terminal is not None:
-            raise ConfigError(f"{key}.terminal", t["terminal"], 'no terminal cost with optimize = "size"')
-        if isinstance(model, MatrixModel) and model.D is not None and np.any(model.D != 0):
-            raise ConfigError(f"{key}.model.D", model.D.tolist(), 'D = 0 with optimize = "size"')
     from .config_constraints import constraint_keys  # it reads with this module's helpers
 
     extra = constraint_keys(key, t, nx, nu, ny, N)

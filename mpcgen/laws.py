@@ -24,7 +24,7 @@ import scipy.linalg
 import scipy.optimize
 import scipy.sparse as sp
 
-from .condense import CondensedQP, ConstraintRows, condense, constraint_rows, dare_terminal_weight
+from .condense import CondensedQP, ConstraintRows, condense, constraint_rows, dare_terminal_weight, steady_state_map
 from .config import Config, ConfigError, ControllerSpec, Law, Vehicle
 from .discretise import DiscreteModel, discrete_model
 
@@ -43,7 +43,10 @@ class Block:
 
     The moves of the inputs ``umap`` share no cost term with the other inputs' moves, so
     they form a QP of their own: gradient ``f = F1 x[xmap] + Σ_{i>=m} T[i-m] w_i[ymap] +
-    R2 ud[umap] + F4`` for move m, unconstrained optimum ``-M f``.
+    Dt w_{m-1}[ymap] (m >= 1) + WN[m] w_{N-1}[ymap] + R2 ud[umap] + F4`` for move m
+    (w_i the reference of step i+1), unconstrained optimum ``-M f``. ``Dt = -2 DᵀQ`` is the
+    feedthrough's share (move m is in the output of step m), ``WN`` what the last reference
+    adds: the terminal term's and the feedthrough of the last move, held at step N.
     """
 
     umap: tuple[int, ...]
@@ -54,6 +57,8 @@ class Block:
     T: np.ndarray  # (N, nu_b, ny_b)
     R2: np.ndarray  # (nu_b, nu_b)
     F4: np.ndarray  # (nz_b,)
+    Dt: np.ndarray  # (nu_b, ny_b): -2 D'Q of the block (zeros without feedthrough)
+    WN: np.ndarray  # (nz_b, ny_b): the last reference's own gain (zeros without P and D)
     M: np.ndarray  # (nz_b, nz_b)
     lb: np.ndarray  # (nu_b,)
     ub: np.ndarray
@@ -145,31 +150,52 @@ class LawData:
     @cached_property
     def blocks(self) -> tuple[Block, ...]:
         """The QP split into independent blocks (one block when it does not separate)."""
-        s, q, m = self.spec, self.qp, self.model
+        s, q = self.spec, self.qp
         nu, N = s.nu, s.N
-        # T[d] = -2 B'(A')^d C'Q, so that F2 = the block-Toeplitz arrangement of the T[d]
-        T = np.zeros((N, nu, s.ny))
-        AtCQ = m.C.T @ s.Q
-        for d in range(N):
-            T[d] = -2 * m.B.T @ AtCQ
-            AtCQ = m.A.T @ AtCQ
+        T, Dt, WN = self.gradient_terms
         out = []
         for grp in _input_groups(q.H, nu, N):
             rows = np.array([mm * nu + a for mm in range(N) for a in grp])
             F1 = q.F1[rows]
             xmap = tuple(int(j) for j in np.flatnonzero(np.abs(F1).max(axis=0) > 0)) or (0,)
-            Tb = T[:, grp, :]
-            ymap = tuple(int(j) for j in np.flatnonzero(np.abs(Tb).max(axis=(0, 1)) > 0)) or (0,)
+            Tb, Dtb, WNb = T[:, grp, :], Dt[grp], WN[rows]
+            reads = np.abs(Tb).max(axis=(0, 1)) + np.abs(Dtb).max(axis=0) + np.abs(WNb).max(axis=0)
+            ymap = tuple(int(j) for j in np.flatnonzero(reads > 0)) or (0,)
             Gb = self.G[rows]
             pmap = tuple(int(j) for j in np.flatnonzero(np.abs(Gb).max(axis=0) > 0)) or (0,)
             out.append(Block(
                 pmap=pmap, G=Gb[:, list(pmap)], g0=self.g0[rows],
                 umap=tuple(grp), xmap=xmap, ymap=ymap, rows=rows, F1=F1[:, list(xmap)],
                 T=Tb[:, :, list(ymap)], R2=-2 * s.R[np.ix_(grp, grp)], F4=q.F4[rows],
+                Dt=Dtb[:, list(ymap)], WN=WNb[:, list(ymap)],
                 M=_sym(solve_refined(q.H[np.ix_(rows, rows)], np.eye(rows.size))),
                 lb=s.u_min[grp], ub=s.u_max[grp],
             ))
         return tuple(out)
+
+    @cached_property
+    def gradient_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``T`` (N, nu, ny), ``Dt`` (nu, ny), ``WN`` (nz, ny): the reference term of the
+        gradient, ``F2 w`` with move m's rows ``Σ_{i>=m} T[i-m] w_i + Dt w_{m-1} (m >= 1) +
+        WN[m] w_{N-1}`` (w_i the reference of step i+1): ``T[d] = -2 B'(A')^d C'Q`` from the
+        outputs' dependence on the moves, ``Dt = -2 D'Q`` (step m's output holds move m), and
+        in ``WN`` the terminal term ``-2 (A^(N-1-m) B)' P S`` and the last move's feedthrough
+        again (held at step N)."""
+        s, q, m = self.spec, self.qp, self.model
+        nu, N, ny = s.nu, s.N, s.ny
+        T = np.zeros((N, nu, ny))
+        AtCQ = m.C.T @ s.Q
+        for d in range(N):
+            T[d] = -2 * m.B.T @ AtCQ
+            AtCQ = m.A.T @ AtCQ
+        Dt = -2 * m.D.T @ s.Q if m.D is not None else np.zeros((nu, ny))
+        WN = np.zeros((N * nu, ny))
+        WN[(N - 1) * nu:] += Dt
+        if q.P is not None:
+            S, _ = steady_state_map(m)
+            last = slice((N - 1) * m.nx, N * m.nx)
+            WN += -2 * q.Psi[last].T @ q.P @ S
+        return T, Dt, WN
 
     @cached_property
     def rows(self) -> ConstraintRows | None:

@@ -18,8 +18,11 @@ def _toml_vector(v) -> str:
     return "[" + ", ".join(repr(float(e)) for e in np.ravel(v)) + "]"
 
 
-def random_controller_toml(rng, name: str, law: str = "qp") -> str:
-    """A random, reasonably conditioned LTI controller given as matrices."""
+def random_controller_toml(rng, name: str, law: str = "qp", feedthrough: bool = False,
+                           terminal: str | None = None) -> str:
+    """A random, reasonably conditioned LTI controller given as matrices; with
+    ``feedthrough`` a random D, with ``terminal`` ``"dare"`` or ``"matrix"`` (a random
+    positive definite P) a terminal cost."""
     nx, nu, ny = int(rng.integers(1, 9)), int(rng.integers(1, 4)), int(rng.integers(1, 4))
     N = int(rng.integers(1, 31))
     A = rng.normal(size=(nx, nx))
@@ -42,11 +45,20 @@ def random_controller_toml(rng, name: str, law: str = "qp") -> str:
         "u_min = @UMIN@",
         "u_max = @UMAX@",
         f'law = "{law}"',
+    ]
+    if terminal == "dare":
+        lines.append('terminal = "dare"')
+    elif terminal == "matrix":
+        Lp = rng.normal(size=(nx, nx))
+        lines.append(f"terminal = {_toml_matrix(Lp @ Lp.T + 0.5 * np.eye(nx))}")
+    lines += [
         f"[controllers.{name}.model]",
         f"A = {_toml_matrix(A)}",
         f"B = {_toml_matrix(B)}",
         f"C = {_toml_matrix(C)}",
     ]
+    if feedthrough:
+        lines.append(f"D = {_toml_matrix(rng.normal(size=(ny, nu)))}")
     if rng.integers(0, 2):
         lines.append(f"affine = {_toml_vector(rng.normal(size=nx) * 0.1)}")
     text = "\n".join(lines) + "\n"

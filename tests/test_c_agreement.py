@@ -81,6 +81,32 @@ def test_random_lti_controllers_agree(route, seed, tmp_path):
         assert share > 0.05, f"{what}: bounds were active in only {share:.0%} of instances"
 
 
+# feedthrough D and a terminal cost (DARE or a given P), on both routes: the size route's
+# gradient then has the feedthrough band and the last reference's own gain (WN) besides T
+@pytest.mark.parametrize("route, seed", [(r, s) for r in ("speed", "size") for s in range(200, 204)])
+def test_feedthrough_and_terminal_controllers_agree(route, seed, tmp_path):
+    from mpcgen.bench import size_route
+
+    rng = np.random.default_rng(seed)
+    kinds = [(True, None), (False, "dare"), (True, "dare"), (True, "matrix")]
+    text = "".join(random_controller_toml(rng, f"t{route[1]}{seed % 100}_{k}", feedthrough=D,
+                                          terminal=P) for k, (D, P) in enumerate(kinds))
+    path = tmp_path / "random.toml"
+    path.write_text(text)
+    cfg = load(path) if route == "speed" else size_route(load(path))
+    datas = all_law_data(cfg)
+    for name, (D, P) in zip(cfg.controllers, kinds):  # the configs carry what they claim
+        assert (datas[name].model.D is not None) == D and (datas[name].qp.P is not None) == (P is not None)
+    mod = compile_config(cfg, tmp_path / "build")
+    res = check_agreement(mod, cfg, N_INSTANCES // 4, 1.0, rng)
+    for name, (e, q, share) in res.items():
+        s = cfg.controllers[name]
+        what = f"{name} (nx {s.nx}, nu {s.nu}, ny {s.ny}, N {s.N}, {s.optimize})"
+        assert e <= 1e-12, f"{what}: explicit differs by {e:.3g}"
+        assert q <= 1e-9, f"{what}: QP differs by {q:.3g}"
+        assert share > 0.05, f"{what}: bounds were active in only {share:.0%} of instances"
+
+
 def test_float_build_agrees_where_conditioning_allows(shipped_cfg, tmp_path):
     mod = compile_config(shipped_cfg, tmp_path, precision="float")
     datas = all_law_data(shipped_cfg)

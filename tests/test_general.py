@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from mpcgen.api import parse as api_parse
 from mpcgen.cli import main
 from mpcgen.condense import condense, steady_state_map
 from mpcgen.config import load, parse
@@ -96,6 +97,33 @@ def test_condensed_cost_with_feedthrough_and_terminal_equals_rollout(seed):
         xi = d.A @ xi + d.B @ u[i] + d.c
         ys.append(d.C @ xi + d.Dm @ u[min(i + 1, N - 1)] + d.em)
     np.testing.assert_allclose(Yx @ x + Yu @ u.ravel() + Yc, np.concatenate(ys), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_size_route_reference_terms_rebuild_the_condensed_f2(seed):
+    """The size route's reference term (Toeplitz T, feedthrough band Dt, last-reference gain
+    WN) is the condensed F2, with feedthrough and a terminal cost (DARE or a given P)."""
+    rng = np.random.default_rng(seed)
+    for k in range(6):
+        nx, nu, ny, N = (int(v) for v in rng.integers(1, [6, 4, 4, 9]))
+        A = rng.normal(size=(nx, nx))
+        model = {"A": 0.9 * A / max(1.0, np.abs(np.linalg.eigvals(A)).max()), "discrete": True,
+                 "B": rng.normal(size=(nx, nu)), "C": rng.normal(size=(ny, nx))}
+        if k % 2:
+            model["D"] = rng.normal(size=(ny, nu))
+        c = {"Ts": 0.1, "N": N, "Q": rng.random(ny) + 0.1, "R": rng.random(nu) + 0.5,
+             "u_min": [-1.0] * nu, "u_max": [1.0] * nu, "model": model, "optimize": "size",
+             "terminal": ["dare", np.eye(nx) * 2.0, None][k % 3]}
+        c = {key: v for key, v in c.items() if v is not None}
+        d = law_data(api_parse({"controllers": {"c": c}}).controllers["c"], None)
+        T, Dt, WN = d.gradient_terms
+        F2 = np.zeros_like(d.qp.F2)
+        for m in range(N):
+            for i in range(N):
+                blk = (T[i - m] if i >= m else 0.0) + (Dt if i == m - 1 else 0.0)
+                blk = blk + (WN[m * nu:(m + 1) * nu] if i == N - 1 else 0.0)
+                F2[m * nu:(m + 1) * nu, i * ny:(i + 1) * ny] = blk
+        assert np.abs(F2 - d.qp.F2).max() <= 1e-12 * (1 + np.abs(d.qp.F2).max()), (seed, k)
 
 
 def test_steady_state_of_a_consistent_reference_is_an_equilibrium_with_that_output():
@@ -291,8 +319,6 @@ def test_terminal_errors_are_one_line(model_dir, capsys):
     one_line_error(capsys, ["check", "--no-certify", p], "controllers.c.terminal", '"dare"')
     p.write_text(controller_toml(base, "terminal = [[1.0, 0.0]]"))
     one_line_error(capsys, ["check", "--no-certify", p], "controllers.c.terminal", "1x1")
-    p.write_text(controller_toml(base, 'terminal = "dare"\noptimize = "size"'))
-    one_line_error(capsys, ["check", "--no-certify", p], "controllers.c.terminal", "size")
     # an unstabilisable model has no stabilising Riccati solution
     p.write_text(controller_toml("A = [[1.0, 0.0], [0.0, 2.0]]\nB = [[1.0], [0.0]]\nC = [[1.0, 1.0]]",
                                  'terminal = "dare"'))

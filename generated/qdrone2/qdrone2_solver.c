@@ -71,7 +71,8 @@ static void qdrone2_col_axpy(const qdrone2_block *b, int c, mpcgen_real alpha, m
 }
 
 #if QDRONE2_SIZE_ROUTE /* the speed route computes it in the controllers' code */
-/* The gradient of the block's cost at zero moves, f = F1 x + T w + R2 ud + F4, into f[nz]. */
+/* The gradient of the block's cost at zero moves, f = F1 x + T w + R2 ud + F4 (+ Dt, WN
+ * terms: see qdrone2_block), into f[nz]. */
 static void qdrone2_gradient(const qdrone2_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                          mpcgen_real *f)
 {
@@ -79,6 +80,9 @@ static void qdrone2_gradient(const qdrone2_block *b, const mpcgen_real *p, int n
     const mpcgen_real *x = p, *w = p + nx_all, *ud = p + nx_all + b->N * ny_all;
     const mpcgen_real *F1 = b->grad, *T = F1 + n * nx, *R2 = T + b->N * nu * ny;
     const mpcgen_real *F4 = b->has_f4 ? R2 + nu * nu : 0;
+    const mpcgen_real *Dt = b->has_d ? R2 + nu * nu + (F4 ? n : 0) : 0;
+    const mpcgen_real *WN = b->has_wn ? R2 + nu * nu + (F4 ? n : 0) + (Dt ? nu * ny : 0) : 0;
+    const mpcgen_real *wN = w + (b->N - 1) * ny_all;
     const int *umap = b->map, *xmap = umap + nu, *ymap = xmap + nx;
     int m, a, c, i, j;
     for (m = 0; m < b->N; ++m) {
@@ -104,6 +108,17 @@ static void qdrone2_gradient(const qdrone2_block *b, const mpcgen_real *p, int n
                     for (c = 0; c < ny; ++c) {
                         acc += Td[c] * wi[ymap[c]];
                     }
+                }
+            }
+            if (Dt && m > 0) { /* the output of step m holds move m (feedthrough) */
+                const mpcgen_real *wi = w + (m - 1) * ny_all;
+                for (c = 0; c < ny; ++c) {
+                    acc += Dt[a * ny + c] * wi[ymap[c]];
+                }
+            }
+            if (WN) { /* the last reference: terminal cost, the held move's feedthrough */
+                for (c = 0; c < ny; ++c) {
+                    acc += WN[r * ny + c] * wN[ymap[c]];
                 }
             }
             f[r] = acc;

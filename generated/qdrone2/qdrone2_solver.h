@@ -28,8 +28,11 @@ extern "C" {
  * MPC's roll, pitch and yaw. Each block is solved on its own, with its own small data.
  *
  * For block moves z (move m of block input a at z[m*nu + a]) the gradient of the cost is
- *     f = F1 x_b + sum_{i >= m} T[i-m] w_b(i) + R2 ud_b (per move) + F4,
- * with T[d] = -2 B'(A')^d C'Q (a Toeplitz form of the paper's F2), and the unconstrained
+ *     f = F1 x_b + sum_{i >= m} T[i-m] w_b(i) + R2 ud_b (per move) + F4
+ *         [+ Dt w_b(m-1) for m >= 1] [+ WN[m] w_b(N-1)],
+ * with T[d] = -2 B'(A')^d C'Q (a Toeplitz form of the paper's F2; w_b(i) the reference of
+ * step i+1), Dt = -2 D'Q with feedthrough D, and WN the last reference's own gain (the
+ * terminal cost's, and the feedthrough of the last move held at step N), and the unconstrained
  * optimum is z_unc = -M f with M = inv(H_b). That is the "size" route (optimize = "size"):
  * the default "speed" route stores the product G = -M [F1 F2 F3] instead and computes
  * z_unc = G p + g0 in one dense product over the parameters the block reads, in code
@@ -42,11 +45,14 @@ typedef struct {
     int ny;                    /* outputs its gradient reads (size route) */
     int nz;                    /* N * nu */
     int packed;                /* 0: M full, row-major (speed route); 1: packed (size route) */
-    int has_f4;                /* 1: grad ends with F4 (the model's affine term) */
+    int has_f4;                /* 1: grad holds F4 (the model's affine term) */
+    int has_d;                 /* 1: grad holds Dt (feedthrough D) */
+    int has_wn;                /* 1: grad holds WN (terminal cost or feedthrough) */
     const int *map;            /* umap [nu]: controller input of each block input; then (size
                                   route) xmap [nx]: controller states, ymap [ny]: outputs */
     const mpcgen_real *grad;   /* size route: F1 [nz * nx] row-major, T [N * nu * ny] (T[d][a][c]),
-                                  R2 [nu * nu] (-2 R of the block inputs), F4 [nz] if has_f4 */
+                                  R2 [nu * nu] (-2 R of the block inputs), F4 [nz] if has_f4,
+                                  Dt [nu * ny] if has_d, WN [nz * ny] row-major if has_wn */
     const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
     const mpcgen_real *bounds; /* [4 nu] default bounds: lb, ub, then lbt = lb - TOL (1 + |lb|)
