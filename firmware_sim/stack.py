@@ -111,8 +111,8 @@ class FlightStack(Stepper):
     cfg : mpcgen.config.Config
         The quadrotor config (its three controllers, ``[sim]`` for the sensing and timing).
     laws : dict
-        Controller name -> law (:func:`firmware_sim.run.make_laws`: the compiled C or the
-        Python reference, each with its observer).
+        Controller name -> law (:func:`mpcgen.compile` or :func:`firmware_sim.run.make_laws`:
+        the compiled C or the Python reference, each with its observer).
     scenario : object with ``position(times) -> (n, 3)``
         The position reference (a :class:`~firmware_sim.scenarios.Scenario`).
     """
@@ -133,7 +133,7 @@ class FlightStack(Stepper):
                 raise ValueError(f"no law for controller {spec.name!r}")
             if spec.observer is not None and getattr(laws[spec.name], "observer", None) is None:
                 raise ValueError(f"controller {spec.name!r} has an observer table but its law no "
-                                 "observer (build the laws with firmware_sim.run.make_laws)")
+                                 "observer (build the laws with mpcgen.compile)")
             specs.append(spec)
         self.alt, self.xy, self.att = specs
         self.laws = {s.name: laws[s.name] for s in specs}

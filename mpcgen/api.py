@@ -168,6 +168,13 @@ class Controller:
         self.status = None
 
     @property
+    def observer(self):
+        """The controller's observer (``[controllers.NAME.observer]``; the generated
+        ``NAME_observer`` or its Python reference), or None: ``update(y, fresh, u)`` at the
+        sensor rate, then ``mpc_input(u_ref)`` gives the MPC's state and input target."""
+        return getattr(self._law, "observer", None)
+
+    @property
     def plan(self) -> np.ndarray:
         """The plan of the last solve, (N, nu): its first row is the returned input."""
         return np.asarray(self._law.plan, dtype=float).reshape(self.spec.N, self.spec.nu).copy()
@@ -201,13 +208,14 @@ def compile(config: Config | str | Path | dict, *, backend: str = "c",
     elif isinstance(config, dict):
         config = parse(config)
     if backend == "python":
-        from .laws import PythonLaw, law_data
+        from .laws import PythonLaw, python_laws
 
-        return {n: Controller(s, PythonLaw(law_data(s, config.vehicle)), lambda law: PythonLaw(law.data))
+        laws = python_laws(config)  # each with its observer
+        return {n: Controller(s, laws[n], lambda law: PythonLaw(law.data, law.observer))
                 for n, s in config.controllers.items()}
     if backend != "c":
         raise ValueError(f'backend: got {backend!r}, expected "c" or "python"')
-    from .runtime import CController, CLaw, compile_config
+    from .runtime import CLaw, compile_config, laws_of_module
 
     mod = compile_config(config, Path(build_dir) if build_dir is not None else None, precision)
 
@@ -215,4 +223,5 @@ def compile(config: Config | str | Path | dict, *, backend: str = "c",
         law.ctl.init()
         return law
 
-    return {n: Controller(s, CLaw(CController(mod, n), s), reset) for n, s in config.controllers.items()}
+    laws = laws_of_module(mod, config)  # each with its observer
+    return {n: Controller(s, laws[n], reset) for n, s in config.controllers.items()}

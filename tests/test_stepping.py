@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import mpcgen
 from firmware_sim import FlightStack, Measurements, mix, pwm
 from firmware_sim.harness import fly
 from firmware_sim.plant import Plant
@@ -70,8 +71,9 @@ def test_a_loop_of_its_own_flies_the_harness_flight():
     cfg = _cfg()
     sc = scenario("helix", cfg.sim, duration=2.0)
     log = fly(cfg, sc, FlightStack(cfg, make_laws(cfg, "python"), sc), noise=False)
-    # When a loop that is not the harness's flies it through step() at every physics tick
-    X, U = own_loop(cfg, sc, FlightStack(cfg, make_laws(cfg, "python"), sc))
+    # When a loop that is not the harness's flies it through step() at every physics tick,
+    # on the laws of the public API
+    X, U = own_loop(cfg, sc, FlightStack(cfg, mpcgen.compile(cfg, backend="python"), sc))
     # Then states and commands are the harness's, sample for sample
     idx = np.arange(0, len(X), int(round(LOG_DT / cfg.sim.physics_dt)))
     assert len(idx) == log.samples
