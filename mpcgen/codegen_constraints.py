@@ -5,7 +5,7 @@ A controller with output bounds, rate bounds, a rate weight or ``[[constraint]]`
 K of the unconstrained plan over [x; w; ud; u_prev], the rows G and W = G M of
 :class:`mpcgen.condense.ConstraintRows`, the rows' sides and their state shares E) followed
 by ``templates/controller_general.c``. The config's shared solver gets
-``templates/solver_general.c`` appended (:func:`solver_parts`). Whatever ``optimize`` says,
+``templates/solver_general.h`` and ``solver_general.c`` appended. Whatever ``optimize`` says,
 these controllers use this one dense form.
 """
 
@@ -17,36 +17,6 @@ import numpy as np
 
 from .laws import LawData
 
-GENERAL_DECLS = """
-/*
- * The general-inequality QP of one controller (cfg_general_qp, in CFG_solver.c):
- * min 1/2 z'Hz + f'z subject to lo <= G z <= hi over z = [moves; slacks], from the
- * unconstrained optimum s->zunc = -M f (M = inv(H)).
- */
-typedef struct {
-    int nz;                  /* variables: the nm moves, then the slacks */
-    int nm;                  /* moves */
-    int m;                   /* rows */
-    const mpcgen_real *G;    /* [m * nm] the rows over the moves, row-major */
-    const mpcgen_real *W;    /* [m * nm] row r is (M G_r') over the moves */
-    const int *nxt;          /* [m] the row of the same constraint one step later (>= r) */
-    const int *slack;        /* [m] the slack of a soft row (its entry coef[r]), -1: none */
-    const mpcgen_real *coef; /* [m] */
-    const mpcgen_real *hs;   /* [nz - nm] M's slack diagonal, 1 / (2 rho) */
-    const int *span;         /* [2 m] first and one past the last nonzero move entry of row r */
-} cfg_general;
-
-/* The optimum into z[nz] (s: list, mult, L, tmp, dvec, zdir of nz entries, zunc), sides
- * lo, hi [m] (+-Inf: absent) and the same widened by the tolerance, lot, hit; active[m]
- * (0, +1 at hi, -1 at lo) is the warm start when warm != 0 and receives the active set.
- * Returns a CFG_ status: CFG_INFEASIBLE when no z meets every row. */
-int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_real *hi,
-                   const mpcgen_real *lot, const mpcgen_real *hit, signed char *active,
-                   mpcgen_real *z, int max_iter, int warm, int *iters, const cfg_scratch *s);
-
-"""
-GENERAL_STATUS = "#define CFG_INFEASIBLE (-3)\n"
-
 # Smallest Schur complement of a row against the active rows, relative to its diagonal of
 # S = G M G', below which the row counts as dependent on them. Larger than the box path's
 # pivot tolerance: S is formed from the rounded W = G M, and the rate, input and output rows
@@ -54,12 +24,9 @@ GENERAL_STATUS = "#define CFG_INFEASIBLE (-3)\n"
 GENERAL_PIVOT_TOL = {"double": 1e-10, "float": 1e-4}
 
 
-def solver_parts(any_general: bool, templates, prec) -> tuple[str, str, str]:
-    """(status line, declarations for CFG_solver.h, code appended to CFG_solver.c)."""
-    if not any_general:
-        return "", "", ""
-    tol = f"#define CFG_GPIVOT_TOL {prec.literal(GENERAL_PIVOT_TOL[prec.name])} /* general rows */\n"
-    return GENERAL_STATUS, GENERAL_DECLS, tol + (templates / "solver_general.c").read_text()
+def general_pivot_tol(prec) -> str:
+    """The general path's line of the solver's configuration (CFG_GPIVOT_TOL)."""
+    return f"#define CFG_GPIVOT_TOL {prec.literal(GENERAL_PIVOT_TOL[prec.name])} /* general rows */"
 
 
 def _literal(prec, v: float) -> str:
@@ -126,28 +93,33 @@ def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> s
         protos += ["", "/* Output bounds: y_min[j] <= y_i[j] <= y_max[j], i = 1..N (+-Inf: none). */",
                    f"int {s.name}_set_y_bounds({s.name}_workspace *ws, const mpcgen_real *y_min, "
                    "const mpcgen_real *y_max);"]
-    from .codegen import _about, _cascade_text  # codegen imports this module
+    from .c_text import real_type
+    from .codegen_header import about, cascade_text  # which imports this module
 
     def init(v, inward=0):
         return "{" + ", ".join(prec.literal(e, inward) for e in v) + "}"
 
     tmpl = string.Template((templates / "controller_general.h").read_text())
     return tmpl.substitute(
-        banner=banner, about=_about(cfg, data), P=s.name.upper(), p=s.name, name=s.name,
+        banner=banner, about=about(cfg, data), P=s.name.upper(), p=s.name, name=s.name,
         cfg=cfg.name, u_min=init(s.u_min, 1), u_max=init(s.u_max, -1), u_ref=init(s.u_ref),
-        cascade=_cascade_text(cfg, s.name)[0],
+        cascade=cascade_text(cfg, s.name)[0],
         nx=s.nx, nu=s.nu, ny=s.ny, N=s.N, nz=data.nz, nv=rows.G.shape[1],
         nslack=rows.slack_weight.size, nc=rows.m, rows=summary, np=data.n_param,
         Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter, guard=f"{s.input_guard:g}",
         states=", ".join(lab["states"]), inputs=", ".join(lab["inputs"]),
         outputs=", ".join(lab["outputs"]),
         setter_protos="\n".join(protos) + ("\n" if protos else ""),
+        real_type=real_type(prec), sp=" " * len(s.name),
+        internal_reals=6 * rows.m + 6 * rows.G.shape[1] + rows.G.shape[1] * (rows.G.shape[1] + 1) // 2,
     )
 
 
-def render_general_source(cfg, data: LawData, prec, banner: str, templates, prefix) -> str:
+def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> str:
     """``NAME.c`` of a general controller."""
-    from .codegen import _cascade_text  # codegen imports this module
+    from .c_names import define_block, macros_defined, template_names
+    from .c_text import comment
+    from .codegen_header import cascade_text  # which imports this module
 
     s, rows = data.spec, data.rows
     lit = prec.literal
@@ -171,12 +143,9 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         span += [int(nzr[0]), int(nzr[-1]) + 1] if nzr.size else [0, 0]
     first = {k: int(np.flatnonzero(rows.kind == k)[0]) if np.any(rows.kind == k) else 0
              for k in (1, 2)}
-    parts = [
-        f"/* {banner} */",
-        "#include <math.h>",
-        f'#include "{s.name}.h"',
-        "",
-        "/* Private constants of this controller. */",
+    p, P = s.name, s.name.upper()
+    config = [
+        "/* The configuration of templates/controller_general.c for this controller. */",
         f"#define CTL_FABS {prec.fabs}",
         f"#define CTL_ZERO {lit(0.0)}",
         f"#define CTL_ONE {lit(1.0)}",
@@ -187,39 +156,54 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates, pref
         f"#define CTL_HAS_Y {int(s.y_min is not None)}",
         f"#define CTL_ROW_DU {first[1]} /* first rate row */",
         f"#define CTL_ROW_Y {first[2]} /* first output row */",
-        f"#define CTL_K0(i) {'ctl_k0[i]' if has_k0 else 'CTL_ZERO'}",
+        f"#define CTL_K0(i) {f'{p}_k0[i]' if has_k0 else 'CTL_ZERO'}",
+    ]
+    template = (templates / "controller_general.c").read_text()
+    names = template_names(template, "ctl", macros_defined("\n".join(config)))
+    parts = [
+        f"/* {banner} */",
+        "#include <math.h>",
+        f'#include "{p}.h"',
+        f'#include "{cfg.name}_solver.h"',
         "",
-        "/* The configured inputs (NAME.h) and the safe output: u_ref clipped to the bounds. */",
-        "const mpcgen_real ctl_u_min[CTL_NU] = CTL_U_MIN;",
-        "const mpcgen_real ctl_u_max[CTL_NU] = CTL_U_MAX;",
-        "const mpcgen_real ctl_u_ref[CTL_NU] = CTL_U_REF;",
-        *_cascade_text(cfg, s.name)[1],
-        f"{real} ctl_uref_clipped[CTL_NU] = {_vec(prec, u_safe)};",
+        *config,
+        "",
+        f"/* The configured inputs ({p}.h) and the safe output: u_ref clipped to the bounds. */",
+        f"const mpcgen_real {p}_u_min[{P}_NU] = {P}_U_MIN;",
+        f"const mpcgen_real {p}_u_max[{P}_NU] = {P}_U_MAX;",
+        f"const mpcgen_real {p}_u_ref[{P}_NU] = {P}_U_REF;",
+        *cascade_text(cfg, s.name)[1],
+        f"{real} {p}_uref_clipped[{P}_NU] = {_vec(prec, u_safe)};",
         "",
         f"/* unconstrained plan K [x; w; ud; u_prev] + k0, K column-major ({data.nz} x {K.shape[1]}) */",
-        f"{real} ctl_K[{K.size}] = {_vec(prec, K.T)};",
+        f"{real} {p}_K[{K.size}] = {_vec(prec, K.T)};",
     ]
     if has_k0:
-        parts.append(f"{real} ctl_k0[{data.nz}] = {_vec(prec, data.g0)};")
+        parts.append(f"{real} {p}_k0[{data.nz}] = {_vec(prec, data.g0)};")
     parts += [
         f"/* the rows G over the moves ({rows.m} x {nm}, row-major), W = G M, the slack and",
         " * its coefficient of each soft row, M's slack diagonal 1 / (2 rho) */",
-        f"{real} ctl_G[{Gm.size}] = {_vec(prec, Gm)};",
-        f"{real} ctl_W[{W.size}] = {_vec(prec, W)};",
-        f"static const int ctl_slack[{rows.m}] = {{{', '.join(str(int(v)) for v in sl)}}};",
-        f"{real} ctl_coef[{rows.m}] = {_vec(prec, coef)};",
-        f"{real} ctl_hs[{hs.size}] = {_vec(prec, hs)};",
-        f"static const int ctl_span[{2 * rows.m}] = {{{', '.join(map(str, span))}}};",
+        f"{real} {p}_G[{Gm.size}] = {_vec(prec, Gm)};",
+        f"{real} {p}_W[{W.size}] = {_vec(prec, W)};",
+        f"static const int {p}_slack[{rows.m}] = {{{', '.join(str(int(v)) for v in sl)}}};",
+        f"{real} {p}_coef[{rows.m}] = {_vec(prec, coef)};",
+        f"{real} {p}_hs[{hs.size}] = {_vec(prec, hs)};",
+        f"static const int {p}_span[{2 * rows.m}] = {{{', '.join(map(str, span))}}};",
         "/* the rows' default sides lo0, hi0 (+ E [x; u_prev] at each solve), and the model's",
         " * constant share of each (off: lo0 = the configured bound + off) */",
-        f"{real} ctl_lo0[{rows.m}] = {_vec(prec, rows.lo0)};",
-        f"{real} ctl_hi0[{rows.m}] = {_vec(prec, rows.hi0)};",
-        *([f"{real} ctl_off[{rows.m}] = {_vec(prec, rows.off)};"] if s.y_min is not None else []),
-        f"{real} ctl_E[{rows.E.size}] = {_vec(prec, rows.E)};",
-        f"static const int ctl_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
-        f"static const cfg_general ctl_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, ctl_G, ctl_W, "
-        "ctl_nxt, ctl_slack, ctl_coef, ctl_hs, ctl_span};",
+        f"{real} {p}_lo0[{rows.m}] = {_vec(prec, rows.lo0)};",
+        f"{real} {p}_hi0[{rows.m}] = {_vec(prec, rows.hi0)};",
+        *([f"{real} {p}_off[{rows.m}] = {_vec(prec, rows.off)};"] if s.y_min is not None else []),
+        f"{real} {p}_E[{rows.E.size}] = {_vec(prec, rows.E)};",
+        f"static const int {p}_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
+        f"static const {cfg.name}_general {p}_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, {p}_G, "
+        f"{p}_W, {p}_nxt, {p}_slack, {p}_coef, {p}_hs, {p}_span}};",
         "",
-        (templates / "controller_general.c").read_text(),
+        "/*", *comment(
+            f"templates/controller_general.c follows verbatim. Its names ctl_X and CTL_X are "
+            f"this controller's {p}_X and {P}_X (of {p}.h and the data above):"), " */",
+        *define_block(names, "ctl", p),
+        "",
+        template,
     ]
-    return prefix("\n".join(parts), s.name, cfg.name)
+    return "\n".join(parts)

@@ -64,54 +64,42 @@ def check_names(cname: str, names: list[str]) -> None:
 
 @functools.lru_cache(maxsize=1)
 def _template_names():
-    """The C identifiers of the templates after their prefix, as (case, suffix) pairs: of a
-    controller's header (seen by every controller's and the extension's translation unit),
-    of its source, and of the solver's header (included by every controller); and the macro
-    definitions of both headers by identifier (a macro defined identically twice is valid C)."""
+    """The C identifiers the templates give a controller and the solver, as (case, suffix)
+    pairs: of a controller's header (seen by every controller's and the extension's
+    translation unit), of its source (with the header), and of the solver (the ``cfg_``
+    names its ``#define`` block maps; its macros keep the ``CFG_`` spelling)."""
+    from .c_names import code_of
+    from .codegen import TEMPLATES
+
     def read(*names):
         return "\n".join((TEMPLATES / n).read_text() for n in names if (TEMPLATES / n).is_file())
 
-    from .codegen import TEMPLATES
-
-    texts = {"controller.h": read("controller.h", "controller_general.h"),
-             "controller.c": read("controller.c", "controller_general.c"),
-             "solver.h": read("solver.h")}
-
     def scan(text, pattern):
         return frozenset(("lower" if m.group(1).islower() else "upper", m.group(2))
-                         for m in re.finditer(pattern, text))
+                         for m in re.finditer(pattern, code_of(text)))
 
-    header = scan(texts["controller.h"], r"\$\{?([pP])\}?_(\w+)")
-    source = header | scan(texts["controller.c"], r"\b(ctl|CTL)_(\w+)")
-    solver = scan(texts["solver.h"], r"\b(cfg|CFG)_(\w+)")
-    macros = {}
-    for f, pattern in (("controller.h", r"\$\{?P\}?_(\w+)"), ("solver.h", r"CFG_(\w+)")):
-        for m in re.finditer(rf"^#define {pattern}(.*)$", texts[f], re.M):
-            macros.setdefault(m.group(1), set()).add(re.sub(r"/\*.*?\*/", "", m.group(2)).strip())
-    return header, source, solver, {k: v for k, v in macros.items() if len(v) == 1}
+    header = scan(read("controller.h", "controller_general.h", "observer.h"), r"\$\{?([pP])\}?_(\w+)")
+    source = header | scan(read("controller.c", "controller_general.c", "observer.c"), r"\b(ctl)_(\w+)")
+    solver = scan(read("solver.h", "solver.c", "solver_general.h", "solver_general.c"), r"\b(cfg)_(\w+)")
+    return header, source, solver
 
 
 def name_clash(cfg_name: str, name: str, others=()) -> str | None:
     """Why controller ``name`` of config ``cfg_name`` cannot be generated, or None: its files
-    would overwrite the shared solver's, the prefix rewrite would change its own identifiers
-    or include, or one of its C identifiers would be one of the solver's or of the
-    controllers ``others``."""
-    from .codegen import _prefix  # the prefix rewrite of the generated code
-
+    would overwrite the shared solver's, its names would be spelled like the templates' (whose
+    ``ctl_``/``cfg_`` names the generated ``#define`` lines map), or one of its C identifiers
+    would be one of the solver's or of the controllers ``others``."""
     if name.lower() == f"{cfg_name}_solver".lower():
         return f"its files would be the shared solver's {cfg_name}_solver.c/.h"
-    probe = f'#include "{name}.h" ctl_q CTL_Q'
-    if _prefix(probe, name, cfg_name) != f'#include "{name}.h" {name}_q {name.upper()}_Q':
-        return "the ctl_/cfg_ prefixes of the templates would be rewritten inside it"
+    if re.match(r"(?i)(ctl|cfg)(_|$)", name):
+        return "the names it gives would be the templates' own (their prefixes ctl_/cfg_)"
 
-    header, source, solver, same_macros = _template_names()
+    header, source, solver = _template_names()
 
     def ids(prefix, suffixes):
         return {(prefix if case == "lower" else prefix.upper()) + "_" + s: s for case, s in suffixes}
 
-    mine, theirs = ids(name, source), ids(cfg_name, solver)
-    both = sorted(i for i in set(mine) & set(theirs)
-                  if not (mine[i] == theirs[i] and mine[i] in same_macros and i.isupper()))
+    both = sorted(set(ids(name, source)) & set(ids(cfg_name, solver)))
     if both:
         return f"{both[0]} would be defined by the controller and by the solver"
     for other in others:

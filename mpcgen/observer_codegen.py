@@ -2,8 +2,8 @@
 
 The header comes from ``templates/observer.h``; the source is the observer's constant data
 (the discrete model, measurement model, noise covariances, the steady-state covariance and
-the target shift, from :mod:`mpcgen.observer`) followed by ``templates/observer.c``, both
-with the ``ctl_``/``CTL_`` prefix replaced by the controller's name.
+the target shift, from :mod:`mpcgen.observer`), the ``#define`` block that gives the template's
+names the controller's prefix (:mod:`mpcgen.c_names`), then ``templates/observer.c`` verbatim.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import string
 
 import numpy as np
 
-from .codegen import TEMPLATES, Precision, _prefix, _vector, banner
+from .c_names import define_block, macros_defined, template_names
+from .c_text import TEMPLATES, Precision, banner, comment, vector
 from .config import Config
 from .observer import STEADY_TOL, ObserverDesign, observer_designs
 
@@ -44,9 +45,9 @@ def render_observer_header(cfg: Config, d: ObserverDesign) -> str:
         nb=o.nb, nu=s.nu, ny=s.ny, delay=d.delay_steps, max_delay=d.max_delay_steps, period=f"{d.h:.17g}",
         gate=f"{o.gate:g}", gate_reset=o.gate_reset,
         max_std="max_std (no limit)" if math.isinf(o.max_std) else f"max_std = {o.max_std:g}",
-        **_describe(d),
+        p=s.name, P=s.name.upper(), **_describe(d),
     )
-    return _prefix(text, s.name, cfg.name)
+    return text
 
 
 def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> str:
@@ -54,19 +55,16 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
     s, o = d.spec, d.spec.observer
     lit = prec.literal
     real = "mpcgen_real"
+    p = s.name
     T = d.T if d.T.size else np.zeros((1, 1))
 
     def arr(name: str, M, what: str) -> str:
         M = np.asarray(M, float)
-        return f"/* {what} */\nstatic const {real} ctl_obs_{name}[{max(M.size, 1)}] = " \
-               f"{_vector(prec, M.ravel() if M.size else [0.0])};"
+        return f"/* {what} */\nstatic const {real} {p}_obs_{name}[{max(M.size, 1)}] = " \
+               f"{vector(prec, M.ravel() if M.size else [0.0])};"
 
-    parts = [
-        f"/* {banner(cfg, s.name)} */",
-        "#include <math.h>",
-        f'#include "{s.name}_observer.h"',
-        "",
-        "/* Private constants of this observer. */",
+    config = [
+        "/* The configuration of templates/observer.c for this observer. */",
         f"#define CTL_OBS_FABS {prec.fabs}",
         f"#define CTL_OBS_SQRT {prec.sqrt}",
         f"#define CTL_OBS_ZERO {lit(0.0)}",
@@ -77,6 +75,15 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
         f"#define CTL_OBS_MAX_STD {lit(min(o.max_std, 1e30))}",
         f"#define CTL_OBS_STEADY_TOL {lit(STEADY_TOL * float(np.abs(d.P_post).max()))} "
         "/* |P - P0| entry by entry: the steady state again */",
+    ]
+    template = (TEMPLATES / "observer.c").read_text()
+    names = template_names(template, "ctl", macros_defined("\n".join(config)))
+    parts = [
+        f"/* {banner(cfg, s.name)} */",
+        "#include <math.h>",
+        f'#include "{s.name}_observer.h"',
+        "",
+        *config,
         "",
         arr("Ao", d.Ao, f"Ao ({d.ns} x {d.ns}), row-major: s+ = Ao s + Bo u + co"),
         arr("Bo", d.Bo, f"Bo ({d.ns} x {s.nu})"),
@@ -94,9 +101,14 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
         arr("u0", s.u_ref, "u0: the input history after init (u_ref)"),
         arr("Cy", d.Cy, f"Cy ({s.ny} x {d.ns}): the model outputs of the observer state"),
         "",
-        (TEMPLATES / "observer.c").read_text(),
+        "/*", *comment(
+            f"templates/observer.c follows verbatim. Its names ctl_X and CTL_X are this "
+            f"controller's {p}_X and {p.upper()}_X (of {p}_observer.h and the data above):"), " */",
+        *define_block(names, "ctl", p),
+        "",
+        template,
     ]
-    return _prefix("\n".join(parts), s.name, cfg.name)
+    return "\n".join(parts)
 
 
 def render_observers(cfg: Config, prec: Precision) -> tuple[dict[str, str], dict[str, dict]]:

@@ -1,10 +1,36 @@
 /*
- * mpcgen controller entry points. Copied into each generated NAME.c after the controller's
- * data, its prefix "ctl_" / "CTL_" replaced by the controller's name and "cfg_" by the
- * config's, and the marker @LAW_FUNCTIONS@ by the code generated for this controller (its
- * explicit first move and, on the speed route, its gain products: mpcgen/codegen.py). The
- * QP work is done block by block by the shared solver (cfg_blocks_solve).
+ * mpcgen controller entry points. Copied verbatim into each generated NAME.c, after the
+ * controller's data and the #defines that give this file's names the controller's prefix
+ * (ctl_qp is NAME_qp, CTL_NX is NAME_NX) and before the functions generated for the
+ * controller (declared below). Its configuration, defined in NAME.c: CTL_LAW_QP, CTL_FABS,
+ * CTL_ZERO, CTL_ONE, CTL_TOL, CTL_INF, CTL_GUARD, CTL_SPEED. The QP work is done block by
+ * block by the shared solver (cfg_blocks_solve).
  */
+
+/* Generated per controller (mpcgen/codegen.py), after this file: the explicit first move
+ * u = K p + k0 and, on the speed route, the blocks' unconstrained plans into z. */
+static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                           mpcgen_real *u);
+#if CTL_SPEED
+static void ctl_gains(const mpcgen_real *p, mpcgen_real *z);
+#endif
+
+/* The workspace's internal part (NAME.h sizes it: NZB ints, CTL_WS_REALS reals): the block
+ * solver's scratch, as pointers into ws->internal. */
+#define CTL_WS_LIST(ws) ((ws)->internal.i)                 /* [NZB] */
+#define CTL_WS_ZB(ws) ((ws)->internal.r)                   /* [NZ] the last plan, by block */
+#define CTL_WS_MULT(ws) (CTL_WS_ZB(ws) + CTL_NZ)           /* [NZB] */
+#define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NZB)           /* [NZB (NZB + 1) / 2] */
+#define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NZB * (CTL_NZB + 1) / 2) /* [NZB] */
+#define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NZB)         /* [NZB] */
+#define CTL_WS_ZDIR(ws) (CTL_WS_DVEC(ws) + CTL_NZB)        /* [NZB] */
+#define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NZB)        /* [NZ] the blocks' unconstrained plans */
+#define CTL_WS_BOUNDS(ws) (CTL_WS_ZUNC(ws) + CTL_NZ)       /* [4 NU] bounds in force, by block:
+                                                             lb, ub, widened lbt, ubt */
+#define CTL_WS_REALS (2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU)
+/* NAME.h's internal.r holds exactly that (a negative array size if not) */
+typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal.r)
+                               == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
 
 /* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */
 static int ctl_check_each(const mpcgen_real *v, int n)
@@ -127,8 +153,6 @@ static int ctl_outside(const mpcgen_real *u)
     return out;
 }
 
-/* @LAW_FUNCTIONS@ */
-
 int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                  mpcgen_real *u)
 {
@@ -152,7 +176,7 @@ static void ctl_reset(ctl_workspace *ws)
     for (i = 0; i < CTL_NZ; ++i) {
         ws->active[i] = 0;
         ws->z[i] = ws->u_safe[i % CTL_NU];
-        ws->zb[i] = ws->z[i];
+        CTL_WS_ZB(ws)[i] = ws->z[i];
     }
     ws->iterations = 0;
     ws->max_iter = CTL_MAX_ITER;
@@ -169,7 +193,7 @@ void ctl_init(ctl_workspace *ws)
     }
     for (k = 0; k < CTL_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
         for (i = 0; i < 4 * ctl_blocks[k].nu; ++i) {
-            ws->bounds[off + i] = ctl_blocks[k].bounds[i];
+            CTL_WS_BOUNDS(ws)[off + i] = ctl_blocks[k].bounds[i];
         }
         off += 4 * ctl_blocks[k].nu;
     }
@@ -194,10 +218,10 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
         const int nub = ctl_blocks[k].nu;
         for (i = 0; i < nub; ++i) {
             const mpcgen_real lb = u_min[ctl_blocks[k].map[i]], ub = u_max[ctl_blocks[k].map[i]];
-            ws->bounds[off + i] = lb;
-            ws->bounds[off + nub + i] = ub;
-            ws->bounds[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
-            ws->bounds[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
+            CTL_WS_BOUNDS(ws)[off + i] = lb;
+            CTL_WS_BOUNDS(ws)[off + nub + i] = ub;
+            CTL_WS_BOUNDS(ws)[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
+            CTL_WS_BOUNDS(ws)[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
         }
         off += 4 * nub;
     }
@@ -208,18 +232,18 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
 static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
-    s.list = ws->list;
-    s.mult = ws->mult;
-    s.L = ws->L;
-    s.tmp = ws->tmp;
-    s.dvec = ws->dvec;
-    s.zdir = ws->zdir;
-    s.zunc = ws->zunc;
-    s.bounds = ws->bounds;
+    s.list = CTL_WS_LIST(ws);
+    s.mult = CTL_WS_MULT(ws);
+    s.L = CTL_WS_L(ws);
+    s.tmp = CTL_WS_TMP(ws);
+    s.dvec = CTL_WS_DVEC(ws);
+    s.zdir = CTL_WS_ZDIR(ws);
+    s.zunc = CTL_WS_ZUNC(ws);
+    s.bounds = CTL_WS_BOUNDS(ws);
 #if CTL_SPEED
-    ctl_gains(p, ws->zunc);
+    ctl_gains(p, CTL_WS_ZUNC(ws));
 #endif
-    return cfg_blocks_solve(&ctl_problem, p, qp, ws->active, ws->zb, ws->z, ws->max_iter,
+    return cfg_blocks_solve(&ctl_problem, p, qp, ws->active, CTL_WS_ZB(ws), ws->z, ws->max_iter,
                             ws->warm_start, &ws->iterations, &s);
 }
 

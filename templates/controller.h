@@ -5,7 +5,7 @@ ${about}
 #ifndef ${P}_H
 #define ${P}_H
 
-#include "${cfg}_solver.h"
+${real_type}
 
 #ifdef __cplusplus
 extern "C" {
@@ -39,29 +39,27 @@ ${cascade}
 #define ${P}_SOLVED_ACTIVE 1       /* optimal with bounds active (explicit-law solve: clipped) */
 #define ${P}_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define ${P}_OUT_OF_BOUNDS 3       /* ${p}_explicit only: u is returned unclipped and some
-                                      entry lies outside [U_MIN, U_MAX]; clip before applying */
+${sp}                                    entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output */
 #define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
-/* Caller-owned memory of one controller: the warm start and the solver's scratch. */
+/* Caller-owned memory of one controller: sizeof(${p}_workspace) bytes, in static or automatic
+ * storage (no heap). ${p}_init makes any content valid. Callers may read the fields up to
+ * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
+ * ${p}.c and no part of the API. */
 typedef struct {
-    signed char active[${P}_NZ];    /* warm start: active bounds of the last solve, by block */
-    mpcgen_real zb[${P}_NZ];        /* the last plan, by block (internal) */
-    mpcgen_real z[${P}_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call, all blocks */
-    int max_iter;                   /* iteration cap, ${P}_MAX_ITER after init */
-    int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[${P}_NZB];             /* scratch of the block solver */
-    mpcgen_real mult[${P}_NZB];
-    mpcgen_real L[${P}_NZB * (${P}_NZB + 1) / 2];
-    mpcgen_real tmp[${P}_NZB];
-    mpcgen_real dvec[${P}_NZB];
-    mpcgen_real zdir[${P}_NZB];
-    mpcgen_real zunc[${P}_NZ];      /* the blocks' unconstrained plans */
-    mpcgen_real u_min[${P}_NU];     /* the input bounds in force (${p}_set_u_bounds) */
+    signed char active[${P}_NZ]; /* warm start: active bounds of the last solve, by block */
+    mpcgen_real z[${P}_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
+    mpcgen_real u_min[${P}_NU]; /* the input bounds in force (${p}_set_u_bounds) */
     mpcgen_real u_max[${P}_NU];
-    mpcgen_real u_safe[${P}_NU];    /* u_ref clipped to them: the safe output */
-    mpcgen_real bounds[4 * ${P}_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
+    mpcgen_real u_safe[${P}_NU]; /* u_ref clipped to them: the safe output */
+    int iterations; /* QP iterations of the last call, all blocks */
+    int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
+    int warm_start; /* 1: start from the previous active set (default) */
+    struct {
+        int i[${P}_NZB];
+        mpcgen_real r[${internal_reals}];
+    } internal;
 } ${p}_workspace;
 
 /* Set the warm start to "no bound active", the cap to ${P}_MAX_ITER and the input bounds to
@@ -80,17 +78,17 @@ int ${p}_set_u_bounds(${p}_workspace *ws, const mpcgen_real *u_min, const mpcgen
  * ${P}_SOLVED when it lies within the configured bounds (${P}_U_MIN, ${P}_U_MAX),
  * ${P}_OUT_OF_BOUNDS when not. */
 int ${p}_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                  mpcgen_real *u);
+${sp}              mpcgen_real *u);
 
 /* The first move of the exact box-constrained optimum (u_min <= every move <= u_max). */
 int ${p}_qp(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-            const mpcgen_real *ud, mpcgen_real *u);
+${sp}        const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "${law}"): "qp" is ${p}_qp; "explicit" is the
  * unconstrained first move clipped to the bounds (${P}_SOLVED_ACTIVE when clipped). Both
  * leave the plan in ws->z. */
 int ${p}_solve(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-               const mpcgen_real *ud, mpcgen_real *u);
+${sp}           const mpcgen_real *ud, mpcgen_real *u);
 
 #ifdef __cplusplus
 }

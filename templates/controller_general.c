@@ -2,8 +2,10 @@
  * mpcgen controller entry points of a controller with output, rate or general constraints
  * (or a rate weight): the QP "min 1/2 z'Hz + f'z, lo <= G z <= hi" over the moves and the
  * slacks of its soft rows, solved by the shared solver's general-inequality path
- * (cfg_general_qp). Copied into NAME.c after the controller's data, its prefix "ctl_" /
- * "CTL_" replaced by the controller's name and "cfg_" by the config's.
+ * (cfg_general_qp). Copied verbatim into NAME.c after the controller's data and the
+ * #defines that give this file's names the controller's prefix (ctl_qp is NAME_qp, CTL_NX is
+ * NAME_NX); its configuration, defined in NAME.c: CTL_FABS, CTL_ZERO, CTL_ONE, CTL_TOL,
+ * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y and CTL_K0(i).
  *
  * Rows (mpcgen/condense.py, ConstraintRows): input bounds (move i, input a: row i NU + a),
  * then rate bounds (from CTL_ROW_DU, same order), output bounds (from CTL_ROW_Y: step i =
@@ -11,6 +13,28 @@
  * lo = lo0 + E [x; u_prev] and hi = hi0 + E [x; u_prev]; lo0 and hi0 live in the workspace
  * (the setters change them).
  */
+
+/* The workspace's internal part (NAME.h sizes it): the rows' sides in force and the
+ * solver's scratch, as pointers into ws->internal. */
+#define CTL_WS_ACT(ws) ((ws)->internal.c)                  /* [NC] the active set being built */
+#define CTL_WS_LIST(ws) ((ws)->internal.i)                 /* [NV] */
+#define CTL_WS_LO0(ws) ((ws)->internal.r)                  /* [NC] the rows' sides in force, */
+#define CTL_WS_HI0(ws) (CTL_WS_LO0(ws) + CTL_NC)           /* [NC] before the state's share */
+#define CTL_WS_MULT(ws) (CTL_WS_HI0(ws) + CTL_NC)          /* [NV] */
+#define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NV)            /* [NV (NV + 1) / 2] */
+#define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NV * (CTL_NV + 1) / 2) /* [NV] */
+#define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NV)          /* [NV] */
+#define CTL_WS_ZDIR(ws) (CTL_WS_DVEC(ws) + CTL_NV)         /* [NV] */
+#define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NV)         /* [NV] */
+#define CTL_WS_ZS(ws) (CTL_WS_ZUNC(ws) + CTL_NV)           /* [NV] the QP's optimum */
+#define CTL_WS_LO(ws) (CTL_WS_ZS(ws) + CTL_NV)             /* [NC] the sides of this solve */
+#define CTL_WS_HI(ws) (CTL_WS_LO(ws) + CTL_NC)             /* [NC] */
+#define CTL_WS_LOT(ws) (CTL_WS_HI(ws) + CTL_NC)            /* [NC] the same, widened */
+#define CTL_WS_HIT(ws) (CTL_WS_LOT(ws) + CTL_NC)           /* [NC] */
+#define CTL_WS_REALS (6 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2)
+/* NAME.h's internal.r holds exactly that (a negative array size if not) */
+typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal.r)
+                               == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
 
 static int ctl_check_each(const mpcgen_real *v, int n)
 {
@@ -140,8 +164,8 @@ void ctl_init(ctl_workspace *ws)
         ws->u_prev[i] = ctl_uref_clipped[i];
     }
     for (i = 0; i < CTL_NC; ++i) {
-        ws->lo0[i] = ctl_lo0[i];
-        ws->hi0[i] = ctl_hi0[i];
+        CTL_WS_LO0(ws)[i] = ctl_lo0[i];
+        CTL_WS_HI0(ws)[i] = ctl_hi0[i];
     }
     ctl_reset(ws);
 }
@@ -172,8 +196,8 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
     }
     for (i = 0; i < CTL_N; ++i) {
         for (a = 0; a < CTL_NU; ++a) {
-            ws->lo0[i * CTL_NU + a] = u_min[a];
-            ws->hi0[i * CTL_NU + a] = u_max[a];
+            CTL_WS_LO0(ws)[i * CTL_NU + a] = u_min[a];
+            CTL_WS_HI0(ws)[i * CTL_NU + a] = u_max[a];
         }
     }
     return CTL_SOLVED;
@@ -188,8 +212,8 @@ int ctl_set_du_bounds(ctl_workspace *ws, const mpcgen_real *du_min, const mpcgen
     }
     for (i = 0; i < CTL_N; ++i) {
         for (a = 0; a < CTL_NU; ++a) {
-            ws->lo0[CTL_ROW_DU + i * CTL_NU + a] = du_min[a];
-            ws->hi0[CTL_ROW_DU + i * CTL_NU + a] = du_max[a];
+            CTL_WS_LO0(ws)[CTL_ROW_DU + i * CTL_NU + a] = du_min[a];
+            CTL_WS_HI0(ws)[CTL_ROW_DU + i * CTL_NU + a] = du_max[a];
         }
     }
     return CTL_SOLVED;
@@ -206,8 +230,8 @@ int ctl_set_y_bounds(ctl_workspace *ws, const mpcgen_real *y_min, const mpcgen_r
     for (i = 0; i < CTL_N; ++i) {
         for (j = 0; j < CTL_NY; ++j) {
             const int r = CTL_ROW_Y + i * CTL_NY + j;
-            ws->lo0[r] = y_min[j] + ctl_off[r];
-            ws->hi0[r] = y_max[j] + ctl_off[r];
+            CTL_WS_LO0(ws)[r] = y_min[j] + ctl_off[r];
+            CTL_WS_HI0(ws)[r] = y_max[j] + ctl_off[r];
         }
     }
     return CTL_SOLVED;
@@ -238,9 +262,9 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         }
         return CTL_BAD_INPUT; /* the workspace is left untouched */
     }
-    ctl_plan_unc(x, w, ud, ws->u_prev, ws->zunc);
+    ctl_plan_unc(x, w, ud, ws->u_prev, CTL_WS_ZUNC(ws));
     for (i = CTL_NZ; i < CTL_NV; ++i) {
-        ws->zunc[i] = CTL_ZERO; /* slacks */
+        CTL_WS_ZUNC(ws)[i] = CTL_ZERO; /* slacks */
     }
     for (j = 0; j < CTL_NX; ++j) {
         q[j] = x[j];
@@ -254,24 +278,24 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         for (j = 0; j < CTL_NX + CTL_NU; ++j) {
             e += Ei[j] * q[j];
         }
-        lo = ws->lo0[i] + e;
-        hi = ws->hi0[i] + e;
-        ws->lo[i] = lo;
-        ws->hi[i] = hi;
-        ws->lot[i] = lo - CTL_TOL * (CTL_ONE + CTL_FABS(lo));
-        ws->hit[i] = hi + CTL_TOL * (CTL_ONE + CTL_FABS(hi));
-        ws->act[i] = ws->active[i];
+        lo = CTL_WS_LO0(ws)[i] + e;
+        hi = CTL_WS_HI0(ws)[i] + e;
+        CTL_WS_LO(ws)[i] = lo;
+        CTL_WS_HI(ws)[i] = hi;
+        CTL_WS_LOT(ws)[i] = lo - CTL_TOL * (CTL_ONE + CTL_FABS(lo));
+        CTL_WS_HIT(ws)[i] = hi + CTL_TOL * (CTL_ONE + CTL_FABS(hi));
+        CTL_WS_ACT(ws)[i] = ws->active[i];
     }
-    s.list = ws->list;
-    s.mult = ws->mult;
-    s.L = ws->L;
-    s.tmp = ws->tmp;
-    s.dvec = ws->dvec;
-    s.zdir = ws->zdir;
-    s.zunc = ws->zunc;
+    s.list = CTL_WS_LIST(ws);
+    s.mult = CTL_WS_MULT(ws);
+    s.L = CTL_WS_L(ws);
+    s.tmp = CTL_WS_TMP(ws);
+    s.dvec = CTL_WS_DVEC(ws);
+    s.zdir = CTL_WS_ZDIR(ws);
+    s.zunc = CTL_WS_ZUNC(ws);
     s.bounds = 0;
-    status = cfg_general_qp(&ctl_rowqp, ws->lo, ws->hi, ws->lot, ws->hit, ws->act, ws->zs,
-                            ws->max_iter, ws->warm_start, &iters, &s);
+    status = cfg_general_qp(&ctl_rowqp, CTL_WS_LO(ws), CTL_WS_HI(ws), CTL_WS_LOT(ws), CTL_WS_HIT(ws),
+                            CTL_WS_ACT(ws), CTL_WS_ZS(ws), ws->max_iter, ws->warm_start, &iters, &s);
     if (status == CTL_INFEASIBLE || status == CTL_NUMERICAL_ERROR) {
         if (status == CTL_NUMERICAL_ERROR) {
             ctl_reset(ws);
@@ -282,11 +306,11 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         return status; /* infeasible: warm start, plan and u_prev untouched */
     }
     for (i = 0; i < CTL_NC; ++i) {
-        ws->active[i] = ws->act[i];
+        ws->active[i] = CTL_WS_ACT(ws)[i];
     }
     for (i = 0; i < CTL_NZ; ++i) { /* the plan, within the input bounds */
         const int a = i % CTL_NU;
-        const mpcgen_real v = ws->zs[i];
+        const mpcgen_real v = CTL_WS_ZS(ws)[i];
         ws->z[i] = v < ws->u_min[a] ? ws->u_min[a] : (v > ws->u_max[a] ? ws->u_max[a] : v);
         if (i < CTL_NU) {
             clipped |= ws->z[i] != v;

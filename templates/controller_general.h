@@ -5,7 +5,7 @@ ${about}
 #ifndef ${P}_H
 #define ${P}_H
 
-#include "${cfg}_solver.h"
+${real_type}
 
 #ifdef __cplusplus
 extern "C" {
@@ -39,38 +39,31 @@ ${cascade}
 #define ${P}_SOLVED_ACTIVE 1       /* optimal with constraints active */
 #define ${P}_MAX_ITER_REACHED 2    /* iteration cap reached; the plan may violate a row */
 #define ${P}_OUT_OF_BOUNDS 3       /* ${p}_explicit only: u is returned unclipped and some
-                                      entry lies outside [U_MIN, U_MAX]; clip before applying */
+${sp}                                    entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output; a setter: rejected */
 #define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 #define ${P}_INFEASIBLE (-3)       /* no plan meets the hard constraints: safe output, warm
-                                      start, plan and u_prev untouched */
+${sp}                                    start, plan and u_prev untouched */
 
-/* Caller-owned memory of one controller: the warm start, the bounds in force, scratch. */
+/* Caller-owned memory of one controller: sizeof(${p}_workspace) bytes, in static or automatic
+ * storage (no heap). ${p}_init makes any content valid. Callers may read the fields up to
+ * warm_start and set max_iter and warm_start; internal is the solver's (the rows' sides in
+ * force and scratch), laid out by ${p}.c and no part of the API. */
 typedef struct {
-    signed char active[${P}_NC];    /* warm start: active rows of the last solve */
-    mpcgen_real z[${P}_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call */
-    int max_iter;                   /* iteration cap, ${P}_MAX_ITER after init */
-    int warm_start;                 /* 1: start from the previous active set (default) */
-    mpcgen_real u_prev[${P}_NU];    /* u_{-1}: the input applied before this solve */
-    mpcgen_real u_min[${P}_NU];     /* the input bounds in force */
+    signed char active[${P}_NC]; /* warm start: active rows of the last solve */
+    mpcgen_real z[${P}_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
+    mpcgen_real u_prev[${P}_NU]; /* u_{-1}: the input applied before this solve */
+    mpcgen_real u_min[${P}_NU]; /* the input bounds in force */
     mpcgen_real u_max[${P}_NU];
-    mpcgen_real u_safe[${P}_NU];    /* u_ref clipped to them: the safe output */
-    mpcgen_real lo0[${P}_NC];       /* the rows' sides in force, before the state's share */
-    mpcgen_real hi0[${P}_NC];
-    signed char act[${P}_NC];       /* scratch of the solver */
-    int list[${P}_NV];
-    mpcgen_real mult[${P}_NV];
-    mpcgen_real L[${P}_NV * (${P}_NV + 1) / 2];
-    mpcgen_real tmp[${P}_NV];
-    mpcgen_real dvec[${P}_NV];
-    mpcgen_real zdir[${P}_NV];
-    mpcgen_real zunc[${P}_NV];
-    mpcgen_real zs[${P}_NV];
-    mpcgen_real lo[${P}_NC];
-    mpcgen_real hi[${P}_NC];
-    mpcgen_real lot[${P}_NC];
-    mpcgen_real hit[${P}_NC];
+    mpcgen_real u_safe[${P}_NU]; /* u_ref clipped to them: the safe output */
+    int iterations; /* QP iterations of the last call */
+    int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
+    int warm_start; /* 1: start from the previous active set (default) */
+    struct {
+        signed char c[${P}_NC];
+        int i[${P}_NV];
+        mpcgen_real r[${internal_reals}];
+    } internal;
 } ${p}_workspace;
 
 /* Set the warm start to "no row active", the cap to ${P}_MAX_ITER, the bounds to the
@@ -83,15 +76,15 @@ void ${p}_init(${p}_workspace *ws);
 /* The first move of the unconstrained optimum (taking u_{-1} = u_ref clipped), not clipped:
  * ${P}_SOLVED when it lies within [U_MIN, U_MAX], ${P}_OUT_OF_BOUNDS when not. */
 int ${p}_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                  mpcgen_real *u);
+${sp}              mpcgen_real *u);
 
 /* The first move of the exact optimum of the QP above; stores it in ws->u_prev. */
 int ${p}_qp(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-            const mpcgen_real *ud, mpcgen_real *u);
+${sp}        const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (the QP). */
 int ${p}_solve(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-               const mpcgen_real *ud, mpcgen_real *u);
+${sp}           const mpcgen_real *ud, mpcgen_real *u);
 
 /* Setters, in force from the next solve. Each returns ${P}_SOLVED, or ${P}_BAD_INPUT and
  * changes nothing when a value is NaN or a minimum exceeds its maximum. */

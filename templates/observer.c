@@ -1,6 +1,11 @@
 /*
- * The observer's entry points (see CTL_observer.h). Dense loops over compile-time sizes,
+ * The observer's entry points (see NAME_observer.h). Dense loops over compile-time sizes,
  * scratch in the caller's struct; results are committed only after every check passed.
+ * Copied verbatim into NAME_observer.c after the observer's data and the #defines that give
+ * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
+ * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
+ * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
+ * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,

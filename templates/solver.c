@@ -1,13 +1,15 @@
 /*
- * mpcgen block solver, shared by every controller of one config (see CFG_solver.h): the
+ * mpcgen block solver, shared by every controller of one config (see solver.h): the
  * loop over a controller's independent blocks (cfg_blocks_solve), the box-constrained QP of
  * one block (cfg_block_qp) and, for controllers on the size route, the unconstrained optimum
  * from the Toeplitz gradient data (cfg_block_unconstrained; the speed route's gain products
  * are generated per controller). Compile-time switches CFG_SIZE_ROUTE / CFG_SPEED_ROUTE (set
  * from the config's routes) leave out the code no controller of the config uses.
  *
- * This file is copied verbatim, its prefix "cfg_" / "CFG_" replaced by the config's name.
- * Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
+ * Compiled after its configuration and templates/solver.h: the generated CONFIG_solver.c is
+ * this file verbatim after #include "CONFIG_solver.h", whose #defines give its cfg_ names the
+ * config's prefix (cfg_block_qp is CONFIG_block_qp). On its own: cc -c -include
+ * tests/c/solver_config.h templates/solver.c (tests/test_solver_template.py). Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
  * block's sizes (constant data) and by the iteration cap.
  *
  * QP algorithm: a dual active-set method (Goldfarb-Idnani) specialised to bounds. With an
@@ -23,7 +25,6 @@
  * change at run time; the block's own bounds are their defaults.
  */
 #include <math.h>
-#include "cfg_solver.h"
 
 #define CFG_TRI(k) (((k) * ((k) + 1)) / 2) /* start of row k of a packed lower triangle */
 

@@ -1,15 +1,11 @@
-/* ${banner} */
-#ifndef CFG_SOLVER_H
-#define CFG_SOLVER_H
-
-/* One real type for all mpcgen controllers linked together; they must agree on it. */
-#ifndef MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_DEFINED
-#define MPCGEN_REAL_IS_DOUBLE ${is_double}
-typedef ${real} mpcgen_real;
-#elif MPCGEN_REAL_IS_DOUBLE != ${is_double}
-#error "mpcgen controllers built with different --precision are linked together"
-#endif
+/*
+ * Types and prototypes of the mpcgen block solver (templates/solver.c). Plain C, included
+ * after its configuration: the real type mpcgen_real and the macros CFG_FABS, CFG_SQRT,
+ * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
+ * CONFIG_solver.h is that configuration, #defines giving this file's cfg_ names the config's
+ * prefix (cfg_block is CONFIG_block), then this file verbatim; tests/c/solver_config.h is a
+ * configuration for testing the template on its own.
+ */
 
 #ifdef __cplusplus
 extern "C" {
@@ -20,7 +16,7 @@ extern "C" {
 #define CFG_SOLVED_ACTIVE 1
 #define CFG_MAX_ITER_REACHED 2
 #define CFG_NUMERICAL_ERROR (-2)
-${general_status}
+
 /*
  * One independent block of a controller's condensed QP. The QP of a controller separates
  * into blocks when its inputs fall into groups that share no cost term (H is block
@@ -103,8 +99,6 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s);
 
-${general}#ifdef __cplusplus
+#ifdef __cplusplus
 }
 #endif
-
-#endif /* CFG_SOLVER_H */

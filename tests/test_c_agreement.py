@@ -134,7 +134,7 @@ def test_size_route_build_agrees_with_python(shipped_cfg, tmp_path):
 
     cfg = size_route(shipped_cfg)
     mod = compile_config(cfg, tmp_path / "build")
-    solver_c = (tmp_path / "build" / "src_double" / f"{cfg.name}_solver.c").read_text()
-    assert f"#define {cfg.name.upper()}_SPEED_ROUTE 0" in solver_c  # a size-only build
+    solver_h = (tmp_path / "build" / "src_double" / f"{cfg.name}_solver.h").read_text()
+    assert "#define CFG_SPEED_ROUTE 0" in solver_h  # a size-only build
     res = check_agreement(mod, cfg, N_INSTANCES // 2, 0.5, np.random.default_rng(7))
     assert_shipped_agreement(res)

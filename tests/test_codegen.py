@@ -109,8 +109,10 @@ def test_float_literals_carry_the_f_suffix(shipped_cfg, tmp_path):
     numbers = re.findall(r"(?<![\w.])-?\d+\.\d*(?:e[-+]?\d+)?f?", code)
     assert numbers and all(n.endswith("f") for n in numbers)
     assert "typedef float mpcgen_real;" in files[f"{shipped_cfg.name}_solver.h"]
-    assert all(n.endswith("f") for n in re.findall(r"(?<![\w.])-?\d+\.\d*(?:e[-+]?\d+)?f?",
-               re.sub(r"/\*.*?\*/", "", files[f"{shipped_cfg.name}_solver.c"], flags=re.S)))
+    for f in (f"{shipped_cfg.name}_solver.h", f"{shipped_cfg.name}_solver.c"):
+        assert all(n.endswith("f") for n in re.findall(r"(?<![\w.])-?\d+\.\d*(?:e[-+]?\d+)?f?",
+                   re.sub(r"/\*.*?\*/", "", files[f], flags=re.S)))
+    assert "#define CFG_ZERO 0.0f" in files[f"{shipped_cfg.name}_solver.h"]
 
 
 def test_float_build_warns_naming_the_ill_conditioned_controllers(shipped_cfg, root, capsys, tmp_path):

@@ -19,7 +19,14 @@
 #ifndef ALTITUDE_H
 #define ALTITUDE_H
 
-#include "qdrone2_solver.h"
+/* One real type for all mpcgen controllers linked together; they must agree on it. */
+#ifndef MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_IS_DOUBLE 1
+typedef double mpcgen_real;
+#elif MPCGEN_REAL_IS_DOUBLE != 1
+#error "mpcgen controllers built with different --precision are linked together"
+#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -53,29 +60,27 @@ extern const mpcgen_real altitude_u_ref[ALTITUDE_NU];
 #define ALTITUDE_SOLVED_ACTIVE 1       /* optimal with bounds active (explicit-law solve: clipped) */
 #define ALTITUDE_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define ALTITUDE_OUT_OF_BOUNDS 3       /* altitude_explicit only: u is returned unclipped and some
-                                      entry lies outside [U_MIN, U_MAX]; clip before applying */
+                                            entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ALTITUDE_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
 #define ALTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
-/* Caller-owned memory of one controller: the warm start and the solver's scratch. */
+/* Caller-owned memory of one controller: sizeof(altitude_workspace) bytes, in static or automatic
+ * storage (no heap). altitude_init makes any content valid. Callers may read the fields up to
+ * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
+ * altitude.c and no part of the API. */
 typedef struct {
-    signed char active[ALTITUDE_NZ];    /* warm start: active bounds of the last solve, by block */
-    mpcgen_real zb[ALTITUDE_NZ];        /* the last plan, by block (internal) */
-    mpcgen_real z[ALTITUDE_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call, all blocks */
-    int max_iter;                   /* iteration cap, ALTITUDE_MAX_ITER after init */
-    int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[ALTITUDE_NZB];             /* scratch of the block solver */
-    mpcgen_real mult[ALTITUDE_NZB];
-    mpcgen_real L[ALTITUDE_NZB * (ALTITUDE_NZB + 1) / 2];
-    mpcgen_real tmp[ALTITUDE_NZB];
-    mpcgen_real dvec[ALTITUDE_NZB];
-    mpcgen_real zdir[ALTITUDE_NZB];
-    mpcgen_real zunc[ALTITUDE_NZ];      /* the blocks' unconstrained plans */
-    mpcgen_real u_min[ALTITUDE_NU];     /* the input bounds in force (altitude_set_u_bounds) */
+    signed char active[ALTITUDE_NZ]; /* warm start: active bounds of the last solve, by block */
+    mpcgen_real z[ALTITUDE_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
+    mpcgen_real u_min[ALTITUDE_NU]; /* the input bounds in force (altitude_set_u_bounds) */
     mpcgen_real u_max[ALTITUDE_NU];
-    mpcgen_real u_safe[ALTITUDE_NU];    /* u_ref clipped to them: the safe output */
-    mpcgen_real bounds[4 * ALTITUDE_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
+    mpcgen_real u_safe[ALTITUDE_NU]; /* u_ref clipped to them: the safe output */
+    int iterations; /* QP iterations of the last call, all blocks */
+    int max_iter; /* iteration cap, ALTITUDE_MAX_ITER after init */
+    int warm_start; /* 1: start from the previous active set (default) */
+    struct {
+        int i[ALTITUDE_NZB];
+        mpcgen_real r[119];
+    } internal;
 } altitude_workspace;
 
 /* Set the warm start to "no bound active", the cap to ALTITUDE_MAX_ITER and the input bounds to
@@ -94,17 +99,17 @@ int altitude_set_u_bounds(altitude_workspace *ws, const mpcgen_real *u_min, cons
  * ALTITUDE_SOLVED when it lies within the configured bounds (ALTITUDE_U_MIN, ALTITUDE_U_MAX),
  * ALTITUDE_OUT_OF_BOUNDS when not. */
 int altitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                  mpcgen_real *u);
+                      mpcgen_real *u);
 
 /* The first move of the exact box-constrained optimum (u_min <= every move <= u_max). */
 int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-            const mpcgen_real *ud, mpcgen_real *u);
+                const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "qp"): "qp" is altitude_qp; "explicit" is the
  * unconstrained first move clipped to the bounds (ALTITUDE_SOLVED_ACTIVE when clipped). Both
  * leave the plan in ws->z. */
 int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-               const mpcgen_real *ud, mpcgen_real *u);
+                   const mpcgen_real *ud, mpcgen_real *u);
 
 #ifdef __cplusplus
 }

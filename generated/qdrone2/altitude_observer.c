@@ -2,16 +2,16 @@
 #include <math.h>
 #include "altitude_observer.h"
 
-/* Private constants of this observer. */
-#define ALTITUDE_OBS_FABS fabs
-#define ALTITUDE_OBS_SQRT sqrt
-#define ALTITUDE_OBS_ZERO 0.0
-#define ALTITUDE_OBS_ONE 1.0
-#define ALTITUDE_OBS_HALF 0.5
-#define ALTITUDE_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
-#define ALTITUDE_OBS_GATE 6.0 /* sigmas; 0: no gate */
-#define ALTITUDE_OBS_MAX_STD 0.050000000000000003
-#define ALTITUDE_OBS_STEADY_TOL 3.7961742538496054e-05 /* |P - P0| entry by entry: the steady state again */
+/* The configuration of templates/observer.c for this observer. */
+#define CTL_OBS_FABS fabs
+#define CTL_OBS_SQRT sqrt
+#define CTL_OBS_ZERO 0.0
+#define CTL_OBS_ONE 1.0
+#define CTL_OBS_HALF 0.5
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
+#define CTL_OBS_MAX_STD 0.050000000000000003
+#define CTL_OBS_STEADY_TOL 3.7961742538496054e-05 /* |P - P0| entry by entry: the steady state again */
 
 /* Ao (4 x 4), row-major: s+ = Ao s + Bo u + co */
 static const mpcgen_real altitude_obs_Ao[16] = {
@@ -85,18 +85,69 @@ static const mpcgen_real altitude_obs_Cy[4] = {
 };
 
 /*
- * The observer's entry points (see ALTITUDE_observer.h). Dense loops over compile-time sizes,
+ * templates/observer.c follows verbatim. Its names ctl_X and CTL_X are this controller's
+ * altitude_X and ALTITUDE_X (of altitude_observer.h and the data above):
+ */
+#define ctl_obs_Ao altitude_obs_Ao
+#define ctl_obs_Bo altitude_obs_Bo
+#define ctl_obs_Cm altitude_obs_Cm
+#define ctl_obs_Cy altitude_obs_Cy
+#define ctl_obs_Dm altitude_obs_Dm
+#define ctl_obs_L altitude_obs_L
+#define ctl_obs_P0 altitude_obs_P0
+#define ctl_obs_Pp altitude_obs_Pp
+#define ctl_obs_Sss altitude_obs_Sss
+#define ctl_obs_T altitude_obs_T
+#define ctl_obs_V altitude_obs_V
+#define ctl_obs_W altitude_obs_W
+#define ctl_obs_back altitude_obs_back
+#define ctl_obs_cholesky altitude_obs_cholesky
+#define ctl_obs_co altitude_obs_co
+#define ctl_obs_em altitude_obs_em
+#define ctl_obs_matmul altitude_obs_matmul
+#define ctl_obs_predict altitude_obs_predict
+#define ctl_obs_refresh altitude_obs_refresh
+#define ctl_obs_u0 altitude_obs_u0
+#define ctl_obs_valid altitude_obs_valid
+#define ctl_observer altitude_observer
+#define ctl_observer_healthy altitude_observer_healthy
+#define ctl_observer_init altitude_observer_init
+#define ctl_observer_mpc_input altitude_observer_mpc_input
+#define ctl_observer_set_delay altitude_observer_set_delay
+#define ctl_observer_update altitude_observer_update
+#define CTL_OBS_BAD_INPUT ALTITUDE_OBS_BAD_INPUT
+#define CTL_OBS_CORRECTED ALTITUDE_OBS_CORRECTED
+#define CTL_OBS_DELAY ALTITUDE_OBS_DELAY
+#define CTL_OBS_GATED ALTITUDE_OBS_GATED
+#define CTL_OBS_GATE_RESET ALTITUDE_OBS_GATE_RESET
+#define CTL_OBS_MAX_DELAY ALTITUDE_OBS_MAX_DELAY
+#define CTL_OBS_ND ALTITUDE_OBS_ND
+#define CTL_OBS_NM ALTITUDE_OBS_NM
+#define CTL_OBS_NS ALTITUDE_OBS_NS
+#define CTL_OBS_NU ALTITUDE_OBS_NU
+#define CTL_OBS_NUMERICAL_ERROR ALTITUDE_OBS_NUMERICAL_ERROR
+#define CTL_OBS_NXM ALTITUDE_OBS_NXM
+#define CTL_OBS_NY ALTITUDE_OBS_NY
+#define CTL_OBS_PREDICTED ALTITUDE_OBS_PREDICTED
+
+/*
+ * The observer's entry points (see NAME_observer.h). Dense loops over compile-time sizes,
  * scratch in the caller's struct; results are committed only after every check passed.
+ * Copied verbatim into NAME_observer.c after the observer's data and the #defines that give
+ * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
+ * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
+ * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
+ * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
  */
 
-static void altitude_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
+static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
                            int n, int k, int m, int transB)
 {
     /* C (n x m) = A (n x k) * B (k x m), or A * B' with B (m x k) when transB */
     int i, j, l;
     for (i = 0; i < n; ++i) {
         for (j = 0; j < m; ++j) {
-            mpcgen_real acc = ALTITUDE_OBS_ZERO;
+            mpcgen_real acc = CTL_OBS_ZERO;
             for (l = 0; l < k; ++l) {
                 acc += A[i * k + l] * (transB ? B[j * k + l] : B[l * m + j]);
             }
@@ -105,299 +156,299 @@ static void altitude_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcg
     }
 }
 
-static void altitude_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
+static void ctl_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
 {
     int i, j;
-    for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
-        mpcgen_real acc = altitude_obs_co[i];
-        for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
-            acc += altitude_obs_Ao[i * ALTITUDE_OBS_NS + j] * s[j];
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        mpcgen_real acc = ctl_obs_co[i];
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            acc += ctl_obs_Ao[i * CTL_OBS_NS + j] * s[j];
         }
-        for (j = 0; j < ALTITUDE_OBS_NU; ++j) {
-            acc += altitude_obs_Bo[i * ALTITUDE_OBS_NU + j] * u[j];
+        for (j = 0; j < CTL_OBS_NU; ++j) {
+            acc += ctl_obs_Bo[i * CTL_OBS_NU + j] * u[j];
         }
         out[i] = acc;
     }
 }
 
-static int altitude_obs_valid(const mpcgen_real *v, int n)
+static int ctl_obs_valid(const mpcgen_real *v, int n)
 {
     int i, ok = 1;
     for (i = 0; i < n; ++i) {
-        ok &= ALTITUDE_OBS_FABS(v[i]) <= ALTITUDE_OBS_GUARD;
+        ok &= CTL_OBS_FABS(v[i]) <= CTL_OBS_GUARD;
     }
     return ok;
 }
 
 /* The input applied j steps before the newest one in the ring. */
-static const mpcgen_real *altitude_obs_back(const altitude_observer *o, int j)
+static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
-    return &o->ubuf[((o->head + ALTITUDE_OBS_MAX_DELAY - j) % (ALTITUDE_OBS_MAX_DELAY + 1)) * ALTITUDE_OBS_NU];
+    return &o->ubuf[((o->head + CTL_OBS_MAX_DELAY - j) % (CTL_OBS_MAX_DELAY + 1)) * CTL_OBS_NU];
 }
 
 /* x = the prediction of xd over the buffered inputs, ystd from P */
-static void altitude_obs_refresh(altitude_observer *o)
+static void ctl_obs_refresh(ctl_observer *o)
 {
     int i, j, k;
     mpcgen_real *a = o->x;
-    for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
+    for (i = 0; i < CTL_OBS_NS; ++i) {
         a[i] = o->xd[i];
     }
     for (k = o->delay - 1; k >= 0; --k) {
-        altitude_obs_predict(a, altitude_obs_back(o, k), o->s_xd);
-        for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
+        ctl_obs_predict(a, ctl_obs_back(o, k), o->s_xd);
+        for (i = 0; i < CTL_OBS_NS; ++i) {
             a[i] = o->s_xd[i];
         }
     }
-    for (i = 0; i < ALTITUDE_OBS_NY; ++i) {
-        mpcgen_real v = ALTITUDE_OBS_ZERO;
-        for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
-            for (k = 0; k < ALTITUDE_OBS_NS; ++k) {
-                v += altitude_obs_Cy[i * ALTITUDE_OBS_NS + j] * o->P[j * ALTITUDE_OBS_NS + k]
-                     * altitude_obs_Cy[i * ALTITUDE_OBS_NS + k];
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        mpcgen_real v = CTL_OBS_ZERO;
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            for (k = 0; k < CTL_OBS_NS; ++k) {
+                v += ctl_obs_Cy[i * CTL_OBS_NS + j] * o->P[j * CTL_OBS_NS + k]
+                     * ctl_obs_Cy[i * CTL_OBS_NS + k];
             }
         }
-        o->ystd[i] = v > ALTITUDE_OBS_ZERO ? ALTITUDE_OBS_SQRT(v) : ALTITUDE_OBS_ZERO;
+        o->ystd[i] = v > CTL_OBS_ZERO ? CTL_OBS_SQRT(v) : CTL_OBS_ZERO;
     }
 }
 
-void altitude_observer_init(altitude_observer *o, const mpcgen_real *x0)
+void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
     int i;
-    for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < ALTITUDE_OBS_NXM) ? x0[i] : ALTITUDE_OBS_ZERO;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
-    for (i = 0; i < ALTITUDE_OBS_NS * ALTITUDE_OBS_NS; ++i) {
-        o->P[i] = altitude_obs_P0[i];
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_P0[i];
     }
-    for (i = 0; i < (ALTITUDE_OBS_MAX_DELAY + 1) * ALTITUDE_OBS_NU; ++i) {
-        o->ubuf[i] = altitude_obs_u0[i % ALTITUDE_OBS_NU]; /* as if u_ref had been applied */
+    for (i = 0; i < (CTL_OBS_MAX_DELAY + 1) * CTL_OBS_NU; ++i) {
+        o->ubuf[i] = ctl_obs_u0[i % CTL_OBS_NU]; /* as if u_ref had been applied */
     }
     o->gated = 0;
     o->steady = 1;
     o->head = 0;
-    o->delay = ALTITUDE_OBS_DELAY;
-    altitude_obs_refresh(o);
+    o->delay = CTL_OBS_DELAY;
+    ctl_obs_refresh(o);
 }
 
-int altitude_observer_set_delay(altitude_observer *o, int steps)
+int ctl_observer_set_delay(ctl_observer *o, int steps)
 {
-    if (steps < 0 || steps > ALTITUDE_OBS_MAX_DELAY) {
-        return ALTITUDE_OBS_BAD_INPUT;
+    if (steps < 0 || steps > CTL_OBS_MAX_DELAY) {
+        return CTL_OBS_BAD_INPUT;
     }
     o->delay = steps;
-    altitude_obs_refresh(o);
-    return ALTITUDE_OBS_CORRECTED;
+    ctl_obs_refresh(o);
+    return CTL_OBS_CORRECTED;
 }
 
 /* Cholesky of S in place (lower triangle); 0 when a pivot is not positive */
-static int altitude_obs_cholesky(mpcgen_real *S)
+static int ctl_obs_cholesky(mpcgen_real *S)
 {
     int i, j, k;
-    for (j = 0; j < ALTITUDE_OBS_NM; ++j) {
-        mpcgen_real d = S[j * ALTITUDE_OBS_NM + j];
+    for (j = 0; j < CTL_OBS_NM; ++j) {
+        mpcgen_real d = S[j * CTL_OBS_NM + j];
         for (k = 0; k < j; ++k) {
-            d -= S[j * ALTITUDE_OBS_NM + k] * S[j * ALTITUDE_OBS_NM + k];
+            d -= S[j * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
         }
-        if (!(d > ALTITUDE_OBS_ZERO)) {
+        if (!(d > CTL_OBS_ZERO)) {
             return 0;
         }
-        d = ALTITUDE_OBS_SQRT(d);
-        S[j * ALTITUDE_OBS_NM + j] = d;
-        for (i = j + 1; i < ALTITUDE_OBS_NM; ++i) {
-            mpcgen_real v = S[i * ALTITUDE_OBS_NM + j];
+        d = CTL_OBS_SQRT(d);
+        S[j * CTL_OBS_NM + j] = d;
+        for (i = j + 1; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = S[i * CTL_OBS_NM + j];
             for (k = 0; k < j; ++k) {
-                v -= S[i * ALTITUDE_OBS_NM + k] * S[j * ALTITUDE_OBS_NM + k];
+                v -= S[i * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
             }
-            S[i * ALTITUDE_OBS_NM + j] = v / d;
+            S[i * CTL_OBS_NM + j] = v / d;
         }
     }
     return 1;
 }
 
-int altitude_observer_update(altitude_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
+int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = ALTITUDE_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->s_P, *T = o->s_T, *K = o->s_K, *S = o->s_S, *nu = o->s_nu;
-    if (!altitude_obs_valid(u, ALTITUDE_OBS_NU) || (fresh && !altitude_obs_valid(y, ALTITUDE_OBS_NM))) {
-        return ALTITUDE_OBS_BAD_INPUT;
+    if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
+        return CTL_OBS_BAD_INPUT;
     }
     /* u_del: the input applied over the step that ends at the measurement time (the buffer
      * is shifted by one at the commit) */
-    u_del = (o->delay > 0) ? altitude_obs_back(o, o->delay - 1) : u;
+    u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
     /* predict into scratch: s_xd, then the innovation of a fresh frame */
-    altitude_obs_predict(o->xd, u_del, o->s_xd);
+    ctl_obs_predict(o->xd, u_del, o->s_xd);
     if (fresh) {
-        for (i = 0; i < ALTITUDE_OBS_NM; ++i) {
-            mpcgen_real v = y[i] - altitude_obs_em[i];
-            for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
-                v -= altitude_obs_Cm[i * ALTITUDE_OBS_NS + j] * o->s_xd[j];
+        for (i = 0; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = y[i] - ctl_obs_em[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->s_xd[j];
             }
-            for (j = 0; j < ALTITUDE_OBS_NU; ++j) {
-                v -= altitude_obs_Dm[i * ALTITUDE_OBS_NU + j] * u_del[j];
+            for (j = 0; j < CTL_OBS_NU; ++j) {
+                v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
             }
             nu[i] = v;
         }
     }
     if (o->steady) { /* the steady-state filter: precomputed gain and covariances */
         int out = 0;
-        if (fresh && ALTITUDE_OBS_GATE > ALTITUDE_OBS_ZERO && o->gated < ALTITUDE_OBS_GATE_RESET) {
-            for (i = 0; i < ALTITUDE_OBS_NM; ++i) {
-                out |= nu[i] * nu[i] > ALTITUDE_OBS_GATE * ALTITUDE_OBS_GATE * altitude_obs_Sss[i];
+        if (fresh && CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * ctl_obs_Sss[i];
             }
         }
         if (fresh && !out) {
-            for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
-                mpcgen_real v = ALTITUDE_OBS_ZERO;
-                for (j = 0; j < ALTITUDE_OBS_NM; ++j) {
-                    v += altitude_obs_L[i * ALTITUDE_OBS_NM + j] * nu[j];
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (j = 0; j < CTL_OBS_NM; ++j) {
+                    v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
                 }
                 o->s_xd[i] += v;
             }
-            status = ALTITUDE_OBS_CORRECTED;
+            status = CTL_OBS_CORRECTED;
         } else {
-            status = fresh ? ALTITUDE_OBS_GATED : ALTITUDE_OBS_PREDICTED;
+            status = fresh ? CTL_OBS_GATED : CTL_OBS_PREDICTED;
         }
-        for (i = 0; i < ALTITUDE_OBS_NS * ALTITUDE_OBS_NS; ++i) {
-            P[i] = status == ALTITUDE_OBS_CORRECTED ? altitude_obs_P0[i] : altitude_obs_Pp[i];
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            P[i] = status == CTL_OBS_CORRECTED ? ctl_obs_P0[i] : ctl_obs_Pp[i];
         }
     } else {
     /* P = Ao P Ao' + W */
-    altitude_obs_matmul(altitude_obs_Ao, o->P, T, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, 0);
-    altitude_obs_matmul(T, altitude_obs_Ao, P, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, 1);
-    for (i = 0; i < ALTITUDE_OBS_NS * ALTITUDE_OBS_NS; ++i) {
-        P[i] += altitude_obs_W[i];
+    ctl_obs_matmul(ctl_obs_Ao, o->P, T, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+    ctl_obs_matmul(T, ctl_obs_Ao, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        P[i] += ctl_obs_W[i];
     }
     if (fresh) {
         int out = 0;
         /* K' (NM x NS) = Cm P, then S = Cm P Cm' + V */
-        altitude_obs_matmul(altitude_obs_Cm, P, K, ALTITUDE_OBS_NM, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, 0);
-        altitude_obs_matmul(K, altitude_obs_Cm, S, ALTITUDE_OBS_NM, ALTITUDE_OBS_NS, ALTITUDE_OBS_NM, 1);
-        for (i = 0; i < ALTITUDE_OBS_NM * ALTITUDE_OBS_NM; ++i) {
-            S[i] += altitude_obs_V[i];
+        ctl_obs_matmul(ctl_obs_Cm, P, K, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NS, 0);
+        ctl_obs_matmul(K, ctl_obs_Cm, S, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NM, 1);
+        for (i = 0; i < CTL_OBS_NM * CTL_OBS_NM; ++i) {
+            S[i] += ctl_obs_V[i];
         }
-        if (ALTITUDE_OBS_GATE > ALTITUDE_OBS_ZERO && o->gated < ALTITUDE_OBS_GATE_RESET) {
-            for (i = 0; i < ALTITUDE_OBS_NM; ++i) {
-                mpcgen_real s2 = S[i * ALTITUDE_OBS_NM + i];
-                out |= nu[i] * nu[i] > ALTITUDE_OBS_GATE * ALTITUDE_OBS_GATE * s2;
+        if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                mpcgen_real s2 = S[i * CTL_OBS_NM + i];
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2;
             }
         }
         if (out) {
-            status = ALTITUDE_OBS_GATED;
+            status = CTL_OBS_GATED;
         } else {
-            if (!altitude_obs_cholesky(S)) {
-                return ALTITUDE_OBS_NUMERICAL_ERROR;
+            if (!ctl_obs_cholesky(S)) {
+                return CTL_OBS_NUMERICAL_ERROR;
             }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
-            for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
+            for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
-                for (i = 0; i < ALTITUDE_OBS_NM; ++i) {
-                    mpcgen_real v = K[i * ALTITUDE_OBS_NS + j];
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
                     for (k = 0; k < i; ++k) {
-                        v -= S[i * ALTITUDE_OBS_NM + k] * K[k * ALTITUDE_OBS_NS + j];
+                        v -= S[i * CTL_OBS_NM + k] * K[k * CTL_OBS_NS + j];
                     }
-                    K[i * ALTITUDE_OBS_NS + j] = v / S[i * ALTITUDE_OBS_NM + i];
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
-                for (i = ALTITUDE_OBS_NM - 1; i >= 0; --i) {
-                    mpcgen_real v = K[i * ALTITUDE_OBS_NS + j];
-                    for (k = i + 1; k < ALTITUDE_OBS_NM; ++k) {
-                        v -= S[k * ALTITUDE_OBS_NM + i] * K[k * ALTITUDE_OBS_NS + j];
+                for (i = CTL_OBS_NM - 1; i >= 0; --i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
+                    for (k = i + 1; k < CTL_OBS_NM; ++k) {
+                        v -= S[k * CTL_OBS_NM + i] * K[k * CTL_OBS_NS + j];
                     }
-                    K[i * ALTITUDE_OBS_NS + j] = v / S[i * ALTITUDE_OBS_NM + i];
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
             }
             /* K' is now S^-1 Cm P; s_xd += K nu */
-            for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
-                mpcgen_real v = ALTITUDE_OBS_ZERO;
-                for (i = 0; i < ALTITUDE_OBS_NM; ++i) {
-                    v += K[i * ALTITUDE_OBS_NS + j] * nu[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    v += K[i * CTL_OBS_NS + j] * nu[i];
                 }
                 o->s_xd[j] += v;
             }
             /* Joseph form: T = I - K Cm; P = T P T' + K V K' */
-            for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
-                for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
-                    mpcgen_real v = (i == j) ? ALTITUDE_OBS_ONE : ALTITUDE_OBS_ZERO;
-                    for (k = 0; k < ALTITUDE_OBS_NM; ++k) {
-                        v -= K[k * ALTITUDE_OBS_NS + i] * altitude_obs_Cm[k * ALTITUDE_OBS_NS + j];
+                    mpcgen_real v = (i == j) ? CTL_OBS_ONE : CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
+                        v -= K[k * CTL_OBS_NS + i] * ctl_obs_Cm[k * CTL_OBS_NS + j];
                     }
-                    T[i * ALTITUDE_OBS_NS + j] = v;
+                    T[i * CTL_OBS_NS + j] = v;
                 }
             }
-            altitude_obs_matmul(T, P, o->s_TP, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, 0);
-            altitude_obs_matmul(o->s_TP, T, P, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, ALTITUDE_OBS_NS, 1);
-            for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
-                for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
+            ctl_obs_matmul(T, P, o->s_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+            ctl_obs_matmul(o->s_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
-                    mpcgen_real v = ALTITUDE_OBS_ZERO;
-                    for (k = 0; k < ALTITUDE_OBS_NM; ++k) {
+                    mpcgen_real v = CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
                         int l;
-                        mpcgen_real kv = ALTITUDE_OBS_ZERO;
-                        for (l = 0; l < ALTITUDE_OBS_NM; ++l) {
-                            kv += altitude_obs_V[k * ALTITUDE_OBS_NM + l] * K[l * ALTITUDE_OBS_NS + j];
+                        mpcgen_real kv = CTL_OBS_ZERO;
+                        for (l = 0; l < CTL_OBS_NM; ++l) {
+                            kv += ctl_obs_V[k * CTL_OBS_NM + l] * K[l * CTL_OBS_NS + j];
                         }
-                        v += K[k * ALTITUDE_OBS_NS + i] * kv;
+                        v += K[k * CTL_OBS_NS + i] * kv;
                     }
-                    P[i * ALTITUDE_OBS_NS + j] += v;
+                    P[i * CTL_OBS_NS + j] += v;
                 }
             }
-            status = ALTITUDE_OBS_CORRECTED;
+            status = CTL_OBS_CORRECTED;
         }
     }
     }
-    /* commit; a covariance back near the steady state (ALTITUDE_OBS_STEADY_TOL) is the steady state */
-    o->gated = (status == ALTITUDE_OBS_GATED) ? o->gated + 1 : (status == ALTITUDE_OBS_CORRECTED ? 0 : o->gated);
+    /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
+    o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
     if (o->steady) {
-        o->steady = status == ALTITUDE_OBS_CORRECTED;
-    } else if (status == ALTITUDE_OBS_CORRECTED) {
+        o->steady = status == CTL_OBS_CORRECTED;
+    } else if (status == CTL_OBS_CORRECTED) {
         int near = 1;
-        for (i = 0; i < ALTITUDE_OBS_NS * ALTITUDE_OBS_NS; ++i) {
-            near &= ALTITUDE_OBS_FABS(P[i] - altitude_obs_P0[i]) <= ALTITUDE_OBS_STEADY_TOL;
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            near &= CTL_OBS_FABS(P[i] - ctl_obs_P0[i]) <= CTL_OBS_STEADY_TOL;
         }
         if (near) {
-            for (i = 0; i < ALTITUDE_OBS_NS * ALTITUDE_OBS_NS; ++i) {
-                P[i] = altitude_obs_P0[i];
+            for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+                P[i] = ctl_obs_P0[i];
             }
             o->steady = 1;
         }
     }
-    for (i = 0; i < ALTITUDE_OBS_NS; ++i) {
+    for (i = 0; i < CTL_OBS_NS; ++i) {
         o->xd[i] = o->s_xd[i];
-        for (j = 0; j < ALTITUDE_OBS_NS; ++j) {
-            o->P[i * ALTITUDE_OBS_NS + j] = ALTITUDE_OBS_HALF * (P[i * ALTITUDE_OBS_NS + j] + P[j * ALTITUDE_OBS_NS + i]);
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * (P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i]);
         }
     }
-    for (i = 0; i < ALTITUDE_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
-        o->ubuf[o->head * ALTITUDE_OBS_NU + i] = u[i];
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
     }
-    o->head = (o->head + 1) % (ALTITUDE_OBS_MAX_DELAY + 1);
-    altitude_obs_refresh(o);
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
     return status;
 }
 
-void altitude_observer_mpc_input(const altitude_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
+void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
                             mpcgen_real *ud)
 {
     int i, j;
-    for (i = 0; i < ALTITUDE_OBS_NXM + ALTITUDE_OBS_ND; ++i) {
+    for (i = 0; i < CTL_OBS_NXM + CTL_OBS_ND; ++i) {
         x[i] = o->x[i];
     }
-    for (i = 0; i < ALTITUDE_OBS_NU; ++i) {
+    for (i = 0; i < CTL_OBS_NU; ++i) {
         mpcgen_real v = u_ref[i];
-        for (j = 0; j < ALTITUDE_OBS_ND; ++j) {
-            v += altitude_obs_T[i * ALTITUDE_OBS_ND + j] * o->x[ALTITUDE_OBS_NXM + j];
+        for (j = 0; j < CTL_OBS_ND; ++j) {
+            v += ctl_obs_T[i * CTL_OBS_ND + j] * o->x[CTL_OBS_NXM + j];
         }
         ud[i] = v;
     }
 }
 
-int altitude_observer_healthy(const altitude_observer *o)
+int ctl_observer_healthy(const ctl_observer *o)
 {
     int i, ok = 1;
-    for (i = 0; i < ALTITUDE_OBS_NY; ++i) {
-        ok &= o->ystd[i] <= ALTITUDE_OBS_MAX_STD;
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }
     return ok;
 }

@@ -30,11 +30,11 @@ extern "C" {
 #define ALTITUDE_OBS_NU 1 /* inputs */
 #define ALTITUDE_OBS_NY 1 /* model outputs (for ystd) */
 #define ALTITUDE_OBS_DELAY 1 /* measurement delay after init, observer steps */
-#define ALTITUDE_OBS_MAX_DELAY 30 /* the most ALTITUDE_observer_set_delay accepts */
+#define ALTITUDE_OBS_MAX_DELAY 30 /* the most altitude_observer_set_delay accepts */
 #define ALTITUDE_OBS_PERIOD 0.0083333333333333332 /* observer period, s */
 #define ALTITUDE_OBS_GATE_RESET 12
 
-/* Status codes of ALTITUDE_observer_update. */
+/* Status codes of altitude_observer_update. */
 #define ALTITUDE_OBS_CORRECTED 0      /* fresh frame used */
 #define ALTITUDE_OBS_PREDICTED 1      /* no fresh frame: predicted through */
 #define ALTITUDE_OBS_GATED 2          /* fresh frame rejected by the innovation gate, predicted */

@@ -19,7 +19,14 @@
 #ifndef ATTITUDE_H
 #define ATTITUDE_H
 
-#include "qdrone2_solver.h"
+/* One real type for all mpcgen controllers linked together; they must agree on it. */
+#ifndef MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_IS_DOUBLE 1
+typedef double mpcgen_real;
+#elif MPCGEN_REAL_IS_DOUBLE != 1
+#error "mpcgen controllers built with different --precision are linked together"
+#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -58,29 +65,27 @@ extern const mpcgen_real attitude_u_ref[ATTITUDE_NU];
 #define ATTITUDE_SOLVED_ACTIVE 1       /* optimal with bounds active (explicit-law solve: clipped) */
 #define ATTITUDE_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define ATTITUDE_OUT_OF_BOUNDS 3       /* attitude_explicit only: u is returned unclipped and some
-                                      entry lies outside [U_MIN, U_MAX]; clip before applying */
+                                            entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ATTITUDE_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
 #define ATTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
-/* Caller-owned memory of one controller: the warm start and the solver's scratch. */
+/* Caller-owned memory of one controller: sizeof(attitude_workspace) bytes, in static or automatic
+ * storage (no heap). attitude_init makes any content valid. Callers may read the fields up to
+ * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
+ * attitude.c and no part of the API. */
 typedef struct {
-    signed char active[ATTITUDE_NZ];    /* warm start: active bounds of the last solve, by block */
-    mpcgen_real zb[ATTITUDE_NZ];        /* the last plan, by block (internal) */
-    mpcgen_real z[ATTITUDE_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call, all blocks */
-    int max_iter;                   /* iteration cap, ATTITUDE_MAX_ITER after init */
-    int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[ATTITUDE_NZB];             /* scratch of the block solver */
-    mpcgen_real mult[ATTITUDE_NZB];
-    mpcgen_real L[ATTITUDE_NZB * (ATTITUDE_NZB + 1) / 2];
-    mpcgen_real tmp[ATTITUDE_NZB];
-    mpcgen_real dvec[ATTITUDE_NZB];
-    mpcgen_real zdir[ATTITUDE_NZB];
-    mpcgen_real zunc[ATTITUDE_NZ];      /* the blocks' unconstrained plans */
-    mpcgen_real u_min[ATTITUDE_NU];     /* the input bounds in force (attitude_set_u_bounds) */
+    signed char active[ATTITUDE_NZ]; /* warm start: active bounds of the last solve, by block */
+    mpcgen_real z[ATTITUDE_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
+    mpcgen_real u_min[ATTITUDE_NU]; /* the input bounds in force (attitude_set_u_bounds) */
     mpcgen_real u_max[ATTITUDE_NU];
-    mpcgen_real u_safe[ATTITUDE_NU];    /* u_ref clipped to them: the safe output */
-    mpcgen_real bounds[4 * ATTITUDE_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
+    mpcgen_real u_safe[ATTITUDE_NU]; /* u_ref clipped to them: the safe output */
+    int iterations; /* QP iterations of the last call, all blocks */
+    int max_iter; /* iteration cap, ATTITUDE_MAX_ITER after init */
+    int warm_start; /* 1: start from the previous active set (default) */
+    struct {
+        int i[ATTITUDE_NZB];
+        mpcgen_real r[282];
+    } internal;
 } attitude_workspace;
 
 /* Set the warm start to "no bound active", the cap to ATTITUDE_MAX_ITER and the input bounds to
@@ -99,17 +104,17 @@ int attitude_set_u_bounds(attitude_workspace *ws, const mpcgen_real *u_min, cons
  * ATTITUDE_SOLVED when it lies within the configured bounds (ATTITUDE_U_MIN, ATTITUDE_U_MAX),
  * ATTITUDE_OUT_OF_BOUNDS when not. */
 int attitude_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                  mpcgen_real *u);
+                      mpcgen_real *u);
 
 /* The first move of the exact box-constrained optimum (u_min <= every move <= u_max). */
 int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-            const mpcgen_real *ud, mpcgen_real *u);
+                const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "qp"): "qp" is attitude_qp; "explicit" is the
  * unconstrained first move clipped to the bounds (ATTITUDE_SOLVED_ACTIVE when clipped). Both
  * leave the plan in ws->z. */
 int attitude_solve(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-               const mpcgen_real *ud, mpcgen_real *u);
+                   const mpcgen_real *ud, mpcgen_real *u);
 
 #ifdef __cplusplus
 }

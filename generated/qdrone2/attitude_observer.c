@@ -2,16 +2,16 @@
 #include <math.h>
 #include "attitude_observer.h"
 
-/* Private constants of this observer. */
-#define ATTITUDE_OBS_FABS fabs
-#define ATTITUDE_OBS_SQRT sqrt
-#define ATTITUDE_OBS_ZERO 0.0
-#define ATTITUDE_OBS_ONE 1.0
-#define ATTITUDE_OBS_HALF 0.5
-#define ATTITUDE_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
-#define ATTITUDE_OBS_GATE 6.0 /* sigmas; 0: no gate */
-#define ATTITUDE_OBS_MAX_STD 1e+30
-#define ATTITUDE_OBS_STEADY_TOL 4.6912819452513943e-05 /* |P - P0| entry by entry: the steady state again */
+/* The configuration of templates/observer.c for this observer. */
+#define CTL_OBS_FABS fabs
+#define CTL_OBS_SQRT sqrt
+#define CTL_OBS_ZERO 0.0
+#define CTL_OBS_ONE 1.0
+#define CTL_OBS_HALF 0.5
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
+#define CTL_OBS_MAX_STD 1e+30
+#define CTL_OBS_STEADY_TOL 4.6912819452513943e-05 /* |P - P0| entry by entry: the steady state again */
 
 /* Ao (12 x 12), row-major: s+ = Ao s + Bo u + co */
 static const mpcgen_real attitude_obs_Ao[144] = {
@@ -208,18 +208,69 @@ static const mpcgen_real attitude_obs_Cy[36] = {
 };
 
 /*
- * The observer's entry points (see ATTITUDE_observer.h). Dense loops over compile-time sizes,
+ * templates/observer.c follows verbatim. Its names ctl_X and CTL_X are this controller's
+ * attitude_X and ATTITUDE_X (of attitude_observer.h and the data above):
+ */
+#define ctl_obs_Ao attitude_obs_Ao
+#define ctl_obs_Bo attitude_obs_Bo
+#define ctl_obs_Cm attitude_obs_Cm
+#define ctl_obs_Cy attitude_obs_Cy
+#define ctl_obs_Dm attitude_obs_Dm
+#define ctl_obs_L attitude_obs_L
+#define ctl_obs_P0 attitude_obs_P0
+#define ctl_obs_Pp attitude_obs_Pp
+#define ctl_obs_Sss attitude_obs_Sss
+#define ctl_obs_T attitude_obs_T
+#define ctl_obs_V attitude_obs_V
+#define ctl_obs_W attitude_obs_W
+#define ctl_obs_back attitude_obs_back
+#define ctl_obs_cholesky attitude_obs_cholesky
+#define ctl_obs_co attitude_obs_co
+#define ctl_obs_em attitude_obs_em
+#define ctl_obs_matmul attitude_obs_matmul
+#define ctl_obs_predict attitude_obs_predict
+#define ctl_obs_refresh attitude_obs_refresh
+#define ctl_obs_u0 attitude_obs_u0
+#define ctl_obs_valid attitude_obs_valid
+#define ctl_observer attitude_observer
+#define ctl_observer_healthy attitude_observer_healthy
+#define ctl_observer_init attitude_observer_init
+#define ctl_observer_mpc_input attitude_observer_mpc_input
+#define ctl_observer_set_delay attitude_observer_set_delay
+#define ctl_observer_update attitude_observer_update
+#define CTL_OBS_BAD_INPUT ATTITUDE_OBS_BAD_INPUT
+#define CTL_OBS_CORRECTED ATTITUDE_OBS_CORRECTED
+#define CTL_OBS_DELAY ATTITUDE_OBS_DELAY
+#define CTL_OBS_GATED ATTITUDE_OBS_GATED
+#define CTL_OBS_GATE_RESET ATTITUDE_OBS_GATE_RESET
+#define CTL_OBS_MAX_DELAY ATTITUDE_OBS_MAX_DELAY
+#define CTL_OBS_ND ATTITUDE_OBS_ND
+#define CTL_OBS_NM ATTITUDE_OBS_NM
+#define CTL_OBS_NS ATTITUDE_OBS_NS
+#define CTL_OBS_NU ATTITUDE_OBS_NU
+#define CTL_OBS_NUMERICAL_ERROR ATTITUDE_OBS_NUMERICAL_ERROR
+#define CTL_OBS_NXM ATTITUDE_OBS_NXM
+#define CTL_OBS_NY ATTITUDE_OBS_NY
+#define CTL_OBS_PREDICTED ATTITUDE_OBS_PREDICTED
+
+/*
+ * The observer's entry points (see NAME_observer.h). Dense loops over compile-time sizes,
  * scratch in the caller's struct; results are committed only after every check passed.
+ * Copied verbatim into NAME_observer.c after the observer's data and the #defines that give
+ * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
+ * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
+ * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
+ * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
  */
 
-static void attitude_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
+static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
                            int n, int k, int m, int transB)
 {
     /* C (n x m) = A (n x k) * B (k x m), or A * B' with B (m x k) when transB */
     int i, j, l;
     for (i = 0; i < n; ++i) {
         for (j = 0; j < m; ++j) {
-            mpcgen_real acc = ATTITUDE_OBS_ZERO;
+            mpcgen_real acc = CTL_OBS_ZERO;
             for (l = 0; l < k; ++l) {
                 acc += A[i * k + l] * (transB ? B[j * k + l] : B[l * m + j]);
             }
@@ -228,299 +279,299 @@ static void attitude_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcg
     }
 }
 
-static void attitude_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
+static void ctl_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
 {
     int i, j;
-    for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
-        mpcgen_real acc = attitude_obs_co[i];
-        for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
-            acc += attitude_obs_Ao[i * ATTITUDE_OBS_NS + j] * s[j];
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        mpcgen_real acc = ctl_obs_co[i];
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            acc += ctl_obs_Ao[i * CTL_OBS_NS + j] * s[j];
         }
-        for (j = 0; j < ATTITUDE_OBS_NU; ++j) {
-            acc += attitude_obs_Bo[i * ATTITUDE_OBS_NU + j] * u[j];
+        for (j = 0; j < CTL_OBS_NU; ++j) {
+            acc += ctl_obs_Bo[i * CTL_OBS_NU + j] * u[j];
         }
         out[i] = acc;
     }
 }
 
-static int attitude_obs_valid(const mpcgen_real *v, int n)
+static int ctl_obs_valid(const mpcgen_real *v, int n)
 {
     int i, ok = 1;
     for (i = 0; i < n; ++i) {
-        ok &= ATTITUDE_OBS_FABS(v[i]) <= ATTITUDE_OBS_GUARD;
+        ok &= CTL_OBS_FABS(v[i]) <= CTL_OBS_GUARD;
     }
     return ok;
 }
 
 /* The input applied j steps before the newest one in the ring. */
-static const mpcgen_real *attitude_obs_back(const attitude_observer *o, int j)
+static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
-    return &o->ubuf[((o->head + ATTITUDE_OBS_MAX_DELAY - j) % (ATTITUDE_OBS_MAX_DELAY + 1)) * ATTITUDE_OBS_NU];
+    return &o->ubuf[((o->head + CTL_OBS_MAX_DELAY - j) % (CTL_OBS_MAX_DELAY + 1)) * CTL_OBS_NU];
 }
 
 /* x = the prediction of xd over the buffered inputs, ystd from P */
-static void attitude_obs_refresh(attitude_observer *o)
+static void ctl_obs_refresh(ctl_observer *o)
 {
     int i, j, k;
     mpcgen_real *a = o->x;
-    for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
+    for (i = 0; i < CTL_OBS_NS; ++i) {
         a[i] = o->xd[i];
     }
     for (k = o->delay - 1; k >= 0; --k) {
-        attitude_obs_predict(a, attitude_obs_back(o, k), o->s_xd);
-        for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
+        ctl_obs_predict(a, ctl_obs_back(o, k), o->s_xd);
+        for (i = 0; i < CTL_OBS_NS; ++i) {
             a[i] = o->s_xd[i];
         }
     }
-    for (i = 0; i < ATTITUDE_OBS_NY; ++i) {
-        mpcgen_real v = ATTITUDE_OBS_ZERO;
-        for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
-            for (k = 0; k < ATTITUDE_OBS_NS; ++k) {
-                v += attitude_obs_Cy[i * ATTITUDE_OBS_NS + j] * o->P[j * ATTITUDE_OBS_NS + k]
-                     * attitude_obs_Cy[i * ATTITUDE_OBS_NS + k];
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        mpcgen_real v = CTL_OBS_ZERO;
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            for (k = 0; k < CTL_OBS_NS; ++k) {
+                v += ctl_obs_Cy[i * CTL_OBS_NS + j] * o->P[j * CTL_OBS_NS + k]
+                     * ctl_obs_Cy[i * CTL_OBS_NS + k];
             }
         }
-        o->ystd[i] = v > ATTITUDE_OBS_ZERO ? ATTITUDE_OBS_SQRT(v) : ATTITUDE_OBS_ZERO;
+        o->ystd[i] = v > CTL_OBS_ZERO ? CTL_OBS_SQRT(v) : CTL_OBS_ZERO;
     }
 }
 
-void attitude_observer_init(attitude_observer *o, const mpcgen_real *x0)
+void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
     int i;
-    for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < ATTITUDE_OBS_NXM) ? x0[i] : ATTITUDE_OBS_ZERO;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
-    for (i = 0; i < ATTITUDE_OBS_NS * ATTITUDE_OBS_NS; ++i) {
-        o->P[i] = attitude_obs_P0[i];
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_P0[i];
     }
-    for (i = 0; i < (ATTITUDE_OBS_MAX_DELAY + 1) * ATTITUDE_OBS_NU; ++i) {
-        o->ubuf[i] = attitude_obs_u0[i % ATTITUDE_OBS_NU]; /* as if u_ref had been applied */
+    for (i = 0; i < (CTL_OBS_MAX_DELAY + 1) * CTL_OBS_NU; ++i) {
+        o->ubuf[i] = ctl_obs_u0[i % CTL_OBS_NU]; /* as if u_ref had been applied */
     }
     o->gated = 0;
     o->steady = 1;
     o->head = 0;
-    o->delay = ATTITUDE_OBS_DELAY;
-    attitude_obs_refresh(o);
+    o->delay = CTL_OBS_DELAY;
+    ctl_obs_refresh(o);
 }
 
-int attitude_observer_set_delay(attitude_observer *o, int steps)
+int ctl_observer_set_delay(ctl_observer *o, int steps)
 {
-    if (steps < 0 || steps > ATTITUDE_OBS_MAX_DELAY) {
-        return ATTITUDE_OBS_BAD_INPUT;
+    if (steps < 0 || steps > CTL_OBS_MAX_DELAY) {
+        return CTL_OBS_BAD_INPUT;
     }
     o->delay = steps;
-    attitude_obs_refresh(o);
-    return ATTITUDE_OBS_CORRECTED;
+    ctl_obs_refresh(o);
+    return CTL_OBS_CORRECTED;
 }
 
 /* Cholesky of S in place (lower triangle); 0 when a pivot is not positive */
-static int attitude_obs_cholesky(mpcgen_real *S)
+static int ctl_obs_cholesky(mpcgen_real *S)
 {
     int i, j, k;
-    for (j = 0; j < ATTITUDE_OBS_NM; ++j) {
-        mpcgen_real d = S[j * ATTITUDE_OBS_NM + j];
+    for (j = 0; j < CTL_OBS_NM; ++j) {
+        mpcgen_real d = S[j * CTL_OBS_NM + j];
         for (k = 0; k < j; ++k) {
-            d -= S[j * ATTITUDE_OBS_NM + k] * S[j * ATTITUDE_OBS_NM + k];
+            d -= S[j * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
         }
-        if (!(d > ATTITUDE_OBS_ZERO)) {
+        if (!(d > CTL_OBS_ZERO)) {
             return 0;
         }
-        d = ATTITUDE_OBS_SQRT(d);
-        S[j * ATTITUDE_OBS_NM + j] = d;
-        for (i = j + 1; i < ATTITUDE_OBS_NM; ++i) {
-            mpcgen_real v = S[i * ATTITUDE_OBS_NM + j];
+        d = CTL_OBS_SQRT(d);
+        S[j * CTL_OBS_NM + j] = d;
+        for (i = j + 1; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = S[i * CTL_OBS_NM + j];
             for (k = 0; k < j; ++k) {
-                v -= S[i * ATTITUDE_OBS_NM + k] * S[j * ATTITUDE_OBS_NM + k];
+                v -= S[i * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
             }
-            S[i * ATTITUDE_OBS_NM + j] = v / d;
+            S[i * CTL_OBS_NM + j] = v / d;
         }
     }
     return 1;
 }
 
-int attitude_observer_update(attitude_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
+int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = ATTITUDE_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->s_P, *T = o->s_T, *K = o->s_K, *S = o->s_S, *nu = o->s_nu;
-    if (!attitude_obs_valid(u, ATTITUDE_OBS_NU) || (fresh && !attitude_obs_valid(y, ATTITUDE_OBS_NM))) {
-        return ATTITUDE_OBS_BAD_INPUT;
+    if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
+        return CTL_OBS_BAD_INPUT;
     }
     /* u_del: the input applied over the step that ends at the measurement time (the buffer
      * is shifted by one at the commit) */
-    u_del = (o->delay > 0) ? attitude_obs_back(o, o->delay - 1) : u;
+    u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
     /* predict into scratch: s_xd, then the innovation of a fresh frame */
-    attitude_obs_predict(o->xd, u_del, o->s_xd);
+    ctl_obs_predict(o->xd, u_del, o->s_xd);
     if (fresh) {
-        for (i = 0; i < ATTITUDE_OBS_NM; ++i) {
-            mpcgen_real v = y[i] - attitude_obs_em[i];
-            for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
-                v -= attitude_obs_Cm[i * ATTITUDE_OBS_NS + j] * o->s_xd[j];
+        for (i = 0; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = y[i] - ctl_obs_em[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->s_xd[j];
             }
-            for (j = 0; j < ATTITUDE_OBS_NU; ++j) {
-                v -= attitude_obs_Dm[i * ATTITUDE_OBS_NU + j] * u_del[j];
+            for (j = 0; j < CTL_OBS_NU; ++j) {
+                v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
             }
             nu[i] = v;
         }
     }
     if (o->steady) { /* the steady-state filter: precomputed gain and covariances */
         int out = 0;
-        if (fresh && ATTITUDE_OBS_GATE > ATTITUDE_OBS_ZERO && o->gated < ATTITUDE_OBS_GATE_RESET) {
-            for (i = 0; i < ATTITUDE_OBS_NM; ++i) {
-                out |= nu[i] * nu[i] > ATTITUDE_OBS_GATE * ATTITUDE_OBS_GATE * attitude_obs_Sss[i];
+        if (fresh && CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * ctl_obs_Sss[i];
             }
         }
         if (fresh && !out) {
-            for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
-                mpcgen_real v = ATTITUDE_OBS_ZERO;
-                for (j = 0; j < ATTITUDE_OBS_NM; ++j) {
-                    v += attitude_obs_L[i * ATTITUDE_OBS_NM + j] * nu[j];
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (j = 0; j < CTL_OBS_NM; ++j) {
+                    v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
                 }
                 o->s_xd[i] += v;
             }
-            status = ATTITUDE_OBS_CORRECTED;
+            status = CTL_OBS_CORRECTED;
         } else {
-            status = fresh ? ATTITUDE_OBS_GATED : ATTITUDE_OBS_PREDICTED;
+            status = fresh ? CTL_OBS_GATED : CTL_OBS_PREDICTED;
         }
-        for (i = 0; i < ATTITUDE_OBS_NS * ATTITUDE_OBS_NS; ++i) {
-            P[i] = status == ATTITUDE_OBS_CORRECTED ? attitude_obs_P0[i] : attitude_obs_Pp[i];
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            P[i] = status == CTL_OBS_CORRECTED ? ctl_obs_P0[i] : ctl_obs_Pp[i];
         }
     } else {
     /* P = Ao P Ao' + W */
-    attitude_obs_matmul(attitude_obs_Ao, o->P, T, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, 0);
-    attitude_obs_matmul(T, attitude_obs_Ao, P, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, 1);
-    for (i = 0; i < ATTITUDE_OBS_NS * ATTITUDE_OBS_NS; ++i) {
-        P[i] += attitude_obs_W[i];
+    ctl_obs_matmul(ctl_obs_Ao, o->P, T, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+    ctl_obs_matmul(T, ctl_obs_Ao, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        P[i] += ctl_obs_W[i];
     }
     if (fresh) {
         int out = 0;
         /* K' (NM x NS) = Cm P, then S = Cm P Cm' + V */
-        attitude_obs_matmul(attitude_obs_Cm, P, K, ATTITUDE_OBS_NM, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, 0);
-        attitude_obs_matmul(K, attitude_obs_Cm, S, ATTITUDE_OBS_NM, ATTITUDE_OBS_NS, ATTITUDE_OBS_NM, 1);
-        for (i = 0; i < ATTITUDE_OBS_NM * ATTITUDE_OBS_NM; ++i) {
-            S[i] += attitude_obs_V[i];
+        ctl_obs_matmul(ctl_obs_Cm, P, K, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NS, 0);
+        ctl_obs_matmul(K, ctl_obs_Cm, S, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NM, 1);
+        for (i = 0; i < CTL_OBS_NM * CTL_OBS_NM; ++i) {
+            S[i] += ctl_obs_V[i];
         }
-        if (ATTITUDE_OBS_GATE > ATTITUDE_OBS_ZERO && o->gated < ATTITUDE_OBS_GATE_RESET) {
-            for (i = 0; i < ATTITUDE_OBS_NM; ++i) {
-                mpcgen_real s2 = S[i * ATTITUDE_OBS_NM + i];
-                out |= nu[i] * nu[i] > ATTITUDE_OBS_GATE * ATTITUDE_OBS_GATE * s2;
+        if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                mpcgen_real s2 = S[i * CTL_OBS_NM + i];
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2;
             }
         }
         if (out) {
-            status = ATTITUDE_OBS_GATED;
+            status = CTL_OBS_GATED;
         } else {
-            if (!attitude_obs_cholesky(S)) {
-                return ATTITUDE_OBS_NUMERICAL_ERROR;
+            if (!ctl_obs_cholesky(S)) {
+                return CTL_OBS_NUMERICAL_ERROR;
             }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
-            for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
+            for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
-                for (i = 0; i < ATTITUDE_OBS_NM; ++i) {
-                    mpcgen_real v = K[i * ATTITUDE_OBS_NS + j];
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
                     for (k = 0; k < i; ++k) {
-                        v -= S[i * ATTITUDE_OBS_NM + k] * K[k * ATTITUDE_OBS_NS + j];
+                        v -= S[i * CTL_OBS_NM + k] * K[k * CTL_OBS_NS + j];
                     }
-                    K[i * ATTITUDE_OBS_NS + j] = v / S[i * ATTITUDE_OBS_NM + i];
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
-                for (i = ATTITUDE_OBS_NM - 1; i >= 0; --i) {
-                    mpcgen_real v = K[i * ATTITUDE_OBS_NS + j];
-                    for (k = i + 1; k < ATTITUDE_OBS_NM; ++k) {
-                        v -= S[k * ATTITUDE_OBS_NM + i] * K[k * ATTITUDE_OBS_NS + j];
+                for (i = CTL_OBS_NM - 1; i >= 0; --i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
+                    for (k = i + 1; k < CTL_OBS_NM; ++k) {
+                        v -= S[k * CTL_OBS_NM + i] * K[k * CTL_OBS_NS + j];
                     }
-                    K[i * ATTITUDE_OBS_NS + j] = v / S[i * ATTITUDE_OBS_NM + i];
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
             }
             /* K' is now S^-1 Cm P; s_xd += K nu */
-            for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
-                mpcgen_real v = ATTITUDE_OBS_ZERO;
-                for (i = 0; i < ATTITUDE_OBS_NM; ++i) {
-                    v += K[i * ATTITUDE_OBS_NS + j] * nu[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    v += K[i * CTL_OBS_NS + j] * nu[i];
                 }
                 o->s_xd[j] += v;
             }
             /* Joseph form: T = I - K Cm; P = T P T' + K V K' */
-            for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
-                for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
-                    mpcgen_real v = (i == j) ? ATTITUDE_OBS_ONE : ATTITUDE_OBS_ZERO;
-                    for (k = 0; k < ATTITUDE_OBS_NM; ++k) {
-                        v -= K[k * ATTITUDE_OBS_NS + i] * attitude_obs_Cm[k * ATTITUDE_OBS_NS + j];
+                    mpcgen_real v = (i == j) ? CTL_OBS_ONE : CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
+                        v -= K[k * CTL_OBS_NS + i] * ctl_obs_Cm[k * CTL_OBS_NS + j];
                     }
-                    T[i * ATTITUDE_OBS_NS + j] = v;
+                    T[i * CTL_OBS_NS + j] = v;
                 }
             }
-            attitude_obs_matmul(T, P, o->s_TP, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, 0);
-            attitude_obs_matmul(o->s_TP, T, P, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, ATTITUDE_OBS_NS, 1);
-            for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
-                for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
+            ctl_obs_matmul(T, P, o->s_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+            ctl_obs_matmul(o->s_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
-                    mpcgen_real v = ATTITUDE_OBS_ZERO;
-                    for (k = 0; k < ATTITUDE_OBS_NM; ++k) {
+                    mpcgen_real v = CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
                         int l;
-                        mpcgen_real kv = ATTITUDE_OBS_ZERO;
-                        for (l = 0; l < ATTITUDE_OBS_NM; ++l) {
-                            kv += attitude_obs_V[k * ATTITUDE_OBS_NM + l] * K[l * ATTITUDE_OBS_NS + j];
+                        mpcgen_real kv = CTL_OBS_ZERO;
+                        for (l = 0; l < CTL_OBS_NM; ++l) {
+                            kv += ctl_obs_V[k * CTL_OBS_NM + l] * K[l * CTL_OBS_NS + j];
                         }
-                        v += K[k * ATTITUDE_OBS_NS + i] * kv;
+                        v += K[k * CTL_OBS_NS + i] * kv;
                     }
-                    P[i * ATTITUDE_OBS_NS + j] += v;
+                    P[i * CTL_OBS_NS + j] += v;
                 }
             }
-            status = ATTITUDE_OBS_CORRECTED;
+            status = CTL_OBS_CORRECTED;
         }
     }
     }
-    /* commit; a covariance back near the steady state (ATTITUDE_OBS_STEADY_TOL) is the steady state */
-    o->gated = (status == ATTITUDE_OBS_GATED) ? o->gated + 1 : (status == ATTITUDE_OBS_CORRECTED ? 0 : o->gated);
+    /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
+    o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
     if (o->steady) {
-        o->steady = status == ATTITUDE_OBS_CORRECTED;
-    } else if (status == ATTITUDE_OBS_CORRECTED) {
+        o->steady = status == CTL_OBS_CORRECTED;
+    } else if (status == CTL_OBS_CORRECTED) {
         int near = 1;
-        for (i = 0; i < ATTITUDE_OBS_NS * ATTITUDE_OBS_NS; ++i) {
-            near &= ATTITUDE_OBS_FABS(P[i] - attitude_obs_P0[i]) <= ATTITUDE_OBS_STEADY_TOL;
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            near &= CTL_OBS_FABS(P[i] - ctl_obs_P0[i]) <= CTL_OBS_STEADY_TOL;
         }
         if (near) {
-            for (i = 0; i < ATTITUDE_OBS_NS * ATTITUDE_OBS_NS; ++i) {
-                P[i] = attitude_obs_P0[i];
+            for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+                P[i] = ctl_obs_P0[i];
             }
             o->steady = 1;
         }
     }
-    for (i = 0; i < ATTITUDE_OBS_NS; ++i) {
+    for (i = 0; i < CTL_OBS_NS; ++i) {
         o->xd[i] = o->s_xd[i];
-        for (j = 0; j < ATTITUDE_OBS_NS; ++j) {
-            o->P[i * ATTITUDE_OBS_NS + j] = ATTITUDE_OBS_HALF * (P[i * ATTITUDE_OBS_NS + j] + P[j * ATTITUDE_OBS_NS + i]);
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * (P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i]);
         }
     }
-    for (i = 0; i < ATTITUDE_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
-        o->ubuf[o->head * ATTITUDE_OBS_NU + i] = u[i];
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
     }
-    o->head = (o->head + 1) % (ATTITUDE_OBS_MAX_DELAY + 1);
-    attitude_obs_refresh(o);
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
     return status;
 }
 
-void attitude_observer_mpc_input(const attitude_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
+void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
                             mpcgen_real *ud)
 {
     int i, j;
-    for (i = 0; i < ATTITUDE_OBS_NXM + ATTITUDE_OBS_ND; ++i) {
+    for (i = 0; i < CTL_OBS_NXM + CTL_OBS_ND; ++i) {
         x[i] = o->x[i];
     }
-    for (i = 0; i < ATTITUDE_OBS_NU; ++i) {
+    for (i = 0; i < CTL_OBS_NU; ++i) {
         mpcgen_real v = u_ref[i];
-        for (j = 0; j < ATTITUDE_OBS_ND; ++j) {
-            v += attitude_obs_T[i * ATTITUDE_OBS_ND + j] * o->x[ATTITUDE_OBS_NXM + j];
+        for (j = 0; j < CTL_OBS_ND; ++j) {
+            v += ctl_obs_T[i * CTL_OBS_ND + j] * o->x[CTL_OBS_NXM + j];
         }
         ud[i] = v;
     }
 }
 
-int attitude_observer_healthy(const attitude_observer *o)
+int ctl_observer_healthy(const ctl_observer *o)
 {
     int i, ok = 1;
-    for (i = 0; i < ATTITUDE_OBS_NY; ++i) {
-        ok &= o->ystd[i] <= ATTITUDE_OBS_MAX_STD;
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }
     return ok;
 }

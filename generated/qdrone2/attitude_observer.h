@@ -30,11 +30,11 @@ extern "C" {
 #define ATTITUDE_OBS_NU 3 /* inputs */
 #define ATTITUDE_OBS_NY 3 /* model outputs (for ystd) */
 #define ATTITUDE_OBS_DELAY 0 /* measurement delay after init, observer steps */
-#define ATTITUDE_OBS_MAX_DELAY 30 /* the most ATTITUDE_observer_set_delay accepts */
+#define ATTITUDE_OBS_MAX_DELAY 30 /* the most attitude_observer_set_delay accepts */
 #define ATTITUDE_OBS_PERIOD 0.0083333333333333332 /* observer period, s */
 #define ATTITUDE_OBS_GATE_RESET 12
 
-/* Status codes of ATTITUDE_observer_update. */
+/* Status codes of attitude_observer_update. */
 #define ATTITUDE_OBS_CORRECTED 0      /* fresh frame used */
 #define ATTITUDE_OBS_PREDICTED 1      /* no fresh frame: predicted through */
 #define ATTITUDE_OBS_GATED 2          /* fresh frame rejected by the innovation gate, predicted */

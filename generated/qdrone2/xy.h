@@ -19,7 +19,14 @@
 #ifndef XY_H
 #define XY_H
 
-#include "qdrone2_solver.h"
+/* One real type for all mpcgen controllers linked together; they must agree on it. */
+#ifndef MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_DEFINED
+#define MPCGEN_REAL_IS_DOUBLE 1
+typedef double mpcgen_real;
+#elif MPCGEN_REAL_IS_DOUBLE != 1
+#error "mpcgen controllers built with different --precision are linked together"
+#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -65,25 +72,23 @@ extern const int xy_into_attitude[XY_NU];
 #define XY_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
 #define XY_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
-/* Caller-owned memory of one controller: the warm start and the solver's scratch. */
+/* Caller-owned memory of one controller: sizeof(xy_workspace) bytes, in static or automatic
+ * storage (no heap). xy_init makes any content valid. Callers may read the fields up to
+ * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
+ * xy.c and no part of the API. */
 typedef struct {
-    signed char active[XY_NZ];    /* warm start: active bounds of the last solve, by block */
-    mpcgen_real zb[XY_NZ];        /* the last plan, by block (internal) */
-    mpcgen_real z[XY_NZ];         /* the last plan: move i of input j is z[i*NU + j] */
-    int iterations;                 /* QP iterations of the last call, all blocks */
-    int max_iter;                   /* iteration cap, XY_MAX_ITER after init */
-    int warm_start;                 /* 1: start from the previous active set (default) */
-    int list[XY_NZB];             /* scratch of the block solver */
-    mpcgen_real mult[XY_NZB];
-    mpcgen_real L[XY_NZB * (XY_NZB + 1) / 2];
-    mpcgen_real tmp[XY_NZB];
-    mpcgen_real dvec[XY_NZB];
-    mpcgen_real zdir[XY_NZB];
-    mpcgen_real zunc[XY_NZ];      /* the blocks' unconstrained plans */
-    mpcgen_real u_min[XY_NU];     /* the input bounds in force (xy_set_u_bounds) */
+    signed char active[XY_NZ]; /* warm start: active bounds of the last solve, by block */
+    mpcgen_real z[XY_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
+    mpcgen_real u_min[XY_NU]; /* the input bounds in force (xy_set_u_bounds) */
     mpcgen_real u_max[XY_NU];
-    mpcgen_real u_safe[XY_NU];    /* u_ref clipped to them: the safe output */
-    mpcgen_real bounds[4 * XY_NU]; /* the same, per block: lb, ub, widened lbt, ubt */
+    mpcgen_real u_safe[XY_NU]; /* u_ref clipped to them: the safe output */
+    int iterations; /* QP iterations of the last call, all blocks */
+    int max_iter; /* iteration cap, XY_MAX_ITER after init */
+    int warm_start; /* 1: start from the previous active set (default) */
+    struct {
+        int i[XY_NZB];
+        mpcgen_real r[143];
+    } internal;
 } xy_workspace;
 
 /* Set the warm start to "no bound active", the cap to XY_MAX_ITER and the input bounds to
@@ -102,17 +107,17 @@ int xy_set_u_bounds(xy_workspace *ws, const mpcgen_real *u_min, const mpcgen_rea
  * XY_SOLVED when it lies within the configured bounds (XY_U_MIN, XY_U_MAX),
  * XY_OUT_OF_BOUNDS when not. */
 int xy_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                  mpcgen_real *u);
+                mpcgen_real *u);
 
 /* The first move of the exact box-constrained optimum (u_min <= every move <= u_max). */
 int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-            const mpcgen_real *ud, mpcgen_real *u);
+          const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "qp"): "qp" is xy_qp; "explicit" is the
  * unconstrained first move clipped to the bounds (XY_SOLVED_ACTIVE when clipped). Both
  * leave the plan in ws->z. */
 int xy_solve(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-               const mpcgen_real *ud, mpcgen_real *u);
+             const mpcgen_real *ud, mpcgen_real *u);
 
 #ifdef __cplusplus
 }

@@ -2,16 +2,16 @@
 #include <math.h>
 #include "xy_observer.h"
 
-/* Private constants of this observer. */
-#define XY_OBS_FABS fabs
-#define XY_OBS_SQRT sqrt
-#define XY_OBS_ZERO 0.0
-#define XY_OBS_ONE 1.0
-#define XY_OBS_HALF 0.5
-#define XY_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
-#define XY_OBS_GATE 6.0 /* sigmas; 0: no gate */
-#define XY_OBS_MAX_STD 0.050000000000000003
-#define XY_OBS_STEADY_TOL 6.9913208648273002e-06 /* |P - P0| entry by entry: the steady state again */
+/* The configuration of templates/observer.c for this observer. */
+#define CTL_OBS_FABS fabs
+#define CTL_OBS_SQRT sqrt
+#define CTL_OBS_ZERO 0.0
+#define CTL_OBS_ONE 1.0
+#define CTL_OBS_HALF 0.5
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
+#define CTL_OBS_MAX_STD 0.050000000000000003
+#define CTL_OBS_STEADY_TOL 6.9913208648273002e-06 /* |P - P0| entry by entry: the steady state again */
 
 /* Ao (8 x 8), row-major: s+ = Ao s + Bo u + co */
 static const mpcgen_real xy_obs_Ao[64] = {
@@ -133,18 +133,69 @@ static const mpcgen_real xy_obs_Cy[16] = {
 };
 
 /*
- * The observer's entry points (see XY_observer.h). Dense loops over compile-time sizes,
+ * templates/observer.c follows verbatim. Its names ctl_X and CTL_X are this controller's xy_X
+ * and XY_X (of xy_observer.h and the data above):
+ */
+#define ctl_obs_Ao xy_obs_Ao
+#define ctl_obs_Bo xy_obs_Bo
+#define ctl_obs_Cm xy_obs_Cm
+#define ctl_obs_Cy xy_obs_Cy
+#define ctl_obs_Dm xy_obs_Dm
+#define ctl_obs_L xy_obs_L
+#define ctl_obs_P0 xy_obs_P0
+#define ctl_obs_Pp xy_obs_Pp
+#define ctl_obs_Sss xy_obs_Sss
+#define ctl_obs_T xy_obs_T
+#define ctl_obs_V xy_obs_V
+#define ctl_obs_W xy_obs_W
+#define ctl_obs_back xy_obs_back
+#define ctl_obs_cholesky xy_obs_cholesky
+#define ctl_obs_co xy_obs_co
+#define ctl_obs_em xy_obs_em
+#define ctl_obs_matmul xy_obs_matmul
+#define ctl_obs_predict xy_obs_predict
+#define ctl_obs_refresh xy_obs_refresh
+#define ctl_obs_u0 xy_obs_u0
+#define ctl_obs_valid xy_obs_valid
+#define ctl_observer xy_observer
+#define ctl_observer_healthy xy_observer_healthy
+#define ctl_observer_init xy_observer_init
+#define ctl_observer_mpc_input xy_observer_mpc_input
+#define ctl_observer_set_delay xy_observer_set_delay
+#define ctl_observer_update xy_observer_update
+#define CTL_OBS_BAD_INPUT XY_OBS_BAD_INPUT
+#define CTL_OBS_CORRECTED XY_OBS_CORRECTED
+#define CTL_OBS_DELAY XY_OBS_DELAY
+#define CTL_OBS_GATED XY_OBS_GATED
+#define CTL_OBS_GATE_RESET XY_OBS_GATE_RESET
+#define CTL_OBS_MAX_DELAY XY_OBS_MAX_DELAY
+#define CTL_OBS_ND XY_OBS_ND
+#define CTL_OBS_NM XY_OBS_NM
+#define CTL_OBS_NS XY_OBS_NS
+#define CTL_OBS_NU XY_OBS_NU
+#define CTL_OBS_NUMERICAL_ERROR XY_OBS_NUMERICAL_ERROR
+#define CTL_OBS_NXM XY_OBS_NXM
+#define CTL_OBS_NY XY_OBS_NY
+#define CTL_OBS_PREDICTED XY_OBS_PREDICTED
+
+/*
+ * The observer's entry points (see NAME_observer.h). Dense loops over compile-time sizes,
  * scratch in the caller's struct; results are committed only after every check passed.
+ * Copied verbatim into NAME_observer.c after the observer's data and the #defines that give
+ * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
+ * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
+ * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
+ * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
  */
 
-static void xy_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
+static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
                            int n, int k, int m, int transB)
 {
     /* C (n x m) = A (n x k) * B (k x m), or A * B' with B (m x k) when transB */
     int i, j, l;
     for (i = 0; i < n; ++i) {
         for (j = 0; j < m; ++j) {
-            mpcgen_real acc = XY_OBS_ZERO;
+            mpcgen_real acc = CTL_OBS_ZERO;
             for (l = 0; l < k; ++l) {
                 acc += A[i * k + l] * (transB ? B[j * k + l] : B[l * m + j]);
             }
@@ -153,299 +204,299 @@ static void xy_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_rea
     }
 }
 
-static void xy_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
+static void ctl_obs_predict(const mpcgen_real *s, const mpcgen_real *u, mpcgen_real *out)
 {
     int i, j;
-    for (i = 0; i < XY_OBS_NS; ++i) {
-        mpcgen_real acc = xy_obs_co[i];
-        for (j = 0; j < XY_OBS_NS; ++j) {
-            acc += xy_obs_Ao[i * XY_OBS_NS + j] * s[j];
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        mpcgen_real acc = ctl_obs_co[i];
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            acc += ctl_obs_Ao[i * CTL_OBS_NS + j] * s[j];
         }
-        for (j = 0; j < XY_OBS_NU; ++j) {
-            acc += xy_obs_Bo[i * XY_OBS_NU + j] * u[j];
+        for (j = 0; j < CTL_OBS_NU; ++j) {
+            acc += ctl_obs_Bo[i * CTL_OBS_NU + j] * u[j];
         }
         out[i] = acc;
     }
 }
 
-static int xy_obs_valid(const mpcgen_real *v, int n)
+static int ctl_obs_valid(const mpcgen_real *v, int n)
 {
     int i, ok = 1;
     for (i = 0; i < n; ++i) {
-        ok &= XY_OBS_FABS(v[i]) <= XY_OBS_GUARD;
+        ok &= CTL_OBS_FABS(v[i]) <= CTL_OBS_GUARD;
     }
     return ok;
 }
 
 /* The input applied j steps before the newest one in the ring. */
-static const mpcgen_real *xy_obs_back(const xy_observer *o, int j)
+static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
-    return &o->ubuf[((o->head + XY_OBS_MAX_DELAY - j) % (XY_OBS_MAX_DELAY + 1)) * XY_OBS_NU];
+    return &o->ubuf[((o->head + CTL_OBS_MAX_DELAY - j) % (CTL_OBS_MAX_DELAY + 1)) * CTL_OBS_NU];
 }
 
 /* x = the prediction of xd over the buffered inputs, ystd from P */
-static void xy_obs_refresh(xy_observer *o)
+static void ctl_obs_refresh(ctl_observer *o)
 {
     int i, j, k;
     mpcgen_real *a = o->x;
-    for (i = 0; i < XY_OBS_NS; ++i) {
+    for (i = 0; i < CTL_OBS_NS; ++i) {
         a[i] = o->xd[i];
     }
     for (k = o->delay - 1; k >= 0; --k) {
-        xy_obs_predict(a, xy_obs_back(o, k), o->s_xd);
-        for (i = 0; i < XY_OBS_NS; ++i) {
+        ctl_obs_predict(a, ctl_obs_back(o, k), o->s_xd);
+        for (i = 0; i < CTL_OBS_NS; ++i) {
             a[i] = o->s_xd[i];
         }
     }
-    for (i = 0; i < XY_OBS_NY; ++i) {
-        mpcgen_real v = XY_OBS_ZERO;
-        for (j = 0; j < XY_OBS_NS; ++j) {
-            for (k = 0; k < XY_OBS_NS; ++k) {
-                v += xy_obs_Cy[i * XY_OBS_NS + j] * o->P[j * XY_OBS_NS + k]
-                     * xy_obs_Cy[i * XY_OBS_NS + k];
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        mpcgen_real v = CTL_OBS_ZERO;
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            for (k = 0; k < CTL_OBS_NS; ++k) {
+                v += ctl_obs_Cy[i * CTL_OBS_NS + j] * o->P[j * CTL_OBS_NS + k]
+                     * ctl_obs_Cy[i * CTL_OBS_NS + k];
             }
         }
-        o->ystd[i] = v > XY_OBS_ZERO ? XY_OBS_SQRT(v) : XY_OBS_ZERO;
+        o->ystd[i] = v > CTL_OBS_ZERO ? CTL_OBS_SQRT(v) : CTL_OBS_ZERO;
     }
 }
 
-void xy_observer_init(xy_observer *o, const mpcgen_real *x0)
+void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
     int i;
-    for (i = 0; i < XY_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < XY_OBS_NXM) ? x0[i] : XY_OBS_ZERO;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
-    for (i = 0; i < XY_OBS_NS * XY_OBS_NS; ++i) {
-        o->P[i] = xy_obs_P0[i];
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_P0[i];
     }
-    for (i = 0; i < (XY_OBS_MAX_DELAY + 1) * XY_OBS_NU; ++i) {
-        o->ubuf[i] = xy_obs_u0[i % XY_OBS_NU]; /* as if u_ref had been applied */
+    for (i = 0; i < (CTL_OBS_MAX_DELAY + 1) * CTL_OBS_NU; ++i) {
+        o->ubuf[i] = ctl_obs_u0[i % CTL_OBS_NU]; /* as if u_ref had been applied */
     }
     o->gated = 0;
     o->steady = 1;
     o->head = 0;
-    o->delay = XY_OBS_DELAY;
-    xy_obs_refresh(o);
+    o->delay = CTL_OBS_DELAY;
+    ctl_obs_refresh(o);
 }
 
-int xy_observer_set_delay(xy_observer *o, int steps)
+int ctl_observer_set_delay(ctl_observer *o, int steps)
 {
-    if (steps < 0 || steps > XY_OBS_MAX_DELAY) {
-        return XY_OBS_BAD_INPUT;
+    if (steps < 0 || steps > CTL_OBS_MAX_DELAY) {
+        return CTL_OBS_BAD_INPUT;
     }
     o->delay = steps;
-    xy_obs_refresh(o);
-    return XY_OBS_CORRECTED;
+    ctl_obs_refresh(o);
+    return CTL_OBS_CORRECTED;
 }
 
 /* Cholesky of S in place (lower triangle); 0 when a pivot is not positive */
-static int xy_obs_cholesky(mpcgen_real *S)
+static int ctl_obs_cholesky(mpcgen_real *S)
 {
     int i, j, k;
-    for (j = 0; j < XY_OBS_NM; ++j) {
-        mpcgen_real d = S[j * XY_OBS_NM + j];
+    for (j = 0; j < CTL_OBS_NM; ++j) {
+        mpcgen_real d = S[j * CTL_OBS_NM + j];
         for (k = 0; k < j; ++k) {
-            d -= S[j * XY_OBS_NM + k] * S[j * XY_OBS_NM + k];
+            d -= S[j * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
         }
-        if (!(d > XY_OBS_ZERO)) {
+        if (!(d > CTL_OBS_ZERO)) {
             return 0;
         }
-        d = XY_OBS_SQRT(d);
-        S[j * XY_OBS_NM + j] = d;
-        for (i = j + 1; i < XY_OBS_NM; ++i) {
-            mpcgen_real v = S[i * XY_OBS_NM + j];
+        d = CTL_OBS_SQRT(d);
+        S[j * CTL_OBS_NM + j] = d;
+        for (i = j + 1; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = S[i * CTL_OBS_NM + j];
             for (k = 0; k < j; ++k) {
-                v -= S[i * XY_OBS_NM + k] * S[j * XY_OBS_NM + k];
+                v -= S[i * CTL_OBS_NM + k] * S[j * CTL_OBS_NM + k];
             }
-            S[i * XY_OBS_NM + j] = v / d;
+            S[i * CTL_OBS_NM + j] = v / d;
         }
     }
     return 1;
 }
 
-int xy_observer_update(xy_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
+int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = XY_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->s_P, *T = o->s_T, *K = o->s_K, *S = o->s_S, *nu = o->s_nu;
-    if (!xy_obs_valid(u, XY_OBS_NU) || (fresh && !xy_obs_valid(y, XY_OBS_NM))) {
-        return XY_OBS_BAD_INPUT;
+    if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
+        return CTL_OBS_BAD_INPUT;
     }
     /* u_del: the input applied over the step that ends at the measurement time (the buffer
      * is shifted by one at the commit) */
-    u_del = (o->delay > 0) ? xy_obs_back(o, o->delay - 1) : u;
+    u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
     /* predict into scratch: s_xd, then the innovation of a fresh frame */
-    xy_obs_predict(o->xd, u_del, o->s_xd);
+    ctl_obs_predict(o->xd, u_del, o->s_xd);
     if (fresh) {
-        for (i = 0; i < XY_OBS_NM; ++i) {
-            mpcgen_real v = y[i] - xy_obs_em[i];
-            for (j = 0; j < XY_OBS_NS; ++j) {
-                v -= xy_obs_Cm[i * XY_OBS_NS + j] * o->s_xd[j];
+        for (i = 0; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = y[i] - ctl_obs_em[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->s_xd[j];
             }
-            for (j = 0; j < XY_OBS_NU; ++j) {
-                v -= xy_obs_Dm[i * XY_OBS_NU + j] * u_del[j];
+            for (j = 0; j < CTL_OBS_NU; ++j) {
+                v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
             }
             nu[i] = v;
         }
     }
     if (o->steady) { /* the steady-state filter: precomputed gain and covariances */
         int out = 0;
-        if (fresh && XY_OBS_GATE > XY_OBS_ZERO && o->gated < XY_OBS_GATE_RESET) {
-            for (i = 0; i < XY_OBS_NM; ++i) {
-                out |= nu[i] * nu[i] > XY_OBS_GATE * XY_OBS_GATE * xy_obs_Sss[i];
+        if (fresh && CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * ctl_obs_Sss[i];
             }
         }
         if (fresh && !out) {
-            for (i = 0; i < XY_OBS_NS; ++i) {
-                mpcgen_real v = XY_OBS_ZERO;
-                for (j = 0; j < XY_OBS_NM; ++j) {
-                    v += xy_obs_L[i * XY_OBS_NM + j] * nu[j];
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (j = 0; j < CTL_OBS_NM; ++j) {
+                    v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
                 }
                 o->s_xd[i] += v;
             }
-            status = XY_OBS_CORRECTED;
+            status = CTL_OBS_CORRECTED;
         } else {
-            status = fresh ? XY_OBS_GATED : XY_OBS_PREDICTED;
+            status = fresh ? CTL_OBS_GATED : CTL_OBS_PREDICTED;
         }
-        for (i = 0; i < XY_OBS_NS * XY_OBS_NS; ++i) {
-            P[i] = status == XY_OBS_CORRECTED ? xy_obs_P0[i] : xy_obs_Pp[i];
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            P[i] = status == CTL_OBS_CORRECTED ? ctl_obs_P0[i] : ctl_obs_Pp[i];
         }
     } else {
     /* P = Ao P Ao' + W */
-    xy_obs_matmul(xy_obs_Ao, o->P, T, XY_OBS_NS, XY_OBS_NS, XY_OBS_NS, 0);
-    xy_obs_matmul(T, xy_obs_Ao, P, XY_OBS_NS, XY_OBS_NS, XY_OBS_NS, 1);
-    for (i = 0; i < XY_OBS_NS * XY_OBS_NS; ++i) {
-        P[i] += xy_obs_W[i];
+    ctl_obs_matmul(ctl_obs_Ao, o->P, T, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+    ctl_obs_matmul(T, ctl_obs_Ao, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        P[i] += ctl_obs_W[i];
     }
     if (fresh) {
         int out = 0;
         /* K' (NM x NS) = Cm P, then S = Cm P Cm' + V */
-        xy_obs_matmul(xy_obs_Cm, P, K, XY_OBS_NM, XY_OBS_NS, XY_OBS_NS, 0);
-        xy_obs_matmul(K, xy_obs_Cm, S, XY_OBS_NM, XY_OBS_NS, XY_OBS_NM, 1);
-        for (i = 0; i < XY_OBS_NM * XY_OBS_NM; ++i) {
-            S[i] += xy_obs_V[i];
+        ctl_obs_matmul(ctl_obs_Cm, P, K, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NS, 0);
+        ctl_obs_matmul(K, ctl_obs_Cm, S, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NM, 1);
+        for (i = 0; i < CTL_OBS_NM * CTL_OBS_NM; ++i) {
+            S[i] += ctl_obs_V[i];
         }
-        if (XY_OBS_GATE > XY_OBS_ZERO && o->gated < XY_OBS_GATE_RESET) {
-            for (i = 0; i < XY_OBS_NM; ++i) {
-                mpcgen_real s2 = S[i * XY_OBS_NM + i];
-                out |= nu[i] * nu[i] > XY_OBS_GATE * XY_OBS_GATE * s2;
+        if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+            for (i = 0; i < CTL_OBS_NM; ++i) {
+                mpcgen_real s2 = S[i * CTL_OBS_NM + i];
+                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2;
             }
         }
         if (out) {
-            status = XY_OBS_GATED;
+            status = CTL_OBS_GATED;
         } else {
-            if (!xy_obs_cholesky(S)) {
-                return XY_OBS_NUMERICAL_ERROR;
+            if (!ctl_obs_cholesky(S)) {
+                return CTL_OBS_NUMERICAL_ERROR;
             }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
-            for (j = 0; j < XY_OBS_NS; ++j) {
+            for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
-                for (i = 0; i < XY_OBS_NM; ++i) {
-                    mpcgen_real v = K[i * XY_OBS_NS + j];
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
                     for (k = 0; k < i; ++k) {
-                        v -= S[i * XY_OBS_NM + k] * K[k * XY_OBS_NS + j];
+                        v -= S[i * CTL_OBS_NM + k] * K[k * CTL_OBS_NS + j];
                     }
-                    K[i * XY_OBS_NS + j] = v / S[i * XY_OBS_NM + i];
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
-                for (i = XY_OBS_NM - 1; i >= 0; --i) {
-                    mpcgen_real v = K[i * XY_OBS_NS + j];
-                    for (k = i + 1; k < XY_OBS_NM; ++k) {
-                        v -= S[k * XY_OBS_NM + i] * K[k * XY_OBS_NS + j];
+                for (i = CTL_OBS_NM - 1; i >= 0; --i) {
+                    mpcgen_real v = K[i * CTL_OBS_NS + j];
+                    for (k = i + 1; k < CTL_OBS_NM; ++k) {
+                        v -= S[k * CTL_OBS_NM + i] * K[k * CTL_OBS_NS + j];
                     }
-                    K[i * XY_OBS_NS + j] = v / S[i * XY_OBS_NM + i];
+                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
             }
             /* K' is now S^-1 Cm P; s_xd += K nu */
-            for (j = 0; j < XY_OBS_NS; ++j) {
-                mpcgen_real v = XY_OBS_ZERO;
-                for (i = 0; i < XY_OBS_NM; ++i) {
-                    v += K[i * XY_OBS_NS + j] * nu[i];
+            for (j = 0; j < CTL_OBS_NS; ++j) {
+                mpcgen_real v = CTL_OBS_ZERO;
+                for (i = 0; i < CTL_OBS_NM; ++i) {
+                    v += K[i * CTL_OBS_NS + j] * nu[i];
                 }
                 o->s_xd[j] += v;
             }
             /* Joseph form: T = I - K Cm; P = T P T' + K V K' */
-            for (i = 0; i < XY_OBS_NS; ++i) {
-                for (j = 0; j < XY_OBS_NS; ++j) {
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
-                    mpcgen_real v = (i == j) ? XY_OBS_ONE : XY_OBS_ZERO;
-                    for (k = 0; k < XY_OBS_NM; ++k) {
-                        v -= K[k * XY_OBS_NS + i] * xy_obs_Cm[k * XY_OBS_NS + j];
+                    mpcgen_real v = (i == j) ? CTL_OBS_ONE : CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
+                        v -= K[k * CTL_OBS_NS + i] * ctl_obs_Cm[k * CTL_OBS_NS + j];
                     }
-                    T[i * XY_OBS_NS + j] = v;
+                    T[i * CTL_OBS_NS + j] = v;
                 }
             }
-            xy_obs_matmul(T, P, o->s_TP, XY_OBS_NS, XY_OBS_NS, XY_OBS_NS, 0);
-            xy_obs_matmul(o->s_TP, T, P, XY_OBS_NS, XY_OBS_NS, XY_OBS_NS, 1);
-            for (i = 0; i < XY_OBS_NS; ++i) {
-                for (j = 0; j < XY_OBS_NS; ++j) {
+            ctl_obs_matmul(T, P, o->s_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+            ctl_obs_matmul(o->s_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+            for (i = 0; i < CTL_OBS_NS; ++i) {
+                for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
-                    mpcgen_real v = XY_OBS_ZERO;
-                    for (k = 0; k < XY_OBS_NM; ++k) {
+                    mpcgen_real v = CTL_OBS_ZERO;
+                    for (k = 0; k < CTL_OBS_NM; ++k) {
                         int l;
-                        mpcgen_real kv = XY_OBS_ZERO;
-                        for (l = 0; l < XY_OBS_NM; ++l) {
-                            kv += xy_obs_V[k * XY_OBS_NM + l] * K[l * XY_OBS_NS + j];
+                        mpcgen_real kv = CTL_OBS_ZERO;
+                        for (l = 0; l < CTL_OBS_NM; ++l) {
+                            kv += ctl_obs_V[k * CTL_OBS_NM + l] * K[l * CTL_OBS_NS + j];
                         }
-                        v += K[k * XY_OBS_NS + i] * kv;
+                        v += K[k * CTL_OBS_NS + i] * kv;
                     }
-                    P[i * XY_OBS_NS + j] += v;
+                    P[i * CTL_OBS_NS + j] += v;
                 }
             }
-            status = XY_OBS_CORRECTED;
+            status = CTL_OBS_CORRECTED;
         }
     }
     }
-    /* commit; a covariance back near the steady state (XY_OBS_STEADY_TOL) is the steady state */
-    o->gated = (status == XY_OBS_GATED) ? o->gated + 1 : (status == XY_OBS_CORRECTED ? 0 : o->gated);
+    /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
+    o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
     if (o->steady) {
-        o->steady = status == XY_OBS_CORRECTED;
-    } else if (status == XY_OBS_CORRECTED) {
+        o->steady = status == CTL_OBS_CORRECTED;
+    } else if (status == CTL_OBS_CORRECTED) {
         int near = 1;
-        for (i = 0; i < XY_OBS_NS * XY_OBS_NS; ++i) {
-            near &= XY_OBS_FABS(P[i] - xy_obs_P0[i]) <= XY_OBS_STEADY_TOL;
+        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+            near &= CTL_OBS_FABS(P[i] - ctl_obs_P0[i]) <= CTL_OBS_STEADY_TOL;
         }
         if (near) {
-            for (i = 0; i < XY_OBS_NS * XY_OBS_NS; ++i) {
-                P[i] = xy_obs_P0[i];
+            for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+                P[i] = ctl_obs_P0[i];
             }
             o->steady = 1;
         }
     }
-    for (i = 0; i < XY_OBS_NS; ++i) {
+    for (i = 0; i < CTL_OBS_NS; ++i) {
         o->xd[i] = o->s_xd[i];
-        for (j = 0; j < XY_OBS_NS; ++j) {
-            o->P[i * XY_OBS_NS + j] = XY_OBS_HALF * (P[i * XY_OBS_NS + j] + P[j * XY_OBS_NS + i]);
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * (P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i]);
         }
     }
-    for (i = 0; i < XY_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
-        o->ubuf[o->head * XY_OBS_NU + i] = u[i];
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
     }
-    o->head = (o->head + 1) % (XY_OBS_MAX_DELAY + 1);
-    xy_obs_refresh(o);
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
     return status;
 }
 
-void xy_observer_mpc_input(const xy_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
+void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
                             mpcgen_real *ud)
 {
     int i, j;
-    for (i = 0; i < XY_OBS_NXM + XY_OBS_ND; ++i) {
+    for (i = 0; i < CTL_OBS_NXM + CTL_OBS_ND; ++i) {
         x[i] = o->x[i];
     }
-    for (i = 0; i < XY_OBS_NU; ++i) {
+    for (i = 0; i < CTL_OBS_NU; ++i) {
         mpcgen_real v = u_ref[i];
-        for (j = 0; j < XY_OBS_ND; ++j) {
-            v += xy_obs_T[i * XY_OBS_ND + j] * o->x[XY_OBS_NXM + j];
+        for (j = 0; j < CTL_OBS_ND; ++j) {
+            v += ctl_obs_T[i * CTL_OBS_ND + j] * o->x[CTL_OBS_NXM + j];
         }
         ud[i] = v;
     }
 }
 
-int xy_observer_healthy(const xy_observer *o)
+int ctl_observer_healthy(const ctl_observer *o)
 {
     int i, ok = 1;
-    for (i = 0; i < XY_OBS_NY; ++i) {
-        ok &= o->ystd[i] <= XY_OBS_MAX_STD;
+    for (i = 0; i < CTL_OBS_NY; ++i) {
+        ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }
     return ok;
 }

@@ -30,11 +30,11 @@ extern "C" {
 #define XY_OBS_NU 2 /* inputs */
 #define XY_OBS_NY 2 /* model outputs (for ystd) */
 #define XY_OBS_DELAY 1 /* measurement delay after init, observer steps */
-#define XY_OBS_MAX_DELAY 30 /* the most XY_observer_set_delay accepts */
+#define XY_OBS_MAX_DELAY 30 /* the most xy_observer_set_delay accepts */
 #define XY_OBS_PERIOD 0.0083333333333333332 /* observer period, s */
 #define XY_OBS_GATE_RESET 12
 
-/* Status codes of XY_observer_update. */
+/* Status codes of xy_observer_update. */
 #define XY_OBS_CORRECTED 0      /* fresh frame used */
 #define XY_OBS_PREDICTED 1      /* no fresh frame: predicted through */
 #define XY_OBS_GATED 2          /* fresh frame rejected by the innovation gate, predicted */

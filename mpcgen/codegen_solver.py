@@ -1,0 +1,72 @@
+"""The block solver the controllers of a config share: ``CONFIG_solver.h`` and ``.c``.
+
+``CONFIG_solver.h`` is private to the generated code (the config's sources include it, callers
+include only ``NAME.h``): the solver's configuration (the real type, the precision's
+constants, the config's routes), the ``#define`` block that gives the templates' ``cfg_``
+names the config's prefix (:mod:`mpcgen.c_names`), then ``templates/solver.h`` (and
+``solver_general.h``) verbatim. ``CONFIG_solver.c`` includes it and is ``templates/solver.c``
+(and ``solver_general.c``, when some controller has constraints beyond input bounds) verbatim.
+"""
+
+from __future__ import annotations
+
+from .c_names import define_block, macros_defined, template_names
+from .c_text import TEMPLATES, Precision, banner, comment, real_type
+from .codegen_constraints import general_pivot_tol
+from .config import Config
+
+
+def solver_config(cfg: Config, prec: Precision) -> list[str]:
+    """The solver's configuration: the constants of the precision and the config's routes
+    (the macros templates/solver.h names)."""
+    lit = prec.literal
+    routes = {c.optimize for c in cfg.controllers.values()}
+    general = any(c.general for c in cfg.controllers.values())
+    lines = [
+        "/* Constants of the solver in this precision. */",
+        f"#define CFG_FABS {prec.fabs}",
+        f"#define CFG_SQRT {prec.sqrt}",
+        f"#define CFG_ZERO {lit(0.0)}",
+        f"#define CFG_ONE {lit(1.0)}",
+        f"#define CFG_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
+        f"#define CFG_PIVOT_TOL {lit(prec.pivot_tol)}",
+        f"#define CFG_SIZE_ROUTE {int('size' in routes)} /* some controller has optimize = \"size\" */",
+        f"#define CFG_SPEED_ROUTE {int('speed' in routes)} /* ... optimize = \"speed\" */",
+    ]
+    if general:
+        lines.append(general_pivot_tol(prec))
+    return lines
+
+
+def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
+    """The block solver shared by the config's controllers: ``CONFIG_solver.h``, its private
+    header (the configuration, the names, templates/solver.h), and ``CONFIG_solver.c``
+    (templates/solver.c verbatim after the header)."""
+    general = any(c.general for c in cfg.controllers.values())
+    heads = ["solver.h"] + (["solver_general.h"] if general else [])
+    bodies = ["solver.c"] + (["solver_general.c"] if general else [])
+    texts = {f: (TEMPLATES / f).read_text() for f in heads + bodies}
+    config = solver_config(cfg, prec)
+    names = template_names("\n".join(texts.values()), "cfg", macros_defined("\n".join(config)))
+    guard = f"{cfg.name.upper()}_SOLVER_H"
+    h = "\n".join([
+        f"/* {banner(cfg)} */",
+        "/*", *comment(
+            f'The private header of the block solver shared by the controllers of config "{cfg.name}": '
+            f"included by {cfg.name}_solver.c and by each controller's NAME.c, not by their callers "
+            "(their header is NAME.h). The solver's configuration, the #defines that give the names "
+            f"of the templates the config's prefix (cfg_X is {cfg.name}_X), then "
+            + " and ".join(f"templates/{f}" for f in heads) + " verbatim."), " */",
+        f"#ifndef {guard}", f"#define {guard}", "",
+        real_type(prec), "", *config, "",
+        f"/* The templates' names cfg_X are the config's {cfg.name}_X: */",
+        *define_block(names, "cfg", cfg.name), "",
+        *[texts[f] for f in heads],
+        f"#endif /* {guard} */", ""])
+    c = "\n".join([
+        f"/* {banner(cfg)} */",
+        f"/* The solver shared by the controllers of config \"{cfg.name}\": "
+        + " and ".join(f"templates/{f}" for f in bodies) + f" verbatim, configured and named by "
+        f"{cfg.name}_solver.h. */",
+        f'#include "{cfg.name}_solver.h"', "", *[texts[f] for f in bodies]])
+    return {f"{cfg.name}_solver.h": h, f"{cfg.name}_solver.c": c}

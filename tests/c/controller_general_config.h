@@ -1,0 +1,78 @@
+/*
+ * A configuration of templates/controller_general.c for compiling it on its own (tests/
+ * test_solver_template.py): what NAME.h and the data of NAME.c give it, for a controller of
+ * one state, one input and one output, N = 2, with input, rate and output rows (no slacks),
+ * spelled with the template's own names (ctl_X, CTL_X).
+ */
+#ifndef CONTROLLER_GENERAL_CONFIG_H
+#define CONTROLLER_GENERAL_CONFIG_H
+
+#include "solver_config.h"
+
+/* what NAME.h gives */
+#define CTL_NX 1
+#define CTL_NU 1
+#define CTL_NY 1
+#define CTL_N 2
+#define CTL_NZ 2
+#define CTL_NV 2
+#define CTL_NC 6
+#define CTL_MAX_ITER 10
+#define CTL_SOLVED 0
+#define CTL_SOLVED_ACTIVE 1
+#define CTL_MAX_ITER_REACHED 2
+#define CTL_OUT_OF_BOUNDS 3
+#define CTL_BAD_INPUT (-1)
+#define CTL_NUMERICAL_ERROR (-2)
+#define CTL_INFEASIBLE (-3)
+typedef struct {
+    signed char active[CTL_NC];
+    mpcgen_real z[CTL_NZ];
+    mpcgen_real u_prev[CTL_NU];
+    mpcgen_real u_min[CTL_NU];
+    mpcgen_real u_max[CTL_NU];
+    mpcgen_real u_safe[CTL_NU];
+    int iterations;
+    int max_iter;
+    int warm_start;
+    struct {
+        signed char c[CTL_NC];
+        int i[CTL_NV];
+        mpcgen_real r[6 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2];
+    } internal;
+} ctl_workspace;
+
+/* the configuration NAME.c defines */
+#define CTL_FABS fabs
+#define CTL_ZERO 0.0
+#define CTL_ONE 1.0
+#define CTL_TOL 1e-10
+#define CTL_INF HUGE_VAL
+#define CTL_GUARD 1000000.0
+#define CTL_HAS_DU 1
+#define CTL_HAS_Y 1
+#define CTL_ROW_DU 2
+#define CTL_ROW_Y 4
+#define CTL_K0(i) CTL_ZERO
+
+/* NAME.c's data: K over [x; w; ud; u_prev], rows u0, u1, du0, du1, y1, y2 */
+const mpcgen_real ctl_u_min[CTL_NU] = {-1.0};
+const mpcgen_real ctl_u_max[CTL_NU] = {1.0};
+const mpcgen_real ctl_u_ref[CTL_NU] = {0.0};
+static const mpcgen_real ctl_uref_clipped[CTL_NU] = {0.0};
+static const mpcgen_real ctl_K[10] = {-1.0, -0.5, 0.5, 0.25, 0.5, 0.25, 0.0, 0.0, 0.1, 0.0};
+static const mpcgen_real ctl_G[12] = {1, 0, 0, 1, 1, 0, -1, 1, 0.1, 0, 0.2, 0.1};
+static const mpcgen_real ctl_W[12] = {0.5, 0.1, 0.1, 0.5, 0.5, 0.1, -0.4, 0.4, 0.05, 0.01, 0.11, 0.07};
+static const int ctl_slack[6] = {-1, -1, -1, -1, -1, -1};
+static const mpcgen_real ctl_coef[6] = {0, 0, 0, 0, 0, 0};
+static const mpcgen_real ctl_hs[1] = {0};
+static const int ctl_span[12] = {0, 1, 1, 2, 0, 1, 0, 2, 0, 1, 0, 2};
+static const mpcgen_real ctl_lo0[6] = {-1, -1, -0.5, -0.5, -2, -2};
+static const mpcgen_real ctl_hi0[6] = {1, 1, 0.5, 0.5, 2, 2};
+static const mpcgen_real ctl_off[6] = {0, 0, 0, 0, 0, 0};
+static const mpcgen_real ctl_E[12] = {0, 0, 0, 0, 0, 1, 0, 0, -0.9, 0, -0.81, 0};
+static const int ctl_nxt[6] = {1, 1, 3, 3, 5, 5};
+static const cfg_general ctl_rowqp = {2, 2, 6, ctl_G, ctl_W, ctl_nxt, ctl_slack, ctl_coef, ctl_hs,
+                                      ctl_span};
+
+#endif
