@@ -56,7 +56,9 @@ _FIELDS = """typedef struct {{
 }} {p}_workspace;
 """
 _GENERAL_FIELDS = """
-    mpcgen_real u_prev[{nu}];"""
+    mpcgen_real u_prev[{nu}];
+    mpcgen_real lo0[{nact}];
+    mpcgen_real hi0[{nact}];"""
 
 
 _OBS = """typedef struct {{
@@ -108,7 +110,7 @@ def build_extension(
         cdef = [f"typedef {real} mpcgen_real;"]
         for n, s in ctl.items():
             nact = s.get("nact", s["nz"])
-            general = _GENERAL_FIELDS.format(nu=s["nu"]) \
+            general = _GENERAL_FIELDS.format(nu=s["nu"], nact=nact) \
                 if "u_prev" in s.get("setters", ()) else ""
             cdef.append(_FIELDS.format(p=n, nz=s["nz"], nact=nact, nu=s["nu"], general=general))
             cdef.append(_PROTOS.format(p=n))

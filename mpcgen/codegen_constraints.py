@@ -111,7 +111,7 @@ def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> s
         outputs=", ".join(lab["outputs"]),
         setter_protos="\n".join(protos) + ("\n" if protos else ""),
         real_type=real_type(prec), sp=" " * len(s.name),
-        internal_reals=6 * rows.m + 6 * rows.G.shape[1] + rows.G.shape[1] * (rows.G.shape[1] + 1) // 2,
+        internal_reals=4 * rows.m + 6 * rows.G.shape[1] + rows.G.shape[1] * (rows.G.shape[1] + 1) // 2,
     )
 
 

@@ -14,13 +14,11 @@
  * (the setters change them).
  */
 
-/* The workspace's internal part (NAME.h sizes it): the rows' sides in force and the
- * solver's scratch, as pointers into ws->internal. */
+/* The workspace's internal part (NAME.h sizes it): the solver's scratch, as pointers into
+ * ws->internal. */
 #define CTL_WS_ACT(ws) ((ws)->internal.c)                  /* [NC] the active set being built */
 #define CTL_WS_LIST(ws) ((ws)->internal.i)                 /* [NV] */
-#define CTL_WS_LO0(ws) ((ws)->internal.r)                  /* [NC] the rows' sides in force, */
-#define CTL_WS_HI0(ws) (CTL_WS_LO0(ws) + CTL_NC)           /* [NC] before the state's share */
-#define CTL_WS_MULT(ws) (CTL_WS_HI0(ws) + CTL_NC)          /* [NV] */
+#define CTL_WS_MULT(ws) ((ws)->internal.r)                 /* [NV] */
 #define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NV)            /* [NV (NV + 1) / 2] */
 #define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NV * (CTL_NV + 1) / 2) /* [NV] */
 #define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NV)          /* [NV] */
@@ -31,7 +29,7 @@
 #define CTL_WS_HI(ws) (CTL_WS_LO(ws) + CTL_NC)             /* [NC] */
 #define CTL_WS_LOT(ws) (CTL_WS_HI(ws) + CTL_NC)            /* [NC] the same, widened */
 #define CTL_WS_HIT(ws) (CTL_WS_LOT(ws) + CTL_NC)           /* [NC] */
-#define CTL_WS_REALS (6 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2)
+#define CTL_WS_REALS (4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2)
 /* NAME.h's internal.r holds exactly that (a negative array size if not) */
 typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal.r)
                                == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
@@ -164,8 +162,8 @@ void ctl_init(ctl_workspace *ws)
         ws->u_prev[i] = ctl_uref_clipped[i];
     }
     for (i = 0; i < CTL_NC; ++i) {
-        CTL_WS_LO0(ws)[i] = ctl_lo0[i];
-        CTL_WS_HI0(ws)[i] = ctl_hi0[i];
+        ws->lo0[i] = ctl_lo0[i];
+        ws->hi0[i] = ctl_hi0[i];
     }
     ctl_reset(ws);
 }
@@ -196,8 +194,8 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
     }
     for (i = 0; i < CTL_N; ++i) {
         for (a = 0; a < CTL_NU; ++a) {
-            CTL_WS_LO0(ws)[i * CTL_NU + a] = u_min[a];
-            CTL_WS_HI0(ws)[i * CTL_NU + a] = u_max[a];
+            ws->lo0[i * CTL_NU + a] = u_min[a];
+            ws->hi0[i * CTL_NU + a] = u_max[a];
         }
     }
     return CTL_SOLVED;
@@ -212,8 +210,8 @@ int ctl_set_du_bounds(ctl_workspace *ws, const mpcgen_real *du_min, const mpcgen
     }
     for (i = 0; i < CTL_N; ++i) {
         for (a = 0; a < CTL_NU; ++a) {
-            CTL_WS_LO0(ws)[CTL_ROW_DU + i * CTL_NU + a] = du_min[a];
-            CTL_WS_HI0(ws)[CTL_ROW_DU + i * CTL_NU + a] = du_max[a];
+            ws->lo0[CTL_ROW_DU + i * CTL_NU + a] = du_min[a];
+            ws->hi0[CTL_ROW_DU + i * CTL_NU + a] = du_max[a];
         }
     }
     return CTL_SOLVED;
@@ -230,8 +228,8 @@ int ctl_set_y_bounds(ctl_workspace *ws, const mpcgen_real *y_min, const mpcgen_r
     for (i = 0; i < CTL_N; ++i) {
         for (j = 0; j < CTL_NY; ++j) {
             const int r = CTL_ROW_Y + i * CTL_NY + j;
-            CTL_WS_LO0(ws)[r] = y_min[j] + ctl_off[r];
-            CTL_WS_HI0(ws)[r] = y_max[j] + ctl_off[r];
+            ws->lo0[r] = y_min[j] + ctl_off[r];
+            ws->hi0[r] = y_max[j] + ctl_off[r];
         }
     }
     return CTL_SOLVED;
@@ -278,8 +276,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         for (j = 0; j < CTL_NX + CTL_NU; ++j) {
             e += Ei[j] * q[j];
         }
-        lo = CTL_WS_LO0(ws)[i] + e;
-        hi = CTL_WS_HI0(ws)[i] + e;
+        lo = ws->lo0[i] + e;
+        hi = ws->hi0[i] + e;
         CTL_WS_LO(ws)[i] = lo;
         CTL_WS_HI(ws)[i] = hi;
         CTL_WS_LOT(ws)[i] = lo - CTL_TOL * (CTL_ONE + CTL_FABS(lo));

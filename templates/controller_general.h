@@ -47,8 +47,8 @@ ${sp}                                    start, plan and u_prev untouched */
 
 /* Caller-owned memory of one controller: sizeof(${p}_workspace) bytes, in static or automatic
  * storage (no heap). ${p}_init makes any content valid. Callers may read the fields up to
- * warm_start and set max_iter and warm_start; internal is the solver's (the rows' sides in
- * force and scratch), laid out by ${p}.c and no part of the API. */
+ * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
+ * ${p}.c and no part of the API. */
 typedef struct {
     signed char active[${P}_NC]; /* warm start: active rows of the last solve */
     mpcgen_real z[${P}_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
@@ -56,6 +56,8 @@ typedef struct {
     mpcgen_real u_min[${P}_NU]; /* the input bounds in force */
     mpcgen_real u_max[${P}_NU];
     mpcgen_real u_safe[${P}_NU]; /* u_ref clipped to them: the safe output */
+    mpcgen_real lo0[${P}_NC]; /* the rows' sides in force, before the state's share */
+    mpcgen_real hi0[${P}_NC];
     int iterations; /* QP iterations of the last call */
     int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */

@@ -32,13 +32,15 @@ typedef struct {
     mpcgen_real u_min[CTL_NU];
     mpcgen_real u_max[CTL_NU];
     mpcgen_real u_safe[CTL_NU];
+    mpcgen_real lo0[CTL_NC];
+    mpcgen_real hi0[CTL_NC];
     int iterations;
     int max_iter;
     int warm_start;
     struct {
         signed char c[CTL_NC];
         int i[CTL_NV];
-        mpcgen_real r[6 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2];
+        mpcgen_real r[4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2];
     } internal;
 } ctl_workspace;
 
