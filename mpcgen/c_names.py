@@ -54,5 +54,6 @@ def prefixed(name: str, prefix: str, new: str) -> str:
 
 
 def define_block(names, prefix: str, new: str) -> list[str]:
-    """``#define`` lines mapping each template name to its generated spelling."""
-    return [f"#define {n} {prefixed(n, prefix, new)}" for n in names]
+    """``#define`` lines mapping each template name to its generated spelling (none where the
+    two agree: a controller named ``ctl``)."""
+    return [f"#define {n} {prefixed(n, prefix, new)}" for n in names if prefixed(n, prefix, new) != n]

@@ -91,7 +91,7 @@ def name_clash(cfg_name: str, name: str, others=()) -> str | None:
     would be one of the solver's or of the controllers ``others``."""
     if name.lower() == f"{cfg_name}_solver".lower():
         return f"its files would be the shared solver's {cfg_name}_solver.c/.h"
-    if re.match(r"(?i)(ctl|cfg)(_|$)", name):
+    if re.match(r"(?i)cfg(_|$)", name) or re.match(r"(ctl|CTL)_", name):
         return "the names it gives would be the templates' own (their prefixes ctl_/cfg_)"
 
     header, source, solver = _template_names()

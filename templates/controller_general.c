@@ -292,8 +292,9 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     s.zdir = CTL_WS_ZDIR(ws);
     s.zunc = CTL_WS_ZUNC(ws);
     s.bounds = 0;
-    status = cfg_general_qp(&ctl_rowqp, CTL_WS_LO(ws), CTL_WS_HI(ws), CTL_WS_LOT(ws), CTL_WS_HIT(ws),
-                            CTL_WS_ACT(ws), CTL_WS_ZS(ws), ws->max_iter, ws->warm_start, &iters, &s);
+    status = cfg_general_qp(&ctl_rowqp, CTL_WS_LO(ws), CTL_WS_HI(ws), CTL_WS_LOT(ws),
+                            CTL_WS_HIT(ws), CTL_WS_ACT(ws), CTL_WS_ZS(ws), ws->max_iter,
+                            ws->warm_start, &iters, &s);
     if (status == CTL_INFEASIBLE || status == CTL_NUMERICAL_ERROR) {
         if (status == CTL_NUMERICAL_ERROR) {
             ctl_reset(ws);

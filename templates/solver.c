@@ -9,7 +9,8 @@
  * Compiled after its configuration and templates/solver.h: the generated CONFIG_solver.c is
  * this file verbatim after #include "CONFIG_solver.h", whose #defines give its cfg_ names the
  * config's prefix (cfg_block_qp is CONFIG_block_qp). On its own: cc -c -include
- * tests/c/solver_config.h templates/solver.c (tests/test_solver_template.py). Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
+ * tests/c/solver_config.h templates/solver.c (tests/test_solver_template.py).
+ * Plain C99: no malloc, no recursion, no variable-length arrays; loops are bounded by the
  * block's sizes (constant data) and by the iteration cap.
  *
  * QP algorithm: a dual active-set method (Goldfarb-Idnani) specialised to bounds. With an

@@ -212,7 +212,7 @@ static void ctl_gains(const mpcgen_real *p, mpcgen_real *z);
 #define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NZB * (CTL_NZB + 1) / 2) /* [NZB] */
 #define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NZB)         /* [NZB] */
 #define CTL_WS_ZDIR(ws) (CTL_WS_DVEC(ws) + CTL_NZB)        /* [NZB] */
-#define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NZB)        /* [NZ] the blocks' unconstrained plans */
+#define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NZB)        /* [NZ] unconstrained plans */
 #define CTL_WS_BOUNDS(ws) (CTL_WS_ZUNC(ws) + CTL_NZ)       /* [4 NU] bounds in force, by block:
                                                              lb, ub, widened lbt, ubt */
 #define CTL_WS_REALS (2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU)
