@@ -7,7 +7,7 @@
  * block by the shared solver (cfg_blocks_solve).
  */
 
-/* Generated per controller (mpcgen/codegen.py), after this file: the explicit first move
+/* Generated per controller (mpcgen/codegen_box.py), after this file: the explicit first move
  * u = K p + k0 and, on the speed route, the blocks' unconstrained plans into z. */
 static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                            mpcgen_real *u);
