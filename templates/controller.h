@@ -45,8 +45,8 @@ ${sp}                                    entry lies outside [U_MIN, U_MAX]; clip
 
 /* Caller-owned memory of one controller: sizeof(${p}_workspace) bytes, in static or automatic
  * storage (no heap). ${p}_init makes any content valid. Callers may read the fields up to
- * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
- * ${p}.c and no part of the API. */
+ * warm_start and set max_iter and warm_start; the internal_ fields are the solver's scratch,
+ * laid out by ${p}.c and no part of the API. */
 typedef struct {
     signed char active[${P}_NZ]; /* warm start: active bounds of the last solve, by block */
     mpcgen_real z[${P}_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
@@ -56,10 +56,8 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    struct {
-        int i[${P}_NZB];
-        mpcgen_real r[${internal_reals}];
-    } internal;
+    int internal_i[${P}_NZB];
+    mpcgen_real internal_r[${internal_reals}];
 } ${p}_workspace;
 
 /* Set the warm start to "no bound active", the cap to ${P}_MAX_ITER and the input bounds to

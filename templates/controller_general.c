@@ -15,10 +15,10 @@
  */
 
 /* The workspace's internal part (NAME.h sizes it): the solver's scratch, as pointers into
- * ws->internal. */
-#define CTL_WS_ACT(ws) ((ws)->internal.c)                  /* [NC] the active set being built */
-#define CTL_WS_LIST(ws) ((ws)->internal.i)                 /* [NV] */
-#define CTL_WS_MULT(ws) ((ws)->internal.r)                 /* [NV] */
+ * the internal_ fields. */
+#define CTL_WS_ACT(ws) ((ws)->internal_c)                  /* [NC] the active set being built */
+#define CTL_WS_LIST(ws) ((ws)->internal_i)                 /* [NV] */
+#define CTL_WS_MULT(ws) ((ws)->internal_r)                 /* [NV] */
 #define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NV)            /* [NV (NV + 1) / 2] */
 #define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NV * (CTL_NV + 1) / 2) /* [NV] */
 #define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NV)          /* [NV] */
@@ -30,8 +30,8 @@
 #define CTL_WS_LOT(ws) (CTL_WS_HI(ws) + CTL_NC)            /* [NC] the same, widened */
 #define CTL_WS_HIT(ws) (CTL_WS_LOT(ws) + CTL_NC)           /* [NC] */
 #define CTL_WS_REALS (4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2)
-/* NAME.h's internal.r holds exactly that (a negative array size if not) */
-typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal.r)
+/* NAME.h's internal_r holds exactly that (a negative array size if not) */
+typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal_r)
                                == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
 
 static int ctl_check_each(const mpcgen_real *v, int n)

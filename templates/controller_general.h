@@ -47,8 +47,8 @@ ${sp}                                    start, plan and u_prev untouched */
 
 /* Caller-owned memory of one controller: sizeof(${p}_workspace) bytes, in static or automatic
  * storage (no heap). ${p}_init makes any content valid. Callers may read the fields up to
- * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
- * ${p}.c and no part of the API. */
+ * warm_start and set max_iter and warm_start; the internal_ fields are the solver's scratch,
+ * laid out by ${p}.c and no part of the API. */
 typedef struct {
     signed char active[${P}_NC]; /* warm start: active rows of the last solve */
     mpcgen_real z[${P}_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
@@ -61,11 +61,9 @@ typedef struct {
     int iterations; /* QP iterations of the last call */
     int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    struct {
-        signed char c[${P}_NC];
-        int i[${P}_NV];
-        mpcgen_real r[${internal_reals}];
-    } internal;
+    signed char internal_c[${P}_NC];
+    int internal_i[${P}_NV];
+    mpcgen_real internal_r[${internal_reals}];
 } ${p}_workspace;
 
 /* Set the warm start to "no row active", the cap to ${P}_MAX_ITER, the bounds to the

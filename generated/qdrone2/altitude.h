@@ -66,8 +66,8 @@ extern const mpcgen_real altitude_u_ref[ALTITUDE_NU];
 
 /* Caller-owned memory of one controller: sizeof(altitude_workspace) bytes, in static or automatic
  * storage (no heap). altitude_init makes any content valid. Callers may read the fields up to
- * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
- * altitude.c and no part of the API. */
+ * warm_start and set max_iter and warm_start; the internal_ fields are the solver's scratch,
+ * laid out by altitude.c and no part of the API. */
 typedef struct {
     signed char active[ALTITUDE_NZ]; /* warm start: active bounds of the last solve, by block */
     mpcgen_real z[ALTITUDE_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
@@ -77,10 +77,8 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, ALTITUDE_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    struct {
-        int i[ALTITUDE_NZB];
-        mpcgen_real r[119];
-    } internal;
+    int internal_i[ALTITUDE_NZB];
+    mpcgen_real internal_r[119];
 } altitude_workspace;
 
 /* Set the warm start to "no bound active", the cap to ALTITUDE_MAX_ITER and the input bounds to

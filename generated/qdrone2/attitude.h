@@ -71,8 +71,8 @@ extern const mpcgen_real attitude_u_ref[ATTITUDE_NU];
 
 /* Caller-owned memory of one controller: sizeof(attitude_workspace) bytes, in static or automatic
  * storage (no heap). attitude_init makes any content valid. Callers may read the fields up to
- * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
- * attitude.c and no part of the API. */
+ * warm_start and set max_iter and warm_start; the internal_ fields are the solver's scratch,
+ * laid out by attitude.c and no part of the API. */
 typedef struct {
     signed char active[ATTITUDE_NZ]; /* warm start: active bounds of the last solve, by block */
     mpcgen_real z[ATTITUDE_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
@@ -82,10 +82,8 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, ATTITUDE_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    struct {
-        int i[ATTITUDE_NZB];
-        mpcgen_real r[282];
-    } internal;
+    int internal_i[ATTITUDE_NZB];
+    mpcgen_real internal_r[282];
 } attitude_workspace;
 
 /* Set the warm start to "no bound active", the cap to ATTITUDE_MAX_ITER and the input bounds to

@@ -204,9 +204,9 @@ static void ctl_gains(const mpcgen_real *p, mpcgen_real *z);
 #endif
 
 /* The workspace's internal part (NAME.h sizes it: NZB ints, CTL_WS_REALS reals): the block
- * solver's scratch, as pointers into ws->internal. */
-#define CTL_WS_LIST(ws) ((ws)->internal.i)                 /* [NZB] */
-#define CTL_WS_ZB(ws) ((ws)->internal.r)                   /* [NZ] the last plan, by block */
+ * solver's scratch, as pointers into the internal_ fields. */
+#define CTL_WS_LIST(ws) ((ws)->internal_i)                 /* [NZB] */
+#define CTL_WS_ZB(ws) ((ws)->internal_r)                   /* [NZ] the last plan, by block */
 #define CTL_WS_MULT(ws) (CTL_WS_ZB(ws) + CTL_NZ)           /* [NZB] */
 #define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NZB)           /* [NZB (NZB + 1) / 2] */
 #define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NZB * (CTL_NZB + 1) / 2) /* [NZB] */
@@ -216,8 +216,8 @@ static void ctl_gains(const mpcgen_real *p, mpcgen_real *z);
 #define CTL_WS_BOUNDS(ws) (CTL_WS_ZUNC(ws) + CTL_NZ)       /* [4 NU] bounds in force, by block:
                                                              lb, ub, widened lbt, ubt */
 #define CTL_WS_REALS (2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU)
-/* NAME.h's internal.r holds exactly that (a negative array size if not) */
-typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal.r)
+/* NAME.h's internal_r holds exactly that (a negative array size if not) */
+typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal_r)
                                == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
 
 /* The exact check, entry by entry: |v| <= GUARD is false for NaN, +-Inf and absurd values. */

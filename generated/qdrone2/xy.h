@@ -74,8 +74,8 @@ extern const int xy_into_attitude[XY_NU];
 
 /* Caller-owned memory of one controller: sizeof(xy_workspace) bytes, in static or automatic
  * storage (no heap). xy_init makes any content valid. Callers may read the fields up to
- * warm_start and set max_iter and warm_start; internal is the solver's scratch, laid out by
- * xy.c and no part of the API. */
+ * warm_start and set max_iter and warm_start; the internal_ fields are the solver's scratch,
+ * laid out by xy.c and no part of the API. */
 typedef struct {
     signed char active[XY_NZ]; /* warm start: active bounds of the last solve, by block */
     mpcgen_real z[XY_NZ]; /* the last plan: move i of input j is z[i*NU + j] */
@@ -85,10 +85,8 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, XY_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    struct {
-        int i[XY_NZB];
-        mpcgen_real r[143];
-    } internal;
+    int internal_i[XY_NZB];
+    mpcgen_real internal_r[143];
 } xy_workspace;
 
 /* Set the warm start to "no bound active", the cap to XY_MAX_ITER and the input bounds to

@@ -34,10 +34,8 @@ typedef struct {
     int iterations;
     int max_iter;
     int warm_start;
-    struct {
-        int i[CTL_NZB];
-        mpcgen_real r[2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU];
-    } internal;
+    int internal_i[CTL_NZB];
+    mpcgen_real internal_r[2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU];
 } ctl_workspace;
 
 /* the configuration NAME.c defines */

@@ -37,11 +37,9 @@ typedef struct {
     int iterations;
     int max_iter;
     int warm_start;
-    struct {
-        signed char c[CTL_NC];
-        int i[CTL_NV];
-        mpcgen_real r[4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2];
-    } internal;
+    signed char internal_c[CTL_NC];
+    int internal_i[CTL_NV];
+    mpcgen_real internal_r[4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2];
 } ctl_workspace;
 
 /* the configuration NAME.c defines */
