@@ -37,6 +37,7 @@ class Precision:
     sqrt: str
     tol: float  # bound tolerance of the QP, relative to 1 + |bound|
     pivot_tol: float  # smallest accepted Schur complement, relative to the diagonal
+    eps: float  # machine epsilon of the real type
 
     def literal(self, v: float, inward: int = 0) -> str:
         """A C literal that round-trips (``%.17g`` in double, ``%.9g`` + ``f`` in float).
@@ -64,8 +65,8 @@ class Precision:
 
 
 PRECISION = {
-    "double": Precision("double", "double", "fabs", "sqrt", 1e-10, 1e-14),
-    "float": Precision("float", "float", "fabsf", "sqrtf", 1e-6, 1e-7),
+    "double": Precision("double", "double", "fabs", "sqrt", 1e-10, 1e-14, 2.0**-52),
+    "float": Precision("float", "float", "fabsf", "sqrtf", 1e-6, 1e-7, 2.0**-23),
 }
 
 

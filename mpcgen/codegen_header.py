@@ -101,6 +101,7 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
 
     box = box_literals(prec, s.u_min, s.u_max)
     nzb = max(b.nz for b in data.blocks)
+    nl = sum(b.nz * (b.nz + 1) // 2 for b in data.blocks)  # the blocks' packed factors
 
     return tmpl.substitute(
         banner=banner(cfg, s.name), about=about(cfg, data), P=s.name.upper(), p=s.name,
@@ -112,5 +113,5 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
         inputs=", ".join(lab["inputs"]), outputs=", ".join(lab["outputs"]),
         u_min="{" + ", ".join(box[0]) + "}", u_max="{" + ", ".join(box[1]) + "}", u_ref=init(s.u_ref),
         cascade=cascade_text(cfg, s.name)[0], real_type=real_type(prec), sp=" " * len(s.name),
-        internal_reals=2 * data.nz + 4 * nzb + nzb * (nzb + 1) // 2 + 4 * s.nu,
+        nl=nl, internal_reals=2 * data.nz + 4 * nzb + nl + 4 * s.nu,
     )

@@ -15,6 +15,10 @@ from .c_text import TEMPLATES, Precision, banner, comment, real_type
 from .codegen_constraints import general_pivot_tol
 from .config import Config
 
+# The QP solver recomputes its point from the active set after its steps when they were large
+# enough (sum of |multiplier step| M[q,q]) that their rounding could reach TOL / DRIFT_MARGIN.
+DRIFT_MARGIN = 1e3
+
 
 def solver_config(cfg: Config, prec: Precision) -> list[str]:
     """The solver's configuration: the constants of the precision and the config's routes
@@ -30,6 +34,8 @@ def solver_config(cfg: Config, prec: Precision) -> list[str]:
         f"#define CFG_ONE {lit(1.0)}",
         f"#define CFG_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
         f"#define CFG_PIVOT_TOL {lit(prec.pivot_tol)}",
+        f"#define CFG_DRIFT_MAX {lit(prec.tol / (DRIFT_MARGIN * prec.eps))} /* steps whose rounding "
+        "could reach TOL / DRIFT_MARGIN */",
         f"#define CFG_SIZE_ROUTE {int('size' in routes)} /* some controller has optimize = \"size\" */",
         f"#define CFG_SPEED_ROUTE {int('speed' in routes)} /* ... optimize = \"speed\" */",
     ]

@@ -22,6 +22,7 @@ extern "C" {
 #define ${P}_MAX_ITER ${max_iter} /* default QP iteration cap (ws->max_iter), all blocks together */
 #define ${P}_NBLOCKS ${nblocks} /* independent blocks of the QP: ${blocks} */
 #define ${P}_NZB ${nzb} /* variables of the largest block */
+#define ${P}_NL ${nl} /* entries of the blocks' packed factors: nz (nz + 1) / 2 each */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
  * ${p}_u_min[j] is ${P}_U_MIN's entry j. ${p}_init puts these bounds in force (${p}_set_u_bounds
@@ -56,7 +57,8 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    int internal_i[${P}_NZB];
+    int internal_i[${P}_NZ + ${P}_NBLOCKS];
+    signed char internal_c[${P}_NZ];
     mpcgen_real internal_r[${internal_reals}];
 } ${p}_workspace;
 

@@ -19,9 +19,15 @@
  * optimal when every s_i nu_i >= 0 (dual feasible) and lb <= z <= ub (primal feasible). The
  * method keeps dual feasibility and adds the most violated bound each iteration, with
  * partial steps that drop a bound whose multiplier would change sign. M[A,A] is kept as a
- * Cholesky factor extended by one row per added bound. It starts from the unconstrained
- * optimum or from the previous call's active set (shifted by one move), and stops at the
- * optimum (every bound met to TOL (1 + |bound|): the widened bounds lbt, ubt) or at the cap.
+ * Cholesky factor extended by one row per added bound, and kept in the caller's workspace
+ * from one call to the next. It starts from the unconstrained optimum or from the previous
+ * call's active set, as it is or shifted by one move (whichever would have been the better
+ * guess the call before); when that is the set the kept factor belongs to, nothing is
+ * refactored. It stops at the optimum (every bound met to TOL (1 + |bound|): the widened
+ * bounds lbt, ubt) or at the cap.
+ *
+ * The steps of one block's solve (cfg_block_qp): cfg_warm_start, then per iteration
+ * cfg_most_violated, cfg_step_direction and cfg_dual_step (cfg_take_step moves along it).
  * The bounds are read from the caller's workspace (cfg_scratch.bounds), so that they can
  * change at run time; the block's own bounds are their defaults.
  */
@@ -138,21 +144,39 @@ void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_al
 
 #endif /* CFG_SIZE_ROUTE */
 
-/* z = src clipped to the block's bounds (bounds: its [4 nu] run-time bounds, see
- * cfg_scratch); -1 (z unfinished) when an entry of src is NaN or Inf, checked before the
- * clip would hide it. z may be src. */
+/* src clipped to the block's bounds (bounds: its [4 nu] run-time bounds, see cfg_scratch)
+ * into the block's plan zb and into the controller's plan z (move m of block input a at
+ * z[m * stride + map[a]]); -1 (unfinished) when an entry of src is NaN or Inf, checked
+ * before the clip would hide it. zb may be src. */
 static int cfg_clip_plan(const cfg_block *b, const mpcgen_real *bounds, const mpcgen_real *src,
-                         mpcgen_real *z)
+                         mpcgen_real *zb, mpcgen_real *z, int stride)
 {
-    int i, a;
-    for (i = 0, a = 0; i < b->nz; ++i) { /* a: the input of move entry i */
-        const mpcgen_real lo = bounds[a], hi = bounds[b->nu + a], v = src[i];
-        if (!(v - v == CFG_ZERO)) {
-            return -1;
+    int m, a, i;
+#if CFG_SPEED_ROUTE
+    if (b->nu == 1) { /* one input: bounds hoisted, a strided store */
+        const mpcgen_real lo = bounds[0], hi = bounds[1];
+        mpcgen_real *zc = z + b->map[0];
+        for (m = 0; m < b->N; ++m) {
+            const mpcgen_real v = src[m];
+            const mpcgen_real c = v < lo ? lo : (v > hi ? hi : v);
+            if (!(v - v == CFG_ZERO)) {
+                return -1;
+            }
+            zb[m] = c;
+            zc[m * stride] = c;
         }
-        z[i] = v < lo ? lo : (v > hi ? hi : v);
-        if (++a == b->nu) {
-            a = 0;
+        return 0;
+    }
+#endif
+    for (m = 0, i = 0; m < b->N; ++m) {
+        for (a = 0; a < b->nu; ++a, ++i) {
+            const mpcgen_real lo = bounds[a], hi = bounds[b->nu + a], v = src[i];
+            const mpcgen_real c = v < lo ? lo : (v > hi ? hi : v);
+            if (!(v - v == CFG_ZERO)) {
+                return -1;
+            }
+            zb[i] = c;
+            z[m * stride + b->map[a]] = c;
         }
     }
     return 0;
@@ -163,57 +187,85 @@ static mpcgen_real cfg_bound(const cfg_block *b, const mpcgen_real *bounds, int 
     return bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
-/* Append index q as row k of the factor: solves L y = M[A,q], sets the diagonal. 0 on success. */
-static int cfg_chol_append(const cfg_block *b, const cfg_scratch *s, int k, int q)
+/* Forward solve L y = M[A,q] over the k rows of the factor, y into row k (where q's row goes
+ * when it joins); returns the Schur complement M[q,q] - y'y (M[q,q] - M[q,A] M[A,A]^-1 M[A,q],
+ * the curvature of the dual along q). */
+static mpcgen_real cfg_forward(const cfg_block *b, const cfg_scratch *s, int k, int q)
 {
-    mpcgen_real *row = s->L + CFG_TRI(k);
-    const mpcgen_real mqq = cfg_m(b, q, q);
-    mpcgen_real diag = mqq;
+    mpcgen_real *y = s->L + CFG_TRI(k);
+    mpcgen_real diag = cfg_m(b, q, q);
     int j, l;
     for (j = 0; j < k; ++j) {
         const mpcgen_real *rj = s->L + CFG_TRI(j);
         mpcgen_real acc = cfg_m(b, s->list[j], q);
         for (l = 0; l < j; ++l) {
-            acc -= rj[l] * row[l];
+            acc -= rj[l] * y[l];
         }
-        row[j] = acc / rj[j];
-        diag -= row[j] * row[j];
+        y[j] = acc / rj[j];
+        diag -= y[j] * y[j];
     }
-    /* M is positive definite, so the Schur complement is positive; a tiny one means the
-     * bound is numerically dependent on the active ones and is not added. */
-    if (!(diag > CFG_PIVOT_TOL * mqq)) {
+    return diag;
+}
+
+/* Add q as row k of the factor (after cfg_forward(b, s, k, q) gave diag). M is positive
+ * definite, so the Schur complement is positive; a tiny one means the bound is numerically
+ * dependent on the active ones and is not added (-1). */
+static int cfg_append(const cfg_block *b, const cfg_scratch *s, int k, int q, mpcgen_real diag)
+{
+    if (!(diag > CFG_PIVOT_TOL * cfg_m(b, q, q))) {
         return -1;
     }
-    row[k] = CFG_SQRT(diag);
+    s->list[k] = q;
+    s->L[CFG_TRI(k) + k] = CFG_SQRT(diag);
     return 0;
 }
 
-/* Remove list position r (of k entries): earlier rows are unchanged, later rows rebuilt. */
-static void cfg_chol_remove(const cfg_block *b, const cfg_scratch *s, int k, int r)
+/* Remove list position r (of k entries). Rows before r are unchanged; the later rows move up
+ * by one without their column r, x (into tmp), and their trailing triangle T becomes the
+ * factor of T T' + x x' (a rank-one update, stable: the diagonal only grows). */
+static void cfg_chol_remove(const cfg_scratch *s, int k, int r)
 {
-    int i, j, l;
+    mpcgen_real *x = s->tmp;
+    int i, j, c;
     for (i = r; i < k - 1; ++i) {
-        mpcgen_real *ri = s->L + CFG_TRI(i);
-        /* shift the list down as the rows are rebuilt (row i needs entries 0..i only) */
+        const mpcgen_real *old = s->L + CFG_TRI(i + 1);
+        mpcgen_real *ri = s->L + CFG_TRI(i); /* before old: the copy runs forward safely */
         s->list[i] = s->list[i + 1];
         s->mult[i] = s->mult[i + 1];
-        for (j = 0; j <= i; ++j) {
-            const mpcgen_real *rj = s->L + CFG_TRI(j);
-            mpcgen_real acc = cfg_m(b, s->list[i], s->list[j]);
-            for (l = 0; l < j; ++l) {
-                acc -= ri[l] * rj[l];
-            }
-            if (j < i) {
-                ri[j] = acc / rj[j];
-            } else {
-                /* stays positive: a principal submatrix of a positive definite matrix */
-                ri[i] = CFG_SQRT(acc > CFG_ZERO ? acc : CFG_PIVOT_TOL * cfg_m(b, s->list[i], s->list[i]));
-            }
+        x[i] = old[r];
+        for (c = 0; c <= i; ++c) {
+            ri[c] = old[c + (c >= r)];
+        }
+    }
+    for (j = r; j < k - 1; ++j) {
+        mpcgen_real *rj = s->L + CFG_TRI(j);
+        const mpcgen_real d = rj[j], rr = CFG_SQRT(d * d + x[j] * x[j]);
+        const mpcgen_real cs = rr / d, sn = x[j] / d;
+        rj[j] = rr;
+        for (i = j + 1; i < k - 1; ++i) {
+            mpcgen_real *lij = s->L + CFG_TRI(i) + j;
+            *lij = (*lij + sn * x[i]) / cs;
+            x[i] = cs * x[i] - sn * *lij;
         }
     }
 }
 
-/* Solve L L' out = rhs for the first k rows. */
+/* Solve L' x = y for the first k rows in place (y becomes x), column by column: row i of
+ * the factor is contiguous. */
+static void cfg_backward(const cfg_scratch *s, int k, mpcgen_real *y)
+{
+    int i, j;
+    for (i = k - 1; i >= 0; --i) {
+        const mpcgen_real *ri = s->L + CFG_TRI(i);
+        const mpcgen_real xi = y[i] / ri[i];
+        y[i] = xi;
+        for (j = 0; j < i; ++j) {
+            y[j] -= ri[j] * xi;
+        }
+    }
+}
+
+/* Solve L L' out = rhs for the first k rows (out may be rhs). */
 static void cfg_chol_solve(const cfg_scratch *s, int k, const mpcgen_real *rhs, mpcgen_real *out)
 {
     int i, j;
@@ -225,13 +277,7 @@ static void cfg_chol_solve(const cfg_scratch *s, int k, const mpcgen_real *rhs, 
         }
         out[i] = acc / ri[i];
     }
-    for (i = k - 1; i >= 0; --i) {
-        mpcgen_real acc = out[i];
-        for (j = i + 1; j < k; ++j) {
-            acc -= s->L[CFG_TRI(j) + i] * out[j];
-        }
-        out[i] = acc / s->L[CFG_TRI(i) + i];
-    }
+    cfg_backward(s, k, out);
 }
 
 /* Multipliers of the active set: M[A,A] mult = zunc[A] - b[A]. */
@@ -279,27 +325,62 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
     }
 }
 
-int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
-                 int *iters, const cfg_scratch *s)
+/* Step 1, the warm start: the active set the previous solve ended with, whose factor the
+ * workspace still holds (s->list, s->L, *s->nact; checked against active[], rebuilt when they
+ * disagree), or none (warm == 0). Bounds whose multipliers have the wrong sign are dropped
+ * until the set is dual feasible; z is its primal point. Returns the size of the set. */
+static int cfg_warm_start(const cfg_block *b, signed char *active, mpcgen_real *z, int warm,
+                          const cfg_scratch *s)
 {
     const int n = b->nz, nu = b->nu;
-    int i, j, m, k = 0, iter = 0, capped = 0, fresh = 0; /* fresh: z was just rebuilt from A */
-
-    /* Warm start: the previous active set shifted by one move (the plan moves on by one
-     * sample), the last move keeping its own. Shifting forward in place is safe. */
-    for (i = 0; i < n; ++i) { /* one loop: a plain copy loop would become a libc call */
-        const signed char a = warm ? ((i + nu < n) ? active[i + nu] : active[i]) : 0;
-        active[i] = a;
-        if (a != 0) {
-            s->list[k] = i;
-            if (cfg_chol_append(b, s, k, i) == 0) {
-                ++k;
-            } else {
-                active[i] = 0;
+    int i, j, k = 0, ok;
+    if (warm) {
+        /* The guess: the last set (active) or the last set shifted by one move, whichever
+         * would have been the better guess for it from the set before (prev). */
+        int miss_shift = 0, miss_same = 0;
+        for (i = 0; i < n - nu; ++i) {
+            const signed char a = active[i];
+            miss_same += a != s->prev[i];
+            miss_shift += a != s->prev[i + nu];
+            s->prev[i] = a; /* s->prev[i + nu] is read before it is overwritten */
+            k += a != 0;
+        }
+        for (; i < n; ++i) { /* the last move keeps its own */
+            const signed char a = active[i];
+            miss_same += a != s->prev[i];
+            miss_shift += a != s->prev[i];
+            s->prev[i] = a;
+            k += a != 0;
+        }
+        if (miss_shift < miss_same) { /* the plan moved on by one sample: shift the set too */
+            for (k = 0, i = 0; i < n; ++i) {
+                const signed char a = i + nu < n ? active[i + nu] : active[i];
+                active[i] = a;
+                k += a != 0;
+            }
+        }
+    } else {
+        for (i = 0; i < n; ++i) {
+            active[i] = 0;
+            s->prev[i] = 0;
+        }
+    }
+    ok = k == *s->nact;
+    for (j = 0; ok && j < k; ++j) {
+        const int q = s->list[j];
+        ok = q >= 0 && q < n && active[q] != 0;
+    }
+    if (!ok) { /* rebuild the factor, in index order */
+        for (k = 0, i = 0; i < n; ++i) {
+            if (active[i] != 0) {
+                if (cfg_append(b, s, k, i, cfg_forward(b, s, k, i)) == 0) {
+                    ++k;
+                } else {
+                    active[i] = 0;
+                }
             }
         }
     }
-    /* Drop warm-start bounds until the multipliers are dual feasible (k falls each time). */
     while (k > 0) {
         int worst = -1;
         mpcgen_real most = CFG_ZERO;
@@ -313,55 +394,150 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
         }
         if (worst < 0) {
             cfg_primal(b, s, k, active, z);
-            fresh = 1;
-            break;
+            return k;
         }
         active[s->list[worst]] = 0;
-        cfg_chol_remove(b, s, k, worst);
+        cfg_chol_remove(s, k, worst);
         --k;
     }
-    if (k == 0) {
-        for (i = 0; i < n; ++i) {
-            z[i] = s->zunc[i];
-        }
+    for (i = 0; i < n; ++i) {
+        z[i] = s->zunc[i];
     }
+    return 0;
+}
 
-    for (;;) {
-        int q = -1, sq = 0;
-        mpcgen_real worst = CFG_ZERO, bq = CFG_ZERO, t_acc = CFG_ZERO;
-        /* the most violated inactive bound, beyond the bounds widened by the tolerance */
+/* Step 2, the most violated inactive bound, beyond the bounds widened by the tolerance:
+ * its index (-1: none, z is optimal) and side (*sq: +1 upper, -1 lower). */
+static int cfg_most_violated(const cfg_block *b, const signed char *active, const mpcgen_real *z,
+                             const cfg_scratch *s, int *sq)
+{
+    const int n = b->nz, nu = b->nu;
+    int i, m, q = -1;
+    mpcgen_real worst = CFG_ZERO;
 #if CFG_SPEED_ROUTE
-        if (nu == 1) { /* one input per block (decoupled axes): bounds hoisted, no input
-                        * counter (the general loop below costs ~7 % more QP instructions) */
-            const mpcgen_real lbt = s->bounds[2], ubt = s->bounds[3];
-            for (i = 0; i < n; ++i) {
-                const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];
-                if (hi > worst && active[i] == 0) {
-                    worst = hi; q = i; sq = 1;
-                } else if (lo > worst && active[i] == 0) {
-                    worst = lo; q = i; sq = -1;
-                }
+    if (nu == 1) { /* one input per block (decoupled axes): bounds hoisted, no input
+                    * counter (the general loop below costs ~7 % more QP instructions) */
+        const mpcgen_real lbt = s->bounds[2], ubt = s->bounds[3];
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];
+            if (hi > worst && active[i] == 0) {
+                worst = hi; q = i; *sq = 1;
+            } else if (lo > worst && active[i] == 0) {
+                worst = lo; q = i; *sq = -1;
             }
-        } else
+        }
+        return q;
+    }
 #endif
-        {
-            const mpcgen_real *const lbt = s->bounds + 2 * nu, *const ubt = s->bounds + 3 * nu;
-            for (m = 0, i = 0; m < b->N; ++m) {
-                int a;
-                for (a = 0; a < nu; ++a, ++i) {
-                    if (active[i] == 0) {
-                        const mpcgen_real hi = z[i] - ubt[a];
-                        const mpcgen_real lo = lbt[a] - z[i];
-                        if (hi > worst) {
-                            worst = hi; q = i; sq = 1;
-                        } else if (lo > worst) {
-                            worst = lo; q = i; sq = -1;
-                        }
+    {
+        const mpcgen_real *const lbt = s->bounds + 2 * nu, *const ubt = s->bounds + 3 * nu;
+        for (m = 0, i = 0; m < b->N; ++m) {
+            int a;
+            for (a = 0; a < nu; ++a, ++i) {
+                if (active[i] == 0) {
+                    const mpcgen_real hi = z[i] - ubt[a];
+                    const mpcgen_real lo = lbt[a] - z[i];
+                    if (hi > worst) {
+                        worst = hi; q = i; *sq = 1;
+                    } else if (lo > worst) {
+                        worst = lo; q = i; *sq = -1;
                     }
                 }
             }
         }
-        bq = q >= 0 ? cfg_bound(b, s->bounds, q, sq) : CFG_ZERO;
+    }
+    return q;
+}
+
+/* Step 3, the step direction of bound q against the k active ones: dvec = M[A,A]^-1 M[A,q]
+ * (its forward half y left in row k of the factor) and the primal direction per unit
+ * multiplier, zdir = M[:,q] - M[:,A] dvec (zero on the active rows). Returns zdir[q], the
+ * step's curvature M[q,q] - M[q,A] dvec; *diag receives M[q,q] - y'y, the same in exact
+ * arithmetic: the square of the factor's diagonal should q join. */
+static mpcgen_real cfg_step_direction(const cfg_block *b, const signed char *active,
+                                      const cfg_scratch *s, int k, int q, mpcgen_real *diag)
+{
+    const int n = b->nz;
+    int i, j;
+    *diag = cfg_forward(b, s, k, q);
+    for (j = 0; j < k; ++j) {
+        s->dvec[j] = s->L[CFG_TRI(k) + j];
+    }
+    cfg_backward(s, k, s->dvec);
+    if (!CFG_PACKED(b)) { /* row by row; zero on the active rows (exactly: they stay at
+                           * their bounds) */
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real *Mi = b->M + i * n;
+            mpcgen_real acc = Mi[q];
+            if (active[i] != 0) {
+                s->zdir[i] = CFG_ZERO;
+                continue;
+            }
+            for (j = 0; j < k; ++j) {
+                acc -= Mi[s->list[j]] * s->dvec[j];
+            }
+            s->zdir[i] = acc;
+        }
+    } else { /* column by column */
+        for (i = 0; i < n; ++i) {
+            s->zdir[i] = CFG_ZERO;
+        }
+        cfg_col_axpy(b, q, CFG_ONE, s->zdir);
+        for (j = 0; j < k; ++j) {
+            cfg_col_axpy(b, s->list[j], -s->dvec[j], s->zdir);
+        }
+    }
+    return s->zdir[q];
+}
+
+/* Step 4, the dual step: the largest multiplier step t (<= t_full) along the direction of
+ * bound q (side sq) that keeps every active multiplier of its sign; the position of the
+ * bound that blocks it (-1: none, the full step is taken), t into *t_dual. */
+static int cfg_dual_step(const signed char *active, const cfg_scratch *s, int k, int sq,
+                         mpcgen_real *t_dual)
+{
+    int j, block = -1;
+    for (j = 0; j < k; ++j) {
+        const int sj = active[s->list[j]];
+        const mpcgen_real rate = (sj * sq > 0) ? s->dvec[j] : -s->dvec[j];
+        if (rate > CFG_ZERO) {
+            const mpcgen_real s_nu = sj > 0 ? s->mult[j] : -s->mult[j];
+            const mpcgen_real t = (s_nu > CFG_ZERO ? s_nu : CFG_ZERO) / rate;
+            if (block < 0 || t < *t_dual) {
+                *t_dual = t;
+                block = j;
+            }
+        }
+    }
+    return block;
+}
+
+/* z -= step zdir and mult -= step dvec: the primal and dual point moved along the step. */
+static void cfg_take_step(const cfg_block *b, const cfg_scratch *s, int k, mpcgen_real step,
+                          mpcgen_real *z)
+{
+    int i, j;
+    for (i = 0; i < b->nz; ++i) {
+        z[i] -= step * s->zdir[i];
+    }
+    for (j = 0; j < k; ++j) {
+        s->mult[j] -= step * s->dvec[j];
+    }
+}
+
+int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
+                 int *iters, const cfg_scratch *s)
+{
+    const int n = b->nz;
+    int i, k, iter = 0, capped = 0;
+    mpcgen_real drift = CFG_ZERO; /* sum of |multiplier step| M[q,q]: the steps' scale */
+
+    k = cfg_warm_start(b, active, z, warm, s);
+    for (;;) {
+        int sq = 0;
+        const int q = cfg_most_violated(b, active, z, s, &sq);
+        const mpcgen_real bq = q >= 0 ? cfg_bound(b, s->bounds, q, sq) : CFG_ZERO;
+        mpcgen_real t_acc = CFG_ZERO;
         if (q < 0) {
             break; /* primal and dual feasible: optimal */
         }
@@ -369,82 +545,32 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
          * change sign first leaves the active set (a partial step). */
         for (;;) {
             const mpcgen_real mqq = cfg_m(b, q, q);
-            mpcgen_real sigma, t_full, t_dual = CFG_ZERO, step;
-            int block = -1;
+            mpcgen_real sigma, diag, t_full, t_dual = CFG_ZERO;
+            int block;
             if (iter >= max_iter || k >= n) {
                 capped = 1;
                 break;
             }
             ++iter;
-            fresh = 0;
-            for (j = 0; j < k; ++j) {
-                s->tmp[j] = cfg_m(b, s->list[j], q);
-            }
-            cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = M[A,A]^-1 M[A,q] */
-            if (!CFG_PACKED(b)) { /* primal direction per unit multiplier, row by row; zero
-                                   * on the active rows (exactly: they stay at their bounds) */
-                for (i = 0; i < n; ++i) {
-                    const mpcgen_real *Mi = b->M + i * n;
-                    mpcgen_real acc = Mi[q];
-                    if (active[i] != 0) {
-                        s->zdir[i] = CFG_ZERO;
-                        continue;
-                    }
-                    for (j = 0; j < k; ++j) {
-                        acc -= Mi[s->list[j]] * s->dvec[j];
-                    }
-                    s->zdir[i] = acc;
-                }
-            } else { /* column by column */
-                for (i = 0; i < n; ++i) {
-                    s->zdir[i] = CFG_ZERO;
-                }
-                cfg_col_axpy(b, q, CFG_ONE, s->zdir);
-                for (j = 0; j < k; ++j) {
-                    cfg_col_axpy(b, s->list[j], -s->dvec[j], s->zdir);
-                }
-            }
-            sigma = s->zdir[q];
+            sigma = cfg_step_direction(b, active, s, k, q, &diag);
             if (!(sigma > CFG_PIVOT_TOL * mqq)) {
                 capped = 1; /* q is numerically dependent on the active bounds */
                 break;
             }
             t_full = (sq > 0 ? z[q] - bq : bq - z[q]) / sigma;
-            for (j = 0; j < k; ++j) {
-                const int sj = active[s->list[j]];
-                const mpcgen_real rate = (sj * sq > 0) ? s->dvec[j] : -s->dvec[j];
-                if (rate > CFG_ZERO) {
-                    const mpcgen_real s_nu = sj > 0 ? s->mult[j] : -s->mult[j];
-                    const mpcgen_real t = (s_nu > CFG_ZERO ? s_nu : CFG_ZERO) / rate;
-                    if (block < 0 || t < t_dual) {
-                        t_dual = t;
-                        block = j;
-                    }
-                }
-            }
+            block = cfg_dual_step(active, s, k, sq, &t_dual);
             if (block >= 0 && t_dual < t_full) { /* partial step: bound `block` leaves */
-                step = sq > 0 ? t_dual : -t_dual;
-                for (i = 0; i < n; ++i) {
-                    z[i] -= step * s->zdir[i];
-                }
-                for (j = 0; j < k; ++j) {
-                    s->mult[j] -= step * s->dvec[j];
-                }
+                cfg_take_step(b, s, k, sq > 0 ? t_dual : -t_dual, z);
                 t_acc += t_dual;
+                drift += t_dual * mqq;
                 active[s->list[block]] = 0;
-                cfg_chol_remove(b, s, k, block);
+                cfg_chol_remove(s, k, block);
                 --k;
                 continue;
             }
-            step = sq > 0 ? t_full : -t_full; /* full step: bound q joins */
-            for (i = 0; i < n; ++i) {
-                z[i] -= step * s->zdir[i];
-            }
-            for (j = 0; j < k; ++j) {
-                s->mult[j] -= step * s->dvec[j];
-            }
-            s->list[k] = q;
-            if (cfg_chol_append(b, s, k, q) != 0) {
+            cfg_take_step(b, s, k, sq > 0 ? t_full : -t_full, z); /* full step: q joins */
+            drift += t_full * mqq;
+            if (cfg_append(b, s, k, q, diag) != 0) {
                 capped = 1;
                 break;
             }
@@ -458,22 +584,24 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
             break;
         }
     }
-
-    /* Final point recomputed from the active set for accuracy, then kept within bounds
-     * (a no-op at the optimum; makes a capped result feasible). */
-    if (k > 0 && !fresh) {
-        cfg_multipliers(b, s, k, active);
-        cfg_primal(b, s, k, active, z);
-    } else if (k == 0 && capped) {
-        for (i = 0; i < n; ++i) {
-            z[i] = s->zunc[i];
+    *s->nact = k; /* the factor of this set stays for the next warm start */
+    *iters = iter;
+    if (capped || drift > CFG_DRIFT_MAX) { /* the point of the active set, recomputed: a
+        * capped iterate may be partway; after large steps, for accuracy */
+        if (k > 0) {
+            cfg_multipliers(b, s, k, active);
+            cfg_primal(b, s, k, active, z);
+        } else {
+            for (i = 0; i < n; ++i) {
+                z[i] = s->zunc[i];
+            }
         }
     }
-    *iters = iter;
-    if (cfg_clip_plan(b, s->bounds, z, z) != 0) {
-        return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
-    }
-    if (capped) {
+    if (capped) { /* a feasible plan, not optimal: clipped here already (a NaN stays) */
+        for (i = 0; i < n; ++i) {
+            const mpcgen_real lo = s->bounds[i % b->nu], hi = s->bounds[b->nu + i % b->nu];
+            z[i] = z[i] < lo ? lo : (z[i] > hi ? hi : z[i]);
+        }
         return CFG_MAX_ITER_REACHED;
     }
     return k > 0 ? CFG_SOLVED_ACTIVE : CFG_SOLVED;
@@ -483,8 +611,9 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s)
 {
-    int bi, m, a, status = CFG_SOLVED, total = 0;
+    int bi, status = CFG_SOLVED, total = 0;
     const mpcgen_real *bounds = s->bounds;
+    mpcgen_real *L = s->L;
     for (bi = 0; bi < c->nblocks; ++bi) {
         const cfg_block *b = &c->blocks[bi];
         signed char *act = active + c->offset[bi];
@@ -492,6 +621,11 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
         int st = CFG_SOLVED, it = 0;
         cfg_scratch sb = *s;
         sb.zunc = s->zunc + c->offset[bi];
+        sb.list = s->list + c->offset[bi];
+        sb.nact = s->nact + bi;
+        sb.prev = s->prev + c->offset[bi];
+        sb.L = L; /* the blocks' factors, one after the other */
+        L += CFG_TRI(b->nz);
         sb.bounds = bounds; /* 4 nu per block, in block order */
         bounds += 4 * b->nu;
 #if CFG_SIZE_ROUTE
@@ -503,33 +637,13 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
 #endif
         if (qp) {
             st = cfg_block_qp(b, act, zbb, max_iter - total, warm, &it, &sb);
-        } else if (cfg_clip_plan(b, sb.bounds, sb.zunc, zbb) != 0) {
-            st = CFG_NUMERICAL_ERROR;
+        }
+        if (cfg_clip_plan(b, sb.bounds, qp ? zbb : sb.zunc, zbb, z, c->nu) != 0) {
+            return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown, never reported as solved */
         }
         total += it;
-        if (st == CFG_NUMERICAL_ERROR) {
-            return st;
-        }
         if (st > status) {
             status = st;
-        }
-        if (b->nu == 1) { /* the block's moves into the controller's plan: a strided copy,
-                           * two moves per pass (a third fewer instructions than one) */
-            mpcgen_real *zc = z + b->map[0];
-            const int nmove = b->N, stride = c->nu;
-            for (m = 0; m + 1 < nmove; m += 2) {
-                zc[m * stride] = zbb[m];
-                zc[(m + 1) * stride] = zbb[m + 1];
-            }
-            if (m < nmove) {
-                zc[m * stride] = zbb[m];
-            }
-        } else {
-            for (m = 0; m < b->N; ++m) {
-                for (a = 0; a < b->nu; ++a) {
-                    z[m * c->nu + b->map[a]] = zbb[m * b->nu + a];
-                }
-            }
         }
     }
     *iterations = total;

@@ -1,7 +1,7 @@
 /*
  * Types and prototypes of the mpcgen block solver (templates/solver.c). Plain C, included
  * after its configuration: the real type mpcgen_real and the macros CFG_FABS, CFG_SQRT,
- * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
+ * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_DRIFT_MAX, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
  * CONFIG_solver.h is that configuration, #defines giving this file's cfg_ names the config's
  * prefix (cfg_block is CONFIG_block), then this file verbatim; tests/c/solver_config.h is a
  * configuration for testing the template on its own.
@@ -55,11 +55,16 @@ typedef struct {
                                   (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;
 
-/* Scratch of the block solver, sized by the caller for its largest block (nzb). */
+/* Memory of the block solver: scratch sized by the caller for its largest block (nzb), and
+ * per block the factor of its active set, kept from one solve to the next (the warm start). */
 typedef struct {
-    int *list;                 /* [nzb] active indices in factor order */
+    int *list;                 /* [nz] active indices in factor order ([nzb] per block, at the
+                                  block's offset in cfg_blocks_solve), kept */
+    int *nact;                 /* [nblocks] the size of each block's active set, kept */
+    signed char *prev;         /* [nz] the active sets before the last ones, kept */
     mpcgen_real *mult;         /* [nzb] multipliers of the active bounds */
-    mpcgen_real *L;            /* [nzb (nzb + 1) / 2] Cholesky factor of M[A,A], packed rows */
+    mpcgen_real *L;            /* Cholesky factor of M[A,A], packed rows, kept: [nzb (nzb + 1) / 2]
+                                  per block, one after the other */
     mpcgen_real *tmp;          /* [nzb] */
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
@@ -74,9 +79,13 @@ typedef struct {
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s);
 
-/* Box-constrained optimum of the block from s->zunc: the plan into z[nz], the active set
- * into active[nz] (0, +1 upper, -1 lower; read as the warm start when warm != 0). At most
- * max_iter iterations; *iters receives the count. Returns a CFG_ status. */
+/* Box-constrained optimum of the block from s->zunc: the plan into z[nz] (active entries at
+ * their bounds, the others within them to the tolerance, cfg_blocks_solve clips it; within
+ * them when capped), the
+ * active set into active[nz] (0, +1 upper, -1 lower; read as the warm start when warm != 0)
+ * with its factor in s->list, s->L, *s->nact (and s->prev, the set before), all kept for the
+ * next call. At most max_iter iterations; *iters receives the count. Returns a CFG_ status
+ * (NaN or Inf in z is left to the caller's clip to find). */
 int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
                  int *iters, const cfg_scratch *s);
 

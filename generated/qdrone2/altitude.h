@@ -43,6 +43,7 @@ extern "C" {
 #define ALTITUDE_MAX_ITER 70 /* default QP iteration cap (ws->max_iter), all blocks together */
 #define ALTITUDE_NBLOCKS 1 /* independent blocks of the QP: inputs U1 */
 #define ALTITUDE_NZB 10 /* variables of the largest block */
+#define ALTITUDE_NL 55 /* entries of the blocks' packed factors: nz (nz + 1) / 2 each */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
  * altitude_u_min[j] is ALTITUDE_U_MIN's entry j. altitude_init puts these bounds in force (altitude_set_u_bounds
@@ -77,7 +78,8 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, ALTITUDE_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    int internal_i[ALTITUDE_NZB];
+    int internal_i[ALTITUDE_NZ + ALTITUDE_NBLOCKS];
+    signed char internal_c[ALTITUDE_NZ];
     mpcgen_real internal_r[119];
 } altitude_workspace;
 

@@ -365,6 +365,7 @@ static const qdrone2_controller attitude_problem = {
 #define CTL_MAX_ITER ATTITUDE_MAX_ITER
 #define CTL_N ATTITUDE_N
 #define CTL_NBLOCKS ATTITUDE_NBLOCKS
+#define CTL_NL ATTITUDE_NL
 #define CTL_NP ATTITUDE_NP
 #define CTL_NU ATTITUDE_NU
 #define CTL_NUMERICAL_ERROR ATTITUDE_NUMERICAL_ERROR
@@ -393,19 +394,23 @@ static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpc
 static void ctl_gains(const mpcgen_real *p, mpcgen_real *z);
 #endif
 
-/* The workspace's internal part (NAME.h sizes it: NZB ints, CTL_WS_REALS reals): the block
- * solver's scratch, as pointers into the internal_ fields. */
-#define CTL_WS_LIST(ws) ((ws)->internal_i)                 /* [NZB] */
+/* The workspace's internal part (NAME.h sizes it: NZ + NBLOCKS ints, NZ chars, CTL_WS_REALS
+ * reals): the block solver's memory, as pointers into the internal_ fields. Kept from one
+ * solve to the next: each block's active set in factor order, its size and its Cholesky
+ * factor, and the active sets before the last ones (the warm start's guess). */
+#define CTL_WS_LIST(ws) ((ws)->internal_i)                 /* [NZ] by block */
+#define CTL_WS_NACT(ws) ((ws)->internal_i + CTL_NZ)        /* [NBLOCKS] */
+#define CTL_WS_PREV(ws) ((ws)->internal_c)                 /* [NZ] by block */
 #define CTL_WS_ZB(ws) ((ws)->internal_r)                   /* [NZ] the last plan, by block */
 #define CTL_WS_MULT(ws) (CTL_WS_ZB(ws) + CTL_NZ)           /* [NZB] */
-#define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NZB)           /* [NZB (NZB + 1) / 2] */
-#define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NZB * (CTL_NZB + 1) / 2) /* [NZB] */
+#define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NZB)           /* [NL]: nz (nz + 1) / 2 per block */
+#define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NL)             /* [NZB] */
 #define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NZB)         /* [NZB] */
 #define CTL_WS_ZDIR(ws) (CTL_WS_DVEC(ws) + CTL_NZB)        /* [NZB] */
 #define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NZB)        /* [NZ] unconstrained plans */
 #define CTL_WS_BOUNDS(ws) (CTL_WS_ZUNC(ws) + CTL_NZ)       /* [4 NU] bounds in force, by block:
                                                              lb, ub, widened lbt, ubt */
-#define CTL_WS_REALS (2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU)
+#define CTL_WS_REALS (2 * CTL_NZ + 4 * CTL_NZB + CTL_NL + 4 * CTL_NU)
 /* NAME.h's internal_r holds exactly that (a negative array size if not) */
 typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal_r)
                                == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
@@ -551,8 +556,12 @@ int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *
 static void ctl_reset(ctl_workspace *ws)
 {
     int i;
+    for (i = 0; i < CTL_NBLOCKS; ++i) {
+        CTL_WS_NACT(ws)[i] = 0; /* no factor kept */
+    }
     for (i = 0; i < CTL_NZ; ++i) {
         ws->active[i] = 0;
+        CTL_WS_PREV(ws)[i] = 0;
         ws->z[i] = ws->u_safe[i % CTL_NU];
         CTL_WS_ZB(ws)[i] = ws->z[i];
     }
@@ -611,6 +620,8 @@ static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
     s.list = CTL_WS_LIST(ws);
+    s.nact = CTL_WS_NACT(ws);
+    s.prev = CTL_WS_PREV(ws);
     s.mult = CTL_WS_MULT(ws);
     s.L = CTL_WS_L(ws);
     s.tmp = CTL_WS_TMP(ws);

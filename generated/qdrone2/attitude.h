@@ -43,6 +43,7 @@ extern "C" {
 #define ATTITUDE_MAX_ITER 280 /* default QP iteration cap (ws->max_iter), all blocks together */
 #define ATTITUDE_NBLOCKS 3 /* independent blocks of the QP: inputs U2; inputs U3; inputs U4 */
 #define ATTITUDE_NZB 15 /* variables of the largest block */
+#define ATTITUDE_NL 360 /* entries of the blocks' packed factors: nz (nz + 1) / 2 each */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
  * attitude_u_min[j] is ATTITUDE_U_MIN's entry j. attitude_init puts these bounds in force (attitude_set_u_bounds
@@ -82,8 +83,9 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, ATTITUDE_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    int internal_i[ATTITUDE_NZB];
-    mpcgen_real internal_r[282];
+    int internal_i[ATTITUDE_NZ + ATTITUDE_NBLOCKS];
+    signed char internal_c[ATTITUDE_NZ];
+    mpcgen_real internal_r[522];
 } attitude_workspace;
 
 /* Set the warm start to "no bound active", the cap to ATTITUDE_MAX_ITER and the input bounds to

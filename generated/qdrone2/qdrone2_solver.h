@@ -24,31 +24,39 @@ typedef double mpcgen_real;
 #define CFG_ONE 1.0
 #define CFG_TOL 1e-10 /* bounds met to TOL * (1 + |bound|) */
 #define CFG_PIVOT_TOL 1e-14
+#define CFG_DRIFT_MAX 450.35996273704961 /* steps whose rounding could reach TOL / DRIFT_MARGIN */
 #define CFG_SIZE_ROUTE 0 /* some controller has optimize = "size" */
 #define CFG_SPEED_ROUTE 1 /* ... optimize = "speed" */
 
 /* The templates' names cfg_X are the config's qdrone2_X: */
+#define cfg_append qdrone2_append
+#define cfg_backward qdrone2_backward
 #define cfg_block qdrone2_block
 #define cfg_block_qp qdrone2_block_qp
 #define cfg_block_unconstrained qdrone2_block_unconstrained
 #define cfg_blocks_solve qdrone2_blocks_solve
 #define cfg_bound qdrone2_bound
-#define cfg_chol_append qdrone2_chol_append
 #define cfg_chol_remove qdrone2_chol_remove
 #define cfg_chol_solve qdrone2_chol_solve
 #define cfg_clip_plan qdrone2_clip_plan
 #define cfg_col_axpy qdrone2_col_axpy
 #define cfg_controller qdrone2_controller
+#define cfg_dual_step qdrone2_dual_step
+#define cfg_forward qdrone2_forward
 #define cfg_gradient qdrone2_gradient
 #define cfg_m qdrone2_m
+#define cfg_most_violated qdrone2_most_violated
 #define cfg_multipliers qdrone2_multipliers
 #define cfg_primal qdrone2_primal
 #define cfg_scratch qdrone2_scratch
+#define cfg_step_direction qdrone2_step_direction
+#define cfg_take_step qdrone2_take_step
+#define cfg_warm_start qdrone2_warm_start
 
 /*
  * Types and prototypes of the mpcgen block solver (templates/solver.c). Plain C, included
  * after its configuration: the real type mpcgen_real and the macros CFG_FABS, CFG_SQRT,
- * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
+ * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_DRIFT_MAX, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
  * CONFIG_solver.h is that configuration, #defines giving this file's cfg_ names the config's
  * prefix (cfg_block is CONFIG_block), then this file verbatim; tests/c/solver_config.h is a
  * configuration for testing the template on its own.
@@ -102,11 +110,16 @@ typedef struct {
                                   (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;
 
-/* Scratch of the block solver, sized by the caller for its largest block (nzb). */
+/* Memory of the block solver: scratch sized by the caller for its largest block (nzb), and
+ * per block the factor of its active set, kept from one solve to the next (the warm start). */
 typedef struct {
-    int *list;                 /* [nzb] active indices in factor order */
+    int *list;                 /* [nz] active indices in factor order ([nzb] per block, at the
+                                  block's offset in cfg_blocks_solve), kept */
+    int *nact;                 /* [nblocks] the size of each block's active set, kept */
+    signed char *prev;         /* [nz] the active sets before the last ones, kept */
     mpcgen_real *mult;         /* [nzb] multipliers of the active bounds */
-    mpcgen_real *L;            /* [nzb (nzb + 1) / 2] Cholesky factor of M[A,A], packed rows */
+    mpcgen_real *L;            /* Cholesky factor of M[A,A], packed rows, kept: [nzb (nzb + 1) / 2]
+                                  per block, one after the other */
     mpcgen_real *tmp;          /* [nzb] */
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
@@ -121,9 +134,13 @@ typedef struct {
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s);
 
-/* Box-constrained optimum of the block from s->zunc: the plan into z[nz], the active set
- * into active[nz] (0, +1 upper, -1 lower; read as the warm start when warm != 0). At most
- * max_iter iterations; *iters receives the count. Returns a CFG_ status. */
+/* Box-constrained optimum of the block from s->zunc: the plan into z[nz] (active entries at
+ * their bounds, the others within them to the tolerance, cfg_blocks_solve clips it; within
+ * them when capped), the
+ * active set into active[nz] (0, +1 upper, -1 lower; read as the warm start when warm != 0)
+ * with its factor in s->list, s->L, *s->nact (and s->prev, the set before), all kept for the
+ * next call. At most max_iter iterations; *iters receives the count. Returns a CFG_ status
+ * (NaN or Inf in z is left to the caller's clip to find). */
 int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int max_iter, int warm,
                  int *iters, const cfg_scratch *s);
 

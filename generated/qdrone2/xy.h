@@ -43,6 +43,7 @@ extern "C" {
 #define XY_MAX_ITER 130 /* default QP iteration cap (ws->max_iter), all blocks together */
 #define XY_NBLOCKS 2 /* independent blocks of the QP: inputs theta_d; inputs phi_d */
 #define XY_NZB 10 /* variables of the largest block */
+#define XY_NL 110 /* entries of the blocks' packed factors: nz (nz + 1) / 2 each */
 
 /* The configured inputs (u_min, u_max, u_ref of the config), as initialisers and as data:
  * xy_u_min[j] is XY_U_MIN's entry j. xy_init puts these bounds in force (xy_set_u_bounds
@@ -85,8 +86,9 @@ typedef struct {
     int iterations; /* QP iterations of the last call, all blocks */
     int max_iter; /* iteration cap, XY_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
-    int internal_i[XY_NZB];
-    mpcgen_real internal_r[143];
+    int internal_i[XY_NZ + XY_NBLOCKS];
+    signed char internal_c[XY_NZ];
+    mpcgen_real internal_r[198];
 } xy_workspace;
 
 /* Set the warm start to "no bound active", the cap to XY_MAX_ITER and the input bounds to

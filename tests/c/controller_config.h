@@ -19,6 +19,7 @@
 #define CTL_MAX_ITER 10
 #define CTL_NBLOCKS 1
 #define CTL_NZB 2
+#define CTL_NL 3
 #define CTL_SOLVED 0
 #define CTL_SOLVED_ACTIVE 1
 #define CTL_MAX_ITER_REACHED 2
@@ -34,8 +35,9 @@ typedef struct {
     int iterations;
     int max_iter;
     int warm_start;
-    int internal_i[CTL_NZB];
-    mpcgen_real internal_r[2 * CTL_NZ + 4 * CTL_NZB + CTL_NZB * (CTL_NZB + 1) / 2 + 4 * CTL_NU];
+    int internal_i[CTL_NZ + CTL_NBLOCKS];
+    signed char internal_c[CTL_NZ];
+    mpcgen_real internal_r[2 * CTL_NZ + 4 * CTL_NZB + CTL_NL + 4 * CTL_NU];
 } ctl_workspace;
 
 /* the configuration NAME.c defines */

@@ -19,6 +19,7 @@ typedef double mpcgen_real;
 #define CFG_ONE 1.0
 #define CFG_TOL 1e-10
 #define CFG_PIVOT_TOL 1e-14
+#define CFG_DRIFT_MAX 450.0
 #define CFG_GPIVOT_TOL 1e-10
 #define CFG_SIZE_ROUTE 1
 #define CFG_SPEED_ROUTE 1

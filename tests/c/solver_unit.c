@@ -68,14 +68,20 @@ static void read_m(int nz, int packed, double *out)
     }
 }
 
-/* Scratch of the block solver for blocks of up to MAXZ variables. */
-static int list[MAXZ];
-static double mult[MAXZ], L[MAXZ * (MAXZ + 1) / 2], tmp[MAXZ], dvec[MAXZ], zdir[MAXZ];
+/* Memory of the block solver for up to MAXB blocks of up to MAXZ variables; each command
+ * starts from a fresh one (no factor kept from another command's problem). */
+static int list[MAXB * MAXZ], nact[MAXB];
+static signed char prev[MAXB * MAXZ];
+static double mult[MAXZ], L[MAXB * MAXZ * (MAXZ + 1) / 2], tmp[MAXZ], dvec[MAXZ], zdir[MAXZ];
 
 static cfg_scratch scratch(double *zunc, const double *bounds)
 {
     cfg_scratch s;
+    memset(nact, 0, sizeof nact);
+    memset(prev, 0, sizeof prev);
     s.list = list;
+    s.nact = nact;
+    s.prev = prev;
     s.mult = mult;
     s.L = L;
     s.tmp = tmp;
