@@ -63,9 +63,9 @@ static void ctl_obs_refresh(ctl_observer *o)
         a[i] = o->xd[i];
     }
     for (k = o->delay - 1; k >= 0; --k) {
-        ctl_obs_predict(a, ctl_obs_back(o, k), o->s_xd);
+        ctl_obs_predict(a, ctl_obs_back(o, k), o->internal_xd);
         for (i = 0; i < CTL_OBS_NS; ++i) {
-            a[i] = o->s_xd[i];
+            a[i] = o->internal_xd[i];
         }
     }
     for (i = 0; i < CTL_OBS_NY; ++i) {
@@ -138,20 +138,21 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
 {
     int i, j, status = CTL_OBS_PREDICTED;
     const mpcgen_real *u_del;
-    mpcgen_real *P = o->s_P, *T = o->s_T, *K = o->s_K, *S = o->s_S, *nu = o->s_nu;
+    mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
+    mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
     if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
         return CTL_OBS_BAD_INPUT;
     }
     /* u_del: the input applied over the step that ends at the measurement time (the buffer
      * is shifted by one at the commit) */
     u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
-    /* predict into scratch: s_xd, then the innovation of a fresh frame */
-    ctl_obs_predict(o->xd, u_del, o->s_xd);
+    /* predict into scratch: internal_xd, then the innovation of a fresh frame */
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
     if (fresh) {
         for (i = 0; i < CTL_OBS_NM; ++i) {
             mpcgen_real v = y[i] - ctl_obs_em[i];
             for (j = 0; j < CTL_OBS_NS; ++j) {
-                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->s_xd[j];
+                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->internal_xd[j];
             }
             for (j = 0; j < CTL_OBS_NU; ++j) {
                 v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
@@ -172,7 +173,7 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
                 for (j = 0; j < CTL_OBS_NM; ++j) {
                     v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
                 }
-                o->s_xd[i] += v;
+                o->internal_xd[i] += v;
             }
             status = CTL_OBS_CORRECTED;
         } else {
@@ -226,13 +227,13 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
                     K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
                 }
             }
-            /* K' is now S^-1 Cm P; s_xd += K nu */
+            /* K' is now S^-1 Cm P; internal_xd += K nu */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 mpcgen_real v = CTL_OBS_ZERO;
                 for (i = 0; i < CTL_OBS_NM; ++i) {
                     v += K[i * CTL_OBS_NS + j] * nu[i];
                 }
-                o->s_xd[j] += v;
+                o->internal_xd[j] += v;
             }
             /* Joseph form: T = I - K Cm; P = T P T' + K V K' */
             for (i = 0; i < CTL_OBS_NS; ++i) {
@@ -245,8 +246,8 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
                     T[i * CTL_OBS_NS + j] = v;
                 }
             }
-            ctl_obs_matmul(T, P, o->s_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
-            ctl_obs_matmul(o->s_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+            ctl_obs_matmul(T, P, o->internal_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+            ctl_obs_matmul(o->internal_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
             for (i = 0; i < CTL_OBS_NS; ++i) {
                 for (j = 0; j < CTL_OBS_NS; ++j) {
                     int k;
@@ -283,7 +284,7 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
     }
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = o->s_xd[i];
+        o->xd[i] = o->internal_xd[i];
         for (j = 0; j < CTL_OBS_NS; ++j) {
             o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * (P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i]);
         }

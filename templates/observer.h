@@ -41,24 +41,26 @@ extern "C" {
 #define ${P}_OBS_BAD_INPUT (-1)   /* non-finite or absurd y or u: nothing changed */
 #define ${P}_OBS_NUMERICAL_ERROR (-2) /* innovation covariance not positive: nothing changed */
 
-/* Caller-owned memory of the observer. */
+/* Caller-owned memory of the observer: sizeof(${p}_observer) bytes, in static or automatic
+ * storage. Callers may read the fields up to steady; the internal_ fields are the update's
+ * scratch and no part of the API. */
 typedef struct {
-    mpcgen_real x[${P}_OBS_NS];               /* the current estimate [x; d; b] */
-    mpcgen_real xd[${P}_OBS_NS];              /* the estimate at the measurement time */
-    mpcgen_real P[${P}_OBS_NS * ${P}_OBS_NS];  /* covariance of xd, row-major */
+    mpcgen_real x[${P}_OBS_NS]; /* the current estimate [x; d; b] */
+    mpcgen_real xd[${P}_OBS_NS]; /* the estimate at the measurement time */
+    mpcgen_real P[${P}_OBS_NS * ${P}_OBS_NS]; /* covariance of xd, row-major */
     mpcgen_real ubuf[(${P}_OBS_MAX_DELAY + 1) * ${P}_OBS_NU]; /* applied inputs, a ring */
-    int head;                                /* the ring's oldest slot */
-    int delay;                               /* measurement delay, steps */
-    mpcgen_real ystd[${P}_OBS_NY];            /* std of each model output (of xd) */
-    int gated;                               /* frames gated in a row */
-    int steady;                              /* 1: P is the steady-state posterior */
-    mpcgen_real s_xd[${P}_OBS_NS];            /* scratch */
-    mpcgen_real s_P[${P}_OBS_NS * ${P}_OBS_NS];
-    mpcgen_real s_T[${P}_OBS_NS * ${P}_OBS_NS];
-    mpcgen_real s_K[${P}_OBS_NS * ${P}_OBS_NM];
-    mpcgen_real s_S[${P}_OBS_NM * ${P}_OBS_NM];
-    mpcgen_real s_nu[${P}_OBS_NM];
-    mpcgen_real s_TP[${P}_OBS_NS * ${P}_OBS_NS];
+    int head; /* the ring's oldest slot */
+    int delay; /* measurement delay, steps */
+    mpcgen_real ystd[${P}_OBS_NY]; /* std of each model output (of xd) */
+    int gated; /* frames gated in a row */
+    int steady; /* 1: P is the steady-state posterior */
+    mpcgen_real internal_xd[${P}_OBS_NS];
+    mpcgen_real internal_P[${P}_OBS_NS * ${P}_OBS_NS];
+    mpcgen_real internal_T[${P}_OBS_NS * ${P}_OBS_NS];
+    mpcgen_real internal_K[${P}_OBS_NS * ${P}_OBS_NM];
+    mpcgen_real internal_S[${P}_OBS_NM * ${P}_OBS_NM];
+    mpcgen_real internal_nu[${P}_OBS_NM];
+    mpcgen_real internal_TP[${P}_OBS_NS * ${P}_OBS_NS];
 } ${p}_observer;
 
 /* Estimate [x0; 0; 0] (x0: ${P}_OBS_NXM model states; NULL: zero), P at steady state, the

@@ -41,24 +41,26 @@ extern "C" {
 #define ALTITUDE_OBS_BAD_INPUT (-1)   /* non-finite or absurd y or u: nothing changed */
 #define ALTITUDE_OBS_NUMERICAL_ERROR (-2) /* innovation covariance not positive: nothing changed */
 
-/* Caller-owned memory of the observer. */
+/* Caller-owned memory of the observer: sizeof(altitude_observer) bytes, in static or automatic
+ * storage. Callers may read the fields up to steady; the internal_ fields are the update's
+ * scratch and no part of the API. */
 typedef struct {
-    mpcgen_real x[ALTITUDE_OBS_NS];               /* the current estimate [x; d; b] */
-    mpcgen_real xd[ALTITUDE_OBS_NS];              /* the estimate at the measurement time */
-    mpcgen_real P[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];  /* covariance of xd, row-major */
+    mpcgen_real x[ALTITUDE_OBS_NS]; /* the current estimate [x; d; b] */
+    mpcgen_real xd[ALTITUDE_OBS_NS]; /* the estimate at the measurement time */
+    mpcgen_real P[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS]; /* covariance of xd, row-major */
     mpcgen_real ubuf[(ALTITUDE_OBS_MAX_DELAY + 1) * ALTITUDE_OBS_NU]; /* applied inputs, a ring */
-    int head;                                /* the ring's oldest slot */
-    int delay;                               /* measurement delay, steps */
-    mpcgen_real ystd[ALTITUDE_OBS_NY];            /* std of each model output (of xd) */
-    int gated;                               /* frames gated in a row */
-    int steady;                              /* 1: P is the steady-state posterior */
-    mpcgen_real s_xd[ALTITUDE_OBS_NS];            /* scratch */
-    mpcgen_real s_P[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];
-    mpcgen_real s_T[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];
-    mpcgen_real s_K[ALTITUDE_OBS_NS * ALTITUDE_OBS_NM];
-    mpcgen_real s_S[ALTITUDE_OBS_NM * ALTITUDE_OBS_NM];
-    mpcgen_real s_nu[ALTITUDE_OBS_NM];
-    mpcgen_real s_TP[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];
+    int head; /* the ring's oldest slot */
+    int delay; /* measurement delay, steps */
+    mpcgen_real ystd[ALTITUDE_OBS_NY]; /* std of each model output (of xd) */
+    int gated; /* frames gated in a row */
+    int steady; /* 1: P is the steady-state posterior */
+    mpcgen_real internal_xd[ALTITUDE_OBS_NS];
+    mpcgen_real internal_P[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];
+    mpcgen_real internal_T[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];
+    mpcgen_real internal_K[ALTITUDE_OBS_NS * ALTITUDE_OBS_NM];
+    mpcgen_real internal_S[ALTITUDE_OBS_NM * ALTITUDE_OBS_NM];
+    mpcgen_real internal_nu[ALTITUDE_OBS_NM];
+    mpcgen_real internal_TP[ALTITUDE_OBS_NS * ALTITUDE_OBS_NS];
 } altitude_observer;
 
 /* Estimate [x0; 0; 0] (x0: ALTITUDE_OBS_NXM model states; NULL: zero), P at steady state, the

@@ -41,24 +41,26 @@ extern "C" {
 #define ATTITUDE_OBS_BAD_INPUT (-1)   /* non-finite or absurd y or u: nothing changed */
 #define ATTITUDE_OBS_NUMERICAL_ERROR (-2) /* innovation covariance not positive: nothing changed */
 
-/* Caller-owned memory of the observer. */
+/* Caller-owned memory of the observer: sizeof(attitude_observer) bytes, in static or automatic
+ * storage. Callers may read the fields up to steady; the internal_ fields are the update's
+ * scratch and no part of the API. */
 typedef struct {
-    mpcgen_real x[ATTITUDE_OBS_NS];               /* the current estimate [x; d; b] */
-    mpcgen_real xd[ATTITUDE_OBS_NS];              /* the estimate at the measurement time */
-    mpcgen_real P[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];  /* covariance of xd, row-major */
+    mpcgen_real x[ATTITUDE_OBS_NS]; /* the current estimate [x; d; b] */
+    mpcgen_real xd[ATTITUDE_OBS_NS]; /* the estimate at the measurement time */
+    mpcgen_real P[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS]; /* covariance of xd, row-major */
     mpcgen_real ubuf[(ATTITUDE_OBS_MAX_DELAY + 1) * ATTITUDE_OBS_NU]; /* applied inputs, a ring */
-    int head;                                /* the ring's oldest slot */
-    int delay;                               /* measurement delay, steps */
-    mpcgen_real ystd[ATTITUDE_OBS_NY];            /* std of each model output (of xd) */
-    int gated;                               /* frames gated in a row */
-    int steady;                              /* 1: P is the steady-state posterior */
-    mpcgen_real s_xd[ATTITUDE_OBS_NS];            /* scratch */
-    mpcgen_real s_P[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];
-    mpcgen_real s_T[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];
-    mpcgen_real s_K[ATTITUDE_OBS_NS * ATTITUDE_OBS_NM];
-    mpcgen_real s_S[ATTITUDE_OBS_NM * ATTITUDE_OBS_NM];
-    mpcgen_real s_nu[ATTITUDE_OBS_NM];
-    mpcgen_real s_TP[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];
+    int head; /* the ring's oldest slot */
+    int delay; /* measurement delay, steps */
+    mpcgen_real ystd[ATTITUDE_OBS_NY]; /* std of each model output (of xd) */
+    int gated; /* frames gated in a row */
+    int steady; /* 1: P is the steady-state posterior */
+    mpcgen_real internal_xd[ATTITUDE_OBS_NS];
+    mpcgen_real internal_P[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];
+    mpcgen_real internal_T[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];
+    mpcgen_real internal_K[ATTITUDE_OBS_NS * ATTITUDE_OBS_NM];
+    mpcgen_real internal_S[ATTITUDE_OBS_NM * ATTITUDE_OBS_NM];
+    mpcgen_real internal_nu[ATTITUDE_OBS_NM];
+    mpcgen_real internal_TP[ATTITUDE_OBS_NS * ATTITUDE_OBS_NS];
 } attitude_observer;
 
 /* Estimate [x0; 0; 0] (x0: ATTITUDE_OBS_NXM model states; NULL: zero), P at steady state, the

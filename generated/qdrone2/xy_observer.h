@@ -41,24 +41,26 @@ extern "C" {
 #define XY_OBS_BAD_INPUT (-1)   /* non-finite or absurd y or u: nothing changed */
 #define XY_OBS_NUMERICAL_ERROR (-2) /* innovation covariance not positive: nothing changed */
 
-/* Caller-owned memory of the observer. */
+/* Caller-owned memory of the observer: sizeof(xy_observer) bytes, in static or automatic
+ * storage. Callers may read the fields up to steady; the internal_ fields are the update's
+ * scratch and no part of the API. */
 typedef struct {
-    mpcgen_real x[XY_OBS_NS];               /* the current estimate [x; d; b] */
-    mpcgen_real xd[XY_OBS_NS];              /* the estimate at the measurement time */
-    mpcgen_real P[XY_OBS_NS * XY_OBS_NS];  /* covariance of xd, row-major */
+    mpcgen_real x[XY_OBS_NS]; /* the current estimate [x; d; b] */
+    mpcgen_real xd[XY_OBS_NS]; /* the estimate at the measurement time */
+    mpcgen_real P[XY_OBS_NS * XY_OBS_NS]; /* covariance of xd, row-major */
     mpcgen_real ubuf[(XY_OBS_MAX_DELAY + 1) * XY_OBS_NU]; /* applied inputs, a ring */
-    int head;                                /* the ring's oldest slot */
-    int delay;                               /* measurement delay, steps */
-    mpcgen_real ystd[XY_OBS_NY];            /* std of each model output (of xd) */
-    int gated;                               /* frames gated in a row */
-    int steady;                              /* 1: P is the steady-state posterior */
-    mpcgen_real s_xd[XY_OBS_NS];            /* scratch */
-    mpcgen_real s_P[XY_OBS_NS * XY_OBS_NS];
-    mpcgen_real s_T[XY_OBS_NS * XY_OBS_NS];
-    mpcgen_real s_K[XY_OBS_NS * XY_OBS_NM];
-    mpcgen_real s_S[XY_OBS_NM * XY_OBS_NM];
-    mpcgen_real s_nu[XY_OBS_NM];
-    mpcgen_real s_TP[XY_OBS_NS * XY_OBS_NS];
+    int head; /* the ring's oldest slot */
+    int delay; /* measurement delay, steps */
+    mpcgen_real ystd[XY_OBS_NY]; /* std of each model output (of xd) */
+    int gated; /* frames gated in a row */
+    int steady; /* 1: P is the steady-state posterior */
+    mpcgen_real internal_xd[XY_OBS_NS];
+    mpcgen_real internal_P[XY_OBS_NS * XY_OBS_NS];
+    mpcgen_real internal_T[XY_OBS_NS * XY_OBS_NS];
+    mpcgen_real internal_K[XY_OBS_NS * XY_OBS_NM];
+    mpcgen_real internal_S[XY_OBS_NM * XY_OBS_NM];
+    mpcgen_real internal_nu[XY_OBS_NM];
+    mpcgen_real internal_TP[XY_OBS_NS * XY_OBS_NS];
 } xy_observer;
 
 /* Estimate [x0; 0; 0] (x0: XY_OBS_NXM model states; NULL: zero), P at steady state, the

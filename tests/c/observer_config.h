@@ -36,13 +36,13 @@ typedef struct {
     mpcgen_real ystd[CTL_OBS_NY];
     int gated;
     int steady;
-    mpcgen_real s_xd[CTL_OBS_NS];
-    mpcgen_real s_P[CTL_OBS_NS * CTL_OBS_NS];
-    mpcgen_real s_T[CTL_OBS_NS * CTL_OBS_NS];
-    mpcgen_real s_K[CTL_OBS_NS * CTL_OBS_NM];
-    mpcgen_real s_S[CTL_OBS_NM * CTL_OBS_NM];
-    mpcgen_real s_nu[CTL_OBS_NM];
-    mpcgen_real s_TP[CTL_OBS_NS * CTL_OBS_NS];
+    mpcgen_real internal_xd[CTL_OBS_NS];
+    mpcgen_real internal_P[CTL_OBS_NS * CTL_OBS_NS];
+    mpcgen_real internal_T[CTL_OBS_NS * CTL_OBS_NS];
+    mpcgen_real internal_K[CTL_OBS_NS * CTL_OBS_NM];
+    mpcgen_real internal_S[CTL_OBS_NM * CTL_OBS_NM];
+    mpcgen_real internal_nu[CTL_OBS_NM];
+    mpcgen_real internal_TP[CTL_OBS_NS * CTL_OBS_NS];
 } ctl_observer;
 
 /* the configuration NAME_observer.c defines */
