@@ -5,6 +5,8 @@ computation here:
 
 - the box-constrained QP of one block (``cfg_block_qp``), M full and packed, cold and warm,
   against the optimum found by enumerating every active set (the KKT conditions);
+- a sequence of one block's solves with one memory (the factor kept from solve to solve,
+  warm starts overwritten between solves) against the optimum of each;
 - the iteration cap: a feasible plan and ``CFG_MAX_ITER_REACHED``;
 - the size route's unconstrained plan (``cfg_block_unconstrained``) against -M f with f
   formed from the block's F1, F2 (as a dense Toeplitz matrix), R2 and F4;
@@ -113,9 +115,9 @@ def test_block_qp_finds_the_box_optimum(driver, packed):
 
 @pytest.mark.parametrize("packed", [0, 1], ids=["M-full", "M-packed"])
 def test_block_qp_warm_start_reaches_the_same_optimum(driver, packed):
-    """The warm start is the given active set shifted by one move (the last move keeps its
-    own): from the optimum's own set, shifted back by one move, the solve ends where a cold
-    start does; from a wrong set it still finds the optimum."""
+    """From a given warm start (a fresh memory: the set as given, or shifted by one move when
+    that matches it better from the set before) the solve ends where a cold start does: from
+    the optimum's own set shifted back by one move, and from a wrong set."""
     rng = np.random.default_rng(2)
     cases, want = [], []
     for N, nu in [(4, 1), (3, 2)]:
@@ -131,6 +133,50 @@ def test_block_qp_warm_start_reaches_the_same_optimum(driver, packed):
         assert int(out[0]) in (0, 1)
         z = np.array(out[2:2 + nz])
         assert np.max(np.abs(z - z_ref)) <= 1e-9 * (1 + np.max(np.abs(z_ref)))
+
+
+@pytest.mark.parametrize("packed", [0, 1], ids=["M-full", "M-packed"])
+def test_block_qp_sequence_with_its_kept_factor(driver, packed):
+    """One block solved over a sequence with one memory, as a controller does: the factor of
+    the last active set is kept and reused, the guess is the last set or it shifted by one
+    move. Plans that move on by one move per solve (saturations that shift), plans that stay
+    (saturations that persist) and warm starts overwritten between solves (the kept factor
+    then belongs to another set): every solve is the optimum, and where the sets persist a
+    repeated problem is solved again without an iteration (its set is the guess)."""
+    rng = np.random.default_rng(4)
+    for N, nu in [(8, 1), (4, 2)]:
+        nz = N * nu
+        H, M, lb, ub, _ = random_block(rng, N, nu)
+        lbz, ubz = np.tile(lb, N), np.tile(ub, N)
+        phase = rng.uniform(0, 2 * np.pi, nu)
+        zuncs, edits = [], []
+        for t in range(60):
+            if t < 30:  # a plan moving on by one move per solve
+                z = np.array([2.0 * np.sin(0.4 * (t + m) + phase[a]) for m in range(N)
+                              for a in range(nu)])
+            else:  # a persistent saturation, repeated, with small changes
+                z = 1.5 * np.sign(np.sin(np.arange(nz) + t // 6)) + 0.01 * rng.normal(size=nz)
+            if t % 6 == 5:
+                zuncs.append(zuncs[-1])  # the same problem again
+            else:
+                zuncs.append(z)
+            edits.append(rng.integers(-1, 2, nz) if t % 11 == 10 else None)
+        cmd = f"seq {packed} {N} {nu} {nums(M)} {nums(bounds_of(lb, ub))} {len(zuncs)} " + " ".join(
+            ("0 " if e is None else "1 " + " ".join(str(int(v)) for v in e) + " ") + nums(z)
+            for z, e in zip(zuncs, edits))
+        outs = run(driver, [cmd])
+        assert len(outs) == len(zuncs)
+        repeats = 0
+        for t, (out, zunc) in enumerate(zip(outs, zuncs)):
+            z_ref, s_ref = box_optimum(H, -H @ zunc, lbz, ubz)
+            z = np.array(out[2:2 + nz])
+            assert int(out[0]) == (1 if np.any(s_ref) else 0)
+            assert np.max(np.abs(z - z_ref)) <= 1e-9 * (1 + np.max(np.abs(z_ref))), (t, z, z_ref)
+            assert list(map(int, out[2 + nz:])) == list(s_ref), t
+            if t > 30 and zunc is zuncs[t - 1] and edits[t] is None and edits[t - 1] is None:
+                assert int(out[1]) == 0, f"solve {t}: the same problem again took {out[1]} iterations"
+                repeats += 1
+        assert repeats >= 3
 
 
 def test_block_qp_cap_gives_a_feasible_plan(driver):

@@ -138,6 +138,59 @@ static void cmd_qp(void)
     printf("\n");
 }
 
+/* seq PACKED N NU M BOUNDS T, then T solves, each EDIT (1: ACTIVE[nz] follows, written into
+ * the warm start as a caller may) and ZUNC[nz]: one block's solves in order, warm started,
+ * with one memory throughout (the factor kept from solve to solve). */
+static void cmd_seq(void)
+{
+    static double M[MAXZ * MAXZ], bounds[4 * MAXZ], zunc[MAXZ], z[MAXZ];
+    static int map[MAXZ];
+    signed char active[MAXZ];
+    cfg_block b;
+    cfg_scratch s;
+    int i, t, T, iters = -1, status;
+    memset(&b, 0, sizeof b);
+    memset(active, 0, sizeof active);
+    b.packed = next_int(0, 1);
+    b.N = next_int(1, MAXZ);
+    b.nu = next_int(1, MAXZ);
+    b.nz = b.N * b.nu;
+    if (b.nz > MAXZ) {
+        exit(2);
+    }
+    for (i = 0; i < b.nu; ++i) {
+        map[i] = i;
+    }
+    b.map = map;
+    read_m(b.nz, b.packed, M);
+    b.M = M;
+    for (i = 0; i < 4 * b.nu; ++i) {
+        bounds[i] = next();
+    }
+    b.bounds = bounds;
+    T = next_int(1, 100000);
+    s = scratch(zunc, bounds);
+    for (t = 0; t < T; ++t) {
+        if (next_int(0, 1)) {
+            for (i = 0; i < b.nz; ++i) {
+                active[i] = (signed char)next_int(-1, 1);
+            }
+        }
+        for (i = 0; i < b.nz; ++i) {
+            zunc[i] = next();
+        }
+        status = cfg_block_qp(&b, active, z, 1000, 1, &iters, &s);
+        printf("%d %d", status, iters);
+        for (i = 0; i < b.nz; ++i) {
+            printf(" %.17g", z[i]);
+        }
+        for (i = 0; i < b.nz; ++i) {
+            printf(" %d", active[i]);
+        }
+        printf("\n");
+    }
+}
+
 static void cmd_unc(void)
 {
     static double M[MAXZ * MAXZ], grad[8 * MAXZ * MAXZ], p[16 * MAXZ], zunc[MAXZ];
@@ -244,6 +297,8 @@ int main(void)
     while (scanf("%15s", cmd) == 1) {
         if (strcmp(cmd, "qp") == 0) {
             cmd_qp();
+        } else if (strcmp(cmd, "seq") == 0) {
+            cmd_seq();
         } else if (strcmp(cmd, "unc") == 0) {
             cmd_unc();
         } else if (strcmp(cmd, "blocks") == 0) {
