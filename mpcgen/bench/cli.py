@@ -53,8 +53,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="repetitions of the timed sequence; per instance the least time is kept")
     p.add_argument("--no-callgrind", action="store_true", help="skip instruction counts")
     p.add_argument("--no-sizes", action="store_true", help="skip the code-size builds")
-    p.add_argument("--peers", default="daqp,osqp",
-                   help="comma-separated peers to run: daqp, osqp (default both; 'none')")
+    p.add_argument("--peers", default=None,
+                   help="comma-separated peers to run: daqp, osqp (default both; 'none'); with "
+                   "--public also tinympc, cvxpygen (default all four)")
+    p.add_argument("--public", action="store_true",
+                   help="the public constrained benchmark instead (the config's one controller, "
+                   "e.g. configs/cartpole.toml, at each of --horizons; writes OUT/public.json)")
+    p.add_argument("--horizons", type=_horizons, default=None, metavar="N,N",
+                   help="with --public: the horizons (default 50,75,100,125)")
     p.add_argument("--active", type=_fractions, default=(0.4, 0.8), metavar="F,F",
                    help="like-for-like comparison with DAQP: fractions of instances with a "
                    "bound active of its generated sequences (default 0.4,0.8)")
@@ -72,6 +78,17 @@ def _fractions(text: str) -> tuple[float, ...]:
         vals = ()
     if not vals or not all(0.0 < v < 1.0 for v in vals):
         raise argparse.ArgumentTypeError(f"expected fractions in (0, 1) like 0.4,0.8, got {text!r}")
+    return vals
+
+
+def _horizons(text: str) -> tuple[int, ...]:
+    """A comma-separated list of horizons (integers >= 2)."""
+    try:
+        vals = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        vals = ()
+    if not vals or min(vals) < 2:
+        raise argparse.ArgumentTypeError(f"expected horizons >= 2 like 50,75, got {text!r}")
     return vals
 
 
@@ -302,12 +319,16 @@ def main(args) -> int:
     from ..cli import UsageError, out_dir
 
     cfg = load(args.config)
+    if args.public:
+        return _main_public(cfg, args)
+    if args.horizons is not None:
+        raise UsageError("--horizons: only with --public")
     for n, c in cfg.controllers.items():
         if c.general:  # its drivers, peers and references are the box-constrained QP's
             raise ConfigError(f"controllers.{n}", "output, rate or general constraints or Rd",
                               "a controller with input bounds only (mpcgen bench measures the "
                               "box-constrained QP)")
-    peers = tuple(p.strip() for p in (args.peers or "").split(",")
+    peers = tuple(p.strip() for p in (args.peers or "daqp,osqp").split(",")
                   if p.strip() and p.strip() != "none")
     unknown = [p for p in peers if p not in PEER_SOLVERS]
     if unknown:
@@ -327,4 +348,31 @@ def main(args) -> int:
     print(format_tables(report))
     print(format_observer_table(report.get("observers") or {}))
     print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
+    return 0
+
+
+PUBLIC_PEERS = ("daqp", "osqp", "tinympc", "cvxpygen")
+
+
+def _main_public(cfg, args) -> int:
+    """``mpcgen bench CONFIG --public``: run, print the tables, say where it wrote."""
+    from ..cli import UsageError, out_dir
+    from .public import format_public, run_public
+    from .public_problem import HORIZONS, bench_config
+
+    peers = tuple(p.strip() for p in (args.peers or ",".join(PUBLIC_PEERS)).split(",")
+                  if p.strip() and p.strip() != "none")
+    unknown = [p for p in peers if p not in PUBLIC_PEERS]
+    if unknown:
+        raise UsageError(f"--peers: {', '.join(unknown)}: expected {', '.join(PUBLIC_PEERS)} or none")
+    horizons = args.horizons or HORIZONS
+    bench_config(cfg, horizons[0])  # a config the benchmark can take, before any build
+    out = out_dir(args.out or Path("out") / "bench", "--out")
+    build = out_dir(Path(args.build_dir) if args.build_dir else Path("build") / "bench" / "public",
+                    "--build-dir")
+    cache = Path(args.build_dir) / "cache" if args.build_dir else Path("build") / "bench" / "cache"
+    rep = run_public(cfg, out, build, horizons, peers, reps=args.reps,
+                     callgrind=not args.no_callgrind, cache=cache)
+    print(format_public(rep))
+    print(f"\nwrote {out / 'public.json'} ({rep['elapsed_s']} s)")
     return 0

@@ -23,6 +23,9 @@
  * the clock-pair overhead in ns.
  * "count" runs the sequence once, for callgrind (--toggle-collect on the solve function,
  * --dump-after on it, so that each solve gets its own profile dump).
+ * "heap" (usage: driver heap PROBLEM INPUT N) sets up, resets, solves the sequence and prints
+ * the bytes the solver took from the heap: a driver that counts them defines BENCH_HEAP and
+ * keeps the count in bench_heap_bytes (0 otherwise).
  */
 #ifndef BENCH_COMMON_H
 #define BENCH_COMMON_H
@@ -104,6 +107,18 @@ int main(int argc, char **argv)
     n = atol(argv[4]);
     in = bench_read(input, n * (long)BENCH_NIN);
     bench_setup(problem);
+    if (strcmp(mode, "heap") == 0) {
+        bench_reset();
+        for (i = 0; i < n; ++i) {
+            bench_solve(in + i * BENCH_NIN);
+        }
+#ifdef BENCH_HEAP
+        printf("%ld\n", (long)bench_heap_bytes);
+#else
+        printf("0\n");
+#endif
+        return 0;
+    }
     if (strcmp(mode, "count") == 0) {
         bench_reset();
         for (i = 0; i < n; ++i) {

@@ -1,0 +1,256 @@
+"""The public constrained benchmark's problem: the inverted pendulum on a cart of the config
+(``configs/cartpole.toml``) at each horizon N, its closed-loop instances, and their
+high-accuracy references.
+
+The problem at horizon N is the config's single controller with ``N`` moves, its constraint
+tables made hard and extended to the predicted steps 1..N (the benchmark's state
+constraints: the same bounds at every step, no slack), everything else as configured. Its
+condensed QP, ``min ½ zᵀHz + fᵀz, lo <= G z <= hi`` over the N·nu moves, is what mpcgen,
+DAQP, OSQP and cvxpygen are given; TinyMPC solves the same MPC in its own sparse form.
+
+Instances come from the config's ``[[sim.scenario]]`` tables flown on the discrete linear
+model without noise, the current reference held over the horizon (as ``mpcgen sim`` does
+without preview), each input the reference's first move: the sequence is the optimal closed
+loop, and every solver sees the same instances in the same order. The reference of an
+instance is Clarabel's interior-point solution (tolerances 1e-12) polished on the active set
+its multipliers show (an exact KKT solve), kept when its KKT residual is at most Clarabel's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config, ConfigError
+from ..laws import LawData, kkt_residual_general, law_data
+
+HORIZONS = (50, 75, 100, 125)
+
+
+def bench_config(cfg: Config, N: int) -> Config:
+    """``cfg`` with its controller at horizon ``N`` and its constraint tables hard on steps
+    1..N (see the module docstring)."""
+    if len(cfg.controllers) != 1:
+        raise ConfigError("controllers", sorted(cfg.controllers),
+                          "exactly one controller (the public benchmark's MPC)")
+    name, spec = next(iter(cfg.controllers.items()))
+    if not spec.constraints and spec.y_min is None:
+        raise ConfigError(f"controllers.{name}", "no state constraints",
+                          "a controller with [[constraint]] tables or y_min/y_max (the "
+                          "benchmark's state constraints)")
+    cons = tuple(dataclasses.replace(c, soft=None, steps=tuple(range(1, N + 1)))
+                 for c in spec.constraints)
+    spec = dataclasses.replace(spec, N=N, constraints=cons)
+    return dataclasses.replace(cfg, controllers={name: spec})
+
+
+@dataclass
+class Problem:
+    """The condensed QP of one horizon as the drivers build it from the parameters
+    ``p = [x; w; ud; u_prev]``: ``f = Fp p + f0``, ``lo = lo0 + E q``, ``hi = hi0 + E q``
+    with ``q = [x; u_prev]``."""
+
+    cfg: Config
+    data: LawData
+    H: np.ndarray
+    G: np.ndarray
+    Fp: np.ndarray
+    f0: np.ndarray
+    lo0: np.ndarray
+    hi0: np.ndarray
+    E: np.ndarray
+
+    @property
+    def N(self) -> int:
+        """The horizon."""
+        return self.data.spec.N
+
+    @property
+    def nz(self) -> int:
+        """QP variables (the moves)."""
+        return self.H.shape[0]
+
+    @property
+    def m(self) -> int:
+        """QP rows (input bounds first, then the state constraints)."""
+        return self.G.shape[0]
+
+    @property
+    def n_input_rows(self) -> int:
+        """Rows that are bounds on one move each (the first ones)."""
+        return int(np.sum(self.data.rows.kind == 0))
+
+    @property
+    def n_param(self) -> int:
+        """Length of p."""
+        return self.Fp.shape[1]
+
+    def split(self, p: np.ndarray) -> tuple:
+        """(x, w, ud, u_prev) of parameter vectors p (rows)."""
+        s = self.data.spec
+        a, b = s.nx, s.nx + s.N * s.ny
+        return p[..., :a], p[..., a:b], p[..., b:b + s.nu], p[..., b + s.nu:]
+
+    def qp(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, lo, hi) of one instance."""
+        x, _, _, up = self.split(p)
+        q = np.concatenate([x, up])
+        return self.Fp @ p + self.f0, self.lo0 + self.E @ q, self.hi0 + self.E @ q
+
+
+def problem(cfg: Config, N: int) -> Problem:
+    """The benchmark's QP at horizon ``N``."""
+    bc = bench_config(cfg, N)
+    spec = next(iter(bc.controllers.values()))
+    d = law_data(spec, bc.vehicle)
+    rows, q = d.rows, d.qp
+    if rows.slack_weight.size:
+        raise ConfigError(f"controllers.{spec.name}", "soft rows", "hard rows only")
+    F5 = q.F5 if q.F5 is not None else np.zeros((d.nz, spec.nu))
+    Fp = np.hstack([q.F1, q.F2, q.F3, F5])
+    return Problem(bc, d, np.asarray(q.H, float), rows.G, Fp, np.asarray(q.F4, float),
+                   rows.lo0, rows.hi0, rows.E)
+
+
+def single_thread_blas() -> None:
+    """Make OpenBLAS (numpy's and scipy's) use one thread: the references' many small dense
+    solves are many times slower with threads on a shared machine."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as fh:
+            libs = {ln.split()[-1] for ln in fh if "openblas" in ln.lower()}
+    except OSError:
+        return
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            if hasattr(lib, sym):
+                getattr(lib, sym)(1)
+                break
+
+
+def _polish(H, G, f, lo, hi, up, dn):
+    """The KKT point on the rows ``up`` (at hi) and ``dn`` (at lo), or None when singular."""
+    import scipy.linalg
+
+    act = np.flatnonzero(up | dn)
+    if act.size:  # a linearly independent subset of the rows (QR with column pivoting)
+        _, Rq, piv = scipy.linalg.qr(G[act].T, mode="economic", pivoting=True)
+        d = np.abs(np.diag(Rq))
+        act = np.sort(act[piv[: int(np.sum(d > 1e-10 * max(1.0, d.max())))]])
+    n, k = H.shape[0], act.size
+    b = np.where(up[act], hi[act], lo[act])
+    K = np.block([[H, G[act].T], [G[act], np.zeros((k, k))]])
+    rhs = np.concatenate([-f, b])
+    try:
+        sol = np.linalg.solve(K, rhs)
+        sol += np.linalg.solve(K, rhs - K @ sol)  # one step of iterative refinement
+    except np.linalg.LinAlgError:
+        return None
+    lam = np.zeros(G.shape[0])
+    lam[act] = sol[n:]
+    return sol[:n], lam
+
+
+class Reference:
+    """The high-accuracy solver of the benchmark's QP (see the module docstring)."""
+
+    def __init__(self, prob: Problem):
+        import clarabel
+        import scipy.sparse as sp
+
+        self.prob, self._clarabel, self._sp = prob, clarabel, sp
+        self.P = sp.csc_matrix(np.triu(prob.H))
+        G = prob.G
+        self.A = sp.csc_matrix(np.vstack([G, -G]))
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = 1e-10
+        s.max_iter = 400
+        self.settings = s
+
+    def solve(self, p: np.ndarray) -> tuple[np.ndarray, float]:
+        """The reference plan of parameters ``p`` and its KKT residual."""
+        prob = self.prob
+        f, lo, hi = prob.qp(p)
+        b = np.concatenate([np.where(np.isfinite(hi), hi, 1e20), np.where(np.isfinite(lo), -lo, 1e20)])
+        cones = [self._clarabel.NonnegativeConeT(b.size)]
+        sol = self._clarabel.DefaultSolver(self.P, f, self.A, b, cones, self.settings).solve()
+        z, y = np.array(sol.x), np.array(sol.z)
+        m = prob.m
+        lam = y[:m] - y[m:]
+        best = (kkt_residual_general(prob.H, f, prob.G, lo, hi, z, lam), z)
+        g = prob.G @ z
+        for tol in (1e-7, 1e-9, 1e-5):  # active sets from the multipliers, then the sides
+            scale = tol * (1 + np.abs(lam).max())
+            near = tol * np.maximum(1.0, np.abs(g))
+            for upm, dnm in ((lam > scale, lam < -scale),
+                             (hi - g <= near, (g - lo <= near) & ~(hi - g <= near))):
+                r = _polish(prob.H, prob.G, f, lo, hi, upm, dnm)
+                if r is not None:
+                    k = kkt_residual_general(prob.H, f, prob.G, lo, hi, *r)
+                    if k <= best[0]:
+                        best = (k, r[0])
+                    if k <= 1e-13:
+                        return best[1], best[0]
+        return best[1], best[0]
+
+
+@dataclass
+class Instances:
+    """The closed-loop instances of one horizon: parameters ``p`` (n, n_param), reference
+    plans (n, nz) and their KKT residuals, the scenario of each instance, and whether a row
+    is active at the reference."""
+
+    p: np.ndarray
+    plans: np.ndarray
+    residual: np.ndarray
+    scenario: list[str]
+    active: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of instances."""
+        return self.p.shape[0]
+
+
+def instances(prob: Problem, max_per_scenario: int | None = None) -> Instances:
+    """The config's scenarios flown on the linear model by the reference law."""
+    from firmware_sim.generic import scenarios
+
+    from ..discretise import discrete_model
+
+    single_thread_blas()
+    spec = prob.data.spec
+    dm = discrete_model(spec, prob.cfg.vehicle)
+    ref = Reference(prob)
+    ps, plans, res, names, act = [], [], [], [], []
+    for sc in scenarios(prob.cfg):
+        x = sc.x0.astype(float).copy()
+        u_prev = np.clip(spec.u_ref, spec.u_min, spec.u_max).astype(float)
+        n = round(sc.duration / spec.Ts)
+        if max_per_scenario is not None:
+            n = min(n, max_per_scenario)
+        for k in range(n):
+            w = np.tile(sc.reference(np.array([k * spec.Ts]))[0], spec.N)
+            p = np.concatenate([x, w, spec.u_ref, u_prev])
+            z, r = ref.solve(p)
+            _, lo, hi = prob.qp(p)
+            g = prob.G @ z
+            tol = 1e-9 * (1 + np.abs(g))
+            ps.append(p)
+            plans.append(z)
+            res.append(r)
+            names.append(sc.name)
+            act.append(bool(np.any((g >= hi - tol) | (g <= lo + tol))))
+            u = z[: spec.nu]
+            x = dm.A @ x + dm.B @ u + dm.c
+            u_prev = u.copy()
+    return Instances(np.array(ps), np.array(plans), np.array(res), names, np.array(act))
