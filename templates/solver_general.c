@@ -88,26 +88,66 @@ static int cfg_gchol_append(const cfg_general *g, const cfg_scratch *s, int k, i
     return 0;
 }
 
-/* Remove list position r (of k entries), rebuilding the later rows (cfg_chol_remove with S). */
-static void cfg_gchol_remove(const cfg_general *g, const cfg_scratch *s, int k, int r)
+/* Remove list position r (of k entries): the later rows lose their column r, and the
+ * trailing block takes the rank-one update with that column (L22 L22' + x x', Givens-like
+ * steps; x in s->dvec, which the caller recomputes after a removal). */
+static void cfg_gchol_remove(const cfg_scratch *s, int k, int r)
 {
-    int i, j, l;
-    for (i = r; i < k - 1; ++i) {
-        mpcgen_real *ri = s->L + CFG_TRI(i);
-        s->list[i] = s->list[i + 1];
-        s->mult[i] = s->mult[i + 1];
-        for (j = 0; j <= i; ++j) {
-            const mpcgen_real *rj = s->L + CFG_TRI(j);
-            mpcgen_real acc = cfg_gs(g, s->list[i], s->list[j]);
-            for (l = 0; l < j; ++l) {
-                acc -= ri[l] * rj[l];
-            }
-            if (j < i) {
-                ri[j] = acc / rj[j];
-            } else {
-                ri[i] = CFG_SQRT(acc > CFG_ZERO ? acc : CFG_GPIVOT_TOL * cfg_gs(g, s->list[i], s->list[i]));
-            }
+    mpcgen_real *x = s->dvec;
+    const int nt = k - 1 - r;
+    int i, j, t, u;
+    for (i = r + 1; i < k; ++i) {
+        const mpcgen_real *src = s->L + CFG_TRI(i);
+        mpcgen_real *dst = s->L + CFG_TRI(i - 1); /* dst + i == src: copying forward is safe */
+        x[i - r - 1] = src[r];
+        for (j = 0; j < r; ++j) {
+            dst[j] = src[j];
         }
+        for (j = r + 1; j <= i; ++j) {
+            dst[j - 1] = src[j];
+        }
+        s->list[i - 1] = s->list[i];
+        s->mult[i - 1] = s->mult[i];
+    }
+    for (t = 0; t < nt; ++t) {
+        const int c0 = r + t;
+        mpcgen_real *d = s->L + CFG_TRI(c0) + c0;
+        const mpcgen_real a = *d, b = x[t];
+        const mpcgen_real rr = CFG_SQRT(a * a + b * b);
+        const mpcgen_real c = rr / a, sn = b / a;
+        *d = rr;
+        for (u = t + 1; u < nt; ++u) {
+            mpcgen_real *e = s->L + CFG_TRI(r + u) + c0;
+            *e = (*e + sn * x[u]) / c;
+            x[u] = c * x[u] - sn * *e;
+        }
+    }
+}
+
+/* y = L^-1 y in place (forward substitution over the first k rows of the factor). */
+static void cfg_gforward(const cfg_scratch *s, int k, mpcgen_real *y)
+{
+    int i, j;
+    for (i = 0; i < k; ++i) {
+        const mpcgen_real *ri = s->L + CFG_TRI(i);
+        mpcgen_real acc = y[i];
+        for (j = 0; j < i; ++j) {
+            acc -= ri[j] * y[j];
+        }
+        y[i] = acc / ri[i];
+    }
+}
+
+/* out = L^-T y (back substitution). */
+static void cfg_gback(const cfg_scratch *s, int k, const mpcgen_real *y, mpcgen_real *out)
+{
+    int i, j;
+    for (i = k - 1; i >= 0; --i) {
+        mpcgen_real acc = y[i];
+        for (j = i + 1; j < k; ++j) {
+            acc -= s->L[CFG_TRI(j) + i] * out[j];
+        }
+        out[i] = acc / s->L[CFG_TRI(i) + i];
     }
 }
 
@@ -168,7 +208,7 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
             break;
         }
         active[s->list[worst]] = 0;
-        cfg_gchol_remove(g, s, k, worst);
+        cfg_gchol_remove(s, k, worst);
         --k;
     }
     if (k == 0) {
@@ -207,7 +247,8 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
             for (j = 0; j < k; ++j) {
                 s->tmp[j] = cfg_gs(g, s->list[j], q);
             }
-            cfg_chol_solve(s, k, s->tmp, s->dvec); /* d = S_AA^-1 S_Aq */
+            cfg_gforward(s, k, s->tmp); /* y = L^-1 S_Aq: row q's row of the factor */
+            cfg_gback(s, k, s->tmp, s->dvec); /* d = S_AA^-1 S_Aq */
             for (i = 0; i < n; ++i) {
                 s->zdir[i] = CFG_ZERO;
             }
@@ -249,7 +290,7 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
                 }
                 t_acc += t_dual;
                 active[s->list[block]] = 0;
-                cfg_gchol_remove(g, s, k, block);
+                cfg_gchol_remove(s, k, block);
                 --k;
                 continue;
             }
@@ -261,9 +302,19 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
                 s->mult[j] -= step * s->dvec[j];
             }
             s->list[k] = q;
-            if (cfg_gchol_append(g, s, k, q) != 0) {
-                capped = 1;
-                break;
+            { /* append row q to the factor: its row is y, its pivot S_qq - y'y */
+                mpcgen_real *row = s->L + CFG_TRI(k);
+                const mpcgen_real sqq = cfg_gs(g, q, q);
+                mpcgen_real diag = sqq;
+                for (j = 0; j < k; ++j) {
+                    row[j] = s->tmp[j];
+                    diag -= s->tmp[j] * s->tmp[j];
+                }
+                if (!(diag > CFG_GPIVOT_TOL * sqq)) {
+                    capped = 1; /* numerically dependent on the active rows */
+                    break;
+                }
+                row[k] = CFG_SQRT(diag);
             }
             active[q] = (signed char)sq;
             s->mult[k] = sq > 0 ? t_acc + t_full : -(t_acc + t_full);
