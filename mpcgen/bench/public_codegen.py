@@ -26,7 +26,7 @@ from .toolchain import BenchError, run
 
 TINY_DEFAULT = {"rho": 1.0, "abs_pri_tol": 1e-3, "abs_dua_tol": 1e-3, "max_iter": 1000}
 TINY_TUNED = {"rho": 1.0, "abs_pri_tol": 1e-7, "abs_dua_tol": 1e-7, "max_iter": 10000}
-CVXPYGEN_TUNED_EPS = (1e-6, 1e-7, 1e-8, 1e-9)
+CVXPYGEN_TUNED_EPS = (1e-6, 1e-8, 1e-10)
 
 
 def _cxx() -> str:
@@ -99,18 +99,35 @@ def build_tinympc(prob, build: Path, io: dict, settings: dict, solver: str):
         f"#define TM_NP {prob.n_param}",
         f"static const double tm_ref[{spec.nx + 1}][{spec.ny}] = {_vec(ref)};",
         f"static const double tm_ref0[{spec.nx + 1}] = {_vec(ref0)};", ""]))
-    sources = [folder / "tinympc" / f for f in ("admm.cpp", "tiny_api.cpp", "rho_benchmark.cpp",
-                                                "codegen.cpp")] + [folder / "src" / "tiny_data.cpp"]
     include = [str(folder), str(folder / "include"), str(folder / "include" / "Eigen"),
                str(folder / "tinympc")]
+    objects = _tiny_objects(folder, include, build.parent / "cache" / f"tinympc-{_version('tinympc')}")
+    data_o = folder / "tiny_data.o"
+    run([_cxx(), "-O2", "-g", *[f"-I{d}" for d in include], "-c", folder / "src" / "tiny_data.cpp",
+         "-o", data_o], timeout=1800)
     exe = build / "bin" / solver
     run([_cxx(), "-O2", "-g", *[f"-I{d}" for d in include], f"-I{C_DIR}",
-         f'-DBENCH_DATA="{data_h}"', C_DIR / "driver_tinympc.cpp", *sources,
+         f'-DBENCH_DATA="{data_h}"', C_DIR / "driver_tinympc.cpp", *objects, data_o,
          "-Wl,--wrap=malloc", "-lm", "-o", exe], timeout=1800)
     drv = Driver(solver, spec.name, exe, io["problem"], io["p"], spec.N, "bench_solve")
     return drv, {"version": _version("tinympc"), **settings,
-                 "sources": [str(p) for p in sources], "include": include,
+                 "objects": [str(o) for o in objects + [data_o]],
                  "form": "states [x; u_prev], input the move, N + 1 knots, its own terminal cost"}
+
+
+TINY_SOURCES = ("admm.cpp", "tiny_api.cpp", "rho_benchmark.cpp", "codegen.cpp")
+
+
+def _tiny_objects(folder: Path, include: list[str], cache: Path) -> list[Path]:
+    """TinyMPC's solver sources (the same for every problem) compiled once (-O2 -g)."""
+    from .toolchain import compile_many
+
+    cache.mkdir(parents=True, exist_ok=True)
+    objs = [cache / (Path(f).stem + ".o") for f in TINY_SOURCES]
+    jobs = [[_cxx(), "-O2", "-g", *[f"-I{d}" for d in include], "-c", folder / "tinympc" / f, "-o", o]
+            for f, o in zip(TINY_SOURCES, objs) if not o.exists()]
+    compile_many(jobs)
+    return objs
 
 
 def _version(dist: str) -> str:
@@ -184,6 +201,10 @@ def memory(solver: str, drv, info: dict, dest: Path, n: int) -> tuple[dict, int]
     from .public_peers import heap_bytes
 
     if solver.startswith("tinympc"):
-        sz = object_sizes(info["sources"], info["include"], dest, compiler=_cxx())
-        return sz, heap_bytes(drv, n)
+        from .public_peers import lib_sizes
+
+        dest.mkdir(parents=True, exist_ok=True)
+        for o in info["objects"]:
+            shutil.copy(o, dest / Path(o).name)
+        return lib_sizes(dest), heap_bytes(drv, n)
     return object_sizes(info["sources"], info["include"], dest, extra=("-std=c99",)), 0
