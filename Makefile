@@ -55,6 +55,8 @@ test: $(STAMP) system-deps
 
 bench: $(STAMP) system-deps
 	$(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
+	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
+	$(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
 	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench
 
 clean:

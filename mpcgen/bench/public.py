@@ -70,8 +70,10 @@ def _accuracy(sol: np.ndarray, ins: Instances, nu: int) -> dict:
             "median": float(np.median(err)), "within": bool(err.max() <= ACCURACY)}
 
 
-def _measure(drv, ins: Instances, reps: int, io_dir: Path, callgrind: bool, nu: int) -> dict:
-    r = run_timing(drv, ins.n, reps, io_dir)
+def _measure(drv, ins: Instances, reps: int, io_dir: Path, callgrind: bool, nu: int,
+             timed: dict | None = None) -> dict:
+    """Times (or those of ``timed``, a run already made), accuracy, instructions."""
+    r = timed if timed is not None else run_timing(drv, ins.n, reps, io_dir)
     out = {"available": True, "time_ns": _stats(r["ns"]), "iterations": _stats(r["iterations"]),
            "status": sorted({int(s) for s in r["status"]}),
            "accuracy": _accuracy(r["solution"], ins, nu)}
@@ -89,12 +91,16 @@ def tuned(make, ladder, ins: Instances, io_dir: Path, nu: int):
     tried = []
     for tol in ladder:
         drv, info = make(tol)
-        acc = _accuracy(run_timing(drv, ins.n, 1, io_dir)["solution"], ins, nu)
+        r = run_timing(drv, ins.n, 1, io_dir)
+        acc = _accuracy(r["solution"], ins, nu)
         log(f"{drv.solver} at tolerance {tol:g}: first moves within {acc['max']:.1e}")
         tried.append({"tol": tol, "max_error": acc["max"]})
         if acc["within"]:
-            return drv, dict(info, ladder=tried)
-    return drv, dict(info, ladder=tried, note=f"no tolerance of the ladder reached {ACCURACY:g}")
+            break
+    info = dict(info, ladder=tried, timed="the ladder's run (one repetition)")
+    if not acc["within"]:
+        info["note"] = f"no tolerance of the ladder reached {ACCURACY:g}"
+    return drv, dict(info, timing=r)
 
 
 def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str, ...],
@@ -121,7 +127,7 @@ def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str,
         "daqp_tuned": lambda: tuned(lambda t: build_daqp(prob, build, cache / "daqp", io, t,
                                                           "daqp_tuned"), DAQP_TUNED_LADDER,
                                     ins, io_dir, nu),
-        "osqp_tuned": lambda: tuned(lambda t: build_osqp(prob, build, io, t, 200000, "osqp_tuned"),
+        "osqp_tuned": lambda: tuned(lambda t: build_osqp(prob, build, io, t, 50000, "osqp_tuned"),
                                     OSQP_TUNED_LADDER, ins, io_dir, nu),
         **public_codegen.builders(prob, build, io, ins, io_dir),
     }
@@ -131,7 +137,7 @@ def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str,
         log(f"N = {N}: {s}")
         try:
             drv, info = builders[s]()
-            res = _measure(drv, ins, reps, io_dir, callgrind, nu)
+            res = _measure(drv, ins, reps, io_dir, callgrind, nu, info.pop("timing", None))
             res["info"] = info
             res["memory"] = _memory(s, drv, info, build, ins.n)
         except Exception as e:  # a solver that cannot be built or run is reported, with why
@@ -155,12 +161,33 @@ def _memory(solver: str, drv, info: dict, build: Path, n: int) -> dict:
         ws = sizeof_workspace(info, build)
     elif solver.startswith("daqp"):
         sz, ws = lib_sizes(Path(info["lib_dir"])), heap_bytes(drv, n)
+        sz = _plus(sz, driver_data_sizes(build, "daqp_data.h", ("cp_H", "cp_A"), dest))
     elif solver.startswith("osqp"):
-        sz, ws = object_sizes(info["sources"], info["include"], dest, extra=("-std=c99",)), 0
+        sz = object_sizes(info["sources"], info["include"], dest, extra=("-std=c99",))
+        sz, ws = _plus(sz, driver_data_sizes(build, "osqp_data.h", (), dest)), 0
     else:
         sz, ws = public_codegen.memory(solver, drv, info, dest, n)
     total = sz["text"] + sz["rodata"] + sz["data"] + sz["bss"] + ws
     return dict(sz, workspace=ws, total=total)
+
+
+def _plus(a: dict, b: dict) -> dict:
+    out = {k: a[k] + b.get(k, 0) for k in ("text", "rodata", "data", "bss")}
+    out["text_rodata"] = out["text"] + out["rodata"]
+    return out
+
+
+def driver_data_sizes(build: Path, header: str, arrays: tuple[str, ...], dest: Path) -> dict:
+    """Sections of what DAQP's and OSQP's drivers add to the solver: the matrices of the
+    linear term and the sides and ``cp_build`` (mpcgen's K and E are in its own objects),
+    and for DAQP the QP's H and A it is set up with (OSQP's generated code has its own)."""
+    src = dest / "driver_data.c"
+    dest.mkdir(parents=True, exist_ok=True)
+    keep = "".join(f"const double *cp_keep_{a} = {a};\n" for a in arrays)
+    src.write_text(f'#include "{build / "bin" / header}"\n{keep}'
+                   "void cp_keep(const double *p, double *f, double *lo, double *hi)\n"
+                   "{\n    cp_build(p, f, lo, hi);\n}\n")
+    return object_sizes([str(src)], [], dest / "dd", extra=("-std=c99",))
 
 
 def run_public(cfg: Config, out: Path, build: Path, horizons=HORIZONS,

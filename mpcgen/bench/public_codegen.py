@@ -155,7 +155,7 @@ def cvxpygen_codegen(prob, folder: Path, eps: float | None):
     cons = [g <= prob.hi0 + Eq @ p, g >= prob.lo0 + Eq @ p]
     problem = cp.Problem(cp.Minimize(obj), cons)
     shutil.rmtree(folder, ignore_errors=True)
-    opts = {} if eps is None else {"eps_abs": eps, "eps_rel": eps, "max_iter": 200000}
+    opts = {} if eps is None else {"eps_abs": eps, "eps_rel": eps, "max_iter": 50000}
     cpg.generate_code(problem, code_dir=str(folder), solver="OSQP", solver_opts=opts,
                       prefix="", wrapper=False)
     return folder
