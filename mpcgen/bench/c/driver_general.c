@@ -4,7 +4,7 @@
  * -DBENCH_CTL=name -DBENCH_CTLU=NAME -DBENCH_HEADER='"name.h"' and NAME.c.
  * Input per instance: p = [x; w; ud; u_prev] (NAME_NP + NAME_NU doubles): u_prev, the input
  * applied before the instance, is copied into the workspace in the timed region. Output:
- * the plan (the NZ moves, before clipping).
+ * the plan (ws.z: the NZ moves, within the input bounds; move 0 is the applied input).
  */
 #define _POSIX_C_SOURCE 199309L
 #include BENCH_HEADER
@@ -54,7 +54,7 @@ static void bench_result(double *out, double *status, double *iterations)
 {
     int i;
     for (i = 0; i < B_NZ; ++i) {
-        out[i] = ws.zs[i];
+        out[i] = ws.z[i];
     }
     *iterations = ws.iterations;
     *status = last_status;
