@@ -111,10 +111,12 @@ def test_drivers_match_the_reference(prob, ins, tmp_path):
     assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
 
 
+def _solver(v):
+    return {"available": True, "instructions": {"median": v, "p99": 2 * v}, "memory": {"total": v}}
+
+
 def _h(N, me, dq):
-    mk = lambda v: {"available": True, "instructions": {"median": v, "p99": 2 * v},  # noqa: E731
-                    "memory": {"total": v}}
-    return {"N": N, "solvers": {"mpcgen": mk(me), "daqp": mk(dq)}}
+    return {"N": N, "solvers": {"mpcgen": _solver(me), "daqp": _solver(dq)}}
 
 
 def test_targets_say_who_beats_mpcgen():
