@@ -174,7 +174,7 @@ def _input_bounds(cfg) -> dict[str, tuple[float, float]]:
     for s in cfg.controllers.values():
         if s.model == "quadrotor.altitude":
             out["U1"] = (float(s.u_min[0]), float(s.u_max[0]))
-        elif s.model == "quadrotor.attitude":
+        elif s.model in ("quadrotor.attitude", "quadrotor.attitude_lag"):
             for j in range(3):
                 out[f"U{j + 2}"] = (float(s.u_min[j]), float(s.u_max[j]))
     return out

@@ -51,6 +51,7 @@ import time
 import numpy as np
 
 from mpcgen.config import Config, ConfigError
+from mpcgen.models import continuous_model
 
 from .plant import rotation
 from .scenarios import Scenario
@@ -87,6 +88,15 @@ class ReferenceGovernor:
             self.mode, self.t_rejoin = "rejoin", t
         elif self.mode == "rejoin" and t >= self.t_rejoin + self.rejoin:
             self.mode = "track"
+
+    def weight(self, t: float) -> float:
+        """How much of the trajectory the references follow at ``t``: 1 tracking, 0 holding,
+        the blend's smoothstep while rejoining."""
+        if self.mode == "track":
+            return 1.0
+        if self.mode == "hold":
+            return 0.0
+        return float(smoothstep(np.array((t - self.t_rejoin) / max(self.rejoin, 1e-9))))
 
     def position(self, times: np.ndarray) -> np.ndarray:
         traj = self.scenario.position(times)
@@ -172,6 +182,11 @@ class FlightStack(Stepper):
                 (self.att, self._att, self._apply_att),
             )
         ]
+        self._ff_model = {}  # controller -> (A, B, c, state labels) of its continuous model
+        if cfg.sim.input_feedforward and cfg.sim.preview:
+            for sp in (self.alt, self.xy):
+                lin = continuous_model(sp, cfg.vehicle)
+                self._ff_model[sp.name] = (lin.A, lin.B, lin.c, sp.labels["states"][: sp.nx_model])
         self._reset_outputs()
 
     def _reset_outputs(self) -> None:
@@ -180,6 +195,7 @@ class FlightStack(Stepper):
         self.xy_plan = np.zeros((self.xy.N, self.xy.nu))
         self.xy_t = 0.0
         self.tau = np.zeros(3)
+        self._tau_act = np.zeros(3)  # the torques the motors deliver (quadrotor.attitude_lag)
 
     def reset(self, meas: Measurements) -> None:
         """Start a flight from the measurements ``meas`` (at rest: the observers start at the
@@ -211,13 +227,14 @@ class FlightStack(Stepper):
 
     @staticmethod
     def _model_state(spec, meas: Measurements) -> np.ndarray:
-        """The model states as measured (by the model's state labels)."""
+        """The model states as measured (by the model's state labels); the delivered torques
+        of quadrotor.attitude_lag start at zero (the flight starts at hover)."""
         m = meas
         val = {"x": m.position[0], "y": m.position[1], "z": m.position[2],
                "xdot": m.velocity[0], "ydot": m.velocity[1], "zdot": m.velocity[2],
                "phi": m.attitude[0], "theta": m.attitude[1], "psi": m.yaw,
                "p": m.rates[0], "q": m.rates[1], "r": m.rates[2]}
-        return np.array([val[s] for s in spec.labels["states"][: spec.nx_model]])
+        return np.array([val.get(s, 0.0) for s in spec.labels["states"][: spec.nx_model]])
 
     # ---------------------------------------------------------------------------------------
     def _yaw(self) -> float:
@@ -287,12 +304,29 @@ class FlightStack(Stepper):
             ob.update(np.array(y, float), False, np.array(u, float))
         return None, int(status), None
 
-    def _estimate(self, spec, fallback: np.ndarray):
+    def _feedforward(self, spec, t: float) -> np.ndarray:
+        """The input target: the input that holds the controller's model on the reference at
+        the first predicted step, ``u = B^+ (xdot_ref - A x_ref - c)`` from the trajectory's
+        position, velocity and acceleration (``sim.input_feedforward``); ``u_ref`` while the
+        governor holds, and a blend of the two while it rejoins."""
+        u_ref = np.ravel(spec.u_ref).astype(float)
+        weight = self.governor.weight(t)
+        if spec.name not in self._ff_model or weight == 0.0:
+            return u_ref
+        A, B, c, states = self._ff_model[spec.name]
+        p, v, a = (q[0] for q in self.scenario.reference(np.array([t + spec.Ts])))
+        x_ref = np.array([(v if s.endswith("dot") else p)["xyz".index(s[0])] for s in states])
+        xdot_ref = np.array([(a if s.endswith("dot") else v)["xyz".index(s[0])] for s in states])
+        u_ff = np.linalg.lstsq(B, xdot_ref - A @ x_ref - c, rcond=None)[0]
+        return u_ref + weight * (u_ff - u_ref)
+
+    def _estimate(self, spec, fallback: np.ndarray, t: float | None = None):
         """The MPC's state and input target: from the observer when there is one."""
         ob = self.observers.get(spec.name)
+        u_ref = spec.u_ref if t is None else self._feedforward(spec, t)
         if ob is None:
-            return fallback, spec.u_ref
-        return ob.mpc_input(spec.u_ref)
+            return fallback, u_ref
+        return ob.mpc_input(u_ref)
 
     def _govern(self, t: float) -> None:
         healthy = all(ob.healthy for ob in self.observers.values())
@@ -325,8 +359,8 @@ class FlightStack(Stepper):
 
     def _alt(self, tick: int, t: float):
         s = self.meas
-        x, ud = self._estimate(self.alt, np.array([s.position[2], s.velocity[2]]))
         self._govern(t)
+        x, ud = self._estimate(self.alt, np.array([s.position[2], s.velocity[2]]), t)
         w = self.governor.position(self._horizon(t, self.alt))[:, 2].copy()
         u, st, ns = self._timed(self.alt, x, w, ud)
         return u, st, ns
@@ -336,9 +370,9 @@ class FlightStack(Stepper):
 
     def _xy(self, tick: int, t: float):
         s = self.meas
-        x, ud = self._estimate(self.xy, np.array([s.position[0], s.velocity[0], s.position[1],
-                                                  s.velocity[1]]))
         self._govern(t)
+        x, ud = self._estimate(self.xy, np.array([s.position[0], s.velocity[0], s.position[1],
+                                                  s.velocity[1]]), t)
         w = self.governor.position(self._horizon(t, self.xy))[:, 0:2].ravel()
         u, st, ns = self._timed(self.xy, x, w, ud)
         plan = None
@@ -371,6 +405,11 @@ class FlightStack(Stepper):
         s = self.meas
         x = np.array([s.attitude[0], s.rates[0], s.attitude[1], s.rates[1],
                       math.remainder(self._yaw(), 2 * math.pi), s.rates[2]])
+        if self.att.nx_model > 6:  # quadrotor.attitude_lag: the delivered torques, from the
+            # commands through the motors' lag (the command is held between ticks)
+            decay = math.exp(-self.att.Ts / self.cfg.vehicle.motor_tau)
+            self._tau_act = self.tau + (self._tau_act - self.tau) * decay
+            x = np.concatenate([x, self._tau_act])
         w = self.attitude_references(t).ravel()
         x, ud = self._estimate(self.att, x)
         if self.att.name in self.observers:

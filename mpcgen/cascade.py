@@ -35,6 +35,14 @@ from .models import STATES, quadrotor_dynamics
 
 _RENAME = {"theta_d": "theta", "phi_d": "phi"}
 PLANT_INPUTS = ("U1", "U2", "U3", "U4")
+
+
+def plant_state(label: str) -> int:
+    """Index in the analysis plant's state ``[X(12), U_act(4)]`` of a named model's state
+    (``U2_act`` of ``quadrotor.attitude_lag`` is the plant's delivered U2)."""
+    if label.endswith("_act") and label[:-4] in PLANT_INPUTS:
+        return 12 + PLANT_INPUTS.index(label[:-4])
+    return STATES.index(_RENAME.get(label, label))
 LATENCY_CAP = 0.25  # s, the largest extra latency the margin search tries
 
 
@@ -126,7 +134,7 @@ class LiftedCascade:
         self.parts: list[LoopPart] = []
         for name, spec in cfg.controllers.items():  # config order: outer loops first
             lab = NAMED_MODELS[spec.model]
-            st = [STATES.index(_RENAME.get(s, s)) for s in lab["states"]]
+            st = [plant_state(s) for s in lab["states"]]
             ins = [PLANT_INPUTS.index(u) for u in lab["inputs"]] if lab["inputs"][0] in PLANT_INPUTS else None
             if ins is None and name not in self.links:
                 raise ValueError(f"controller {name!r} drives no plant input and feeds no loop")

@@ -34,7 +34,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from .cascade import _RENAME, PLANT_INPUTS, LiftedCascade, LoopPart, plant_model
+from .cascade import _RENAME, PLANT_INPUTS, LiftedCascade, LoopPart, plant_model, plant_state
 from .config import Config
 from .models import STATES
 from .observer import ObserverDesign, observer_designs
@@ -99,10 +99,10 @@ class ObservedCascade(LiftedCascade):
             chans = []
             for o in lab["outputs"]:
                 row = np.zeros(16)
-                row[STATES.index(_RENAME.get(o, o))] = 1.0
+                row[plant_state(o)] = 1.0
                 chans.append((row, round((lat + extra) / self.h) if o in MOCAP else 0))
             for k in s.observer.derivative_of:  # d/dt of the plant state: accelerometer, gyro
-                i = STATES.index(_RENAME.get(lab["states"][k], lab["states"][k]))
+                i = plant_state(lab["states"][k])
                 chans.append((Ac[i].copy(), d.delay_steps * P))
             ins = [16 + PLANT_INPUTS.index(u) if u in PLANT_INPUTS else STATES.index(_RENAME.get(u, u))
                    for u in lab["inputs"]]

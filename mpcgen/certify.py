@@ -33,6 +33,9 @@ REGIONS = {
     "quadrotor.attitude": {"x": [(-0.785, 0.785), (-3.0, 3.0)] * 2 + [(-np.pi, np.pi), (-3.0, 3.0)],
                            "w": [(-0.785, 0.785), (-0.785, 0.785), (-np.pi, np.pi)]},
 }
+REGIONS["quadrotor.attitude_lag"] = {  # the delivered torques within the stock limits
+    "x": REGIONS["quadrotor.attitude"]["x"] + [(-1.09, 1.09), (-0.90, 0.90), (-0.098, 0.098)],
+    "w": REGIONS["quadrotor.attitude"]["w"]}
 
 
 @dataclass

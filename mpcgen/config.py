@@ -51,6 +51,20 @@ NAMED_MODELS: dict[str, dict[str, tuple[str, ...]]] = {
         "inputs": ("U2", "U3", "U4"),
         "outputs": ("phi", "theta", "psi"),
     },
+    # the attitude model with the motors' first-order lag (vehicle.motor_tau): U2_act..U4_act
+    # are the torques the rotors deliver, lagging the commanded U2..U4
+    "quadrotor.attitude_lag": {
+        "states": ("phi", "p", "theta", "q", "psi", "r", "U2_act", "U3_act", "U4_act"),
+        "inputs": ("U2", "U3", "U4"),
+        "outputs": ("phi", "theta", "psi"),
+    },
+}
+
+# The named models that play each role of the cascade (firmware_sim.stack).
+MODEL_FAMILIES = {
+    "quadrotor.altitude": ("quadrotor.altitude",),
+    "quadrotor.xy": ("quadrotor.xy",),
+    "quadrotor.attitude": ("quadrotor.attitude", "quadrotor.attitude_lag"),
 }
 
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -114,6 +128,7 @@ class SimSettings:
 
     preview: bool = True  # references over the horizon from the trajectory's known future
     attitude_reference: str = "planned"  # "planned" (x-y MPC's planned moves) or "held"
+    input_feedforward: bool = True  # the MPCs' input target follows the trajectory's steady input
     takeoff_altitude: float = 1.0  # m; the helix (66) is flown around it
     lemniscate_altitude: float = 1.0  # m; (67) gives no z
     seed: int = 0
@@ -331,9 +346,11 @@ class Config:
     analysis: Analysis = field(default_factory=lambda: Analysis())
 
     def controller_for(self, model: str) -> ControllerSpec | None:
-        """The controller whose model is the named model ``model``, if any."""
+        """The controller whose model is the named model ``model`` (or one of its family in
+        ``MODEL_FAMILIES``: ``"quadrotor.attitude"`` also finds ``"quadrotor.attitude_lag"``)."""
+        family = MODEL_FAMILIES.get(model, (model,))
         for c in self.controllers.values():
-            if c.model == model:
+            if c.model in family:
                 return c
         return None
 

@@ -151,7 +151,25 @@ def continuous_model(spec: ControllerSpec, vehicle: Vehicle | None) -> LinearMod
                            None if m.y_offset is None else m.y_offset.copy())
     if vehicle is None:  # config validation already rejects this
         raise ValueError(f"controller {spec.name!r}: a named model needs a [vehicle] table")
-    lab = NAMED_MODELS[spec.model]
+    if spec.model == "quadrotor.attitude_lag":
+        return _with_motor_lag(_named_model("quadrotor.attitude", vehicle), vehicle.motor_tau)
+    return _named_model(spec.model, vehicle)
+
+
+def _with_motor_lag(lin: LinearModel, tau: float) -> LinearModel:
+    """``lin`` driven through a first-order lag of time constant ``tau`` on each input: states
+    ``[x; u_act]``, ``u_act' = (u - u_act) / tau``."""
+    n, m = lin.B.shape
+    A = np.zeros((n + m, n + m))
+    A[:n, :n], A[:n, n:] = lin.A, lin.B
+    A[n:, n:] = -np.eye(m) / tau
+    B = np.vstack([np.zeros((n, m)), np.eye(m) / tau])
+    C = np.hstack([lin.C, np.zeros((lin.C.shape[0], m))])
+    return LinearModel(A, B, C, np.concatenate([lin.c, np.zeros(m)]))
+
+
+def _named_model(name: str, vehicle: Vehicle) -> LinearModel:
+    lab = NAMED_MODELS[name]
     full = {"zdot": "zdot", "xdot": "xdot", "ydot": "ydot"}
     rename = lambda s: _FULL_NAMES.get(s, full.get(s, s))
     lin = linearise_at_hover(vehicle)
