@@ -124,7 +124,9 @@ class FlightStack(Stepper):
         Controller name -> law (:func:`mpcgen.compile` or :func:`firmware_sim.run.make_laws`:
         the compiled C or the Python reference, each with its observer).
     scenario : object with ``position(times) -> (n, 3)``
-        The position reference (a :class:`~firmware_sim.scenarios.Scenario`).
+        The position reference (a :class:`~firmware_sim.scenarios.Scenario`). When it also
+        has ``reference(times) -> (position, velocity, acceleration)``, the altitude and x-y
+        MPCs' input targets follow the reference's steady input (``sim.input_feedforward``).
     """
 
     kind = "mpc"
@@ -183,7 +185,7 @@ class FlightStack(Stepper):
             )
         ]
         self._ff_model = {}  # controller -> (A, B, c, state labels) of its continuous model
-        if cfg.sim.input_feedforward and cfg.sim.preview:
+        if cfg.sim.input_feedforward and cfg.sim.preview and hasattr(scenario, "reference"):
             for sp in (self.alt, self.xy):
                 lin = continuous_model(sp, cfg.vehicle)
                 self._ff_model[sp.name] = (lin.A, lin.B, lin.c, sp.labels["states"][: sp.nx_model])

@@ -116,7 +116,9 @@ def simulate_linear_cascade(cfg, X0, periods, h, mode, delays=None, observers=No
                     if mode == "planned":
                         m = min((step - plan_step + (i + 1) * r[att.name]) // r[xy.name], xy.N - 1)
                     W[i, 1], W[i, 0] = plan[m, 0], plan[m, 1]  # theta_d -> theta, phi_d -> phi
-                x, ud = state([X[6], X[9], X[7], X[10], X[8], X[11]])
+                # quadrotor.attitude_lag also takes the delivered torques (the plant's lag states)
+                lag = list(xi[13:16]) if s.nx_model > 6 else []
+                x, ud = state([X[6], X[9], X[7], X[10], X[8], X[11]] + lag)
                 u = explicit_move(datas[s.name], x, W.ravel(), ud)
                 res = ("att", u, step)
             if dl[s.name]:
