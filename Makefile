@@ -12,11 +12,11 @@ OUT     ?= out
 
 .PHONY: run test bench check build sim system-deps clean
 
-$(STAMP): pyproject.toml
-	@echo "setting up $(VENV): mpcgen (editable) and its test dependencies (pyproject.toml)"
+$(STAMP): pyproject.toml constraints.txt
+	@echo "setting up $(VENV): mpcgen (editable) and its test dependencies (pyproject.toml, at the versions of constraints.txt)"
 	$(PYTHON3) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install -e ".[test]"
+	$(BIN)/pip install -c constraints.txt -e ".[test]"
 	touch $(STAMP)
 
 # Debian packages the tests use (C compilers and analysers); installed only when missing.

@@ -5,14 +5,16 @@
  * flight computer. One hardware tick counter drives everything; each controller runs at its
  * own rate (ALTITUDE_TS, XY_TS, ATTITUDE_TS from the generated headers):
  *
- *     altitude  4 Hz   state [z, zdot]                      -> U1 (N)
+ *     altitude 10 Hz   state [z, zdot]                      -> U1 (N)
  *     xy       20 Hz   state [x, xdot, y, ydot]             -> [theta_d, phi_d] (rad)
- *     attitude 40 Hz   state [phi, p, theta, q, psi, r]     -> U2, U3, U4 (N m)
+ *     attitude 40 Hz   state [phi, p, theta, q, psi, r,     -> U2, U3, U4 (N m)
+ *                             U2_act, U3_act, U4_act]       (quadrotor.attitude_lag)
  *
  * Cascade ([[cascade]] of config.toml, into = [1, 0]): input j of the x-y MPC is the
  * reference of output xy_into_attitude[j] of the attitude MPC, i.e. theta_d -> theta, phi_d -> phi;
  * over the attitude horizon the references follow the x-y MPC's plan (xy_ws.z, held at the
- * x-y rate), as in the SIL harness (sim.attitude_reference = "planned"). Loops that fall due
+ * x-y rate), as the SIL harness does with sim.attitude_reference = "planned" (the shipped
+ * config flies "held": the current x-y command over the whole horizon). Loops that fall due
  * in the same tick run outer to inner, so the attitude MPC sees a fresh x-y plan.
  *
  * The controller path (controllers_step and below it) makes no operating system call: no
@@ -170,8 +172,8 @@ static void run_attitude(const struct sensors *s, uint32_t tick)
     x[3] = (mpcgen_real)s->rates[1];
     x[4] = (mpcgen_real)s->att[2];
     x[5] = (mpcgen_real)s->rates[2];
-    for (i = 6; i < ATTITUDE_NX; ++i) {
-        x[i] = (mpcgen_real)0.0;
+    for (i = 6; i < ATTITUDE_NX; ++i) { /* delivered torques (quadrotor.attitude_lag) and */
+        x[i] = (mpcgen_real)0.0;        /* disturbance estimates: this example has no observer */
     }
     for (i = 0; i < ATTITUDE_N; ++i) {
         /* move m of the x-y plan holds from xy_plan_tick + m XY_PERIOD on; last move held */

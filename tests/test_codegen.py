@@ -123,7 +123,8 @@ def test_float_build_warns_naming_the_ill_conditioned_controllers(shipped_cfg, r
     for name, d in all_law_data(shipped_cfg).items():
         too_large = d.cond_H * 2.0**-24 > 1e-5  # the criterion of the issue, computed here
         assert (f"controller '{name}'" in err) == too_large, (name, d.cond_H)
-    assert "controller 'altitude'" in err  # the paper-like altitude loop has kappa near 1e6
+    # not vacuous: the shipped config has a controller too ill-conditioned for float
+    assert any(d.cond_H * 2.0**-24 > 1e-5 for d in all_law_data(shipped_cfg).values())
 
 
 MATRIX_CONFIG = """

@@ -414,19 +414,23 @@ def _blocks(stdout: str) -> dict[str, str]:
     return out
 
 
-def test_shipped_config_checks_with_table4_rates_and_horizons(capsys):
+def test_shipped_config_checks_with_its_rates_and_horizons(capsys):
     rc, out, err = check(capsys, SHIPPED)
     assert rc == 0, err
     blocks = _blocks(out)
     assert set(blocks) == {"altitude", "xy", "attitude"}, out
-    for name, Ts, N in (("altitude", 0.25, 10), ("xy", 0.05, 10), ("attitude", 0.025, 15)):
+    # Table 4's horizons and rates, except the 10 Hz altitude loop (its reason: the header)
+    for name, Ts, N in (("altitude", 0.1, 10), ("xy", 0.05, 10), ("attitude", 0.025, 15)):
         assert re.search(rf"\bTs {Ts:g} s\b", blocks[name]), blocks[name]
         assert re.search(rf"\bhorizon N {N}\b", blocks[name]), blocks[name]
 
 
-def test_shipped_config_loads_table4_rates_and_horizons():
+def test_shipped_config_loads_its_rates_and_horizons():
     cfg = load(SHIPPED)
     got = {n: (c.Ts, c.N) for n, c in cfg.controllers.items()}
+    assert got == {"altitude": (0.1, 10), "xy": (0.05, 10), "attitude": (0.025, 15)}
+    table4 = load(SHIPPED.parent / "configs" / "paper_table4.toml")
+    got = {n: (c.Ts, c.N) for n, c in table4.controllers.items()}
     assert got == {"altitude": (0.25, 10), "xy": (0.05, 10), "attitude": (0.025, 15)}
 
 

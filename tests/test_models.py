@@ -1,5 +1,7 @@
 """The linear models come from the CasADi nonlinear model and must equal the paper's (35)-(38)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -28,16 +30,41 @@ def test_xy_model_equals_paper_37(shipped_cfg):
     np.testing.assert_allclose(m.C, [[1, 0, 0, 0], [0, 0, 1, 0]])
 
 
-def test_attitude_model_equals_paper_38_with_model_inertia(shipped_cfg):
-    v = shipped_cfg.vehicle
-    m = continuous_model(shipped_cfg.controllers["attitude"], v)
+def _paper_38(v):
     A = np.zeros((6, 6))
     A[0, 1] = A[2, 3] = A[4, 5] = 1
     B = np.zeros((6, 3))
     B[1, 0], B[3, 1], B[5, 2] = (1 / j for j in v.model_inertia)
+    return A, B
+
+
+def test_attitude_model_equals_paper_38_with_model_inertia(shipped_cfg):
+    v = shipped_cfg.vehicle
+    spec = dataclasses.replace(shipped_cfg.controllers["attitude"], model="quadrotor.attitude")
+    m = continuous_model(spec, v)
+    A, B = _paper_38(v)
     np.testing.assert_allclose(m.A, A, atol=1e-15)
     np.testing.assert_allclose(m.B, B, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(m.c, 0, atol=1e-15)
+
+
+def test_attitude_lag_model_is_paper_38_behind_the_motor_lag(shipped_cfg):
+    """quadrotor.attitude_lag: (38) driven by the delivered torques, which follow the
+    commands with the motors' time constant: d/dt u_act = (u - u_act) / tau."""
+    v = shipped_cfg.vehicle
+    spec = dataclasses.replace(shipped_cfg.controllers["attitude"], model="quadrotor.attitude_lag")
+    m = continuous_model(spec, v)
+    A38, B38 = _paper_38(v)
+    A = np.zeros((9, 9))
+    A[:6, :6], A[:6, 6:] = A38, B38
+    A[6:, 6:] = -np.eye(3) / v.motor_tau
+    B = np.vstack([np.zeros((6, 3)), np.eye(3) / v.motor_tau])
+    np.testing.assert_allclose(m.A, A, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(m.B, B, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(m.C, np.eye(9)[[0, 2, 4]])
+    np.testing.assert_allclose(m.c, 0, atol=1e-15)
+    # a held torque command reaches the rate derivative only through the lag: zero at once
+    np.testing.assert_allclose((m.B)[1], 0.0)
 
 
 def test_hover_is_an_equilibrium_of_the_nonlinear_model():

@@ -96,7 +96,7 @@ def test_mpc_flight_reproducible_and_logs(cfg, laws_available):
     assert np.array_equal(a.columns["x"], b.columns["x"])
     assert a.samples == 201
     assert a.loops["attitude"]["solves"] == 40 and a.loops["xy"]["solves"] == 20
-    assert a.loops["altitude"]["solves"] == 4
+    assert a.loops["altitude"]["solves"] == round(1.0 / cfg.controllers["altitude"].Ts)
 
 
 def test_deadline_miss_is_counted_and_simulated(cfg, laws_available, monkeypatch):
@@ -113,11 +113,13 @@ def test_deadline_miss_is_counted_and_simulated(cfg, laws_available, monkeypatch
     for policy in ("count", "late", "hold"):
         c = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy=policy))
         out[policy] = simrun.run_flight(c, "helix", "mpc", duration=1.0, seed=0, noise=False)
-    for p in out.values():  # budgets: 20 % of Ts = 5 ms, 10 ms, 50 ms
+    assert cfg.controllers["altitude"].Ts == 0.1
+    for p in out.values():  # budgets: 20 % of Ts = 5 ms, 10 ms, 20 ms: all missed
         assert p.loops["attitude"]["deadline_misses"] == 40
         assert p.loops["xy"]["deadline_misses"] == 20
-        assert p.loops["altitude"]["deadline_misses"] == 0
+        assert p.loops["altitude"]["deadline_misses"] == 10
     late, hold = out["late"].loops, out["hold"].loops
+    assert late["altitude"]["dropped"] == 0 and hold["altitude"]["dropped"] == 10
     assert late["attitude"]["dropped"] == 40  # 25 ms late >= its 25 ms period: dropped
     assert late["xy"]["dropped"] == 0  # 25 ms late < 50 ms period: applied late
     assert hold["xy"]["dropped"] == 20

@@ -89,7 +89,8 @@ def per_solve_deviation(cfg, recorded, replayed) -> dict:
 def test_float_build_agrees_per_solve_with_double(flights):
     cfg, bd, logs = flights
     inst = logs["double"].instances
-    assert len(inst) == 201 + 1004 + 2008  # altitude, x-y, attitude solves of a 50.19 s flight
+    # altitude, x-y, attitude solves of a 50.19 s flight (10, 20 and 40 Hz)
+    assert len(inst) == 502 + 1004 + 2008
     exact = per_solve_deviation(cfg, inst, _replay(_laws(cfg, bd, "double"), inst))
     assert all(v["of_range"] == 0.0 for v in exact.values()), exact
     dev = per_solve_deviation(cfg, inst, _replay(_laws(cfg, bd, "float"), inst))

@@ -168,8 +168,8 @@ def test_firmware_main_flies_the_cascade_on_the_host(root, shipped_cfg, tmp_path
     t, pos, ref = vals[0], np.array(vals[1:4]), np.array(vals[4:7])
     assert t == 10.0
     assert np.abs(pos - ref).max() < 0.02, f"the cascade did not reach {ref}: {pos}"
-    solves = vals[14:17]  # 10 s at 4, 20 and 40 Hz
-    assert solves == [40, 200, 400]
+    solves = vals[14:17]  # 10 s at 10, 20 and 40 Hz
+    assert solves == [100, 200, 400]
     assert vals[17:20] == [0, 0, 0] and vals[20] == 0
 
 
