@@ -185,7 +185,7 @@ class SpeedRoute(BoxSource):
 
     def block_entry(self, k: int, b: Block) -> tuple[int, int, int, str, str]:
         """No gradient data, M full."""
-        return 0, 0, 0, ".has_f4 = 0", "0"
+        return 0, 0, 0, ".has_f4 = 0, .has_d = 0, .has_wn = 0", "0"
 
     def param_ref(self, j: int) -> str:
         """The C expression of parameter j of p = [x; w; ud]."""
@@ -279,8 +279,9 @@ class SizeRoute(BoxSource):
 
     def block_entry(self, k: int, b: Block) -> tuple[int, int, int, str, str]:
         """The gradient's sizes, flags and data, M packed."""
-        flags = f".has_f4 = {int(bool(np.any(b.F4 != 0)))}" + "".join(
-            f", .{flag} = 1" for flag, g in (("has_d", b.Dt), ("has_wn", b.WN)) if np.any(g != 0))
+        # every field given (the table then also compiles as C++ under -Wextra)
+        flags = ", ".join(f".{flag} = {int(bool(np.any(g != 0)))}"
+                          for flag, g in (("has_f4", b.F4), ("has_d", b.Dt), ("has_wn", b.WN)))
         return len(b.xmap), len(b.ymap), 1, flags, f"{self.p}_b{k}_grad"
 
     def law_functions(self) -> list[str]:

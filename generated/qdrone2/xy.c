@@ -131,9 +131,9 @@ static const mpcgen_real xy_b1_M[100] = {
 static const mpcgen_real xy_b1_bounds[4] = {-0.45000000000000001, 0.45000000000000001, -0.45000000014500002, 0.45000000014500002};
 
 static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0,
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
       .map = xy_b0_map, .grad = 0, .M = xy_b0_M, .bounds = xy_b0_bounds },
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0,
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
       .map = xy_b1_map, .grad = 0, .M = xy_b1_M, .bounds = xy_b1_bounds },
 };
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};
