@@ -148,3 +148,25 @@ def test_bad_public_invocation_is_one_line(argv, words):
     lines = [ln for ln in err.getvalue().splitlines() if ln.strip()]
     assert len(lines) == 1 and "error:" in lines[0], lines
     assert all(w in lines[0] for w in words), lines
+
+
+def test_references_taken_from_an_exact_active_set_only_when_theirs_is_not(prob, ins):
+    """A reference that is not the optimum (here: the unconstrained plan, which violates the
+    rows the optimum holds) is replaced by the exact solution on a solver's active set; an
+    exact reference is kept against a solver that is off."""
+    from mpcgen.bench.public_problem import Instances, improve_references
+    from mpcgen.laws import solve_refined
+
+    i = int(np.flatnonzero(ins.active)[0])
+    true = ins.plans.copy()
+    f, _, _ = prob.qp(ins.p[i])
+    bad = ins.plans.copy()
+    bad[i] = -solve_refined(prob.H, f)
+    wrong = Instances(ins.p, bad, ins.residual, ins.scenario, ins.active)
+    assert improve_references(prob, wrong, [true]) == [i]
+    np.testing.assert_allclose(wrong.plans[i], true[i], atol=1e-9)
+    off = true.copy()
+    off[i, 0] += 1e-3
+    kept = Instances(ins.p, true.copy(), ins.residual, ins.scenario, ins.active)
+    assert improve_references(prob, kept, [off]) == []
+    np.testing.assert_array_equal(kept.plans, true)

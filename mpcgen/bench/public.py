@@ -37,7 +37,7 @@ from .public_peers import (
     object_sizes,
     sizeof_workspace,
 )
-from .public_problem import HORIZONS, Instances, instances, problem
+from .public_problem import HORIZONS, Instances, improve_references, instances, problem
 from .toolchain import BenchError, cc_version, log
 
 ACCURACY = 1e-6  # the tuned settings' target: first move within this of the reference
@@ -145,9 +145,37 @@ def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str,
             log(f"N = {N}: {s} unavailable: {reason}")
             res = {"available": False, "reason": reason}
         solvers[s] = res
-    return {"N": N, "nz": prob.nz, "rows": prob.m, "instances": ins.n,
-            "active_fraction": float(ins.active.mean()),
-            "reference_kkt_max": float(ins.residual.max()), "solvers": solvers}
+        if s == "daqp":  # before the tolerance ladders: references from the exact solvers
+            improve_references(prob, ins, list(_solutions(solvers, io_dir, prob.data.spec.name,
+                                                           ins.n, prob.nz, EXACT).values()))
+    h = {"N": N, "nz": prob.nz, "rows": prob.m, "instances": ins.n,
+         "active_fraction": float(ins.active.mean()),
+         "reference_kkt_max": float(ins.residual.max()), "solvers": solvers}
+    return rescore(h, prob, ins, io_dir)
+
+
+EXACT = ("mpcgen", "daqp", "daqp_tuned")  # active-set solvers: their sets give exact references
+
+
+def _solutions(solvers: dict, io_dir: Path, name: str, n: int, nz: int, which=None) -> dict:
+    """The plans of the last timing run of each available solver (``io_dir`` keeps them)."""
+    out = {}
+    for s, v in solvers.items():
+        f = io_dir / f"{name}_{s}.time.bin"
+        if v.get("available") and (which is None or s in which) and f.exists():
+            out[s] = np.fromfile(f, dtype=np.float64)[: n * nz].reshape(n, nz)
+    return out
+
+
+def rescore(h: dict, prob, ins: Instances, io_dir: Path) -> dict:
+    """The first moves' errors of every solver of horizon ``h`` against the references,
+    improved first with the exact solvers' active sets (:func:`improve_references`)."""
+    sols = _solutions(h["solvers"], io_dir, prob.data.spec.name, ins.n, prob.nz)
+    changed = improve_references(prob, ins, [v for k, v in sols.items() if k in EXACT])
+    h["references_from_solvers"] = changed
+    for s, sol in sols.items():
+        h["solvers"][s]["accuracy"] = _accuracy(sol, ins, prob.data.spec.nu)
+    return h
 
 
 def _memory(solver: str, drv, info: dict, build: Path, n: int) -> dict:

@@ -254,3 +254,49 @@ def instances(prob: Problem, max_per_scenario: int | None = None) -> Instances:
             x = dm.A @ x + dm.B @ u + dm.c
             u_prev = u.copy()
     return Instances(np.array(ps), np.array(plans), np.array(res), names, np.array(act))
+
+
+def exact_on_active_set(prob: Problem, p: np.ndarray, z: np.ndarray, tol: float = 1e-9):
+    """The KKT point on the rows a plan ``z`` holds at a side (within ``tol``), when it is
+    primal feasible (to 1e-12 of each side's scale) and its multipliers have the right signs;
+    else None. Returns (plan, cost)."""
+    f, lo, hi = prob.qp(p)
+    g = prob.G @ z
+    near_hi = hi - g <= tol * np.maximum(1.0, np.abs(hi))
+    near_lo = (g - lo <= tol * np.maximum(1.0, np.abs(lo))) & ~near_hi
+    r = _polish(prob.H, prob.G, f, lo, hi, near_hi, near_lo)
+    if r is None:
+        return None
+    zz, lam = r
+    gg = prob.G @ zz
+    slack = 1e-12 * (1.0 + np.maximum(np.abs(lo), np.abs(hi)))
+    if np.any(gg > hi + slack) or np.any(gg < lo - slack):
+        return None
+    lam_tol = 1e-9 * (1.0 + np.abs(lam).max())
+    if np.any(lam[near_hi] < -lam_tol) or np.any(lam[near_lo] > lam_tol):
+        return None
+    return zz, float(0.5 * zz @ prob.H @ zz + f @ zz)
+
+
+def improve_references(prob: Problem, ins: Instances, plans: list[np.ndarray]) -> list[int]:
+    """Where a solver's first move (of ``plans``) differs from the reference, and the
+    reference is not an exact KKT point of its own active set (the interior-point solution
+    can end a hair inside a row the optimum holds, and on this ill-conditioned QP that hair
+    moves the first move) while the exact solution on the solver's active set is one
+    (:func:`exact_on_active_set`), that solution becomes the reference (the cheapest of those,
+    H being positive definite they agree up to its conditioning). Returns the instances
+    changed."""
+    changed = []
+    for i in range(ins.n):
+        z0 = ins.plans[i]
+        differ = [s for s in plans if abs(s[i, 0] - z0[0]) > 1e-9 * (1.0 + abs(z0[0]))]
+        if not differ:
+            continue
+        own = exact_on_active_set(prob, ins.p[i], z0)
+        if own is not None and abs(own[0][0] - z0[0]) <= 1e-9 * (1.0 + abs(z0[0])):
+            continue  # the reference is exact: the solvers are off
+        cands = [r for r in (exact_on_active_set(prob, ins.p[i], s[i]) for s in differ) if r]
+        if cands:
+            ins.plans[i] = min(cands, key=lambda r: r[1])[0]
+            changed.append(i)
+    return changed
