@@ -42,6 +42,7 @@ from .toolchain import BenchError, cc_version, log
 
 ACCURACY = 1e-6  # the tuned settings' target: first move within this of the reference
 CALLGRIND_BUDGET_S = 3.0  # solvers slower than this per sequence are timed, not counted
+SLOW_SEQUENCE_S = 5.0  # ... and timed over one repetition only
 
 
 def _stats(v: np.ndarray) -> dict:
@@ -73,7 +74,11 @@ def _accuracy(sol: np.ndarray, ins: Instances, nu: int) -> dict:
 def _measure(drv, ins: Instances, reps: int, io_dir: Path, callgrind: bool, nu: int,
              timed: dict | None = None) -> dict:
     """Times (or those of ``timed``, a run already made), accuracy, instructions."""
-    r = timed if timed is not None else run_timing(drv, ins.n, reps, io_dir)
+    if timed is None:  # one repetition first; the others only when they are quick
+        timed = run_timing(drv, ins.n, 1, io_dir)
+        if reps > 1 and timed["ns"].sum() < SLOW_SEQUENCE_S * 1e9:
+            timed = run_timing(drv, ins.n, reps, io_dir)
+    r = timed
     out = {"available": True, "time_ns": _stats(r["ns"]), "iterations": _stats(r["iterations"]),
            "status": sorted({int(s) for s in r["status"]}),
            "accuracy": _accuracy(r["solution"], ins, nu)}

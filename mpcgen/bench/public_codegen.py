@@ -26,7 +26,7 @@ from .toolchain import BenchError, run
 
 TINY_DEFAULT = {"rho": 1.0, "abs_pri_tol": 1e-3, "abs_dua_tol": 1e-3, "max_iter": 1000}
 TINY_TUNED = {"rho": 1.0, "abs_pri_tol": 1e-7, "abs_dua_tol": 1e-7, "max_iter": 10000}
-CVXPYGEN_TUNED_EPS = (1e-6, 1e-8, 1e-10)
+CVXPYGEN_TUNED_EPS = (1e-6, 1e-8)
 
 
 def _cxx() -> str:

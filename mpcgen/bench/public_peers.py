@@ -23,7 +23,7 @@ from .toolchain import cc, compile_many, run
 # OSQP's documented defaults, and the tightened tolerances tried, loosest first, for a
 # first move within 1e-6 of the reference
 OSQP_DEFAULT = {"eps_abs": 1e-3, "eps_rel": 1e-3, "max_iter": 4000}
-OSQP_TUNED_LADDER = (1e-6, 1e-8, 1e-10)
+OSQP_TUNED_LADDER = (1e-6, 1e-8)
 DAQP_TUNED_LADDER = (1e-8, 1e-10, 1e-12)  # DAQP's primal tolerance (default 1e-6)
 
 
