@@ -173,7 +173,8 @@ def lib_sizes(lib_dir: Path) -> dict:
 
 def heap_bytes(drv: Driver, n: int) -> int:
     """Heap bytes a driver's solver takes (``heap`` mode; 0 for drivers that do not count)."""
-    return int(run([drv.exe, "heap", drv.problem, drv.input, n]).stdout.split()[0])
+    out = run([drv.exe, "heap", drv.problem, drv.input, n]).stdout.split()
+    return int(out[-1])  # the last line (a solver may print before it)
 
 
 def sizeof_workspace(info: dict, build: Path) -> int:
