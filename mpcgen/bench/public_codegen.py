@@ -119,9 +119,19 @@ TINY_SOURCES = ("admm.cpp", "tiny_api.cpp", "rho_benchmark.cpp", "codegen.cpp")
 
 
 def _tiny_objects(folder: Path, include: list[str], cache: Path) -> list[Path]:
-    """TinyMPC's solver sources (the same for every problem) compiled once (-O2 -g)."""
+    """TinyMPC's solver sources (the same for every problem) compiled once (-O2 -g), without
+    the line its solve prints to stdout on every converged solve (``std::cout << "Solver
+    converged in "``): a print in the timed region would measure the terminal, not the
+    solver."""
     from .toolchain import compile_many
 
+    admm = folder / "tinympc" / "admm.cpp"
+    text = admm.read_text()
+    quiet = "\n".join(ln for ln in text.split("\n") if '"Solver converged in "' not in ln)
+    if quiet == text:
+        raise BenchError("TinyMPC's admm.cpp changed: its convergence print was not found")
+    admm.write_text(quiet)
+    cache = cache.with_name(cache.name + "-quiet")
     cache.mkdir(parents=True, exist_ok=True)
     objs = [cache / (Path(f).stem + ".o") for f in TINY_SOURCES]
     jobs = [[_cxx(), "-O2", "-g", *[f"-I{d}" for d in include], "-c", folder / "tinympc" / f, "-o", o]
