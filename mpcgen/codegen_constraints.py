@@ -137,10 +137,13 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         if nzs.size:
             sl[r], coef[r] = nzs[0], rows.G[r, nm + nzs[0]]
     hs = 1.0 / (2.0 * rows.slack_weight) if rows.slack_weight.size else np.zeros(1)
-    span = []
+    span, packed = [], []  # per row: first and one past the last nonzero move, its offset
     for r in range(rows.m):
         nzr = np.flatnonzero(Gm[r])
-        span += [int(nzr[0]), int(nzr[-1]) + 1] if nzr.size else [0, 0]
+        c0, c1 = (int(nzr[0]), int(nzr[-1]) + 1) if nzr.size else (0, 0)
+        span += [c0, c1, sum(v.size for v in packed)]
+        packed.append(Gm[r, c0:c1])
+    Gp = np.concatenate(packed) if any(v.size for v in packed) else np.zeros(1)
     first = {k: int(np.flatnonzero(rows.kind == k)[0]) if np.any(rows.kind == k) else 0
              for k in (1, 2)}
     p, P = s.name, s.name.upper()
@@ -181,14 +184,15 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
     if has_k0:
         parts.append(f"{real} {p}_k0[{data.nz}] = {_vec(prec, data.g0)};")
     parts += [
-        f"/* the rows G over the moves ({rows.m} x {nm}, row-major), W = G M, the slack and",
-        " * its coefficient of each soft row, M's slack diagonal 1 / (2 rho) */",
-        f"{real} {p}_G[{Gm.size}] = {_vec(prec, Gm)};",
+        f"/* the rows G over the moves ({rows.m} x {nm}: each row's span of nonzero entries,",
+        " * row after row), W = G M (row-major), the slack and its coefficient of each soft",
+        " * row, M's slack diagonal 1 / (2 rho), each row's span and its offset in G */",
+        f"{real} {p}_G[{Gp.size}] = {_vec(prec, Gp)};",
         f"{real} {p}_W[{W.size}] = {_vec(prec, W)};",
         f"static const int {p}_slack[{rows.m}] = {{{', '.join(str(int(v)) for v in sl)}}};",
         f"{real} {p}_coef[{rows.m}] = {_vec(prec, coef)};",
         f"{real} {p}_hs[{hs.size}] = {_vec(prec, hs)};",
-        f"static const int {p}_span[{2 * rows.m}] = {{{', '.join(map(str, span))}}};",
+        f"static const int {p}_span[{3 * rows.m}] = {{{', '.join(map(str, span))}}};",
         "/* the rows' default sides lo0, hi0 (+ E [x; u_prev] at each solve), and the model's",
         " * constant share of each (off: lo0 = the configured bound + off) */",
         f"{real} {p}_lo0[{rows.m}] = {_vec(prec, rows.lo0)};",

@@ -38,16 +38,16 @@ static mpcgen_real cfg_dot(const mpcgen_real *a, const mpcgen_real *b, int n)
 /* Entry (i, j) of S = G M G' (over the span of row i's nonzero move entries). */
 static mpcgen_real cfg_gs(const cfg_general *g, int i, int j)
 {
-    const int si = g->slack[i], c0 = g->span[2 * i];
-    const mpcgen_real d = cfg_dot(g->G + i * g->nm + c0, g->W + j * g->nm + c0, g->span[2 * i + 1] - c0);
+    const int si = g->slack[i], c0 = g->span[3 * i];
+    const mpcgen_real d = cfg_dot(g->G + g->span[3 * i + 2], g->W + j * g->nm + c0, g->span[3 * i + 1] - c0);
     return (si >= 0 && si == g->slack[j]) ? d + g->coef[i] * g->coef[j] * g->hs[si] : d;
 }
 
 /* G_r z over the moves and the row's slack. */
 static mpcgen_real cfg_grow(const cfg_general *g, int r, const mpcgen_real *z)
 {
-    const int sr = g->slack[r], c0 = g->span[2 * r];
-    const mpcgen_real d = cfg_dot(g->G + r * g->nm + c0, z + c0, g->span[2 * r + 1] - c0);
+    const int sr = g->slack[r], c0 = g->span[3 * r];
+    const mpcgen_real d = cfg_dot(g->G + g->span[3 * r + 2], z + c0, g->span[3 * r + 1] - c0);
     return sr >= 0 ? d + g->coef[r] * z[g->nm + sr] : d;
 }
 

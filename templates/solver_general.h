@@ -20,13 +20,15 @@ typedef struct {
     int nz;                  /* variables: the nm moves, then the slacks */
     int nm;                  /* moves */
     int m;                   /* rows */
-    const mpcgen_real *G;    /* [m * nm] the rows over the moves, row-major */
+    const mpcgen_real *G;    /* the rows over the moves: row r's entries span[3r] .. span[3r+1]-1
+                                at G + span[3r+2], row after row (the rest are zeros) */
     const mpcgen_real *W;    /* [m * nm] row r is (M G_r') over the moves */
     const int *nxt;          /* [m] the row of the same constraint one step later (>= r) */
     const int *slack;        /* [m] the slack of a soft row (its entry coef[r]), -1: none */
     const mpcgen_real *coef; /* [m] */
     const mpcgen_real *hs;   /* [nz - nm] M's slack diagonal, 1 / (2 rho) */
-    const int *span;         /* [2 m] first and one past the last nonzero move entry of row r */
+    const int *span;         /* [3 m] first and one past the last nonzero move entry of row r,
+                                and where they start in G */
 } cfg_general;
 
 /* The optimum into z[nz] (s: list, mult, L, tmp, dvec, zdir of nz entries, zunc), sides
