@@ -38,7 +38,7 @@ CHECK_CASES = [
                  id="inertia-1e-300"),
     pytest.param(variant({"controllers.altitude.Ts": 0.997}), "common period", id="Ts-0.997"),
     pytest.param(variant({"controllers.xy.Ts": 0.049}), "common period", id="Ts-0.049"),
-    pytest.param(variant({"controllers.attitude.Ts": 0.023}), "common period", id="Ts-0.023"),
+    pytest.param(variant({"controllers.attitude.Ts": 0.041}), "common period", id="Ts-0.041"),
     pytest.param(variant({"analysis.resolution": 1e-6}), "common period", id="resolution-1e-6"),
     pytest.param(variant({"controllers.attitude.N": 40, "controllers.xy.N": 60,
                           "controllers.altitude.N": 100}), None, id="largest-horizons"),
