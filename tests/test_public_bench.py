@@ -93,6 +93,7 @@ def test_drivers_match_the_reference(prob, ins, tmp_path):
     """mpcgen's generated controller and DAQP (same condensed QP, its C fetched when absent)
     solve the instances in closed-loop order to within 1e-6 of the reference."""
     from mpcgen.bench.measure import run_timing
+    from mpcgen.bench.peers import fetch_daqp
     from mpcgen.bench.public import _accuracy
     from mpcgen.bench.public_peers import build_daqp, build_mpcgen
 
@@ -103,9 +104,9 @@ def test_drivers_match_the_reference(prob, ins, tmp_path):
     drv, _ = build_mpcgen(prob, tmp_path, io_)
     r = run_timing(drv, ins.n, 1, tmp_path)
     assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
+    # DAQP's source distribution, fetched from PyPI once (as mpcgen bench does), then cached
     cache = ROOT / "build" / "bench" / "cache" / "daqp"
-    if not any(cache.glob("daqp-*/csrc")):
-        pytest.skip("DAQP's source distribution is not in build/bench/cache (mpcgen bench fetches it)")
+    fetch_daqp(cache)
     drv, _ = build_daqp(prob, tmp_path, cache, io_, 1e-12, "daqp_tuned")
     r = run_timing(drv, ins.n, 1, tmp_path)
     assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
