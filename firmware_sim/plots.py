@@ -171,12 +171,12 @@ def plot_pwm(scenario: str, logs: dict, out: Path, window_s: float = 0.1) -> Pat
 def _input_bounds(cfg) -> dict[str, tuple[float, float]]:
     """U1..U4 bounds of the MPC cascade (the altitude and attitude controllers' u_min, u_max)."""
     out = {}
-    for s in cfg.controllers.values():
-        if s.model == "quadrotor.altitude":
-            out["U1"] = (float(s.u_min[0]), float(s.u_max[0]))
-        elif s.model in ("quadrotor.attitude", "quadrotor.attitude_lag"):
-            for j in range(3):
-                out[f"U{j + 2}"] = (float(s.u_min[j]), float(s.u_max[j]))
+    alt, att = cfg.controller_for("quadrotor.altitude"), cfg.controller_for("quadrotor.attitude")
+    if alt is not None:
+        out["U1"] = (float(alt.u_min[0]), float(alt.u_max[0]))
+    if att is not None:  # quadrotor.attitude or its lag variant
+        for j in range(3):
+            out[f"U{j + 2}"] = (float(att.u_min[j]), float(att.u_max[j]))
     return out
 
 

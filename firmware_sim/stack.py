@@ -189,6 +189,10 @@ class FlightStack(Stepper):
             for sp in (self.alt, self.xy):
                 lin = continuous_model(sp, cfg.vehicle)
                 self._ff_model[sp.name] = (lin.A, lin.B, lin.c, sp.labels["states"][: sp.nx_model])
+        # quadrotor.attitude_lag: how much of the delivered torques' gap to the held command
+        # is left after one attitude period (the motors' first-order lag)
+        self._lag_decay = (math.exp(-self.att.Ts / cfg.vehicle.motor_tau)
+                           if self.att.nx_model > 6 else None)
         self._reset_outputs()
 
     def _reset_outputs(self) -> None:
@@ -407,10 +411,9 @@ class FlightStack(Stepper):
         s = self.meas
         x = np.array([s.attitude[0], s.rates[0], s.attitude[1], s.rates[1],
                       math.remainder(self._yaw(), 2 * math.pi), s.rates[2]])
-        if self.att.nx_model > 6:  # quadrotor.attitude_lag: the delivered torques, from the
-            # commands through the motors' lag (the command is held between ticks)
-            decay = math.exp(-self.att.Ts / self.cfg.vehicle.motor_tau)
-            self._tau_act = self.tau + (self._tau_act - self.tau) * decay
+        if self._lag_decay is not None:  # quadrotor.attitude_lag: the delivered torques, from
+            # the commands through the motors' lag (the command is held between ticks)
+            self._tau_act = self.tau + (self._tau_act - self.tau) * self._lag_decay
             x = np.concatenate([x, self._tau_act])
         w = self.attitude_references(t).ravel()
         x, ud = self._estimate(self.att, x)

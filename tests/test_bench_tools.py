@@ -14,7 +14,8 @@ import pytest
 
 from mpcgen import bench
 from mpcgen.config import load
-from mpcgen.laws import BoxQP, law_data
+from mpcgen.laws import law_data
+from mpcgen.reference import BoxQP
 
 CONFIG = Path(__file__).resolve().parents[1] / "config.toml"
 

@@ -8,7 +8,8 @@ import pytest
 
 from helpers import random_controller_toml, sample_instance
 from mpcgen.config import load
-from mpcgen.laws import OUT_OF_BOUNDS, BoxQP, all_law_data, explicit_move
+from mpcgen.laws import OUT_OF_BOUNDS, all_law_data, explicit_move
+from mpcgen.reference import BoxQP
 from mpcgen.runtime import c_controllers, compile_config
 
 N_INSTANCES = 1000

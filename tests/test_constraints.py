@@ -4,7 +4,7 @@ The generated C against independent computations:
 - random controllers with every kind of constraint (output and rate bounds, Rd, a hard and
   a soft [[constraint]] table) flown in closed loop, with bounds changed at run time and
   the applied input overridden: the plan equals the reference QP (OSQP at tight tolerance,
-  polished on its active set and KKT-checked: mpcgen.laws.GeneralQP) to 1e-9, the statuses
+  polished on its active set and KKT-checked: mpcgen.reference.GeneralQP) to 1e-9, the statuses
   agree, the constraints are active on a good share of the steps;
 - planted QPs with general rows whose optimum is known by construction;
 - hard constraints that no plan can meet: the new status, the safe output, the warm start,
@@ -25,7 +25,8 @@ from helpers import random_controller_toml
 from mpcgen.build import STRICT_CFLAGS
 from mpcgen.codegen import generate
 from mpcgen.config import ConfigError, parse
-from mpcgen.laws import INFEASIBLE, BoxQP, GeneralQP, kkt_residual_general, law_data, python_laws
+from mpcgen.laws import INFEASIBLE, law_data, python_laws
+from mpcgen.reference import BoxQP, GeneralQP, kkt_residual_general
 from mpcgen.runtime import CController, c_controllers, compile_config
 
 TOL = 1e-9

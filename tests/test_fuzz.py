@@ -42,7 +42,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from helpers import sample_instance
 from mpcgen.config import Law, SimSettings, Vehicle
-from mpcgen.laws import OUT_OF_BOUNDS, gradient_extended, kkt_residual, law_data
+from mpcgen.laws import OUT_OF_BOUNDS, gradient_extended, law_data
+from mpcgen.reference import kkt_residual
 from mpcgen.runtime import CController
 from test_reliability import GUARDED, box, call, guard_modules, safe_output, ws_bytes
 

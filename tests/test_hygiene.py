@@ -79,16 +79,18 @@ def test_doctests_pass():
     assert runner.failures == 0, f"{runner.failures} doctest(s) failed (output above)"
 
 
+# notes outside the repository (spelled in parts, so that this file does not match itself)
+_OUTSIDE = ("paper" + "-notes", "shared" + "/design")
 ISSUE = re.compile(r"\bissues?\s*#?\d+|\bissue\s+#\d+|#\d+\s+of the (issue|tracker)", re.I)
 
 
 def test_nothing_refers_to_issues_or_notes_outside_the_repository(root):
     hits = []
     for f in _tracked(root):
-        if f.is_relative_to(root / "generated") or f.name == "test_hygiene.py":
+        if f.is_relative_to(root / "generated"):
             continue
         for i, line in enumerate(f.read_text(errors="replace").splitlines(), 1):
-            if ISSUE.search(line) or "paper-notes" in line or "shared/design" in line:
+            if ISSUE.search(line) or any(w in line for w in _OUTSIDE):
                 hits.append(f"{f.relative_to(root)}:{i}: {line.strip()}")
     assert not hits, "\n".join(hits)
 
@@ -105,7 +107,13 @@ def test_every_noqa_gives_its_reason(root):
     assert not bare, "a noqa needs its codes and a reason ('# noqa: E402 - why'):\n" + "\n".join(bare)
 
 
-@pytest.mark.parametrize("text, hit", [("see issue 6", True), ("issue #12", True), ("Issues 3", True),
-                                       ("the issue is that", False), ("tissue 5", False)])
+# The word is put together at run time, so that this file holds no reference of the kind it
+# looks for (and needs no exemption from the scan above).
+_WORD = "iss" + "ue"
+
+
+@pytest.mark.parametrize("text, hit", [(f"see {_WORD} 6", True), (f"{_WORD} #12", True),
+                                       (f"{_WORD.title()}s 3", True), (f"the {_WORD} is that", False),
+                                       (f"t{_WORD} 5", False)])
 def test_the_issue_pattern(text, hit):
     assert bool(ISSUE.search(text)) is hit

@@ -4,7 +4,8 @@ result satisfies the KKT conditions."""
 import numpy as np
 import pytest
 
-from mpcgen.laws import BoxQP, all_law_data, explicit_move, kkt_residual
+from mpcgen.laws import all_law_data, explicit_move
+from mpcgen.reference import BoxQP, kkt_residual
 
 
 @pytest.fixture(scope="module")

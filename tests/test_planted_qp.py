@@ -74,7 +74,7 @@ class Planted:
 
     def solve(self, g: np.ndarray) -> np.ndarray:
         """H⁻¹g, refined twice with residuals in extended precision (as
-        mpcgen.laws.solve_refined, with the factor kept)."""
+        mpcgen.reference.solve_refined, with the factor kept)."""
         x = scipy.linalg.cho_solve(self._chol, g)
         for _ in range(2):
             r = np.asarray(g.astype(np.longdouble) - self._H_ld @ x.astype(np.longdouble), float)
@@ -342,7 +342,7 @@ def test_planted_output_u_within_bounds(suites, results, precision):
 def test_planted_construction_is_optimal():
     """The oracle itself: the planted z* satisfies the box-QP KKT conditions of the f that
     the passed u^d poses (checked in Python, independently of the C)."""
-    from mpcgen.laws import kkt_residual
+    from mpcgen.reference import kkt_residual
 
     rng = np.random.default_rng(3)
     for n, kappa, blocks in ((1, 1.0, 1), (7, 1e3, 2), (40, 1e6, 1), (60, 1e6, 3)):

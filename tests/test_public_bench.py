@@ -13,7 +13,8 @@ import pytest
 from mpcgen.bench.public import targets
 from mpcgen.bench.public_problem import Reference, instances, problem
 from mpcgen.config import load
-from mpcgen.laws import GeneralQP, gradient_extended
+from mpcgen.laws import gradient_extended
+from mpcgen.reference import GeneralQP
 
 ROOT = Path(__file__).resolve().parent.parent
 CARTPOLE = ROOT / "configs" / "cartpole.toml"
@@ -54,7 +55,7 @@ def test_problem_is_the_hard_cartpole_qp(prob):
 
 def test_reference_agrees_with_an_independent_solver(prob, ins):
     """The references (Clarabel, polished) against OSQP at 1e-12 with its own polishing
-    (laws.GeneralQP), on instances with rows active."""
+    (reference.GeneralQP), on instances with rows active."""
     other = GeneralQP(prob.H, prob.G)
     idx = np.flatnonzero(ins.active)[:6]
     assert idx.size >= 3, "the scenarios should activate the constraints"
@@ -156,7 +157,7 @@ def test_references_taken_from_an_exact_active_set_only_when_theirs_is_not(prob,
     rows the optimum holds) is replaced by the exact solution on a solver's active set; an
     exact reference is kept against a solver that is off."""
     from mpcgen.bench.public_problem import Instances, improve_references
-    from mpcgen.laws import solve_refined
+    from mpcgen.reference import solve_refined
 
     i = int(np.flatnonzero(ins.active)[0])
     true = ins.plans.copy()

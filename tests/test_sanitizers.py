@@ -34,7 +34,8 @@ from helpers import sample_instance
 from mpcgen import targets
 from mpcgen.codegen import float_ok, generate
 from mpcgen.config import Law, load
-from mpcgen.laws import BoxQP, all_law_data, explicit_move, explicit_plan
+from mpcgen.laws import all_law_data, explicit_move, explicit_plan
+from mpcgen.reference import BoxQP
 from mpcgen.runtime import CController
 from test_reliability import VARIANTS, guard_modules
 

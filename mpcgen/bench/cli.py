@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config, ConfigError, load
-from ..laws import all_law_data, solve_refined
+from ..laws import all_law_data
+from ..reference import solve_refined
 from .compare import compare_targets, run_compare
 from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
 from .measure import profile, run_callgrind, run_timing, time_python

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config, ConfigError
-from ..laws import LawData, kkt_residual_general, law_data
+from ..laws import LawData, law_data
+from ..reference import kkt_residual_general
 
 HORIZONS = (50, 75, 100, 125)
 

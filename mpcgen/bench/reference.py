@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..laws import LawData, gradient_extended, kkt_residual, solve_on_active_set
+from ..laws import LawData, gradient_extended
+from ..reference import kkt_residual, solve_on_active_set
 from .sequences import Sequence
 
 OFF_TOL = 1e-6  # an instance whose first move is off by more (relative to the range) is "off"

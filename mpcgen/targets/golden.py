@@ -11,7 +11,8 @@ import numpy as np
 
 from ..build import controllers_in
 from ..config import Config
-from ..laws import OUT_OF_BOUNDS, SOLVED, BoxQP, all_law_data, explicit_move
+from ..laws import OUT_OF_BOUNDS, SOLVED, all_law_data, explicit_move
+from ..reference import BoxQP
 from .toolchain import AARCH64_CFLAGS, TargetError, c_sources, run
 
 DRIVER = Path(__file__).resolve().parent / "driver.c"

@@ -1,0 +1,131 @@
+"""The ``[controllers.NAME]`` table: one controller's model, horizon, weights, bounds, law and
+options, read into a :class:`~mpcgen.config.ControllerSpec` (its observer table by
+:mod:`mpcgen.config_observer`, its constraint keys by :mod:`mpcgen.config_constraints`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import _C_IDENT, _C_KEYWORDS, NAMED_MODELS, ControllerSpec, Law, MatrixModel
+from .config_readers import ConfigError, _check_keys, _integer, _positive, _vector, _weight
+
+_CONTROLLER_KEYS = {
+    "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
+    "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint", "observer",
+}
+def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, int]:
+    if isinstance(v, str):
+        if v not in NAMED_MODELS:
+            raise ConfigError(key, v, f"one of {sorted(NAMED_MODELS)} or a [{key}] table")
+        lab = NAMED_MODELS[v]
+        return v, len(lab["states"]), len(lab["inputs"]), len(lab["outputs"])
+    from .models import model_from_table  # models.py builds on this module's types
+
+    m = model_from_table(key, v, base)
+    from .limits import MAX_DIM
+
+    for mat, dim, what in (("A", m.A.shape[0], "states"), ("B", m.B.shape[1], "inputs"),
+                           ("C", m.C.shape[0], "outputs")):
+        if dim > MAX_DIM:
+            raise ConfigError(f"{key}.{mat}", f"{dim} {what}", f"at most {MAX_DIM} {what}")
+    return m, m.A.shape[0], m.B.shape[1], m.C.shape[0]
+
+
+def _terminal(key: str, v: Any, nx: int) -> str | np.ndarray:
+    if v == "dare":
+        return "dare"
+    if isinstance(v, str) or not isinstance(v, list):
+        raise ConfigError(key, v, f'"dare" or a {nx}x{nx} positive semi-definite matrix (a list: its diagonal)')
+    return _weight(key, v, nx, definite=False)
+
+
+def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> ControllerSpec:
+    """The controller ``name`` of table ``t`` (``has_vehicle``: the config has [vehicle];
+    ``base``: the folder model files are found in)."""
+    key = f"controllers.{name}"
+    if not _C_IDENT.fullmatch(name) or name in _C_KEYWORDS:
+        raise ConfigError(key, name, "a controller name that is a C identifier")
+    _check_keys(key, t, _CONTROLLER_KEYS, {"Ts", "N", "Q", "R", "u_min", "u_max", "model"})
+    model, nx, nu, ny = _model(f"{key}.model", t["model"], base)
+    if isinstance(model, str) and not has_vehicle:
+        raise ConfigError(f"{key}.model", model, "a [vehicle] table, which a named model needs")
+    Ts = _positive(f"{key}.Ts", t["Ts"])
+    from . import limits  # limits.py builds on this module's types
+
+    N = _integer(f"{key}.N", t["N"], 1, limits.MAX_HORIZON)
+    Q = _weight(f"{key}.Q", t["Q"], ny, definite=False)
+    # R may be only semi-definite when a positive definite rate weight Rd is given (the
+    # Hessian is then positive definite through the move differences)
+    R = _weight(f"{key}.R", t["R"], nu, definite="Rd" not in t)
+    u_min = limits.bounds(f"{key}.u_min", _vector(f"{key}.u_min", t["u_min"], nu))
+    u_max = limits.bounds(f"{key}.u_max", _vector(f"{key}.u_max", t["u_max"], nu))
+    for i in range(nu):
+        if u_min[i] > u_max[i]:
+            raise ConfigError(f"{key}.u_min[{i}]", float(u_min[i]), f"<= u_max[{i}] = {u_max[i]}")
+    if "u_ref" in t:
+        u_ref = _vector(f"{key}.u_ref", t["u_ref"], nu)
+    elif isinstance(model, MatrixModel) and model.u_op is not None:
+        u_ref = model.u_op.copy()  # a CasADi model's operating (trim) input
+    else:
+        u_ref = np.zeros(nu)
+    for i in range(nu):
+        if not u_min[i] <= u_ref[i] <= u_max[i]:
+            raise ConfigError(
+                f"{key}.u_ref[{i}]", float(u_ref[i]), f"within [{u_min[i]}, {u_max[i]}]"
+            )
+    law_v = t.get("law", "qp")
+    try:
+        law = Law(law_v)
+    except ValueError:
+        raise ConfigError(f"{key}.law", law_v, '"explicit" or "qp"') from None
+    nz = N * nu
+    limits.sizes(key, N, nx, nu, ny)
+    qp_max_iter = _integer(f"{key}.qp_max_iter", t.get("qp_max_iter", default_max_iter(nz)), 1,
+                           limits.MAX_ITER_CAP)
+    guard = _positive(f"{key}.input_guard", t.get("input_guard", 1e6))
+    optimize = t.get("optimize", "speed")
+    if optimize not in ("speed", "size"):
+        raise ConfigError(f"{key}.optimize", optimize, '"speed" or "size"')
+    terminal = _terminal(f"{key}.terminal", t["terminal"], nx) if "terminal" in t else None
+    from .config_constraints import constraint_keys  # it reads with this module's helpers
+
+    extra = constraint_keys(key, t, nx, nu, ny, N)
+    if "Rd" in t and np.linalg.eigvalsh(R).min() <= 1e-12 * max(1.0, float(np.abs(R).max())):
+        if np.linalg.eigvalsh(extra["Rd"]).min() <= 1e-12 * max(1.0, float(np.abs(extra["Rd"]).max())):
+            raise ConfigError(f"{key}.R", t["R"], "a positive definite matrix (or a positive definite Rd)")
+    if extra and law is not Law.QP:
+        raise ConfigError(f"{key}.law", law.value,
+                          '"qp" (output, rate and general constraints and Rd need the QP law)')
+    if extra and optimize == "size":
+        raise ConfigError(f"{key}.optimize", optimize,
+                          '"speed" (output, rate and general constraints and Rd use the dense form)')
+    if extra and "qp_max_iter" not in t:
+        m = sum(2 * c.Ax.shape[0] * len(c.steps) for c in extra.get("constraints", ()))
+        qp_max_iter = 4 * nz + 2 * m + 10
+    obs = None
+    if "observer" in t:
+        from .config_observer import observer_spec  # it reads with this module's helpers
+
+        obs = observer_spec(f"{key}.observer", t["observer"], nx, nu, ny)
+    if obs is not None and isinstance(model, MatrixModel) and model.discrete:
+        raise ConfigError(f"{key}.observer", t["observer"], "a continuous-time model (not discrete = true)")
+    if obs is not None and terminal is not None:
+        raise ConfigError(f"{key}.terminal", t["terminal"], "no terminal cost on a controller with an observer")
+    if obs is not None and extra.get("constraints"):
+        raise ConfigError(f"{key}.constraint", t["constraint"],
+                          "no [[constraint]] tables on a controller with an observer (y and du bounds are fine)")
+    return ControllerSpec(
+        name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
+        model=model, nx=nx + (obs.nd if obs else 0), nu=nu, ny=ny, qp_max_iter=qp_max_iter,
+        input_guard=guard, optimize=optimize, terminal=terminal, observer=obs, **extra,
+    )
+
+
+def default_max_iter(nz: int) -> int:
+    """The default ``qp_max_iter`` of a QP of nz variables: 6 nz + 10, a margin of 30 % or
+    more over the cold-start iterations seen on ill-conditioned problems (4 nz + 10 fell
+    short there: docs/reliability.md)."""
+    return 6 * nz + 10
