@@ -2,7 +2,8 @@
 
 A controller with output bounds, rate bounds, a rate weight or ``[[constraint]]`` tables gets
 ``NAME.h`` from ``templates/controller_general.h`` and ``NAME.c``: its data (the dense gain
-K of the unconstrained plan over [x; w; ud; u_prev], the rows G and W = G M of
+K of the unconstrained plan over [x; w; ud; u_prev], or over [x; ud; u_prev] with the
+reference's share by the tracking pass of :mod:`mpcgen.tracking`, the rows G and W = G M of
 :class:`mpcgen.condense.ConstraintRows`, the rows' sides and their state shares E) followed
 by ``templates/controller_general.c``. The config's shared solver gets
 ``templates/solver_general.h`` and ``solver_general.c`` appended. Whatever ``optimize`` says,
@@ -16,6 +17,7 @@ import string
 import numpy as np
 
 from .laws import LawData
+from .tracking import tracking_pass
 
 # Smallest Schur complement of a row against the active rows, relative to its diagonal of
 # S = G M G', below which the row counts as dependent on them. Larger than the box path's
@@ -125,7 +127,11 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
     lit = prec.literal
     real = "static const mpcgen_real"
     u_safe = np.clip(s.u_ref, s.u_min, s.u_max)
+    tp = tracking_pass(data)
+    nx, nw = s.nx, s.N * s.ny
     K = np.hstack([data.G, data.G_prev])  # (nz, np + nu) over [x; w; ud; u_prev]
+    if tp is not None:  # the reference's columns by the tracking pass
+        K = np.hstack([K[:, :nx], K[:, nx + nw:]])
     has_k0 = bool(np.any(data.g0 != 0))
     nm = data.nz
     Gm = rows.G[:, :nm]
@@ -160,6 +166,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         f"#define CTL_ROW_DU {first[1]} /* first rate row */",
         f"#define CTL_ROW_Y {first[2]} /* first output row */",
         f"#define CTL_K0(i) {f'{p}_k0[i]' if has_k0 else 'CTL_ZERO'}",
+        f"#define CTL_TRACK {int(tp is not None)} /* the reference's share by the tracking pass */",
+        f"#define CTL_NT {tp.n if tp is not None else nx}",
     ]
     template = (templates / "controller_general.c").read_text()
     names = template_names(template, "ctl", macros_defined("\n".join(config)))
@@ -178,9 +186,23 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         *cascade_text(cfg, s.name)[1],
         f"{real} {p}_uref_clipped[{P}_NU] = {_vec(prec, u_safe)};",
         "",
-        f"/* unconstrained plan K [x; w; ud; u_prev] + k0, K column-major ({data.nz} x {K.shape[1]}) */",
+        f"/* unconstrained plan K [x; {'' if tp is not None else 'w; '}ud; u_prev] + k0"
+        f"{' + (the tracking pass of w)' if tp is not None else ''}, K column-major "
+        f"({data.nz} x {K.shape[1]}) */",
         f"{real} {p}_K[{K.size}] = {_vec(prec, K.T)};",
     ]
+    if tp is not None:
+        parts += [
+            "/* the tracking pass (mpcgen/tracking.py): A, B (row-major), per move K_i (NU x NT)",
+            " * and H_i (NU x NU), C'Q and C'Q + P S (NX x NY), and the first move's row of K_w */",
+            f"{real} {p}_ta[{tp.A.size}] = {_vec(prec, tp.A)};",
+            f"{real} {p}_tb[{tp.B.size}] = {_vec(prec, tp.B)};",
+            f"{real} {p}_tk[{tp.K.size}] = {_vec(prec, tp.K)};",
+            f"{real} {p}_th[{tp.Hinv.size}] = {_vec(prec, tp.Hinv)};",
+            f"{real} {p}_tq[{tp.CQ.size}] = {_vec(prec, tp.CQ)};",
+            f"{real} {p}_tn[{tp.TN.size}] = {_vec(prec, tp.TN)};",
+            f"{real} {p}_kw1[{s.nu * nw}] = {_vec(prec, data.G[:s.nu, nx:nx + nw])};",
+        ]
     if has_k0:
         parts.append(f"{real} {p}_k0[{data.nz}] = {_vec(prec, data.g0)};")
     parts += [

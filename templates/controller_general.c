@@ -5,7 +5,9 @@
  * (cfg_general_qp). Copied verbatim into NAME.c after the controller's data and the
  * #defines that give this file's names the controller's prefix (ctl_qp is NAME_qp, CTL_NX is
  * NAME_NX); its configuration, defined in NAME.c: CTL_FABS, CTL_ZERO, CTL_ONE, CTL_TOL,
- * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y and CTL_K0(i).
+ * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y, CTL_K0(i), and CTL_TRACK
+ * (1: the reference's share of the plan by the tracking pass, over CTL_NT states, from the
+ * data ctl_ta, ctl_tb, ctl_tk, ctl_th, ctl_tq, ctl_tn, ctl_kw1; 0: the dense K over w).
  *
  * Rows (mpcgen/condense.py, ConstraintRows): input bounds (move i, input a: row i NU + a),
  * then rate bounds (from CTL_ROW_DU, same order), output bounds (from CTL_ROW_Y: step i =
@@ -60,6 +62,102 @@ static int ctl_finite(const mpcgen_real *v, int n)
     return 1;
 }
 
+#if CTL_TRACK
+/* The reference's share of the unconstrained plan (K's columns of w) by the tracking pass
+ * of mpcgen/tracking.py, O(N) in place of the dense O(N^2) product: backwards from the last
+ * reference, the cost-to-go's linear term s over xi = [x; u_prev] (xi = x without a rate
+ * weight) and each move's feed-forward k_i = H_i B^' s; then forwards from xi = 0, u_i = -K_i
+ * xi - k_i (k_i kept in z until then). */
+static void ctl_plan_ref(const mpcgen_real *w, mpcgen_real *restrict z)
+{
+    mpcgen_real s[CTL_NT], t[CTL_NT], b[CTL_NU];
+    int i, j, l, a;
+    for (j = 0; j < CTL_NT; ++j) {
+        s[j] = CTL_ZERO;
+    }
+    for (j = 0; j < CTL_NX; ++j) {
+        for (l = 0; l < CTL_NY; ++l) {
+            s[j] -= ctl_tn[j * CTL_NY + l] * w[(CTL_N - 1) * CTL_NY + l];
+        }
+    }
+    for (i = CTL_N - 1; i >= 0; --i) {
+        const mpcgen_real *Ki = ctl_tk + i * CTL_NU * CTL_NT, *Hi = ctl_th + i * CTL_NU * CTL_NU;
+        for (a = 0; a < CTL_NU; ++a) { /* b = B^' s */
+#if CTL_NT > CTL_NX
+            mpcgen_real acc = s[CTL_NX + a];
+#else
+            mpcgen_real acc = CTL_ZERO;
+#endif
+            for (j = 0; j < CTL_NX; ++j) {
+                acc += ctl_tb[j * CTL_NU + a] * s[j];
+            }
+            b[a] = acc;
+        }
+        for (a = 0; a < CTL_NU; ++a) {
+            mpcgen_real acc = CTL_ZERO;
+            for (l = 0; l < CTL_NU; ++l) {
+                acc += Hi[a * CTL_NU + l] * b[l];
+            }
+            z[i * CTL_NU + a] = acc;
+        }
+        if (i == 0) {
+            break;
+        }
+        for (j = 0; j < CTL_NT; ++j) { /* s = A^' s - K_i' b - C'Q w_i */
+            mpcgen_real acc = CTL_ZERO;
+            for (a = 0; a < CTL_NU; ++a) {
+                acc -= Ki[a * CTL_NT + j] * b[a];
+            }
+            if (j < CTL_NX) {
+                for (l = 0; l < CTL_NX; ++l) {
+                    acc += ctl_ta[l * CTL_NX + j] * s[l];
+                }
+                for (l = 0; l < CTL_NY; ++l) {
+                    acc -= ctl_tq[j * CTL_NY + l] * w[(i - 1) * CTL_NY + l];
+                }
+            }
+            t[j] = acc;
+        }
+        for (j = 0; j < CTL_NT; ++j) {
+            s[j] = t[j];
+        }
+    }
+    for (j = 0; j < CTL_NT; ++j) { /* s is now xi */
+        s[j] = CTL_ZERO;
+    }
+    for (i = 0; i < CTL_N; ++i) {
+        const mpcgen_real *Ki = ctl_tk + i * CTL_NU * CTL_NT;
+        for (a = 0; a < CTL_NU; ++a) {
+            mpcgen_real acc = -z[i * CTL_NU + a];
+            for (j = 0; j < CTL_NT; ++j) {
+                acc -= Ki[a * CTL_NT + j] * s[j];
+            }
+            b[a] = acc;
+            z[i * CTL_NU + a] = acc;
+        }
+        for (j = 0; j < CTL_NX; ++j) {
+            mpcgen_real acc = CTL_ZERO;
+            for (l = 0; l < CTL_NX; ++l) {
+                acc += ctl_ta[j * CTL_NX + l] * s[l];
+            }
+            for (a = 0; a < CTL_NU; ++a) {
+                acc += ctl_tb[j * CTL_NU + a] * b[a];
+            }
+            t[j] = acc;
+        }
+        for (j = 0; j < CTL_NX; ++j) {
+            s[j] = t[j];
+        }
+        for (j = CTL_NX; j < CTL_NT; ++j) {
+            s[j] = b[j - CTL_NX];
+        }
+    }
+}
+#define CTL_KW_COLS 0 /* K's columns: [x; ud; u_prev] */
+#else
+#define CTL_KW_COLS (CTL_N * CTL_NY) /* K's columns: [x; w; ud; u_prev] */
+#endif
+
 /* The unconstrained plan K [x; w; ud; u_prev] + k0 into z (compile-time sizes, and z
  * restrict: it aliases neither K nor the parameters, so the column updates vectorise). */
 static void ctl_plan_unc(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
@@ -67,15 +165,22 @@ static void ctl_plan_unc(const mpcgen_real *x, const mpcgen_real *w, const mpcge
 {
     const mpcgen_real *restrict K = ctl_K;
     int i, j;
+#if CTL_TRACK
+    ctl_plan_ref(w, z);
+    for (i = 0; i < CTL_NZ; ++i) {
+        z[i] += CTL_K0(i);
+    }
+#else
     for (i = 0; i < CTL_NZ; ++i) {
         z[i] = CTL_K0(i);
     }
+#endif
     for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
         for (i = 0; i < CTL_NZ; ++i) {
             z[i] += K[i] * x[j];
         }
     }
-    for (j = 0; j < CTL_N * CTL_NY; ++j, K += CTL_NZ) {
+    for (j = 0; j < CTL_KW_COLS; ++j, K += CTL_NZ) {
         for (i = 0; i < CTL_NZ; ++i) {
             z[i] += K[i] * w[j];
         }
@@ -92,7 +197,8 @@ static void ctl_plan_unc(const mpcgen_real *x, const mpcgen_real *w, const mpcge
     }
 }
 
-/* The first move of that plan (row a of K for each input a). */
+/* The first move of that plan (row a of K for each input a; with the tracking pass, the
+ * reference's share from the first rows of K_w, ctl_kw1). */
 static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                            const mpcgen_real *u_prev, mpcgen_real *u)
 {
@@ -103,7 +209,12 @@ static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpc
         for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
             acc += *K * x[j];
         }
-        for (j = 0; j < CTL_N * CTL_NY; ++j, K += CTL_NZ) {
+#if CTL_TRACK
+        for (j = 0; j < CTL_N * CTL_NY; ++j) {
+            acc += ctl_kw1[a * CTL_N * CTL_NY + j] * w[j];
+        }
+#endif
+        for (j = 0; j < CTL_KW_COLS; ++j, K += CTL_NZ) {
             acc += *K * w[j];
         }
         for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
