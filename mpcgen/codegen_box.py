@@ -75,6 +75,10 @@ class BoxSource:
         """The functions templates/controller.c declares (route-specific)."""
         raise NotImplementedError
 
+    def hessian_ref(self, k: int) -> str:
+        """The block's .H: its Hessian's array, or 0 where the route stores none."""
+        return "0"
+
     def config_lines(self) -> list[str]:
         """The CTL_ configuration of templates/controller.c for this controller."""
         s, lit, prec = self.s, self.prec.literal, self.prec
@@ -120,7 +124,8 @@ class BoxSource:
             parts.append(
                 f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nx}, .ny = {ny}, .nz = {b.nz}, "
                 f".packed = {packed}, {flags},\n"
-                f"      .map = {p}_b{k}_map, .grad = {grad}, .M = {p}_b{k}_M, .bounds = {p}_b{k}_bounds }},")
+                f"      .map = {p}_b{k}_map, .grad = {grad}, .M = {p}_b{k}_M, "
+                f".H = {self.hessian_ref(k)}, .bounds = {p}_b{k}_bounds }},")
         parts += [
             "};",
             f"static const int {p}_block_offset[{P}_NBLOCKS] = {int_vector(block_offsets(self.data))};",
@@ -181,7 +186,13 @@ class SpeedRoute(BoxSource):
                 f"{real} {nm}_G[{b.G.size}] = {vector(self.prec, b.G.T)};"]
         if np.any(b.g0 != 0):
             out.append(f"{real} {nm}_g0[{b.g0.size}] = {vector(self.prec, b.g0)};")
-        return out + self.block_tail(k, b, packed=False)
+        out += self.block_tail(k, b, packed=False)
+        return out + ["/* Hessian H = inv(M), full and row-major: the complement form of sets "
+                      "with few free moves */", f"{real} {nm}_H[{b.H.size}] = {vector(self.prec, b.H)};"]
+
+    def hessian_ref(self, k: int) -> str:
+        """The block's Hessian array."""
+        return f"{self.p}_b{k}_H"
 
     def block_entry(self, k: int, b: Block) -> tuple[int, int, int, str, str]:
         """No gradient data, M full."""

@@ -59,6 +59,7 @@ class Block:
     Dt: np.ndarray  # (nu_b, ny_b): -2 D'Q of the block (zeros without feedthrough)
     WN: np.ndarray  # (nz_b, ny_b): the last reference's own gain (zeros without P and D)
     M: np.ndarray  # (nz_b, nz_b)
+    H: np.ndarray  # (nz_b, nz_b): the block's Hessian, inv(M)
     lb: np.ndarray  # (nu_b,)
     ub: np.ndarray
     pmap: tuple[int, ...]  # parameters p = [x; w; ud] the block's gain reads
@@ -168,6 +169,7 @@ class LawData:
                 T=Tb[:, :, list(ymap)], R2=-2 * s.R[np.ix_(grp, grp)], F4=q.F4[rows],
                 Dt=Dtb[:, list(ymap)], WN=WNb[:, list(ymap)],
                 M=_sym(solve_refined(q.H[np.ix_(rows, rows)], np.eye(rows.size))),
+                H=_sym(q.H[np.ix_(rows, rows)]),
                 lb=s.u_min[grp], ub=s.u_max[grp],
             ))
         return tuple(out)

@@ -325,12 +325,162 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
     }
 }
 
+#if CFG_SPEED_ROUTE
+/* The complement form, for sets that leave at most CFG_FREE_MAX variables free (a block with
+ * its Hessian H, speed route): with F the free variables, M[A,A]^-1 = H[A,A] - H[A,F]
+ * H[F,F]^-1 H[F,A], so the multipliers, the point and the step directions follow from H and a
+ * factor of the small H[F,F], without the factor of M[A,A] (whose rebuild after a shifted warm
+ * start, and whose solves of size |A|, dominate when nearly every bound is active). */
+#define CFG_FREE_MAX 4
+#define CFG_FREE_KEPT 1
+
+/* The free variables of active[] into fidx; their count, -1 when more than CFG_FREE_MAX. */
+static int cfg_free_set(int n, const signed char *active, int *fidx)
+{
+    int i, f = 0;
+    for (i = 0; i < n; ++i) {
+        if (active[i] == 0) {
+            if (f == CFG_FREE_MAX) {
+                return -1;
+            }
+            fidx[f++] = i;
+        }
+    }
+    return f;
+}
+
+/* x = H[F,F]^-1 x (f <= CFG_FREE_MAX): a Cholesky factor of H[F,F], then both solves. */
+static void cfg_free_solve(const cfg_block *b, const int *fidx, int f, mpcgen_real *x)
+{
+    mpcgen_real lf[CFG_FREE_MAX * CFG_FREE_MAX];
+    int i, j, l;
+    for (i = 0; i < f; ++i) {
+        const mpcgen_real *Hi = b->H + fidx[i] * b->nz;
+        for (j = 0; j <= i; ++j) {
+            mpcgen_real acc = Hi[fidx[j]];
+            for (l = 0; l < j; ++l) {
+                acc -= lf[i * CFG_FREE_MAX + l] * lf[j * CFG_FREE_MAX + l];
+            }
+            lf[i * CFG_FREE_MAX + j] = j < i ? acc / lf[j * CFG_FREE_MAX + j] : CFG_SQRT(acc);
+        }
+    }
+    for (i = 0; i < f; ++i) {
+        for (l = 0; l < i; ++l) {
+            x[i] -= lf[i * CFG_FREE_MAX + l] * x[l];
+        }
+        x[i] /= lf[i * CFG_FREE_MAX + i];
+    }
+    for (i = f - 1; i >= 0; --i) {
+        x[i] /= lf[i * CFG_FREE_MAX + i];
+        for (l = 0; l < i; ++l) {
+            x[l] -= lf[i * CFG_FREE_MAX + l] * x[i];
+        }
+    }
+}
+
+/* Multipliers and point of the k active bounds in list, the f free variables in fidx: with
+ * v = zunc - z (v[A] = zunc[A] - b[A], v[F] from H[F,:] v = 0), mult = (H v)[A]; z = zunc - v,
+ * the active entries exactly at their bounds. v is kept in zdir. */
+static void cfg_complement_point(const cfg_block *b, const cfg_scratch *s, int k,
+                                 const signed char *active, const int *fidx, int f, mpcgen_real *z)
+{
+    const int n = b->nz;
+    mpcgen_real *v = s->zdir, x[CFG_FREE_MAX];
+    int i, j;
+    for (j = 0; j < k; ++j) {
+        const int q = s->list[j];
+        v[q] = s->zunc[q] - cfg_bound(b, s->bounds, q, active[q]);
+    }
+    for (i = 0; i < f; ++i) {
+        v[fidx[i]] = CFG_ZERO;
+    }
+    for (i = 0; i < f; ++i) { /* H[F,A] v[A] */
+        const mpcgen_real *Hi = b->H + fidx[i] * n;
+        mpcgen_real acc = CFG_ZERO;
+        for (j = 0; j < n; ++j) {
+            acc += Hi[j] * v[j];
+        }
+        x[i] = acc;
+    }
+    cfg_free_solve(b, fidx, f, x);
+    for (i = 0; i < f; ++i) {
+        v[fidx[i]] = -x[i];
+        z[fidx[i]] = s->zunc[fidx[i]] + x[i];
+    }
+    for (j = 0; j < k; ++j) {
+        const int q = s->list[j];
+        const mpcgen_real *Hq = b->H + q * n;
+        mpcgen_real acc = CFG_ZERO;
+        for (i = 0; i < n; ++i) {
+            acc += Hq[i] * v[i];
+        }
+        s->mult[j] = acc;
+        z[q] = cfg_bound(b, s->bounds, q, active[q]);
+    }
+}
+
+/* Step 3 in the complement form: zdir = H[F,F]^-1 e_q on the free rows (zero on the active
+ * ones) and dvec = -H[A,F] zdir[F]; returns zdir[q]. */
+static mpcgen_real cfg_complement_direction(const cfg_block *b, const cfg_scratch *s, int k,
+                                            const int *fidx, int f, int q)
+{
+    const int n = b->nz;
+    mpcgen_real x[CFG_FREE_MAX], sigma = CFG_ZERO;
+    int i, j;
+    for (i = 0; i < f; ++i) {
+        x[i] = fidx[i] == q ? CFG_ONE : CFG_ZERO;
+    }
+    cfg_free_solve(b, fidx, f, x);
+    for (i = 0; i < f; ++i) {
+        s->zdir[fidx[i]] = x[i];
+        if (fidx[i] == q) {
+            sigma = x[i];
+        }
+    }
+    for (j = 0; j < k; ++j) {
+        const mpcgen_real *Hj = b->H + s->list[j] * n;
+        mpcgen_real acc = CFG_ZERO;
+        for (i = 0; i < f; ++i) {
+            acc -= Hj[fidx[i]] * x[i];
+        }
+        s->dvec[j] = acc;
+        s->zdir[s->list[j]] = CFG_ZERO;
+    }
+    return sigma;
+}
+
+/* Remove list position r (of k) without a factor: the last entry takes its place (the
+ * complement form needs no order). */
+static void cfg_list_remove(const cfg_scratch *s, int k, int r)
+{
+    s->list[r] = s->list[k - 1];
+    s->mult[r] = s->mult[k - 1];
+}
+
+/* The factor of M[A,A] for the k bounds of list, in list order (leaving the complement
+ * form); bounds it finds dependent leave the set. Returns the new size. */
+static int cfg_factor_list(const cfg_block *b, signed char *active, const cfg_scratch *s, int k)
+{
+    int j, kk = 0;
+    for (j = 0; j < k; ++j) {
+        const int q = s->list[j];
+        const mpcgen_real m = s->mult[j];
+        if (cfg_append(b, s, kk, q, cfg_forward(b, s, kk, q)) == 0) {
+            s->mult[kk++] = m;
+        } else {
+            active[q] = 0;
+        }
+    }
+    return kk;
+}
+#endif
+
 /* Step 1, the warm start: the active set the previous solve ended with, whose factor the
  * workspace still holds (s->list, s->L, *s->nact; checked against active[], rebuilt when they
  * disagree), or none (warm == 0). Bounds whose multipliers have the wrong sign are dropped
  * until the set is dual feasible; z is its primal point. Returns the size of the set. */
 static int cfg_warm_start(const cfg_block *b, signed char *active, mpcgen_real *z, int warm,
-                          const cfg_scratch *s)
+                          const cfg_scratch *s, int *cm)
 {
     const int n = b->nz, nu = b->nu;
     int i, j, k = 0, ok;
@@ -370,6 +520,57 @@ static int cfg_warm_start(const cfg_block *b, signed char *active, mpcgen_real *
         const int q = s->list[j];
         ok = q >= 0 && q < n && active[q] != 0;
     }
+#if CFG_SPEED_ROUTE
+    *cm = 0;
+    if (b->H && n - k <= (ok ? CFG_FREE_KEPT : CFG_FREE_MAX)) {
+        /* nearly every bound active: the complement form, no factor (a kept factor is used
+         * unless fewer still are free) */
+        int fidx[CFG_FREE_MAX], f = cfg_free_set(n, active, fidx);
+        {
+            *cm = 1;
+            if (!ok) {
+                for (k = 0, i = 0; i < n; ++i) {
+                    if (active[i] != 0) {
+                        s->list[k++] = i;
+                    }
+                }
+            }
+            while (k > 0) {
+                int worst = -1;
+                mpcgen_real most = CFG_ZERO;
+                cfg_complement_point(b, s, k, active, fidx, f, z);
+                for (j = 0; j < k; ++j) {
+                    const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
+                    if (!(s_nu >= most)) {
+                        most = s_nu;
+                        worst = j;
+                    }
+                }
+                if (worst < 0) {
+                    return k;
+                }
+                active[s->list[worst]] = 0;
+                cfg_list_remove(s, k, worst);
+                --k;
+                f = cfg_free_set(n, active, fidx);
+                if (f < 0) { /* too many free now: the factor after all */
+                    *cm = 0;
+                    k = cfg_factor_list(b, active, s, k);
+                    ok = 1;
+                    break;
+                }
+            }
+            if (*cm) {
+                for (i = 0; i < n; ++i) {
+                    z[i] = s->zunc[i];
+                }
+                return 0;
+            }
+        }
+    }
+#else
+    (void)cm;
+#endif
     if (!ok) { /* rebuild the factor, in index order */
         for (k = 0, i = 0; i < n; ++i) {
             if (active[i] != 0) {
@@ -529,10 +730,13 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                  int *iters, const cfg_scratch *s)
 {
     const int n = b->nz;
-    int i, k, iter = 0, capped = 0;
+    int i, k, iter = 0, capped = 0, cm = 0;
     mpcgen_real drift = CFG_ZERO; /* sum of |multiplier step| M[q,q]: the steps' scale */
+#if CFG_SPEED_ROUTE
+    int fidx[CFG_FREE_MAX], f = 0;
+#endif
 
-    k = cfg_warm_start(b, active, z, warm, s);
+    k = cfg_warm_start(b, active, z, warm, s, &cm);
     for (;;) {
         int sq = 0;
         const int q = cfg_most_violated(b, active, z, s, &sq);
@@ -552,6 +756,12 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                 break;
             }
             ++iter;
+#if CFG_SPEED_ROUTE
+            if (cm) {
+                f = cfg_free_set(n, active, fidx);
+                sigma = diag = cfg_complement_direction(b, s, k, fidx, f, q);
+            } else
+#endif
             sigma = cfg_step_direction(b, active, s, k, q, &diag);
             if (!(sigma > CFG_PIVOT_TOL * mqq)) {
                 capped = 1; /* q is numerically dependent on the active bounds */
@@ -564,13 +774,31 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
                 t_acc += t_dual;
                 drift += t_dual * mqq;
                 active[s->list[block]] = 0;
+#if CFG_SPEED_ROUTE
+                if (cm) {
+                    cfg_list_remove(s, k, block);
+                    --k;
+                    if (n - k > CFG_FREE_MAX) { /* too many free now: the factor after all */
+                        const int kk = cfg_factor_list(b, active, s, k);
+                        cm = 0;
+                        if (kk != k) {
+                            k = kk;
+                            capped = 1;
+                            break;
+                        }
+                    }
+                    continue;
+                }
+#endif
                 cfg_chol_remove(s, k, block);
                 --k;
                 continue;
             }
             cfg_take_step(b, s, k, sq > 0 ? t_full : -t_full, z); /* full step: q joins */
             drift += t_full * mqq;
-            if (cfg_append(b, s, k, q, diag) != 0) {
+            if (cm) {
+                s->list[k] = q;
+            } else if (cfg_append(b, s, k, q, diag) != 0) {
                 capped = 1;
                 break;
             }
@@ -584,10 +812,16 @@ int cfg_block_qp(const cfg_block *b, signed char *active, mpcgen_real *z, int ma
             break;
         }
     }
-    *s->nact = k; /* the factor of this set stays for the next warm start */
+    *s->nact = cm ? -1 : k; /* the factor of this set stays for the next warm start */
     *iters = iter;
     if (capped || drift > CFG_DRIFT_MAX) { /* the point of the active set, recomputed: a
         * capped iterate may be partway; after large steps, for accuracy */
+#if CFG_SPEED_ROUTE
+        if (cm) {
+            f = cfg_free_set(n, active, fidx);
+            cfg_complement_point(b, s, k, active, fidx, f, z);
+        } else
+#endif
         if (k > 0) {
             cfg_multipliers(b, s, k, active);
             cfg_primal(b, s, k, active, z);

@@ -51,6 +51,8 @@ typedef struct {
                                   Dt [nu * ny] if has_d, WN [nz * ny] row-major if has_wn */
     const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
+    const mpcgen_real *H;      /* [nz * nz] the Hessian, full and row-major (speed route; 0 on
+                                  the size route): the complement form of sets with few free */
     const mpcgen_real *bounds; /* [4 nu] default bounds: lb, ub, then lbt = lb - TOL (1 + |lb|)
                                   (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;

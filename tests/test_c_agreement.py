@@ -139,3 +139,28 @@ def test_size_route_build_agrees_with_python(shipped_cfg, tmp_path):
     assert "#define CFG_SPEED_ROUTE 0" in solver_h  # a size-only build
     res = check_agreement(mod, cfg, N_INSTANCES // 2, 0.5, np.random.default_rng(7))
     assert_shipped_agreement(res)
+
+
+def test_nearly_saturated_plans_agree(shipped_cfg, shipped_module):
+    """Warm-started sequences where most moves sit at a bound (the solver then works in its
+    complement form, from the Hessian and the few free moves, without the factor of the active
+    set, and leaves it when more moves come free): every plan within 1e-9 of the independent
+    solution, and the sequences do visit sets with 1 to 4 free moves."""
+    rng = np.random.default_rng(7)
+    datas = all_law_data(shipped_cfg)
+    for name, ctl in c_controllers(shipped_module, shipped_cfg).items():
+        d = datas[name]
+        ref = BoxQP(d.qp.H, d.lb, d.ub)
+        x0, w0, ud = sample_instance(rng, d.spec, 2.0)
+        seen, worst = np.zeros(d.nz + 1, dtype=int), 0.0
+        for i in range(400):  # a random walk around a far-off start: consecutive instances alike
+            x = x0 + 0.1 * i ** 0.5 * rng.normal(size=x0.size) * np.abs(x0).mean()
+            w = w0 + 0.1 * i ** 0.5 * rng.normal(size=w0.size) * np.abs(w0).mean()
+            _, st = ctl.qp(x, w, ud)
+            z_ref = ref.solve(np.asarray(d.qp.gradient(x, w, ud)))
+            assert st in (0, 1)
+            worst = max(worst, rel_err(ctl.plan.ravel(), z_ref))
+            tol = 1e-9 * (1 + np.maximum(np.abs(d.lb), np.abs(d.ub)))
+            seen[np.sum((z_ref > d.lb + tol) & (z_ref < d.ub - tol))] += 1
+        assert worst <= 1e-9, f"{name}: QP differs by {worst:.3g}"
+        assert seen[1:5].sum() >= 50 and seen[5:].sum() >= 20, f"{name}: free moves {seen}"

@@ -40,10 +40,16 @@ typedef double mpcgen_real;
 #define cfg_chol_solve qdrone2_chol_solve
 #define cfg_clip_plan qdrone2_clip_plan
 #define cfg_col_axpy qdrone2_col_axpy
+#define cfg_complement_direction qdrone2_complement_direction
+#define cfg_complement_point qdrone2_complement_point
 #define cfg_controller qdrone2_controller
 #define cfg_dual_step qdrone2_dual_step
+#define cfg_factor_list qdrone2_factor_list
 #define cfg_forward qdrone2_forward
+#define cfg_free_set qdrone2_free_set
+#define cfg_free_solve qdrone2_free_solve
 #define cfg_gradient qdrone2_gradient
+#define cfg_list_remove qdrone2_list_remove
 #define cfg_m qdrone2_m
 #define cfg_most_violated qdrone2_most_violated
 #define cfg_multipliers qdrone2_multipliers
@@ -106,6 +112,8 @@ typedef struct {
                                   Dt [nu * ny] if has_d, WN [nz * ny] row-major if has_wn */
     const mpcgen_real *M;      /* [nz * nz] or [nz (nz + 1) / 2] inverse Hessian: M[i][j] at
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
+    const mpcgen_real *H;      /* [nz * nz] the Hessian, full and row-major (speed route; 0 on
+                                  the size route): the complement form of sets with few free */
     const mpcgen_real *bounds; /* [4 nu] default bounds: lb, ub, then lbt = lb - TOL (1 + |lb|)
                                   (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;

@@ -114,6 +114,7 @@ static void cmd_qp(void)
     b.map = map;
     read_m(b.nz, b.packed, M);
     b.M = M;
+    b.H = 0;
     for (i = 0; i < 4 * b.nu; ++i) {
         bounds[i] = next();
     }
@@ -164,6 +165,7 @@ static void cmd_seq(void)
     b.map = map;
     read_m(b.nz, b.packed, M);
     b.M = M;
+    b.H = 0;
     for (i = 0; i < 4 * b.nu; ++i) {
         bounds[i] = next();
     }
@@ -225,6 +227,7 @@ static void cmd_unc(void)
     b.grad = grad;
     read_m(b.nz, 1, M);
     b.M = M;
+    b.H = 0;
     np += nx_all + b.N * ny_all;
     for (i = 0; i < np; ++i) {
         p[i] = next();
