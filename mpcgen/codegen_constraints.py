@@ -45,6 +45,34 @@ def _vec(prec, values, per_line: int = 6) -> str:
     return "{\n" + ",\n".join("    " + ln for ln in lines) + "\n}"
 
 
+def rollout_pays(data: LawData) -> bool:
+    """Whether the solver's scan evaluates the rows of predicted states from a rollout of the
+    model (N nx (nx + nu) + m nx products per scan) rather than over their spans of G (the
+    spans' total length, O(N²)): when the spans take more than twice the rollout's products
+    (its short loops over nx cost more per product than the spans' dot products in four
+    partial sums)."""
+    s, rows = data.spec, data.rows
+    state_rows = rows.step >= 0
+    if not np.any(state_rows):
+        return False
+    Gm = rows.G[:, :data.nz]
+    spans = sum(int(nz[-1] - nz[0] + 1) for nz in (np.flatnonzero(Gm[r]) for r in
+                                                  np.flatnonzero(state_rows)) if nz.size)
+    return spans > 2 * (s.N * s.nx * (s.nx + s.nu) + rows.m * s.nx)
+
+
+def _packed(M: np.ndarray) -> tuple[list[int], np.ndarray]:
+    """Each row's span of nonzero entries, row after row, and per row its first and one past
+    its last nonzero column and its offset in the packed array."""
+    span, packed = [], []
+    for r in range(M.shape[0]):
+        nzr = np.flatnonzero(M[r])
+        c0, c1 = (int(nzr[0]), int(nzr[-1]) + 1) if nzr.size else (0, 0)
+        span += [c0, c1, sum(v.size for v in packed)]
+        packed.append(M[r, c0:c1])
+    return span, (np.concatenate(packed) if any(v.size for v in packed) else np.zeros(1))
+
+
 def general_terms(data: LawData) -> tuple[str, list[str]]:
     """For the header's comment: the cost's extra terms, and the constraints paragraphs."""
     s = data.spec
@@ -113,7 +141,8 @@ def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> s
         outputs=", ".join(lab["outputs"]),
         setter_protos="\n".join(protos) + ("\n" if protos else ""),
         real_type=real_type(prec), sp=" " * len(s.name),
-        internal_reals=4 * rows.m + 6 * rows.G.shape[1] + rows.G.shape[1] * (rows.G.shape[1] + 1) // 2,
+        internal_reals=4 * rows.m + 6 * rows.G.shape[1] + rows.G.shape[1] * (rows.G.shape[1] + 1) // 2
+        + ((s.N + 1) * s.nx if rollout_pays(data) else 0),
     )
 
 
@@ -143,13 +172,9 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         if nzs.size:
             sl[r], coef[r] = nzs[0], rows.G[r, nm + nzs[0]]
     hs = 1.0 / (2.0 * rows.slack_weight) if rows.slack_weight.size else np.zeros(1)
-    span, packed = [], []  # per row: first and one past the last nonzero move, its offset
-    for r in range(rows.m):
-        nzr = np.flatnonzero(Gm[r])
-        c0, c1 = (int(nzr[0]), int(nzr[-1]) + 1) if nzr.size else (0, 0)
-        span += [c0, c1, sum(v.size for v in packed)]
-        packed.append(Gm[r, c0:c1])
-    Gp = np.concatenate(packed) if any(v.size for v in packed) else np.zeros(1)
+    span, Gp = _packed(Gm)
+    roll = rollout_pays(data)
+    uspan, Up = _packed(rows.U)
     first = {k: int(np.flatnonzero(rows.kind == k)[0]) if np.any(rows.kind == k) else 0
              for k in (1, 2)}
     p, P = s.name, s.name.upper()
@@ -168,6 +193,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         f"#define CTL_K0(i) {f'{p}_k0[i]' if has_k0 else 'CTL_ZERO'}",
         f"#define CTL_TRACK {int(tp is not None)} /* the reference's share by the tracking pass */",
         f"#define CTL_NT {tp.n if tp is not None else nx}",
+        f"#define CTL_XS_REALS {(s.N + 1) * nx if roll else 0} /* predicted states of the scan */",
     ]
     template = (templates / "controller_general.c").read_text()
     names = template_names(template, "ctl", macros_defined("\n".join(config)))
@@ -191,12 +217,16 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         f"({data.nz} x {K.shape[1]}) */",
         f"{real} {p}_K[{K.size}] = {_vec(prec, K.T)};",
     ]
+    if tp is not None or roll:
+        parts += [
+            "/* the model x+ = A x + B u (row-major) of the tracking pass and the rows' rollout */",
+            f"{real} {p}_ta[{data.model.A.size}] = {_vec(prec, data.model.A)};",
+            f"{real} {p}_tb[{data.model.B.size}] = {_vec(prec, data.model.B)};",
+        ]
     if tp is not None:
         parts += [
-            "/* the tracking pass (mpcgen/tracking.py): A, B (row-major), per move K_i (NU x NT)",
-            " * and H_i (NU x NU), C'Q and C'Q + P S (NX x NY), and the first move's row of K_w */",
-            f"{real} {p}_ta[{tp.A.size}] = {_vec(prec, tp.A)};",
-            f"{real} {p}_tb[{tp.B.size}] = {_vec(prec, tp.B)};",
+            "/* the tracking pass (mpcgen/tracking.py): per move K_i (NU x NT) and H_i (NU x NU),",
+            " * C'Q and C'Q + P S (NX x NY), and the first move's row of K_w */",
             f"{real} {p}_tk[{tp.K.size}] = {_vec(prec, tp.K)};",
             f"{real} {p}_th[{tp.Hinv.size}] = {_vec(prec, tp.Hinv)};",
             f"{real} {p}_tq[{tp.CQ.size}] = {_vec(prec, tp.CQ)};",
@@ -222,8 +252,18 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         *([f"{real} {p}_off[{rows.m}] = {_vec(prec, rows.off)};"] if s.y_min is not None else []),
         f"{real} {p}_E[{rows.E.size}] = {_vec(prec, rows.E)};",
         f"static const int {p}_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
+        *([
+            "/* the rows from the predicted states x_i (from x = 0): G_r z = cx_r x_{xstep[r]}",
+            " * + the direct entries U_r z (each row's span of them and its offset in U) */",
+            f"static const int {p}_xstep[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.step)}}};",
+            f"{real} {p}_cx[{rows.Xc.size}] = {_vec(prec, rows.Xc)};",
+            f"{real} {p}_U[{Up.size}] = {_vec(prec, Up)};",
+            f"static const int {p}_uspan[{3 * rows.m}] = {{{', '.join(map(str, uspan))}}};",
+        ] if roll else []),
         f"static const {cfg.name}_general {p}_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, {p}_G, "
-        f"{p}_W, {p}_nxt, {p}_slack, {p}_coef, {p}_hs, {p}_span}};",
+        f"{p}_W, {p}_nxt, {p}_slack, {p}_coef, {p}_hs, {p}_span, "
+        + (f"{nx}, {s.nu}, {p}_ta, {p}_tb, {p}_xstep, {p}_cx, {p}_U, {p}_uspan}};" if roll
+           else f"0, {s.nu}, 0, 0, 0, 0, 0, 0}};"),
         "",
         "/*", *comment(
             f"templates/controller_general.c follows verbatim. Its names ctl_X and CTL_X are "

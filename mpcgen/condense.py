@@ -198,6 +198,10 @@ class ConstraintRows:
     slack, whose cost is ρ s²). ``kind`` names the row's group: 0 input, 1 rate, 2 output,
     3 table; ``comp`` the input/output/table row; ``nxt[r]`` the row of the same
     constraint one step later (r itself at its last step), for the shifted warm start.
+    ``step[r]`` is the predicted state a row reads (-1: none, input and rate rows) and each
+    row is ``G[r] = Xc[r] Ψ_step + U[r]`` over the moves (Ψ_0 = 0): ``Xc`` (m, nx) its state
+    coefficients, ``U`` (m, N·nu) its direct dependence on the moves, so that G z can be
+    evaluated from the states x(k+i) predicted from x = 0 by the model.
     """
 
     G: np.ndarray  # (m, nz)
@@ -209,6 +213,9 @@ class ConstraintRows:
     comp: np.ndarray
     nxt: np.ndarray
     slack_weight: np.ndarray  # (n_slack,) ρ of each slack: Hessian entry 2ρ
+    step: np.ndarray | None = None  # (m,) the predicted state each row reads, -1: none
+    Xc: np.ndarray | None = None  # (m, nx)
+    U: np.ndarray | None = None  # (m, N·nu)
 
     @property
     def m(self) -> int:
@@ -237,7 +244,8 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
     m_ = qp.model
     nx, nu, ny, N = m_.nx, m_.nu, m_.ny, qp.N
     nzm = N * nu
-    rows = []  # (G row over moves, slack coefficient or None, E row, off, lo, hi, kind, comp, key)
+    rows = []  # (G row over moves, slack coefficient or None, E row, off, lo, hi, kind, comp, key,
+    #          step, state coefficients or None, direct row over the moves)
 
     def pred(i):  # x(k+i) = P z + Px x + p0
         if i == 0:
@@ -252,7 +260,8 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
 
     for i in range(N):
         for a in range(nu):
-            rows.append((sel(i)[a], None, np.zeros(nx + nu), 0.0, spec.u_min[a], spec.u_max[a], 0, a, (0, a), i))
+            rows.append((sel(i)[a], None, np.zeros(nx + nu), 0.0, spec.u_min[a], spec.u_max[a], 0, a,
+                         (0, a), i, None, sel(i)[a]))
     if spec.du_min is not None:
         for i in range(N):
             D = sel(i) - (sel(i - 1) if i > 0 else 0)
@@ -260,34 +269,44 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
                 e = np.zeros(nx + nu)
                 if i == 0:
                     e[nx + a] = 1.0
-                rows.append((D[a], None, e, 0.0, spec.du_min[a], spec.du_max[a], 1, a, (1, a), i))
+                rows.append((D[a], None, e, 0.0, spec.du_min[a], spec.du_max[a], 1, a, (1, a), i,
+                             None, D[a]))
     if spec.y_min is not None:
         Yx, Yu, Yc = qp.output_prediction()  # with the feedthrough of a model with D
         for i in range(1, N + 1):
             for j in range(ny):
                 r = (i - 1) * ny + j
                 e = np.concatenate([-Yx[r], np.zeros(nu)])
-                rows.append((Yu[r], None, e, -Yc[r], spec.y_min[j], spec.y_max[j], 2, j, (2, j), i))
+                direct = np.zeros(nzm)
+                if m_.D is not None:
+                    k = min(i, N - 1)
+                    direct[k * nu:(k + 1) * nu] = m_.D[j]
+                rows.append((Yu[r], None, e, -Yc[r], spec.y_min[j], spec.y_max[j], 2, j, (2, j), i,
+                             m_.C[j], direct))
     n_slack = 0
     weights = []
     for t, c in enumerate(spec.constraints):
         for i in c.steps:
             P, Px, p0 = pred(i)
-            Gm = c.Ax @ P + (c.Au @ sel(i) if i < N else 0.0)  # Au = 0 on step N (config)
+            Gu = c.Au @ sel(i) if i < N else np.zeros((c.Ax.shape[0], nzm))  # Au = 0 on step N
+            Gm = c.Ax @ P + Gu
             for r in range(c.Ax.shape[0]):
                 e = np.concatenate([-(c.Ax @ Px)[r], np.zeros(nu)])
                 off = -(c.Ax @ p0)[r]
                 key = (3, t, r)
+                more = (c.Ax[r], Gu[r])
                 if c.soft is None:
-                    rows.append((Gm[r], None, e, off, c.lb[r], c.ub[r], 3, r, key, i))
+                    rows.append((Gm[r], None, e, off, c.lb[r], c.ub[r], 3, r, key, i, *more))
                     continue
                 s = n_slack
                 n_slack += 1
                 weights.append(c.soft)
                 if np.isfinite(c.ub[r]):
-                    rows.append((Gm[r], (s, -1.0), e, off, -np.inf, c.ub[r], 3, r, key + (1,), i))
+                    rows.append((Gm[r], (s, -1.0), e, off, -np.inf, c.ub[r], 3, r, key + (1,), i,
+                                 *more))
                 if np.isfinite(c.lb[r]):
-                    rows.append((Gm[r], (s, 1.0), e, off, c.lb[r], np.inf, 3, r, key + (-1,), i))
+                    rows.append((Gm[r], (s, 1.0), e, off, c.lb[r], np.inf, 3, r, key + (-1,), i,
+                                 *more))
     m = len(rows)
     G = np.zeros((m, nzm + n_slack))
     for k, row in enumerate(rows):
@@ -302,4 +321,7 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
         off=np.array([r[3] for r in rows], float), lo_base=np.array([r[4] for r in rows], float),
         hi_base=np.array([r[5] for r in rows], float), kind=np.array([r[6] for r in rows], int),
         comp=np.array([r[7] for r in rows], int), nxt=nxt, slack_weight=np.array(weights, float),
+        step=np.array([-1 if r[10] is None else r[9] for r in rows], int).reshape(m),
+        Xc=np.array([np.zeros(nx) if r[10] is None else r[10] for r in rows]).reshape(m, nx),
+        U=np.array([r[11] for r in rows]).reshape(m, nzm),
     )

@@ -7,7 +7,8 @@
  * NAME_NX); its configuration, defined in NAME.c: CTL_FABS, CTL_ZERO, CTL_ONE, CTL_TOL,
  * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y, CTL_K0(i), and CTL_TRACK
  * (1: the reference's share of the plan by the tracking pass, over CTL_NT states, from the
- * data ctl_ta, ctl_tb, ctl_tk, ctl_th, ctl_tq, ctl_tn, ctl_kw1; 0: the dense K over w).
+ * data ctl_ta, ctl_tb, ctl_tk, ctl_th, ctl_tq, ctl_tn, ctl_kw1; 0: the dense K over w) and
+ * CTL_XS_REALS (the solver's scratch for the predicted states, (N + 1) NX or 0).
  *
  * Rows (mpcgen/condense.py, ConstraintRows): input bounds (move i, input a: row i NU + a),
  * then rate bounds (from CTL_ROW_DU, same order), output bounds (from CTL_ROW_Y: step i =
@@ -31,7 +32,8 @@
 #define CTL_WS_HI(ws) (CTL_WS_LO(ws) + CTL_NC)             /* [NC] */
 #define CTL_WS_LOT(ws) (CTL_WS_HI(ws) + CTL_NC)            /* [NC] the same, widened */
 #define CTL_WS_HIT(ws) (CTL_WS_LOT(ws) + CTL_NC)           /* [NC] */
-#define CTL_WS_REALS (4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2)
+#define CTL_WS_XS(ws) (CTL_WS_HIT(ws) + CTL_NC)            /* [CTL_XS_REALS] predicted states */
+#define CTL_WS_REALS (4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2 + CTL_XS_REALS)
 /* NAME.h's internal_r holds exactly that (a negative array size if not) */
 typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal_r)
                                == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
@@ -405,7 +407,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     s.bounds = 0;
     status = cfg_general_qp(&ctl_rowqp, CTL_WS_LO(ws), CTL_WS_HI(ws), CTL_WS_LOT(ws),
                             CTL_WS_HIT(ws), CTL_WS_ACT(ws), CTL_WS_ZS(ws), ws->max_iter,
-                            ws->warm_start, &iters, &s);
+                            ws->warm_start, &iters, &s, CTL_WS_XS(ws));
     if (status == CTL_INFEASIBLE || status == CTL_NUMERICAL_ERROR) {
         if (status == CTL_NUMERICAL_ERROR) {
             ctl_reset(ws);

@@ -51,6 +51,50 @@ static mpcgen_real cfg_grow(const cfg_general *g, int r, const mpcgen_real *z)
     return sr >= 0 ? d + g->coef[r] * z[g->nm + sr] : d;
 }
 
+/* The states predicted from x = 0 by the moves z: x_i at xs + i nx, i = 0..nm / nu. */
+static void cfg_rollout(const cfg_general *g, const mpcgen_real *z, mpcgen_real *xs)
+{
+    const int nx = g->nx, nu = g->nu, n = g->nm / g->nu;
+    int i, j, l;
+    for (j = 0; j < nx; ++j) {
+        xs[j] = CFG_ZERO;
+    }
+    for (i = 0; i < n; ++i, xs += nx, z += nu) {
+        for (j = 0; j < nx; ++j) {
+            const mpcgen_real *Aj = g->A + j * nx, *Bj = g->B + j * nu;
+            mpcgen_real acc = CFG_ZERO;
+            for (l = 0; l < nx; ++l) {
+                acc += Aj[l] * xs[l];
+            }
+            for (l = 0; l < nu; ++l) {
+                acc += Bj[l] * z[l];
+            }
+            xs[nx + j] = acc;
+        }
+    }
+}
+
+/* G_r z from the predicted states xs of z (cfg_rollout): O(nx) per row, where the row's
+ * span of G is up to nm long. */
+static mpcgen_real cfg_grow_x(const cfg_general *g, int r, const mpcgen_real *z,
+                              const mpcgen_real *xs)
+{
+    const int sr = g->slack[r], st = g->xstep[r], c0 = g->uspan[3 * r], c1 = g->uspan[3 * r + 1];
+    const mpcgen_real *U = g->U + g->uspan[3 * r + 2] - c0;
+    mpcgen_real d = CFG_ZERO;
+    int i;
+    for (i = c0; i < c1; ++i) {
+        d += U[i] * z[i];
+    }
+    if (st >= 0) {
+        const mpcgen_real *c = g->cx + r * g->nx, *x = xs + st * g->nx;
+        for (i = 0; i < g->nx; ++i) {
+            d += c[i] * x[i];
+        }
+    }
+    return sr >= 0 ? d + g->coef[r] * z[g->nm + sr] : d;
+}
+
 /* out -= alpha W_r' (the row's column of M G'): dense over the moves, one slack entry. */
 static void cfg_wsub(const cfg_general *g, int r, mpcgen_real alpha, mpcgen_real *out)
 {
@@ -173,7 +217,8 @@ static void cfg_gpoint(const cfg_general *g, const cfg_scratch *s, int k, const 
 
 int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_real *hi,
                    const mpcgen_real *lot, const mpcgen_real *hit, signed char *active,
-                   mpcgen_real *z, int max_iter, int warm, int *iters, const cfg_scratch *s)
+                   mpcgen_real *z, int max_iter, int warm, int *iters, const cfg_scratch *s,
+                   mpcgen_real *xs)
 {
     const int n = g->nz, m = g->m;
     int i, j, r, k = 0, iter = 0, capped = 0, fresh = 0;
@@ -220,9 +265,12 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
     for (;;) {
         int q = -1, sq = 0;
         mpcgen_real worst = CFG_ZERO, bq, t_acc = CFG_ZERO;
+        if (g->nx > 0) {
+            cfg_rollout(g, z, xs);
+        }
         for (r = 0; r < m; ++r) { /* the most violated inactive row */
             if (active[r] == 0) {
-                const mpcgen_real v = cfg_grow(g, r, z);
+                const mpcgen_real v = g->nx > 0 ? cfg_grow_x(g, r, z, xs) : cfg_grow(g, r, z);
                 const mpcgen_real up = v - hit[r], dn = lot[r] - v;
                 if (up > worst) {
                     worst = up; q = r; sq = 1;

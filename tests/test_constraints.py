@@ -24,6 +24,7 @@ import pytest
 from helpers import random_controller_toml
 from mpcgen.build import STRICT_CFLAGS
 from mpcgen.codegen import generate
+from mpcgen.codegen_constraints import rollout_pays
 from mpcgen.config import ConfigError, parse
 from mpcgen.laws import INFEASIBLE, law_data, python_laws
 from mpcgen.reference import BoxQP, GeneralQP, kkt_residual_general
@@ -118,10 +119,27 @@ def fly(ctl, law, rng, steps: int):
 def test_random_general_controllers_agree_with_reference(seed, tmp_path):
     rng = np.random.default_rng(seed)
     cfg = parse(general_config(rng, [f"g{seed}_{k}" for k in range(2)]))
+    _agree(cfg, rng, tmp_path)
+
+
+@pytest.mark.parametrize("seed", [4])
+def test_long_horizon_controllers_scan_rows_by_rollout_and_agree(seed, tmp_path):
+    """At N = 60 the solver's scan evaluates the state rows from the predicted states (the
+    rollout pays there), and the plans still equal the reference's."""
+    rng = np.random.default_rng(seed)
+    raw = general_config(rng, [f"l{seed}_{k}" for k in range(2)])
+    for t in raw["controllers"].values():
+        t["N"] = 60
+    cfg = parse(raw)
+    assert all(rollout_pays(law_data(s, None)) for s in cfg.controllers.values())
+    _agree(cfg, rng, tmp_path, steps=60)
+
+
+def _agree(cfg, rng, tmp_path, steps: int = 150):
     mod = compile_config(cfg, tmp_path)
     laws = python_laws(cfg)
     for name, ctl in c_controllers(mod, cfg).items():
-        worst, share, infeasible, mismatched = fly(ctl, laws[name], rng, 150)
+        worst, share, infeasible, mismatched = fly(ctl, laws[name], rng, steps)
         s = cfg.controllers[name]
         what = f"{name} (nx {s.nx}, nu {s.nu}, ny {s.ny}, N {s.N}, rows {laws[name].data.rows.m})"
         assert worst <= TOL, f"{what}: plan differs by {worst:.3g}"

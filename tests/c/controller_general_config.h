@@ -39,7 +39,7 @@ typedef struct {
     int warm_start;
     signed char internal_c[CTL_NC];
     int internal_i[CTL_NV];
-    mpcgen_real internal_r[4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2];
+    mpcgen_real internal_r[4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2 + 3];
 } ctl_workspace;
 
 /* the configuration NAME.c defines */
@@ -54,6 +54,9 @@ typedef struct {
 #define CTL_ROW_DU 2
 #define CTL_ROW_Y 4
 #define CTL_K0(i) CTL_ZERO
+#define CTL_TRACK 0
+#define CTL_NT 1
+#define CTL_XS_REALS 3 /* (N + 1) NX: the rows' values from the predicted states */
 
 /* NAME.c's data: K over [x; w; ud; u_prev], rows u0, u1, du0, du1, y1, y2 */
 const mpcgen_real ctl_u_min[CTL_NU] = {-1.0};
@@ -72,7 +75,16 @@ static const mpcgen_real ctl_hi0[6] = {1, 1, 0.5, 0.5, 2, 2};
 static const mpcgen_real ctl_off[6] = {0, 0, 0, 0, 0, 0};
 static const mpcgen_real ctl_E[12] = {0, 0, 0, 0, 0, 1, 0, 0, -0.9, 0, -0.81, 0};
 static const int ctl_nxt[6] = {1, 1, 3, 3, 5, 5};
+/* the same rows from the predicted states: y1, y2 are 0.1 x1, 0.1 x2 with x_{i+1} = 2 x_i + u_i
+ * from x = 0 (G rows 0.1 and 0.2, 0.1); the other rows are direct (compile-only data) */
+static const mpcgen_real ctl_A[1] = {2.0};
+static const mpcgen_real ctl_B[1] = {1.0};
+static const int ctl_xstep[6] = {-1, -1, -1, -1, 1, 2};
+static const mpcgen_real ctl_cx[6] = {0, 0, 0, 0, 0.1, 0.1};
+static const mpcgen_real ctl_U[4] = {1, 1, 1, -1};
+static const int ctl_uspan[18] = {0, 1, 0, 1, 2, 1, 0, 1, 2, 0, 2, 3, 0, 0, 4, 0, 0, 4};
 static const cfg_general ctl_rowqp = {2, 2, 6, ctl_G, ctl_W, ctl_nxt, ctl_slack, ctl_coef, ctl_hs,
-                                      ctl_span};
+                                      ctl_span, 1, 1, ctl_A, ctl_B, ctl_xstep, ctl_cx, ctl_U,
+                                      ctl_uspan};
 
 #endif
