@@ -53,6 +53,7 @@ import numpy as np
 from mpcgen.config import Config, ConfigError
 from mpcgen.models import continuous_model
 
+from .latency import LatencyEstimator
 from .plant import rotation
 from .scenarios import Scenario
 from .sensors import _ticks
@@ -230,6 +231,15 @@ class FlightStack(Stepper):
             self._acc_buf[name] = [np.zeros(3)] * (n + 1)
             if name == self.xy.name:
                 self._h_obs, self._r_buf = h, [0.0] * n
+        self.latency = None  # the online latency estimate (sim.estimate_latency)
+        self._hist, self._delay_due = {}, {}
+        xy_obs = self.cfg.controllers[self.xy.name].observer
+        if self.cfg.sim.estimate_latency and self.xy.name in self.observers and xy_obs.delay is None:
+            h = 1.0 / (xy_obs.rate if xy_obs.rate is not None else self.cfg.sim.mocap_rate)
+            self.latency = LatencyEstimator(h, len(self._acc_buf[self.xy.name]) - 1,
+                                            int(round(xy_obs.max_delay / h)))
+            self._hist = {n: [(np.zeros(3), 0.0)] * (self.latency.max_lag + 1)
+                          for n in self.observers if n != self.att.name}
 
     @staticmethod
     def _model_state(spec, meas: Measurements) -> np.ndarray:
@@ -278,8 +288,11 @@ class FlightStack(Stepper):
         """One observer step: the latest frame (if new), the delayed accelerometer, the input
         actually applied."""
         ob, spec, s = self.observers[name], self.cfg.controllers[name], self.meas
+        acc_now = self._world_accel()
+        if name in self._hist:
+            self._follow_latency(name, acc_now)
         buf = self._acc_buf[name]
-        buf.append(self._world_accel())
+        buf.append(acc_now)
         buf.pop(0)
         acc = buf[0]
         lab = spec.labels
@@ -309,6 +322,25 @@ class FlightStack(Stepper):
         if status < 0:  # a bad frame: rejected, then predicted through
             ob.update(np.array(y, float), False, np.array(u, float))
         return None, int(status), None
+
+    def _follow_latency(self, name: str, acc_now: np.ndarray) -> None:
+        """``sim.estimate_latency``: the x-y observer's step feeds the latency estimate; a
+        changed estimate becomes the delay of every motion-capture observer at its next step,
+        with its accelerometer (and the yaw's rate) buffers re-cut from the recent samples."""
+        hist = self._hist[name]
+        k = self._delay_due.pop(name, None)
+        if k is not None and self.observers[name].set_delay(k) >= 0:
+            self._acc_buf[name] = [a for a, _ in hist[len(hist) - k - 1:]]
+            if name == self.xy.name:
+                self._r_buf = [r for _, r in hist[len(hist) - k:]] if k else []
+        hist.append((acc_now, float(self.meas.rates[2])))
+        hist.pop(0)
+        if name == self.xy.name:
+            s = self.meas
+            lag = self.latency.step(acc_now, np.asarray(s.position, float),
+                                    s.frame != self._frame_seen[name])
+            if lag != len(self._acc_buf[name]) - 1:
+                self._delay_due.update({n: lag for n in self._hist})
 
     def _feedforward(self, spec, t: float) -> np.ndarray:
         """The input target: the input that holds the controller's model on the reference at

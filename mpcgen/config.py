@@ -126,6 +126,7 @@ class SimSettings:
     preview: bool = True  # references over the horizon from the trajectory's known future
     attitude_reference: str = "planned"  # "planned" (x-y MPC's planned moves) or "held"
     input_feedforward: bool = True  # the MPCs' input target follows the trajectory's steady input
+    estimate_latency: bool = False  # the MPC stack learns the mocap latency in flight
     takeoff_altitude: float = 1.0  # m; the helix (66) is flown around it
     lemniscate_altitude: float = 1.0  # m; (67) gives no z
     seed: int = 0
@@ -235,6 +236,7 @@ class ObserverSpec:
     max_std: float  # an output's std above this marks the estimate unreliable
     gate_reset: int  # after this many gated frames in a row, the next frame is accepted
     max_delay: float = 0.25  # s, the longest delay the C's input buffer holds (set at run time)
+    initial_std: np.ndarray | None = None  # (ns,): added to the initial covariance's diagonal
 
     @property
     def nb(self) -> int:

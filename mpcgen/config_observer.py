@@ -14,7 +14,7 @@ from .config_readers import _check_keys, _finite_number, _integer, _positive, _w
 
 _OBSERVER_KEYS = {
     "disturbance", "rate", "delay", "derivative_of", "derivative_bias", "process_noise",
-    "measurement_noise", "gate", "max_std", "gate_reset", "max_delay",
+    "measurement_noise", "gate", "max_std", "gate_reset", "max_delay", "initial_std",
 }
 
 
@@ -58,5 +58,14 @@ def observer_spec(key: str, t: Any, nx: int, nu: int, ny: int) -> ObserverSpec:
     max_delay = _finite_number(f"{key}.max_delay", t.get("max_delay", 0.25))
     if not 0 <= max_delay <= 1.0:
         raise ConfigError(f"{key}.max_delay", max_delay, "a delay in [0, 1] s")
+    init = None
+    if "initial_std" in t:
+        v = t["initial_std"]
+        if not isinstance(v, list) or len(v) != ns:
+            raise ConfigError(f"{key}.initial_std", v, f"a list of {ns} standard deviations (one per "
+                              "observer state: the model's, the disturbances, the biases)")
+        init = np.array([_finite_number(f"{key}.initial_std[{i}]", x) for i, x in enumerate(v)])
+        if np.any(init < 0):
+            raise ConfigError(f"{key}.initial_std", v, "standard deviations >= 0")
     return ObserverSpec(dist, nd, rate, delay, tuple(der), bias, Qw, Rv, gate, max_std, gate_reset,
-                        max_delay)
+                        max_delay, init)

@@ -90,6 +90,7 @@ class ObserverDesign:
     V: np.ndarray  # measurement noise (nm, nm)
     P_prior: np.ndarray  # steady-state prior covariance (the DARE's solution)
     P_post: np.ndarray  # steady-state posterior covariance
+    P_init: np.ndarray  # covariance at reset: P_post plus diag(observer.initial_std^2)
     L: np.ndarray  # steady-state gain (ns, nm)
     T: np.ndarray  # (nu, nd) target shift
     Cy: np.ndarray  # (ny, ns): the model outputs of the observer state (for ystd)
@@ -98,6 +99,11 @@ class ObserverDesign:
     def ns(self) -> int:
         """Observer states (model states, disturbances, biases)."""
         return self.Ao.shape[0]
+
+    @property
+    def init_transient(self) -> bool:
+        """Whether the filter starts away from its steady state (``observer.initial_std``)."""
+        return bool(np.any(self.P_init != self.P_post))
 
     @property
     def nm(self) -> int:
@@ -184,6 +190,8 @@ def design(spec: ControllerSpec, model: LinearModel, rate: float, delay: float) 
         spec=spec, h=h, delay_steps=int(round(delay / h)),
         max_delay_steps=max(int(round(delay / h)), int(round(obs.max_delay / h))), Ao=dm.A, Bo=dm.B, co=dm.c,
         Cm=Cm, Dm=Dm, em=em, W=W, V=V, P_prior=P, P_post=0.5 * (P_post + P_post.T), L=L,
+        P_init=0.5 * (P_post + P_post.T) + (np.diag(obs.initial_std ** 2) if obs.initial_std is not None
+                                              else 0.0),
         T=target_shift(model, obs), Cy=Cy,
     )
 
@@ -209,12 +217,12 @@ class PythonObserver:
         self.xd = np.zeros(d.ns)
         if x0 is not None:
             self.xd[: d.spec.nx_model] = np.ravel(x0)
-        self.P = d.P_post.copy()
+        self.P = d.P_init.copy()
         # applied inputs, oldest first; as if u_ref had been applied before
         self.ubuf = np.tile(np.asarray(d.spec.u_ref, float), (d.max_delay_steps + 1, 1))
         self.delay = d.delay_steps
         self.gated = 0
-        self.steady = True
+        self.steady = not d.init_transient
         self.x = self._now()
 
     def set_delay(self, steps: int) -> int:

@@ -75,6 +75,8 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
         f"#define CTL_OBS_MAX_STD {lit(min(o.max_std, 1e30))}",
         f"#define CTL_OBS_STEADY_TOL {lit(STEADY_TOL * float(np.abs(d.P_post).max()))} "
         "/* |P - P0| entry by entry: the steady state again */",
+        f"#define CTL_OBS_INIT_TRANSIENT {int(d.init_transient)} "
+        "/* 1: init starts the full filter at Pi (observer.initial_std) */",
     ]
     template = (TEMPLATES / "observer.c").read_text()
     names = template_names(template, "ctl", macros_defined("\n".join(config)))
@@ -94,6 +96,8 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
         arr("W", d.W, "W: process noise covariance per step"),
         arr("V", d.V, "V: measurement noise covariance"),
         arr("P0", d.P_post, "P0: steady-state posterior covariance (discrete Riccati equation)"),
+        *([arr("Pi", d.P_init, "Pi: covariance at init (P0 plus observer.initial_std squared)")]
+          if d.init_transient else []),
         arr("Pp", d.P_prior, "Pp: steady-state prior covariance"),
         arr("L", d.L, f"L ({d.ns} x {d.nm}): steady-state gain"),
         arr("Sss", np.diag(d.Cm @ d.P_prior @ d.Cm.T + d.V), "Sss: steady-state innovation variances"),

@@ -87,13 +87,17 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
         o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+#if CTL_OBS_INIT_TRANSIENT
+        o->P[i] = ctl_obs_Pi[i]; /* an uncertain start: the full filter until near P0 */
+#else
         o->P[i] = ctl_obs_P0[i];
+#endif
     }
     for (i = 0; i < (CTL_OBS_MAX_DELAY + 1) * CTL_OBS_NU; ++i) {
         o->ubuf[i] = ctl_obs_u0[i % CTL_OBS_NU]; /* as if u_ref had been applied */
     }
     o->gated = 0;
-    o->steady = 1;
+    o->steady = !CTL_OBS_INIT_TRANSIENT;
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);

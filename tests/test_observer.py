@@ -239,8 +239,44 @@ def test_observer_config_errors():
     """Bad observer keys are one-line config errors naming the key."""
     for key, value, pat in (("disturbance", "state", "disturbance"), ("gate", -1.0, "gate"),
                             ("derivative_of", [5], "derivative_of"), ("delay", 2.0, "delay"),
-                            ("process_noise", [1.0], "process_noise"), ("bogus", 1, "bogus")):
+                            ("process_noise", [1.0], "process_noise"), ("bogus", 1, "bogus"),
+                            ("initial_std", [1.0], r"initial_std.*3 standard"),
+                            ("initial_std", [0.0, -1.0, 0.0], "initial_std"),
+                            ("initial_std", [0.0, "a", 0.0], r"initial_std\[1\]")):
         raw = copy.deepcopy(_double_integrator())
         raw["controllers"]["di"]["observer"][key] = value
         with pytest.raises(ConfigError, match=pat):
             parse(raw, name="di")
+
+
+def test_initial_uncertainty_runs_the_full_filter_from_it():
+    """Given observer.initial_std on the load of a double integrator, the observer starts at
+    P_post + diag(std^2) off its steady state, and its first corrections equal a Kalman filter
+    written out here (predict, gain, Joseph update) from that covariance; it returns to the
+    steady-state filter once its covariance is back near P_post."""
+    raw = copy.deepcopy(_double_integrator())
+    raw["controllers"]["di"]["observer"]["initial_std"] = [0.0, 0.0, 3.0]
+    cfg = parse(raw, name="di")
+    d = observer_designs(cfg)["di"]
+    ob = python_laws(cfg)["di"].observer
+    ob.reset(np.zeros(2))
+    assert not ob.steady
+    P = d.P_post + np.diag([0.0, 0.0, 9.0])
+    assert np.allclose(ob.P, P, rtol=1e-15, atol=0)
+    s = np.zeros(3)
+    rng = np.random.default_rng(3)
+    for k in range(5):
+        y, u = 1e-3 * rng.normal(size=1), rng.normal(size=1)  # within the gate
+        ob.update(y, True, u)
+        s = d.Ao @ s + d.Bo @ u + d.co
+        P = d.Ao @ P @ d.Ao.T + d.W
+        S = d.Cm @ P @ d.Cm.T + d.V
+        K = P @ d.Cm.T @ np.linalg.inv(S)
+        s = s + K @ (y - d.Cm @ s - d.Dm @ u - d.em)
+        IKC = np.eye(3) - K @ d.Cm
+        P = IKC @ P @ IKC.T + K @ d.V @ K.T
+        assert np.allclose(ob.x, s, rtol=1e-10, atol=1e-12), k
+        assert np.allclose(ob.P, P, rtol=1e-10, atol=1e-15), k
+    for _ in range(5000):
+        ob.update(np.zeros(1), True, np.zeros(1))
+    assert ob.steady and np.array_equal(ob.P, d.P_post)
