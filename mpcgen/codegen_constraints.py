@@ -172,6 +172,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         if nzs.size:
             sl[r], coef[r] = nzs[0], rows.G[r, nm + nzs[0]]
     hs = 1.0 / (2.0 * rows.slack_weight) if rows.slack_weight.size else np.zeros(1)
+    srr = np.einsum("ij,ij->i", Gm, W) + np.where(sl >= 0, coef ** 2 * hs[np.maximum(sl, 0)], 0.0)
+    rscale = 1.0 / np.sqrt(np.maximum(srr, np.finfo(float).tiny))
     span, Gp = _packed(Gm)
     roll = rollout_pays(data)
     uspan, Up = _packed(rows.U)
@@ -252,6 +254,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         *([f"{real} {p}_off[{rows.m}] = {_vec(prec, rows.off)};"] if s.y_min is not None else []),
         f"{real} {p}_E[{rows.E.size}] = {_vec(prec, rows.E)};",
         f"static const int {p}_nxt[{rows.m}] = {{{', '.join(str(int(v)) for v in rows.nxt)}}};",
+        "/* each row's 1 / sqrt(S_rr), S = G M G' (the scan's violations in M's metric) */",
+        f"{real} {p}_rscale[{rows.m}] = {_vec(prec, rscale)};",
         *([
             "/* the rows from the predicted states x_i (from x = 0): G_r z = cx_r x_{xstep[r]}",
             " * + the direct entries U_r z (each row's span of them and its offset in U) */",
@@ -262,8 +266,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         ] if roll else []),
         f"static const {cfg.name}_general {p}_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, {p}_G, "
         f"{p}_W, {p}_nxt, {p}_slack, {p}_coef, {p}_hs, {p}_span, "
-        + (f"{nx}, {s.nu}, {p}_ta, {p}_tb, {p}_xstep, {p}_cx, {p}_U, {p}_uspan}};" if roll
-           else f"0, {s.nu}, 0, 0, 0, 0, 0, 0}};"),
+        + (f"{nx}, {s.nu}, {p}_ta, {p}_tb, {p}_xstep, {p}_cx, {p}_U, {p}_uspan, " if roll
+           else f"0, {s.nu}, 0, 0, 0, 0, 0, 0, ") + f"{p}_rscale}};",
         "",
         "/*", *comment(
             f"templates/controller_general.c follows verbatim. Its names ctl_X and CTL_X are "

@@ -96,12 +96,18 @@ static mpcgen_real cfg_grow_x(const cfg_general *g, int r, const mpcgen_real *z,
 }
 
 /* out -= alpha W_r' (the row's column of M G'): dense over the moves, one slack entry. */
-static void cfg_wsub(const cfg_general *g, int r, mpcgen_real alpha, mpcgen_real *out)
+static void cfg_wsub(const cfg_general *g, int r, mpcgen_real alpha, mpcgen_real *restrict out)
 {
-    const mpcgen_real *Wr = g->W + r * g->nm;
-    const int sr = g->slack[r];
+    const mpcgen_real *restrict Wr = g->W + r * g->nm;
+    const int sr = g->slack[r], n = g->nm;
     int i;
-    for (i = 0; i < g->nm; ++i) {
+    for (i = 0; i + 4 <= n; i += 4) { /* four at a time: fewer loop steps (and vector pairs) */
+        out[i] -= alpha * Wr[i];
+        out[i + 1] -= alpha * Wr[i + 1];
+        out[i + 2] -= alpha * Wr[i + 2];
+        out[i + 3] -= alpha * Wr[i + 3];
+    }
+    for (; i < n; ++i) {
         out[i] -= alpha * Wr[i];
     }
     if (sr >= 0) {
@@ -115,14 +121,10 @@ static int cfg_gchol_append(const cfg_general *g, const cfg_scratch *s, int k, i
     mpcgen_real *row = s->L + CFG_TRI(k);
     const mpcgen_real sqq = cfg_gs(g, q, q);
     mpcgen_real diag = sqq;
-    int j, l;
+    int j;
     for (j = 0; j < k; ++j) {
         const mpcgen_real *rj = s->L + CFG_TRI(j);
-        mpcgen_real acc = cfg_gs(g, s->list[j], q);
-        for (l = 0; l < j; ++l) {
-            acc -= rj[l] * row[l];
-        }
-        row[j] = acc / rj[j];
+        row[j] = (cfg_gs(g, s->list[j], q) - cfg_dot(rj, row, j)) / rj[j];
         diag -= row[j] * row[j];
     }
     if (!(diag > CFG_GPIVOT_TOL * sqq)) {
@@ -171,14 +173,10 @@ static void cfg_gchol_remove(const cfg_scratch *s, int k, int r)
 /* y = L^-1 y in place (forward substitution over the first k rows of the factor). */
 static void cfg_gforward(const cfg_scratch *s, int k, mpcgen_real *y)
 {
-    int i, j;
+    int i;
     for (i = 0; i < k; ++i) {
         const mpcgen_real *ri = s->L + CFG_TRI(i);
-        mpcgen_real acc = y[i];
-        for (j = 0; j < i; ++j) {
-            acc -= ri[j] * y[j];
-        }
-        y[i] = acc / ri[i];
+        y[i] = (y[i] - cfg_dot(ri, y, i)) / ri[i];
     }
 }
 
@@ -212,6 +210,19 @@ static void cfg_gpoint(const cfg_general *g, const cfg_scratch *s, int k, const 
     }
     for (j = 0; j < k; ++j) {
         cfg_wsub(g, s->list[j], s->mult[j], z);
+    }
+}
+
+/* Row r, of value v, becomes the candidate (q, sq) when it is violated by more than worst,
+ * the violation scaled by 1 / sqrt(S_rr). */
+static void cfg_consider(const cfg_general *g, int r, mpcgen_real v, const mpcgen_real *lot,
+                         const mpcgen_real *hit, mpcgen_real *worst, int *q, int *sq)
+{
+    const mpcgen_real up = v - hit[r], dn = lot[r] - v;
+    if (up > CFG_ZERO && up * g->rscale[r] > *worst) {
+        *worst = up * g->rscale[r]; *q = r; *sq = 1;
+    } else if (dn > CFG_ZERO && dn * g->rscale[r] > *worst) {
+        *worst = dn * g->rscale[r]; *q = r; *sq = -1;
     }
 }
 
@@ -265,17 +276,17 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
     for (;;) {
         int q = -1, sq = 0;
         mpcgen_real worst = CFG_ZERO, bq, t_acc = CFG_ZERO;
-        if (g->nx > 0) {
+        if (g->nx > 0) { /* the most violated inactive row (violations in M's metric) */
             cfg_rollout(g, z, xs);
-        }
-        for (r = 0; r < m; ++r) { /* the most violated inactive row */
-            if (active[r] == 0) {
-                const mpcgen_real v = g->nx > 0 ? cfg_grow_x(g, r, z, xs) : cfg_grow(g, r, z);
-                const mpcgen_real up = v - hit[r], dn = lot[r] - v;
-                if (up > worst) {
-                    worst = up; q = r; sq = 1;
-                } else if (dn > worst) {
-                    worst = dn; q = r; sq = -1;
+            for (r = 0; r < m; ++r) {
+                if (active[r] == 0) {
+                    cfg_consider(g, r, cfg_grow_x(g, r, z, xs), lot, hit, &worst, &q, &sq);
+                }
+            }
+        } else {
+            for (r = 0; r < m; ++r) {
+                if (active[r] == 0) {
+                    cfg_consider(g, r, cfg_grow(g, r, z), lot, hit, &worst, &q, &sq);
                 }
             }
         }

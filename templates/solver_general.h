@@ -39,6 +39,7 @@ typedef struct {
     const mpcgen_real *cx;   /* [m * nx] its coefficients */
     const mpcgen_real *U;    /* row r's direct entries uspan[3r] .. uspan[3r+1]-1 at U + uspan[3r+2] */
     const int *uspan;        /* [3 m] */
+    const mpcgen_real *rscale; /* [m] 1 / sqrt(S_rr): the scan compares violations in M's metric */
 } cfg_general;
 
 /* The optimum into z[nz] (s: list, mult, L, tmp, dvec, zdir of nz entries, zunc), sides

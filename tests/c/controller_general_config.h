@@ -83,8 +83,9 @@ static const int ctl_xstep[6] = {-1, -1, -1, -1, 1, 2};
 static const mpcgen_real ctl_cx[6] = {0, 0, 0, 0, 0.1, 0.1};
 static const mpcgen_real ctl_U[4] = {1, 1, 1, -1};
 static const int ctl_uspan[18] = {0, 1, 0, 1, 2, 1, 0, 1, 2, 0, 2, 3, 0, 0, 4, 0, 0, 4};
+static const mpcgen_real ctl_rscale[6] = {1, 1, 1, 1, 1, 1};
 static const cfg_general ctl_rowqp = {2, 2, 6, ctl_G, ctl_W, ctl_nxt, ctl_slack, ctl_coef, ctl_hs,
                                       ctl_span, 1, 1, ctl_A, ctl_B, ctl_xstep, ctl_cx, ctl_U,
-                                      ctl_uspan};
+                                      ctl_uspan, ctl_rscale};
 
 #endif
