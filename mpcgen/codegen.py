@@ -115,7 +115,7 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
                         + (["y_bounds"] if s.y_min is not None else [])
                         + (["u_prev"] if s.general else [])),
         }
-    files.update(render_solver(cfg, prec))  # one solver shared by the config's controllers
+    files.update(render_solver(cfg, prec, datas))  # one solver shared by the config's controllers
     from .observer_codegen import render_observers
 
     obs_files, obs_sizes = render_observers(cfg, prec)

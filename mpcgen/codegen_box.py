@@ -9,7 +9,8 @@ Routes (``optimize`` per controller), each a subclass of :class:`BoxSource`:
 :class:`SpeedRoute` stores per block the gain G = -M [F1 F2 F3] (column-major) and the full
 inverse Hessian M, and generates each block's gain product with compile-time sizes;
 :class:`SizeRoute` stores the Toeplitz gradient data and M's packed lower triangle (about
-half the bytes, at two to three times the instructions) and the first-move rows of G.
+half the bytes, at two to three times the instructions), and forms the explicit first move
+from them too.
 """
 
 from __future__ import annotations
@@ -152,9 +153,11 @@ class BoxSource:
         """The block's opening comment and its index maps."""
         names = ", ".join(self.s.labels["inputs"][a] for a in b.umap)
         nm = f"{self.p}_b{k}"
-        return ["", f"/* Block {k}: inputs {names}; {b.nz} variables. */", f"/* {what} */",
-                f"static const int {nm}_map[{len(maps)}] = {int_vector(maps)};",
-                f"static const {self.itype} {nm}_pmap[{len(b.pmap)}] = {int_vector(b.pmap)};"]
+        out = ["", f"/* Block {k}: inputs {names}; {b.nz} variables. */", f"/* {what} */",
+               f"static const int {nm}_map[{len(maps)}] = {int_vector(maps)};"]
+        if self.optimize == "speed":  # the parameters its gain reads
+            out.append(f"static const {self.itype} {nm}_pmap[{len(b.pmap)}] = {int_vector(b.pmap)};")
+        return out
 
     def block_tail(self, k: int, b: Block, packed: bool) -> list[str]:
         """The block's inverse Hessian and bounds."""
@@ -263,21 +266,17 @@ class SpeedRoute(BoxSource):
 
 
 class SizeRoute(BoxSource):
-    """``optimize = "size"``: per block the Toeplitz gradient data (the solver forms the
-    unconstrained plan), M's packed lower triangle and the first-move rows of G."""
+    """``optimize = "size"``: per block the Toeplitz gradient data and M's packed lower
+    triangle (the solver forms the unconstrained plan, and from it the explicit first move)."""
 
     optimize = "size"
 
     def block_data(self, k: int, b: Block) -> list[str]:
-        """The block's maps, first-move gain rows, gradient data, packed M and bounds."""
+        """The block's maps, gradient data, packed M and bounds."""
         nm, real, prec = f"{self.p}_b{k}", "static const mpcgen_real", self.prec
         nub = len(b.umap)
         out = self.block_head(k, b, list(b.umap) + list(b.xmap) + list(b.ymap),
                               "inputs of the block, then the states and outputs its gradient reads")
-        out += ["/* first-move gain of the explicit law: the first rows of G = -M [F1 F2 F3] */",
-                f"{real} {nm}_K[{nub * len(b.pmap)}] = {vector(prec, b.G[:nub])};"]
-        if np.any(b.g0[:nub] != 0):
-            out.append(f"{real} {nm}_k0[{nub}] = {vector(prec, b.g0[:nub])};")
         grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
         names = ["F1 (row-major)", "T (Toeplitz)", "R2"]
         for g, what in ((b.F4, "F4"), (b.Dt, "Dt"), (b.WN, "WN (row-major)")):
@@ -296,23 +295,20 @@ class SizeRoute(BoxSource):
         return len(b.xmap), len(b.ymap), 1, flags, f"{self.p}_b{k}_grad"
 
     def law_functions(self) -> list[str]:
-        """The explicit first move: a loop per block over its stored first-move gain rows (the
-        rows of G = -M [F1 F2 F3]: one rounding per term, where -M (F p) would amplify the
-        gradient's cancellation by up to kappa(H))."""
-        p, P = self.p, self.P
-        out = ["/* The explicit first move u = K p + k0 with p = [x; w; ud], block by block. */",
-               *signature(f"static void {p}_first_move", ["const mpcgen_real *x", "const mpcgen_real *w",
-                                                          "const mpcgen_real *ud", "mpcgen_real *u"]),
-               "{", f"    mpcgen_real p[{P}_NP];", "    int a, j;", f"    {p}_copy(x, w, ud, p);"]
-        for k, b in enumerate(self.data.blocks):
-            nm, nub, npb = f"{p}_b{k}", len(b.umap), len(b.pmap)
-            k0 = f"{nm}_k0[a]" if np.any(b.g0[:nub] != 0) else "CTL_ZERO"
-            out += [f"    for (a = 0; a < {nub}; ++a) {{ /* block {k} */",
-                    f"        mpcgen_real acc = {k0};",
-                    f"        for (j = 0; j < {npb}; ++j) {{",
-                    f"            acc += {nm}_K[a * {npb} + j] * p[{nm}_pmap[j]];", "        }",
-                    f"        u[{nm}_map[a]] = acc;", "    }"]
-        return out + ["}"]
+        """The explicit first move: each block's unconstrained plan formed by the solver from
+        its gradient data and M (cfg_block_unconstrained, as the QP forms it), its first moves
+        kept. No gain rows stored: fewer bytes, at the instructions of the plan."""
+        p, P, c = self.p, self.P, self.c
+        return ["/* The explicit first move: the first moves of the blocks' unconstrained plans. */",
+                *signature(f"static void {p}_first_move", ["const mpcgen_real *x", "const mpcgen_real *w",
+                                                           "const mpcgen_real *ud", "mpcgen_real *u"]),
+                "{", f"    mpcgen_real p[{P}_NP], zunc[{P}_NZB], tmp[{P}_NZB];",
+                f"    {c}_scratch s;", "    int k, a;", f"    {p}_copy(x, w, ud, p);",
+                "    s.zunc = zunc;", "    s.tmp = tmp;",
+                f"    for (k = 0; k < {P}_NBLOCKS; ++k) {{",
+                f"        {c}_block_unconstrained(&{p}_blocks[k], p, {P}_NX, {P}_NY, &s);",
+                f"        for (a = 0; a < {p}_blocks[k].nu; ++a) {{",
+                f"            u[{p}_blocks[k].map[a]] = zunc[a];", "        }", "    }", "}"]
 
 
 ROUTES = {r.optimize: r for r in (SpeedRoute, SizeRoute)}

@@ -10,6 +10,8 @@ names the config's prefix (:mod:`mpcgen.c_names`), then ``templates/solver.h`` (
 
 from __future__ import annotations
 
+import numpy as np
+
 from .c_names import define_block, macros_defined, template_names
 from .c_text import TEMPLATES, Precision, banner, comment, real_type
 from .codegen_constraints import general_pivot_tol
@@ -20,9 +22,24 @@ from .config import Config
 DRIFT_MARGIN = 1e3
 
 
-def solver_config(cfg: Config, prec: Precision) -> list[str]:
+def scalar_gradients(cfg: Config, datas: dict | None) -> bool:
+    """Whether every block of the size-route controllers has one input and one output and no
+    feedthrough or terminal term (their gradient then needs only the scalar loop)."""
+    if datas is None:
+        return False
+    for name, c in cfg.controllers.items():
+        if c.optimize != "size" or c.general:
+            continue
+        for b in datas[name].blocks:
+            if len(b.umap) != 1 or len(b.ymap) != 1 or np.any(b.Dt != 0) or np.any(b.WN != 0):
+                return False
+    return True
+
+
+def solver_config(cfg: Config, prec: Precision, datas: dict | None = None) -> list[str]:
     """The solver's configuration: the constants of the precision and the config's routes
-    (the macros templates/solver.h names)."""
+    (the macros templates/solver.h names); with the controllers' law data ``datas``, whether
+    the size route's gradients are all scalar (CFG_GRAD_SCALAR)."""
     lit = prec.literal
     routes = {c.optimize for c in cfg.controllers.values()}
     general = any(c.general for c in cfg.controllers.values())
@@ -38,21 +55,23 @@ def solver_config(cfg: Config, prec: Precision) -> list[str]:
         "could reach TOL / DRIFT_MARGIN */",
         f"#define CFG_SIZE_ROUTE {int('size' in routes)} /* some controller has optimize = \"size\" */",
         f"#define CFG_SPEED_ROUTE {int('speed' in routes)} /* ... optimize = \"speed\" */",
+        f"#define CFG_GRAD_SCALAR {int(scalar_gradients(cfg, datas))} /* size route: every block one "
+        "input, one output, no feedthrough or terminal term */",
     ]
     if general:
         lines.append(general_pivot_tol(prec))
     return lines
 
 
-def render_solver(cfg: Config, prec: Precision) -> dict[str, str]:
+def render_solver(cfg: Config, prec: Precision, datas: dict | None = None) -> dict[str, str]:
     """The block solver shared by the config's controllers: ``CONFIG_solver.h``, its private
     header (the configuration, the names, templates/solver.h), and ``CONFIG_solver.c``
-    (templates/solver.c verbatim after the header)."""
+    (templates/solver.c verbatim after the header); ``datas``: the controllers' law data."""
     general = any(c.general for c in cfg.controllers.values())
     heads = ["solver.h"] + (["solver_general.h"] if general else [])
     bodies = ["solver.c"] + (["solver_general.c"] if general else [])
     texts = {f: (TEMPLATES / f).read_text() for f in heads + bodies}
-    config = solver_config(cfg, prec)
+    config = solver_config(cfg, prec, datas)
     names = template_names("\n".join(texts.values()), "cfg", macros_defined("\n".join(config)))
     guard = f"{cfg.name.upper()}_SOLVER_H"
     h = "\n".join([

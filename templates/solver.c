@@ -83,6 +83,21 @@ static void cfg_gradient(const cfg_block *b, const mpcgen_real *p, int nx_all, i
     const mpcgen_real *wN = w + (b->N - 1) * ny_all;
     const int *umap = b->map, *xmap = umap + nu, *ymap = xmap + nx;
     int m, a, c, i, j;
+#if CFG_GRAD_SCALAR /* every block: one input, one output, no Dt, no WN (fewer bytes) */
+    const mpcgen_real *wc = w + ymap[0];
+    (void)ny; (void)Dt; (void)WN; (void)wN; (void)a; (void)c;
+    for (m = 0; m < b->N; ++m) { /* the loop below for nu = ny = 1, term for term */
+        mpcgen_real acc = F4 ? F4[m] : CFG_ZERO;
+        for (j = 0; j < nx; ++j) {
+            acc += F1[m * nx + j] * x[xmap[j]];
+        }
+        acc += R2[0] * ud[umap[0]];
+        for (i = m; i < b->N; ++i) {
+            acc += T[i - m] * wc[i * ny_all];
+        }
+        f[m] = acc;
+    }
+#else
     for (m = 0; m < b->N; ++m) {
         for (a = 0; a < nu; ++a) {
             const int r = m * nu + a;
@@ -122,6 +137,7 @@ static void cfg_gradient(const cfg_block *b, const mpcgen_real *p, int nx_all, i
             f[r] = acc;
         }
     }
+#endif
 }
 
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
@@ -612,12 +628,13 @@ static int cfg_warm_start(const cfg_block *b, signed char *active, mpcgen_real *
 static int cfg_most_violated(const cfg_block *b, const signed char *active, const mpcgen_real *z,
                              const cfg_scratch *s, int *sq)
 {
-    const int n = b->nz, nu = b->nu;
+    const int nu = b->nu;
     int i, m, q = -1;
     mpcgen_real worst = CFG_ZERO;
 #if CFG_SPEED_ROUTE
     if (nu == 1) { /* one input per block (decoupled axes): bounds hoisted, no input
                     * counter (the general loop below costs ~7 % more QP instructions) */
+        const int n = b->nz;
         const mpcgen_real lbt = s->bounds[2], ubt = s->bounds[3];
         for (i = 0; i < n; ++i) {
             const mpcgen_real hi = z[i] - ubt, lo = lbt - z[i];

@@ -1,7 +1,8 @@
 /*
  * Types and prototypes of the mpcgen block solver (templates/solver.c). Plain C, included
  * after its configuration: the real type mpcgen_real and the macros CFG_FABS, CFG_SQRT,
- * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_DRIFT_MAX, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
+ * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_DRIFT_MAX, CFG_SIZE_ROUTE, CFG_SPEED_ROUTE and
+ * CFG_GRAD_SCALAR. The generated
  * CONFIG_solver.h is that configuration, #defines giving this file's cfg_ names the config's
  * prefix (cfg_block is CONFIG_block), then this file verbatim; tests/c/solver_config.h is a
  * configuration for testing the template on its own.

@@ -113,6 +113,7 @@ static const qdrone2_controller altitude_problem = {
  * templates/controller.c follows verbatim. Its names ctl_X and CTL_X are this controller's
  * altitude_X and ALTITUDE_X (of altitude.h, the data above and the functions below):
  */
+#define ctl_block_offset altitude_block_offset
 #define ctl_blocks altitude_blocks
 #define ctl_check altitude_check
 #define ctl_check_each altitude_check_each
@@ -126,6 +127,7 @@ static const qdrone2_controller altitude_problem = {
 #define ctl_init altitude_init
 #define ctl_internal_size altitude_internal_size
 #define ctl_outside altitude_outside
+#define ctl_plan_first_move altitude_plan_first_move
 #define ctl_problem altitude_problem
 #define ctl_qp altitude_qp
 #define ctl_reset altitude_reset
@@ -164,7 +166,9 @@ static const qdrone2_controller altitude_problem = {
  */
 
 /* Generated per controller (mpcgen/codegen_box.py), after this file: the explicit first move
- * u = K p + k0 and, on the speed route, the blocks' unconstrained plans into z. */
+ * (the speed route: u = K p + k0; the size route: the first moves of the blocks'
+ * unconstrained plans, as cfg_block_unconstrained forms them) and, on the speed route, the
+ * blocks' unconstrained plans into z. */
 static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
                            mpcgen_real *u);
 #if CTL_SPEED
@@ -393,6 +397,20 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
 }
 
 /* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
+#if !CTL_SPEED
+/* The first moves of the blocks' unconstrained plans (CTL_WS_ZUNC) into u: on the size route
+ * the explicit first move, computed the same way by ctl_first_move. */
+static void ctl_plan_first_move(const ctl_workspace *ws, mpcgen_real *u)
+{
+    int k, a;
+    for (k = 0; k < CTL_NBLOCKS; ++k) {
+        for (a = 0; a < ctl_blocks[k].nu; ++a) {
+            u[ctl_blocks[k].map[a]] = CTL_WS_ZUNC(ws)[ctl_block_offset[k] + a];
+        }
+    }
+}
+#endif
+
 static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
@@ -426,7 +444,11 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     if (status == CTL_SOLVED) {
         /* No bound active: exactly the explicit law, unless that move lies within the bound
          * tolerance beyond a bound; then it is clipped and a bound is active after all. */
+#if CTL_SPEED
         ctl_first_move(x, w, ud, u);
+#else
+        ctl_plan_first_move(ws, u); /* what ctl_first_move computes, already computed */
+#endif
         if (ctl_clip_moves(ws, u)) {
             status = CTL_SOLVED_ACTIVE;
         }
@@ -463,7 +485,11 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
         ctl_safe_output(ws->u_safe, u);
         return CTL_NUMERICAL_ERROR;
     }
+#if CTL_SPEED
     ctl_first_move(x, w, ud, u);
+#else
+    ctl_plan_first_move(ws, u);
+#endif
     if (!ctl_finite_moves(u)) {
         ctl_reset(ws);
         ctl_safe_output(ws->u_safe, u);

@@ -27,6 +27,7 @@ typedef double mpcgen_real;
 #define CFG_DRIFT_MAX 450.35996273704961 /* steps whose rounding could reach TOL / DRIFT_MARGIN */
 #define CFG_SIZE_ROUTE 0 /* some controller has optimize = "size" */
 #define CFG_SPEED_ROUTE 1 /* ... optimize = "speed" */
+#define CFG_GRAD_SCALAR 1 /* size route: every block one input, one output, no feedthrough or terminal term */
 
 /* The templates' names cfg_X are the config's qdrone2_X: */
 #define cfg_append qdrone2_append
@@ -62,7 +63,8 @@ typedef double mpcgen_real;
 /*
  * Types and prototypes of the mpcgen block solver (templates/solver.c). Plain C, included
  * after its configuration: the real type mpcgen_real and the macros CFG_FABS, CFG_SQRT,
- * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_DRIFT_MAX, CFG_SIZE_ROUTE and CFG_SPEED_ROUTE. The generated
+ * CFG_ZERO, CFG_ONE, CFG_PIVOT_TOL, CFG_DRIFT_MAX, CFG_SIZE_ROUTE, CFG_SPEED_ROUTE and
+ * CFG_GRAD_SCALAR. The generated
  * CONFIG_solver.h is that configuration, #defines giving this file's cfg_ names the config's
  * prefix (cfg_block is CONFIG_block), then this file verbatim; tests/c/solver_config.h is a
  * configuration for testing the template on its own.

@@ -23,6 +23,7 @@ typedef double mpcgen_real;
 #define CFG_GPIVOT_TOL 1e-10
 #define CFG_SIZE_ROUTE 1
 #define CFG_SPEED_ROUTE 1
+#define CFG_GRAD_SCALAR 0
 
 #include "../../templates/solver.h"
 #include "../../templates/solver_general.h"
