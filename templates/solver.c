@@ -200,7 +200,8 @@ static int cfg_clip_plan(const cfg_block *b, const mpcgen_real *bounds, const mp
 
 static mpcgen_real cfg_bound(const cfg_block *b, const mpcgen_real *bounds, int i, int sign)
 {
-    return bounds[i % b->nu + (sign > 0 ? b->nu : 0)]; /* ub or lb */
+    const int a = b->nu == 1 ? 0 : i % b->nu; /* (one input: no division) */
+    return bounds[a + (sign > 0 ? b->nu : 0)]; /* ub or lb */
 }
 
 /* Forward solve L y = M[A,q] over the k rows of the factor, y into row k (where q's row goes
@@ -210,10 +211,11 @@ static mpcgen_real cfg_forward(const cfg_block *b, const cfg_scratch *s, int k, 
 {
     mpcgen_real *y = s->L + CFG_TRI(k);
     mpcgen_real diag = cfg_m(b, q, q);
+    const mpcgen_real *rj = s->L; /* row j of the factor */
+    const mpcgen_real *Mq = b->M + q * b->nz; /* row q of a full M */
     int j, l;
-    for (j = 0; j < k; ++j) {
-        const mpcgen_real *rj = s->L + CFG_TRI(j);
-        mpcgen_real acc = cfg_m(b, s->list[j], q);
+    for (j = 0; j < k; rj += ++j) {
+        mpcgen_real acc = CFG_PACKED(b) ? cfg_m(b, s->list[j], q) : Mq[s->list[j]];
         for (l = 0; l < j; ++l) {
             acc -= rj[l] * y[l];
         }
@@ -243,9 +245,9 @@ static void cfg_chol_remove(const cfg_scratch *s, int k, int r)
 {
     mpcgen_real *x = s->tmp;
     int i, j, c;
-    for (i = r; i < k - 1; ++i) {
-        const mpcgen_real *old = s->L + CFG_TRI(i + 1);
-        mpcgen_real *ri = s->L + CFG_TRI(i); /* before old: the copy runs forward safely */
+    mpcgen_real *ri = s->L + CFG_TRI(r); /* row i; before old: the copy runs forward safely */
+    for (i = r; i < k - 1; ri += ++i) {
+        const mpcgen_real *old = ri + i + 1; /* row i + 1 */
         s->list[i] = s->list[i + 1];
         s->mult[i] = s->mult[i + 1];
         x[i] = old[r];
@@ -270,9 +272,9 @@ static void cfg_chol_remove(const cfg_scratch *s, int k, int r)
  * the factor is contiguous. */
 static void cfg_backward(const cfg_scratch *s, int k, mpcgen_real *y)
 {
+    const mpcgen_real *ri = s->L + CFG_TRI(k - 1); /* row i of the factor */
     int i, j;
-    for (i = k - 1; i >= 0; --i) {
-        const mpcgen_real *ri = s->L + CFG_TRI(i);
+    for (i = k - 1; i >= 0; ri -= i--) {
         const mpcgen_real xi = y[i] / ri[i];
         y[i] = xi;
         for (j = 0; j < i; ++j) {
@@ -284,9 +286,9 @@ static void cfg_backward(const cfg_scratch *s, int k, mpcgen_real *y)
 /* Solve L L' out = rhs for the first k rows (out may be rhs). */
 static void cfg_chol_solve(const cfg_scratch *s, int k, const mpcgen_real *rhs, mpcgen_real *out)
 {
+    const mpcgen_real *ri = s->L; /* row i of the factor */
     int i, j;
-    for (i = 0; i < k; ++i) {
-        const mpcgen_real *ri = s->L + CFG_TRI(i);
+    for (i = 0; i < k; ri += ++i) {
         mpcgen_real acc = rhs[i];
         for (j = 0; j < i; ++j) {
             acc -= ri[j] * out[j];
@@ -316,8 +318,8 @@ static void cfg_primal(const cfg_block *b, const cfg_scratch *s, int k, const si
     int i, j;
     if (!CFG_PACKED(b)) { /* row by row: the active columns of the free rows (the active
                            * rows are set to their bounds below) */
-        for (i = 0; i < n; ++i) {
-            const mpcgen_real *Mi = b->M + i * n;
+        const mpcgen_real *Mi = b->M; /* row i */
+        for (i = 0; i < n; ++i, Mi += n) {
             mpcgen_real acc = s->zunc[i];
             if (active[i] != 0) {
                 continue;
@@ -677,15 +679,16 @@ static mpcgen_real cfg_step_direction(const cfg_block *b, const signed char *act
 {
     const int n = b->nz;
     int i, j;
+    const mpcgen_real *y = s->L + CFG_TRI(k);
     *diag = cfg_forward(b, s, k, q);
     for (j = 0; j < k; ++j) {
-        s->dvec[j] = s->L[CFG_TRI(k) + j];
+        s->dvec[j] = y[j];
     }
     cfg_backward(s, k, s->dvec);
     if (!CFG_PACKED(b)) { /* row by row; zero on the active rows (exactly: they stay at
                            * their bounds) */
-        for (i = 0; i < n; ++i) {
-            const mpcgen_real *Mi = b->M + i * n;
+        const mpcgen_real *Mi = b->M; /* row i */
+        for (i = 0; i < n; ++i, Mi += n) {
             mpcgen_real acc = Mi[q];
             if (active[i] != 0) {
                 s->zdir[i] = CFG_ZERO;
