@@ -274,7 +274,6 @@ class SizeRoute(BoxSource):
     def block_data(self, k: int, b: Block) -> list[str]:
         """The block's maps, gradient data, packed M and bounds."""
         nm, real, prec = f"{self.p}_b{k}", "static const mpcgen_real", self.prec
-        nub = len(b.umap)
         out = self.block_head(k, b, list(b.umap) + list(b.xmap) + list(b.ymap),
                               "inputs of the block, then the states and outputs its gradient reads")
         grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
