@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .c_names import define_block, macros_defined, template_names
-from .c_text import TEMPLATES, Precision, banner, box_literals, comment, int_vector, vector
+from .c_text import TEMPLATES, Precision, banner, comment, int_vector, vector
 from .codegen_header import cascade_text
 from .config import Config, Law
 from .laws import Block, LawData
@@ -126,7 +126,7 @@ class BoxSource:
                 f"    {{ .N = {s.N}, .nu = {len(b.umap)}, .nx = {nx}, .ny = {ny}, .nz = {b.nz}, "
                 f".packed = {packed}, {flags},\n"
                 f"      .map = {p}_b{k}_map, .grad = {grad}, .M = {p}_b{k}_M, "
-                f".H = {self.hessian_ref(k)}, .bounds = {p}_b{k}_bounds }},")
+                f".H = {self.hessian_ref(k)} }},")
         parts += [
             "};",
             f"static const int {p}_block_offset[{P}_NBLOCKS] = {int_vector(block_offsets(self.data))};",
@@ -160,7 +160,7 @@ class BoxSource:
         return out
 
     def block_tail(self, k: int, b: Block, packed: bool) -> list[str]:
-        """The block's inverse Hessian and bounds."""
+        """The block's inverse Hessian."""
         prec, nm, real = self.prec, f"{self.p}_b{k}", "static const mpcgen_real"
         if packed:
             hess = ["/* inverse Hessian M, its lower triangle packed by rows */",
@@ -168,11 +168,7 @@ class BoxSource:
         else:
             hess = ["/* inverse Hessian M, full and row-major */",
                     f"{real} {nm}_M[{b.M.size}] = {vector(prec, b.M)};"]
-        lits = (sum(box_literals(prec, b.lb, b.ub), [])
-                + [prec.literal(v) for v in b.lb - prec.tol * (1 + np.abs(b.lb))]
-                + [prec.literal(v) for v in b.ub + prec.tol * (1 + np.abs(b.ub))])
-        return hess + ["/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */",
-                       f"{real} {nm}_bounds[{len(lits)}] = {{{', '.join(lits)}}};"]
+        return hess
 
 
 class SpeedRoute(BoxSource):
@@ -182,7 +178,7 @@ class SpeedRoute(BoxSource):
     optimize = "speed"
 
     def block_data(self, k: int, b: Block) -> list[str]:
-        """The block's maps, gain G (column-major), constant g0 if any, M and bounds."""
+        """The block's maps, gain G (column-major), constant g0 if any and M."""
         nm, real = f"{self.p}_b{k}", "static const mpcgen_real"
         out = self.block_head(k, b, list(b.umap), "the inputs of the block")
         out += [f"/* zunc = G p[pmap] + g0, G column-major ({b.nz} x {len(b.pmap)}) */",
@@ -272,7 +268,7 @@ class SizeRoute(BoxSource):
     optimize = "size"
 
     def block_data(self, k: int, b: Block) -> list[str]:
-        """The block's maps, gradient data, packed M and bounds."""
+        """The block's maps, gradient data and packed M."""
         nm, real, prec = f"{self.p}_b{k}", "static const mpcgen_real", self.prec
         out = self.block_head(k, b, list(b.umap) + list(b.xmap) + list(b.ymap),
                               "inputs of the block, then the states and outputs its gradient reads")
@@ -301,13 +297,9 @@ class SizeRoute(BoxSource):
         return ["/* The explicit first move: the first moves of the blocks' unconstrained plans. */",
                 *signature(f"static void {p}_first_move", ["const mpcgen_real *x", "const mpcgen_real *w",
                                                            "const mpcgen_real *ud", "mpcgen_real *u"]),
-                "{", f"    mpcgen_real p[{P}_NP], zunc[{P}_NZB], tmp[{P}_NZB];",
-                f"    {c}_scratch s;", "    int k, a;", f"    {p}_copy(x, w, ud, p);",
-                "    s.zunc = zunc;", "    s.tmp = tmp;",
-                f"    for (k = 0; k < {P}_NBLOCKS; ++k) {{",
-                f"        {c}_block_unconstrained(&{p}_blocks[k], p, {P}_NX, {P}_NY, &s);",
-                f"        for (a = 0; a < {p}_blocks[k].nu; ++a) {{",
-                f"            u[{p}_blocks[k].map[a]] = zunc[a];", "        }", "    }", "}"]
+                "{", f"    mpcgen_real p[{P}_NP], zunc[{P}_NZ], tmp[{P}_NZB];",
+                f"    {p}_copy(x, w, ud, p);",
+                f"    {c}_first_moves(&{p}_problem, p, zunc, tmp, u);", "}"]
 
 
 ROUTES = {r.optimize: r for r in (SpeedRoute, SizeRoute)}

@@ -193,26 +193,9 @@ static void ctl_reset(ctl_workspace *ws)
     ws->warm_start = 1;
 }
 
-void ctl_init(ctl_workspace *ws)
-{
-    int i, k, off = 0;
-    for (i = 0; i < CTL_NU; ++i) {
-        ws->u_min[i] = ctl_u_min[i];
-        ws->u_max[i] = ctl_u_max[i];
-        ws->u_safe[i] = ctl_uref_clipped[i];
-    }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
-        for (i = 0; i < 4 * ctl_blocks[k].nu; ++i) {
-            CTL_WS_BOUNDS(ws)[off + i] = ctl_blocks[k].bounds[i];
-        }
-        off += 4 * ctl_blocks[k].nu;
-    }
-    ctl_reset(ws);
-}
-
 int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
 {
-    int i, k, off = 0;
+    int i;
     for (i = 0; i < CTL_NU; ++i) { /* false for NaN and for an infinite bound */
         if (!(u_min[i] <= u_max[i] && u_min[i] > -CTL_INF && u_max[i] < CTL_INF)) {
             return CTL_BAD_INPUT;
@@ -224,35 +207,17 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
         ws->u_max[i] = u_max[i];
         ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
     }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (cfg_block.bounds) */
-        const int nub = ctl_blocks[k].nu;
-        for (i = 0; i < nub; ++i) {
-            const mpcgen_real lb = u_min[ctl_blocks[k].map[i]], ub = u_max[ctl_blocks[k].map[i]];
-            CTL_WS_BOUNDS(ws)[off + i] = lb;
-            CTL_WS_BOUNDS(ws)[off + nub + i] = ub;
-            CTL_WS_BOUNDS(ws)[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
-            CTL_WS_BOUNDS(ws)[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
-        }
-        off += 4 * nub;
-    }
+    cfg_set_bounds(&ctl_problem, u_min, u_max, CTL_WS_BOUNDS(ws)); /* by block */
     return CTL_SOLVED;
 }
 
-/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-#if !CTL_SPEED
-/* The first moves of the blocks' unconstrained plans (CTL_WS_ZUNC) into u: on the size route
- * the explicit first move, computed the same way by ctl_first_move. */
-static void ctl_plan_first_move(const ctl_workspace *ws, mpcgen_real *u)
+void ctl_init(ctl_workspace *ws)
 {
-    int k, a;
-    for (k = 0; k < CTL_NBLOCKS; ++k) {
-        for (a = 0; a < ctl_blocks[k].nu; ++a) {
-            u[ctl_blocks[k].map[a]] = CTL_WS_ZUNC(ws)[ctl_block_offset[k] + a];
-        }
-    }
+    (void)ctl_set_u_bounds(ws, ctl_u_min, ctl_u_max); /* the config's bounds (valid) */
+    ctl_reset(ws);
 }
-#endif
 
+/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
 static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
@@ -289,7 +254,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 #if CTL_SPEED
         ctl_first_move(x, w, ud, u);
 #else
-        ctl_plan_first_move(ws, u); /* what ctl_first_move computes, already computed */
+        cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u); /* what ctl_first_move
+                                                                  * computes, computed */
 #endif
         if (ctl_clip_moves(ws, u)) {
             status = CTL_SOLVED_ACTIVE;
@@ -330,7 +296,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
 #if CTL_SPEED
     ctl_first_move(x, w, ud, u);
 #else
-    ctl_plan_first_move(ws, u);
+    cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u);
 #endif
     if (!ctl_finite_moves(u)) {
         ctl_reset(ws);

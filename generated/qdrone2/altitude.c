@@ -76,8 +76,6 @@ static const mpcgen_real altitude_b0_M[100] = {
     0.15395317587944868, 0.023209357442769692, -0.11459698907682661, -0.26577487947288042, -0.4314194020049954, -0.6007162889641654,
     -0.74373856552031758, -0.80429296887886026, -0.69421822199504135, 49.70831761062032
 };
-/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
-static const mpcgen_real altitude_b0_bounds[4] = {0.0, 34.0, -1e-10, 34.000000003499999};
 /* Hessian H = inv(M), full and row-major: the complement form of sets with few free moves */
 static const mpcgen_real altitude_b0_H[100] = {
     0.31398554210049801, 0.24999823166591223, 0.20689508827523767, 0.1655602789723857, 0.12687797080126756, 0.091732330805794488,
@@ -101,7 +99,7 @@ static const mpcgen_real altitude_b0_H[100] = {
 
 static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
-      .map = altitude_b0_map, .grad = 0, .M = altitude_b0_M, .H = altitude_b0_H, .bounds = altitude_b0_bounds },
+      .map = altitude_b0_map, .grad = 0, .M = altitude_b0_M, .H = altitude_b0_H },
 };
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
 /* The controller as the shared solver sees it. */
@@ -113,8 +111,6 @@ static const qdrone2_controller altitude_problem = {
  * templates/controller.c follows verbatim. Its names ctl_X and CTL_X are this controller's
  * altitude_X and ALTITUDE_X (of altitude.h, the data above and the functions below):
  */
-#define ctl_block_offset altitude_block_offset
-#define ctl_blocks altitude_blocks
 #define ctl_check altitude_check
 #define ctl_check_each altitude_check_each
 #define ctl_clip_moves altitude_clip_moves
@@ -127,7 +123,6 @@ static const qdrone2_controller altitude_problem = {
 #define ctl_init altitude_init
 #define ctl_internal_size altitude_internal_size
 #define ctl_outside altitude_outside
-#define ctl_plan_first_move altitude_plan_first_move
 #define ctl_problem altitude_problem
 #define ctl_qp altitude_qp
 #define ctl_reset altitude_reset
@@ -351,26 +346,9 @@ static void ctl_reset(ctl_workspace *ws)
     ws->warm_start = 1;
 }
 
-void ctl_init(ctl_workspace *ws)
-{
-    int i, k, off = 0;
-    for (i = 0; i < CTL_NU; ++i) {
-        ws->u_min[i] = ctl_u_min[i];
-        ws->u_max[i] = ctl_u_max[i];
-        ws->u_safe[i] = ctl_uref_clipped[i];
-    }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
-        for (i = 0; i < 4 * ctl_blocks[k].nu; ++i) {
-            CTL_WS_BOUNDS(ws)[off + i] = ctl_blocks[k].bounds[i];
-        }
-        off += 4 * ctl_blocks[k].nu;
-    }
-    ctl_reset(ws);
-}
-
 int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
 {
-    int i, k, off = 0;
+    int i;
     for (i = 0; i < CTL_NU; ++i) { /* false for NaN and for an infinite bound */
         if (!(u_min[i] <= u_max[i] && u_min[i] > -CTL_INF && u_max[i] < CTL_INF)) {
             return CTL_BAD_INPUT;
@@ -382,35 +360,17 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
         ws->u_max[i] = u_max[i];
         ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
     }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (cfg_block.bounds) */
-        const int nub = ctl_blocks[k].nu;
-        for (i = 0; i < nub; ++i) {
-            const mpcgen_real lb = u_min[ctl_blocks[k].map[i]], ub = u_max[ctl_blocks[k].map[i]];
-            CTL_WS_BOUNDS(ws)[off + i] = lb;
-            CTL_WS_BOUNDS(ws)[off + nub + i] = ub;
-            CTL_WS_BOUNDS(ws)[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
-            CTL_WS_BOUNDS(ws)[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
-        }
-        off += 4 * nub;
-    }
+    cfg_set_bounds(&ctl_problem, u_min, u_max, CTL_WS_BOUNDS(ws)); /* by block */
     return CTL_SOLVED;
 }
 
-/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-#if !CTL_SPEED
-/* The first moves of the blocks' unconstrained plans (CTL_WS_ZUNC) into u: on the size route
- * the explicit first move, computed the same way by ctl_first_move. */
-static void ctl_plan_first_move(const ctl_workspace *ws, mpcgen_real *u)
+void ctl_init(ctl_workspace *ws)
 {
-    int k, a;
-    for (k = 0; k < CTL_NBLOCKS; ++k) {
-        for (a = 0; a < ctl_blocks[k].nu; ++a) {
-            u[ctl_blocks[k].map[a]] = CTL_WS_ZUNC(ws)[ctl_block_offset[k] + a];
-        }
-    }
+    (void)ctl_set_u_bounds(ws, ctl_u_min, ctl_u_max); /* the config's bounds (valid) */
+    ctl_reset(ws);
 }
-#endif
 
+/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
 static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
@@ -447,7 +407,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 #if CTL_SPEED
         ctl_first_move(x, w, ud, u);
 #else
-        ctl_plan_first_move(ws, u); /* what ctl_first_move computes, already computed */
+        cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u); /* what ctl_first_move
+                                                                  * computes, computed */
 #endif
         if (ctl_clip_moves(ws, u)) {
             status = CTL_SOLVED_ACTIVE;
@@ -488,7 +449,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
 #if CTL_SPEED
     ctl_first_move(x, w, ud, u);
 #else
-    ctl_plan_first_move(ws, u);
+    cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u);
 #endif
     if (!ctl_finite_moves(u)) {
         ctl_reset(ws);

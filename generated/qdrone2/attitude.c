@@ -119,8 +119,6 @@ static const mpcgen_real attitude_b0_M[225] = {
     8.7732695930794979e-06, -1.7517305130296028e-05, -6.2668183388277278e-05, -0.00012367279142433757, -0.00018735121839592598, -0.00022873063447332635,
     -0.00021667555002920371, -0.00013440880766551916, 0.033307074275139202
 };
-/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
-static const mpcgen_real attitude_b0_bounds[4] = {-1.0900000000000001, 1.0900000000000001, -1.090000000209, 1.090000000209};
 /* Hessian H = inv(M), full and row-major: the complement form of sets with few free moves */
 static const mpcgen_real attitude_b0_H[225] = {
     5810.5261708877988, 5139.257045885387, 4508.4411253691069, 3893.7227101879198, 3301.4421913318756, 2738.2947584479089,
@@ -261,8 +259,6 @@ static const mpcgen_real attitude_b1_M[225] = {
     -1.4172009838544092e-05, -3.8608475738708851e-05, -7.0478378092787085e-05, -0.00010522189328619483, -0.00013408767271992013, -0.00014476307847558742,
     -0.00012511616927889408, -7.2656411304043643e-05, 0.033319497148635947
 };
-/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
-static const mpcgen_real attitude_b1_bounds[4] = {-0.90000000000000002, 0.90000000000000002, -0.90000000019000004, 0.90000000019000004};
 /* Hessian H = inv(M), full and row-major: the complement form of sets with few free moves */
 static const mpcgen_real attitude_b1_H[225] = {
     2666.6735108199136, 2344.1711909245541, 2056.4368950043427, 1776.04516006432, 1505.8880309594861, 1249.0193869856205,
@@ -403,8 +399,6 @@ static const mpcgen_real attitude_b2_M[225] = {
     -7.28784366463974e-07, -7.6098250812320345e-07, -7.6270545175329625e-07, -7.2657749823702085e-07, -6.46416833084121e-07, -5.1984924254466335e-07,
     -3.5318356743326679e-07, -1.7043385521449278e-07, 0.0019999699978279937
 };
-/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
-static const mpcgen_real attitude_b2_bounds[4] = {-0.098000000000000004, 0.098000000000000004, -0.098000000109800006, 0.098000000109800006};
 /* Hessian H = inv(M), full and row-major: the complement form of sets with few free moves */
 static const mpcgen_real attitude_b2_H[225] = {
     1515.3230783716397, 902.68707901552284, 791.88713738909087, 683.91464921373836, 579.88327527185515, 480.96899511299205,
@@ -449,11 +443,11 @@ static const mpcgen_real attitude_b2_H[225] = {
 
 static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
-      .map = attitude_b0_map, .grad = 0, .M = attitude_b0_M, .H = attitude_b0_H, .bounds = attitude_b0_bounds },
+      .map = attitude_b0_map, .grad = 0, .M = attitude_b0_M, .H = attitude_b0_H },
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
-      .map = attitude_b1_map, .grad = 0, .M = attitude_b1_M, .H = attitude_b1_H, .bounds = attitude_b1_bounds },
+      .map = attitude_b1_map, .grad = 0, .M = attitude_b1_M, .H = attitude_b1_H },
     { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
-      .map = attitude_b2_map, .grad = 0, .M = attitude_b2_M, .H = attitude_b2_H, .bounds = attitude_b2_bounds },
+      .map = attitude_b2_map, .grad = 0, .M = attitude_b2_M, .H = attitude_b2_H },
 };
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};
 /* The controller as the shared solver sees it. */
@@ -465,8 +459,6 @@ static const qdrone2_controller attitude_problem = {
  * templates/controller.c follows verbatim. Its names ctl_X and CTL_X are this controller's
  * attitude_X and ATTITUDE_X (of attitude.h, the data above and the functions below):
  */
-#define ctl_block_offset attitude_block_offset
-#define ctl_blocks attitude_blocks
 #define ctl_check attitude_check
 #define ctl_check_each attitude_check_each
 #define ctl_clip_moves attitude_clip_moves
@@ -479,7 +471,6 @@ static const qdrone2_controller attitude_problem = {
 #define ctl_init attitude_init
 #define ctl_internal_size attitude_internal_size
 #define ctl_outside attitude_outside
-#define ctl_plan_first_move attitude_plan_first_move
 #define ctl_problem attitude_problem
 #define ctl_qp attitude_qp
 #define ctl_reset attitude_reset
@@ -703,26 +694,9 @@ static void ctl_reset(ctl_workspace *ws)
     ws->warm_start = 1;
 }
 
-void ctl_init(ctl_workspace *ws)
-{
-    int i, k, off = 0;
-    for (i = 0; i < CTL_NU; ++i) {
-        ws->u_min[i] = ctl_u_min[i];
-        ws->u_max[i] = ctl_u_max[i];
-        ws->u_safe[i] = ctl_uref_clipped[i];
-    }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
-        for (i = 0; i < 4 * ctl_blocks[k].nu; ++i) {
-            CTL_WS_BOUNDS(ws)[off + i] = ctl_blocks[k].bounds[i];
-        }
-        off += 4 * ctl_blocks[k].nu;
-    }
-    ctl_reset(ws);
-}
-
 int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
 {
-    int i, k, off = 0;
+    int i;
     for (i = 0; i < CTL_NU; ++i) { /* false for NaN and for an infinite bound */
         if (!(u_min[i] <= u_max[i] && u_min[i] > -CTL_INF && u_max[i] < CTL_INF)) {
             return CTL_BAD_INPUT;
@@ -734,35 +708,17 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
         ws->u_max[i] = u_max[i];
         ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
     }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (cfg_block.bounds) */
-        const int nub = ctl_blocks[k].nu;
-        for (i = 0; i < nub; ++i) {
-            const mpcgen_real lb = u_min[ctl_blocks[k].map[i]], ub = u_max[ctl_blocks[k].map[i]];
-            CTL_WS_BOUNDS(ws)[off + i] = lb;
-            CTL_WS_BOUNDS(ws)[off + nub + i] = ub;
-            CTL_WS_BOUNDS(ws)[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
-            CTL_WS_BOUNDS(ws)[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
-        }
-        off += 4 * nub;
-    }
+    cfg_set_bounds(&ctl_problem, u_min, u_max, CTL_WS_BOUNDS(ws)); /* by block */
     return CTL_SOLVED;
 }
 
-/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-#if !CTL_SPEED
-/* The first moves of the blocks' unconstrained plans (CTL_WS_ZUNC) into u: on the size route
- * the explicit first move, computed the same way by ctl_first_move. */
-static void ctl_plan_first_move(const ctl_workspace *ws, mpcgen_real *u)
+void ctl_init(ctl_workspace *ws)
 {
-    int k, a;
-    for (k = 0; k < CTL_NBLOCKS; ++k) {
-        for (a = 0; a < ctl_blocks[k].nu; ++a) {
-            u[ctl_blocks[k].map[a]] = CTL_WS_ZUNC(ws)[ctl_block_offset[k] + a];
-        }
-    }
+    (void)ctl_set_u_bounds(ws, ctl_u_min, ctl_u_max); /* the config's bounds (valid) */
+    ctl_reset(ws);
 }
-#endif
 
+/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
 static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
@@ -799,7 +755,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 #if CTL_SPEED
         ctl_first_move(x, w, ud, u);
 #else
-        ctl_plan_first_move(ws, u); /* what ctl_first_move computes, already computed */
+        cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u); /* what ctl_first_move
+                                                                  * computes, computed */
 #endif
         if (ctl_clip_moves(ws, u)) {
             status = CTL_SOLVED_ACTIVE;
@@ -840,7 +797,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
 #if CTL_SPEED
     ctl_first_move(x, w, ud, u);
 #else
-    ctl_plan_first_move(ws, u);
+    cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u);
 #endif
     if (!ctl_finite_moves(u)) {
         ctl_reset(ws);

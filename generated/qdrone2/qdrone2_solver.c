@@ -907,3 +907,45 @@ int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, sign
     *iterations = total;
     return status;
 }
+
+void cfg_set_bounds(const cfg_controller *c, const mpcgen_real *u_min, const mpcgen_real *u_max,
+                    mpcgen_real *bounds)
+{
+    int k, i;
+    for (k = 0; k < c->nblocks; ++k) {
+        const int nub = c->blocks[k].nu;
+        for (i = 0; i < nub; ++i) {
+            const mpcgen_real lb = u_min[c->blocks[k].map[i]], ub = u_max[c->blocks[k].map[i]];
+            bounds[i] = lb;
+            bounds[nub + i] = ub;
+            bounds[2 * nub + i] = lb - CFG_TOL * (CFG_ONE + CFG_FABS(lb));
+            bounds[3 * nub + i] = ub + CFG_TOL * (CFG_ONE + CFG_FABS(ub));
+        }
+        bounds += 4 * nub;
+    }
+}
+
+#if CFG_SIZE_ROUTE
+void cfg_plan_first_moves(const cfg_controller *c, const mpcgen_real *zunc, mpcgen_real *u)
+{
+    int k, a;
+    for (k = 0; k < c->nblocks; ++k) {
+        for (a = 0; a < c->blocks[k].nu; ++a) {
+            u[c->blocks[k].map[a]] = zunc[c->offset[k] + a];
+        }
+    }
+}
+
+void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *zunc,
+                     mpcgen_real *tmp, mpcgen_real *u)
+{
+    cfg_scratch s;
+    int k;
+    s.tmp = tmp;
+    for (k = 0; k < c->nblocks; ++k) {
+        s.zunc = zunc + c->offset[k];
+        cfg_block_unconstrained(&c->blocks[k], p, c->nx, c->ny, &s);
+    }
+    cfg_plan_first_moves(c, zunc, u);
+}
+#endif

@@ -46,6 +46,7 @@ typedef double mpcgen_real;
 #define cfg_controller qdrone2_controller
 #define cfg_dual_step qdrone2_dual_step
 #define cfg_factor_list qdrone2_factor_list
+#define cfg_first_moves qdrone2_first_moves
 #define cfg_forward qdrone2_forward
 #define cfg_free_set qdrone2_free_set
 #define cfg_free_solve qdrone2_free_solve
@@ -54,8 +55,10 @@ typedef double mpcgen_real;
 #define cfg_m qdrone2_m
 #define cfg_most_violated qdrone2_most_violated
 #define cfg_multipliers qdrone2_multipliers
+#define cfg_plan_first_moves qdrone2_plan_first_moves
 #define cfg_primal qdrone2_primal
 #define cfg_scratch qdrone2_scratch
+#define cfg_set_bounds qdrone2_set_bounds
 #define cfg_step_direction qdrone2_step_direction
 #define cfg_take_step qdrone2_take_step
 #define cfg_warm_start qdrone2_warm_start
@@ -116,8 +119,6 @@ typedef struct {
                                   M[i * nz + j], or (j <= i) at M[i (i + 1) / 2 + j] */
     const mpcgen_real *H;      /* [nz * nz] the Hessian, full and row-major (speed route; 0 on
                                   the size route): the complement form of sets with few free */
-    const mpcgen_real *bounds; /* [4 nu] default bounds: lb, ub, then lbt = lb - TOL (1 + |lb|)
-                                  (below it a bound is violated) and ubt = ub + TOL (1 + |ub|) */
 } cfg_block;
 
 /* Memory of the block solver: scratch sized by the caller for its largest block (nzb), and
@@ -172,6 +173,19 @@ typedef struct {
 int cfg_blocks_solve(const cfg_controller *c, const mpcgen_real *p, int qp, signed char *active,
                      mpcgen_real *zb, mpcgen_real *z, int max_iter, int warm, int *iterations,
                      const cfg_scratch *s);
+
+/* The size route: the first moves of the blocks' unconstrained plans zunc[nz] (block by
+ * block) into u[nu] (cfg_plan_first_moves), and the same from p = [x; w; ud], the plans formed
+ * into zunc[nz] with scratch tmp[nzb] (cfg_first_moves: the explicit first move). */
+void cfg_plan_first_moves(const cfg_controller *c, const mpcgen_real *zunc, mpcgen_real *u);
+void cfg_first_moves(const cfg_controller *c, const mpcgen_real *p, mpcgen_real *zunc,
+                     mpcgen_real *tmp, mpcgen_real *u);
+
+/* The bounds in force of every block of c from the controller's input bounds u_min, u_max:
+ * per block, in block order, [4 nu] entries lb, ub and the widened lbt = lb - TOL (1 + |lb|)
+ * (below it a bound is violated) and ubt = ub + TOL (1 + |ub|), into bounds. */
+void cfg_set_bounds(const cfg_controller *c, const mpcgen_real *u_min, const mpcgen_real *u_max,
+                    mpcgen_real *bounds);
 
 #ifdef __cplusplus
 }

@@ -73,8 +73,6 @@ static const mpcgen_real xy_b0_M[100] = {
     -8.5629018765959675e-06, -9.3045504820011481e-06, -1.0002535808491896e-05, -1.0584512573637085e-05, -1.0938143245695515e-05, -1.0908877025170755e-05,
     -1.0298686774179027e-05, -8.8663848833986635e-06, -6.3303118166007232e-06, 0.0033309589715726086
 };
-/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
-static const mpcgen_real xy_b0_bounds[4] = {-0.45000000000000001, 0.45000000000000001, -0.45000000014500002, 0.45000000014500002};
 /* Hessian H = inv(M), full and row-major: the complement form of sets with few free moves */
 static const mpcgen_real xy_b0_H[100] = {
     699.98129062499993, 340.13446593750007, 281.49059250000005, 225.25262156250005, 172.62350437500004, 124.80619218750002,
@@ -147,8 +145,6 @@ static const mpcgen_real xy_b1_M[100] = {
     -1.3433921952652266e-05, -1.3808062911799335e-05, -1.4131421471345652e-05, -1.432182756656365e-05, -1.4254712564500914e-05, -1.3762630297099987e-05,
     -1.2635584794873176e-05, -1.0622668048670484e-05, -7.4356381054833992e-06, 0.004997244810616629
 };
-/* bounds lb, ub and the bounds widened by the tolerance lbt, ubt */
-static const mpcgen_real xy_b1_bounds[4] = {-0.45000000000000001, 0.45000000000000001, -0.45000000014500002, 0.45000000014500002};
 /* Hessian H = inv(M), full and row-major: the complement form of sets with few free moves */
 static const mpcgen_real xy_b1_H[100] = {
     399.99064531249996, 170.06723296875003, 140.74529625000002, 112.62631078125003, 86.311752187500019, 62.403096093750008,
@@ -172,9 +168,9 @@ static const mpcgen_real xy_b1_H[100] = {
 
 static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
-      .map = xy_b0_map, .grad = 0, .M = xy_b0_M, .H = xy_b0_H, .bounds = xy_b0_bounds },
+      .map = xy_b0_map, .grad = 0, .M = xy_b0_M, .H = xy_b0_H },
     { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
-      .map = xy_b1_map, .grad = 0, .M = xy_b1_M, .H = xy_b1_H, .bounds = xy_b1_bounds },
+      .map = xy_b1_map, .grad = 0, .M = xy_b1_M, .H = xy_b1_H },
 };
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};
 /* The controller as the shared solver sees it. */
@@ -186,8 +182,6 @@ static const qdrone2_controller xy_problem = {
  * templates/controller.c follows verbatim. Its names ctl_X and CTL_X are this controller's
  * xy_X and XY_X (of xy.h, the data above and the functions below):
  */
-#define ctl_block_offset xy_block_offset
-#define ctl_blocks xy_blocks
 #define ctl_check xy_check
 #define ctl_check_each xy_check_each
 #define ctl_clip_moves xy_clip_moves
@@ -200,7 +194,6 @@ static const qdrone2_controller xy_problem = {
 #define ctl_init xy_init
 #define ctl_internal_size xy_internal_size
 #define ctl_outside xy_outside
-#define ctl_plan_first_move xy_plan_first_move
 #define ctl_problem xy_problem
 #define ctl_qp xy_qp
 #define ctl_reset xy_reset
@@ -424,26 +417,9 @@ static void ctl_reset(ctl_workspace *ws)
     ws->warm_start = 1;
 }
 
-void ctl_init(ctl_workspace *ws)
-{
-    int i, k, off = 0;
-    for (i = 0; i < CTL_NU; ++i) {
-        ws->u_min[i] = ctl_u_min[i];
-        ws->u_max[i] = ctl_u_max[i];
-        ws->u_safe[i] = ctl_uref_clipped[i];
-    }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* the blocks' default bounds, in block order */
-        for (i = 0; i < 4 * ctl_blocks[k].nu; ++i) {
-            CTL_WS_BOUNDS(ws)[off + i] = ctl_blocks[k].bounds[i];
-        }
-        off += 4 * ctl_blocks[k].nu;
-    }
-    ctl_reset(ws);
-}
-
 int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_real *u_max)
 {
-    int i, k, off = 0;
+    int i;
     for (i = 0; i < CTL_NU; ++i) { /* false for NaN and for an infinite bound */
         if (!(u_min[i] <= u_max[i] && u_min[i] > -CTL_INF && u_max[i] < CTL_INF)) {
             return CTL_BAD_INPUT;
@@ -455,35 +431,17 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
         ws->u_max[i] = u_max[i];
         ws->u_safe[i] = r < u_min[i] ? u_min[i] : (r > u_max[i] ? u_max[i] : r);
     }
-    for (k = 0; k < CTL_NBLOCKS; ++k) { /* lb, ub, lbt, ubt of each block (cfg_block.bounds) */
-        const int nub = ctl_blocks[k].nu;
-        for (i = 0; i < nub; ++i) {
-            const mpcgen_real lb = u_min[ctl_blocks[k].map[i]], ub = u_max[ctl_blocks[k].map[i]];
-            CTL_WS_BOUNDS(ws)[off + i] = lb;
-            CTL_WS_BOUNDS(ws)[off + nub + i] = ub;
-            CTL_WS_BOUNDS(ws)[off + 2 * nub + i] = lb - CTL_TOL * (CTL_ONE + CTL_FABS(lb));
-            CTL_WS_BOUNDS(ws)[off + 3 * nub + i] = ub + CTL_TOL * (CTL_ONE + CTL_FABS(ub));
-        }
-        off += 4 * nub;
-    }
+    cfg_set_bounds(&ctl_problem, u_min, u_max, CTL_WS_BOUNDS(ws)); /* by block */
     return CTL_SOLVED;
 }
 
-/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
-#if !CTL_SPEED
-/* The first moves of the blocks' unconstrained plans (CTL_WS_ZUNC) into u: on the size route
- * the explicit first move, computed the same way by ctl_first_move. */
-static void ctl_plan_first_move(const ctl_workspace *ws, mpcgen_real *u)
+void ctl_init(ctl_workspace *ws)
 {
-    int k, a;
-    for (k = 0; k < CTL_NBLOCKS; ++k) {
-        for (a = 0; a < ctl_blocks[k].nu; ++a) {
-            u[ctl_blocks[k].map[a]] = CTL_WS_ZUNC(ws)[ctl_block_offset[k] + a];
-        }
-    }
+    (void)ctl_set_u_bounds(ws, ctl_u_min, ctl_u_max); /* the config's bounds (valid) */
+    ctl_reset(ws);
 }
-#endif
 
+/* Solve (qp != 0) or clip (qp == 0) every block; the plans go to ws->z. */
 static int ctl_solve_blocks(ctl_workspace *ws, const mpcgen_real *p, int qp)
 {
     cfg_scratch s;
@@ -520,7 +478,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 #if CTL_SPEED
         ctl_first_move(x, w, ud, u);
 #else
-        ctl_plan_first_move(ws, u); /* what ctl_first_move computes, already computed */
+        cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u); /* what ctl_first_move
+                                                                  * computes, computed */
 #endif
         if (ctl_clip_moves(ws, u)) {
             status = CTL_SOLVED_ACTIVE;
@@ -561,7 +520,7 @@ int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
 #if CTL_SPEED
     ctl_first_move(x, w, ud, u);
 #else
-    ctl_plan_first_move(ws, u);
+    cfg_plan_first_moves(&ctl_problem, CTL_WS_ZUNC(ws), u);
 #endif
     if (!ctl_finite_moves(u)) {
         ctl_reset(ws);

@@ -58,10 +58,9 @@ static const mpcgen_real ctl_uref_clipped[CTL_NU] = {0.0};
 static const int ctl_b0_map[1] = {0};
 static const mpcgen_real ctl_b0_G[8] = {-1.0, -0.5, 0.5, 0.25, 0.5, 0.25, 0.0, 0.0};
 static const mpcgen_real ctl_b0_M[4] = {0.5, 0.1, 0.1, 0.5};
-static const mpcgen_real ctl_b0_bounds[4] = {-1.0, 1.0, -1.0000000001, 1.0000000001};
 static const cfg_block ctl_blocks[CTL_NBLOCKS] = {
     { .N = 2, .nu = 1, .nx = 0, .ny = 0, .nz = 2, .packed = 0, .has_f4 = 0,
-      .map = ctl_b0_map, .grad = 0, .M = ctl_b0_M, .bounds = ctl_b0_bounds },
+      .map = ctl_b0_map, .grad = 0, .M = ctl_b0_M },
 };
 static const int ctl_block_offset[CTL_NBLOCKS] = {0};
 static const cfg_controller ctl_problem = {

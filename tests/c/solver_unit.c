@@ -118,7 +118,6 @@ static void cmd_qp(void)
     for (i = 0; i < 4 * b.nu; ++i) {
         bounds[i] = next();
     }
-    b.bounds = bounds;
     for (i = 0; i < b.nz; ++i) {
         zunc[i] = next();
     }
@@ -169,7 +168,6 @@ static void cmd_seq(void)
     for (i = 0; i < 4 * b.nu; ++i) {
         bounds[i] = next();
     }
-    b.bounds = bounds;
     T = next_int(1, 100000);
     s = scratch(zunc, bounds);
     for (t = 0; t < T; ++t) {
@@ -275,7 +273,6 @@ static void cmd_blocks(void)
         for (i = 0; i < 4 * b->nu; ++i) {
             bounds[boff + i] = next();
         }
-        b->bounds = bounds + boff;
         boff += 4 * b->nu;
         offset[k] = off;
         for (i = 0; i < b->nz; ++i) {
