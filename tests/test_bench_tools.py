@@ -169,3 +169,18 @@ def test_compare_targets_flag_the_worst_sequence():
     speed, size, acc = t
     assert speed["met"] is False and "0.52x (80 % active, seed 1)" in speed["detail"]
     assert size["met"] is True and acc["met"] is True
+
+
+def test_size_targets_count_the_observers_apart():
+    """The 16 KiB check on the size route: once for the controllers and their solver, once with
+    the observers added (the objects NAME_observer)."""
+    from mpcgen.bench.report import _size_targets
+
+    def objs(**sizes):
+        return {"double-Os": {"objects": {n: {"text_rodata": v} for n, v in sizes.items()}}}
+    sizes = {"mpcgen": objs(alt=9000, cfg_solver=5000, alt_observer=4000),
+             "mpcgen_size_route": objs(alt=6000, cfg_solver=4000, alt_observer=7000)}
+    got = _size_targets(sizes)
+    assert [t["met"] for t in got] == [True, False]  # 10000 < 16384 <= 17000
+    assert "10000 bytes" in got[0]["detail"] and "17000 bytes" in got[1]["detail"]
+    assert "14000 bytes" in got[0]["detail"] and "18000 bytes" in got[1]["detail"]  # as configured

@@ -133,18 +133,7 @@ def evaluate_targets(results: dict, sizes: dict) -> list[dict]:
             t.append({"target": "explicit <= plain C loop over the gain (instructions)",
                       "controller": name, "met": bool(em <= pm),
                       "detail": f"mean {em:.0f} vs plain loop {pm:.0f} ({em / pm:.2f}x)"})
-    tot = sizes.get("mpcgen", {}).get("double-Os", {}).get("total")
-    tot_s = sizes.get("mpcgen_size_route", {}).get("double-Os", {}).get("total")
-    if tot:
-        b, bs = tot["text_rodata"], (tot_s or {}).get("text_rodata")
-        detail = f"as configured {b} bytes ({b / 1024:.1f} KiB)"
-        if bs is not None:
-            detail = (f"size route (optimize = \"size\") {bs} bytes ({bs / 1024:.1f} KiB); "
-                      + detail)
-        t.append({"target": "every controller on the size route < 16 KiB text+rodata at -Os, "
-                            "double", "controller": "all",
-                  "met": bool((bs if bs is not None else b) < 16384),
-                  "detail": detail})
+    t += _size_targets(sizes)
     return t
 
 
@@ -248,3 +237,28 @@ def format_tables(report: dict) -> str:
         lines.append(f"{mark} {t['controller']:<9} {t['target']}: {t['detail']}")
     return "\n".join(lines)
 
+
+def _text_rodata(objs: dict, observers: bool) -> int:
+    """text + rodata of the objects, with or without the observers' (NAME_observer)."""
+    return sum(o["text_rodata"] for n, o in objs.items() if observers or not n.endswith("_observer"))
+
+
+def _size_targets(sizes: dict) -> list[dict]:
+    """Every controller on the size route < 16 KiB text + rodata at -Os in double: counted for
+    the controllers and their solver, and again with the observers added."""
+    cfg_os = sizes.get("mpcgen", {}).get("double-Os", {}).get("objects")
+    size_os = sizes.get("mpcgen_size_route", {}).get("double-Os", {}).get("objects")
+    if not cfg_os:
+        return []
+    out = []
+    for observers, what in ((False, "controllers and solver"),
+                            (True, "controllers, solver and observers")):
+        b = _text_rodata(cfg_os, observers)
+        bs = _text_rodata(size_os, observers) if size_os else None
+        detail = f"as configured {b} bytes ({b / 1024:.1f} KiB)"
+        if bs is not None:
+            detail = f"size route (optimize = \"size\") {bs} bytes ({bs / 1024:.1f} KiB); " + detail
+        out.append({"target": f"every controller on the size route < 16 KiB text+rodata at -Os, "
+                              f"double: {what}", "controller": "all",
+                    "met": bool((bs if bs is not None else b) < 16384), "detail": detail})
+    return out
