@@ -16,7 +16,9 @@ extern "C" {
  * innovation nu = y - (Cm s + Dm u + em) is gated (|nu_i| > 6 sqrt(S_ii) on any channel,
  * S = Cm P Cm' + V, rejects the frame unless XY_OBS_GATE_RESET frames in a row were rejected),
  * then s += K nu with K = P Cm' S^-1 and P = (I - K Cm) P (I - K Cm)' + K V K'.
- * P starts at the steady-state posterior of the discrete Riccati equation, so with a fresh
+ * P starts at the steady-state posterior of the discrete Riccati equation (plus
+ * diag(observer.initial_std^2) when the config gives one: then the full filter runs from
+ * there until P is back at the steady state, as after a gap), so with a fresh
  * frame at every step this is the steady-state Kalman filter, and it runs as one: while P is
  * at steady state the gain and covariances are the precomputed ones (no matrix products);
  * after a missed or gated frame P evolves, and it returns to the steady state when it is
@@ -63,7 +65,7 @@ typedef struct {
     mpcgen_real internal_TP[XY_OBS_NS * XY_OBS_NS];
 } xy_observer;
 
-/* Estimate [x0; 0; 0] (x0: XY_OBS_NXM model states; NULL: zero), P at steady state, the
+/* Estimate [x0; 0; 0] (x0: XY_OBS_NXM model states; NULL: zero), P at its start (above), the
  * input history u_ref (as if the controller's reference input had been applied). */
 void xy_observer_init(xy_observer *o, const mpcgen_real *x0);
 
