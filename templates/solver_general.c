@@ -180,16 +180,27 @@ static void cfg_gforward(const cfg_scratch *s, int k, mpcgen_real *y)
     }
 }
 
-/* out = L^-T y (back substitution). */
-static void cfg_gback(const cfg_scratch *s, int k, const mpcgen_real *y, mpcgen_real *out)
+/* out = L^-T y (back substitution by the factor's contiguous rows: each solved entry is
+ * taken out of the earlier ones; y and out distinct). */
+static void cfg_gback(const cfg_scratch *s, int k, const mpcgen_real *y, mpcgen_real *restrict out)
 {
     int i, j;
+    for (i = 0; i < k; ++i) {
+        out[i] = y[i];
+    }
     for (i = k - 1; i >= 0; --i) {
-        mpcgen_real acc = y[i];
-        for (j = i + 1; j < k; ++j) {
-            acc -= s->L[CFG_TRI(j) + i] * out[j];
+        const mpcgen_real *restrict ri = s->L + CFG_TRI(i);
+        const mpcgen_real xi = out[i] / ri[i];
+        out[i] = xi;
+        for (j = 0; j + 4 <= i; j += 4) {
+            out[j] -= ri[j] * xi;
+            out[j + 1] -= ri[j + 1] * xi;
+            out[j + 2] -= ri[j + 2] * xi;
+            out[j + 3] -= ri[j + 3] * xi;
         }
-        out[i] = acc / s->L[CFG_TRI(i) + i];
+        for (; j < i; ++j) {
+            out[j] -= ri[j] * xi;
+        }
     }
 }
 
