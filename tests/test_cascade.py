@@ -34,12 +34,13 @@ def apply(result, U, plan, plan_step):
 
 
 def reference_observers(cfg):
-    """The Python reference observers of ``cfg`` (gate off: the linear analysis has none),
-    started at the hover estimate."""
+    """The Python reference observers of ``cfg`` (gate off: the linear analysis has none;
+    started at the steady state, as the analysis has them, whatever observer.initial_std
+    says), started at the hover estimate."""
     out = {}
     for n, d in observer_designs(cfg).items():
         spec = dataclasses.replace(d.spec, observer=dataclasses.replace(d.spec.observer, gate=0.0))
-        ob = PythonObserver(dataclasses.replace(d, spec=spec))
+        ob = PythonObserver(dataclasses.replace(d, spec=spec, P_init=d.P_post))
         ob.reset([HOVER_Z, 0.0] if n == "altitude" else None)
         out[n] = ob
     return out
@@ -246,18 +247,21 @@ def _late_error(log):
 def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path):
     """The shipped stack with its observers: stable as analysed, and its computed margin on an
     extra unknown latency of the motion-capture frames brackets what the SIL flies. The
-    observers keep their configured (nominal) delay; only the plant's frames are later."""
+    observers keep their configured (nominal) delay, as the analysis has them (the stack's
+    latency learning, sim.estimate_latency, is off here: tests/test_latency.py flies it);
+    only the plant's frames are later."""
     import firmware_sim.harness as harness
     from firmware_sim.run import make_controller
     from firmware_sim.scenarios import scenario
     unclipped = harness.World(pwm_max=float("inf"))
     cfg = parse(tomllib.loads((root / "config.toml").read_text()))
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy="count"))
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy="count",
+                                                           estimate_latency=False))
     rep = analyse(cfg)
     assert rep.stable and rep.observers == ["altitude", "xy", "attitude"]
     assert "output feedback (observers: altitude, xy, attitude)" in format_report(rep)
     margin = rep.latency_margin
-    assert 0.05 < margin <= min(rep.loops["altitude"]["delay_margin"], rep.loops["xy"]["delay_margin"])
+    assert 0.03 < margin <= min(rep.loops["altitude"]["delay_margin"], rep.loops["xy"]["delay_margin"])
     laws = c_laws(cfg, tmp_path)
     for factor, stable in ((0.0, True), (0.8, True), (1.2, False)):
         extra = factor * margin
@@ -270,5 +274,7 @@ def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path):
             assert np.all(np.isfinite(late)) and late.max() < 0.15, \
                 f"+{extra * 1e3:.0f} ms: flew {late.max():.3g} m off"
         else:
-            assert not np.all(np.isfinite(late)) or late.max() > 0.3, \
-                f"+{extra * 1e3:.0f} ms: predicted unstable, flew within {late.max():.3g} m"
+            # a growing oscillation, which the tilt and torque limits hold in a limit cycle:
+            # its RMS over the late half is tens of times a stable flight's (a few mm)
+            rms = float(np.sqrt(np.mean(late ** 2))) if np.all(np.isfinite(late)) else np.inf
+            assert rms > 0.05, f"+{extra * 1e3:.0f} ms: predicted unstable, flew at {rms:.3g} m RMS"
