@@ -195,7 +195,7 @@ class SpeedRoute(BoxSource):
 
     def block_entry(self, k: int, b: Block) -> tuple[int, int, int, str, str]:
         """No gradient data, M full."""
-        return 0, 0, 0, ".has_f4 = 0, .has_d = 0, .has_wn = 0", "0"
+        return 0, 0, 0, ".has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0", "0"
 
     def param_ref(self, j: int) -> str:
         """The C expression of parameter j of p = [x; w; ud]."""
@@ -272,8 +272,13 @@ class SizeRoute(BoxSource):
         nm, real, prec = f"{self.p}_b{k}", "static const mpcgen_real", self.prec
         out = self.block_head(k, b, list(b.umap) + list(b.xmap) + list(b.ymap),
                               "inputs of the block, then the states and outputs its gradient reads")
-        grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
-        names = ["F1 (row-major)", "T (Toeplitz)", "R2"]
+        model = self.block_model(b)
+        if model is not None:
+            grad = [model[0].ravel(), model[1].ravel(), b.T.ravel(), b.R2.ravel()]
+            names = ["the model A (row-major) and C in place of F1", "T (Toeplitz)", "R2"]
+        else:
+            grad = [b.F1.ravel(), b.T.ravel(), b.R2.ravel()]
+            names = ["F1 (row-major)", "T (Toeplitz)", "R2"]
         for g, what in ((b.F4, "F4"), (b.Dt, "Dt"), (b.WN, "WN (row-major)")):
             if np.any(g != 0):
                 grad.append(g.ravel())
@@ -287,7 +292,33 @@ class SizeRoute(BoxSource):
         # every field given (the table then also compiles as C++ under -Wextra)
         flags = ", ".join(f".{flag} = {int(bool(np.any(g != 0)))}"
                           for flag, g in (("has_f4", b.F4), ("has_d", b.Dt), ("has_wn", b.WN)))
+        flags += f", .has_model = {int(self.block_model(b) is not None)}"
         return len(b.xmap), len(b.ymap), 1, flags, f"{self.p}_b{k}_grad"
+
+    def block_model(self, b: Block) -> tuple[np.ndarray, np.ndarray] | None:
+        """The block's model (A, C restricted to the states and the output its gradient reads)
+        when the solver can form F1 x from it (cfg_gradient_model): one input, one output, no
+        feedthrough or terminal term, 2 nx <= nz (its state scratch), fewer numbers than F1,
+        and F1 = -sum_(i>=m) T[i-m] C A^(i+1) to 1e-12 of F1 (else None: F1 is stored)."""
+        nx, nz, N = len(b.xmap), b.nz, b.T.shape[0]
+        if (len(b.umap) != 1 or len(b.ymap) != 1 or np.any(b.Dt != 0) or np.any(b.WN != 0)
+                or 2 * nx > nz or nx * nx + nx >= b.F1.size):
+            return None
+        A, C = self.data.model.A, self.data.model.C
+        xm, ym = list(b.xmap), list(b.ymap)
+        Ab, Cb = A[np.ix_(xm, xm)], C[np.ix_(ym, xm)]
+        F1 = np.zeros_like(b.F1)
+        Pk, Afull = Cb @ Ab, A.copy()
+        for i in range(N):  # C A^(i+1), from the block's model and from the whole one
+            Pf = (C @ Afull)[np.ix_(ym, xm)]
+            if not np.allclose(Pk, Pf, rtol=0, atol=1e-13 * (1 + np.abs(Pf).max())):
+                return None  # states outside the block reach its output
+            F1[: i + 1] -= np.outer(b.T[i::-1, 0, 0], Pk[0])  # rows m <= i: T[i - m]
+            Pk, Afull = Pk @ Ab, A @ Afull
+        if not np.abs(F1 - b.F1).max() <= 1e-12 * np.abs(b.F1).max():
+            return None
+        return Ab, Cb
+
 
     def law_functions(self) -> list[str]:
         """The explicit first move: each block's unconstrained plan formed by the solver from

@@ -45,6 +45,9 @@ typedef struct {
     int has_f4;                /* 1: grad holds F4 (the model's affine term) */
     int has_d;                 /* 1: grad holds Dt (feedthrough D) */
     int has_wn;                /* 1: grad holds WN (terminal cost or feedthrough) */
+    int has_model;             /* 1 (size route, one input and one output, no Dt or WN): grad
+                                  holds the block's model A [nx * nx] row-major and C [nx] in
+                                  place of F1, then T [N], R2 [1], F4 [nz] if has_f4 */
     const int *map;            /* umap [nu]: controller input of each block input; then (size
                                   route) xmap [nx]: controller states, ymap [ny]: outputs */
     const mpcgen_real *grad;   /* size route: F1 [nz * nx] row-major, T [N * nu * ny] (T[d][a][c]),

@@ -98,7 +98,7 @@ static const mpcgen_real altitude_b0_H[100] = {
 };
 
 static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0,
       .map = altitude_b0_map, .grad = 0, .M = altitude_b0_M, .H = altitude_b0_H },
 };
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};

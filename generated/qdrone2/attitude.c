@@ -442,11 +442,11 @@ static const mpcgen_real attitude_b2_H[225] = {
 };
 
 static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
-    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
+    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0,
       .map = attitude_b0_map, .grad = 0, .M = attitude_b0_M, .H = attitude_b0_H },
-    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
+    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0,
       .map = attitude_b1_map, .grad = 0, .M = attitude_b1_M, .H = attitude_b1_H },
-    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
+    { .N = 15, .nu = 1, .nx = 0, .ny = 0, .nz = 15, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0,
       .map = attitude_b2_map, .grad = 0, .M = attitude_b2_M, .H = attitude_b2_H },
 };
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};

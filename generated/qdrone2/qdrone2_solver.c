@@ -144,13 +144,59 @@ static void cfg_gradient(const cfg_block *b, const mpcgen_real *p, int nx_all, i
 #endif
 }
 
+/* The gradient of a block with its model (has_model: one input, one output): the outputs'
+ * free response y_i = C A^(i+1) x, then f_m = F4[m] + R2 ud + sum_{i >= m} T[i-m] (w_i - y_i),
+ * the sums of F1 x + T w with F1 = -sum_{i >= m} T[i-m] C A^(i+1), without storing F1. st:
+ * [2 nx] scratch for the state. */
+static void cfg_gradient_model(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
+                               mpcgen_real *f, mpcgen_real *st)
+{
+    const int nx = b->nx, N = b->N;
+    const mpcgen_real *A = b->grad, *C = A + nx * nx, *T = C + nx, *R2 = T + N;
+    const mpcgen_real *F4 = b->has_f4 ? R2 + 1 : 0;
+    const mpcgen_real *x = p, *w = p + nx_all;
+    const int *xmap = b->map + 1, *ymap = xmap + nx;
+    const mpcgen_real r = R2[0] * p[nx_all + N * ny_all + b->map[0]];
+    mpcgen_real *s0 = st, *s1 = st + nx;
+    int i, j, l, m;
+    for (j = 0; j < nx; ++j) {
+        s0[j] = x[xmap[j]];
+    }
+    for (i = 0; i < N; ++i) { /* f[i] = w_i - y_i */
+        mpcgen_real y = CFG_ZERO, *t = s0;
+        for (j = 0; j < nx; ++j) {
+            const mpcgen_real *Aj = A + j * nx;
+            mpcgen_real acc = CFG_ZERO;
+            for (l = 0; l < nx; ++l) {
+                acc += Aj[l] * s0[l];
+            }
+            s1[j] = acc;
+            y += C[j] * acc;
+        }
+        f[i] = w[i * ny_all + ymap[0]] - y;
+        s0 = s1;
+        s1 = t;
+    }
+    for (m = 0; m < N; ++m) { /* in place: f[m] is the last to need w_m - y_m */
+        mpcgen_real acc = (F4 ? F4[m] : CFG_ZERO) + r;
+        for (i = m; i < N; ++i) {
+            acc += T[i - m] * f[i];
+        }
+        f[m] = acc;
+    }
+}
+
 void cfg_block_unconstrained(const cfg_block *b, const mpcgen_real *p, int nx_all, int ny_all,
                              const cfg_scratch *s)
 {
     const int n = b->nz;
     const mpcgen_real *f = s->tmp;
     int i, j;
-    cfg_gradient(b, p, nx_all, ny_all, s->tmp);
+    if (b->has_model) {
+        cfg_gradient_model(b, p, nx_all, ny_all, s->tmp, s->zunc); /* zunc: free until below */
+    } else {
+        cfg_gradient(b, p, nx_all, ny_all, s->tmp);
+    }
     for (i = 0; i < n; ++i) { /* zunc = -M f over the packed triangle: each entry once */
         const mpcgen_real *Mi = b->M + CFG_TRI(i);
         mpcgen_real acc = CFG_ZERO;

@@ -51,6 +51,7 @@ typedef double mpcgen_real;
 #define cfg_free_set qdrone2_free_set
 #define cfg_free_solve qdrone2_free_solve
 #define cfg_gradient qdrone2_gradient
+#define cfg_gradient_model qdrone2_gradient_model
 #define cfg_list_remove qdrone2_list_remove
 #define cfg_m qdrone2_m
 #define cfg_most_violated qdrone2_most_violated
@@ -110,6 +111,9 @@ typedef struct {
     int has_f4;                /* 1: grad holds F4 (the model's affine term) */
     int has_d;                 /* 1: grad holds Dt (feedthrough D) */
     int has_wn;                /* 1: grad holds WN (terminal cost or feedthrough) */
+    int has_model;             /* 1 (size route, one input and one output, no Dt or WN): grad
+                                  holds the block's model A [nx * nx] row-major and C [nx] in
+                                  place of F1, then T [N], R2 [1], F4 [nz] if has_f4 */
     const int *map;            /* umap [nu]: controller input of each block input; then (size
                                   route) xmap [nx]: controller states, ymap [ny]: outputs */
     const mpcgen_real *grad;   /* size route: F1 [nz * nx] row-major, T [N * nu * ny] (T[d][a][c]),

@@ -167,9 +167,9 @@ static const mpcgen_real xy_b1_H[100] = {
 };
 
 static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0,
       .map = xy_b0_map, .grad = 0, .M = xy_b0_M, .H = xy_b0_H },
-    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0,
+    { .N = 10, .nu = 1, .nx = 0, .ny = 0, .nz = 10, .packed = 0, .has_f4 = 0, .has_d = 0, .has_wn = 0, .has_model = 0,
       .map = xy_b1_map, .grad = 0, .M = xy_b1_M, .H = xy_b1_H },
 };
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};

@@ -115,6 +115,7 @@ static void cmd_qp(void)
     read_m(b.nz, b.packed, M);
     b.M = M;
     b.H = 0;
+    b.has_model = 0;
     for (i = 0; i < 4 * b.nu; ++i) {
         bounds[i] = next();
     }
@@ -165,6 +166,7 @@ static void cmd_seq(void)
     read_m(b.nz, b.packed, M);
     b.M = M;
     b.H = 0;
+    b.has_model = 0;
     for (i = 0; i < 4 * b.nu; ++i) {
         bounds[i] = next();
     }
@@ -226,6 +228,7 @@ static void cmd_unc(void)
     read_m(b.nz, 1, M);
     b.M = M;
     b.H = 0;
+    b.has_model = 0;
     np += nx_all + b.N * ny_all;
     for (i = 0; i < np; ++i) {
         p[i] = next();
