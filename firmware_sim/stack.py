@@ -458,5 +458,16 @@ class FlightStack(Stepper):
         self.tau = u
 
     def command(self) -> np.ndarray:
-        """The command in force, ``[U1, tau_phi, tau_theta, tau_psi]`` (N, N m)."""
-        return np.array([self.U1, self.tau[0], self.tau[1], self.tau[2]])
+        """The command in force, ``[U1, tau_phi, tau_theta, tau_psi]`` (N, N m).
+
+        With ``sim.tilt_compensation`` the altitude MPC's U1 is the *vertical* force it asks
+        for (its model's input), so the collective thrust is ``U1 / (cos phi cos theta)`` at
+        the IMU's attitude (tilts past 60 deg are compensated as 60 deg), within the
+        altitude controller's bounds."""
+        U1 = self.U1
+        if self.cfg.sim.tilt_compensation:
+            att = getattr(self, "meas", None)
+            if att is not None and np.all(np.isfinite(att.attitude)):
+                c = math.cos(float(att.attitude[0])) * math.cos(float(att.attitude[1]))
+                U1 = float(np.clip(U1 / max(c, 0.5), self.alt.u_min[0], self.alt.u_max[0]))
+        return np.array([U1, self.tau[0], self.tau[1], self.tau[2]])

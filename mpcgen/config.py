@@ -127,6 +127,7 @@ class SimSettings:
     attitude_reference: str = "planned"  # "planned" (x-y MPC's planned moves) or "held"
     input_feedforward: bool = True  # the MPCs' input target follows the trajectory's steady input
     estimate_latency: bool = False  # the MPC stack learns the mocap latency in flight
+    tilt_compensation: bool = True  # the MPC stack's thrust is U1 / (cos phi cos theta)
     takeoff_altitude: float = 1.0  # m; the helix (66) is flown around it
     lemniscate_altitude: float = 1.0  # m; (67) gives no z
     seed: int = 0

@@ -55,6 +55,7 @@ typedef struct {
 #define CTL_OBS_GATE 5.0
 #define CTL_OBS_MAX_STD 1e30
 #define CTL_OBS_STEADY_TOL 1e-6
+#define CTL_OBS_INIT_TRANSIENT 0
 
 /* NAME_observer.c's data */
 static const mpcgen_real ctl_obs_Ao[4] = {0.9, 0.1, 0.0, 1.0};
