@@ -420,7 +420,7 @@ static int cfg_free_set(int n, const signed char *active, int *fidx)
 /* x = H[F,F]^-1 x (f <= CFG_FREE_MAX): a Cholesky factor of H[F,F], then both solves. */
 static void cfg_free_solve(const cfg_block *b, const int *fidx, int f, mpcgen_real *x)
 {
-    mpcgen_real lf[CFG_FREE_MAX * CFG_FREE_MAX];
+    mpcgen_real lf[CFG_FREE_MAX * CFG_FREE_MAX] = {0}; /* only the lower triangle is read */
     int i, j, l;
     for (i = 0; i < f; ++i) {
         const mpcgen_real *Hi = b->H + fidx[i] * b->nz;
