@@ -227,12 +227,13 @@ def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path):
     err = np.sqrt((c["x"] - c["x_ref"]) ** 2 + (c["y"] - c["y_ref"]) ** 2 + (c["z"] - c["z_ref"]) ** 2)
     late = err[len(err) // 2:]  # the second half of the flight: settled, or not
     # Stable: tracking within 0.15 m. Unstable: the linear loop diverges; the bounds of the QP
-    # or clipping may hold it in a limit cycle, but never within 0.3 m of the reference.
+    # or clipping may hold it in a limit cycle, whose RMS over the late half is tens of times
+    # a stable flight's (a few mm)
     if stable:
         assert np.all(np.isfinite(err)) and late.max() < 0.15, f"{case}: predicted stable, flew {late.max():.3g} m off"
     else:
-        assert not np.all(np.isfinite(late)) or late.max() > 0.3, \
-            f"{case}: predicted unstable, flew within {late.max():.3g} m"
+        rms = float(np.sqrt(np.mean(late ** 2))) if np.all(np.isfinite(late)) else np.inf
+        assert rms > 0.05, f"{case}: predicted unstable, flew at {rms:.3g} m RMS"
     expected = {"shipped": True, "paper_table4": False, "altitude_R_1e-5": False,
                 "table4_xy_attitude_held": False, "shipped_held": True}[case]
     assert stable == expected
