@@ -103,11 +103,13 @@ class LatencyEstimator:
         if self._frames <= self.max_lag:  # the inertial history is not full yet
             return self.lag
         e = np.sum((m_now[None, :] - self._i_hist) ** 2, axis=1)
-        floor = float(np.min(self.S)) if self._frames > self.max_lag + self.warm_frames else math.inf
-        self.S += self.mix * (np.minimum(e, 25.0 * floor) - self.S)
-        self.power += self.mix * (min(float(m_now @ m_now), 25.0 * max(self.power, 0.0) + 1e-300
-                                      if math.isfinite(floor) else math.inf) - self.power)
-        if self._frames <= self.max_lag + self.warm_frames:
+        warm = self._frames > self.max_lag + self.warm_frames
+        # once warm, a sample beyond 25x the running means (a glitch) counts as 25x
+        e_max = 25.0 * float(np.min(self.S)) if warm else math.inf
+        p_max = 25.0 * self.power + 1e-300 if warm else math.inf
+        self.S += self.mix * (np.minimum(e, e_max) - self.S)
+        self.power += self.mix * (min(float(m_now @ m_now), p_max) - self.power)
+        if not warm:
             return self.lag
         k = int(np.argmin(self.S))
         self.fit = float(k)

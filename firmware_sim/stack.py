@@ -235,7 +235,7 @@ class FlightStack(Stepper):
         self._hist, self._delay_due = {}, {}
         xy_obs = self.cfg.controllers[self.xy.name].observer
         if self.cfg.sim.estimate_latency and self.xy.name in self.observers and xy_obs.delay is None:
-            h = 1.0 / (xy_obs.rate if xy_obs.rate is not None else self.cfg.sim.mocap_rate)
+            h = self._h_obs  # the x-y observer's period, set above
             self.latency = LatencyEstimator(h, len(self._acc_buf[self.xy.name]) - 1,
                                             int(round(xy_obs.max_delay / h)))
             self._hist = {n: [(np.zeros(3), 0.0)] * (self.latency.max_lag + 1)

@@ -19,7 +19,7 @@ import numpy as np
 
 from .c_names import define_block, macros_defined, template_names
 from .c_text import TEMPLATES, Precision, banner, comment, int_vector, vector
-from .codegen_header import cascade_text
+from .codegen_header import controller_preamble
 from .config import Config, Law
 from .laws import Block, LawData
 
@@ -102,18 +102,7 @@ class BoxSource:
         template = (TEMPLATES / "controller.c").read_text()
         names = template_names(template, "ctl", macros_defined("\n".join(config)))
         parts = [
-            f"/* {banner(self.cfg, p)} */",
-            "#include <math.h>",
-            f'#include "{p}.h"',
-            f'#include "{c}_solver.h"',
-            "",
-            *config,
-            "",
-            f"/* The configured inputs ({p}.h) and the safe output: u_ref clipped to the bounds. */",
-            f"const mpcgen_real {p}_u_min[{P}_NU] = {P}_U_MIN;",
-            f"const mpcgen_real {p}_u_max[{P}_NU] = {P}_U_MAX;",
-            f"const mpcgen_real {p}_u_ref[{P}_NU] = {P}_U_REF;",
-            *cascade_text(self.cfg, p)[1],
+            *controller_preamble(self.cfg, banner(self.cfg, p), p, config),
             f"static const mpcgen_real {p}_uref_clipped[{P}_NU] = "
             f"{vector(self.prec, np.clip(s.u_ref, s.u_min, s.u_max))};",
         ]

@@ -150,7 +150,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
     """``NAME.c`` of a general controller."""
     from .c_names import define_block, macros_defined, template_names
     from .c_text import comment
-    from .codegen_header import cascade_text  # which imports this module
+    from .codegen_header import controller_preamble  # which imports this module
 
     s, rows = data.spec, data.rows
     lit = prec.literal
@@ -200,18 +200,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
     template = (templates / "controller_general.c").read_text()
     names = template_names(template, "ctl", macros_defined("\n".join(config)))
     parts = [
-        f"/* {banner} */",
-        "#include <math.h>",
-        f'#include "{p}.h"',
-        f'#include "{cfg.name}_solver.h"',
-        "",
-        *config,
-        "",
-        f"/* The configured inputs ({p}.h) and the safe output: u_ref clipped to the bounds. */",
-        f"const mpcgen_real {p}_u_min[{P}_NU] = {P}_U_MIN;",
-        f"const mpcgen_real {p}_u_max[{P}_NU] = {P}_U_MAX;",
-        f"const mpcgen_real {p}_u_ref[{P}_NU] = {P}_U_REF;",
-        *cascade_text(cfg, s.name)[1],
+        *controller_preamble(cfg, banner, p, config),
         f"{real} {p}_uref_clipped[{P}_NU] = {_vec(prec, u_safe)};",
         "",
         f"/* unconstrained plan K [x; {'' if tp is not None else 'w; '}ud; u_prev] + k0"

@@ -115,3 +115,23 @@ def render_header(cfg: Config, data: LawData, prec: Precision) -> str:
         cascade=cascade_text(cfg, s.name)[0], real_type=real_type(prec), sp=" " * len(s.name),
         nl=nl, internal_reals=2 * data.nz + 4 * nzb + nl + 4 * s.nu,
     )
+
+
+def controller_preamble(cfg: Config, banner_text: str, name: str, config: list[str]) -> list[str]:
+    """The opening of a controller's ``NAME.c``: banner, includes, the template's configuration
+    ``config``, the configured inputs and the cascade links' definitions."""
+    P = name.upper()
+    return [
+        f"/* {banner_text} */",
+        "#include <math.h>",
+        f'#include "{name}.h"',
+        f'#include "{cfg.name}_solver.h"',
+        "",
+        *config,
+        "",
+        f"/* The configured inputs ({name}.h) and the safe output: u_ref clipped to the bounds. */",
+        f"const mpcgen_real {name}_u_min[{P}_NU] = {P}_U_MIN;",
+        f"const mpcgen_real {name}_u_max[{P}_NU] = {P}_U_MAX;",
+        f"const mpcgen_real {name}_u_ref[{P}_NU] = {P}_U_REF;",
+        *cascade_text(cfg, name)[1],
+    ]
