@@ -3,11 +3,11 @@ the paper's scenarios, the cascaded MPC stack and the PIV baselines, a multi-rat
 timing budgets, metrics and plots. Entry points: :func:`firmware_sim.run.run_flight` (library),
 :func:`firmware_sim.run.main` (``mpcgen sim``), and for flying the cascade from another
 simulator :class:`FlightStack` with ``reset(meas)`` / ``step(t, meas)``, :class:`Measurements`
-and the mixer :func:`mix` (:mod:`firmware_sim.stepping`)."""
+and the mixer :func:`mix` (:mod:`firmware_sim.flight.stepping`)."""
 
+from .flight.mixer import mix, pwm
+from .flight.stack import FlightStack
+from .flight.stepping import Measurements, Stepper
 from .harness import FlightLog, fly
-from .mixer import mix, pwm
-from .stack import FlightStack
-from .stepping import Measurements, Stepper
 
 __all__ = ["FlightLog", "FlightStack", "Measurements", "Stepper", "fly", "mix", "pwm"]

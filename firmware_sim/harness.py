@@ -1,9 +1,9 @@
 """The SIL harness: plant, sensors, wind and logging around a flight controller's ``step``.
 
-The flight controller (:class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) schedules its
-own loops and deadline policy (:mod:`firmware_sim.stepping`); the harness calls its
+The flight controller (:class:`~firmware_sim.flight.stack.FlightStack`, a PIV, the SE(3)) schedules its
+own loops and deadline policy (:mod:`firmware_sim.flight.stepping`); the harness calls its
 ``step(t, measurements)`` at every event and drives the plant with the PWM of the command
-(:func:`firmware_sim.mixer.pwm`), as any other simulator would.
+(:func:`firmware_sim.flight.mixer.pwm`), as any other simulator would.
 
 Time base: one tick = ``sim.physics_dt`` (1/600 s). Everything happens on ticks:
 
@@ -41,7 +41,7 @@ touch the ground (take-off altitude 1 m, lowest reference 0.5 m), so any contact
 
 Seams: :func:`fly` takes the world it flies in (:class:`World`: how its plant and its sensors
 are built, and the PWM clip) and the controller by its protocol (:class:`FlightController`,
-which every :class:`~firmware_sim.stepping.Stepper` follows). The fault campaign flies faulty
+which every :class:`~firmware_sim.flight.stepping.Stepper` follows). The fault campaign flies faulty
 plants and sensors (:mod:`firmware_sim.faults`) by passing them in; nothing of this module
 is swapped at run time, so flights in different threads do not interfere.
 """
@@ -57,19 +57,19 @@ import numpy as np
 from mpcgen.config import Config
 
 from .disturbances import gust_force, gust_interval
-from .mixer import PWM_MAX, actuator_chain, pwm as pwm_of
+from .flight.mixer import PWM_MAX, actuator_chain, pwm as pwm_of
+from .flight.stepping import POLICIES, Loop, Measurements, budget_us
 from .plant import Plant
 from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
-from .stepping import POLICIES, Loop, Measurements, budget_us
 
 __all__ = ["POLICIES", "PWM_MAX", "WORLD", "FlightController", "FlightLog", "Loop", "World",
            "actuator_chain", "budget_us", "fly"]
 
 
 class FlightController(Protocol):
-    """What :func:`fly` flies: a :class:`~firmware_sim.stepping.Stepper` (the
-    :class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) or anything with its methods.
+    """What :func:`fly` flies: a :class:`~firmware_sim.flight.stepping.Stepper` (the
+    :class:`~firmware_sim.flight.stack.FlightStack`, a PIV, the SE(3)) or anything with its methods.
     ``instances`` (the recorded solves, or None) goes into the log."""
 
     name: str
@@ -136,7 +136,7 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
         seed: int | None = None, noise: bool = True,
         progress: Callable[[float], None] | None = None, start_offset=None) -> FlightLog:
     """Fly ``controller`` (a :class:`FlightController`: the
-    :class:`~firmware_sim.stack.FlightStack`, a PIV, the SE(3)) on ``scenario``, in ``world``
+    :class:`~firmware_sim.flight.stack.FlightStack`, a PIV, the SE(3)) on ``scenario``, in ``world``
     (default: the config's plant and sensors, PWM clipped at full duty cycle).
 
     The drone starts at rest, hovering at the reference's initial position plus

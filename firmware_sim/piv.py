@@ -75,9 +75,9 @@ import numpy as np
 
 from mpcgen.config import Config
 
+from .flight.stepping import Loop, Measurements, Stepper
 from .scenarios import Scenario
 from .sensors import _ticks
-from .stepping import Loop, Measurements, Stepper
 
 DEG = math.pi / 180.0
 KP_POS = np.array([math.pi / 2, math.pi / 2, 35.0])

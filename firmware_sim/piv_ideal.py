@@ -22,10 +22,10 @@ import numpy as np
 
 from mpcgen.config import Config, load
 
+from .flight.stepping import Measurements
 from .metrics import rmse_xyz
 from .piv import PIV
 from .scenarios import LOG_DT, scenario
-from .stepping import Measurements
 
 
 def perfect(x: np.ndarray, frame: int) -> Measurements:

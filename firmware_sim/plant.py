@@ -43,6 +43,8 @@ import numpy as np
 
 from mpcgen.config import Config, SimSettings, Vehicle
 
+from .flight.frames import rotation
+
 NX = 17
 NU = 7
 IDX_POS = slice(0, 3)
@@ -118,18 +120,6 @@ def _rotation(phi, theta, psi):
         ca.horzcat(sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf),
         ca.horzcat(-st, ct * sf, ct * cf),
     )
-
-
-def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R_L of (7) (body -> inertial) as a numpy array."""
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    return np.array([
-        [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-        [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-        [-st, ct * sf, ct * cf],
-    ])
 
 
 def battery_expr(P: PlantParams, f, soc):

@@ -17,12 +17,12 @@ import numpy as np
 from mpcgen.config import Config, ConfigError, load
 from mpcgen.progress import Fraction, bar, wrote
 
+from .flight.stack import FlightStack
 from .harness import WORLD, FlightLog, World, fly
 from .metrics import summarize
 from .piv import PIV
 from .scenarios import NAMES as SCENARIOS, scenario as make_scenario
 from .se3 import SE3
-from .stack import FlightStack
 
 CONTROLLERS = ("mpc", "piv", "piv_stock", "se3")
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
@@ -49,7 +49,7 @@ def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = N
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
                     build_dir=None, record: bool = False):
     """The flight controller ``name`` (mpc, piv, piv_stock, se3) for scenario ``sc``; ``record``
-    keeps the MPC's solve instances (:class:`~firmware_sim.stack.FlightStack`)."""
+    keeps the MPC's solve instances (:class:`~firmware_sim.flight.stack.FlightStack`)."""
     if name == "mpc":
         return FlightStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
                         record=record)

@@ -57,11 +57,11 @@ import numpy as np
 
 from mpcgen.config import Config
 
+from .flight.frames import rotation as rotation_zyx  # the plant's Rz(psi) Ry(theta) Rx(phi)
+from .flight.stepping import Loop, Measurements, Stepper
 from .piv import RATE_MAX, TORQUE_MAX
-from .plant import rotation as rotation_zyx  # the plant's Rz(psi) Ry(theta) Rx(phi)
 from .scenarios import Scenario
 from .sensors import _ticks
-from .stepping import Loop, Measurements, Stepper
 
 E3 = np.array([0.0, 0.0, 1.0])
 TILT_MAX = math.radians(45.0)  # same limit as the PIV's angle saturation

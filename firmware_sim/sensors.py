@@ -26,9 +26,9 @@ import math
 
 import numpy as np
 
-from mpcgen.config import ConfigError, SimSettings
+from mpcgen.config import SimSettings
 
-from .stepping import Measurements
+from .flight.stepping import Measurements, ticks as _ticks
 
 VOLTAGE_TAU = 0.5  # s
 
@@ -136,7 +136,7 @@ class Sensors:
             self.accel = np.asarray(specific_force, float) + self.accel_bias + noise
 
     def measurements(self) -> Measurements:
-        """The latest values as the flight software's :class:`~firmware_sim.stepping.Measurements`."""
+        """The latest values as the flight software's :class:`~firmware_sim.flight.stepping.Measurements`."""
         return Measurements(position=self.pos, yaw=self.yaw, frame=self.frame, velocity=self.vel,
                             attitude=self.att, rates=self.rates, specific_force=self.accel)
 
@@ -146,17 +146,3 @@ class Sensors:
         self._v_tick = tick
         a = 1.0 - math.exp(-elapsed / VOLTAGE_TAU)
         self.voltage += a * (voltage - self.voltage)
-
-
-def _ticks(period: float, dt: float, what: str, key: str | None = None, value=None) -> int:
-    """``period`` in physics steps of ``dt``; a period that is not a whole number of them is
-    a :class:`ConfigError` of ``key`` (its config value ``value``) when given."""
-    n = period / dt
-    k = int(round(n))
-    if k < 1 or abs(n - k) > 1e-6 * max(1.0, n):
-        why = (f"a value that makes {what} = {period:g} s a whole number of physics steps "
-               f"(sim.physics_dt = {dt:g} s)")
-        if key is not None:
-            raise ConfigError(key, value, why)
-        raise ValueError(f"{what} = {period} s is not a whole number of physics steps of {dt} s")
-    return k

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import hashlib
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -57,7 +58,7 @@ NAMED_MODELS: dict[str, dict[str, tuple[str, ...]]] = {
     },
 }
 
-# The named models that play each role of the cascade (firmware_sim.stack).
+# The named models that play each role of the cascade (firmware_sim.flight.stack).
 MODEL_FAMILIES = {
     "quadrotor.altitude": ("quadrotor.altitude",),
     "quadrotor.xy": ("quadrotor.xy",),
@@ -108,12 +109,19 @@ class Vehicle:
 class Target:
     """Timing of the flight computer (``[target]``).
 
-    ``scale`` multiplies a solve time measured on this host to estimate it on the target
-    (a Jetson Xavier NX core is several times slower than a desktop x86 core).
+    ``timing`` says where a solve's time on the target comes from: ``"work"`` (default) from
+    its counted work, ``solve_base_us + iteration_us * iterations`` (the QP iterations the
+    solver reports; a law that reports none counts as 0 iterations), so that a flight depends
+    on the config and the seed alone; ``"host"`` from the solve's time measured on this host
+    times ``scale`` (a Jetson Xavier NX core is several times slower than a desktop x86 core),
+    which depends on the host's speed and load.
     ``budget_us`` maps a controller name to its time budget per solve on the target, in µs;
     a controller not listed gets ``default_budget_fraction`` of its sample period.
     """
 
+    timing: str = "work"
+    solve_base_us: float = 2.0  # target µs of a solve's fixed work (gradient, first move)
+    iteration_us: float = 0.5  # target µs per QP iteration (a factor update and a solve)
     scale: float = 5.0
     budget_us: dict[str, float] = field(default_factory=dict)
     default_budget_fraction: float = 0.2
@@ -174,6 +182,8 @@ class Analysis:
     min_delay_margin: float = 0.0
     min_gain_margin: float = 1.0
 
+
+TIMINGS = ("work", "host")  # [target].timing: counted work, or host time x scale
 
 # The string settings of [sim] and the values each may take.
 SIM_CHOICES = {
@@ -427,6 +437,12 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
             raise ConfigError(f"target.budget_us.{k}", k, f"a controller name, one of {sorted(controllers)}")
     if target.scale <= 0:
         raise ConfigError("target.scale", target.scale, "a number > 0")
+    if target.timing not in TIMINGS:
+        raise ConfigError("target.timing", target.timing, f"one of {list(TIMINGS)}")
+    for key in ("solve_base_us", "iteration_us"):
+        v = getattr(target, key)
+        if not (math.isfinite(v) and 0 <= v <= 1e6):
+            raise ConfigError(f"target.{key}", v, "a number of microseconds in [0, 1e6]")
     sim_t = data.get("sim", {})
     scen = sim_t.get("scenario", []) if isinstance(sim_t, dict) else []
     if not isinstance(scen, list) or not all(isinstance(e, dict) for e in scen):

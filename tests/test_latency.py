@@ -5,7 +5,7 @@ number of frames for the motion capture, both with the SIL's noise levels."""
 import numpy as np
 import pytest
 
-from firmware_sim.latency import LatencyEstimator
+from firmware_sim.flight.latency import LatencyEstimator
 
 H = 1.0 / 120.0
 

@@ -100,7 +100,7 @@ def test_mpc_flight_reproducible_and_logs(cfg, laws_available):
 
 
 def test_deadline_miss_is_counted_and_simulated(cfg, laws_available, monkeypatch):
-    import firmware_sim.stack as stack
+    import firmware_sim.flight.stack as stack
     t = {"now": 0}
 
     def fake_ns():  # each solve "takes" 5 ms on the host -> 25 ms on the target (scale 5)

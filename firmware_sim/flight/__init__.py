@@ -1,0 +1,13 @@
+"""The flight software: what decides a command, apart from the world it flies in.
+
+- :mod:`.stepping`: measurements in, a command out, the multi-rate loops scheduled inside
+  (and the target timing model of a solve);
+- :mod:`.stack`: the cascaded MPC flight stack (:class:`~.stack.FlightStack`), composed of
+  :mod:`.governor` (the reference governor), :mod:`.feedforward` (the input feed-forward),
+  :mod:`.frames` (body/world rotations) and :mod:`.latency` (the learnt motion-capture latency);
+- :mod:`.mixer`: the actuator chain (rotor thrusts, PWM with battery compensation).
+
+This Python stack is the reference implementation of the generated flight C
+(``NAME_flight.c``, :mod:`mpcgen.codegen_flight`): both are flown by the SIL and compared
+tick by tick (tests/test_flight_c.py).
+"""
