@@ -55,10 +55,11 @@ from typing import Callable, Protocol
 import numpy as np
 
 from mpcgen.config import Config
+from mpcgen.flight_design import budget_us
 
 from .disturbances import gust_force, gust_interval
 from .flight.mixer import PWM_MAX, actuator_chain, pwm as pwm_of
-from .flight.stepping import POLICIES, Loop, Measurements, budget_us
+from .flight.stepping import POLICIES, Loop, Measurements
 from .plant import Plant
 from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
@@ -193,7 +194,11 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
             sensors.imu(X[tick], plant.specific_force(X[tick], fext_all[min(tick, n_ticks - 1)]))
             sensors.battery(plant.battery(X[tick])[1], tick)
         U = controller.step(t, sensors.measurements())
-        pwm = pwm_of(U, cfg.vehicle, sim, sensors.voltage, world.pwm_max)
+        own = getattr(controller, "pwm_out", None)  # the flight C's own PWM chain
+        if own is not None and world.pwm_max == PWM_MAX:
+            pwm = own
+        else:
+            pwm = pwm_of(U, cfg.vehicle, sim, sensors.voltage, world.pwm_max)
         # 2. next event: next loop release or late command
         nxt = min(int(round(controller.next_event() / dt)), n_ticks)
         U_hist[tick:nxt] = U

@@ -47,9 +47,19 @@ def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = N
 
 
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
-                    build_dir=None, record: bool = False):
+                    build_dir=None, record: bool = False, stack: str = "python"):
     """The flight controller ``name`` (mpc, piv, piv_stock, se3) for scenario ``sc``; ``record``
-    keeps the MPC's solve instances (:class:`~firmware_sim.flight.stack.FlightStack`)."""
+    keeps the MPC's solve instances (:class:`~firmware_sim.flight.stack.FlightStack`).
+
+    ``stack``: the MPC cascade as the Python :class:`~firmware_sim.flight.stack.FlightStack`
+    around ``law`` (``"python"``) or as the generated flight C (``"c"``,
+    :class:`~firmware_sim.flight.c_stack.CFlightStack`: ``law`` and ``laws`` unused)."""
+    if name == "mpc" and stack == "c":
+        from mpcgen.runtime import compile_config  # needs a C compiler
+
+        from .flight.c_stack import CFlightStack
+        bd = Path(build_dir) if build_dir is not None else Path("build") / cfg.name
+        return CFlightStack(cfg, compile_config(cfg, bd), sc)
     if name == "mpc":
         return FlightStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
                         record=record)
@@ -65,7 +75,7 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
 def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "python",
                laws: dict | None = None, seed: int | None = None, duration: float | None = None,
                noise: bool = True, build_dir=None, progress=None, record: bool = False,
-               start_offset=None, world: World = WORLD) -> FlightLog:
+               start_offset=None, world: World = WORLD, stack: str = "python") -> FlightLog:
     """Fly one scenario with one controller; returns the :class:`FlightLog`.
 
     ``law`` is "python" (the reference law, no compiler needed) unless given, where
@@ -73,9 +83,10 @@ def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "pytho
 
     ``record``: keep the MPC's solve instances in ``log.instances``; ``start_offset``: start
     hovering that far (m, (3,)) from the reference's initial position; ``world``: the plant,
-    sensors and PWM clip it flies with (:class:`~firmware_sim.harness.World`)."""
+    sensors and PWM clip it flies with (:class:`~firmware_sim.harness.World`); ``stack``: the
+    MPC cascade as the Python stack (``"python"``) or the generated flight C (``"c"``)."""
     sc = make_scenario(scenario, cfg.sim, duration)
-    ctl = make_controller(cfg, controller, sc, laws, law, build_dir, record)
+    ctl = make_controller(cfg, controller, sc, laws, law, build_dir, record, stack)
     return fly(cfg, sc, ctl, world=world, seed=seed, noise=noise, progress=progress,
                start_offset=start_offset)
 

@@ -138,7 +138,8 @@ class Sensors:
     def measurements(self) -> Measurements:
         """The latest values as the flight software's :class:`~firmware_sim.flight.stepping.Measurements`."""
         return Measurements(position=self.pos, yaw=self.yaw, frame=self.frame, velocity=self.vel,
-                            attitude=self.att, rates=self.rates, specific_force=self.accel)
+                            attitude=self.att, rates=self.rates, specific_force=self.accel,
+                            voltage=self.voltage)
 
     def battery(self, voltage: float, tick: int) -> None:
         """Filter the battery voltage (exact discretisation over the ticks since the last call)."""

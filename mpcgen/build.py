@@ -77,6 +77,34 @@ int {p}_observer_set_delay({p}_observer *o, int steps);
 """
 
 
+_FLIGHT = """typedef struct {{
+    mpcgen_real position[3]; mpcgen_real yaw; long frame; mpcgen_real velocity[3];
+    mpcgen_real attitude[2]; mpcgen_real rates[3]; mpcgen_real specific_force[3];
+    mpcgen_real voltage;
+}} {p}_flight_measurements;
+typedef struct {{
+    mpcgen_real position_now[3]; mpcgen_real altitude_z[{n_alt}];
+    mpcgen_real xy_position[{n_xy2}]; mpcgen_real altitude_ahead[9]; mpcgen_real xy_ahead[9];
+    int derivatives;
+}} {p}_flight_reference;
+typedef struct {{
+    mpcgen_real U[4]; mpcgen_real thrust[4]; mpcgen_real pwm[4]; int status[6]; int ran;
+    int mode; int healthy; int latency;
+}} {p}_flight_output;
+typedef struct {{
+    {alt}_workspace alt; {pos}_workspace pos; {att}_workspace att;
+    long release[6]; int misses[6]; int dropped[6]; int holds; int lat_lag; mpcgen_real U1;
+    {p}_flight_output out;
+    ...;
+}} {p}_flight_workspace;
+void {p}_flight_reset({p}_flight_workspace *ws, const {p}_flight_measurements *m, long first_tick);
+int {p}_flight_due(const {p}_flight_workspace *ws, long tick);
+long {p}_flight_next_tick(const {p}_flight_workspace *ws);
+int {p}_flight_step({p}_flight_workspace *ws, long tick, const {p}_flight_measurements *m,
+                    const {p}_flight_reference *ref, {p}_flight_output *out);
+"""
+
+
 def controllers_in(src_dir: Path) -> dict[str, dict]:
     """Controller sizes recorded in ``src_dir/manifest.json``."""
     return json.loads((src_dir / "manifest.json").read_text())["controllers"]
@@ -122,8 +150,15 @@ def build_extension(
             if "observer" in s:
                 o = s["observer"]
                 cdef.append(_OBS.format(p=n, ns=o["ns"], ns2=o["ns"] ** 2, ny=s["ny"]))
+        fl = manifest.get("flight")
+        if fl is not None:
+            cdef.append(_FLIGHT.format(p=manifest["config"], n_alt=ctl[fl["alt"]]["N"],
+                                       n_xy2=2 * ctl[fl["pos"]]["N"], alt=fl["alt"],
+                                       pos=fl["pos"], att=fl["att"]))
         ffi.cdef("\n".join(cdef))
         includes = [f"{n}.h" for n in ctl] + [f"{n}_observer.h" for n, s in ctl.items() if "observer" in s]
+        if fl is not None:
+            includes.append(f"{manifest['config']}_flight.h")
         ffi.set_source(
             modname, "\n".join(f'#include "{h}"' for h in includes),
             sources=[str(s) for s in sources], include_dirs=[str(src_dir)],

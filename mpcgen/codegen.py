@@ -26,6 +26,7 @@ from . import __version__
 from .c_text import PRECISION, PRECISIONS, TEMPLATES, Precision, banner
 from .codegen_box import render_source
 from .codegen_constraints import render_general_header, render_general_source
+from .codegen_flight import render_flight
 from .codegen_header import render_header
 from .codegen_solver import render_solver
 from .config import Config, ConfigError
@@ -81,6 +82,15 @@ def _float_range(data: LawData) -> None:
                           "build; build it in double or scale the weights")
 
 
+def _flight_manifest(cfg: Config) -> dict:
+    """The flight software's sizes, for the cffi build (mpcgen.build)."""
+    from .flight_design import flight_design
+
+    d = flight_design(cfg)
+    return {"alt": d.alt.name, "pos": d.xy.name, "att": d.att.name, "lags": d.max_lag + 1,
+            "history": d.history, "observers": sorted(d.observers)}
+
+
 def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, str]:
     """Write ``NAME.h``, ``NAME.c`` per controller and ``manifest.json`` into ``outdir``.
 
@@ -122,6 +132,8 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
     files.update(obs_files)
     for name, o in obs_sizes.items():
         sizes[name]["observer"] = o
+    flight = render_flight(cfg, prec)  # the cascade's flight software (mpcgen.codegen_flight)
+    files.update(flight)
     manifest = {
         "config": cfg.name,
         "config_sha256": cfg.sha256,
@@ -130,6 +142,7 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         "numpy": np.__version__,
         "precision": precision,
         "controllers": sizes,
+        **({"flight": _flight_manifest(cfg)} if flight else {}),
         "files": {f: hashlib.sha256(t.encode()).hexdigest() for f, t in sorted(files.items())},
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"

@@ -3,7 +3,8 @@
 - :mod:`.stepping`: measurements in, a command out, the multi-rate loops scheduled inside
   (and the target timing model of a solve);
 - :mod:`.stack`: the cascaded MPC flight stack (:class:`~.stack.FlightStack`), composed of
-  :mod:`.governor` (the reference governor), :mod:`.feedforward` (the input feed-forward),
+  :mod:`.governor` (the reference governor), :class:`mpcgen.flight_design.Feedforward` (the
+  input feed-forward),
   :mod:`.frames` (body/world rotations) and :mod:`.latency` (the learnt motion-capture latency);
 - :mod:`.mixer`: the actuator chain (rotor thrusts, PWM with battery compensation).
 

@@ -51,12 +51,12 @@ import time
 import numpy as np
 
 from mpcgen.config import Config, ConfigError
+from mpcgen.flight_design import Feedforward, budget_us
 
-from .feedforward import Feedforward
 from .frames import to_body, to_world, world_acceleration
 from .governor import ReferenceGovernor
 from .latency import LatencyEstimator
-from .stepping import Loop, Measurements, Stepper, budget_us, ticks as _ticks
+from .stepping import Loop, Measurements, Stepper, ticks as _ticks
 
 MODELS = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
 clock = time.perf_counter_ns  # the solve timer (a module attribute, so tests can replace it)

@@ -39,6 +39,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mpcgen.config import Config, ConfigError
+from mpcgen.flight_design import budget_us  # noqa: F401  (re-exported: the loops' budgets)
 
 POLICIES = ("late", "hold", "count")
 
@@ -67,6 +68,8 @@ class Measurements:
     specific_force : (3,) array
         The accelerometer: non-gravitational force per unit mass in the body frame (m/s^2;
         ``[0, 0, g]`` at hover). Read by the observers only.
+    voltage : float
+        The battery voltage (V; NaN: unknown), for the PWM chain's battery compensation.
     """
 
     position: np.ndarray
@@ -76,6 +79,7 @@ class Measurements:
     attitude: np.ndarray
     rates: np.ndarray
     specific_force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    voltage: float = math.nan
 
     def __post_init__(self):
         for name, n in (("position", 3), ("velocity", 3), ("attitude", 2), ("rates", 3),
@@ -86,6 +90,7 @@ class Measurements:
             object.__setattr__(self, name, v)
         object.__setattr__(self, "yaw", float(self.yaw))
         object.__setattr__(self, "frame", int(self.frame))
+        object.__setattr__(self, "voltage", float(self.voltage))
 
 
 @dataclass
@@ -112,13 +117,6 @@ class Loop:
     dropped: int = 0
     last_status: int = 0
     release: int = 0  # tick of the next release
-
-
-def budget_us(cfg: Config, name: str, Ts: float) -> float:
-    """The time budget of a loop on the target, µs."""
-    if name in cfg.target.budget_us:
-        return float(cfg.target.budget_us[name])
-    return cfg.target.default_budget_fraction * Ts * 1e6
 
 
 def ticks(period: float, dt: float, what: str, key: str | None = None, value=None) -> int:

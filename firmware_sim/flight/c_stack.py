@@ -1,0 +1,158 @@
+"""The generated flight software (``NAME_flight.c``) as a flight controller of the SIL.
+
+:class:`CFlightStack` has the interface the harness flies (:class:`~firmware_sim.harness.FlightController`):
+``reset(meas)``, ``step(t, meas) -> U``, ``due``, ``next_event``, ``loops``. Everything that
+decides a command runs in the C: the schedule, the observers' feeds, the latency estimate,
+the reference governor, the feed-forward, tilt compensation and the PWM chain
+(:attr:`pwm_out`, which the harness applies). This wrapper only samples the trajectory where the
+loops due at a step read it (``NAME_flight_reference``) and copies the loops' statuses into
+:class:`~firmware_sim.flight.stepping.Loop` statistics.
+
+Solve times: the C models each solve's target time from its QP iterations (``[target].timing
+= "work"``); ``Loop.solve_ns`` records that time divided by ``target.scale``, so that the
+SIL's summary (which multiplies by the scale) reports the target time the C held to its budget.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mpcgen.config import Config
+from mpcgen.flight_design import flight_design
+
+from .stepping import Loop, Measurements
+
+LOOP_ROLES = ("alt", "xy", "att")
+
+
+class CFlightStack:
+    """The generated flight C of ``cfg`` in the compiled module ``mod`` (built from sources
+    with ``NAME_flight.c``), flying ``scenario`` (``position(times)`` and, for the input
+    feed-forward, ``reference(times)``)."""
+
+    kind = "mpc"
+
+    def __init__(self, cfg: Config, mod, scenario, name: str = "mpc"):
+        self.cfg, self.scenario, self.name = cfg, scenario, name
+        self.design = d = flight_design(cfg)
+        self.ffi, self.lib = mod.ffi, mod.lib
+        p = cfg.name
+        if not hasattr(self.lib, f"{p}_flight_step"):
+            raise ValueError(f"the compiled module has no {p}_flight_step (built without the "
+                             "flight software)")
+        self._reset = getattr(self.lib, f"{p}_flight_reset")
+        self._due = getattr(self.lib, f"{p}_flight_due")
+        self._next = getattr(self.lib, f"{p}_flight_next_tick")
+        self._step = getattr(self.lib, f"{p}_flight_step")
+        self.ws = self.ffi.new(f"{p}_flight_workspace *")
+        self.m = self.ffi.new(f"{p}_flight_measurements *")
+        self.ref = self.ffi.new(f"{p}_flight_reference *")
+        self.out = self.ffi.new(f"{p}_flight_output *")
+        self.real = np.float64 if self.ffi.typeof("mpcgen_real").cname == "double" else np.float32
+        self.dt = self.base_dt = d.dt
+        specs = (d.alt, d.xy, d.att)
+        self._index = []  # C loop index of each of self.loops
+        self.loops: list[Loop] = []
+        for i, s in enumerate(specs):
+            if s.name in d.observers:
+                self._index.append(i)
+                self.loops.append(Loop(f"obs_{s.name}", d.observers[s.name].period, None, None,
+                                       kind="observer"))
+        for i, s in enumerate(specs):
+            self._index.append(3 + i)
+            self.loops.append(Loop(s.name, d.periods[i], None, None, d.budgets_us[i]))
+        self.instances = None
+        self.has_reference = hasattr(scenario, "reference")
+        self.scale = cfg.target.scale
+        self.pwm_out = np.zeros(4)
+
+    def set_timing(self, policy: str, scale: float) -> None:
+        """The flight C's deadline policy is compiled in (``sim.deadline_policy``)."""
+        if policy != self.cfg.sim.deadline_policy:
+            raise ValueError(f"the flight C was generated with sim.deadline_policy = "
+                             f"{self.cfg.sim.deadline_policy!r}, not {policy!r}: generate it again")
+        self.scale = float(scale)
+
+    def tick(self, t: float) -> int:
+        """The base tick a time ``t`` (s) falls in."""
+        return int(math.floor(t / self.base_dt + 1e-6))
+
+    def _measure(self, meas: Measurements) -> None:
+        m = self.m
+        for k in range(3):
+            m.position[k] = meas.position[k]
+            m.velocity[k] = meas.velocity[k]
+            m.rates[k] = meas.rates[k]
+            m.specific_force[k] = meas.specific_force[k]
+        m.attitude[0], m.attitude[1] = meas.attitude[0], meas.attitude[1]
+        m.yaw, m.frame, m.voltage = meas.yaw, meas.frame, meas.voltage
+
+    def _horizon(self, t: float, spec) -> np.ndarray:
+        if self.cfg.sim.preview:
+            return t + spec.Ts * np.arange(1, spec.N + 1)
+        return np.full(spec.N, t)
+
+    def _sample(self, t: float, due: int) -> None:
+        """The trajectory where the MPC loops due at ``t`` read it."""
+        d, ref, sc = self.design, self.ref, self.scenario
+        if not due & (0b11 << 3):
+            return
+        ref.position_now[0:3] = [float(v) for v in sc.position(np.array([t]))[0]]
+        ref.derivatives = int(self.has_reference)
+        for bit, spec, axes in ((3, d.alt, (2,)), (4, d.xy, (0, 1))):
+            if not due & (1 << bit):
+                continue
+            P = sc.position(self._horizon(t, spec))[:, axes].ravel()
+            if bit == 3:
+                ref.altitude_z[0:P.size] = [float(v) for v in P]
+            else:
+                ref.xy_position[0:P.size] = [float(v) for v in P]
+            if self.has_reference:
+                pva = np.concatenate([q[0] for q in sc.reference(np.array([t + spec.Ts]))])
+                target = ref.altitude_ahead if bit == 3 else ref.xy_ahead
+                target[0:9] = [float(v) for v in pva]
+
+    def reset(self, meas: Measurements) -> None:
+        """Start a flight from the measurements ``meas``."""
+        self._measure(meas)
+        self._reset(self.ws, self.m, 0)
+        self.pwm_out = np.array(list(self.ws.out.pwm), float)
+
+    def due(self, t: float) -> bool:
+        """Whether :meth:`step` at ``t`` would run a loop."""
+        return self._due(self.ws, self.tick(t)) != 0
+
+    def next_event(self) -> float:
+        """The time (s) of the next loop release or late command."""
+        return self._next(self.ws) * self.base_dt
+
+    def step(self, t: float, meas: Measurements) -> np.ndarray:
+        """One step of the flight C at ``t``: returns ``U`` (N, N m); :attr:`pwm_out` is its PWM."""
+        k = self.tick(t)
+        due = self._due(self.ws, k)
+        self._measure(meas)
+        self._sample(t, due)
+        result = self._step(self.ws, k, self.m, self.ref, self.out)
+        if result < 0:
+            raise ValueError(f"the flight C refused tick {k} (t = {t!r} s): before the last step's")
+        out, ws = self.out, self.ws
+        iters = (ws.alt.iterations, ws.pos.iterations, ws.att.iterations)
+        base, per_iteration = self.cfg.target.solve_base_us, self.cfg.target.iteration_us
+        for lp, i in zip(self.loops, self._index):
+            lp.misses, lp.dropped = ws.misses[i], ws.dropped[i]
+            if not out.ran & (1 << i):
+                continue
+            st = int(out.status[i])
+            lp.last_status = st
+            lp.statuses[st] = lp.statuses.get(st, 0) + 1
+            if i >= 3:
+                us = base + per_iteration * iters[i - 3]
+                lp.solve_ns.append(int(round(us * 1e3 / self.scale)))
+        self.pwm_out = np.array(list(out.pwm), float)
+        return np.array(list(out.U), float)
+
+    def command(self) -> np.ndarray:
+        """The command in force after the last step."""
+        return np.array(list(self.out.U), float)
