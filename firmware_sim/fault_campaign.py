@@ -74,7 +74,8 @@ class FaultJob:
         """The record of one (fault, seed), flown on cold-started laws of this process."""
         fault, seed = item
         kw = dict(self.flight)
-        laws = flight_laws(self.cfg, self.law, self.c_module) if kw["controller"] == "mpc" else {}
+        mpc_laws = kw["controller"] == "mpc" and kw.get("stack", "python") == "python"
+        laws = flight_laws(self.cfg, self.law, self.c_module) if mpc_laws else {}
         return run_one(self.cfg, fault, laws, seed, **kw)
 
     def error_row(self, item, e: BaseException) -> dict:
@@ -96,19 +97,23 @@ class FaultJob:
 def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duration: float = 12.0,
                  workers: int = 2, law: str = "c", build_dir: str | Path | None = None,
                  deadline_policy: str | None = "count", pwm_max: float | None = None,
-                 progress=None, controller: str = "mpc") -> dict:
+                 progress=None, controller: str = "mpc", stack: str = "c") -> dict:
     """Fly every fault with every seed, in this process (``workers <= 1``) or as Dask tasks on
-    ``workers`` local processes. Returns ``{"settings", "faults": {name: {"fault",
+    ``workers`` local processes. ``stack``: the MPC cascade as the generated flight C of each
+    fault's config (``"c"``, compiled into ``build_dir``, default build/NAME/faults) or the
+    Python stack around ``law``. Returns ``{"settings", "faults": {name: {"fault",
     "summary", "runs"}}}``."""
     faults = list(faults)
     seeds = [int(s) for s in seeds]
-    if controller != "mpc":
-        law = "python"  # a baseline flies no MPC law: nothing to compile
+    if controller != "mpc" or stack == "c":
+        law = "python"  # no MPC law to compile: a baseline, or the flight C (built per fault)
     c_module = None
     if law == "c":  # built once, here; workers on this host load it
         c_module = str(Path(compiled(cfg, "c", build_dir=build_dir).__file__).resolve())
     kw = {"scenario": scenario, "duration": duration, "deadline_policy": deadline_policy,
-          "pwm_max": pwm_max, "controller": controller}
+          "pwm_max": pwm_max, "controller": controller, "stack": stack}
+    if stack == "c" and controller == "mpc":
+        kw["build_dir"] = str(Path(build_dir) if build_dir else Path("build") / cfg.name / "faults")
     job = FaultJob(cfg, law, c_module, tuple(kw.items()))
     todo = [(f, s) for f in faults for s in seeds]
     records: list[dict] = []
@@ -130,7 +135,9 @@ def run_campaign(cfg: Config, faults, seeds, *, scenario: str = "helix", duratio
         out[f.name] = {"fault": dataclasses.asdict(f), "description": f.describe(),
                        "summary": summarize(rs), "runs": rs}
     settings = {"config": str(cfg.path) if cfg.path else None,
-                "scenario": scenario, "duration_s": duration, "seeds": seeds, "law": law,
+                "scenario": scenario, "duration_s": duration, "seeds": seeds,
+                "stack": stack if controller == "mpc" else None,
+                "law": "c" if stack == "c" else law,
                 "controller": controller,
                 "deadline_policy": deadline_policy or cfg.sim.deadline_policy,
                 "attitude_reference": cfg.sim.attitude_reference,
@@ -201,7 +208,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--faults", default="all",
                    help='comma-separated fault names, "all" (the campaign, default), "extra" '
                         '(the limit-finding variants) or "all,extra"')
-    p.add_argument("--law", default="c", choices=("c", "python"))
+    p.add_argument("--stack", default="c", choices=("c", "python"),
+                   help="the MPC cascade as the generated flight C (default) or the Python stack")
+    p.add_argument("--law", default="c", choices=("c", "python"),
+                   help="with --stack python: the MPC law")
     p.add_argument("--controller", default="mpc", choices=CONTROLLERS,
                    help="controller flying the faults (default mpc; the baselines hold their "
                         "previous command through a skipped solve)")
@@ -262,7 +272,8 @@ def main(a) -> int:
         res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
                            workers=a.workers, law=a.law, build_dir=a.build_dir,
                            deadline_policy=None if a.deadline_policy == "config" else a.deadline_policy,
-                           pwm_max=a.pwm_max, progress=progress, controller=a.controller)
+                           pwm_max=a.pwm_max, progress=progress, controller=a.controller,
+                           stack=a.stack)
     md = table(res)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)

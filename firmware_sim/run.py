@@ -46,20 +46,31 @@ def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = N
     raise ValueError(f'law: got {law!r}, expected "c" or "python"')
 
 
+STACKS = ("c", "python")
+
+
+def flight_module(cfg: Config, build_dir=None):
+    """The compiled module of ``cfg`` with its flight C (generated and built once per content:
+    :func:`mpcgen.runtime.compile_config`, cached in ``build_dir``, default build/<name>)."""
+    from mpcgen.runtime import compile_config  # needs a C compiler
+
+    return compile_config(cfg, Path(build_dir) if build_dir is not None else Path("build") / cfg.name)
+
+
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
-                    build_dir=None, record: bool = False, stack: str = "python"):
+                    build_dir=None, record: bool = False, stack: str = "python", module=None):
     """The flight controller ``name`` (mpc, piv, piv_stock, se3) for scenario ``sc``; ``record``
     keeps the MPC's solve instances (:class:`~firmware_sim.flight.stack.FlightStack`).
 
     ``stack``: the MPC cascade as the Python :class:`~firmware_sim.flight.stack.FlightStack`
     around ``law`` (``"python"``) or as the generated flight C (``"c"``,
-    :class:`~firmware_sim.flight.c_stack.CFlightStack`: ``law`` and ``laws`` unused)."""
+    :class:`~firmware_sim.flight.c_stack.CFlightStack` of ``module``, default
+    :func:`flight_module`: ``law`` and ``laws`` unused)."""
+    if stack not in STACKS:
+        raise ValueError(f"stack: got {stack!r}, expected one of {STACKS}")
     if name == "mpc" and stack == "c":
-        from mpcgen.runtime import compile_config  # needs a C compiler
-
         from .flight.c_stack import CFlightStack
-        bd = Path(build_dir) if build_dir is not None else Path("build") / cfg.name
-        return CFlightStack(cfg, compile_config(cfg, bd), sc)
+        return CFlightStack(cfg, module if module is not None else flight_module(cfg, build_dir), sc)
     if name == "mpc":
         return FlightStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
                         record=record)
@@ -75,7 +86,8 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
 def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "python",
                laws: dict | None = None, seed: int | None = None, duration: float | None = None,
                noise: bool = True, build_dir=None, progress=None, record: bool = False,
-               start_offset=None, world: World = WORLD, stack: str = "python") -> FlightLog:
+               start_offset=None, world: World = WORLD, stack: str = "python",
+               module=None) -> FlightLog:
     """Fly one scenario with one controller; returns the :class:`FlightLog`.
 
     ``law`` is "python" (the reference law, no compiler needed) unless given, where
@@ -86,7 +98,7 @@ def run_flight(cfg: Config, scenario: str, controller: str, *, law: str = "pytho
     sensors and PWM clip it flies with (:class:`~firmware_sim.harness.World`); ``stack``: the
     MPC cascade as the Python stack (``"python"``) or the generated flight C (``"c"``)."""
     sc = make_scenario(scenario, cfg.sim, duration)
-    ctl = make_controller(cfg, controller, sc, laws, law, build_dir, record, stack)
+    ctl = make_controller(cfg, controller, sc, laws, law, build_dir, record, stack, module)
     return fly(cfg, sc, ctl, world=world, seed=seed, noise=noise, progress=progress,
                start_offset=start_offset)
 
@@ -132,8 +144,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--seed", type=seed_arg, default=None, help="noise seed (default: sim.seed)")
     parser.add_argument("--out", default="out/sim", help="output directory (default out/sim)")
+    parser.add_argument("--stack", default="c", choices=STACKS,
+                        help="the MPC cascade as the generated flight C (default: NAME_flight.c, "
+                        "the code that flies) or as the Python reference stack around --law")
     parser.add_argument("--law", default="c", choices=("c", "python"),
-                        help="MPC law: the compiled C (default) or the Python reference")
+                        help="with --stack python: the MPC law, the compiled C (default) or the "
+                        "Python reference")
     parser.add_argument("--build-dir", dest="build_dir", default=None,
                         help="cffi build directory for --law c (default build/<config name>)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -158,6 +174,8 @@ def main(args: argparse.Namespace) -> int:
     ctls = CONTROLLERS if args.controller == "all" else (args.controller,)
     quiet = bool(getattr(args, "quiet", False))
     law = getattr(args, "law", "c")
+    stack = getattr(args, "stack", "c")
+    module = flight_module(cfg, getattr(args, "build_dir", None)) if stack == "c" else None
     from .plots import plot_all, plot_rmse  # matplotlib only where figures are drawn
 
     scenarios = {s: make_scenario(s, cfg.sim) for s in scen}
@@ -170,14 +188,16 @@ def main(args: argparse.Namespace) -> int:
             logs = {}
             for c in ctls:
                 pb.set_postfix_str(f"{s}/{c}")
-                laws = make_laws(cfg, law, getattr(args, "build_dir", None)) if c == "mpc" else None
-                log = run_flight(cfg, s, c, laws=laws, seed=args.seed,
+                laws = (make_laws(cfg, law, getattr(args, "build_dir", None))
+                        if c == "mpc" and stack == "python" else None)
+                log = run_flight(cfg, s, c, laws=laws, seed=args.seed, stack=stack, module=module,
                                  progress=Fraction(pb, sc.duration))
                 write_csv(log, out / f"{s}_{c}.csv")
                 written.append(out / f"{s}_{c}.csv")
                 entry = summarize(log, cfg.target.scale)
                 if c == "mpc":
-                    entry["law"] = law
+                    entry["stack"] = stack
+                    entry["law"] = "c" if stack == "c" else law
                 summary.setdefault(s, {})[c] = entry
                 logs[c] = log
             written += plot_all(s, logs, cfg, out, sc)

@@ -447,6 +447,27 @@ static void fl_feedforward(const mpcgen_real *A, const mpcgen_real *Bp, const mp
 
 /* ---- the MPC loops (FlightStack._alt, _xy, _att) ---------------------------------------- */
 
+/* A skipped solve (ws->skip, after a real one): the last plan's next move, as the fault
+ * campaign's SkippingLaw gives it. Returns 1 when skipped. */
+static int fl_skip(fl_workspace *ws, int j, const mpcgen_real *z, int nu, int N, mpcgen_real *u)
+{
+    int i, k;
+    if (ws->skip[j] <= 0) {
+        ws->moves_skipped[j] = 0;
+        return 0;
+    }
+    ws->skip[j] -= 1;
+    if (!ws->solved[j]) {
+        return 0;
+    }
+    ws->moves_skipped[j] += 1;
+    k = ws->moves_skipped[j] < N - 1 ? ws->moves_skipped[j] : N - 1;
+    for (i = 0; i < nu; ++i) {
+        u[i] = z[k * nu + i];
+    }
+    return 1;
+}
+
 static double fl_horizon_time(double t, double Ts, int i)
 {
     return FC_PREVIEW ? t + Ts * (double)(i + 1) : t;
@@ -478,6 +499,10 @@ static int fl_run_alt(fl_workspace *ws, double t, const fl_measurements *m,
     for (i = 0; i < ALT_N; ++i) {
         w[i] = fl_blend(ws, fl_horizon_time(t, ALT_TS, i), ref->altitude_z[i], 2);
     }
+    if (fl_skip(ws, 0, ws->alt.z, ALT_NU, ALT_N, u)) {
+        return FL_SKIPPED;
+    }
+    ws->solved[0] = 1;
     return alt_solve(&ws->alt, x, w, ud, u);
 }
 
@@ -511,6 +536,10 @@ static int fl_run_pos(fl_workspace *ws, double t, const fl_measurements *m,
         w[2 * i] = fl_blend(ws, ti, ref->xy_position[2 * i], 0);
         w[2 * i + 1] = fl_blend(ws, ti, ref->xy_position[2 * i + 1], 1);
     }
+    if (fl_skip(ws, 1, ws->pos.z, POS_NU, POS_N, u)) {
+        return FL_SKIPPED;
+    }
+    ws->solved[1] = 1;
     return pos_solve(&ws->pos, x, w, ud, u);
 }
 
@@ -571,6 +600,10 @@ static int fl_run_att(fl_workspace *ws, double t, const fl_measurements *m, mpcg
         ud[i] = att_u_ref[i];
     }
 #endif
+    if (fl_skip(ws, 2, ws->att.z, ATT_NU, ATT_N, u)) {
+        return FL_SKIPPED;
+    }
+    ws->solved[2] = 1;
     return att_solve(&ws->att, x, w, ud, u);
 }
 
@@ -679,6 +712,7 @@ void fl_reset(fl_workspace *ws, const fl_measurements *m, long first_tick)
         ws->tau[i] = ws->tau_act[i] = FC_ZERO;
         ws->pend_tick[i] = -1;
         ws->pend_order[i] = 0;
+        ws->skip[i] = ws->moves_skipped[i] = ws->solved[i] = 0;
         for (j = 0; j < FC_NU_MAX; ++j) {
             ws->pend_u[i][j] = FC_ZERO;
         }
@@ -800,6 +834,7 @@ int fl_step(fl_workspace *ws, long tick, const fl_measurements *m, const fl_refe
             fl_output *out)
 {
     double t = (double)tick * FL_DT;
+    mpcgen_real shifted[POS_N * POS_NU];
     int i, order = 0, result = FL_OK, running;
     if (tick < ws->last_tick) {
         if (out != 0) {
@@ -848,6 +883,16 @@ int fl_step(fl_workspace *ws, long tick, const fl_measurements *m, const fl_refe
             int j = i - FL_ALT, iters = j == 0 ? ws->alt.iterations
                                       : (j == 1 ? ws->pos.iterations : ws->att.iterations);
             const mpcgen_real *plan = j == 1 ? ws->pos.z : ws->plan;
+            if (j == 1 && status == FL_SKIPPED) { /* the plan the skipped solve follows */
+                int c, r;
+                for (r = 0; r < POS_N; ++r) {
+                    int from = r + ws->moves_skipped[1] < POS_N - 1 ? r + ws->moves_skipped[1] : POS_N - 1;
+                    for (c = 0; c < POS_NU; ++c) {
+                        shifted[r * POS_NU + c] = ws->pos.z[from * POS_NU + c];
+                    }
+                }
+                plan = shifted;
+            }
             late = fl_late(ws, i, iters);
             if (late == 0) {
                 fl_apply(ws, j, u, plan, t);

@@ -70,6 +70,8 @@ extern "C" {
 #define ${P}_FLIGHT_BAD_TICK (-1) /* tick before the last step's: nothing ran, the last
                                      output is repeated */
 
+#define ${P}_FLIGHT_SKIPPED 99 /* an MPC's status when ws->skip made it follow its last plan */
+
 /* Governor modes (output.mode). */
 #define ${P}_FLIGHT_TRACK 0  /* references follow the trajectory */
 #define ${P}_FLIGHT_HOLD 1   /* an observer is unhealthy: references hold a point */
@@ -139,6 +141,12 @@ ${observer_fields}
     mpcgen_real pend_u[3][${NU_MAX}];
     mpcgen_real pend_plan[${POS}_N * ${POS}_NU];
     double pend_t;
+    /* shedding a solve: the next skip[j] releases of MPC j (0 ${alt}, 1 ${pos}, 2 ${att}) apply
+     * its last plan's next move instead of solving (status ${P}_FLIGHT_SKIPPED): how a caller
+     * sheds load, and how the SIL's fault campaign injects missed solves */
+    int skip[3];
+    int moves_skipped[3];
+    int solved[3];
     int misses[${P}_FLIGHT_NLOOPS]; /* deadline misses */
     int dropped[${P}_FLIGHT_NLOOPS]; /* commands dropped */
     int status[${P}_FLIGHT_NLOOPS];

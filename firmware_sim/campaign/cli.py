@@ -73,8 +73,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS", type=scheduler_address,
                         help="an existing Dask scheduler, e.g. tcp://scheduler-host:8786")
     parser.add_argument("--out", default="out/campaign", help="output directory (default out/campaign)")
+    parser.add_argument("--stack", default="c", choices=("c", "python"),
+                        help="the MPC cascade as the generated flight C (default) or the Python "
+                        "stack around --law")
     parser.add_argument("--law", default="c", choices=("c", "python"),
-                        help="MPC law: the compiled C (default) or the Python reference")
+                        help="with --stack python: the MPC law, the compiled C (default) or the "
+                        "Python reference")
     parser.add_argument("--deadline-policy", dest="deadline_policy", default=None,
                         choices=POLICIES, help="harness deadline policy (default count: "
                         "misses counted, commands on time, rows exactly reproducible)")
@@ -130,7 +134,7 @@ def spec_of(args: argparse.Namespace) -> CampaignSpec:
     if args.batch < 1:
         raise CampaignError("--batch: a number of flights per task >= 1")
     spec = make_spec(args.config, scenario=args.scenario, vary=args.vary, seed=args.seed,
-                     duration=args.duration, law=args.law,
+                     duration=args.duration, law=args.law, stack=args.stack,
                      deadline_policy=args.deadline_policy or "count", diverge_m=args.diverge_m)
     if args.deadline_policy is None and spec.config().sim.deadline_policy != "count":
         print(f"note: deadline policy count (misses counted, commands on time: rows "

@@ -78,8 +78,12 @@ def fly_flight(spec: CampaignSpec, index: int, controller: str, make_controller=
         params = {v.name: row[v.name] for v in spec.vary}
         pcfg = plant_config(spec, cfg, params)
         sc = flight_scenario(spec, cfg, params)
-        laws = flight_laws(cfg, spec.law, spec.c_module) if controller == "mpc" else None
-        ctl = make_controller(cfg, controller, sc, laws)  # nominal model
+        if controller == "mpc" and spec.stack == "c":  # the generated flight C, nominal model
+            ctl = make_controller(cfg, controller, sc, stack="c",
+                                  module=compiled(cfg, "c", spec.c_module))
+        else:
+            laws = flight_laws(cfg, spec.law, spec.c_module) if controller == "mpc" else None
+            ctl = make_controller(cfg, controller, sc, laws)  # nominal model
         with warnings.catch_warnings():  # same rows whatever the caller's warning filters
             warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging flight
             log = fly(pcfg, sc, ctl, seed=row["seed"])  # perturbed plant
@@ -118,7 +122,7 @@ class CampaignJob:
         """The job with the config's C laws built in this process (for workers on this
         host), when any of ``items`` flies them; else itself."""
         spec = self.spec
-        if spec.law != "c" or not any(c == "mpc" for _, c in items):
+        if (spec.law != "c" and spec.stack != "c") or not any(c == "mpc" for _, c in items):
             return self
         mod = compiled(spec.config(), "c")
         return replace(self, spec=replace(spec, c_module=str(mod.__file__)))

@@ -101,6 +101,8 @@ def _spec_args(spec: CampaignSpec, controllers: Sequence[str]) -> list[str]:
         parts += ["--vary", vary_text(spec.vary)]
     if spec.duration is not None:
         parts += ["--duration", _num(spec.duration)]
+    if spec.stack != "c":
+        parts += ["--stack", spec.stack]
     if spec.law != "c":
         parts += ["--law", spec.law]
     if spec.deadline_policy != "count":

@@ -58,6 +58,7 @@ class CampaignSpec:
     seed: int = 0
     duration: float | None = None
     law: str = "c"
+    stack: str = "c"  # the MPC cascade: the generated flight C, or the Python stack around law
     deadline_policy: str = "count"
     diverge_m: float = 1.0
     # the config's C module as built by the parent process, for workers on this host (not
@@ -75,7 +76,7 @@ class CampaignSpec:
         """The settings a resumed campaign must share (``campaign.json``)."""
         return {"config_sha256": self.sha256, "config_name": self.config_name,
                 "scenario": self.scenario, "vary": vary_text(self.vary), "seed": self.seed,
-                "duration": self.duration, "law": self.law,
+                "duration": self.duration, "law": self.law, "stack": self.stack,
                 "deadline_policy": self.deadline_policy, "diverge_m": self.diverge_m}
 
     @property
@@ -85,7 +86,7 @@ class CampaignSpec:
 
 def make_spec(config: str | Path, *, scenario: str = "helix", vary=None, seed: int | None = None,
               duration: float | None = None, law: str = "c", deadline_policy: str = "count",
-              diverge_m: float = 1.0) -> CampaignSpec:
+              diverge_m: float = 1.0, stack: str = "c") -> CampaignSpec:
     """A validated :class:`CampaignSpec` for the config file ``config``."""
     p = Path(config)
     try:
@@ -100,6 +101,8 @@ def make_spec(config: str | Path, *, scenario: str = "helix", vary=None, seed: i
         raise CampaignError(f"--scenario: {scenario!r}, expected one of {SCENARIOS}")
     if law not in ("c", "python"):
         raise CampaignError(f'--law: {law!r}, expected "c" or "python"')
+    if stack not in ("c", "python"):
+        raise CampaignError(f'--stack: {stack!r}, expected "c" or "python"')
     if deadline_policy not in POLICIES:
         raise CampaignError(f"--deadline-policy: {deadline_policy!r}, expected one of {POLICIES}")
     shortest = 4 * max(s.Ts for s in cfg.controllers.values())  # 4 samples of the slowest loop
@@ -127,7 +130,7 @@ def make_spec(config: str | Path, *, scenario: str = "helix", vary=None, seed: i
     return CampaignSpec(
         config_text=text, config_name=name, config_arg=str(config), scenario=scenario,
         vary=tuple(vary), seed=int(cfg.sim.seed if seed is None else seed),
-        duration=None if duration is None else float(duration), law=law,
+        duration=None if duration is None else float(duration), law=law, stack=stack,
         deadline_policy=deadline_policy, diverge_m=float(diverge_m))
 
 

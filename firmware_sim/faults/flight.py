@@ -34,11 +34,13 @@ def reset_laws(laws: dict) -> None:
 
 def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str = "helix",
               duration: float = 12.0, deadline_policy: str | None = "count",
-              pwm_max: float | None = None, controller: str = "mpc"):
-    """Fly ``fault`` once with the MPC stack on ``laws`` (cold-started first), or with the
-    baseline ``controller`` (``laws`` unused), in the fault's world (:func:`fault_world`);
-    returns ``(log, injection, stack)``. A baseline's skipped solve holds its previous command
-    (it has no plan)."""
+              pwm_max: float | None = None, controller: str = "mpc", stack: str = "python",
+              build_dir=None):
+    """Fly ``fault`` once with the MPC stack on ``laws`` (cold-started first; ``stack = "c"``:
+    the generated flight C of the fault's config, ``laws`` unused, compiled into ``build_dir``),
+    or with the baseline ``controller`` (``laws`` unused), in the fault's world
+    (:func:`fault_world`); returns ``(log, injection, stack)``. A baseline's skipped solve holds
+    its previous command (it has no plan)."""
     cfg2, inj = realize(cfg, fault, seed, deadline_policy)
     sc = flight_scenario(scenario, cfg2.sim, duration)
     if controller != "mpc":
@@ -50,6 +52,11 @@ def fly_fault(cfg: Config, fault: Fault, laws: dict, *, seed: int, scenario: str
                 first = math.ceil(inj.onset / Ts - 1e-9)
                 hold_through_skips(lp, first, int(fault.value))
                 inj.end = max(inj.end, (first + int(fault.value)) * Ts)
+    elif stack == "c":
+        stack = make_controller(cfg2, "mpc", sc, stack="c", build_dir=build_dir)
+        if fault.kind == "skip":
+            for name, first in inj.skip_first.items():
+                stack.skip_solves(name, first, int(fault.value))
     else:
         reset_laws(laws)
         use = dict(laws)

@@ -67,6 +67,14 @@ class CFlightStack:
         self.has_reference = hasattr(scenario, "reference")
         self.scale = cfg.target.scale
         self.pwm_out = np.zeros(4)
+        self._skips: dict[int, tuple[int, int]] = {}  # MPC j -> (first solve, count)
+
+    def skip_solves(self, controller: str, first: int, count: int) -> None:
+        """Make solves ``first .. first+count-1`` (0-based) of ``controller`` follow its last
+        plan instead (``ws->skip``, status ``NAME_FLIGHT_SKIPPED``): the fault campaign's
+        missed solves."""
+        names = [s.name for s in (self.design.alt, self.design.xy, self.design.att)]
+        self._skips[names.index(controller)] = (int(first), int(count))
 
     def set_timing(self, policy: str, scale: float) -> None:
         """The flight C's deadline policy is compiled in (``sim.deadline_policy``)."""
@@ -132,6 +140,10 @@ class CFlightStack:
         """One step of the flight C at ``t``: returns ``U`` (N, N m); :attr:`pwm_out` is its PWM."""
         k = self.tick(t)
         due = self._due(self.ws, k)
+        for j, (first, count) in self._skips.items():
+            lp = self.loops[self._index.index(3 + j)]
+            if due & (1 << (3 + j)) and sum(lp.statuses.values()) == first:
+                self.ws.skip[j] = count
         self._measure(meas)
         self._sample(t, due)
         result = self._step(self.ws, k, self.m, self.ref, self.out)

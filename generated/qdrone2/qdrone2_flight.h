@@ -73,6 +73,8 @@ extern "C" {
 #define QDRONE2_FLIGHT_BAD_TICK (-1) /* tick before the last step's: nothing ran, the last
                                      output is repeated */
 
+#define QDRONE2_FLIGHT_SKIPPED 99 /* an MPC's status when ws->skip made it follow its last plan */
+
 /* Governor modes (output.mode). */
 #define QDRONE2_FLIGHT_TRACK 0  /* references follow the trajectory */
 #define QDRONE2_FLIGHT_HOLD 1   /* an observer is unhealthy: references hold a point */
@@ -144,6 +146,12 @@ typedef struct {
     mpcgen_real pend_u[3][3];
     mpcgen_real pend_plan[XY_N * XY_NU];
     double pend_t;
+    /* shedding a solve: the next skip[j] releases of MPC j (0 altitude, 1 xy, 2 attitude) apply
+     * its last plan's next move instead of solving (status QDRONE2_FLIGHT_SKIPPED): how a caller
+     * sheds load, and how the SIL's fault campaign injects missed solves */
+    int skip[3];
+    int moves_skipped[3];
+    int solved[3];
     int misses[QDRONE2_FLIGHT_NLOOPS]; /* deadline misses */
     int dropped[QDRONE2_FLIGHT_NLOOPS]; /* commands dropped */
     int status[QDRONE2_FLIGHT_NLOOPS];
