@@ -708,7 +708,7 @@ static int fl_run_alt(fl_workspace *ws, double t, const fl_measurements *m,
     }
 #endif
     for (i = 0; i < ALT_N; ++i) {
-        w[i] = fl_blend(ws, fl_horizon_time(t, ALT_TS, i), ref->altitude_z[i], 2);
+        w[i] = fl_blend(ws, fl_horizon_time(t, (double)ALT_TS, i), ref->altitude_z[i], 2);
     }
     if (fl_skip(ws, 0, ws->alt.z, ALT_NU, ALT_N, u)) {
         return FL_SKIPPED;
@@ -743,7 +743,7 @@ static int fl_run_pos(fl_workspace *ws, double t, const fl_measurements *m,
     }
 #endif
     for (i = 0; i < POS_N; ++i) {
-        double ti = fl_horizon_time(t, POS_TS, i);
+        double ti = fl_horizon_time(t, (double)POS_TS, i);
         w[2 * i] = fl_blend(ws, ti, ref->xy_position[2 * i], 0);
         w[2 * i + 1] = fl_blend(ws, ti, ref->xy_position[2 * i + 1], 1);
     }
@@ -764,8 +764,8 @@ static void fl_att_references(const fl_workspace *ws, double t, mpcgen_real *w)
         const mpcgen_real *mv = ws->ang;
         mpcgen_real th, ph;
         if (FC_PLANNED) {
-            double ti = t + ATT_TS * (double)(i + 1);
-            long k = (long)FC_FLOOR_D((ti - ws->plan_t) / POS_TS + 1e-9);
+            double ti = t + (double)ATT_TS * (double)(i + 1);
+            long k = (long)FC_FLOOR_D((ti - ws->plan_t) / (double)POS_TS + 1e-9);
             k = k < 0 ? 0 : (k > POS_N - 1 ? POS_N - 1 : k);
             mv = &ws->plan[k * POS_NU];
         }
