@@ -107,9 +107,9 @@ def test_unknown_latency_is_learnt_alike(cfg, module):
 
 
 def test_a_step_back_in_time_is_refused(cfg, module):
-    from firmware_sim.scenarios import scenario as make_scenario
     from firmware_sim.flight.c_stack import CFlightStack
     from firmware_sim.flight.stepping import Measurements
+    from firmware_sim.scenarios import scenario as make_scenario
 
     stack = CFlightStack(cfg, module, make_scenario("helix", cfg.sim, 2.0))
     m = Measurements(position=[0, 0, 1], yaw=0.0, frame=0, velocity=[0, 0, 0],
