@@ -110,7 +110,7 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
         f"#define fc_into {d.xy.name}_into_{d.att.name}",
         "",
         f"/* vehicle.pwm_map T_m (4 x 4), row-major: PWM = T_m U */\n"
-        f"static const {real} fc_Tm[16] = {vector(prec, T_m)};",
+        f"const {real} {cfg.name}_flight_pwm_map[16] = {vector(prec, T_m)};",
         "/* the observers' delays at reset, observer steps */\n"
         "static const int fc_obs_delay[3] = {"
         + ", ".join(str(obs[getattr(d, r).name].delay if getattr(d, r).name in obs else 0)

@@ -1,297 +1,182 @@
 /*
- * firmware_main.c: the cascaded MPC of the shipped config.toml ("qdrone2") as firmware.
+ * firmware_main.c: the flight software of the shipped config.toml ("qdrone2") on a board.
  *
- * An example, not generated: it shows how the three generated controllers are wired on a
- * flight computer. One hardware tick counter drives everything; each controller runs at its
- * own rate (ALTITUDE_TS, XY_TS, ATTITUDE_TS from the generated headers):
+ * An example, not generated. Everything that decides a command is the generated flight
+ * software, qdrone2_flight.c (the code the SIL flies and tests/test_flight_c.py checks against
+ * its Python reference): the loops' schedule, the observers, the latency estimate, the
+ * reference governor, the feed-forward, tilt compensation and the PWM chain. This file is
+ * only the shim around it:
  *
- *     altitude 10 Hz   state [z, zdot]                      -> U1 (N)
- *     xy       20 Hz   state [x, xdot, y, ydot]             -> [theta_d, phi_d] (rad)
- *     attitude 40 Hz   state [phi, p, theta, q, psi, r,     -> U2, U3, U4 (N m)
- *                             U2_act, U3_act, U4_act]       (quadrotor.attitude_lag)
+ *     every base tick (QDRONE2_FLIGHT_DT = 1/600 s):
+ *         sensors in  -> qdrone2_flight_measurements  (board_read_sensors)
+ *         trajectory  -> qdrone2_flight_reference     (reference_fill, where the loops due read it)
+ *         qdrone2_flight_step
+ *         out.pwm     -> the four ESCs                (board_write_pwm)
  *
- * Cascade ([[cascade]] of config.toml, into = [1, 0]): input j of the x-y MPC is the
- * reference of output xy_into_attitude[j] of the attitude MPC, i.e. theta_d -> theta, phi_d -> phi;
- * over the attitude horizon the references follow the x-y MPC's plan (xy_ws.z, held at the
- * x-y rate), as the SIL harness does with sim.attitude_reference = "planned" (the shipped
- * config flies "held": the current x-y command over the whole horizon). Loops that fall due
- * in the same tick run outer to inner, so the attitude MPC sees a fresh x-y plan.
- *
- * The controller path (controllers_step and below it) makes no operating system call: no
- * allocation, no I/O, no clock; all memory is static. Everything the firmware needs from the
- * board is in the section marked "USER: REPLACE". The stand-ins there simulate a quadrotor
- * on the host so that this file runs as it is:
+ * All memory is static, no allocation, no clock in the control path. Everything the firmware
+ * needs from the board is in the section marked "USER: REPLACE". The stand-ins there simulate
+ * a quadrotor on the host so that this file runs as it is:
  *
  *     mpcgen build config.toml --no-compile
  *     cc -std=c99 -O2 -I generated/qdrone2 templates/firmware_main.c generated/qdrone2/[a-z]*.c -lm
- *     ./a.out            (prints one summary line; exit status 0 when every solve succeeded)
+ *     ./a.out            (flies the helix; one summary line; exit status 0 when it tracked)
  *
- * (compile every .c file of the generated directory, whatever their names.) The same file
- * compiles for a microcontroller with a float build (mpcgen build --precision float): only
- * the board section changes.
+ * The same file compiles for a microcontroller with a float build (mpcgen build --precision
+ * float): only the board section changes.
  */
-#include <stdint.h>
+#include <math.h>
 
-#include "altitude.h"
-#include "xy.h"
-#include "attitude.h"
+#include "qdrone2_flight.h"
 
-/* ---- Configuration (values of config.toml) ------------------------------------------------ */
-
-#define TICK_HZ 1000u /* the hardware tick: a 1 kHz timer interrupt */
-/* From the generated headers, so nothing of config.toml is repeated here: the altitude MPC's
- * desired input altitude_u_ref (u_ref, the hover thrust m g) and the cascade map
- * xy_into_attitude ([[cascade]] from = "xy", to = "attitude", into = [1, 0]). */
-
-/* Loop periods in ticks (Ts * TICK_HZ; config.toml's rates are whole multiples of a tick). */
-static const uint32_t ALT_PERIOD = (uint32_t)((double)ALTITUDE_TS * TICK_HZ + 0.5);
-static const uint32_t XY_PERIOD = (uint32_t)((double)XY_TS * TICK_HZ + 0.5);
-static const uint32_t ATT_PERIOD = (uint32_t)((double)ATTITUDE_TS * TICK_HZ + 0.5);
-
-/* What the board measures: position and velocity (inertial, m and m/s), Euler angles (rad,
- * yaw wrapped to [-pi, pi]) and body rates (rad/s). */
-struct sensors {
-    double pos[3], vel[3], att[3], rates[3];
-};
+#define TICK_HZ 600L /* 1 / QDRONE2_FLIGHT_DT: the hardware tick (a timer interrupt) */
 
 /* ---- Board interface: implemented in the USER section at the end of this file ------------- */
 static void board_init(void);
-static int board_wait_tick(uint32_t *tick);          /* 0: stop (host simulation ends) */
-static uint32_t board_ticks(void);                   /* the tick counter now */
-static void board_read_sensors(struct sensors *s);
-static void board_write_actuators(const double U[4]); /* U1 (N), U2..U4 (N m) -> motors */
-static int board_finish(int failures);               /* main's exit status */
+static int board_wait_tick(long *tick);              /* 0: stop (host simulation ends) */
+static void board_read_sensors(qdrone2_flight_measurements *m);
+static void board_write_pwm(const mpcgen_real pwm[4]); /* duty cycles in [0, 1] */
+static int board_finish(const qdrone2_flight_workspace *ws, int failures); /* main's exit status */
 
-/* The mission: the position reference at a tick (here: hover at 1 m, then a step). */
-static void reference_position(uint32_t tick, double p[3])
+/* ---- The mission: the paper's helix (66), position, velocity, acceleration at time t ------ */
+static void helix(double t, mpcgen_real p[3], mpcgen_real v[3], mpcgen_real a[3])
 {
-    if (tick < 1u * TICK_HZ) {
-        p[0] = 0.0; p[1] = 0.0; p[2] = 1.0;
-    } else {
-        p[0] = 0.5; p[1] = -0.5; p[2] = 1.5;
-    }
+    p[0] = (mpcgen_real)sin(0.5 * t);
+    p[1] = (mpcgen_real)cos(0.5 * t);
+    p[2] = (mpcgen_real)(1.0 + 0.5 * sin(0.05 * t));
+    v[0] = (mpcgen_real)(0.5 * cos(0.5 * t));
+    v[1] = (mpcgen_real)(-0.5 * sin(0.5 * t));
+    v[2] = (mpcgen_real)(0.025 * cos(0.05 * t));
+    a[0] = (mpcgen_real)(-0.25 * sin(0.5 * t));
+    a[1] = (mpcgen_real)(-0.25 * cos(0.5 * t));
+    a[2] = (mpcgen_real)(-0.00125 * sin(0.05 * t));
 }
 
-/* ---- The controller path ----------------------------------------------------------------- */
-
-static altitude_workspace alt_ws;
-static xy_workspace xy_ws;
-static attitude_workspace att_ws;
-
-static double U[4];                         /* the command: U1, U2, U3, U4 */
-static mpcgen_real xy_plan[XY_NZ];          /* the x-y MPC's last plan ... */
-static uint32_t xy_plan_tick;               /* ... and the tick it was made at */
-
-/* Per-loop statistics a firmware would expose on its telemetry. */
-struct loop_stats {
-    uint32_t solves, active, capped, bad; /* status 0/1, 1, 2, < 0 */
-};
-static struct loop_stats alt_stats, xy_stats, att_stats;
-static uint32_t overruns;                   /* ticks whose loops ran past the next tick */
-
-static void count(struct loop_stats *st, int status)
+/* The trajectory where the MPC loops due at tick read it (qdrone2_flight.h: the horizons
+ * of the altitude and x-y MPCs, p, v, a one sample ahead, and the position now). */
+static void reference_fill(long tick, int due, qdrone2_flight_reference *ref)
 {
-    st->solves++;
-    if (status == 1) {
-        st->active++;
-    } else if (status == 2) {
-        st->capped++;
-    } else if (status < 0) {
-        st->bad++;
-    }
-}
-
-static void controllers_init(void)
-{
-    int i;
-    altitude_init(&alt_ws);
-    xy_init(&xy_ws);
-    attitude_init(&att_ws);
-    U[0] = (double)altitude_u_ref[0];
-    U[1] = U[2] = U[3] = 0.0;
-    for (i = 0; i < XY_NZ; ++i) {
-        xy_plan[i] = (mpcgen_real)0.0;
-    }
-    xy_plan_tick = 0u;
-}
-
-static void run_altitude(const struct sensors *s, uint32_t tick)
-{
-    mpcgen_real x[ALTITUDE_NX], w[ALTITUDE_N * ALTITUDE_NY], ud[ALTITUDE_NU], u[ALTITUDE_NU];
-    double p[3];
-    int i;
-    x[0] = (mpcgen_real)s->pos[2];
-    x[1] = (mpcgen_real)s->vel[2];
-    for (i = 2; i < ALTITUDE_NX; ++i) { /* disturbance estimates: none in this example */
-        x[i] = (mpcgen_real)0.0;
-    }
-    for (i = 0; i < ALTITUDE_N; ++i) { /* references at the next N samples (preview) */
-        reference_position(tick + (uint32_t)(i + 1) * ALT_PERIOD, p);
-        w[i * ALTITUDE_NY] = (mpcgen_real)p[2];
-    }
-    ud[0] = altitude_u_ref[0];
-    count(&alt_stats, altitude_solve(&alt_ws, x, w, ud, u));
-    U[0] = (double)u[0]; /* a status < 0 comes with the safe output: apply it as it is */
-}
-
-static void run_xy(const struct sensors *s, uint32_t tick)
-{
-    mpcgen_real x[XY_NX], w[XY_N * XY_NY], ud[XY_NU], u[XY_NU];
-    double p[3];
-    int i, status;
-    x[0] = (mpcgen_real)s->pos[0];
-    x[1] = (mpcgen_real)s->vel[0];
-    x[2] = (mpcgen_real)s->pos[1];
-    x[3] = (mpcgen_real)s->vel[1];
-    for (i = 4; i < XY_NX; ++i) {
-        x[i] = (mpcgen_real)0.0;
-    }
-    for (i = 0; i < XY_N; ++i) {
-        reference_position(tick + (uint32_t)(i + 1) * XY_PERIOD, p);
-        w[i * XY_NY + 0] = (mpcgen_real)p[0];
-        w[i * XY_NY + 1] = (mpcgen_real)p[1];
-    }
-    for (i = 0; i < XY_NU; ++i) {
-        ud[i] = (mpcgen_real)0.0;
-    }
-    status = xy_solve(&xy_ws, x, w, ud, u);
-    count(&xy_stats, status);
-    for (i = 0; i < XY_NZ; ++i) { /* the plan; after a rejected input, hold the safe output */
-        xy_plan[i] = status < 0 ? u[i % XY_NU] : xy_ws.z[i];
-    }
-    xy_plan_tick = tick;
-}
-
-static void run_attitude(const struct sensors *s, uint32_t tick)
-{
-    mpcgen_real x[ATTITUDE_NX], w[ATTITUDE_N * ATTITUDE_NY], ud[ATTITUDE_NU], u[ATTITUDE_NU];
-    int i, j;
-    x[0] = (mpcgen_real)s->att[0];
-    x[1] = (mpcgen_real)s->rates[0];
-    x[2] = (mpcgen_real)s->att[1];
-    x[3] = (mpcgen_real)s->rates[1];
-    x[4] = (mpcgen_real)s->att[2];
-    x[5] = (mpcgen_real)s->rates[2];
-    for (i = 6; i < ATTITUDE_NX; ++i) { /* delivered torques (quadrotor.attitude_lag) and */
-        x[i] = (mpcgen_real)0.0;        /* disturbance estimates: this example has no observer */
-    }
-    for (i = 0; i < ATTITUDE_N; ++i) {
-        /* move m of the x-y plan holds from xy_plan_tick + m XY_PERIOD on; last move held */
-        uint32_t m = (tick + (uint32_t)(i + 1) * ATT_PERIOD - xy_plan_tick) / XY_PERIOD;
-        if (m > (uint32_t)(XY_N - 1)) {
-            m = (uint32_t)(XY_N - 1);
+    const double t = (double)tick * QDRONE2_FLIGHT_DT;
+    mpcgen_real p[3], v[3], a[3];
+    int i, k;
+    helix(t, ref->position_now, v, a);
+    ref->derivatives = 1;
+    if (due & (1 << QDRONE2_FLIGHT_ALT)) {
+        for (i = 0; i < ALTITUDE_N; ++i) {
+            helix(t + (double)ALTITUDE_TS * (double)(i + 1), p, v, a);
+            ref->altitude_z[i] = p[2];
         }
-        for (j = 0; j < ATTITUDE_NY; ++j) {
-            w[i * ATTITUDE_NY + j] = (mpcgen_real)0.0; /* psi reference 0 */
-        }
-        for (j = 0; j < XY_NU; ++j) {
-            w[i * ATTITUDE_NY + xy_into_attitude[j]] = xy_plan[m * XY_NU + (uint32_t)j];
+        helix(t + (double)ALTITUDE_TS, p, v, a);
+        for (k = 0; k < 3; ++k) {
+            ref->altitude_ahead[k] = p[k];
+            ref->altitude_ahead[3 + k] = v[k];
+            ref->altitude_ahead[6 + k] = a[k];
         }
     }
-    for (i = 0; i < ATTITUDE_NU; ++i) {
-        ud[i] = (mpcgen_real)0.0;
+    if (due & (1 << QDRONE2_FLIGHT_POS)) {
+        for (i = 0; i < XY_N; ++i) {
+            helix(t + (double)XY_TS * (double)(i + 1), p, v, a);
+            ref->xy_position[2 * i] = p[0];
+            ref->xy_position[2 * i + 1] = p[1];
+        }
+        helix(t + (double)XY_TS, p, v, a);
+        for (k = 0; k < 3; ++k) {
+            ref->xy_ahead[k] = p[k];
+            ref->xy_ahead[3 + k] = v[k];
+            ref->xy_ahead[6 + k] = a[k];
+        }
     }
-    count(&att_stats, attitude_solve(&att_ws, x, w, ud, u));
-    U[1] = (double)u[0];
-    U[2] = (double)u[1];
-    U[3] = (double)u[2];
 }
 
-/* Run the loops due at this tick, outer to inner; returns 1 when any ran. */
-static int controllers_step(const struct sensors *s, uint32_t tick)
-{
-    int ran = 0;
-    if (tick % ALT_PERIOD == 0u) {
-        run_altitude(s, tick);
-        ran = 1;
-    }
-    if (tick % XY_PERIOD == 0u) {
-        run_xy(s, tick);
-        ran = 1;
-    }
-    if (tick % ATT_PERIOD == 0u) {
-        run_attitude(s, tick);
-        ran = 1;
-    }
-    return ran;
-}
-
-static int is_finite(double v)
-{
-    return v == v && v - v == 0.0; /* false for NaN and +-Inf */
-}
+static qdrone2_flight_workspace flight; /* the flight software's memory */
 
 int main(void)
 {
-    struct sensors s;
-    uint32_t tick;
+    qdrone2_flight_measurements m;
+    qdrone2_flight_reference ref;
+    qdrone2_flight_output out;
+    long tick;
     int failures = 0, i;
-    controllers_init();
     board_init();
+    board_read_sensors(&m);
+    qdrone2_flight_reset(&flight, &m, 0);
     while (board_wait_tick(&tick)) {
-        if (tick % ATT_PERIOD != 0u && tick % XY_PERIOD != 0u && tick % ALT_PERIOD != 0u) {
+        int due = qdrone2_flight_due(&flight, tick);
+        if (due == 0 && tick < qdrone2_flight_next_tick(&flight)) {
             continue; /* nothing due: a firmware sleeps until the next tick */
         }
-        board_read_sensors(&s);
-        if (controllers_step(&s, tick)) {
-            board_write_actuators(U);
-        }
-        if (board_ticks() != tick) {
-            overruns++; /* the loops took longer than one tick */
-        }
+        board_read_sensors(&m);
+        reference_fill(tick, due, &ref);
+        failures |= qdrone2_flight_step(&flight, tick, &m, &ref, &out) < 0;
+        board_write_pwm(out.pwm);
         for (i = 0; i < 4; ++i) {
-            failures |= !is_finite(U[i]);
+            failures |= !(out.pwm[i] >= 0 && out.pwm[i] <= 1); /* NaN fails too */
         }
     }
-    failures |= alt_stats.bad != 0u || xy_stats.bad != 0u || att_stats.bad != 0u;
-    return board_finish(failures);
+    return board_finish(&flight, failures);
 }
 
 /* =============================================================================================
  * USER: REPLACE everything below with your board's code.
  *
- * On a microcontroller: board_init starts a TICK_HZ timer whose interrupt increments
- * g_ticks; board_wait_tick sleeps (__WFI) until g_ticks changes and never returns 0;
- * board_read_sensors reads the IMU, the position estimate and the battery; board_write_
- * actuators maps U1..U4 to motor commands (PWM = T_m U, config.toml's pwm_map) and writes them.
+ * On a microcontroller: board_init starts a TICK_HZ timer whose interrupt increments g_ticks;
+ * board_wait_tick sleeps (__WFI) until g_ticks changes and never returns 0;
+ * board_read_sensors fills the measurements (motion-capture frame and its counter, IMU
+ * attitude, gyro, accelerometer, battery voltage; NaN for what is missing);
+ * board_write_pwm sets the four ESC duty cycles (M1 rear-right, M2 front-right, M3 rear-left,
+ * M4 front-left).
  *
- *     static volatile uint32_t g_ticks;
+ *     static volatile long g_ticks;
  *     void SysTick_Handler(void) { g_ticks++; }
- *     static int board_wait_tick(uint32_t *tick)
+ *     static int board_wait_tick(long *tick)
  *     {
- *         static uint32_t last;
+ *         static long last;
  *         while (g_ticks == last) { __WFI(); }
  *         *tick = last = g_ticks;
  *         return 1;
  *     }
  *
- * The stand-ins below instead simulate the quadrotor on the host (a rigid body with the
- * config's mass, inertia and drag, no motor dynamics, Euler steps of one tick), read it
- * without noise, stop after SIM_SECONDS and print a summary.
+ * The stand-ins below instead simulate the quadrotor on the host: a rigid body with the
+ * config's mass, inertia and drag, driven by the rotor thrusts the PWM gives (no motor
+ * dynamics, a full battery at the PWM map's voltage), Euler steps of one tick, motion
+ * capture at 120 Hz with 5 ms of latency, no noise; it stops after SIM_SECONDS and prints a
+ * summary.
  * ============================================================================================= */
-#include <math.h>
 #include <stdio.h>
 
 #ifndef SIM_SECONDS
-#define SIM_SECONDS 10u
+#define SIM_SECONDS 20L
 #endif
+#define MOCAP_EVERY 5L  /* ticks: 120 Hz */
+#define MOCAP_LATENCY 3 /* ticks: 5 ms */
 
 static struct {
-    uint32_t ticks;
-    double pos[3], vel[3], att[3], rates[3];
+    long ticks, frame;
+    double pos[3], vel[3], att[3], rates[3], acc[3];
+    double lagged[MOCAP_LATENCY + 1][4]; /* recent positions and yaws, newest first */
     double U[4];
+    double err2, worst;                  /* tracking error statistics */
+    long samples;
 } plant;
 
 static void board_init(void)
 {
-    int i;
+    mpcgen_real p[3], v[3], a[3];
+    int i, k;
+    helix(0.0, p, v, a);
     for (i = 0; i < 3; ++i) {
-        plant.pos[i] = plant.vel[i] = plant.att[i] = plant.rates[i] = 0.0;
+        plant.pos[i] = (double)p[i]; /* hovering at the first reference */
+        plant.vel[i] = plant.att[i] = plant.rates[i] = plant.acc[i] = 0.0;
     }
-    plant.pos[2] = 1.0; /* hovering at the first reference */
-    plant.U[0] = (double)altitude_u_ref[0];
+    for (k = 0; k <= MOCAP_LATENCY; ++k) {
+        for (i = 0; i < 3; ++i) {
+            plant.lagged[k][i] = plant.pos[i];
+        }
+        plant.lagged[k][3] = 0.0;
+    }
+    plant.U[0] = 1.504 * 9.81;
     plant.U[1] = plant.U[2] = plant.U[3] = 0.0;
-    plant.ticks = 0u;
+    plant.ticks = plant.frame = plant.samples = 0;
+    plant.err2 = plant.worst = 0.0;
 }
 
 /* One tick of the rigid body (the nonlinear model of mpcgen/models.py). */
@@ -304,11 +189,11 @@ static void plant_step(double dt)
     double cps = cos(plant.att[2]), sps = sin(plant.att[2]);
     double p = plant.rates[0], q = plant.rates[1], r = plant.rates[2];
     double T = plant.U[0] < 0.0 ? 0.0 : plant.U[0];
-    double acc[3], eta_dot[3], rates_dot[3];
+    double eta_dot[3], rates_dot[3];
     int i;
-    acc[0] = T / m * (cps * sth * cph + sps * sph);
-    acc[1] = T / m * (sps * sth * cph - cps * sph);
-    acc[2] = T / m * (cth * cph) - g;
+    plant.acc[0] = T / m * (cps * sth * cph + sps * sph) - kdl[0] * plant.vel[0] / m;
+    plant.acc[1] = T / m * (sps * sth * cph - cps * sph) - kdl[1] * plant.vel[1] / m;
+    plant.acc[2] = T / m * (cth * cph) - g - kdl[2] * plant.vel[2] / m;
     eta_dot[0] = p + sph * sth / cth * q + cph * sth / cth * r;
     eta_dot[1] = cph * q - sph * r;
     eta_dot[2] = sph / cth * q + cph / cth * r;
@@ -316,17 +201,41 @@ static void plant_step(double dt)
     rates_dot[1] = plant.U[2] / J[1] + (J[2] - J[0]) / J[1] * p * r - kdr[1] / J[1] * q;
     rates_dot[2] = plant.U[3] / J[2] + (J[0] - J[1]) / J[2] * p * q - kdr[2] / J[2] * r;
     for (i = 0; i < 3; ++i) {
-        plant.vel[i] += dt * (acc[i] - kdl[i] * plant.vel[i] / m);
+        plant.vel[i] += dt * plant.acc[i];
         plant.pos[i] += dt * plant.vel[i];
         plant.rates[i] += dt * rates_dot[i];
         plant.att[i] += dt * eta_dot[i];
     }
 }
 
-static int board_wait_tick(uint32_t *tick)
+static int board_wait_tick(long *tick)
 {
-    if (plant.ticks > 0u) {
-        plant_step(1.0 / TICK_HZ); /* "time passes" until the next tick */
+    mpcgen_real p[3], v[3], a[3];
+    double e2 = 0.0;
+    int i, k;
+    if (plant.ticks > 0) {
+        plant_step(1.0 / (double)TICK_HZ); /* "time passes" until the next tick */
+    }
+    if (plant.ticks % MOCAP_EVERY == 0) { /* a motion-capture frame, MOCAP_LATENCY ticks old */
+        for (k = MOCAP_LATENCY; k > 0; --k) {
+            for (i = 0; i < 4; ++i) {
+                plant.lagged[k][i] = plant.lagged[k - 1][i];
+            }
+        }
+        plant.frame += 1;
+    }
+    for (i = 0; i < 3; ++i) {
+        plant.lagged[0][i] = plant.pos[i];
+    }
+    plant.lagged[0][3] = atan2(sin(plant.att[2]), cos(plant.att[2]));
+    helix((double)plant.ticks / (double)TICK_HZ, p, v, a);
+    for (i = 0; i < 3; ++i) {
+        e2 += (plant.pos[i] - (double)p[i]) * (plant.pos[i] - (double)p[i]);
+    }
+    if (plant.ticks >= 2 * TICK_HZ) { /* statistics after the first 2 s */
+        plant.err2 += e2;
+        plant.worst = sqrt(e2) > plant.worst ? sqrt(e2) : plant.worst;
+        plant.samples += 1;
     }
     if (plant.ticks >= SIM_SECONDS * TICK_HZ) {
         return 0;
@@ -335,49 +244,64 @@ static int board_wait_tick(uint32_t *tick)
     return 1;
 }
 
-static uint32_t board_ticks(void)
+static void board_read_sensors(qdrone2_flight_measurements *m)
 {
-    return plant.ticks - 1u; /* the simulation does not advance while the loops run */
-}
-
-static void board_read_sensors(struct sensors *s)
-{
+    double cph = cos(plant.att[0]), sph = sin(plant.att[0]);
+    double cth = cos(plant.att[1]), sth = sin(plant.att[1]);
+    double cps = cos(plant.att[2]), sps = sin(plant.att[2]);
+    double f[3]; /* specific force in the world frame: acceleration + g e3 */
     int i;
+    f[0] = plant.acc[0];
+    f[1] = plant.acc[1];
+    f[2] = plant.acc[2] + 9.81;
     for (i = 0; i < 3; ++i) {
-        s->pos[i] = plant.pos[i];
-        s->vel[i] = plant.vel[i];
-        s->att[i] = plant.att[i];
-        s->rates[i] = plant.rates[i];
+        m->position[i] = (mpcgen_real)plant.lagged[MOCAP_LATENCY][i];
+        m->velocity[i] = (mpcgen_real)plant.vel[i];
+        m->rates[i] = (mpcgen_real)plant.rates[i];
     }
-    s->att[2] = atan2(sin(plant.att[2]), cos(plant.att[2])); /* yaw in [-pi, pi] */
+    m->yaw = (mpcgen_real)plant.lagged[MOCAP_LATENCY][3];
+    m->frame = plant.frame;
+    m->attitude[0] = (mpcgen_real)plant.att[0];
+    m->attitude[1] = (mpcgen_real)plant.att[1];
+    /* the accelerometer: R^T f, R the body-to-world rotation (ZYX) */
+    m->specific_force[0] = (mpcgen_real)(cps * cth * f[0] + sps * cth * f[1] - sth * f[2]);
+    m->specific_force[1] = (mpcgen_real)((cps * sth * sph - sps * cph) * f[0]
+                                         + (sps * sth * sph + cps * cph) * f[1] + cth * sph * f[2]);
+    m->specific_force[2] = (mpcgen_real)((cps * sth * cph + sps * sph) * f[0]
+                                         + (sps * sth * cph - cps * sph) * f[1] + cth * cph * f[2]);
+    m->voltage = (mpcgen_real)12.9; /* the PWM map's voltage: no compensation needed */
 }
 
-static void board_write_actuators(const double u[4])
+/* The ESCs: rotor thrusts from the duty cycles, then U = (T_m^T T_m)^-1 T_m^T PWM, exact
+ * for the X layout (T_m's columns are orthogonal). */
+static void board_write_pwm(const mpcgen_real pwm[4])
 {
-    int i;
-    for (i = 0; i < 4; ++i) {
-        plant.U[i] = u[i];
+    int i, j;
+    for (j = 0; j < 4; ++j) {
+        double num = 0.0, den = 0.0;
+        for (i = 0; i < 4; ++i) {
+            double c = (double)qdrone2_flight_pwm_map[i * 4 + j];
+            num += c * (double)pwm[i];
+            den += c * c;
+        }
+        plant.U[j] = num / den;
     }
 }
 
-static int board_finish(int failures)
+static int board_finish(const qdrone2_flight_workspace *ws, int failures)
 {
-    double ref[3];
-    int i;
-    reference_position(plant.ticks, ref);
-    printf("t %.3f s pos %.6f %.6f %.6f ref %.3f %.3f %.3f att %.6f %.6f %.6f U %.6f %.6f %.6f %.6f",
-           (double)plant.ticks / TICK_HZ, plant.pos[0], plant.pos[1], plant.pos[2],
-           ref[0], ref[1], ref[2], plant.att[0], plant.att[1], plant.att[2],
-           plant.U[0], plant.U[1], plant.U[2], plant.U[3]);
-    printf(" solves %lu %lu %lu active %lu %lu %lu capped %lu %lu %lu bad %lu %lu %lu overruns %lu\n",
-           (unsigned long)alt_stats.solves, (unsigned long)xy_stats.solves,
-           (unsigned long)att_stats.solves, (unsigned long)alt_stats.active,
-           (unsigned long)xy_stats.active, (unsigned long)att_stats.active,
-           (unsigned long)alt_stats.capped, (unsigned long)xy_stats.capped,
-           (unsigned long)att_stats.capped, (unsigned long)alt_stats.bad,
-           (unsigned long)xy_stats.bad, (unsigned long)att_stats.bad, (unsigned long)overruns);
+    double rmse = plant.samples > 0 ? sqrt(plant.err2 / (double)plant.samples) : 0.0;
+    int i, bad = 0;
+    for (i = 0; i < QDRONE2_FLIGHT_NLOOPS; ++i) {
+        bad += ws->status[i] < 0;
+    }
+    printf("t %.3f s pos %.6f %.6f %.6f rmse %.6f worst %.6f mode %d holds %d latency %d "
+           "misses %d %d %d bad %d\n",
+           (double)plant.ticks / (double)TICK_HZ, plant.pos[0], plant.pos[1], plant.pos[2],
+           rmse, plant.worst, ws->mode, ws->holds, ws->lat_lag, ws->misses[QDRONE2_FLIGHT_ALT],
+           ws->misses[QDRONE2_FLIGHT_POS], ws->misses[QDRONE2_FLIGHT_ATT], bad);
     for (i = 0; i < 3; ++i) {
-        failures |= !is_finite(plant.pos[i]) || !is_finite(plant.att[i]);
+        failures |= !(plant.pos[i] == plant.pos[i]);
     }
-    return failures ? 1 : 0;
+    return failures || bad ? 1 : 0;
 }

@@ -678,7 +678,7 @@ static void fl_command(fl_workspace *ws, const fl_measurements *m, fl_output *ou
     for (i = 0; i < 4; ++i) {
         mpcgen_real acc = FC_ZERO;
         for (j = 0; j < 4; ++j) {
-            acc += fc_Tm[i * 4 + j] * out->U[j];
+            acc += fl_pwm_map[i * 4 + j] * out->U[j];
         }
         out->thrust[i] = acc * (mpcgen_real)FC_THRUST_PER_PWM;
         out->pwm[i] = fl_clip(acc * comp, FC_ZERO, FC_ONE);

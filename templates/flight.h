@@ -177,6 +177,9 @@ ${observer_fields}
     ${p}_flight_output out;  /* the last output */
 } ${p}_flight_workspace;
 
+/* vehicle.pwm_map T_m (4 x 4, row-major): PWM = T_m U at vehicle.pwm_map_voltage. */
+extern const mpcgen_real ${p}_flight_pwm_map[16];
+
 /* Start a flight from the measurements m (at rest): the controllers' workspaces initialised,
  * the observers at the measured state with the configured delay, every loop released at the
  * first step, tick counting from first_tick. */

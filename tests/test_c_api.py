@@ -171,9 +171,14 @@ def test_headers_state_the_problem_and_export_the_config(root, tmp_path, config)
     assert 'extern "C" {' in files[f"{cfg.name}_solver.h"]
 
 
-def test_firmware_example_takes_the_config_from_the_headers(root, shipped_cfg):
+def test_firmware_example_flies_the_generated_stack_alone(root, shipped_cfg):
+    """The firmware example is the board shim around the generated flight software: its
+    control path calls no controller or observer itself and repeats nothing of config.toml."""
     src = (root / "templates/firmware_main.c").read_text()
     code = re.sub(r"/\*.*?\*/", "", src, flags=re.S)  # comments may quote config.toml
-    assert "altitude_u_ref[0]" in code and "xy_into_attitude[j]" in code
+    control = code[: code.index("static void board_init(void)\n{")]
+    assert "qdrone2_flight_step(" in control and "qdrone2_flight_reset(" in control
+    for name in shipped_cfg.controllers:
+        assert f"{name}_solve" not in code and f"{name}_observer" not in code
     hover = shipped_cfg.controllers["altitude"].u_ref[0]
     assert f"{hover:g}" not in code and "{1, 0}" not in code

@@ -143,13 +143,14 @@ def test_worst_stack_is_the_deepest_chain_and_rejects_recursion():
 
 FIRMWARE = "templates/firmware_main.c"
 SUMMARY = re.compile(
-    r"t (\S+) s pos (\S+) (\S+) (\S+) ref (\S+) (\S+) (\S+) att (\S+) (\S+) (\S+) "
-    r"U (\S+) (\S+) (\S+) (\S+) solves (\d+) (\d+) (\d+) active \d+ \d+ \d+ "
-    r"capped \d+ \d+ \d+ bad (\d+) (\d+) (\d+) overruns (\d+)")
+    r"t (\S+) s pos (\S+) (\S+) (\S+) rmse (\S+) worst (\S+) mode (\d+) holds (\d+) "
+    r"latency (\d+) misses (\d+) (\d+) (\d+) bad (\d+)")
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_firmware_main_flies_the_cascade_on_the_host(root, shipped_cfg, tmp_path, precision):
+def test_firmware_main_flies_the_helix_on_the_host(root, shipped_cfg, tmp_path, precision):
+    """The example firmware (the board shim around NAME_flight.c) flies the helix on its host
+    stand-in: tracking error after the first 2 s measured against the helix's own formula."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PrecisionWarning)
         generate(shipped_cfg, tmp_path / "gen", precision=precision)
@@ -164,13 +165,13 @@ def test_firmware_main_flies_the_cascade_on_the_host(root, shipped_cfg, tmp_path
     m = SUMMARY.search(run.stdout)
     assert m, run.stdout
     vals = [float(v) for v in m.groups()]
-    assert np.all(np.isfinite(vals))
-    t, pos, ref = vals[0], np.array(vals[1:4]), np.array(vals[4:7])
-    assert t == 10.0
-    assert np.abs(pos - ref).max() < 0.02, f"the cascade did not reach {ref}: {pos}"
-    solves = vals[14:17]  # 10 s at 10, 20 and 40 Hz
-    assert solves == [100, 200, 400]
-    assert vals[17:20] == [0, 0, 0] and vals[20] == 0
+    t, pos, rmse, worst = vals[0], np.array(vals[1:4]), vals[4], vals[5]
+    assert t == 20.0
+    ref = np.array([np.sin(0.5 * t), np.cos(0.5 * t), 1.0 + 0.5 * np.sin(0.05 * t)])
+    assert np.abs(pos - ref).max() < 0.03, f"off the helix at {t} s: {pos} vs {ref}"
+    assert rmse < 0.02 and worst < 0.05, (rmse, worst)
+    assert vals[6] == 0 and vals[7] == 0  # tracking, never held
+    assert vals[9:13] == [0, 0, 0, 0]  # no deadline miss, no rejected input
 
 
 def test_firmware_main_compiles_for_cortex_m4(root, shipped_cfg, tmp_path):

@@ -68,7 +68,7 @@
 #define fc_into xy_into_attitude
 
 /* vehicle.pwm_map T_m (4 x 4), row-major: PWM = T_m U */
-static const mpcgen_real fc_Tm[16] = {
+const mpcgen_real qdrone2_flight_pwm_map[16] = {
     0.048899999999999999, -0.45810000000000001, 0.55659999999999998, 5.1334999999999997, 0.048899999999999999, -0.45810000000000001,
     -0.55659999999999998, -5.1334999999999997, 0.048899999999999999, 0.45810000000000001, 0.55659999999999998, -5.1334999999999997,
     0.048899999999999999, 0.45810000000000001, -0.55659999999999998, 5.1334999999999997
@@ -139,6 +139,7 @@ static const int fc_pos_rate[4] = {0, 1, 0, 1};
 #define fl_output qdrone2_flight_output
 #define fl_period qdrone2_flight_period
 #define fl_present qdrone2_flight_present
+#define fl_pwm_map qdrone2_flight_pwm_map
 #define fl_reference qdrone2_flight_reference
 #define fl_reset qdrone2_flight_reset
 #define fl_run_alt qdrone2_flight_run_alt
@@ -889,7 +890,7 @@ static void fl_command(fl_workspace *ws, const fl_measurements *m, fl_output *ou
     for (i = 0; i < 4; ++i) {
         mpcgen_real acc = FC_ZERO;
         for (j = 0; j < 4; ++j) {
-            acc += fc_Tm[i * 4 + j] * out->U[j];
+            acc += fl_pwm_map[i * 4 + j] * out->U[j];
         }
         out->thrust[i] = acc * (mpcgen_real)FC_THRUST_PER_PWM;
         out->pwm[i] = fl_clip(acc * comp, FC_ZERO, FC_ONE);
