@@ -270,7 +270,8 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
             # with a measured solve time (a compiled law's)
             "period_s": lp.period * dt, "budget_us": lp.budget_us,
             "solves": sum(lp.statuses.values()), "timed": len(lp.solve_ns),
-            "solve_ns": np.asarray(lp.solve_ns, dtype=np.int64), "deadline_misses": lp.misses,
+            "solve_ns": np.asarray(lp.solve_ns, dtype=np.int64),
+            "target_us": np.asarray(lp.target_us, dtype=float), "deadline_misses": lp.misses,
             "dropped": lp.dropped, "statuses": dict(sorted(lp.statuses.items())), "kind": lp.kind,
         }
         for lp in loops

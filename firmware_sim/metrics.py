@@ -36,15 +36,27 @@ def solve_stats(ns) -> dict:
             "max": float(us.max())}
 
 
+def host_timing(log: FlightLog, scale: float = 1.0) -> dict:
+    """What a flight's host took (timing.json, not summary.json: it depends on the host's
+    speed and load): the solves' host times, their target estimate under ``[target].timing =
+    "host"`` (times ``scale``), and the simulated seconds per wall second."""
+    timed = [lp for lp in log.loops.values() if len(lp["solve_ns"]) and lp["budget_us"] is not None]
+    all_ns = np.concatenate([lp["solve_ns"] for lp in timed]) if timed else np.zeros(0)
+    return {"solve_us": solve_stats(all_ns), "host_target_solve_us_p99": solve_stats(all_ns)["p99"] * scale,
+            "realtime_factor": float(log.sim_s / log.wall_s) if log.wall_s > 0 else float("inf"),
+            "loops": {n: solve_stats(lp["solve_ns"]) for n, lp in log.loops.items()}}
+
+
 def summarize(log: FlightLog, scale: float = 1.0) -> dict:
-    """The summary.json entry of one flight."""
+    """The summary.json entry of one flight: what the config and the seed decide (the same on
+    every host; host timing is :func:`host_timing`'s). Solve times are the target's
+    (``[target].timing``)."""
     C = log.columns
     ref = np.column_stack([C["x_ref"], C["y_ref"], C["z_ref"]])
     pos = np.column_stack([C["x"], C["y"], C["z"]])
     finite = bool(np.all(np.isfinite(pos)))
     r = rmse_xyz(ref, pos) if finite else {k: float("inf") for k in ("x", "y", "z", "xyz")}
     timed = [lp for lp in log.loops.values() if len(lp["solve_ns"]) and lp["budget_us"] is not None]
-    all_ns = np.concatenate([lp["solve_ns"] for lp in timed]) if timed else np.zeros(0)
     pwm = np.column_stack([C[f"pwm{i}"] for i in range(1, 5)])
     loops = {}
     for name, lp in log.loops.items():
@@ -53,15 +65,15 @@ def summarize(log: FlightLog, scale: float = 1.0) -> dict:
             "timed": len(lp["solve_ns"]),
             "deadline_misses": lp["deadline_misses"], "dropped": lp["dropped"],
             "statuses": {str(k): v for k, v in lp["statuses"].items()},
-            "solve_us": solve_stats(lp["solve_ns"]),
+            "target_solve_us": solve_stats(np.asarray(lp.get("target_us", ()), float) * 1e3),
         }
     return {
         "rmse": r,
         "samples": log.samples,
         "deadline_misses": deadline_misses(log),
-        "solve_us": solve_stats(all_ns),
-        "target_solve_us_p99": solve_stats(all_ns)["p99"] * scale,
-        "realtime_factor": float(log.sim_s / log.wall_s) if log.wall_s > 0 else float("inf"),
+        "target_solve_us": solve_stats(np.concatenate(
+            [np.asarray(lp.get("target_us", ()), float) for lp in timed]) * 1e3
+            if timed else np.zeros(0)),
         "pwm_fluctuation": pwm_fluctuation(pwm),
         "finite": finite,
         "crashed": log.crashed,

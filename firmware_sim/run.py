@@ -19,7 +19,7 @@ from mpcgen.progress import Fraction, bar, wrote
 
 from .flight.stack import FlightStack
 from .harness import WORLD, FlightLog, World, fly
-from .metrics import summarize
+from .metrics import host_timing, summarize
 from .piv import PIV
 from .scenarios import NAMES as SCENARIOS, scenario as make_scenario
 from .se3 import SE3
@@ -114,10 +114,12 @@ def write_csv(log: FlightLog, path: Path) -> None:
             w.writerow([f"{v:.9g}" for v in row])
 
 
-def table(summary: dict) -> str:
-    """The terminal table: our 3-D RMSE beside the paper's."""
+def table(summary: dict, timing: dict | None = None) -> str:
+    """The terminal table: our 3-D RMSE beside the paper's; the target's solve p99 (the
+    timing model's) and, from ``timing``, the host's real-time factor."""
+    timing = timing or {}
     lines = [f"{'scenario':<11} {'controller':<10} {'x':>7} {'y':>7} {'z':>7} {'3-D':>7} "
-             f"{'paper 3-D':>9} {'misses':>6} {'solve p99 us':>12} {'x realtime':>10}  crash"]
+             f"{'paper 3-D':>9} {'misses':>6} {'target p99 us':>13} {'x realtime':>10}  crash"]
     for s, d in summary.items():
         for c, r in d.items():
             paper = PAPER_XYZ.get(s, {}).get(c)
@@ -125,8 +127,8 @@ def table(summary: dict) -> str:
             e = r["rmse"]
             lines.append(
                 f"{s:<11} {c:<10} {e['x']:7.3f} {e['y']:7.3f} {e['z']:7.3f} {e['xyz']:7.3f} "
-                f"{pv} {r['deadline_misses']:6d} {r['solve_us']['p99']:12.1f} "
-                f"{r['realtime_factor']:10.1f}"
+                f"{pv} {r['deadline_misses']:6d} {r['target_solve_us']['p99']:13.1f} "
+                f"{timing.get(s, {}).get(c, {}).get('realtime_factor', float('nan')):10.1f}"
                 + (f"  at {r['crash_t']:.2f} s" if r.get("crashed") else "  -"))
     return "\n".join(lines)
 
@@ -180,6 +182,7 @@ def main(args: argparse.Namespace) -> int:
 
     scenarios = {s: make_scenario(s, cfg.sim) for s in scen}
     summary: dict = {}
+    timing: dict = {}  # host timing: timing.json (summary.json depends on the config and seed alone)
     written: list[Path] = []
     total = sum(sc.duration for sc in scenarios.values()) * len(ctls)
     with bar(total, "mpcgen sim", unit="s", quiet=quiet,
@@ -195,6 +198,7 @@ def main(args: argparse.Namespace) -> int:
                 write_csv(log, out / f"{s}_{c}.csv")
                 written.append(out / f"{s}_{c}.csv")
                 entry = summarize(log, cfg.target.scale)
+                timing.setdefault(s, {})[c] = host_timing(log, cfg.target.scale)
                 if c == "mpc":
                     entry["stack"] = stack
                     entry["law"] = "c" if stack == "c" else law
@@ -209,8 +213,10 @@ def main(args: argparse.Namespace) -> int:
         json.dump(summary, f, indent=2, allow_nan=True)
     with open(out / "sim_settings.json", "w") as f:
         json.dump(meta, f, indent=2)
-    written += [out / "summary.json", out / "sim_settings.json"]
-    print(table(summary))
+    with open(out / "timing.json", "w") as f:
+        json.dump(timing, f, indent=2, allow_nan=True)
+    written += [out / "summary.json", out / "sim_settings.json", out / "timing.json"]
+    print(table(summary, timing))
     print(wrote(out, written))
     return 0
 

@@ -87,6 +87,25 @@ def test_faults_agree(cfg, tmp_path_factory, fault):
         assert stack.ws.holds >= 1
 
 
+@pytest.mark.parametrize("policy", ["late", "hold"])
+def test_late_commands_alike(cfg, tmp_path, policy):
+    """A slow target (5.5 ms a solve and 3 ms per QP iteration against budgets of 5-20 ms):
+    the same solves miss
+    their deadline in both stacks, and their commands apply late (or are dropped) alike."""
+    slow = dataclasses.replace(
+        cfg, target=dataclasses.replace(cfg.target, solve_base_us=5500.0, iteration_us=3000.0),
+        sim=dataclasses.replace(cfg.sim, deadline_policy=policy))
+    a = run_flight(slow, "helix", "mpc", laws=flight_laws(slow, "c"), duration=3.0)
+    b = run_flight(slow, "helix", "mpc", duration=3.0, stack="c", build_dir=tmp_path)
+    du, dp = agreement(a, b)
+    assert du < 1e-9 and dp < 1e-9, (du, dp)
+    misses = {n: lp["deadline_misses"] for n, lp in a.loops.items()}
+    assert sum(misses.values()) > 10, misses
+    assert misses == {n: lp["deadline_misses"] for n, lp in b.loops.items()}
+    assert {n: lp["dropped"] for n, lp in a.loops.items()} == \
+        {n: lp["dropped"] for n, lp in b.loops.items()}
+
+
 def test_unknown_latency_is_learnt_alike(cfg, module):
     """A campaign flight whose motion capture is 80 ms late, unknown to the stack: both
     stacks learn the same latency and fly the same commands."""

@@ -110,8 +110,10 @@ def test_deadline_miss_is_counted_and_simulated(cfg, laws_available, monkeypatch
     assert cfg.target.scale == 5.0
     monkeypatch.setattr(stack, "clock", fake_ns)
     out = {}
+    host = dataclasses.replace(cfg.target, timing="host")  # solve times from the (fake) clock
     for policy in ("count", "late", "hold"):
-        c = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy=policy))
+        c = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, deadline_policy=policy),
+                                target=host)
         out[policy] = simrun.run_flight(c, "helix", "mpc", duration=1.0, seed=0, noise=False)
     assert cfg.controllers["altitude"].Ts == 0.1
     for p in out.values():  # budgets: 20 % of Ts = 5 ms, 10 ms, 20 ms: all missed
@@ -142,7 +144,9 @@ def test_cli_main_writes_summary(cfg, laws_available, tmp_path, monkeypatch):
     s = json.loads((tmp_path / "summary.json").read_text())
     r = s["helix"]["piv_stock"]
     assert set(r["rmse"]) == {"x", "y", "z", "xyz"} and r["samples"] == 401
-    assert set(r["solve_us"]) == {"median", "p99", "max"}
-    assert r["realtime_factor"] > 0 and r["deadline_misses"] == 0
+    assert set(r["target_solve_us"]) == {"median", "p99", "max"} and r["deadline_misses"] == 0
+    assert "realtime_factor" not in r  # host timing lives in timing.json
+    t = json.loads((tmp_path / "timing.json").read_text())["helix"]["piv_stock"]
+    assert set(t["solve_us"]) == {"median", "p99", "max"} and t["realtime_factor"] > 0
     assert (tmp_path / "helix_piv_stock.csv").exists() and (tmp_path / "helix.png").exists()
     assert (tmp_path / "rmse.png").exists()

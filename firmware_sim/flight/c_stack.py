@@ -9,13 +9,14 @@ loops due at a step read it (``NAME_flight_reference``) and copies the loops' st
 :class:`~firmware_sim.flight.stepping.Loop` statistics.
 
 Solve times: the C models each solve's target time from its QP iterations (``[target].timing
-= "work"``); ``Loop.solve_ns`` records that time divided by ``target.scale``, so that the
-SIL's summary (which multiplies by the scale) reports the target time the C held to its budget.
+= "work"``), recorded in ``Loop.target_us``; ``Loop.solve_ns`` records the host time of the
+whole step in which the loop ran (a bound of its solve's).
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -146,7 +147,9 @@ class CFlightStack:
                 self.ws.skip[j] = count
         self._measure(meas)
         self._sample(t, due)
+        t0 = time.perf_counter_ns()
         result = self._step(self.ws, k, self.m, self.ref, self.out)
+        step_ns = time.perf_counter_ns() - t0
         if result < 0:
             raise ValueError(f"the flight C refused tick {k} (t = {t!r} s): before the last step's")
         out, ws = self.out, self.ws
@@ -160,8 +163,8 @@ class CFlightStack:
             lp.last_status = st
             lp.statuses[st] = lp.statuses.get(st, 0) + 1
             if i >= 3:
-                us = base + per_iteration * iters[i - 3]
-                lp.solve_ns.append(int(round(us * 1e3 / self.scale)))
+                lp.target_us.append(base + per_iteration * iters[i - 3])
+                lp.solve_ns.append(step_ns)  # the whole step's host time: a bound of the solve's
         self.pwm_out = np.array(list(out.pwm), float)
         return np.array(list(out.U), float)
 

@@ -111,7 +111,8 @@ class Loop:
     kind: str = "control"  # "control" (a solve: its status is a solver status) or "observer"
     work: Callable[[], int] | None = None
     # statistics
-    solve_ns: list = field(default_factory=list)
+    solve_ns: list = field(default_factory=list)  # host time of each timed solve
+    target_us: list = field(default_factory=list)  # its time on the target ([target].timing)
     statuses: dict = field(default_factory=dict)
     misses: int = 0
     dropped: int = 0
@@ -210,6 +211,7 @@ class Stepper:
             target_us = self.target_us(lp, ns)
             if target_us is not None:
                 lp.solve_ns.append(ns)
+                lp.target_us.append(target_us)
                 if lp.budget_us is not None and target_us > lp.budget_us:
                     lp.misses += 1
                     if self.policy == "late":
