@@ -120,6 +120,8 @@ class Target:
     """
 
     timing: str = "work"
+    clock_mhz: float = 1900.0  # the target core's clock (a Jetson Xavier NX Carmel core)
+    ipc: float = 1.0  # instructions per cycle assumed of it (mpcgen bench's flight table)
     solve_base_us: float = 2.0  # target µs of a solve's fixed work (gradient, first move)
     iteration_us: float = 0.5  # target µs per QP iteration (a factor update and a solve)
     scale: float = 5.0
@@ -439,6 +441,10 @@ def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes
         raise ConfigError("target.scale", target.scale, "a number > 0")
     if target.timing not in TIMINGS:
         raise ConfigError("target.timing", target.timing, f"one of {list(TIMINGS)}")
+    for key in ("clock_mhz", "ipc"):
+        v = getattr(target, key)
+        if not (math.isfinite(v) and 0 < v <= 1e5):
+            raise ConfigError(f"target.{key}", v, "a number > 0 (MHz; instructions per cycle)")
     for key in ("solve_base_us", "iteration_us"):
         v = getattr(target, key)
         if not (math.isfinite(v) and 0 <= v <= 1e6):

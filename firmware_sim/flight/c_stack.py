@@ -171,3 +171,93 @@ class CFlightStack:
     def command(self) -> np.ndarray:
         """The command in force after the last step."""
         return np.array(list(self.out.U), float)
+
+
+class PilFlightStack(CFlightStack):
+    """The generated flight C on the target's ISA (processor in the loop): the PIL driver of
+    :mod:`mpcgen.targets.pil` (built by :func:`~mpcgen.targets.pil.build_pil`) run under
+    ``emulator`` in lockstep with the SIL, one pipe round trip per step. The same interface and
+    statistics as :class:`CFlightStack`; ``process.sent`` is the command stream it sent."""
+
+    def __init__(self, cfg: Config, exe, scenario, emulator: str | None = "qemu-aarch64",
+                 name: str = "mpc"):
+        from types import SimpleNamespace
+
+        from mpcgen.targets.pil import PilProcess
+
+        self.process = PilProcess(exe, emulator)
+        d = flight_design(cfg)
+        ns = SimpleNamespace
+        lib = ns(**{f"{cfg.name}_flight_{k}": getattr(self, f"_pil_{k}")
+                    for k in ("reset", "due", "next_tick", "step")})
+        super().__init__(cfg, ns(ffi=_PilFfi(), lib=lib), scenario, name)
+        self.present = [d.alt.name in d.observers, d.xy.name in d.observers,
+                        d.att.name in d.observers, True, True, True]
+        zeros = lambda n: [0.0] * n
+        self.ws = ns(release=[0] * 6, pend_tick=[-1] * 3, misses=[0] * 6, dropped=[0] * 6,
+                     alt=ns(iterations=0), pos=ns(iterations=0), att=ns(iterations=0),
+                     holds=0, skip=[0] * 3, out=ns(pwm=zeros(4), U=zeros(4)))
+        self.m = ns(position=zeros(3), velocity=zeros(3), rates=zeros(3),
+                    specific_force=zeros(3), attitude=zeros(2), yaw=0.0, frame=0, voltage=0.0)
+        self.ref = ns(position_now=zeros(3), altitude_z=zeros(d.alt.N),
+                      xy_position=zeros(2 * d.xy.N), altitude_ahead=zeros(9),
+                      xy_ahead=zeros(9), derivatives=0)
+        self.out = ns(U=zeros(4), thrust=zeros(4), pwm=zeros(4), status=[0] * 6, ran=0, mode=0,
+                      healthy=1, latency=0)
+
+    def skip_solves(self, controller: str, first: int, count: int) -> None:
+        raise NotImplementedError("the PIL driver has no skip command")
+
+    @staticmethod
+    def _fmt(v) -> str:
+        return " ".join(f"{float(x):.17g}" for x in v)
+
+    def _meas_text(self, m) -> str:
+        return " ".join([self._fmt(m.position), f"{float(m.yaw):.17g}", str(int(m.frame)),
+                         self._fmt(m.velocity), self._fmt(m.attitude), self._fmt(m.rates),
+                         self._fmt(m.specific_force), f"{float(m.voltage):.17g}"])
+
+    def _take(self, f: list[str]) -> int:
+        """The answer's fields into out and ws; returns the step's result."""
+        o, ws = self.out, self.ws
+        vals = f[1:f.index("|")]
+        rest = [int(x) for x in f[f.index("|") + 1:]]
+        o.U, o.thrust, o.pwm = ([float(x) for x in vals[i:i + 4]] for i in (0, 4, 8))
+        o.status = [int(x) for x in vals[12:18]]
+        o.ran, o.mode, o.healthy, o.latency = (int(x) for x in vals[18:22])
+        ws.release, ws.pend_tick = rest[0:6], rest[6:9]
+        ws.misses, ws.dropped = rest[9:15], rest[15:21]
+        ws.alt.iterations, ws.pos.iterations, ws.att.iterations, ws.holds = rest[21:25]
+        ws.out.pwm, ws.out.U = o.pwm, o.U
+        return int(f[0])
+
+    def _pil_reset(self, ws, m, first_tick) -> None:
+        self._take(self.process.ask("R " + self._meas_text(m)))
+
+    def _pil_due(self, ws, tick) -> int:
+        return sum(1 << i for i in range(6) if self.present[i] and tick >= ws.release[i])
+
+    def _pil_next_tick(self, ws) -> int:
+        k = min(r for r, p in zip(ws.release, self.present) if p)
+        pend = [t for t in ws.pend_tick if t >= 0]
+        return min([k, *pend])
+
+    def _pil_step(self, ws, tick, m, ref, out) -> int:
+        r = ref
+        text = " ".join(["S", str(int(tick)), self._meas_text(m), self._fmt(r.position_now),
+                         self._fmt(r.altitude_z), self._fmt(r.xy_position),
+                         self._fmt(r.altitude_ahead), self._fmt(r.xy_ahead), str(r.derivatives)])
+        return self._take(self.process.ask(text))
+
+
+class _PilFfi:
+    """The part of cffi's interface CFlightStack uses, for the PIL stack (no C memory here)."""
+
+    @staticmethod
+    def new(_kind):
+        return None
+
+    @staticmethod
+    def typeof(_kind):
+        from types import SimpleNamespace
+        return SimpleNamespace(cname="double")

@@ -54,6 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="repetitions of the timed sequence; per instance the least time is kept")
     p.add_argument("--no-callgrind", action="store_true", help="skip instruction counts")
     p.add_argument("--no-sizes", action="store_true", help="skip the code-size builds")
+    p.add_argument("--no-flight", action="store_true",
+                   help="skip the flight C on aarch64 (qemu lockstep, instructions per tick)")
     p.add_argument("--peers", default=None,
                    help="comma-separated peers to run: daqp, osqp (default both; 'none'); with "
                    "--public also tinympc, cvxpygen (default all four)")
@@ -349,7 +351,29 @@ def main(args) -> int:
     print(format_tables(report))
     print(format_observer_table(report.get("observers") or {}))
     print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
+    if not args.no_flight:
+        _flight_table(cfg, out, build)
     return 0
+
+
+def _flight_table(cfg, out: Path, build: Path) -> None:
+    """The flight C on aarch64 (mpcgen.bench.flight), when the config has one and the cross
+    tools are there; flight.json and flight.md beside bench.json."""
+    from ..codegen_flight import has_flight
+    from ..targets.toolchain import AARCH64_TOOLS, missing_tools
+    from .flight import flight_bench, format_flight
+
+    if not has_flight(cfg):
+        return
+    miss = missing_tools(AARCH64_TOOLS)
+    if miss:
+        print(f"flight C on aarch64: skipped, missing {', '.join(miss)}")
+        return
+    r = flight_bench(cfg, build / "flight")
+    (out / "flight.json").write_text(json.dumps(r, indent=1) + "\n")
+    (out / "flight.md").write_text(format_flight(r) + "\n")
+    print(format_flight(r))
+    print(f"wrote {out / 'flight.json'} and {out / 'flight.md'}")
 
 
 PUBLIC_PEERS = ("daqp", "osqp", "tinympc", "cvxpygen")
