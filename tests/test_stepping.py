@@ -155,3 +155,29 @@ def test_the_mixer_gives_the_thrusts_the_plant_makes_of_its_pwm():
         assert mix(U, v) == pytest.approx(plant.thrust_command(duty, v.pwm_map_voltage), rel=1e-12)
         # and the body's thrust and torques come back through the plant's own mixer matrix
         assert plant.params.mixer @ mix(U, v) == pytest.approx(U, rel=1e-9, abs=1e-12)
+
+
+def test_step_refuses_a_time_that_is_not_finite_or_goes_back():
+    """Issue 30's FlightStack.step findings: NaN, inf and backwards times are refused by name,
+    and nothing runs; a later time still steps."""
+    import math
+
+    from firmware_sim.flight.stack import FlightStack
+    from firmware_sim.flight.stepping import Measurements
+    from firmware_sim.scenarios import scenario
+    from mpcgen.config import load
+    from mpcgen.laws import python_laws
+
+    cfg = load("config.toml")
+    stack = FlightStack(cfg, python_laws(cfg), scenario("helix", cfg.sim, 2.0))
+    m = Measurements(position=[0, 1, 1], yaw=0.0, frame=0, velocity=[0, 0, 0], attitude=[0, 0],
+                     rates=[0, 0, 0], specific_force=[0, 0, 9.81])
+    stack.reset(m)
+    U = stack.step(0.1, m)
+    solves = sum(sum(lp.statuses.values()) for lp in stack.loops)
+    for bad in (math.nan, math.inf, 0.05):
+        with pytest.raises(ValueError, match="t = "):
+            stack.step(bad, m)
+    assert sum(sum(lp.statuses.values()) for lp in stack.loops) == solves
+    assert np.array_equal(stack.command(), U)
+    stack.step(0.2, m)

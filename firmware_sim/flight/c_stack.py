@@ -138,7 +138,10 @@ class CFlightStack:
         return self._next(self.ws) * self.base_dt
 
     def step(self, t: float, meas: Measurements) -> np.ndarray:
-        """One step of the flight C at ``t``: returns ``U`` (N, N m); :attr:`pwm_out` is its PWM."""
+        """One step of the flight C at ``t``: returns ``U`` (N, N m); :attr:`pwm_out` is its PWM.
+        A ``t`` that is not finite or before the last step's is a ValueError naming it."""
+        if not math.isfinite(t):
+            raise ValueError(f"step: t = {t!r} s is not a finite time")
         k = self.tick(t)
         due = self._due(self.ws, k)
         for j, (first, count) in self._skips.items():

@@ -170,6 +170,7 @@ class Stepper:
     def _start(self, meas: Measurements) -> None:
         """Every loop released at the first step; no late command; ``meas`` the latest."""
         self.meas = meas
+        self._last_tick = 0
         self._pending: list[tuple[int, int, Loop, Any]] = []  # (apply tick, order, loop, out)
         for lp in self.loops:
             lp.release = 0
@@ -192,8 +193,17 @@ class Stepper:
 
     def step(self, t: float, meas: Measurements) -> np.ndarray:
         """One call of the flight software at time ``t`` (s) with the measurements ``meas``:
-        the late commands due, then the loops due; returns ``command()``."""
+        the late commands due, then the loops due; returns ``command()``. A ``t`` that is not
+        finite, or before the last call's, is a ValueError naming it (nothing runs); a jump
+        forward runs each loop due once (the releases passed are skipped), as the flight C
+        does."""
+        if not math.isfinite(t):
+            raise ValueError(f"step: t = {t!r} s is not a finite time")
         k = self.tick(t)
+        if k < getattr(self, "_last_tick", 0):
+            raise ValueError(f"step: t = {t!r} s is before the last step's "
+                             f"({self._last_tick * self.base_dt!r} s)")
+        self._last_tick = k
         due = [p for p in self._pending if p[0] <= k]
         if due:
             self._pending = [p for p in self._pending if p[0] > k]
