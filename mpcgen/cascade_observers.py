@@ -5,7 +5,8 @@ MPC takes the observer's current estimate ``[x̂; d̂]`` and the input target
 ``u_ref + T d̂`` (in deviation coordinates around hover ``u_ref`` cancels, ``T d̂`` does not).
 Each observer runs at its own period ``h_o`` as the steady-state Kalman filter (gain ``L``,
 on the augmented discrete model ``Ao, Bo, Cm, Dm`` at ``h_o``), as the SIL flies it
-(firmware_sim/stack.py):
+(``firmware_sim/flight/stack.py`` and the generated flight C, both from
+:func:`mpcgen.flight_design.flight_design`):
 
 - measurements: the plant's outputs (mocap position for x, y, z; the IMU's angles and the
   latency-compensated yaw for the attitude loop) and, for its ``derivative_of`` states, the

@@ -2,6 +2,10 @@
 flight C (:mod:`mpcgen.codegen_flight`) and by its Python reference
 (:class:`firmware_sim.flight.stack.FlightStack`).
 
+The lifted analysis of ``mpcgen check`` (:mod:`mpcgen.cascade_observers`) takes the observers'
+periods and delays from the same designs (:func:`mpcgen.observer.observer_designs`) that this
+description is built on.
+
 For a config whose controllers play the three roles of the cascade (the named models
 ``quadrotor.altitude``, ``quadrotor.xy`` and ``quadrotor.attitude[_lag]``): the loops' periods
 in base ticks, the observers' periods and delays, the latency estimator's settings, the input
@@ -18,6 +22,7 @@ import numpy as np
 
 from .config import Config, ConfigError
 from .models import continuous_model
+from .observer import observer_designs
 
 ROLES = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
 POLICIES = ("late", "hold", "count")  # sim.deadline_policy, in the flight C's FC_POLICY order
@@ -148,6 +153,7 @@ def flight_design(cfg: Config) -> FlightDesign:
             into = tuple(link.into)
     sim, dt = cfg.sim, cfg.sim.physics_dt
     observers = {}
+    designs = observer_designs(cfg)  # the observers' periods and delays, as the analysis has them
     for s in specs:
         o = s.observer
         if o is None:
@@ -157,12 +163,10 @@ def flight_design(cfg: Config) -> FlightDesign:
             raise ConfigError(f"controllers.{s.name}.observer.derivative_of", list(o.derivative_of),
                               "[0, 2, 4] or [] (the attitude observer measures phi, theta, psi "
                               "and the body rates p, q, r)")
-        h = 1.0 / (o.rate if o.rate is not None else sim.mocap_rate)
-        delay = o.delay if o.delay is not None else sim.mocap_latency
-        n = int(round(delay / h))
-        max_delay = max(n, int(round(o.max_delay / h)))
+        od = designs[s.name]
         key = f"controllers.{s.name}.observer.rate"
-        observers[s.name] = ObserverFeed(h, ticks(h, dt, key), n, max_delay)
+        observers[s.name] = ObserverFeed(od.h, ticks(od.h, dt, key), od.delay_steps,
+                                         od.max_delay_steps)
     xy_obs = xy.observer
     latency = bool(sim.estimate_latency and xy_obs is not None and xy_obs.delay is None)
     max_lag = int(round(xy_obs.max_delay / observers[xy.name].period_s)) if latency else 0

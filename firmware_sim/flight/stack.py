@@ -51,14 +51,13 @@ import time
 import numpy as np
 
 from mpcgen.config import Config, ConfigError
-from mpcgen.flight_design import Feedforward, budget_us
+from mpcgen.flight_design import flight_design
 
 from .frames import to_body, to_world, world_acceleration
 from .governor import ReferenceGovernor
 from .latency import LatencyEstimator
-from .stepping import Loop, Measurements, Stepper, ticks as _ticks
+from .stepping import Loop, Measurements, Stepper
 
-MODELS = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
 clock = time.perf_counter_ns  # the solve timer (a module attribute, so tests can replace it)
 
 
@@ -90,61 +89,38 @@ class FlightStack(Stepper):
         self.name = name
         self.instances: list | None = [] if record else None
         self.cfg, self.scenario = cfg, scenario
-        specs = []
-        for m in MODELS:
-            spec = cfg.controller_for(m)
-            if spec is None:
-                raise ValueError(f"the MPC stack needs a controller with model {m!r}")
+        try:
+            self.design = d = flight_design(cfg)  # what the generated flight C reads too
+        except ConfigError as e:
+            raise ValueError(f"the MPC stack: {e}") from None
+        specs = (d.alt, d.xy, d.att)
+        for spec in specs:
             if spec.name not in laws:
                 raise ValueError(f"no law for controller {spec.name!r}")
             if spec.observer is not None and getattr(laws[spec.name], "observer", None) is None:
                 raise ValueError(f"controller {spec.name!r} has an observer table but its law no "
                                  "observer (build the laws with mpcgen.compile)")
-            specs.append(spec)
         self.alt, self.xy, self.att = specs
         self.laws = {s.name: laws[s.name] for s in specs}
-        # cascade: input j of xy -> output into[j] of attitude
-        into = (1, 0)
-        for link in cfg.cascade:
-            if link.source == self.xy.name and link.target == self.att.name:
-                into = link.into
-        self.into = tuple(into)
+        self.into = d.into  # input j of xy -> output into[j] of attitude
         self._schedule(cfg)
-        dt = cfg.sim.physics_dt
-        self.dt = dt
-        self.observers = {s.name: law.observer for s, law in
-                          ((s, self.laws[s.name]) for s in specs)
-                          if getattr(law, "observer", None) is not None}
-        obs_loops = []
-        for name, ob in self.observers.items():
-            spec = cfg.controllers[name]
-            if spec.name == self.att.name and (
-                    tuple(spec.labels["outputs"]) != ("phi", "theta", "psi")
-                    or spec.observer.derivative_of not in ((), (0, 2, 4))):
-                raise ValueError("the attitude observer measures phi, theta, psi (IMU and mocap) "
-                                 "and, with derivative_of = [0, 2, 4], the body rates p, q, r")
-            h = 1.0 / (spec.observer.rate if spec.observer.rate is not None else cfg.sim.mocap_rate)
-            key = f"controllers.{name}.observer.rate"
-            obs_loops.append(Loop(f"obs_{name}", _ticks(h, dt, key, key, 1.0 / h),
-                                  lambda tick, t, n=name: self._observe(n), lambda out: None,
-                                  kind="observer"))
+        self.dt = d.dt
+        self.observers = {s.name: self.laws[s.name].observer for s in specs
+                          if s.name in d.observers}
+        obs_loops = [Loop(f"obs_{name}", d.observers[name].period,
+                          lambda tick, t, n=name: self._observe(n), lambda out: None,
+                          kind="observer") for name in self.observers]
         self.governor = ReferenceGovernor(cfg.sim.rejoin_time)
         self.loops = obs_loops + [
-            Loop(s.name, _ticks(s.Ts, dt, f"controllers.{s.name}.Ts", f"controllers.{s.name}.Ts", s.Ts), fn, ap,
-                 budget_us(cfg, s.name, s.Ts), work=lambda n=s.name: self._iterations.get(n, 0))
-            for s, fn, ap in (
-                (self.alt, self._alt, self._apply_alt),
-                (self.xy, self._xy, self._apply_xy),
-                (self.att, self._att, self._apply_att),
-            )
+            Loop(s.name, period, fn, ap, budget,
+                 work=lambda n=s.name: self._iterations.get(n, 0))
+            for s, fn, ap, period, budget in zip(
+                specs, (self._alt, self._xy, self._att),
+                (self._apply_alt, self._apply_xy, self._apply_att), d.periods, d.budgets_us)
         ]
-        self._ff = {}  # controller -> its input feed-forward (sim.input_feedforward)
-        if cfg.sim.input_feedforward and cfg.sim.preview and hasattr(scenario, "reference"):
-            self._ff = {sp.name: Feedforward.of(sp, cfg.vehicle) for sp in (self.alt, self.xy)}
-        # quadrotor.attitude_lag: how much of the delivered torques' gap to the held command
-        # is left after one attitude period (the motors' first-order lag)
-        self._lag_decay = (math.exp(-self.att.Ts / cfg.vehicle.motor_tau)
-                           if self.att.nx_model > 6 else None)
+        # the input feed-forward (sim.input_feedforward), when the reference has derivatives
+        self._ff = d.feedforward if hasattr(scenario, "reference") else {}
+        self._lag_decay = d.lag_decay  # quadrotor.attitude_lag: the motors' decay per period
         self._iterations: dict[str, int] = {}  # QP iterations of each loop's last solve
         self._reset_outputs()
 
@@ -164,32 +140,27 @@ class FlightStack(Stepper):
         self.governor = ReferenceGovernor(self.cfg.sim.rejoin_time)
         self._frame_seen = {n: meas.frame for n in self.observers}
         self._h_obs, self._r_buf = 0.0, []
-        att = self.cfg.controllers[self.att.name].observer
-        self._h_att = 1.0 / (att.rate if att is not None and att.rate is not None else self.cfg.sim.mocap_rate)
+        att = self.design.observers.get(self.att.name)
+        self._h_att = att.period_s if att is not None else 1.0 / self.cfg.sim.mocap_rate
         self._last_yaw = meas.yaw
         self._acc_buf = {}
+        d = self.design
         for name, ob in self.observers.items():
             spec = self.cfg.controllers[name]
-            x_model = self._model_state(spec, meas)
-            ob.reset(x_model)
-            # the known latency of the position source: the observer's own, else the mocap's
-            delay = spec.observer.delay if spec.observer.delay is not None else self.cfg.sim.mocap_latency
-            h = 1.0 / (spec.observer.rate if spec.observer.rate is not None else self.cfg.sim.mocap_rate)
-            n = int(round(delay / h))
+            ob.reset(self._model_state(spec, meas))
+            n = d.observers[name].delay  # the known latency of the position source
             if ob.set_delay(n) < 0:
                 raise ConfigError(f"controllers.{name}.observer.max_delay", spec.observer.max_delay,
-                                  f"at least the measurement delay {delay:g} s (sim.mocap_latency "
-                                  "or observer.delay)")
+                                  "at least the measurement delay (sim.mocap_latency or "
+                                  "observer.delay)")
             self._acc_buf[name] = [np.zeros(3)] * (n + 1)
             if name == self.xy.name:
-                self._h_obs, self._r_buf = h, [0.0] * n
+                self._h_obs, self._r_buf = d.observers[name].period_s, [0.0] * n
         self.latency = None  # the online latency estimate (sim.estimate_latency)
         self._hist, self._delay_due = {}, {}
-        xy_obs = self.cfg.controllers[self.xy.name].observer
-        if self.cfg.sim.estimate_latency and self.xy.name in self.observers and xy_obs.delay is None:
-            h = self._h_obs  # the x-y observer's period, set above
-            self.latency = LatencyEstimator(h, len(self._acc_buf[self.xy.name]) - 1,
-                                            int(round(xy_obs.max_delay / h)))
+        if d.latency:
+            self.latency = LatencyEstimator(self._h_obs, len(self._acc_buf[self.xy.name]) - 1,
+                                            d.max_lag)
             self._hist = {n: [(np.zeros(3), 0.0)] * (self.latency.max_lag + 1)
                           for n in self.observers if n != self.att.name}
 
