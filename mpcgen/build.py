@@ -106,6 +106,12 @@ int {p}_flight_step({p}_flight_workspace *ws, long tick, const {p}_flight_measur
 """
 
 
+_STEP = """int {p}_step({p}_workspace *ws, {p}_observer *obs, const mpcgen_real *y, int fresh,
+    const mpcgen_real *u_applied, const mpcgen_real *w, const mpcgen_real *u_ref, mpcgen_real *u,
+    int *observer_status);
+"""
+
+
 def controllers_in(src_dir: Path) -> dict[str, dict]:
     """Controller sizes recorded in ``src_dir/manifest.json``."""
     return json.loads((src_dir / "manifest.json").read_text())["controllers"]
@@ -151,6 +157,8 @@ def build_extension(
             if "observer" in s:
                 o = s["observer"]
                 cdef.append(_OBS.format(p=n, ns=o["ns"], ns2=o["ns"] ** 2, ny=s["ny"]))
+            if s.get("step"):
+                cdef.append(_STEP.format(p=n))
         fl = manifest.get("flight")
         if fl is not None:
             cdef.append(_FLIGHT.format(p=manifest["config"], n_alt=ctl[fl["alt"]]["N"],
@@ -158,6 +166,7 @@ def build_extension(
                                        pos=fl["pos"], att=fl["att"]))
         ffi.cdef("\n".join(cdef))
         includes = [f"{n}.h" for n in ctl] + [f"{n}_observer.h" for n, s in ctl.items() if "observer" in s]
+        includes += [f"{n}_step.h" for n, s in ctl.items() if s.get("step")]
         if fl is not None:
             includes.append(f"{manifest['config']}_flight.h")
         ffi.set_source(

@@ -29,6 +29,7 @@ from .codegen_constraints import render_general_header, render_general_source
 from .codegen_flight import render_flight
 from .codegen_header import render_header
 from .codegen_solver import render_solver
+from .codegen_step import render_steps
 from .config import Config, ConfigError
 from .laws import LawData, all_law_data
 from .outputs import write_files
@@ -134,6 +135,11 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         sizes[name]["observer"] = o
     flight = render_flight(cfg, prec)  # the cascade's flight software (mpcgen.codegen_flight)
     files.update(flight)
+    steps = render_steps(cfg)  # any other config: each observed controller's step
+    files.update(steps)
+    for f in steps:
+        if f.endswith("_step.h"):
+            sizes[f[: -len("_step.h")]]["step"] = True
     manifest = {
         "config": cfg.name,
         "config_sha256": cfg.sha256,
