@@ -447,6 +447,12 @@ static void fl_feedforward(const mpcgen_real *A, const mpcgen_real *Bp, const mp
 
 /* ---- the MPC loops (FlightStack._alt, _xy, _att) ---------------------------------------- */
 
+/* The feed-forward's share at t: the governor's weight, 0 without feed-forward (u_ref). */
+static mpcgen_real fl_ff_weight(const fl_workspace *ws, double t, const fl_reference *ref)
+{
+    return FC_FEEDFORWARD && ref->derivatives ? fl_weight(ws, t) : FC_ZERO;
+}
+
 /* A skipped solve (ws->skip, after a real one): the last plan's next move, as the fault
  * campaign's SkippingLaw gives it. Returns 1 when skipped. */
 static int fl_skip(fl_workspace *ws, int j, const mpcgen_real *z, int nu, int N, mpcgen_real *u)
@@ -479,14 +485,8 @@ static int fl_run_alt(fl_workspace *ws, double t, const fl_measurements *m,
     mpcgen_real x[ALT_NX], w[ALT_N], ud[ALT_NU], target[ALT_NU];
     int i;
     fl_govern(ws, t, m, ref);
-    if (FC_FEEDFORWARD && ref->derivatives) {
-        fl_feedforward(fc_alt_A, fc_alt_Bp, fc_alt_c, fc_alt_axis, fc_alt_rate, FC_ALT_NXM,
-                       ALT_NU, alt_u_ref, fl_weight(ws, t), ref->altitude_ahead, target);
-    } else {
-        for (i = 0; i < ALT_NU; ++i) {
-            target[i] = alt_u_ref[i];
-        }
-    }
+    fl_feedforward(fc_alt_A, fc_alt_Bp, fc_alt_c, fc_alt_axis, fc_alt_rate, FC_ALT_NXM, ALT_NU,
+                   alt_u_ref, fl_ff_weight(ws, t, ref), ref->altitude_ahead, target);
 #if FC_ALT_OBS
     alt_observer_mpc_input(&ws->obs_alt, target, x, ud);
 #else
@@ -512,14 +512,8 @@ static int fl_run_pos(fl_workspace *ws, double t, const fl_measurements *m,
     mpcgen_real x[POS_NX], w[POS_N * 2], ud[POS_NU], target[POS_NU];
     int i;
     fl_govern(ws, t, m, ref);
-    if (FC_FEEDFORWARD && ref->derivatives) {
-        fl_feedforward(fc_pos_A, fc_pos_Bp, fc_pos_c, fc_pos_axis, fc_pos_rate, FC_POS_NXM,
-                       POS_NU, pos_u_ref, fl_weight(ws, t), ref->xy_ahead, target);
-    } else {
-        for (i = 0; i < POS_NU; ++i) {
-            target[i] = pos_u_ref[i];
-        }
-    }
+    fl_feedforward(fc_pos_A, fc_pos_Bp, fc_pos_c, fc_pos_axis, fc_pos_rate, FC_POS_NXM, POS_NU,
+                   pos_u_ref, fl_ff_weight(ws, t, ref), ref->xy_ahead, target);
 #if FC_POS_OBS
     pos_observer_mpc_input(&ws->obs_pos, target, x, ud);
 #else
