@@ -122,7 +122,7 @@ class Target:
     timing: str = "work"
     clock_mhz: float = 1900.0  # the target core's clock (a Jetson Xavier NX Carmel core)
     ipc: float = 1.0  # instructions per cycle assumed of it (mpcgen bench's flight table)
-    solve_base_us: float = 2.0  # target µs of a solve's fixed work (gradient, first move)
+    solve_base_us: float = 3.0  # target µs of a solve's fixed work (mpcgen bench calibrates it)
     iteration_us: float = 0.5  # target µs per QP iteration (a factor update and a solve)
     scale: float = 5.0
     budget_us: dict[str, float] = field(default_factory=dict)

@@ -207,6 +207,7 @@ class PilFlightStack(CFlightStack):
                       xy_ahead=zeros(9), derivatives=0)
         self.out = ns(U=zeros(4), thrust=zeros(4), pwm=zeros(4), status=[0] * 6, ran=0, mode=0,
                       healthy=1, latency=0)
+        self.trace: list = []  # per step: (loops ran, QP iterations of the three MPCs)
 
     def skip_solves(self, controller: str, first: int, count: int) -> None:
         raise NotImplementedError("the PIL driver has no skip command")
@@ -250,7 +251,9 @@ class PilFlightStack(CFlightStack):
         text = " ".join(["S", str(int(tick)), self._meas_text(m), self._fmt(r.position_now),
                          self._fmt(r.altitude_z), self._fmt(r.xy_position),
                          self._fmt(r.altitude_ahead), self._fmt(r.xy_ahead), str(r.derivatives)])
-        return self._take(self.process.ask(text))
+        result = self._take(self.process.ask(text))
+        self.trace.append((self.out.ran, (ws.alt.iterations, ws.pos.iterations, ws.att.iterations)))
+        return result
 
 
 class _PilFfi:

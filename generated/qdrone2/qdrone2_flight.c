@@ -33,7 +33,7 @@
 #define FC_ALT_BUDGET_US 20000.000000000004
 #define FC_POS_BUDGET_US 10000.000000000002
 #define FC_ATT_BUDGET_US 5000.0000000000009
-#define FC_SOLVE_BASE_US 2 /* target.solve_base_us */
+#define FC_SOLVE_BASE_US 3 /* target.solve_base_us */
 #define FC_ITERATION_US 0.5 /* target.iteration_us */
 #define FC_POLICY 0 /* sim.deadline_policy: 0 late, 1 hold, 2 count */
 #define FC_LATENCY 1 /* sim.estimate_latency */

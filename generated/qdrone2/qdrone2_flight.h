@@ -31,7 +31,7 @@
  *   - thrust: U1 / (cos phi cos theta) at the IMU's attitude (at most 60 deg compensated)
  *   - PWM = T_m U (the vehicle's pwm_map), times (V_nom / V)^exponent (battery compensation), each clipped to [0, 1].
  *
- * Timing on the target: a solve costs 2 us + 0.5 us per QP iteration; over its
+ * Timing on the target: a solve costs 3 us + 0.5 us per QP iteration; over its
  * loop's budget (altitude 20000 us, xy 10000 us, attitude 5000 us) it is a deadline miss, counted, and under "late"
  * its command takes effect that many ticks later (dropped if a full period or more).
  *

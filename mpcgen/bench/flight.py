@@ -49,8 +49,23 @@ def flight_bench(cfg: Config, work_dir: Path, seconds: float = 2.0, seed: int = 
     total = np.array([c.total for c in counts])
     us_per_insn = 1.0 / (cfg.target.clock_mhz * cfg.target.ipc)
     budgets = dict(zip((d.alt.name, d.xy.name, d.att.name), d.budgets_us))
+    calibration = {}
+    for j, spec in enumerate((d.alt, d.xy, d.att)):  # instructions = a + b * iterations
+        rows = [(it[j], c.parts.get(spec.name, 0)) for (ran, it), c in zip(pil.trace, counts)
+                if ran & (1 << (3 + j))]
+        if len(rows) < 2:
+            continue
+        its, ins = (np.array(v, float) for v in zip(*rows))
+        b = float(np.polyfit(its, ins, 1)[0]) if np.ptp(its) > 0 else 0.0
+        b = max(b, 0.0)
+        a = float(np.max(ins - b * its))  # the upper envelope: no solve above a + b * iterations
+        calibration[spec.name] = {"solves": len(rows), "max_iterations": int(its.max()),
+                                  "base_us": a * us_per_insn, "iteration_us": b * us_per_insn}
     return {
         "seconds": seconds, "steps": len(counts), "max_rel_difference": diff,
+        "calibration": calibration,
+        "configured": {"solve_base_us": cfg.target.solve_base_us,
+                       "iteration_us": cfg.target.iteration_us},
         "clock_mhz": cfg.target.clock_mhz, "ipc": cfg.target.ipc,
         "parts": {p: {"worst": int(v.max()), "mean": float(v.mean()),
                       "worst_us": float(v.max() * us_per_insn),
@@ -76,4 +91,13 @@ def format_flight(r: dict) -> str:
     t = r["tick"]
     lines.append(f"| whole tick | {t['worst']} | {t['mean']:.0f} | {t['worst_us']:.1f} | "
                  f"(attitude) | {t['worst_of_attitude_budget']:.2%} |")
+    conf = r["configured"]
+    lines += ["", f"The timing model's calibration (a solve's instructions <= base + iteration x "
+                  f"its QP iterations, upper envelope; configured: solve_base_us = "
+                  f"{conf['solve_base_us']:g}, iteration_us = {conf['iteration_us']:g}):", "",
+              "| MPC | solves | most iterations | base us | per iteration us |",
+              "|---|---:|---:|---:|---:|"]
+    for n, c in r["calibration"].items():
+        lines.append(f"| {n} | {c['solves']} | {c['max_iterations']} | {c['base_us']:.2f} | "
+                     f"{c['iteration_us']:.3f} |")
     return "\n".join(lines)
