@@ -91,6 +91,11 @@ def test_non_editable_install_builds_and_runs_a_controller(root, tmp_path, shipp
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     assert got["mpcgen"].startswith(purelib) and got["templates"] == str(installed)
+    imp = subprocess.run([str(py), "-c", "import firmware_sim.flight.c_stack as m, "
+                          "mpcgen.targets.pil as p; print(m.__file__); print(p.DRIVER.is_file())"],
+                         cwd=work, env=env, capture_output=True, text=True)
+    assert imp.returncode == 0, imp.stderr  # the flight packages and the PIL driver installed
+    assert imp.stdout.split()[0].startswith(purelib) and imp.stdout.split()[1] == "True"
     ref = c_controllers(shipped_module, shipped_cfg)
     for n, cs in cases.items():
         ref[n].init()  # the same warm-started sequence
