@@ -60,7 +60,7 @@ from mpcgen.flight_design import budget_us
 from .disturbances import gust_force, gust_interval
 from .flight.mixer import PWM_MAX, actuator_chain, pwm as pwm_of
 from .flight.stepping import POLICIES, Loop, Measurements
-from .plant import Plant
+from .plant import Plant, battery_expr
 from .scenarios import LOG_DT, Scenario
 from .sensors import Sensors, _ticks
 
@@ -242,9 +242,7 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
     t = idx * dt
     Xs = X[idx]
     ref = scenario.position(t)
-    fpos = np.maximum(Xs[:, 12:16], 0.0)
-    current = P.current_coeff * np.sum(fpos * np.sqrt(fpos + 1e-9), axis=1)
-    vbat = P.v_cutoff + (P.v_full - P.v_cutoff) * Xs[:, 16] - P.r_internal * current
+    _, vbat = battery_expr(P, Xs[:, 12:16], Xs[:, 16])
     cols = {"t": t}
     for i, a in enumerate("xyz"):
         cols[f"{a}_ref"] = ref[:, i]

@@ -123,12 +123,13 @@ def _rotation(phi, theta, psi):
 
 
 def battery_expr(P: PlantParams, f, soc):
-    """Battery current (A) and terminal voltage (V) for rotor thrusts ``f`` (CasADi or numpy)."""
+    """Battery current (A) and terminal voltage (V) for rotor thrusts ``f`` (CasADi, or numpy:
+    ``f`` (..., 4) and ``soc`` (...), one value per row)."""
     fpos = ca.fmax(f, 0) if isinstance(f, (ca.SX, ca.MX)) else np.maximum(f, 0.0)
     if isinstance(f, (ca.SX, ca.MX)):
         current = P.current_coeff * ca.sum1(fpos * ca.sqrt(fpos + 1e-9))
     else:
-        current = P.current_coeff * float(np.sum(fpos * np.sqrt(fpos + 1e-9)))
+        current = P.current_coeff * np.sum(fpos * np.sqrt(fpos + 1e-9), axis=-1)
     v_oc = P.v_cutoff + (P.v_full - P.v_cutoff) * soc
     return current, v_oc - P.r_internal * current
 
@@ -220,7 +221,8 @@ class Plant:
     def battery(self, x=None) -> tuple[float, float]:
         """(current A, terminal voltage V) at state ``x`` (default: the current state)."""
         x = self.x if x is None else x
-        return battery_expr(self.params, np.asarray(x[12:16]), float(x[16]))
+        current, volt = battery_expr(self.params, np.asarray(x[12:16]), float(x[16]))
+        return float(current), float(volt)
 
     @staticmethod
     def ground_contact(X: np.ndarray) -> Contact | None:
