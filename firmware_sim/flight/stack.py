@@ -122,6 +122,9 @@ class FlightStack(Stepper):
         self._ff = d.feedforward if hasattr(scenario, "reference") else {}
         self._lag_decay = d.lag_decay  # quadrotor.attitude_lag: the motors' decay per period
         self._iterations: dict[str, int] = {}  # QP iterations of each loop's last solve
+        self._feeds = {self.alt.name: self._feed_alt, self.xy.name: self._feed_xy,
+                       self.att.name: self._feed_att}
+        self._last_yaw, self._h_obs, self._r_buf = 0.0, 0.0, []  # the carried yaw (reset)
         self._reset_outputs()
 
     def _reset_outputs(self) -> None:
@@ -182,7 +185,7 @@ class FlightStack(Stepper):
         y = float(self.meas.yaw)
         if math.isfinite(y):
             self._last_yaw = y
-        return getattr(self, "_last_yaw", 0.0) + self._h_obs * float(sum(getattr(self, "_r_buf", ())))
+        return self._last_yaw + self._h_obs * float(sum(self._r_buf))
 
     def _to_world(self, theta: float, phi: float) -> tuple[float, float]:
         """Body pitch and roll as the x-y model's world-frame inputs at the carried yaw."""
@@ -205,9 +208,37 @@ class FlightStack(Stepper):
         return world_acceleration(float(s.attitude[0]), float(s.attitude[1]), self._yaw(),
                                   s.specific_force, self.cfg.vehicle.g)
 
+    def _feed_position(self, spec, acc) -> tuple[list, list]:
+        """A position observer's measurement: the mocap outputs and, for its derivative states,
+        the delayed world acceleration (``_SENSOR_OF``)."""
+        s, lab = self.meas, spec.labels
+        y = [s.position[_SENSOR_OF[o][1]] for o in lab["outputs"]]
+        y += [acc[_SENSOR_OF[lab["states"][k]][1]] for k in spec.observer.derivative_of]
+        return y, []
+
+    def _feed_alt(self, spec, acc) -> tuple[list, list]:
+        """The altitude observer: mocap z (and the vertical acceleration); input U1 applied."""
+        return self._feed_position(spec, acc)[0], [self.U1]
+
+    def _feed_xy(self, spec, acc) -> tuple[list, list]:
+        """The x-y observer: mocap x, y (and accelerations); its inputs are attitudes, which
+        the IMU measures (turned into the world frame at the carried yaw)."""
+        s = self.meas
+        th_w, ph_w = self._to_world(float(s.attitude[1]), float(s.attitude[0]))
+        u = [th_w if lab_u == "theta_d" else ph_w for lab_u in spec.labels["inputs"]]
+        return self._feed_position(spec, acc)[0], u
+
+    def _feed_att(self, spec, acc) -> tuple[list, list]:
+        """The attitude observer: IMU angles, the latency-compensated yaw, IMU rates; input the
+        torques commanded."""
+        s = self.meas
+        y = [s.attitude[0], s.attitude[1], self._yaw()][: spec.ny]
+        y += [float(s.rates[(0, 2, 4).index(k)]) for k in spec.observer.derivative_of]
+        return y, list(self.tau)
+
     def _observe(self, name: str):
         """One observer step: the latest frame (if new), the delayed accelerometer, the input
-        actually applied."""
+        actually applied (its feed: :meth:`_feed_alt`, :meth:`_feed_xy`, :meth:`_feed_att`)."""
         ob, spec, s = self.observers[name], self.cfg.controllers[name], self.meas
         acc_now = self._world_accel()
         if name in self._hist:
@@ -215,25 +246,11 @@ class FlightStack(Stepper):
         buf = self._acc_buf[name]
         buf.append(acc_now)
         buf.pop(0)
-        acc = buf[0]
-        lab = spec.labels
-        if spec.name == self.att.name:  # IMU angles, the latency-compensated yaw, IMU rates
-            y = [s.attitude[0], s.attitude[1], self._yaw()][: spec.ny]
-            y += [float(s.rates[(0, 2, 4).index(k)]) for k in spec.observer.derivative_of]
-        else:
-            y = [s.position[_SENSOR_OF[o][1]] for o in lab["outputs"]]
-            y += [acc[_SENSOR_OF[lab["states"][k]][1]] for k in spec.observer.derivative_of]
-        if spec.name == self.att.name:
-            u = list(self.tau)
-        elif spec.name == self.alt.name:
-            u = [self.U1]
-        else:  # the x-y model's inputs are attitudes: the IMU measures them (in the world frame)
-            th_w, ph_w = self._to_world(float(s.attitude[1]), float(s.attitude[0]))
-            u = [th_w if lab_u == "theta_d" else ph_w for lab_u in lab["inputs"]]
+        y, u = self._feeds[name](spec, buf[0])
         fresh = s.frame != self._frame_seen[name]
         self._frame_seen[name] = s.frame
-        if spec.name == self.att.name:  # the IMU is always fresh; a missing mocap yaw is
-            if not fresh:               # replaced by the estimate's own prediction of it
+        if name == self.att.name:  # the IMU is always fresh; a missing mocap yaw is
+            if not fresh:          # replaced by the estimate's own prediction of it
                 y[2] = float(ob.x[4] + ob.x[5] * self._h_att)
             fresh = True
         if name == self.xy.name and self._r_buf:  # yaw rates over the latency window
