@@ -5,7 +5,8 @@ The header comes from ``templates/flight.h``; the source is the configuration of
 periods, delays, the latency estimator's constants, the feed-forward's ``A``, ``B^+``, ``c``,
 the PWM map), the ``#define`` block that gives the template's names the config's
 (:mod:`mpcgen.c_names`: ``fl_X`` is ``NAME_flight_X``, ``alt_X`` / ``pos_X`` / ``att_X`` the
-controllers'), then the template verbatim.
+controllers'), then the template verbatim (``templates/flight_latency.c``, the latency
+estimator, inserted at its marker).
 """
 
 from __future__ import annotations
@@ -185,7 +186,8 @@ def render_flight_header(cfg: Config, d: FlightDesign) -> str:
 def render_flight_source(cfg: Config, d: FlightDesign, prec: Precision) -> str:
     """``NAME_flight.c``: the configuration, the name map, then ``templates/flight.c``."""
     config = _config(cfg, d, prec)
-    template = (TEMPLATES / "flight.c").read_text()
+    template = (TEMPLATES / "flight.c").read_text().replace(
+        "/* FLIGHT_LATENCY */\n", (TEMPLATES / "flight_latency.c").read_text())
     defined = macros_defined("\n".join(config))
     block = []
     for prefix, new in (("fl", f"{cfg.name}_flight"), ("alt", d.alt.name), ("pos", d.xy.name),

@@ -257,7 +257,12 @@ static void fl_world_accel(const fl_measurements *m, mpcgen_real yaw, mpcgen_rea
     a[2] -= FC_G;
 }
 
-/* ---- latency estimator (firmware_sim.flight.latency.LatencyEstimator) ------------------- */
+/* ---- latency estimator: templates/flight_latency.c, inserted here ---------------------- */
+/*
+ * The flight software's latency estimator (firmware_sim.flight.latency.LatencyEstimator): the
+ * motion capture's latency learnt from the accelerometer. Copied verbatim into NAME_flight.c
+ * between templates/flight.c's helpers and its observer feeds, under the same names.
+ */
 
 static void fl_lat_restart(fl_workspace *ws)
 {
@@ -406,6 +411,7 @@ static int fl_lat_step(fl_workspace *ws, const mpcgen_real *accel, const mpcgen_
     fl_lat_fit(ws, m_now);
     return ws->lat_lag;
 }
+
 
 /* ---- observer feeds (FlightStack._observe, _follow_latency) ------------------------------ */
 
