@@ -51,7 +51,8 @@ def fly_both(cfg, module, scenario, duration, seed=0):
     return a, b
 
 
-@pytest.mark.parametrize("scenario", ["helix", "lemniscate", "wind"])
+@pytest.mark.parametrize("scenario", ["helix", pytest.param("lemniscate", marks=pytest.mark.slow),
+                                      pytest.param("wind", marks=pytest.mark.slow)])
 def test_scenario_commands_agree(cfg, module, scenario):
     a, b = fly_both(cfg, module, scenario, 6.0)
     du, dp = agreement(a, b)
@@ -87,6 +88,7 @@ def test_faults_agree(cfg, tmp_path_factory, fault):
         assert stack.ws.holds >= 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy", ["late", "hold"])
 def test_late_commands_alike(cfg, tmp_path, policy):
     """A slow target (5.5 ms a solve and 3 ms per QP iteration against budgets of 5-20 ms):
@@ -106,6 +108,7 @@ def test_late_commands_alike(cfg, tmp_path, policy):
         {n: lp["dropped"] for n, lp in b.loops.items()}
 
 
+@pytest.mark.slow
 def test_unknown_latency_is_learnt_alike(cfg, module):
     """A campaign flight whose motion capture is 80 ms late, unknown to the stack: both
     stacks learn the same latency and fly the same commands."""
@@ -140,6 +143,7 @@ def test_a_step_back_in_time_is_refused(cfg, module):
     assert np.array_equal(stack.command(), U)  # the refused step changed nothing
 
 
+@pytest.mark.slow
 def test_float_build_flies_within_ten_percent(cfg, tmp_path):
     from mpcgen.runtime import compile_config
 

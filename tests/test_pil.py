@@ -15,8 +15,9 @@ from mpcgen.config import load
 from mpcgen.targets.pil import build_pil, count_instructions
 from mpcgen.targets.toolchain import AARCH64_TOOLS, missing_tools
 
-pytestmark = pytest.mark.skipif(bool(missing_tools(AARCH64_TOOLS)),
-                                reason="needs " + ", ".join(missing_tools(AARCH64_TOOLS)))
+pytestmark = [pytest.mark.slow,  # qemu-aarch64 in lockstep, then under its execution trace
+              pytest.mark.skipif(bool(missing_tools(AARCH64_TOOLS)),
+                                 reason="needs " + ", ".join(missing_tools(AARCH64_TOOLS)))]
 
 
 @pytest.fixture(scope="module")
