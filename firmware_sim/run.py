@@ -177,7 +177,8 @@ def main(args: argparse.Namespace) -> int:
     quiet = bool(getattr(args, "quiet", False))
     law = getattr(args, "law", "c")
     stack = getattr(args, "stack", "c")
-    module = flight_module(cfg, getattr(args, "build_dir", None)) if stack == "c" else None
+    module = (flight_module(cfg, getattr(args, "build_dir", None))
+              if stack == "c" and "mpc" in ctls else None)
     from .plots import plot_all, plot_rmse  # matplotlib only where figures are drawn
 
     scenarios = {s: make_scenario(s, cfg.sim) for s in scen}

@@ -61,6 +61,7 @@ class Feedforward:
 
     @classmethod
     def of(cls, spec, vehicle) -> "Feedforward":
+        """The feed-forward of controller ``spec`` (its continuous model at ``vehicle``)."""
         lin = continuous_model(spec, vehicle)
         states = spec.labels["states"][: spec.nx_model]
         return cls(np.asarray(lin.A, float), np.linalg.pinv(np.asarray(lin.B, float)),

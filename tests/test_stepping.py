@@ -158,8 +158,8 @@ def test_the_mixer_gives_the_thrusts_the_plant_makes_of_its_pwm():
 
 
 def test_step_refuses_a_time_that_is_not_finite_or_goes_back():
-    """Issue 30's FlightStack.step findings: NaN, inf and backwards times are refused by name,
-    and nothing runs; a later time still steps."""
+    """NaN, inf and backwards times are refused by name and nothing runs; a later time still
+    steps."""
     import math
 
     from firmware_sim.flight.stack import FlightStack

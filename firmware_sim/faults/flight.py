@@ -11,11 +11,11 @@ import numpy as np
 
 from mpcgen.config import Config
 
+from ..flight.stack import FlightStack
 from ..harness import fly
 from ..metrics import at_clip, deadline_misses, deviation, pwm as pwm_of
 from ..run import make_controller
 from ..scenarios import flight_scenario
-from ..stack import FlightStack
 from .catalogue import SKIPPED, Fault
 from .injection import Injection, realize
 from .wrappers import SkippingLaw, fault_world, hold_through_skips

@@ -16,9 +16,9 @@ References over a horizon: with ``sim.preview`` the trajectory's known future at
 (``law.plan``, zero-order hold at the x-y rate, resampled at the attitude rate, last move held
 past its horizon); with ``"held"`` the current x-y command is held.
 
-The stack is a :class:`~firmware_sim.stepping.Stepper`: any simulator (the SIL harness
+The stack is a :class:`~firmware_sim.flight.stepping.Stepper`: any simulator (the SIL harness
 included) flies it with ``reset(meas)`` and ``U = step(t, meas)``, ``meas`` the named
-:class:`~firmware_sim.stepping.Measurements`; the loops run when due. Each ``law.solve`` is
+:class:`~firmware_sim.flight.stepping.Measurements`; the loops run when due. Each ``law.solve`` is
 timed and held against the loop's budget there. A status < 0 is a rejected (bad) input: the
 law's safe output is applied as it returned it, and the status counted.
 
@@ -67,7 +67,7 @@ _SENSOR_OF = {"x": ("pos", 0), "y": ("pos", 1), "z": ("pos", 2),
 
 class FlightStack(Stepper):
     """The cascaded MPC as flight software: ``reset(meas)``, then ``step(t, meas) -> U``
-    (:mod:`firmware_sim.stepping`).
+    (:mod:`firmware_sim.flight.stepping`).
 
     Parameters
     ----------

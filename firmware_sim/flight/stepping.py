@@ -1,7 +1,7 @@
 """The stepping entry point of a flight controller: measurements in, a command out, the
 multi-rate loops scheduled inside.
 
-A flight controller here (the MPC cascade :class:`~firmware_sim.stack.FlightStack`, the PIV
+A flight controller here (the MPC cascade :class:`~firmware_sim.flight.stack.FlightStack`, the PIV
 and SE(3) baselines) is a :class:`Stepper`: a set of periodic :class:`Loop` s on a base tick
 ``dt = sim.physics_dt``. Any simulator flies it the same way, the SIL harness included::
 
@@ -39,7 +39,6 @@ from typing import Any, Callable
 import numpy as np
 
 from mpcgen.config import Config, ConfigError
-from mpcgen.flight_design import budget_us  # noqa: F401  (re-exported: the loops' budgets)
 
 POLICIES = ("late", "hold", "count")
 
