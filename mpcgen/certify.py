@@ -10,8 +10,11 @@ sampled worst case, and the certified figure is that count times a safety factor
 The time estimate is the host time of the worst instance (median of repeated runs) times
 the target scale factor of ``[target]``.
 
-The region: for the quadrotor models, states and references within flight envelopes
-(below); for matrix models, every state and reference within ±1. ``u^d`` is ``u_ref``.
+The region: ``[controllers.NAME.region]``, completed by the defaults of
+:func:`mpcgen.config_region.default_region` (for the quadrotor models flight envelopes, for
+matrix models every state and reference within ±1; ``u^d`` and ``u(k-1)`` at ``u_ref``).
+``mpcgen check --certify`` proves the exact worst case over the same region
+(:mod:`mpcgen.certify_box`).
 """
 
 from __future__ import annotations
@@ -22,20 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config, ControllerSpec
+from .config_region import describe, region_of_spec, sample
 
 SAFETY = 2
-
-# Flight envelopes (low, high) per state and per output reference of the named models.
-REGIONS = {
-    "quadrotor.altitude": {"x": [(0.0, 3.0), (-2.0, 2.0)], "w": [(0.0, 3.0)]},
-    "quadrotor.xy": {"x": [(-2.0, 2.0), (-2.0, 2.0), (-2.0, 2.0), (-2.0, 2.0)],
-                     "w": [(-2.0, 2.0), (-2.0, 2.0)]},
-    "quadrotor.attitude": {"x": [(-0.785, 0.785), (-3.0, 3.0)] * 2 + [(-np.pi, np.pi), (-3.0, 3.0)],
-                           "w": [(-0.785, 0.785), (-0.785, 0.785), (-np.pi, np.pi)]},
-}
-REGIONS["quadrotor.attitude_lag"] = {  # the delivered torques within the stock limits
-    "x": REGIONS["quadrotor.attitude"]["x"] + [(-1.09, 1.09), (-0.90, 0.90), (-0.098, 0.098)],
-    "w": REGIONS["quadrotor.attitude"]["w"]}
 
 
 @dataclass
@@ -53,23 +45,10 @@ class WorkBound:
     method: str = "sampled worst case x2 (not a proof)"
 
 
-def region_of(spec: ControllerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
-    """Lower and upper corners for x and for one step of w, and a description."""
-    if isinstance(spec.model, str) and spec.model in REGIONS:
-        r = REGIONS[spec.model]
-        xl, xh = np.array(r["x"]).T
-        wl, wh = np.array(r["w"]).T
-        lab = spec.labels
-        desc = ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(lab["states"], xl, xh))
-        desc += "; references " + ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(lab["outputs"], wl, wh))
-        if spec.nd:  # disturbance estimates: a tenth of each input's range either way
-            span = 0.1 * (spec.u_max - spec.u_min) if spec.observer.disturbance == "input" else np.ones(spec.nd)
-            xl, xh = np.concatenate([xl, -span]), np.concatenate([xh, span])
-            desc += "; disturbance estimates " + ", ".join(
-                f"{n} in [{-a:g}, {a:g}]" for n, a in zip(lab["states"][spec.nx_model:], span))
-        return xl, xh, wl, wh, desc
-    return (-np.ones(spec.nx), np.ones(spec.nx), -np.ones(spec.ny), np.ones(spec.ny),
-            "every state and reference in [-1, 1]")
+def region_of(spec: ControllerSpec):
+    """The region of ``spec`` (:class:`~mpcgen.config_region.RegionSpec`) and its description."""
+    r = region_of_spec(spec)
+    return r, describe(spec, r)
 
 
 def budget_of(cfg: Config, spec: ControllerSpec) -> float:
@@ -86,28 +65,33 @@ def qp_work_bounds(cfg: Config, module, samples: int = 5000, seed: int = 0) -> d
     for name, spec in cfg.controllers.items():
         ctl = CController(module, name)
         rng = np.random.default_rng(seed)
-        xl, xh, wl, wh, desc = region_of(spec)
-        X = rng.uniform(xl, xh, size=(samples, spec.nx))
-        W = rng.uniform(np.tile(wl, spec.N), np.tile(wh, spec.N), size=(samples, spec.N * spec.ny))
+        r, desc = region_of(spec)
+        X, W, UD, UP = sample(spec, r, rng, samples)
+
+        def solve(k):
+            if spec.general:
+                ctl.set_u_prev(UP[k])
+            ctl.qp(X[k], W[k], UD[k])
+
         cold = warm = 0
         worst = (0, None)
         for k in range(samples):
             ctl.init()
-            ctl.qp(X[k], W[k], spec.u_ref)
+            solve(k)
             cold = max(cold, ctl.iterations)
             if ctl.iterations >= worst[0]:
                 worst = (ctl.iterations, k)
             if k > 0:  # warm start from the previous, unrelated instance
                 ctl.init()
-                ctl.qp(X[k - 1], W[k - 1], spec.u_ref)
-                ctl.qp(X[k], W[k], spec.u_ref)
+                solve(k - 1)
+                solve(k)
                 warm = max(warm, ctl.iterations)
         k = worst[1]
         reps = []
         for _ in range(200):
             ctl.init()
             t0 = time.perf_counter_ns()
-            ctl.qp(X[k], W[k], spec.u_ref)
+            solve(k)
             reps.append((time.perf_counter_ns() - t0) / 1e3)
         host = float(np.median(reps))
         out[name] = WorkBound(

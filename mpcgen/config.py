@@ -305,6 +305,7 @@ class ControllerSpec:
         return (self.y_min is not None or self.du_min is not None or self.Rd is not None
                 or bool(self.constraints))
     observer: ObserverSpec | None = None  # offset-free state estimator ([controllers.NAME.observer])
+    region: dict | None = None  # the keys of [controllers.NAME.region] (mpcgen.config_region)
 
     @property
     def nd(self) -> int:

@@ -14,7 +14,7 @@ from .config_readers import ConfigError, _check_keys, _integer, _positive, _vect
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
-    "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint", "observer",
+    "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint", "observer", "region",
 }
 def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, int]:
     if isinstance(v, str):
@@ -121,7 +121,15 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
         name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
         model=model, nx=nx + (obs.nd if obs else 0), nu=nu, ny=ny, qp_max_iter=qp_max_iter,
         input_guard=guard, optimize=optimize, terminal=terminal, observer=obs, **extra,
+        region=_region(f"{key}.region", t, nx + (obs.nd if obs else 0), nu, ny),
     )
+
+
+def _region(key: str, t: dict, nx: int, nu: int, ny: int) -> dict | None:
+    """The keys of ``[controllers.NAME.region]`` (:mod:`mpcgen.config_region`), or None."""
+    from .config_region import region_table
+
+    return region_table(key, t["region"], nx, nu, ny) if "region" in t else None
 
 
 def default_max_iter(nz: int) -> int:
