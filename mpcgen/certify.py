@@ -116,3 +116,101 @@ def format_bounds(bounds: dict[str, WorkBound]) -> str:
         )
         lines.append(f"             region: {b.region}")
     return "\n".join(lines)
+
+
+@dataclass
+class CertifiedBound:
+    """The certified worst case of one controller (``mpcgen check --certify``)."""
+
+    name: str
+    status: str  # "certified", "stopped" (partition limit) or "not covered"
+    cold: object | None  # mpcgen.certify_box.ControllerCertificate
+    warm: object | None
+    replay_cold: int | None  # iterations of the compiled C at the cold witness
+    replay_warm: int | None
+    cap: int
+    target_us: float
+    budget_us: float
+    region: str
+    why: str = ""
+
+    @property
+    def worst(self) -> int:
+        """The certified worst case over the starts certified."""
+        return max(c.worst for c in (self.cold, self.warm) if c is not None)
+
+
+def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int = 20000,
+                     progress=None) -> dict[str, CertifiedBound]:
+    """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
+    (:mod:`mpcgen.certify_box`), each witness replayed through the compiled C of ``module``."""
+    from .certify_box import certify_controller, certify_warm, replay
+    from .laws import law_data
+    from .runtime import CController
+
+    out = {}
+    for name, spec in cfg.controllers.items():
+        r, desc = region_of(spec)
+        base = dict(cap=spec.qp_max_iter, budget_us=budget_of(cfg, spec), region=desc)
+        if spec.law.value != "qp" or spec.general:
+            why = ("the explicit law solves no QP" if spec.law.value != "qp" else
+                   "the general-inequality solver (templates/solver_general.c) is not certified")
+            out[name] = CertifiedBound(name, "not covered", None, None, None, None, target_us=0.0,
+                                       why=why, **base)
+            continue
+        d = law_data(spec, cfg.vehicle)
+        cold = certify_controller(d, r, max_regions=max_regions, progress=progress)
+        w = certify_warm(d, r, cold, max_regions=max_regions, progress=progress) \
+            if warm and cold.complete else None
+        if not cold.complete or (w is not None and not w.complete):
+            why = cold.why if not cold.complete else w.why
+            out[name] = CertifiedBound(name, "stopped", cold, w, None, None, target_us=0.0,
+                                       why=why, **base)
+            continue
+        ctl = CController(module, name)
+        rc = replay(ctl, cold, d.blocks)
+        rw = replay(ctl, w, d.blocks) if w is not None else None
+        worst = w if w is not None and w.worst > cold.worst else cold
+        reps = []
+        for _ in range(200):
+            t0 = time.perf_counter_ns()
+            replay(ctl, worst, d.blocks)
+            reps.append((time.perf_counter_ns() - t0) / 1e3)
+        out[name] = CertifiedBound(name, "certified", cold, w, rc, rw,
+                                   target_us=float(np.median(reps)) * cfg.target.scale, **base)
+    return out
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{a:.6g}" for a in np.ravel(v)) + "]"
+
+
+def format_certified(bounds: dict[str, CertifiedBound]) -> str:
+    """The certified bounds as ``mpcgen check --certify`` prints them."""
+    lines = ["QP iterations certified over each region (exact: the solver's own decisions "
+             "over a polyhedral partition, mpcgen/certify_box.py):"]
+    for b in bounds.values():
+        if b.status == "not covered":
+            lines.append(f"  {b.name:<10} not certified: {b.why}")
+            continue
+        if b.status == "stopped":
+            lines.append(f"  {b.name:<10} NOT CERTIFIED: stopped, {b.why} (raise --max-regions or "
+                         "shrink the region); no bound is claimed")
+            continue
+        c = b.cold
+        text = (f"  {b.name:<10} cold start: worst {c.worst} iterations over {c.regions} regions "
+                f"({c.lps} LPs, {c.seconds:.1f} s), replayed through the C: {b.replay_cold}")
+        lines.append(text)
+        if b.warm is not None:
+            w = b.warm
+            lines.append(f"             warm start (any final set of the region, shifted or not): "
+                         f"worst {w.worst} iterations over {w.regions} regions ({w.seconds:.1f} s), "
+                         f"replayed through the C: {b.replay_warm}")
+        x, wr, ud = (b.warm if b.warm is not None and b.warm.worst > c.worst else c).witness
+        lines.append(f"             witness: x = {_vec(x)}, w = {_vec(wr)}, ud = {_vec(ud)}")
+        flag = "" if b.worst <= b.cap else "  (the cap qp_max_iter is reached!)"
+        over = "" if b.target_us <= b.budget_us else "  OVER BUDGET"
+        lines.append(f"             cap {b.cap}{flag}; the witness's solve ~{b.target_us:.0f} us on "
+                     f"target vs budget {b.budget_us:.0f} us{over}")
+        lines.append(f"             region: {b.region}")
+    return "\n".join(lines)

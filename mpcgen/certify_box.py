@@ -38,6 +38,50 @@ EPS = 1e-7  # smallest Chebyshev radius of a polyhedron that is explored, in u (
 FREE_MAX, FREE_KEPT = 4, 1  # the complement form's limits (templates/solver.c CFG_FREE_MAX, _KEPT)
 
 
+def _max_last(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """argmax of the last variable r in [0, 1] subject to A [u; r] <= b, u free (None when
+    infeasible): HiGHS, through highspy when installed (an instance kept: a tenth of the
+    overhead), else through scipy's linprog."""
+    n = A.shape[1]
+    if _HIGHS is not None:
+        h, hs = _HIGHS
+        h.clearModel()
+        lp = hs.HighsLp()
+        lp.num_col_, lp.num_row_ = n, A.shape[0]
+        lp.col_cost_ = np.r_[np.zeros(n - 1), -1.0]
+        lp.col_lower_ = np.r_[np.full(n - 1, -hs.kHighsInf), 0.0]
+        lp.col_upper_ = np.r_[np.full(n - 1, hs.kHighsInf), 1.0]
+        lp.row_lower_ = np.full(A.shape[0], -hs.kHighsInf)
+        lp.row_upper_ = b
+        lp.a_matrix_.format_ = hs.MatrixFormat.kRowwise
+        lp.a_matrix_.start_ = np.arange(0, A.size + 1, n, dtype=np.int32)
+        lp.a_matrix_.index_ = np.tile(np.arange(n, dtype=np.int32), A.shape[0])
+        lp.a_matrix_.value_ = A.ravel()
+        h.passModel(lp)
+        h.run()
+        if h.getModelStatus() != hs.HighsModelStatus.kOptimal:
+            return None
+        return np.array(h.getSolution().col_value)
+    c = np.zeros(n)
+    c[-1] = -1.0
+    r = linprog(c, A_ub=A, b_ub=b, bounds=[(None, None)] * (n - 1) + [(0, 1)], method="highs")
+    return r.x if r.status == 0 else None
+
+
+def _highs():
+    try:
+        import highspy
+    except ImportError:
+        return None
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)
+    return h, highspy
+
+
+_HIGHS = _highs()
+
+
 @dataclass
 class BlockProblem:
     """One block's QP over u: zunc = Z u + z0, bounds per variable and M."""
@@ -348,13 +392,9 @@ class Certifier:
         box = np.vstack([np.eye(d), -np.eye(d)])
         Aub = np.vstack([np.hstack([A, nrm[:, None]]), np.hstack([box, np.ones((2 * d, 1))])])
         bub = np.concatenate([b, np.ones(2 * d)])
-        c = np.zeros(d + 1)
-        c[-1] = -1.0
         self.lps += 1
-        r = linprog(c, A_ub=Aub, b_ub=bub, bounds=[(None, None)] * d + [(0, 1)], method="highs")
-        if r.status != 0:
-            return -1.0, None
-        return float(r.x[-1]), r.x[:d]
+        x = _max_last(Aub, bub)
+        return (-1.0, None) if x is None else (float(x[-1]), x[:d])
 
     def run(self) -> Certificate:
         t0 = time.perf_counter()
@@ -511,3 +551,86 @@ def certify_controller(data, region, max_iter: int | None = None, max_regions: i
     witness = to_param(u)
     return ControllerCertificate(spec.name, True, min(worst, max_iter), capped, witness, start,
                                  regions, lps, time.perf_counter() - t0, "", all_leaves)
+
+
+def shifted(active: tuple, nu: int) -> tuple:
+    """The warm start's shifted guess: move m takes move m + 1's activity, the last keeps its own."""
+    n = len(active)
+    return tuple(active[i + nu] if i + nu < n else active[i] for i in range(n))
+
+
+def certify_warm(data, region, cold: ControllerCertificate, max_iter: int | None = None,
+                 max_regions: int = 20000, max_starts: int = 200, progress=None,
+                 prec_tol: float = 1e-10) -> ControllerCertificate:
+    """The worst case of a warm-started ``NAME_qp`` over the region, from any start the
+    previous solve of an instance of the region can leave: each final active set of the cold
+    partition ``cold``, as it is and shifted by one move (and each final set those starts
+    reach, until no new one appears). Per group of blocks; the witness's ``start`` holds the
+    active set to put in the workspace (by block), the factor rebuilt."""
+    spec = data.spec
+    max_iter = spec.qp_max_iter if max_iter is None else max_iter
+    probs, d, to_param = block_problems(data, region, prec_tol)
+    t0 = time.perf_counter()
+    u = np.zeros(d)
+    start_all = [tuple(0 for _ in range(p.M.shape[0])) for p in probs]
+    worst = lps = regions = 0
+    capped = False
+    for grp, cols, leaves in cold.leaves:
+        sub = [BlockProblem(probs[b].M, np.hstack([probs[b].Zaff[:, cols], probs[b].Zaff[:, -1:]]),
+                            probs[b].lb, probs[b].ub, probs[b].lbt, probs[b].ubt, probs[b].nu,
+                            probs[b].has_H) for b in grp]
+        finals = {lf.finals for lf in leaves}
+        done: set = set()
+        todo = []
+        for f in sorted(finals):
+            todo += [f, tuple(shifted(a, probs[b].nu) for a, b in zip(f, grp))]
+        best = (-1, None, None)
+        while todo:
+            f = todo.pop()
+            if f in done:
+                continue
+            done.add(f)
+            if len(done) > max_starts:
+                return ControllerCertificate(spec.name, False, best[0], False, None, None, regions,
+                                             lps, time.perf_counter() - t0,
+                                             f"group of blocks {grp}: more than {max_starts} warm starts")
+            if progress:
+                progress(spec.name, grp, len(done), len(todo))
+            cert = Certifier(sub, len(cols), max_iter, max_regions, list(f)).run()
+            lps += cert.lps
+            regions += cert.regions
+            if not cert.complete:
+                return ControllerCertificate(spec.name, False, max(best[0], cert.worst), False, None,
+                                             None, regions, lps, time.perf_counter() - t0,
+                                             f"group of blocks {grp}, a warm start: {cert.why}")
+            capped |= any(lf.capped for lf in cert.leaves)
+            if cert.worst > best[0]:
+                best = (cert.worst, cert.witness, f)
+            for lf in cert.leaves:
+                if lf.finals not in finals:
+                    finals.add(lf.finals)
+                    todo += [lf.finals, tuple(shifted(a, probs[b].nu) for a, b in zip(lf.finals, grp))]
+        worst += best[0]
+        u[cols] = best[1]
+        for a, b in zip(best[2], grp):
+            start_all[b] = a
+    return ControllerCertificate(spec.name, True, min(worst, max_iter), capped, to_param(u),
+                                 tuple(start_all), regions, lps, time.perf_counter() - t0)
+
+
+def replay(ctl, cert: ControllerCertificate, blocks) -> int:
+    """The iterations of the compiled controller ``ctl`` (:class:`mpcgen.runtime.CController`)
+    at the certificate's witness, started as the certificate says: after ``init`` (cold), or
+    with the workspace's active set set to ``cert.start`` (by block), its previous sets equal
+    to it (no shift: the start is taken as given) and no factor kept (rebuilt)."""
+    ctl.init()
+    if cert.start is not None:
+        ws = ctl.ws
+        flat = [a for blk in cert.start for a in blk]
+        for i, a in enumerate(flat):
+            ws.active[i] = a
+            ws.internal_c[i] = a
+        for b in range(len(blocks)):
+            ws.internal_i[len(flat) + b] = -5  # no kept factor matches: rebuilt in index order
+    ctl.qp(*cert.witness)
+    return ctl.iterations

@@ -125,6 +125,40 @@ def _cmd_check(args) -> int:
             if args.strict and (b.bound > b.cap or b.target_us > b.budget_us):
                 print(f"  FAIL: {b.name}: QP work bound above its cap or time budget")
                 status = EXIT_CHECK_FAILED
+    if args.certify:
+        status = max(status, _certify(cfg, args))
+    return status
+
+
+def _certify(cfg, args) -> int:
+    """``mpcgen check --certify``: the exact worst-case iterations (exit 1 under --strict when
+    a bound is not proven, reaches the cap or does not fit the budget)."""
+    import tempfile
+
+    from .certify import certified_bounds, format_certified
+    from .progress import bar
+    from .runtime import compile_config
+
+    pbar = bar(None, "certify", unit="region")
+
+    def progress(name, grp, done, todo):
+        pbar.set_description(f"certify {name} blocks {grp}")
+        pbar.n = done
+        pbar.set_postfix(open=todo, refresh=True)
+
+    with tempfile.TemporaryDirectory(prefix="mpcgen-certify-") as tmp:
+        bounds = certified_bounds(cfg, compile_config(cfg, Path(tmp)), warm=args.certify_warm,
+                                  max_regions=args.max_regions, progress=progress)
+    pbar.close()
+    print()
+    print(format_certified(bounds))
+    status = 0
+    for b in bounds.values():
+        bad = b.status == "stopped" or (b.status == "certified" and (
+            b.worst > b.cap or b.target_us > b.budget_us))
+        if args.strict and bad:
+            print(f"  FAIL: {b.name}: certified QP work not proven, at its cap or over its budget")
+            status = EXIT_CHECK_FAILED
     return status
 
 
@@ -207,6 +241,15 @@ def make_parser() -> argparse.ArgumentParser:
                    help="skip the sampled QP work bound (it compiles the C, ~2 s)")
     c.add_argument("--samples", type=count_arg, default=5000,
                    help="instances per controller for the QP work bound (default 5000)")
+    c.add_argument("--certify", action="store_true",
+                   help="also certify the exact worst-case QP iterations over each controller's "
+                   "region ([controllers.NAME.region]), with a witness replayed through the C")
+    c.add_argument("--certify-warm", action="store_true",
+                   help="with --certify: also the warm start from any final active set of the "
+                   "region, as it is and shifted by one move (slower)")
+    c.add_argument("--max-regions", type=count_arg, default=20000,
+                   help="with --certify: stop (and claim no bound) beyond this many regions per "
+                   "group of blocks (default 20000)")
     c.set_defaults(func=_cmd_check)
 
     b = sub.add_parser("build", help="generate C sources (and compile the Python extension)",

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from mpcgen.certify import qp_work_bounds, region_of
+from mpcgen.certify import qp_work_bounds
+from mpcgen.config_region import region_of_spec, sample
 from mpcgen.runtime import CController
 
 
@@ -11,14 +12,12 @@ def test_no_qp_call_exceeds_the_sampled_bound(shipped_cfg, shipped_module):
     rng = np.random.default_rng(12345)  # a different sample than the one the bound saw
     for name, spec in shipped_cfg.controllers.items():
         ctl = CController(shipped_module, name)
-        xl, xh, wl, wh, _ = region_of(spec)
+        X, W, UD, _ = sample(spec, region_of_spec(spec), rng, 10000)
         worst = 0
-        for _ in range(10000):
-            x = rng.uniform(xl, xh)
-            w = rng.uniform(np.tile(wl, spec.N), np.tile(wh, spec.N))
+        for k in range(10000):
             if rng.random() < 0.5:
                 ctl.init()  # cold start; otherwise warm from the previous random instance
-            u, st = ctl.qp(x, w, spec.u_ref)
+            u, st = ctl.qp(X[k], W[k], UD[k])
             assert st in (0, 1), f"{name}: status {st} inside the region"
             worst = max(worst, ctl.iterations)
         assert worst <= bounds[name].bound, f"{name}: {worst} iterations > bound {bounds[name].bound}"

@@ -1,0 +1,85 @@
+"""[controllers.NAME.region]: read, checked, defaulted, and used by check's sampled bound."""
+
+import numpy as np
+import pytest
+
+from mpcgen.certify import qp_work_bounds
+from mpcgen.cli import main
+from mpcgen.config import ConfigError, load
+from mpcgen.config_region import region_of_spec, sample
+from mpcgen.runtime import CController, compile_config
+
+BASE = """
+name = "r"
+[controllers.c]
+Ts = 1.0
+N = 5
+Q = [1.0]
+R = [0.1]
+u_min = [-1.0]
+u_max = [1.0]
+[controllers.c.model]
+A = [[1.0, 1.0], [0.0, 1.0]]
+B = [[0.5], [1.0]]
+C = [[1.0, 0.0]]
+discrete = true
+"""
+
+
+def _cfg(tmp_path, region: str):
+    p = tmp_path / "r.toml"
+    p.write_text(BASE + region)
+    return p
+
+
+def test_default_region_is_the_unit_box_at_u_ref(tmp_path):
+    spec = load(_cfg(tmp_path, "")).controllers["c"]
+    r = region_of_spec(spec)
+    assert np.all(r.x_lo == -1) and np.all(r.x_hi == 1) and np.all(r.w_hi == 1)
+    assert np.all(r.ud_lo == spec.u_ref) and r.reference_profile == "any" and r.given == ()
+
+
+def test_region_keys_are_read(tmp_path):
+    spec = load(_cfg(tmp_path, '[controllers.c.region]\nstate = [[-5.0, 5.0], 0.5]\n'
+                     'reference = [[1.0, 2.0]]\nreference_profile = "constant"\n')).controllers["c"]
+    r = region_of_spec(spec)
+    assert list(r.x_lo) == [-5.0, 0.5] and list(r.x_hi) == [5.0, 0.5]
+    X, W, _, _ = sample(spec, r, np.random.default_rng(0), 50)
+    assert np.all(W == W[:, :1]) and np.all((W >= 1) & (W <= 2)) and np.all(X[:, 1] == 0.5)
+
+
+@pytest.mark.parametrize("table, key", [
+    ("state = [[-5.0, 5.0]]", "controllers.c.region.state"),
+    ("state = [[5.0, -5.0], 0.0]", "controllers.c.region.state[0]"),
+    ("reference = [[0.0, \"a\"]]", "controllers.c.region.reference[0][1]"),
+    ('reference_profile = "ramp"', "controllers.c.region.reference_profile"),
+    ("speed = [1.0]", "controllers.c.region.speed"),
+])
+def test_bad_region_is_one_line_naming_the_key(tmp_path, capsys, table, key):
+    p = _cfg(tmp_path, f"[controllers.c.region]\n{table}\n")
+    with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
+        load(p)
+    assert main(["check", str(p), "--no-certify"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"mpcgen: error: {key}")
+
+
+def test_sampled_bound_on_a_user_region_holds_on_10000_instances(tmp_path):
+    # Given a user region far from the default unit box
+    cfg = load(_cfg(tmp_path, "[controllers.c.region]\nstate = [[-8.0, 8.0], [-3.0, 3.0]]\n"
+                    "reference = [[-2.0, 2.0]]\n"))
+    mod = compile_config(cfg, tmp_path / "build")
+    bound = qp_work_bounds(cfg, mod, samples=2000, seed=0)["c"]
+    # When 10,000 fresh instances of that region are solved, cold and warm
+    spec = cfg.controllers["c"]
+    X, W, UD, _ = sample(spec, region_of_spec(spec), np.random.default_rng(99), 10000)
+    ctl = CController(mod, "c")
+    worst = 0
+    for k in range(len(X)):
+        if k % 2 == 0:
+            ctl.init()
+        ctl.qp(X[k], W[k], UD[k])
+        worst = max(worst, ctl.iterations)
+    # Then none exceeds the bound
+    assert worst <= bound.bound
+    assert "[config]" in bound.region
