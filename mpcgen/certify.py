@@ -168,13 +168,13 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
                                        why=why, **base)
             continue
         ctl = CController(module, name)
-        rc = replay(ctl, cold, d.blocks)
-        rw = replay(ctl, w, d.blocks) if w is not None else None
+        rc = replay(ctl, cold)
+        rw = replay(ctl, w) if w is not None else None
         worst = w if w is not None and w.worst > cold.worst else cold
         reps = []
         for _ in range(200):
             t0 = time.perf_counter_ns()
-            replay(ctl, worst, d.blocks)
+            replay(ctl, worst)
             reps.append((time.perf_counter_ns() - t0) / 1e3)
         out[name] = CertifiedBound(name, "certified", cold, w, rc, rw,
                                    target_us=float(np.median(reps)) * cfg.target.scale, **base)

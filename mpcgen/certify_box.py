@@ -76,6 +76,7 @@ def _highs():
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("threads", 1)
+    h.setOptionValue("presolve", "off")
     return h, highspy
 
 
@@ -421,6 +422,11 @@ class Certifier:
             for label, brows in branches:
                 sel = np.array([lab == label for lab in labels], bool)
                 sub = pts[sel]
+                if brows.size:  # over the box [-1, 1]^d: rows that always hold, or never
+                    l1 = np.abs(brows[:, :d]).sum(axis=1)
+                    if np.any(brows[:, d] - l1 > 0):
+                        continue
+                    brows = brows[brows[:, d] + l1 > 0]
                 allrows = np.vstack([rows, brows]) if brows.size else rows
                 if sub.shape[0]:  # a sample point reaches it: kept, no program
                     margin = (allrows @ sub.T).max(axis=0) if allrows.size else -np.ones(sub.shape[0])
@@ -460,6 +466,7 @@ class ControllerCertificate:
     seconds: float
     why: str = ""
     leaves: list = field(default_factory=list)  # per group, the Leaf list
+    before: list | None = None  # warm: the instances (x, w, ud) to solve first (None: none found)
 
 
 def block_problems(data, region, prec_tol: float = 1e-10):
@@ -580,6 +587,7 @@ def certify_warm(data, region, cold: ControllerCertificate, max_iter: int | None
                             probs[b].lb, probs[b].ub, probs[b].lbt, probs[b].ubt, probs[b].nu,
                             probs[b].has_H) for b in grp]
         finals = {lf.finals for lf in leaves}
+        finals0 = set(finals)  # starts a previous solve of the region leaves as they are
         done: set = set()
         todo = []
         for f in sorted(finals):
@@ -604,7 +612,7 @@ def certify_warm(data, region, cold: ControllerCertificate, max_iter: int | None
                                              None, regions, lps, time.perf_counter() - t0,
                                              f"group of blocks {grp}, a warm start: {cert.why}")
             capped |= any(lf.capped for lf in cert.leaves)
-            if cert.worst > best[0]:
+            if cert.worst > best[0] or (cert.worst == best[0] and f in finals0):
                 best = (cert.worst, cert.witness, f)
             for lf in cert.leaves:
                 if lf.finals not in finals:
@@ -614,23 +622,62 @@ def certify_warm(data, region, cold: ControllerCertificate, max_iter: int | None
         u[cols] = best[1]
         for a, b in zip(best[2], grp):
             start_all[b] = a
-    return ControllerCertificate(spec.name, True, min(worst, max_iter), capped, to_param(u),
-                                 tuple(start_all), regions, lps, time.perf_counter() - t0)
+    out = ControllerCertificate(spec.name, True, min(worst, max_iter), capped, to_param(u),
+                                tuple(start_all), regions, lps, time.perf_counter() - t0)
+    pre = prelude(cold, out, probs)
+    out.before = None if pre is None else [to_param(v) for v in pre]
+    return out
 
 
-def replay(ctl, cert: ControllerCertificate, blocks) -> int:
+def _misses(a: tuple, b: tuple, nu: int) -> tuple[int, int]:
+    """The warm start's rule (cfg_warm_start): (miss_same, miss_shift) of the last set a
+    against the set before it, b."""
+    n = len(a)
+    same = sum(x != y for x, y in zip(a, b))
+    shift = sum(a[i] != (b[i + nu] if i + nu < n else b[i]) for i in range(n))
+    return same, shift
+
+
+def prelude(cold: ControllerCertificate, warm: ControllerCertificate, probs) -> list | None:
+    """Two instances (points u) whose solves, cold then warm, leave the workspace so that the
+    next warm start is ``warm.start``: a region of the cold partition ending in the start set
+    (solved twice), or, for a shifted set, one ending in a set whose shift rule picks it first.
+    None when the cold partition has no such regions."""
+    d = probs[0].Zaff.shape[1] - 1
+    first, second = np.zeros(d), np.zeros(d)
+    for grp, cols, leaves in cold.leaves:
+        want = tuple(warm.start[b] for b in grp)
+        hit = next((lf for lf in leaves if lf.finals == want), None)
+        if hit is not None:
+            first[cols] = second[cols] = hit.point
+            continue
+        found = False
+        for la in leaves:  # the set A whose shift is the start, and a B before it
+            if tuple(shifted(a, probs[b].nu) for a, b in zip(la.finals, grp)) != want:
+                continue
+            for lb in leaves:
+                if all(_misses(a, bb, probs[b].nu)[1] < _misses(a, bb, probs[b].nu)[0]
+                       for a, bb, b in zip(la.finals, lb.finals, grp)):
+                    first[cols], second[cols] = lb.point, la.point
+                    found = True
+                    break
+            if found:
+                break
+        if not found:
+            return None
+    return [first, second]
+
+
+def replay(ctl, cert: ControllerCertificate) -> int | None:
     """The iterations of the compiled controller ``ctl`` (:class:`mpcgen.runtime.CController`)
-    at the certificate's witness, started as the certificate says: after ``init`` (cold), or
-    with the workspace's active set set to ``cert.start`` (by block), its previous sets equal
-    to it (no shift: the start is taken as given) and no factor kept (rebuilt)."""
+    at the certificate's witness: after ``init`` (cold), or for a warm certificate after
+    ``init`` and the solves of ``cert.before`` (:func:`prelude`), which leave its start in
+    the workspace (None: no such instances were found)."""
     ctl.init()
     if cert.start is not None:
-        ws = ctl.ws
-        flat = [a for blk in cert.start for a in blk]
-        for i, a in enumerate(flat):
-            ws.active[i] = a
-            ws.internal_c[i] = a
-        for b in range(len(blocks)):
-            ws.internal_i[len(flat) + b] = -5  # no kept factor matches: rebuilt in index order
+        if cert.before is None:
+            return None
+        for p in cert.before:
+            ctl.qp(*p)
     ctl.qp(*cert.witness)
     return ctl.iterations

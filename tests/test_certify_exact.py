@@ -52,7 +52,7 @@ def test_double_integrator_certificate_is_the_brute_force_maximum(dint):
     assert grid <= cert.worst
     # and the witness attains it, and each region's point its region's count: the
     # certificate is the maximum over every instance of the region
-    assert replay(ctl, cert, data.blocks) == cert.worst
+    assert replay(ctl, cert) == cert.worst
     _leaves_replay(ctl, data, region, cert)
 
 
@@ -73,7 +73,7 @@ def test_altitude_certificate_holds_on_10000_instances(shipped_cfg, shipped_modu
         worst = max(worst, ctl.iterations)
     # Then none exceeds the certificate, and the witness reaches it exactly
     assert worst <= cert.worst
-    assert replay(ctl, cert, data.blocks) == cert.worst
+    assert replay(ctl, cert) == cert.worst
     _leaves_replay(ctl, data, region, cert)
 
 
@@ -86,7 +86,7 @@ def test_two_block_certificate_is_the_sum_of_its_groups(shipped_cfg, shipped_mod
     assert cert.complete and len(cert.leaves) == 2
     # Then the witness (each group's worst together) reaches the certified sum in the C
     ctl = CController(shipped_module, "xy")
-    assert replay(ctl, cert, data.blocks) == cert.worst
+    assert replay(ctl, cert) == cert.worst
     X, W, UD, _ = sample(spec, region, np.random.default_rng(8), 3000)
     for k in range(len(X)):
         ctl.init()
@@ -120,4 +120,4 @@ def test_warm_certificate_holds_on_warm_sequences(root, tmp_path):
         worst = max(worst, ctl.iterations)
     # Then none exceeds the warm certificate, and its witness reaches it from its start
     assert worst <= warm.worst
-    assert replay(ctl, warm, data.blocks) == warm.worst
+    assert replay(ctl, warm) == warm.worst
