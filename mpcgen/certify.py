@@ -14,7 +14,7 @@ The region: ``[controllers.NAME.region]``, completed by the defaults of
 :func:`mpcgen.config_region.default_region` (for the quadrotor models flight envelopes, for
 matrix models every state and reference within ±1; ``u^d`` and ``u(k-1)`` at ``u_ref``).
 ``mpcgen check --certify`` proves the exact worst case over the same region
-(:mod:`mpcgen.certify_box`).
+(:mod:`mpcgen.certify_box`, :mod:`mpcgen.certify_partition`).
 """
 
 from __future__ import annotations
@@ -143,7 +143,8 @@ class CertifiedBound:
 def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int = 20000,
                      progress=None) -> dict[str, CertifiedBound]:
     """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
-    (:mod:`mpcgen.certify_box`), each witness replayed through the compiled C of ``module``."""
+    (:mod:`mpcgen.certify_box`, :mod:`mpcgen.certify_partition`), each witness replayed
+    through the compiled C of ``module``."""
     from .certify_box import certify_controller, certify_warm, replay
     from .laws import law_data
     from .runtime import CController
@@ -188,7 +189,7 @@ def _vec(v) -> str:
 def format_certified(bounds: dict[str, CertifiedBound]) -> str:
     """The certified bounds as ``mpcgen check --certify`` prints them."""
     lines = ["QP iterations certified over each region (exact: the solver's own decisions "
-             "over a polyhedral partition, mpcgen/certify_box.py):"]
+             "over a polyhedral partition, mpcgen/certify_partition.py):"]
     for b in bounds.values():
         if b.status == "not covered":
             lines.append(f"  {b.name:<10} not certified: {b.why}")
