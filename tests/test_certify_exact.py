@@ -77,6 +77,7 @@ def test_altitude_certificate_holds_on_10000_instances(shipped_cfg, shipped_modu
     _leaves_replay(ctl, data, region, cert)
 
 
+@pytest.mark.slow
 def test_two_block_certificate_is_the_sum_of_its_groups(shipped_cfg, shipped_module):
     # Given the x-y loop: two blocks that read disjoint parameters
     spec = shipped_cfg.controllers["xy"]
