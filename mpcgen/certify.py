@@ -141,7 +141,7 @@ class CertifiedBound:
 
 
 def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int = 20000,
-                     progress=None) -> dict[str, CertifiedBound]:
+                     progress=None, max_seconds: float | None = None) -> dict[str, CertifiedBound]:
     """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
     (:mod:`mpcgen.certify_box`, :mod:`mpcgen.certify_partition`), each witness replayed
     through the compiled C of ``module``."""
@@ -160,8 +160,10 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
                                        why=why, **base)
             continue
         d = law_data(spec, cfg.vehicle)
-        cold = certify_controller(d, r, max_regions=max_regions, progress=progress)
-        w = certify_warm(d, r, cold, max_regions=max_regions, progress=progress) \
+        cold = certify_controller(d, r, max_regions=max_regions, progress=progress,
+                                  max_seconds=max_seconds)
+        w = certify_warm(d, r, cold, max_regions=max_regions, progress=progress,
+                         max_seconds=max_seconds) \
             if warm and cold.complete else None
         if not cold.complete or (w is not None and not w.complete):
             why = cold.why if not cold.complete else w.why
@@ -196,7 +198,8 @@ def format_certified(bounds: dict[str, CertifiedBound]) -> str:
             continue
         if b.status == "stopped":
             lines.append(f"  {b.name:<10} NOT CERTIFIED: stopped, {b.why} (raise --max-regions or "
-                         "shrink the region); no bound is claimed")
+                         "--certify-seconds, or shrink the region); no bound is claimed")
+            lines.append(f"             region: {b.region}")
             continue
         c = b.cold
         text = (f"  {b.name:<10} cold start: worst {c.worst} iterations over {c.regions} regions "
@@ -207,8 +210,12 @@ def format_certified(bounds: dict[str, CertifiedBound]) -> str:
             lines.append(f"             warm start (any final set of the region, shifted or not): "
                          f"worst {w.worst} iterations over {w.regions} regions ({w.seconds:.1f} s), "
                          f"replayed through the C: {b.replay_warm}")
-        x, wr, ud = (b.warm if b.warm is not None and b.warm.worst > c.worst else c).witness
+        top = b.warm if b.warm is not None and b.warm.worst > c.worst else c
+        x, wr, ud = top.witness
         lines.append(f"             witness: x = {_vec(x)}, w = {_vec(wr)}, ud = {_vec(ud)}")
+        for i, (px, pw, pu) in enumerate(top.before or ()):
+            lines.append(f"             (warm: after NAME_init, solve first #{i + 1}: x = {_vec(px)}, "
+                         f"w = {_vec(pw)}, ud = {_vec(pu)})")
         flag = "" if b.worst <= b.cap else "  (the cap qp_max_iter is reached!)"
         over = "" if b.target_us <= b.budget_us else "  OVER BUDGET"
         lines.append(f"             cap {b.cap}{flag}; the witness's solve ~{b.target_us:.0f} us on "

@@ -88,10 +88,12 @@ def _groups(probs) -> list[list[int]]:
 
 
 def certify_controller(data, region, max_iter: int | None = None, max_regions: int = 20000,
-                       start=None, progress=None, prec_tol: float = 1e-10) -> ControllerCertificate:
+                       start=None, progress=None, prec_tol: float = 1e-10,
+                       max_seconds: float | None = None) -> ControllerCertificate:
     """The exact worst-case iterations of ``NAME_qp`` of ``data`` over ``region``, from a cold
     start (``start`` None) or from the active sets ``start`` (one tuple per block, as the
-    workspace's ``active`` holds them by block) with the factor rebuilt."""
+    workspace's ``active`` holds them by block) with the factor rebuilt; it stops (and claims
+    nothing) beyond ``max_regions`` regions per group or ``max_seconds`` in all."""
     spec = data.spec
     max_iter = spec.qp_max_iter if max_iter is None else max_iter
     probs, d, to_param = block_problems(data, region, prec_tol)
@@ -110,7 +112,8 @@ def certify_controller(data, region, max_iter: int | None = None, max_regions: i
                                     p.lbt, p.ubt, p.nu, p.has_H))
         st = None if start is None else [start[b] for b in grp]
         prog = None if progress is None else (lambda nl, ns, g=grp: progress(spec.name, g, nl, ns))
-        cert = Certifier(sub, len(cols), max_iter, max_regions, st, prog).run()
+        cert = Certifier(sub, len(cols), max_iter, max_regions, st, prog,
+                         deadline=None if max_seconds is None else t0 + max_seconds).run()
         lps += cert.lps
         regions += cert.regions
         all_leaves.append((grp, cols, cert.leaves))
@@ -134,7 +137,7 @@ def shifted(active: tuple, nu: int) -> tuple:
 
 def certify_warm(data, region, cold: ControllerCertificate, max_iter: int | None = None,
                  max_regions: int = 20000, max_starts: int = 200, progress=None,
-                 prec_tol: float = 1e-10) -> ControllerCertificate:
+                 prec_tol: float = 1e-10, max_seconds: float | None = None) -> ControllerCertificate:
     """The worst case of a warm-started ``NAME_qp`` over the region, from any start the
     previous solve of an instance of the region can leave: each final active set of the cold
     partition ``cold``, as it is and shifted by one move (and each final set those starts
@@ -170,7 +173,8 @@ def certify_warm(data, region, cold: ControllerCertificate, max_iter: int | None
                                              f"group of blocks {grp}: more than {max_starts} warm starts")
             if progress:
                 progress(spec.name, grp, len(done), len(todo))
-            cert = Certifier(sub, len(cols), max_iter, max_regions, list(f)).run()
+            cert = Certifier(sub, len(cols), max_iter, max_regions, list(f),
+                             deadline=None if max_seconds is None else t0 + max_seconds).run()
             lps += cert.lps
             regions += cert.regions
             if not cert.complete:

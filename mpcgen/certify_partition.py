@@ -23,7 +23,8 @@ A polyhedron is kept when it has a ball of radius ``EPS`` (in ``u``) inside it (
 program, scipy's HiGHS); thinner pieces of the partition, and ties on sets of measure zero,
 are not enumerated. A branch that a sample point of its parent reaches needs no program.
 Each final polyhedron gives its iteration count and a point inside it (the witness of the
-worst). Beyond ``max_regions`` polyhedra it stops and says so: no bound is then claimed.
+worst). Beyond ``max_regions`` polyhedra, or past its deadline, it stops and says so: no bound
+is then claimed.
 """
 
 from __future__ import annotations
@@ -199,8 +200,10 @@ class Certifier:
     """The partition of one group of blocks (those sharing parameters) over u in [-1, 1]^d."""
 
     def __init__(self, prob: list[BlockProblem], d: int, max_iter: int, max_regions: int,
-                 start=None, progress=None, samples: int = 256, seed: int = 0):
+                 start=None, progress=None, samples: int = 256, seed: int = 0,
+                 deadline: float | None = None):
         self.prob, self.d, self.max_iter, self.max_regions = prob, d, max_iter, max_regions
+        self.deadline = deadline  # time.perf_counter() beyond which it stops
         self.start, self.progress = start, progress
         self.lps = 0
         rng = np.random.default_rng(seed)
@@ -411,10 +414,13 @@ class Certifier:
             kind, data = self._advance(st)
             if kind == "leaf":
                 leaves.append(Leaf(st.total, pts[0, :d].copy(), st.finals, st.capped))
-                if len(leaves) + len(stack) > self.max_regions:
+                over = len(leaves) + len(stack) > self.max_regions
+                late = self.deadline is not None and time.perf_counter() > self.deadline
+                if over or late:
+                    why = (f"the partition passed {self.max_regions} regions" if over else
+                           f"the time limit was reached at {len(leaves)} regions")
                     return Certificate(False, max(lf.iterations for lf in leaves), None,
-                                       len(leaves), self.lps, time.perf_counter() - t0, leaves,
-                                       f"the partition passed {self.max_regions} regions")
+                                       len(leaves), self.lps, time.perf_counter() - t0, leaves, why)
                 if self.progress and time.perf_counter() - last > 2.0:
                     last = time.perf_counter()
                     self.progress(len(leaves), len(stack))

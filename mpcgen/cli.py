@@ -148,7 +148,8 @@ def _certify(cfg, args) -> int:
 
     with tempfile.TemporaryDirectory(prefix="mpcgen-certify-") as tmp:
         bounds = certified_bounds(cfg, compile_config(cfg, Path(tmp)), warm=args.certify_warm,
-                                  max_regions=args.max_regions, progress=progress)
+                                  max_regions=args.max_regions, progress=progress,
+                                  max_seconds=args.certify_seconds)
     pbar.close()
     print()
     print(format_certified(bounds))
@@ -250,6 +251,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-regions", type=count_arg, default=20000,
                    help="with --certify: stop (and claim no bound) beyond this many regions per "
                    "group of blocks (default 20000)")
+    c.add_argument("--certify-seconds", type=count_arg, default=120,
+                   help="with --certify: stop (and claim no bound) a controller's certification "
+                   "after this many seconds (default 120)")
     c.set_defaults(func=_cmd_check)
 
     b = sub.add_parser("build", help="generate C sources (and compile the Python extension)",

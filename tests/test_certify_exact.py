@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mpcgen.certify_box import block_problems, certify_controller, certify_warm, replay
+from mpcgen.cli import main
 from mpcgen.config import load
 from mpcgen.config_region import region_of_spec, sample
 from mpcgen.laws import law_data
@@ -122,3 +123,20 @@ def test_warm_certificate_holds_on_warm_sequences(root, tmp_path):
     # Then none exceeds the warm certificate, and its witness reaches it from its start
     assert worst <= warm.worst
     assert replay(ctl, warm) == warm.worst
+
+
+@pytest.mark.slow
+def test_check_certify_reports_and_stops_honestly(root, capsys):
+    # Given the double integrator's config
+    cfg = str(root / "configs" / "double_integrator.toml")
+    # When check certifies it, Then it prints the worst case and the C's replay of the witness
+    assert main(["check", cfg, "--certify", "--samples", "200"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "cold start: worst" in ln)
+    worst = int(line.split("worst ")[1].split()[0])
+    assert line.endswith(f"replayed through the C: {worst}")
+    # and with too small a partition limit it claims nothing, and --strict fails
+    assert main(["check", cfg, "--certify", "--max-regions", "5", "--strict", "--samples", "200"]) == 1
+    out = capsys.readouterr().out
+    assert "NOT CERTIFIED: stopped, group of blocks [0]: the partition passed 5 regions" in out
+    assert "cold start: worst" not in out
