@@ -69,6 +69,17 @@ def _max_last(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     return r.x if r.status == 0 else None
 
 
+def _deepest(rows: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The point of ``pts`` (rows [u; 1]) farthest inside {rows . [u; 1] <= 0} and the box:
+    the witness least exposed to rounding."""
+    d = pts.shape[1] - 1
+    depth = 1.0 - np.abs(pts[:, :d]).max(axis=1) if d else np.ones(pts.shape[0])
+    if rows.size:
+        nrm = np.maximum(np.linalg.norm(rows[:, :d], axis=1), 1e-300)
+        depth = np.minimum(depth, (-(rows @ pts.T) / nrm[:, None]).min(axis=0))
+    return pts[int(np.argmax(depth))]
+
+
 def _highs():
     try:
         import highspy
@@ -413,7 +424,7 @@ class Certifier:
             rows, pts, st = stack.pop()
             kind, data = self._advance(st)
             if kind == "leaf":
-                leaves.append(Leaf(st.total, pts[0, :d].copy(), st.finals, st.capped))
+                leaves.append(Leaf(st.total, _deepest(rows, pts)[:d].copy(), st.finals, st.capped))
                 over = len(leaves) + len(stack) > self.max_regions
                 late = self.deadline is not None and time.perf_counter() > self.deadline
                 if over or late:
