@@ -6,7 +6,7 @@ Each key is a list with one entry per component: ``[lo, hi]`` (a range) or a num
 fixed). Absent keys take the default of :func:`default_region`::
 
     [controllers.altitude.region]
-    state = [[0.0, 3.0], [-2.0, 2.0], [-1.5, 1.5], [-0.5, 0.5]]   # z, zdot, d_U1, b_az
+    state = [[0.0, 3.0], [-2.0, 2.0], [-1.5, 1.5]]   # z, zdot, d_U1 (the observer's load)
     reference = [[0.0, 3.0]]          # z, at each step of the horizon
     reference_profile = "constant"    # "any" (default): each step's reference on its own
     desired = [14.75424]              # u^d (default: u_ref)
