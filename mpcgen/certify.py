@@ -10,8 +10,11 @@ sampled worst case, and the certified figure is that count times a safety factor
 The time estimate is the host time of the worst instance (median of repeated runs) times
 the target scale factor of ``[target]``.
 
-The region: for the quadrotor models, states and references within flight envelopes
-(below); for matrix models, every state and reference within ±1. ``u^d`` is ``u_ref``.
+The region: ``[controllers.NAME.region]``, completed by the defaults of
+:func:`mpcgen.config_region.default_region` (for the quadrotor models flight envelopes, for
+matrix models every state and reference within ±1; ``u^d`` and ``u(k-1)`` at ``u_ref``).
+``mpcgen check --certify`` proves the exact worst case over the same region
+(:mod:`mpcgen.certify_box`, :mod:`mpcgen.certify_partition`).
 """
 
 from __future__ import annotations
@@ -22,20 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config, ControllerSpec
+from .config_region import describe, region_of_spec, sample
 
 SAFETY = 2
-
-# Flight envelopes (low, high) per state and per output reference of the named models.
-REGIONS = {
-    "quadrotor.altitude": {"x": [(0.0, 3.0), (-2.0, 2.0)], "w": [(0.0, 3.0)]},
-    "quadrotor.xy": {"x": [(-2.0, 2.0), (-2.0, 2.0), (-2.0, 2.0), (-2.0, 2.0)],
-                     "w": [(-2.0, 2.0), (-2.0, 2.0)]},
-    "quadrotor.attitude": {"x": [(-0.785, 0.785), (-3.0, 3.0)] * 2 + [(-np.pi, np.pi), (-3.0, 3.0)],
-                           "w": [(-0.785, 0.785), (-0.785, 0.785), (-np.pi, np.pi)]},
-}
-REGIONS["quadrotor.attitude_lag"] = {  # the delivered torques within the stock limits
-    "x": REGIONS["quadrotor.attitude"]["x"] + [(-1.09, 1.09), (-0.90, 0.90), (-0.098, 0.098)],
-    "w": REGIONS["quadrotor.attitude"]["w"]}
 
 
 @dataclass
@@ -53,23 +45,10 @@ class WorkBound:
     method: str = "sampled worst case x2 (not a proof)"
 
 
-def region_of(spec: ControllerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str]:
-    """Lower and upper corners for x and for one step of w, and a description."""
-    if isinstance(spec.model, str) and spec.model in REGIONS:
-        r = REGIONS[spec.model]
-        xl, xh = np.array(r["x"]).T
-        wl, wh = np.array(r["w"]).T
-        lab = spec.labels
-        desc = ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(lab["states"], xl, xh))
-        desc += "; references " + ", ".join(f"{n} in [{a:g}, {b:g}]" for n, a, b in zip(lab["outputs"], wl, wh))
-        if spec.nd:  # disturbance estimates: a tenth of each input's range either way
-            span = 0.1 * (spec.u_max - spec.u_min) if spec.observer.disturbance == "input" else np.ones(spec.nd)
-            xl, xh = np.concatenate([xl, -span]), np.concatenate([xh, span])
-            desc += "; disturbance estimates " + ", ".join(
-                f"{n} in [{-a:g}, {a:g}]" for n, a in zip(lab["states"][spec.nx_model:], span))
-        return xl, xh, wl, wh, desc
-    return (-np.ones(spec.nx), np.ones(spec.nx), -np.ones(spec.ny), np.ones(spec.ny),
-            "every state and reference in [-1, 1]")
+def region_of(spec: ControllerSpec):
+    """The region of ``spec`` (:class:`~mpcgen.config_region.RegionSpec`) and its description."""
+    r = region_of_spec(spec)
+    return r, describe(spec, r)
 
 
 def budget_of(cfg: Config, spec: ControllerSpec) -> float:
@@ -86,28 +65,33 @@ def qp_work_bounds(cfg: Config, module, samples: int = 5000, seed: int = 0) -> d
     for name, spec in cfg.controllers.items():
         ctl = CController(module, name)
         rng = np.random.default_rng(seed)
-        xl, xh, wl, wh, desc = region_of(spec)
-        X = rng.uniform(xl, xh, size=(samples, spec.nx))
-        W = rng.uniform(np.tile(wl, spec.N), np.tile(wh, spec.N), size=(samples, spec.N * spec.ny))
+        r, desc = region_of(spec)
+        X, W, UD, UP = sample(spec, r, rng, samples)
+
+        def solve(k):
+            if spec.general:
+                ctl.set_u_prev(UP[k])
+            ctl.qp(X[k], W[k], UD[k])
+
         cold = warm = 0
         worst = (0, None)
         for k in range(samples):
             ctl.init()
-            ctl.qp(X[k], W[k], spec.u_ref)
+            solve(k)
             cold = max(cold, ctl.iterations)
             if ctl.iterations >= worst[0]:
                 worst = (ctl.iterations, k)
             if k > 0:  # warm start from the previous, unrelated instance
                 ctl.init()
-                ctl.qp(X[k - 1], W[k - 1], spec.u_ref)
-                ctl.qp(X[k], W[k], spec.u_ref)
+                solve(k - 1)
+                solve(k)
                 warm = max(warm, ctl.iterations)
         k = worst[1]
         reps = []
         for _ in range(200):
             ctl.init()
             t0 = time.perf_counter_ns()
-            ctl.qp(X[k], W[k], spec.u_ref)
+            solve(k)
             reps.append((time.perf_counter_ns() - t0) / 1e3)
         host = float(np.median(reps))
         out[name] = WorkBound(
@@ -130,5 +114,111 @@ def format_bounds(bounds: dict[str, WorkBound]) -> str:
             f"worst solve {b.worst_host_us:.1f} us here, ~{b.target_us:.0f} us on target vs budget "
             f"{b.budget_us:.0f} us{over}"
         )
+        lines.append(f"             region: {b.region}")
+    return "\n".join(lines)
+
+
+@dataclass
+class CertifiedBound:
+    """The certified worst case of one controller (``mpcgen check --certify``)."""
+
+    name: str
+    status: str  # "certified", "stopped" (partition limit) or "not covered"
+    cold: object | None  # mpcgen.certify_box.ControllerCertificate
+    warm: object | None
+    replay_cold: int | None  # iterations of the compiled C at the cold witness
+    replay_warm: int | None
+    cap: int
+    target_us: float
+    budget_us: float
+    region: str
+    why: str = ""
+
+    @property
+    def worst(self) -> int:
+        """The certified worst case over the starts certified."""
+        return max(c.worst for c in (self.cold, self.warm) if c is not None)
+
+
+def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int = 20000,
+                     progress=None, max_seconds: float | None = None) -> dict[str, CertifiedBound]:
+    """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
+    (:mod:`mpcgen.certify_box`, :mod:`mpcgen.certify_partition`), each witness replayed
+    through the compiled C of ``module``."""
+    from .certify_box import certify_controller, certify_warm, replay
+    from .laws import law_data
+    from .runtime import CController
+
+    out = {}
+    for name, spec in cfg.controllers.items():
+        r, desc = region_of(spec)
+        base = dict(cap=spec.qp_max_iter, budget_us=budget_of(cfg, spec), region=desc)
+        if spec.law.value != "qp" or spec.general:
+            why = ("the explicit law solves no QP" if spec.law.value != "qp" else
+                   "the general-inequality solver (templates/solver_general.c) is not certified")
+            out[name] = CertifiedBound(name, "not covered", None, None, None, None, target_us=0.0,
+                                       why=why, **base)
+            continue
+        d = law_data(spec, cfg.vehicle)
+        cold = certify_controller(d, r, max_regions=max_regions, progress=progress,
+                                  max_seconds=max_seconds)
+        w = certify_warm(d, r, cold, max_regions=max_regions, progress=progress,
+                         max_seconds=max_seconds) \
+            if warm and cold.complete else None
+        if not cold.complete or (w is not None and not w.complete):
+            why = cold.why if not cold.complete else w.why
+            out[name] = CertifiedBound(name, "stopped", cold, w, None, None, target_us=0.0,
+                                       why=why, **base)
+            continue
+        ctl = CController(module, name)
+        rc = replay(ctl, cold)
+        rw = replay(ctl, w) if w is not None else None
+        worst = w if w is not None and w.worst > cold.worst else cold
+        reps = []
+        for _ in range(200):
+            t0 = time.perf_counter_ns()
+            replay(ctl, worst)
+            reps.append((time.perf_counter_ns() - t0) / 1e3)
+        out[name] = CertifiedBound(name, "certified", cold, w, rc, rw,
+                                   target_us=float(np.median(reps)) * cfg.target.scale, **base)
+    return out
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{a:.6g}" for a in np.ravel(v)) + "]"
+
+
+def format_certified(bounds: dict[str, CertifiedBound]) -> str:
+    """The certified bounds as ``mpcgen check --certify`` prints them."""
+    lines = ["QP iterations certified over each region (exact: the solver's own decisions "
+             "over a polyhedral partition, mpcgen/certify_partition.py):"]
+    for b in bounds.values():
+        if b.status == "not covered":
+            lines.append(f"  {b.name:<10} not certified: {b.why}")
+            continue
+        if b.status == "stopped":
+            lines.append(f"  {b.name:<10} NOT CERTIFIED: stopped, {b.why} (raise --max-regions or "
+                         "--certify-seconds, or shrink the region); no bound is claimed")
+            lines.append(f"             region: {b.region}")
+            continue
+        c = b.cold
+        text = (f"  {b.name:<10} cold start: worst {c.worst} iterations over {c.regions} regions "
+                f"({c.lps} LPs, {c.seconds:.1f} s), replayed through the C: {b.replay_cold}")
+        lines.append(text)
+        if b.warm is not None:
+            w = b.warm
+            lines.append(f"             warm start (any final set of the region, shifted or not): "
+                         f"worst {w.worst} iterations over {w.regions} regions ({w.seconds:.1f} s), "
+                         f"replayed through the C: {b.replay_warm}")
+        top = b.warm if b.warm is not None and b.warm.worst > c.worst else c
+        x, wr, ud = top.witness
+        lines.append(f"             witness: x = {_vec(x)}, w = {_vec(wr)}, ud = {_vec(ud)}")
+        for i, (px, pw, pu) in enumerate(top.before or ()):
+            lines.append(f"             (warm: after NAME_init, solve first #{i + 1}: x = {_vec(px)}, "
+                         f"w = {_vec(pw)}, ud = {_vec(pu)})")
+        flag = "" if b.worst <= b.cap else "  (the cap qp_max_iter is reached!)"
+        over = "" if b.target_us <= b.budget_us else "  OVER BUDGET"
+        lines.append(f"             cap {b.cap}{flag}; the witness's solve ~{b.target_us:.0f} us on "
+                     f"target vs budget {b.budget_us:.0f} us{over}")
         lines.append(f"             region: {b.region}")
     return "\n".join(lines)
