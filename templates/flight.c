@@ -32,6 +32,7 @@ static mpcgen_real fl_yaw(const fl_workspace *ws)
     return ws->last_yaw + (mpcgen_real)FC_POS_OBS_H * sum;
 }
 
+#if FC_ALT_OBS || FC_POS_OBS || FC_ATT_OBS
 static void fl_world_accel(const fl_measurements *m, mpcgen_real yaw, mpcgen_real *a)
 {
     mpcgen_real cf = FC_COS(m->attitude[0]), sf = FC_SIN(m->attitude[0]);
@@ -43,12 +44,14 @@ static void fl_world_accel(const fl_measurements *m, mpcgen_real yaw, mpcgen_rea
     a[2] = -st * f[0] + ct * sf * f[1] + ct * cf * f[2];
     a[2] -= FC_G;
 }
+#endif
 
 /* ---- latency estimator: templates/flight_latency.c, inserted here ---------------------- */
 /* FLIGHT_LATENCY */
 
 /* ---- observer feeds (FlightStack._observe, _follow_latency) ------------------------------ */
 
+#if FC_ALT_OBS || FC_POS_OBS || FC_ATT_OBS
 /* The world acceleration i steps back in observer j's ring (0: the newest). */
 static const mpcgen_real *fl_acc_back(const fl_workspace *ws, int j, int i)
 {
@@ -64,6 +67,9 @@ static void fl_acc_push(fl_workspace *ws, int j, const mpcgen_real *a)
     ws->acc_head[j] = (ws->acc_head[j] + 1) % FL_HISTORY;
 }
 
+#endif
+
+#if FC_ALT_OBS || FC_POS_OBS
 /* The latency learnt by the x-y observer's step becomes every mocap observer's delay at its
  * next step (its delayed accelerometer and the yaw's rates then read that far back). */
 static void fl_follow_latency(fl_workspace *ws, int j, const fl_measurements *m,
@@ -86,6 +92,8 @@ static void fl_follow_latency(fl_workspace *ws, int j, const fl_measurements *m,
         }
     }
 }
+
+#endif /* FC_ALT_OBS || FC_POS_OBS */
 
 #if FC_ALT_OBS
 static int fl_observe_alt(fl_workspace *ws, const fl_measurements *m)
@@ -213,6 +221,7 @@ static mpcgen_real fl_blend(const fl_workspace *ws, double t, mpcgen_real traj, 
 static int fl_healthy(const fl_workspace *ws)
 {
     int ok = 1;
+    (void)ws;
 #if FC_ALT_OBS
     ok &= alt_observer_healthy(&ws->obs_alt) != 0;
 #endif

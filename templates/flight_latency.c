@@ -19,6 +19,7 @@ static void fl_lat_restart(fl_workspace *ws)
     ws->lat_hold = 0;
 }
 
+#if FC_ALT_OBS || FC_POS_OBS /* the estimator runs in the position observers' steps */
 /* Two first-order high-passes in series fed with the input's increment. */
 static void fl_hp2(mpcgen_real st[2][2], const mpcgen_real *inc, mpcgen_real *out)
 {
@@ -151,4 +152,4 @@ static int fl_lat_step(fl_workspace *ws, const mpcgen_real *accel, const mpcgen_
     fl_lat_fit(ws, m_now);
     return ws->lat_lag;
 }
-
+#endif /* FC_ALT_OBS || FC_POS_OBS */

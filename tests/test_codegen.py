@@ -18,6 +18,9 @@ from mpcgen.laws import all_law_data
 from mpcgen.runtime import CController
 
 LIBM = {"sqrt", "sqrtf", "fabs", "fabsf"}
+# the flight software (NAME_flight.c) also rotates frames and compensates the battery
+LIBM |= {f + p for f in ("cos", "sin", "sincos", "pow", "remainder", "rint", "floor", "ceil")
+         for p in ("", "f")}
 
 
 def test_committed_generated_sources_regenerate_byte_for_byte(shipped_cfg, root, tmp_path):

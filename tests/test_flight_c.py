@@ -62,6 +62,16 @@ def test_scenario_commands_agree(cfg, module, scenario):
         assert b.loops[name]["deadline_misses"] == lp["deadline_misses"], name
 
 
+def test_a_cascade_without_observers_agrees(tmp_path):
+    """configs/paper_table4.toml: Table 4 literally, state feedback from the filtered-difference
+    velocity, no observer, no latency estimate: the flight C's other branch."""
+    t4 = load("configs/paper_table4.toml")
+    assert all(s.observer is None for s in t4.controllers.values())
+    a, b = fly_both(t4, flight_module(t4, tmp_path), "helix", 4.0)
+    du, dp = agreement(a, b)
+    assert du < 1e-9 and dp < 1e-9, (du, dp)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["helix", "lemniscate", "wind"])
 def test_whole_flights_agree(cfg, module, scenario):
