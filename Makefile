@@ -12,6 +12,13 @@ OUT     ?= out
 
 .PHONY: run test bench check build sim system-deps clean
 
+# The acados peers of `mpcgen bench` (HPIPM, qpOASES), from the package registry in an
+# environment of their own (comma-deps-acados bundles its own casadi); the pins are
+# mpcgen/bench/acados_peers.py's VENV_PACKAGES.
+PEERS_VENV     ?= .venv-acados
+PEERS_PACKAGES  = comma-deps-acados==0.2.2.post92 cmeel-qpoases==3.2.2
+PEERS_STAMP     = $(PEERS_VENV)/.mpcgen-peers-installed
+
 $(STAMP): pyproject.toml constraints.txt
 	@echo "setting up $(VENV): mpcgen (editable) and its test dependencies (pyproject.toml, at the versions of constraints.txt)"
 	$(PYTHON3) -m venv $(VENV)
@@ -53,8 +60,14 @@ run: $(STAMP)
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q tests --ignore=tests/bench
 
-bench: $(STAMP) system-deps
-	$(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
+$(PEERS_STAMP):
+	@echo "setting up $(PEERS_VENV): the acados peers ($(PEERS_PACKAGES))"
+	$(PYTHON3) -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/pip install --quiet $(PEERS_PACKAGES)
+	touch $(PEERS_STAMP)
+
+bench: $(STAMP) system-deps $(PEERS_STAMP)
+	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
 	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
 	$(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
 	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench

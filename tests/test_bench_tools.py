@@ -166,9 +166,10 @@ def test_compare_targets_flag_the_worst_sequence():
 
     t = compare_targets({"runs": [run(0.4, 0, (0.3, 0.45), (0.9, 0.95)),
                                   run(0.8, 1, (0.49, 0.52), (0.8, 1.0))]})
-    speed, size, acc = t
-    assert speed["met"] is False and "0.52x (80 % active, seed 1)" in speed["detail"]
+    speed, size, best, acc = t
+    assert speed["met"] is False and "0.52x (closed loop, 80 % active, seed 1)" in speed["detail"]
     assert size["met"] is True and acc["met"] is True
+    assert best["met"] is None  # no peer beside DAQP measured
 
 
 def test_size_targets_count_the_observers_apart():

@@ -23,6 +23,7 @@ import numpy as np
 from ..config import Config, ConfigError, load
 from ..laws import all_law_data
 from ..reference import solve_refined
+from .acados_peers import build_hpipm_drivers, build_qpoases_drivers
 from .compare import compare_targets, run_compare
 from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
 from .measure import profile, run_callgrind, run_timing, time_python
@@ -34,7 +35,8 @@ from .sizes import code_sizes
 from .toolchain import BenchError, bar_over, cc_version, log
 
 # The solver entries of each peer
-PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",)}
+PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",), "hpipm": ("hpipm_blocks",),
+                "qpoases": ("qpoases_blocks",)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,8 +59,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-flight", action="store_true",
                    help="skip the flight C on aarch64 (qemu lockstep, instructions per tick)")
     p.add_argument("--peers", default=None,
-                   help="comma-separated peers to run: daqp, osqp (default both; 'none'); with "
-                   "--public also tinympc, cvxpygen (default all four)")
+                   help="comma-separated peers to run: daqp, osqp, hpipm, qpoases (default all "
+                   "four; 'none'; hpipm and qpoases come from the peers' environment, "
+                   "$MPCGEN_ACADOS_VENV or .venv-acados); with --public daqp, osqp, tinympc, "
+                   "cvxpygen (default all four)")
     p.add_argument("--public", action="store_true",
                    help="the public constrained benchmark instead (the config's one controller, "
                    "e.g. configs/cartpole.toml, at each of --horizons; writes OUT/public.json)")
@@ -113,7 +117,7 @@ def _available(reason: str) -> dict:
 
 def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
               sequence: Path | None = None, reps: int = 10, callgrind: bool = True,
-              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp"),
+              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp", "hpipm", "qpoases"),
               cache: Path | None = None, fractions: tuple[float, ...] = (0.4, 0.8),
               seeds: tuple[int, ...] = (0, 1), compare: bool = True) -> dict:
     """Everything of ``mpcgen bench``; writes ``out/bench.json`` and returns the report.
@@ -187,8 +191,12 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
                 dr, info = build_daqp_drivers(datas, cache / "daqp", bindir, io)
             elif peer == "osqp":
                 dr, info = build_osqp_drivers(datas, build / "osqp", bindir, io)
+            elif peer == "hpipm":
+                dr, info = build_hpipm_drivers(datas, bindir, io)
+            elif peer == "qpoases":
+                dr, info = build_qpoases_drivers(datas, bindir, io)
             else:
-                raise BenchError(f"unknown peer {peer!r} (known: daqp, osqp)")
+                raise BenchError(f"unknown peer {peer!r} (known: {', '.join(PEER_SOLVERS)})")
             drivers.update(dr)
             peer_info[peer] = {"available": True, "info": info}
         except Exception as e:  # a peer that cannot be built is reported
@@ -253,7 +261,8 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
     results = {}
     for name, d in datas.items():
         r = runs[name]
-        cands = [r[s]["solution"] for s in ("python", "mpcgen_qp", "daqp_blocks", "daqp", "osqp")
+        cands = [r[s]["solution"] for s in ("python", "mpcgen_qp", "daqp_blocks", "daqp",
+                                             "qpoases_blocks", "hpipm_blocks", "osqp")
                  if s in r and "solution" in r[s]]
         ref, res = reference_plans(d, f_ext[name], cands)
         unc = -solve_refined(d.qp.H, f_ext[name].T).T[:, : d.spec.nu]
@@ -331,7 +340,7 @@ def main(args) -> int:
             raise ConfigError(f"controllers.{n}", "output, rate or general constraints or Rd",
                               "a controller with input bounds only (mpcgen bench measures the "
                               "box-constrained QP)")
-    peers = tuple(p.strip() for p in (args.peers or "daqp,osqp").split(",")
+    peers = tuple(p.strip() for p in (args.peers or ",".join(PEER_SOLVERS)).split(",")
                   if p.strip() and p.strip() != "none")
     unknown = [p for p in peers if p not in PEER_SOLVERS]
     if unknown:

@@ -10,7 +10,8 @@ from .reference import accuracy
 from .sizes import OPTS
 
 SOLVERS = ("mpcgen_explicit", "mpcgen_qp", "mpcgen_explicit_size", "mpcgen_qp_size",
-           "daqp_blocks", "daqp", "osqp", "python", "plain_loop")
+           "daqp_blocks", "daqp", "hpipm_blocks", "qpoases_blocks", "osqp", "python",
+           "plain_loop")
 LABELS = {
     "mpcgen_explicit": "mpcgen explicit",
     "mpcgen_qp": "mpcgen QP",
@@ -18,6 +19,8 @@ LABELS = {
     "mpcgen_qp_size": "  QP, size route",
     "daqp_blocks": "DAQP, same blocks",
     "daqp": "DAQP, whole QP",
+    "hpipm_blocks": "HPIPM dense, blocks",
+    "qpoases_blocks": "qpOASES, blocks",
     "osqp": "OSQP codegen",
     "python": "Python reference",
     "plain_loop": "plain C loop (K)",

@@ -4,8 +4,12 @@ Instances come from a closed-loop simulation of the controller's discrete linear
 (``x⁺ = A x + B (u + d) + c``) driven by the compiled C QP law, with piecewise-constant and
 sinusoidal references previewed over the horizon and small input disturbances ``d``; the
 reference amplitude is calibrated (bisection, same random draws) so that a chosen fraction
-of the instances (by default about 40 %) have a bound active at the optimum. The generator
-is seeded and deterministic. A recorded sequence (a SIL flight) can be given instead: any
+of the instances (by default about 40 %) have a bound active at the optimum. Beside that
+closed loop (``kind="closed_loop"``) there are set-point steps (``"setpoint"``: the same
+loop with step references only) and random initial states (``"random_initial"``: episodes
+of N samples from states drawn uniformly over a box, regulated to the origin; the default
+box is the one the closed loop's states span, :func:`visited_region`). The generator is
+seeded and deterministic. A recorded sequence (a SIL flight) can be given instead: any
 ``.npz`` with, per controller NAME, arrays ``NAME.x`` (n, nx), ``NAME.w`` (n, N·ny) and
 ``NAME.ud`` (n, nu) in the order the solves happened (see :func:`save_sequences`).
 """
@@ -93,10 +97,12 @@ def load_sequences(path: Path) -> dict[str, Sequence]:
     return out
 
 
-def _reference_signal(rng: np.random.Generator, steps: int, ny: int, Ts: float) -> np.ndarray:
+def _reference_signal(rng: np.random.Generator, steps: int, ny: int, Ts: float,
+                      steps_only: bool = False) -> np.ndarray:
     """(steps, ny) unit-amplitude references: segments of 1-5 s, each output either a step
     to a random level in [-1, 1] or a sinusoid (period 1.5-8 s, amplitude 0.2-1) about half
-    such a level. Durations are in seconds, so every controller sees the same manoeuvres."""
+    such a level (``steps_only``: always the step, the set-point distribution). Durations
+    are in seconds, so every controller sees the same manoeuvres."""
     r = np.zeros((steps, ny))
     t = 0
     while t < steps:
@@ -104,7 +110,7 @@ def _reference_signal(rng: np.random.Generator, steps: int, ny: int, Ts: float) 
         k = np.arange(min(length, steps - t))
         for j in range(ny):
             level = rng.uniform(-1.0, 1.0)
-            if rng.random() < 0.5:
+            if steps_only or rng.random() < 0.5:
                 r[t : t + k.size, j] = level
             else:
                 amp, period = rng.uniform(0.2, 1.0), rng.uniform(1.5, 8.0) / Ts
@@ -115,16 +121,22 @@ def _reference_signal(rng: np.random.Generator, steps: int, ny: int, Ts: float) 
 
 
 def closed_loop(data: LawData, qp_law, n: int, seed: int, scale: float,
-                disturbance: float = 0.02) -> tuple[Sequence, np.ndarray]:
+                disturbance: float = 0.02, kind: str = "closed_loop",
+                region: np.ndarray | None = None) -> tuple[Sequence, np.ndarray]:
     """Fly ``n`` samples of the controller's discrete linear model with ``qp_law``.
 
     ``qp_law`` is a :class:`mpcgen.runtime.CController` (its ``init`` and ``qp`` are used).
     References are :func:`_reference_signal` times ``scale`` (previewed over the horizon);
     the input disturbance is white, ``disturbance`` × (u_max - u_min) standard deviation.
+    ``kind`` (:data:`KINDS`): ``"closed_loop"`` steps and sinusoids, ``"setpoint"`` steps
+    only, ``"random_initial"`` episodes of N samples, each from a state drawn uniformly in
+    the box ``scale`` × ``region`` (half-widths per state) and regulated to the origin.
     Returns the sequence and the status of each solve."""
     s, m = data.spec, data.model
     rng = np.random.default_rng([seed, zlib.crc32(s.name.encode())])
-    r = scale * _reference_signal(rng, n + s.N + 1, s.ny, s.Ts)
+    if kind == "random_initial":
+        return _episodes(data, qp_law, n, rng, scale * np.asarray(region, float))
+    r = scale * _reference_signal(rng, n + s.N + 1, s.ny, s.Ts, steps_only=kind == "setpoint")
     d = rng.standard_normal((n, s.nu)) * disturbance * (s.u_max - s.u_min)
     xs, ws, uds = np.zeros((n, s.nx)), np.zeros((n, s.N * s.ny)), np.tile(s.u_ref, (n, 1))
     status = np.zeros(n, dtype=int)
@@ -138,13 +150,44 @@ def closed_loop(data: LawData, qp_law, n: int, seed: int, scale: float,
     return Sequence(xs, ws, uds, "generated"), status
 
 
+def _episodes(data: LawData, qp_law, n: int, rng: np.random.Generator,
+              half: np.ndarray) -> tuple[Sequence, np.ndarray]:
+    """The ``random_initial`` distribution: closed-loop episodes of N samples (the
+    controller's horizon), each from ``x0 ~ U(-half, half)`` with the origin as reference and
+    ``u^d`` the desired input; the solver's warm start runs on across episodes."""
+    s, m = data.spec, data.model
+    xs, ws = np.zeros((n, s.nx)), np.zeros((n, s.N * s.ny))
+    uds, status = np.tile(s.u_ref, (n, 1)), np.zeros(n, dtype=int)
+    qp_law.init()
+    x = np.zeros(s.nx)
+    for k in range(n):
+        if k % s.N == 0:
+            x = rng.uniform(-1.0, 1.0, s.nx) * half
+        u, st = qp_law.qp(x, ws[k], s.u_ref)
+        xs[k], status[k] = x, st
+        x = m.A @ x + m.B @ u + m.c
+    return Sequence(xs, ws, uds, "generated"), status
+
+
+# The instance distributions (``kind`` of :func:`generate_sequence`)
+KINDS = ("closed_loop", "setpoint", "random_initial")
+
+
 def generate_sequence(data: LawData, qp_law, n: int = 1000, seed: int = 0,
-                      target: float = TARGET_ACTIVE) -> Sequence:
-    """A closed-loop sequence whose fraction of instances with an active bound is close to
-    ``target``: the reference scale is found by bisection on its logarithm."""
+                      target: float | None = TARGET_ACTIVE, kind: str = "closed_loop",
+                      region: np.ndarray | None = None) -> Sequence:
+    """A sequence of distribution ``kind`` whose fraction of instances with an active bound
+    is close to ``target``: the scale (of the references, or of the initial-state region)
+    is found by bisection on its logarithm; ``target=None`` takes the scale 1 as it is."""
     def frac(log_s):
-        seq, st = closed_loop(data, qp_law, n, seed, 10.0**log_s)
+        seq, st = closed_loop(data, qp_law, n, seed, 10.0**log_s, kind=kind, region=region)
         return seq, float(np.mean(st == 1))
+
+    if target is None:
+        seq, f = frac(0.0)
+        seq.meta = {"generator": GENERATOR_VERSION, "seed": seed, "kind": kind, "scale": 1.0,
+                    "active_fraction_c": f, "target": None, "n": n}
+        return seq
 
     lo, hi = -4.0, 4.0
     best = None
@@ -159,19 +202,31 @@ def generate_sequence(data: LawData, qp_law, n: int = 1000, seed: int = 0,
     seq, f, log_s = best
     seq.meta = {"generator": GENERATOR_VERSION, "seed": seed, "reference_scale": 10.0**log_s,
                 "active_fraction_c": f, "target": target, "n": n}
+    if kind != "closed_loop":
+        seq.meta["kind"] = kind
     return seq
 
 
+def visited_region(seq: Sequence) -> np.ndarray:
+    """The default region of the ``random_initial`` distribution: per state, the largest
+    magnitude a closed-loop sequence visits (the box the controller's states span there)."""
+    return np.abs(seq.x).max(axis=0)
+
+
 def sequences_for(cfg: Config, n: int = 1000, seed: int = 0, build_dir: Path | None = None,
-                  mod=None, target: float = TARGET_ACTIVE) -> dict[str, Sequence]:
+                  mod=None, target: float | None = TARGET_ACTIVE,
+                  kind: str = "closed_loop") -> dict[str, Sequence]:
     """The generated sequences of every controller of ``cfg`` (about ``target`` of the
-    instances with a bound active), cached in ``build_dir`` by config hash, count, seed,
-    target and generator version."""
+    instances with a bound active; distribution ``kind``, :data:`KINDS`), cached in
+    ``build_dir`` by config hash, count, seed, target, kind and generator version. The
+    region of ``"random_initial"`` is :func:`visited_region` of the default closed-loop
+    sequence of the same seed (about 40 % active)."""
     from ..runtime import CController, compile_config
 
     build_dir = Path(build_dir) if build_dir else Path("build") / "bench" / cfg.name
     tag = f"{cfg.sha256}/{n}/{seed}/{GENERATOR_VERSION}" + (
-        f"/{target!r}" if target != TARGET_ACTIVE else "")
+        f"/{target!r}" if target != TARGET_ACTIVE else "") + (
+        f"/{kind}" if kind != "closed_loop" else "")
     key = hashlib.sha256(tag.encode()).hexdigest()[:16]
     cache = build_dir / f"sequences-{key}.npz"
     if cache.exists():
@@ -181,7 +236,12 @@ def sequences_for(cfg: Config, n: int = 1000, seed: int = 0, build_dir: Path | N
     if mod is None:
         mod = compile_config(cfg, build_dir / "sim")
     datas = all_law_data(cfg)
-    seqs = {name: generate_sequence(datas[name], CController(mod, name), n, seed, target)
+    regions = {}
+    if kind == "random_initial":
+        base = sequences_for(cfg, n, seed, build_dir, mod)
+        regions = {name: visited_region(base[name]) for name in cfg.controllers}
+    seqs = {name: generate_sequence(datas[name], CController(mod, name), n, seed, target,
+                                    kind, regions.get(name))
             for name in cfg.controllers}
     save_sequences(cache, seqs, {"config": cfg.name, "config_sha256": cfg.sha256})
     return seqs
