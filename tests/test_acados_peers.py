@@ -157,3 +157,45 @@ def test_best_peer_target_flags_the_worst_distribution():
     assert best["met"] is False and "0.70x (set-point steps, 60 % active" in best["detail"]
     acc = [x for x in t if "first-move" in x["target"]][0]
     assert acc["met"] is True and "HPIPM dense, blocks 3.0e-11" in acc["detail"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not shutil.which("gcc"), reason="needs gcc")
+def test_acados_ocp_is_the_same_problem(install, cfg, module, tmp_path):
+    """Given the altitude controller posed as an acados OCP (generated solver, SQP-RTI, HPIPM
+    with partial and with full condensing), when it solves a closed-loop sequence, then its
+    plan is the condensed box QP's optimum (BoxQP) to the interior point's accuracy: the
+    problem (dynamics, stage weights scaled as acados scales them, references) is the same."""
+    from mpcgen.bench.acados_ocp import build_acados_drivers
+    from mpcgen.bench.measure import run_timing
+    from mpcgen.runtime import CController
+
+    d = law_data(cfg.controllers["altitude"], cfg.vehicle)
+    seq = bench.generate_sequence(d, CController(module, "altitude"), n=60, seed=7, target=0.6)
+    io = {"altitude": {"p": tmp_path / "p.bin", "problem": tmp_path / "problem.bin"}}
+    np.ascontiguousarray(seq.params()).tofile(io["altitude"]["p"])
+    drivers, info = build_acados_drivers({"altitude": d}, tmp_path / "gen", tmp_path, io, install)
+    assert info["nlp_solver"].startswith("SQP_RTI")
+    f = bench.gradients(d, seq)
+    qp = BoxQP(d.qp.H, d.lb, d.ub)
+    z_ref = np.array([qp.solve(np.asarray(fi, float)) for fi in f])
+    span = d.spec.u_max - d.spec.u_min
+    for solver in ("acados_pc", "acados_fc"):
+        got = run_timing(drivers[(solver, "altitude")], seq.n, 1, tmp_path)
+        assert np.all(got["status"] == 0), solver
+        err = np.abs(got["solution"] - z_ref).max() / span.max()
+        assert err < 1e-2, (solver, err)  # a different problem is off by the whole range
+        assert np.median(np.abs(got["solution"][:, 0] - z_ref[:, 0])) / span[0] < 1e-8, solver
+
+
+def test_ocp_problem_refuses_what_it_does_not_pose(cfg):
+    import dataclasses
+
+    from mpcgen.bench.acados_ocp import ocp_problem
+
+    d = law_data(cfg.controllers["xy"], cfg.vehicle)
+    p = ocp_problem(d)
+    assert p["N"] == d.spec.N and np.array_equal(p["A"], d.model.A)
+    m = dataclasses.replace(d.model, D=np.ones((d.model.C.shape[0], d.spec.nu)))
+    with pytest.raises(BenchError, match="feedthrough"):
+        ocp_problem(dataclasses.replace(d, model=m))

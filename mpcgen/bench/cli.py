@@ -23,6 +23,7 @@ import numpy as np
 from ..config import Config, ConfigError, load
 from ..laws import all_law_data
 from ..reference import solve_refined
+from .acados_ocp import build_acados_drivers
 from .acados_peers import build_hpipm_drivers, build_qpoases_drivers
 from .compare import compare_targets, run_compare
 from .drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
@@ -36,7 +37,7 @@ from .toolchain import BenchError, bar_over, cc_version, log
 
 # The solver entries of each peer
 PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",), "hpipm": ("hpipm_blocks",),
-                "qpoases": ("qpoases_blocks",)}
+                "qpoases": ("qpoases_blocks",), "acados": ("acados_pc", "acados_fc")}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,8 +60,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-flight", action="store_true",
                    help="skip the flight C on aarch64 (qemu lockstep, instructions per tick)")
     p.add_argument("--peers", default=None,
-                   help="comma-separated peers to run: daqp, osqp, hpipm, qpoases (default all "
-                   "four; 'none'; hpipm and qpoases come from the peers' environment, "
+                   help="comma-separated peers to run: daqp, osqp, hpipm, qpoases, acados "
+                   "(default all; 'none'; hpipm, qpoases and acados come from the peers' environment, "
                    "$MPCGEN_ACADOS_VENV or .venv-acados); with --public daqp, osqp, tinympc, "
                    "cvxpygen (default all four)")
     p.add_argument("--public", action="store_true",
@@ -117,7 +118,7 @@ def _available(reason: str) -> dict:
 
 def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
               sequence: Path | None = None, reps: int = 10, callgrind: bool = True,
-              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp", "hpipm", "qpoases"),
+              sizes: bool = True, peers: tuple[str, ...] = ("daqp", "osqp", "hpipm", "qpoases", "acados"),
               cache: Path | None = None, fractions: tuple[float, ...] = (0.4, 0.8),
               seeds: tuple[int, ...] = (0, 1), compare: bool = True) -> dict:
     """Everything of ``mpcgen bench``; writes ``out/bench.json`` and returns the report.
@@ -195,6 +196,8 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
                 dr, info = build_hpipm_drivers(datas, bindir, io)
             elif peer == "qpoases":
                 dr, info = build_qpoases_drivers(datas, bindir, io)
+            elif peer == "acados":
+                dr, info = build_acados_drivers(datas, build / "acados", bindir, io)
             else:
                 raise BenchError(f"unknown peer {peer!r} (known: {', '.join(PEER_SOLVERS)})")
             drivers.update(dr)

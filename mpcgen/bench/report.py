@@ -10,8 +10,8 @@ from .reference import accuracy
 from .sizes import OPTS
 
 SOLVERS = ("mpcgen_explicit", "mpcgen_qp", "mpcgen_explicit_size", "mpcgen_qp_size",
-           "daqp_blocks", "daqp", "hpipm_blocks", "qpoases_blocks", "osqp", "python",
-           "plain_loop")
+           "daqp_blocks", "daqp", "hpipm_blocks", "qpoases_blocks", "acados_pc", "acados_fc",
+           "osqp", "python", "plain_loop")
 LABELS = {
     "mpcgen_explicit": "mpcgen explicit",
     "mpcgen_qp": "mpcgen QP",
@@ -21,6 +21,8 @@ LABELS = {
     "daqp": "DAQP, whole QP",
     "hpipm_blocks": "HPIPM dense, blocks",
     "qpoases_blocks": "qpOASES, blocks",
+    "acados_pc": "acados OCP, part.",
+    "acados_fc": "acados OCP, full",
     "osqp": "OSQP codegen",
     "python": "Python reference",
     "plain_loop": "plain C loop (K)",
@@ -128,6 +130,18 @@ def evaluate_targets(results: dict, sizes: dict) -> list[dict]:
         else:
             t.append({"target": "mpcgen QP >= 10x faster than OSQP generated C", "controller": name,
                       "met": None, "detail": "OSQP unavailable"})
+        for ac in ("acados_pc", "acados_fc"):
+            a = sv.get(ac, {})
+            target = f"mpcgen QP <= 0.2x {LABELS[ac].strip()} per solve (mean and p99 instructions)"
+            am, ap, qp99 = instr(a, "mean"), instr(a, "p99"), instr(qp, "p99")
+            if not (qm and am and ap and qp99):
+                t.append({"target": target, "controller": name, "met": None,
+                          "detail": a.get("reason", "instruction counts unavailable")})
+                continue
+            t.append({"target": target, "controller": name,
+                      "met": bool(qm / am <= 0.2 and qp99 / ap <= 0.2),
+                      "detail": f"mean {qm / am:.3f}x, p99 {qp99 / ap:.3f}x; acados first-move "
+                                f"error {a['accuracy']['max_rel']:.1e}"})
         em, pm = instr(ex, "mean"), instr(pl, "mean")
         if em is None or pm is None:
             t.append({"target": "explicit <= plain C loop over the gain (instructions)",
