@@ -199,3 +199,25 @@ def test_ocp_problem_refuses_what_it_does_not_pose(cfg):
     m = dataclasses.replace(d.model, D=np.ones((d.model.C.shape[0], d.spec.nu)))
     with pytest.raises(BenchError, match="feedthrough"):
         ocp_problem(dataclasses.replace(d, model=m))
+
+
+@pytest.mark.skipif(not shutil.which("gcc") or not shutil.which("g++"), reason="needs gcc, g++")
+def test_public_benchmark_peers_match_the_reference(install, tmp_path):
+    """Given the cart-pole's condensed QP (input bounds and state rows), when HPIPM's dense QP
+    and qpOASES' QProblem solve its closed-loop instances, then their first moves are the
+    independent reference's (GeneralQP on the exact active set) to 1e-6."""
+    from mpcgen.bench.acados_peers import build_hpipm_public, build_qpoases_public
+    from mpcgen.bench.measure import run_timing
+    from mpcgen.bench.public import _accuracy
+    from mpcgen.bench.public_problem import instances, problem
+
+    prob = problem(load(ROOT / "configs" / "cartpole.toml"), 15)
+    ins = instances(prob, max_per_scenario=25)
+    (tmp_path / "bin").mkdir()
+    io_ = {"p": tmp_path / "p.bin", "problem": tmp_path / "problem.bin"}
+    ins.p.astype(np.float64).tofile(io_["p"])
+    np.zeros(1).tofile(io_["problem"])
+    for build in (build_hpipm_public, build_qpoases_public):
+        drv, _ = build(prob, tmp_path, io_, install)
+        r = run_timing(drv, ins.n, 1, tmp_path)
+        assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6, drv.solver

@@ -138,6 +138,64 @@ def build_qpoases_drivers(datas, bindir: Path, io, install: AcadosInstall | None
                  "linear_term": "built per solve from p (plain loop), as mpcgen's QP does"}
 
 
+def _check_bound_rows(prob) -> None:
+    """The public problem's first rows must bound one move each, z[i] in row i (what both
+    general drivers assume, as DAQP's does)."""
+    import numpy as np
+
+    ms = prob.n_input_rows
+    if not np.array_equal(prob.G[:ms], np.eye(ms, prob.nz)):
+        raise BenchError("the public problem's bound rows are not z[0..ms-1] in order")
+
+
+def build_hpipm_public(prob, build: Path, io: dict, install: AcadosInstall | None = None,
+                       settings: dict = HPIPM_SETTINGS) -> tuple[Driver, dict]:
+    """HPIPM's dense QP on the public benchmark's condensed QP (box rows as HPIPM's bounds,
+    the state rows as its general constraints)."""
+    from .public_peers import render_condensed
+
+    inst = install or find_install()
+    _check_bound_rows(prob)
+    data_h = build / "bin" / "hpipm_data.h"
+    data_h.write_text(render_condensed(prob))
+    exe = build / "bin" / "hpipm"
+    compile_many([[cc(), *DRIVER_CFLAGS, f"-I{C_DIR}", f'-DBENCH_DATA="{data_h}"',
+                   *hpipm_defines(settings), C_DIR / "driver_hpipm_general.c",
+                   *inst.hpipm_flags(), "-lm", "-o", exe]])
+    drv = Driver("hpipm", prob.data.spec.name, exe, io["problem"], io["p"], prob.nz, "bench_solve")
+    return drv, {"version": _dist_version(inst, "comma_deps_acados"), **settings,
+                 "blasfeo_target": _blasfeo_target(inst),
+                 "libs": [str(inst.acados / "lib" / n) for n in ("libhpipm.so", "libblasfeo.so")]}
+
+
+def build_qpoases_public(prob, build: Path, io: dict, install: AcadosInstall | None = None
+                         ) -> tuple[Driver, dict]:
+    """qpOASES (QProblem, hotstarted) on the public benchmark's condensed QP."""
+    from .public_peers import render_condensed
+
+    inst = install or find_install()
+    _check_bound_rows(prob)
+    data_h = build / "bin" / "qpoases_data.h"
+    data_h.write_text(render_condensed(prob))
+    exe = build / "bin" / "qpoases"
+    cxx = os.environ.get("CXX") or "g++"
+    compile_many([[cxx, *[f for f in DRIVER_CFLAGS if f != "-std=c99"], "-std=c++11",
+                   f"-I{C_DIR}", f'-DBENCH_DATA="{data_h}"', C_DIR / "driver_qpoases_general.cpp",
+                   *inst.qpoases_flags(), "-lm", "-o", exe]])
+    drv = Driver("qpoases", prob.data.spec.name, exe, io["problem"], io["p"], prob.nz,
+                 "bench_solve")
+    return drv, {"version": _dist_version(inst, "cmeel_qpoases"), **QPOASES_SETTINGS,
+                 "libs": [str(inst.qpoases / "lib" / "libqpOASES.so")]}
+
+
+def shared_lib_sizes(libs: list[str]) -> dict:
+    """text / rodata / data / bss of the wheels' shared libraries a peer links (they ship no
+    static archives to link only what is used)."""
+    from .sizes import _sum_sizes, section_sizes
+
+    return _sum_sizes(section_sizes(Path(lib)) for lib in libs)
+
+
 def _dist_version(inst: AcadosInstall, dist: str) -> str:
     """The installed version of a wheel of the peers' environment (its dist-info name)."""
     found = sorted(inst.acados.parents[1].glob(f"{dist}-*.dist-info"))

@@ -63,7 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated peers to run: daqp, osqp, hpipm, qpoases, acados "
                    "(default all; 'none'; hpipm, qpoases and acados come from the peers' environment, "
                    "$MPCGEN_ACADOS_VENV or .venv-acados); with --public daqp, osqp, tinympc, "
-                   "cvxpygen (default all four)")
+                   "cvxpygen, hpipm, qpoases (default all six)")
     p.add_argument("--public", action="store_true",
                    help="the public constrained benchmark instead (the config's one controller, "
                    "e.g. configs/cartpole.toml, at each of --horizons; writes OUT/public.json)")
@@ -388,7 +388,7 @@ def _flight_table(cfg, out: Path, build: Path) -> None:
     print(f"wrote {out / 'flight.json'} and {out / 'flight.md'}")
 
 
-PUBLIC_PEERS = ("daqp", "osqp", "tinympc", "cvxpygen")
+PUBLIC_PEERS = ("daqp", "osqp", "tinympc", "cvxpygen", "hpipm", "qpoases")
 
 
 def _main_public(cfg, args) -> int:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config
+from .acados_peers import build_hpipm_public, build_qpoases_public, shared_lib_sizes
 from .measure import run_callgrind, run_timing
 from .public_peers import (
     DAQP_TUNED_LADDER,
@@ -135,6 +136,8 @@ def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str,
         "osqp_tuned": lambda: tuned(lambda t: build_osqp(prob, build, io, t, 50000, "osqp_tuned"),
                                     OSQP_TUNED_LADDER, ins, io_dir, nu),
         **public_codegen.builders(prob, build, io, ins, io_dir),
+        "hpipm": lambda: build_hpipm_public(prob, build, io),
+        "qpoases": lambda: build_qpoases_public(prob, build, io),
     }
     wanted = ["mpcgen"] + [s for s in builders if s != "mpcgen" and s.split("_")[0] in peers]
     solvers = {}
@@ -198,6 +201,10 @@ def _memory(solver: str, drv, info: dict, build: Path, n: int) -> dict:
     elif solver.startswith("osqp"):
         sz = object_sizes(info["sources"], info["include"], dest, extra=("-std=c99",))
         sz, ws = _plus(sz, driver_data_sizes(build, "osqp_data.h", (), dest)), 0
+    elif solver in ("hpipm", "qpoases"):  # the wheels' whole shared libraries, and the data
+        sz = _plus(shared_lib_sizes(info["libs"]),
+                   driver_data_sizes(build, f"{solver}_data.h", ("cp_H", "cp_A"), dest))
+        ws = 0
     else:
         sz, ws = public_codegen.memory(solver, drv, info, dest, n)
     total = sz["text"] + sz["rodata"] + sz["data"] + sz["bss"] + ws
