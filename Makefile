@@ -69,7 +69,7 @@ $(PEERS_STAMP):
 bench: $(STAMP) system-deps $(PEERS_STAMP)
 	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
 	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
-	$(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
+	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
 	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench
 
 clean:
