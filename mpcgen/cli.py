@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -59,6 +60,9 @@ def seed_arg(text: str) -> int:
     return _int_at_least(text, 0, "an integer seed >= 0")
 
 
+DEFAULT_SAMPLES = 5000  # instances per controller of the QP work bound
+
+
 def _check_scenarios(cfg) -> str:
     """Validate the ``[[sim.scenario]]`` tables as ``mpcgen sim`` reads them (a ConfigError
     names the first bad key); returns the count for the summary line."""
@@ -77,10 +81,17 @@ def _check_scenarios(cfg) -> str:
 
 def _cmd_check(args) -> int:
     from .analysis import controller_report, format_report
-    from .laws import all_law_data
+    from .laws import law_data
+    from .progress import bar
 
     cfg = load(args.config)
-    datas = all_law_data(cfg)  # part of the validation: weights and model give a solvable QP
+    # progress: each controller's condensing, then the work bound's compile and sampling
+    prog = bar(len(cfg.controllers) + (0 if args.no_certify else 2), "check", unit="step")
+    datas = {}
+    for n, s in cfg.controllers.items():  # part of the validation: a solvable QP
+        prog.set_postfix_str(f"condensing {n}")
+        datas[n] = law_data(s, cfg.vehicle)
+        prog.update()
     flown = _check_scenarios(cfg)
     print(f"config {cfg.name} ({args.config}): {len(cfg.controllers)} controller(s){flown}, valid")
     status = 0
@@ -111,15 +122,32 @@ def _cmd_check(args) -> int:
             status = EXIT_CHECK_FAILED
     else:
         print(f"\nno cascade analysis: {why_not}")
-    if not args.no_certify:
+    from .costs import CERTIFY_BUDGET_S, certify_plan, samples_within
+
+    skip = None if args.samples is not None else certify_plan(datas)
+    if skip is not None and not args.no_certify:
+        prog.close()
+        print(f"\n{skip}")
+    elif not args.no_certify:
         import tempfile
 
         from .certify import format_bounds, qp_work_bounds
         from .runtime import compile_config
 
         with tempfile.TemporaryDirectory(prefix="mpcgen-check-") as tmp:
-            bounds = qp_work_bounds(cfg, compile_config(cfg, Path(tmp)), samples=args.samples)
+            t0 = time.perf_counter()
+            prog.set_postfix_str("compiling the C")
+            module = compile_config(cfg, Path(tmp))
+            prog.update()
+            prog.set_postfix_str("sampling the QP work bound")
+            samples, note = (args.samples, None) if args.samples is not None else samples_within(
+                module, cfg, DEFAULT_SAMPLES, CERTIFY_BUDGET_S - (time.perf_counter() - t0))
+            bounds = qp_work_bounds(cfg, module, samples=samples)
+            prog.update()
+        prog.close()
         print()
+        if note:
+            print(note)
         print(format_bounds(bounds))
         for b in bounds.values():
             if args.strict and (b.bound > b.cap or b.target_us > b.budget_us):
@@ -176,6 +204,12 @@ def _cmd_build(args) -> int:
         print(f"mpcgen: warning: {w.message}", file=sys.stderr)
     for f in sorted(files):
         print(f"wrote {out / f}")
+    from .costs import build_data_report
+
+    line, warn = build_data_report(files, args.precision)
+    print(line)
+    if warn:
+        print(f"mpcgen: warning: {warn}", file=sys.stderr)
     if not args.no_compile:
         from .build import build_extension
 
@@ -239,9 +273,11 @@ def make_parser() -> argparse.ArgumentParser:
                    "below [analysis] min_delay_margin / min_gain_margin, or a QP work bound "
                    "exceeds its iteration cap or time budget")
     c.add_argument("--no-certify", action="store_true",
-                   help="skip the sampled QP work bound (it compiles the C, ~2 s)")
-    c.add_argument("--samples", type=count_arg, default=5000,
-                   help="instances per controller for the QP work bound (default 5000)")
+                   help="skip the sampled QP work bound (it compiles the C, ~2 s; skipped anyway, "
+                   "saying so, where compiling would take check past a minute)")
+    c.add_argument("--samples", type=count_arg, default=None,
+                   help=f"instances per controller for the QP work bound (default {DEFAULT_SAMPLES}, "
+                   "fewer where the solves would take check past a minute; given: exactly N)")
     c.add_argument("--certify", action="store_true",
                    help="also certify the exact worst-case QP iterations over each controller's "
                    "region ([controllers.NAME.region]), with a witness replayed through the C")

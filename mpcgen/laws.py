@@ -223,8 +223,12 @@ class LawData:
 
     @cached_property
     def cond_H(self) -> float:
-        """2-norm condition number of the condensed Hessian H."""
-        return float(np.linalg.cond(self.qp.H))
+        """2-norm condition number of the condensed Hessian H (symmetric positive definite:
+        the ratio of its extreme eigenvalues, from the SVD up to 120 moves)."""
+        if self.nz <= 120:
+            return float(np.linalg.cond(self.qp.H))
+        ev = np.linalg.eigvalsh(self.qp.H)
+        return float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
 
 def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
     """Model -> discretise -> condense for one controller.

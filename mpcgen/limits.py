@@ -20,12 +20,12 @@ from .config_readers import ConfigError, _positive
 # (as nz^2 to nz^3) and the parameters np = nx + N ny + nu: these keep `mpcgen check` of the
 # largest accepted config within a minute (docs/reliability.md) and sit far above the
 # paper's horizons of 10 to 15 and the few tens of variables of a flight MPC.
-MAX_HORIZON = 100
-MAX_QP_SIZE = 120  # nz = N nu per controller
-MAX_PARAMS = 300  # np = nx + N ny + nu per controller
+MAX_HORIZON = 500
+MAX_QP_SIZE = 1000  # nz = N nu per controller
+MAX_PARAMS = 4000  # np = nx + N ny + nu per controller
 MAX_DIM = 60  # nx, nu, ny each
 MAX_CONTROLLERS = 16
-MAX_TOTAL_QP_SIZE = 360  # sum of nz over the controllers of a config
+MAX_TOTAL_QP_SIZE = 3000  # sum of nz over the controllers of a config
 MAX_NAME = 64  # characters of a config or controller name (file names, C identifiers)
 MAX_ITER_CAP = 32767  # qp_max_iter: the smallest INT_MAX C99 allows (ws.max_iter is an int)
 MAX_BOUND = 1e300  # |u_min|, |u_max|: the solver's bounds widened by its tolerance stay finite

@@ -18,13 +18,24 @@ import scipy.optimize
 import scipy.sparse as sp
 
 
+# n^2 k above which solve_refined forms its residual in double: the extended-precision
+# product runs without BLAS (about 1e8 products a second), so a QP of 1000 moves with 1000
+# parameters would spend tens of seconds there; this keeps it for every QP of up to 120
+# moves and 300 parameters.
+EXTENDED_RESIDUAL_LIMIT = 5e6
+
+
 def solve_refined(H: np.ndarray, B: np.ndarray, steps: int = 3) -> np.ndarray:
     """``H⁻¹ B`` for symmetric positive definite H, with iterative refinement whose residual
     is formed in extended precision, so the result is accurate to double rounding even
     for κ(H) near 1e6 (the paper's altitude MPC)."""
     c = scipy.linalg.cho_factor(H)
-    Hl, Bl = H.astype(np.longdouble), np.asarray(B, dtype=np.longdouble)
     X = scipy.linalg.cho_solve(c, np.asarray(B, dtype=float))
+    if H.shape[0] ** 2 * (1 if np.ndim(B) == 1 else np.shape(B)[1]) > EXTENDED_RESIDUAL_LIMIT:
+        # too large for the unvectorised extended-precision product: one refinement step
+        # with the residual in double (accurate to about kappa(H) eps, as a plain solve)
+        return X + scipy.linalg.cho_solve(c, np.asarray(B, dtype=float) - H @ X)
+    Hl, Bl = H.astype(np.longdouble), np.asarray(B, dtype=np.longdouble)
     for _ in range(steps):
         Xl = X.astype(np.longdouble)
         r = np.asarray(Bl - Hl @ Xl, dtype=float)
