@@ -116,9 +116,9 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
             files[f"{name}.h"] = render_header(cfg, d, prec)
             files[f"{name}.c"] = render_source(cfg, d, prec)
         sizes[name] = {
-            "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": d.nz, "np": d.n_param,
+            "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": s.N * s.nu, "np": d.n_param,
             "Ts": s.Ts, "law": s.law.value, "cond_H": float(f"{d.cond_H:.6g}"),
-            "blocks": [list(b.umap) for b in d.blocks],
+            "blocks": d.input_groups,
             "optimize": s.optimize,
             "nact": d.rows.m if s.general else d.nz,
             "nv": d.rows.G.shape[1] if s.general else d.nz,
@@ -126,6 +126,8 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
                         + (["y_bounds"] if s.y_min is not None else [])
                         + (["u_prev"] if s.general else [])),
         }
+        if s.general:  # the QP's free moves (NZ without move blocking)
+            sizes[name]["nm"] = d.nz
     files.update(render_solver(cfg, prec, datas))  # one solver shared by the config's controllers
     from .observer_codegen import render_observers
 

@@ -53,7 +53,7 @@ def rollout_pays(data: LawData) -> bool:
     partial sums)."""
     s, rows = data.spec, data.rows
     state_rows = rows.step >= 0
-    if not np.any(state_rows):
+    if not np.any(state_rows) or data.qp.T is not None:  # blocked moves: no per-step rollout
         return False
     Gm = rows.G[:, :data.nz]
     spans = sum(int(nz[-1] - nz[0] + 1) for nz in (np.flatnonzero(Gm[r]) for r in
@@ -134,7 +134,9 @@ def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> s
         banner=banner, about=about(cfg, data), P=s.name.upper(), p=s.name, name=s.name,
         cfg=cfg.name, u_min=init(s.u_min, 1), u_max=init(s.u_max, -1), u_ref=init(s.u_ref),
         cascade=cascade_text(cfg, s.name)[0],
-        nx=s.nx, nu=s.nu, ny=s.ny, N=s.N, nz=data.nz, nv=rows.G.shape[1],
+        nx=s.nx, nu=s.nu, ny=s.ny, N=s.N, nz=s.N * s.nu, nv=rows.G.shape[1], nm=data.nz,
+        nm_what="NZ" if s.move_blocks is None else
+        f"{s.n_moves} blocks of steps {list(s.move_blocks)} times NU, each input held over a block",
         nslack=rows.slack_weight.size, nc=rows.m, rows=summary, np=data.n_param,
         Ts=prec.literal(s.Ts), max_iter=s.qp_max_iter, guard=f"{s.input_guard:g}",
         states=", ".join(lab["states"]), inputs=", ".join(lab["inputs"]),
@@ -195,6 +197,9 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         f"#define CTL_K0(i) {f'{p}_k0[i]' if has_k0 else 'CTL_ZERO'}",
         f"#define CTL_TRACK {int(tp is not None)} /* the reference's share by the tracking pass */",
         f"#define CTL_NT {tp.n if tp is not None else nx}",
+        f"#define CTL_NB {s.n_moves} /* free moves per input */",
+        "#define CTL_MOVE_OF(i) " + ("(i) /* every move free */" if s.move_blocks is None else
+                                     f"({p}_move_of[i]) /* the block of step i */"),
         f"#define CTL_XS_REALS {(s.N + 1) * nx if roll else 0} /* predicted states of the scan */",
     ]
     template = (templates / "controller_general.c").read_text()
@@ -226,6 +231,10 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         ]
     if has_k0:
         parts.append(f"{real} {p}_k0[{data.nz}] = {_vec(prec, data.g0)};")
+    if s.move_blocks is not None:
+        of = [b for b, n in enumerate(s.move_blocks) for _ in range(n)]
+        parts += ["/* move blocking: the free move (block) each step of the horizon holds */",
+                  f"static const int {p}_move_of[{s.N}] = {{{', '.join(map(str, of))}}};"]
     parts += [
         f"/* the rows G over the moves ({rows.m} x {nm}: each row's span of nonzero entries,",
         " * row after row), W = G M (row-major), the slack and its coefficient of each soft",

@@ -51,6 +51,23 @@ class CondensedQP:
     F4: np.ndarray
     P: np.ndarray | None = None  # the terminal weight, None without a terminal term
     F5: np.ndarray | None = None  # (N·nu, nu): the previous input's term, with a weight Rd
+    # move blocking: the moves are T v over the free moves v (N·nu, nb·nu); Psi, H, F1..F5
+    # are then over v (their N·nu above reads nb·nu). None: every move free (T = I)
+    T: np.ndarray | None = None
+
+    def expand(self, v) -> np.ndarray:
+        """The N·nu moves of the variables v (T v; v itself without blocking)."""
+        v = np.asarray(v)
+        return v if self.T is None else self.T @ v
+
+    def move_rows(self, i: int) -> np.ndarray:
+        """(nu, nz): move i of the horizon over the QP's variables."""
+        nu = self.model.nu
+        if self.T is not None:
+            return self.T[i * nu:(i + 1) * nu]
+        S = np.zeros((nu, self.nz))
+        S[:, i * nu:(i + 1) * nu] = np.eye(nu)
+        return S
 
     @property
     def nz(self) -> int:
@@ -72,7 +89,7 @@ class CondensedQP:
         m, N = self.model, self.N
         nx, nu, ny = m.nx, m.nu, m.ny
         Yx = np.zeros((N * ny, nx))
-        Yu = np.zeros((N * ny, N * nu))
+        Yu = np.zeros((N * ny, self.Psi.shape[1]))
         Yc = np.zeros(N * ny)
         for i in range(1, N + 1):
             rows, xr = slice((i - 1) * ny, i * ny), slice((i - 1) * nx, i * nx)
@@ -81,7 +98,10 @@ class CondensedQP:
             Yc[rows] = m.C @ self.Theta_g[xr] + m.em
             if m.D is not None:
                 j = min(i, N - 1)
-                Yu[rows, j * nu : (j + 1) * nu] += m.D
+                if self.T is None:
+                    Yu[rows, j * nu : (j + 1) * nu] += m.D
+                else:
+                    Yu[rows] += m.D @ self.move_rows(j)
         return Yx, Yu, Yc
 
 
@@ -122,8 +142,22 @@ def dare_terminal_weight(model: DiscreteModel, Q: np.ndarray, R: np.ndarray) -> 
 BATCHED_ABOVE = 120
 
 
+def blocking_matrix(blocks, nu: int) -> np.ndarray:
+    """``T`` (N·nu, nb·nu): move i of the horizon is the free move of the block holding step
+    i (``blocks``: the blocks' lengths, in steps)."""
+    N, nb = sum(blocks), len(blocks)
+    T = np.zeros((N * nu, nb * nu))
+    i = 0
+    for b, length in enumerate(blocks):
+        for _ in range(length):
+            T[i * nu:(i + 1) * nu, b * nu:(b + 1) * nu] = np.eye(nu)
+            i += 1
+    return T
+
+
 def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
-             P: np.ndarray | None = None, Rd: np.ndarray | None = None) -> CondensedQP:
+             P: np.ndarray | None = None, Rd: np.ndarray | None = None,
+             blocks: tuple[int, ...] | None = None) -> CondensedQP:
     """Build Φ, Ψ, Θg̃, H and F1..F4 for horizon ``N``, with the terminal weight ``P``
     (the term ``‖x(k+N) - x_s‖²_P``) when given; with a rate weight ``Rd`` the cost gains
     Σ_{i=0..N-1} ‖u(k+i) - u(k+i-1)‖²_Rd (u(k-1) the previous input): H gets 2 Dᵀ(I⊗Rd)D
@@ -197,6 +231,13 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
         F5 = np.zeros((N * nu, nu))
         F5[:nu] = -2 * Rd
     H = 0.5 * (H + H.T)
+    if blocks is not None:  # the cost over the free moves v, u = T v (exact: J is quadratic in u)
+        T = blocking_matrix(blocks, nu)
+        H, Psi = T.T @ H @ T, Psi @ T
+        F1, F2, F3, F4 = T.T @ F1, T.T @ F2, T.T @ F3, T.T @ F4
+        F5 = None if F5 is None else T.T @ F5
+        return CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, 0.5 * (H + H.T), F1, F2, F3, F4, P,
+                           F5, T)
     return CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P, F5)
 
 
@@ -258,7 +299,7 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
     """The inequality rows of controller ``spec`` (see :class:`ConstraintRows`)."""
     m_ = qp.model
     nx, nu, ny, N = m_.nx, m_.nu, m_.ny, qp.N
-    nzm = N * nu
+    nzm = qp.nz  # N nu, or nb nu with move blocking
     rows = []  # (G row over moves, slack coefficient or None, E row, off, lo, hi, kind, comp, key,
     #          step, state coefficients or None, direct row over the moves)
 
@@ -268,17 +309,16 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
         r = slice((i - 1) * nx, i * nx)
         return qp.Psi[r], qp.Phi[r], qp.Theta_g[r]
 
-    def sel(i):
-        S = np.zeros((nu, nzm))
-        S[:, i * nu:(i + 1) * nu] = np.eye(nu)
-        return S
-
-    for i in range(N):
+    sel = qp.move_rows
+    # with move blocking, the input and rate rows of a block's first step only (the others
+    # repeat them, or are zero)
+    starts = list(range(N)) if qp.T is None else [int(v) for v in np.cumsum((0,) + spec.move_blocks[:-1])]
+    for i in starts:
         for a in range(nu):
             rows.append((sel(i)[a], None, np.zeros(nx + nu), 0.0, spec.u_min[a], spec.u_max[a], 0, a,
                          (0, a), i, None, sel(i)[a]))
     if spec.du_min is not None:
-        for i in range(N):
+        for i in starts:
             D = sel(i) - (sel(i - 1) if i > 0 else 0)
             for a in range(nu):
                 e = np.zeros(nx + nu)
@@ -294,8 +334,7 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
                 e = np.concatenate([-Yx[r], np.zeros(nu)])
                 direct = np.zeros(nzm)
                 if m_.D is not None:
-                    k = min(i, N - 1)
-                    direct[k * nu:(k + 1) * nu] = m_.D[j]
+                    direct = m_.D[j] @ sel(min(i, N - 1))
                 rows.append((Yu[r], None, e, -Yc[r], spec.y_min[j], spec.y_max[j], 2, j, (2, j), i,
                              m_.C[j], direct))
     n_slack = 0

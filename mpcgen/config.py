@@ -298,12 +298,23 @@ class ControllerSpec:
     du_max: np.ndarray | None = None
     Rd: np.ndarray | None = None  # weight on the same differences
     constraints: tuple[Constraint, ...] = ()
+    # move blocking: the lengths of the blocks of steps over which each input is held (they
+    # sum to N; Nc is [1] * (Nc - 1) + [N - Nc + 1]); None: every move free
+    move_blocks: tuple[int, ...] | None = None
+    y_soft: np.ndarray | None = None  # (ny,) bool: output bounds that are soft
+    soft_weight: float = 0.0  # quadratic weight rho of a soft output's slack (rho s^2)
+    soft_l1: float = 0.0  # exact L1 weight of a soft output's slack (l1 s)
 
     @property
     def general(self) -> bool:
         """Whether the QP has more than input bounds (the general-inequality solver)."""
         return (self.y_min is not None or self.du_min is not None or self.Rd is not None
-                or bool(self.constraints))
+                or bool(self.constraints) or self.move_blocks is not None)
+
+    @property
+    def n_moves(self) -> int:
+        """The free moves per input: the blocks (N without blocking)."""
+        return self.N if self.move_blocks is None else len(self.move_blocks)
     observer: ObserverSpec | None = None  # offset-free state estimator ([controllers.NAME.observer])
     region: dict | None = None  # the keys of [controllers.NAME.region] (mpcgen.config_region)
 

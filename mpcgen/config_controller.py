@@ -15,6 +15,7 @@ from .config_readers import ConfigError, _check_keys, _integer, _positive, _vect
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
     "optimize", "terminal", "y_min", "y_max", "du_min", "du_max", "Rd", "constraint", "observer", "region",
+    "Nc", "move_blocks", "y_soft", "soft_weight", "soft_l1",
 }
 def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, int]:
     if isinstance(v, str):
@@ -93,18 +94,21 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
     from .config_constraints import constraint_keys  # it reads with this module's helpers
 
     extra = constraint_keys(key, t, nx, nu, ny, N)
+    blocks = move_blocks(key, t, N)
+    if blocks is not None:
+        extra["move_blocks"] = blocks
     if "Rd" in t and np.linalg.eigvalsh(R).min() <= 1e-12 * max(1.0, float(np.abs(R).max())):
         if np.linalg.eigvalsh(extra["Rd"]).min() <= 1e-12 * max(1.0, float(np.abs(extra["Rd"]).max())):
             raise ConfigError(f"{key}.R", t["R"], "a positive definite matrix (or a positive definite Rd)")
     if extra and law is not Law.QP:
         raise ConfigError(f"{key}.law", law.value,
-                          '"qp" (output, rate and general constraints and Rd need the QP law)')
+                          '"qp" (output, rate and general constraints, Rd and move blocking need the QP law)')
     if extra and optimize == "size":
         raise ConfigError(f"{key}.optimize", optimize,
-                          '"speed" (output, rate and general constraints and Rd use the dense form)')
+                          '"speed" (output, rate and general constraints, Rd and move blocking use the dense form)')
     if extra and "qp_max_iter" not in t:
         m = sum(2 * c.Ax.shape[0] * len(c.steps) for c in extra.get("constraints", ()))
-        qp_max_iter = 4 * nz + 2 * m + 10
+        qp_max_iter = 4 * nu * (len(blocks) if blocks else N) + 2 * m + 10
     obs = None
     if "observer" in t:
         from .config_observer import observer_spec  # it reads with this module's helpers
@@ -130,6 +134,25 @@ def _region(key: str, t: dict, nx: int, nu: int, ny: int) -> dict | None:
     from .config_region import region_table
 
     return region_table(key, t["region"], nx, nu, ny) if "region" in t else None
+
+
+def move_blocks(key: str, t: dict, N: int) -> tuple[int, ...] | None:
+    """The move blocking of ``Nc`` or ``move_blocks`` (None: neither given)."""
+    if "Nc" in t and "move_blocks" in t:
+        raise ConfigError(f"{key}.Nc", t["Nc"], "either Nc or move_blocks, not both")
+    if "Nc" in t:
+        Nc = _integer(f"{key}.Nc", t["Nc"], 1, N)
+        return (1,) * (Nc - 1) + (N - Nc + 1,)
+    if "move_blocks" not in t:
+        return None
+    v = t["move_blocks"]
+    if not isinstance(v, list) or not v:
+        raise ConfigError(f"{key}.move_blocks", v, f"a non-empty list of block lengths summing to N = {N}")
+    for j, e in enumerate(v):
+        _integer(f"{key}.move_blocks[{j}]", e, 1, N)
+    if sum(v) != N:
+        raise ConfigError(f"{key}.move_blocks", v, f"block lengths summing to N = {N} (they sum to {sum(v)})")
+    return tuple(v)
 
 
 def default_max_iter(nz: int) -> int:

@@ -149,8 +149,11 @@ class LawData:
 
     @cached_property
     def blocks(self) -> tuple[Block, ...]:
-        """The QP split into independent blocks (one block when it does not separate)."""
+        """The QP split into independent blocks (one block when it does not separate; none
+        with move blocking, which only the general path solves)."""
         s, q = self.spec, self.qp
+        if q.T is not None:
+            return ()
         nu, N = s.nu, s.N
         T, Dt, WN = self.gradient_terms
         out = []
@@ -173,6 +176,11 @@ class LawData:
                 lb=s.u_min[grp], ub=s.u_max[grp],
             ))
         return tuple(out)
+
+    @property
+    def input_groups(self) -> list[list[int]]:
+        """The inputs whose moves share cost terms, grouped (the blocks' inputs)."""
+        return _input_groups(self.qp.H, self.spec.nu, self.nz // self.spec.nu)
 
     @cached_property
     def gradient_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -247,7 +255,8 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         ok = dm is not None and bool(np.isfinite(dm.A).all() and np.isfinite(dm.B).all())
         P = terminal_weight(spec, dm) if ok else None
         try:
-            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P, Rd=spec.Rd)) if ok else None
+            d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P, Rd=spec.Rd,
+                                           blocks=spec.move_blocks)) if ok else None
             ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
         except (ValueError, np.linalg.LinAlgError):
             ok = False
@@ -411,7 +420,7 @@ class PythonLaw:
         z = self._gqp.solve(f, lo, hi)
         if z is None:
             return self._safe(), INFEASIBLE
-        self._plan = z[: d.nz].reshape(s.N, s.nu)
+        self._plan = d.qp.expand(z[: d.nz]).reshape(s.N, s.nu)
         g = rows.G @ z
         tol = 1e-9 * (1 + np.abs(g))
         active = np.any((g >= hi - tol) | (g <= lo + tol))

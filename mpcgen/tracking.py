@@ -85,7 +85,7 @@ def tracking_pass(data: LawData) -> TrackingPass | None:
     """The backward pass of a general controller's reference term, or None (a model with
     feedthrough, or a pass that does not reproduce the condensed K_w to AGREEMENT)."""
     m, s, q = data.model, data.spec, data.qp
-    if m.D is not None:
+    if m.D is not None or q.T is not None:  # feedthrough, or blocked moves
         return None
     A, B, C = m.A, m.B, m.C
     nx, nu, N = m.nx, m.nu, s.N

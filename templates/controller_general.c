@@ -5,13 +5,16 @@
  * (cfg_general_qp). Copied verbatim into NAME.c after the controller's data and the
  * #defines that give this file's names the controller's prefix (ctl_qp is NAME_qp, CTL_NX is
  * NAME_NX); its configuration, defined in NAME.c: CTL_FABS, CTL_ZERO, CTL_ONE, CTL_TOL,
- * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y, CTL_K0(i), and CTL_TRACK
+ * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y, CTL_K0(i), CTL_NB (the
+ * free moves per input: N, or the blocks of a blocked controller), CTL_MOVE_OF(i) (the free
+ * move that step i holds: i, or its block), and CTL_TRACK
  * (1: the reference's share of the plan by the tracking pass, over CTL_NT states, from the
  * data ctl_ta, ctl_tb, ctl_tk, ctl_th, ctl_tq, ctl_tn, ctl_kw1; 0: the dense K over w) and
  * CTL_XS_REALS (the solver's scratch for the predicted states, (N + 1) NX or 0).
  *
- * Rows (mpcgen/condense.py, ConstraintRows): input bounds (move i, input a: row i NU + a),
- * then rate bounds (from CTL_ROW_DU, same order), output bounds (from CTL_ROW_Y: step i =
+ * The QP's moves are the CTL_NM = CTL_NB NU free moves (all CTL_NZ moves without blocking);
+ * the plan ws->z holds every step's. Rows (mpcgen/condense.py, ConstraintRows): input
+ * bounds (free move i, input a: row i NU + a), then rate bounds (from CTL_ROW_DU, same order), output bounds (from CTL_ROW_Y: step i =
  * 1..N, output j at CTL_ROW_Y + (i - 1) NY + j), then the constraint tables. Their sides are
  * lo = lo0 + E [x; u_prev] and hi = hi0 + E [x; u_prev]; lo0 and hi0 live in the workspace
  * (the setters change them).
@@ -169,31 +172,31 @@ static void ctl_plan_unc(const mpcgen_real *x, const mpcgen_real *w, const mpcge
     int i, j;
 #if CTL_TRACK
     ctl_plan_ref(w, z);
-    for (i = 0; i < CTL_NZ; ++i) {
+    for (i = 0; i < CTL_NM; ++i) {
         z[i] += CTL_K0(i);
     }
 #else
-    for (i = 0; i < CTL_NZ; ++i) {
+    for (i = 0; i < CTL_NM; ++i) {
         z[i] = CTL_K0(i);
     }
 #endif
-    for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
-        for (i = 0; i < CTL_NZ; ++i) {
+    for (j = 0; j < CTL_NX; ++j, K += CTL_NM) {
+        for (i = 0; i < CTL_NM; ++i) {
             z[i] += K[i] * x[j];
         }
     }
-    for (j = 0; j < CTL_KW_COLS; ++j, K += CTL_NZ) {
-        for (i = 0; i < CTL_NZ; ++i) {
+    for (j = 0; j < CTL_KW_COLS; ++j, K += CTL_NM) {
+        for (i = 0; i < CTL_NM; ++i) {
             z[i] += K[i] * w[j];
         }
     }
-    for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
-        for (i = 0; i < CTL_NZ; ++i) {
+    for (j = 0; j < CTL_NU; ++j, K += CTL_NM) {
+        for (i = 0; i < CTL_NM; ++i) {
             z[i] += K[i] * ud[j];
         }
     }
-    for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
-        for (i = 0; i < CTL_NZ; ++i) {
+    for (j = 0; j < CTL_NU; ++j, K += CTL_NM) {
+        for (i = 0; i < CTL_NM; ++i) {
             z[i] += K[i] * u_prev[j];
         }
     }
@@ -208,7 +211,7 @@ static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpc
     for (a = 0; a < CTL_NU; ++a) {
         const mpcgen_real *K = ctl_K + a;
         mpcgen_real acc = CTL_K0(a);
-        for (j = 0; j < CTL_NX; ++j, K += CTL_NZ) {
+        for (j = 0; j < CTL_NX; ++j, K += CTL_NM) {
             acc += *K * x[j];
         }
 #if CTL_TRACK
@@ -216,13 +219,13 @@ static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpc
             acc += ctl_kw1[a * CTL_N * CTL_NY + j] * w[j];
         }
 #endif
-        for (j = 0; j < CTL_KW_COLS; ++j, K += CTL_NZ) {
+        for (j = 0; j < CTL_KW_COLS; ++j, K += CTL_NM) {
             acc += *K * w[j];
         }
-        for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
+        for (j = 0; j < CTL_NU; ++j, K += CTL_NM) {
             acc += *K * ud[j];
         }
-        for (j = 0; j < CTL_NU; ++j, K += CTL_NZ) {
+        for (j = 0; j < CTL_NU; ++j, K += CTL_NM) {
             acc += *K * u_prev[j];
         }
         u[a] = acc;
@@ -305,7 +308,7 @@ int ctl_set_u_bounds(ctl_workspace *ws, const mpcgen_real *u_min, const mpcgen_r
         ws->u_max[a] = u_max[a];
         ws->u_safe[a] = r < u_min[a] ? u_min[a] : (r > u_max[a] ? u_max[a] : r);
     }
-    for (i = 0; i < CTL_N; ++i) {
+    for (i = 0; i < CTL_NB; ++i) {
         for (a = 0; a < CTL_NU; ++a) {
             ws->lo0[i * CTL_NU + a] = u_min[a];
             ws->hi0[i * CTL_NU + a] = u_max[a];
@@ -321,7 +324,7 @@ int ctl_set_du_bounds(ctl_workspace *ws, const mpcgen_real *du_min, const mpcgen
     if (!ctl_bounds_ok(du_min, du_max, CTL_NU, 0)) {
         return CTL_BAD_INPUT;
     }
-    for (i = 0; i < CTL_N; ++i) {
+    for (i = 0; i < CTL_NB; ++i) {
         for (a = 0; a < CTL_NU; ++a) {
             ws->lo0[CTL_ROW_DU + i * CTL_NU + a] = du_min[a];
             ws->hi0[CTL_ROW_DU + i * CTL_NU + a] = du_max[a];
@@ -374,7 +377,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         return CTL_BAD_INPUT; /* the workspace is left untouched */
     }
     ctl_plan_unc(x, w, ud, ws->u_prev, CTL_WS_ZUNC(ws));
-    for (i = CTL_NZ; i < CTL_NV; ++i) {
+    for (i = CTL_NM; i < CTL_NV; ++i) {
         CTL_WS_ZUNC(ws)[i] = CTL_ZERO; /* slacks */
     }
     for (j = 0; j < CTL_NX; ++j) {
@@ -422,7 +425,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     }
     for (i = 0; i < CTL_NZ; ++i) { /* the plan, within the input bounds */
         const int a = i % CTL_NU;
-        const mpcgen_real v = CTL_WS_ZS(ws)[i];
+        const mpcgen_real v = CTL_WS_ZS(ws)[CTL_MOVE_OF(i / CTL_NU) * CTL_NU + a];
         ws->z[i] = v < ws->u_min[a] ? ws->u_min[a] : (v > ws->u_max[a] ? ws->u_max[a] : v);
         if (i < CTL_NU) {
             clipped |= ws->z[i] != v;

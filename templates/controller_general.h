@@ -17,7 +17,8 @@ extern "C" {
 #define ${P}_NY ${ny} /* outputs: ${outputs} */
 #define ${P}_N ${N} /* horizon (moves) */
 #define ${P}_NZ ${nz} /* moves N*NU */
-#define ${P}_NV ${nv} /* QP variables: the NZ moves, then ${nslack} slacks of the soft rows */
+#define ${P}_NM ${nm} /* the QP's free moves (${nm_what}) */
+#define ${P}_NV ${nv} /* QP variables: the NM free moves, then ${nslack} slacks of the soft rows */
 #define ${P}_NC ${nc} /* inequality rows of the QP (${rows}) */
 #define ${P}_NP ${np} /* parameters NX + N*NY + NU */
 #define ${P}_TS ${Ts} /* sample time, s */

@@ -1,0 +1,156 @@
+"""Linear MPC as its users know it (issue 25): large horizons, control horizon and move
+blocking, observers with constraints, soft outputs, infeasibility.
+
+Every plan of the generated C is compared with an independent computation: the problem in
+its sparse state-space form (tests/sparse_mpc.py: states and every move as variables,
+dynamics and blocking as equality rows), solved by Clarabel and polished on its active set.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sparse_mpc
+from mpcgen.config import ConfigError, parse
+from mpcgen.laws import law_data, python_laws
+from mpcgen.runtime import c_controllers, compile_config
+
+TOL = 1e-9
+
+
+def rel_err(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.abs(a - b).max() / (1.0 + np.abs(b).max()))
+
+
+def masses(n: int):
+    """n unit masses in a chain of unit springs with light damping, a force on each: (A, B, C)
+    of the positions and velocities, the positions measured."""
+    nx = 2 * n
+    A, B, C = np.zeros((nx, nx)), np.zeros((nx, n)), np.zeros((n, nx))
+    for i in range(n):
+        A[2 * i, 2 * i + 1] = 1.0
+        A[2 * i + 1, 2 * i + 1] = -0.1
+        A[2 * i + 1, 2 * i] = -1.0 - (i > 0) - (i < n - 1)  # a spring to the wall, and to each neighbour
+        if i > 0:
+            A[2 * i + 1, 2 * i - 2] = 1.0
+        if i < n - 1:
+            A[2 * i + 1, 2 * i + 2] = 1.0
+        B[2 * i + 1, i] = 1.0
+        C[i, 2 * i] = 1.0
+    return A, B, C
+
+
+def servo(**extra) -> dict:
+    """A double integrator (position, velocity), |u| <= 1, plus ``extra`` keys."""
+    t = {"Ts": 0.1, "N": 12, "Q": [10.0], "R": [0.1], "u_min": [-1.0], "u_max": [1.0],
+         "model": {"A": [[0.0, 1.0], [0.0, 0.0]], "B": [[0.0], [1.0]], "C": [[1.0, 0.0]]}}
+    t.update(extra)
+    return t
+
+
+def problem_of(law, **kw) -> sparse_mpc.Problem:
+    """The independent problem of a controller (its discrete model and configured keys)."""
+    s, m = law.spec, law.data.model
+    return sparse_mpc.Problem(
+        A=m.A, B=m.B, C=m.C, c=m.c, N=s.N, Q=s.Q, R=s.R, u_min=law.u_min, u_max=law.u_max,
+        Rd=s.Rd, du_min=s.du_min, du_max=s.du_max, y_min=s.y_min, y_max=s.y_max,
+        blocks=s.move_blocks, y_soft=s.y_soft, soft_weight=s.soft_weight, soft_l1=s.soft_l1, **kw)
+
+
+def fly_against_sparse(ctl, law, rng, steps: int, amplitude: float = 1.0, **kw):
+    """Closed loop on the model with the C; at each step the C's plan against the sparse
+    reference's. Returns (worst relative error, steps with an active row, infeasible steps)."""
+    s, m = law.spec, law.data.model
+    prob = problem_of(law, **kw)
+    x = np.zeros(s.nx)
+    worst, active, infeasible = 0.0, 0, 0
+    for k in range(steps):
+        level = amplitude * (1.0 if (k // 20) % 2 == 0 else -1.0)
+        w = np.full(s.N * s.ny, level) + 0.2 * np.sin(0.3 * k + np.arange(s.N * s.ny))
+        u_prev = ctl.u_prev.copy()
+        ref = sparse_mpc.solve(prob, x, w, s.u_ref, u_prev)
+        u, st = ctl.solve(x, w, s.u_ref)
+        if ref is None:
+            infeasible += 1
+            assert st == -3, f"step {k}: status {st} where the problem is infeasible"
+        else:
+            assert st in (0, 1), f"step {k}: status {st}"
+            worst = max(worst, rel_err(ctl.plan, ref))
+            active += st == 1
+        x = m.A @ x + m.B @ u + m.c + 0.01 * rng.normal(size=s.nx)
+    return worst, active, infeasible
+
+
+@pytest.fixture(scope="module")
+def blocked(tmp_path_factory):
+    cfg = parse({"name": "blk", "controllers": {
+        "nc": servo(Nc=3, du_min=[-0.3], du_max=[0.3], y_min=[-0.5], y_max=[0.6]),
+        "mb": servo(move_blocks=[1, 1, 2, 4, 4], Rd=[0.2], y_min=[-0.8], y_max=[0.7],
+                    constraint=[{"Ax": [[0.0, 1.0]], "lb": [-0.4], "ub": [0.4]}]),
+    }})
+    return cfg, compile_config(cfg, tmp_path_factory.mktemp("blk"))
+
+
+def test_nc_is_blocks_of_one_then_the_rest():
+    cfg = parse({"name": "b", "controllers": {"c": servo(Nc=3)}})
+    assert cfg.controllers["c"].move_blocks == (1, 1, 10)
+    assert law_data(cfg.controllers["c"], None).nz == 3
+
+
+@pytest.mark.parametrize("name", ["nc", "mb"])
+def test_blocked_c_equals_the_independent_blocked_qp(blocked, name):
+    cfg, mod = blocked
+    ctl, law = c_controllers(mod, cfg)[name], python_laws(cfg)[name]
+    steps = [] if name == "nc" else [(np.array([[0.0, 1.0]]), [-0.4], [0.4], range(1, 13))]
+    worst, active, infeasible = fly_against_sparse(ctl, law, np.random.default_rng(0), 80,
+                                                   x_rows=steps)
+    assert worst <= TOL, f"plan differs by {worst:.3g}"
+    assert active >= 20, f"constraints active on {active} of 80 steps only"
+    # the plan holds each input over its block
+    s = cfg.controllers[name]
+    starts = np.cumsum((0,) + s.move_blocks[:-1])
+    for b, (i0, n) in enumerate(zip(starts, s.move_blocks)):
+        assert np.all(ctl.plan[i0:i0 + n] == ctl.plan[i0])
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("move_blocks", [1, 2, 3], "summing to N = 12"),
+    ("move_blocks", [0, 12], "move_blocks[0]"),
+    ("Nc", 13, "Nc"),
+])
+def test_bad_blocking_names_the_key(key, value, needle):
+    with pytest.raises(ConfigError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        parse({"name": "b", "controllers": {"c": servo(**{key: value})}})
+
+
+def masses_controller(n: int, N: int, **extra) -> dict:
+    A, B, C = masses(n)
+    t = {"Ts": 0.1, "N": N, "Q": [10.0] * n, "R": [0.1] * n, "u_min": [-1.0] * n,
+         "u_max": [1.0] * n, "model": {"A": A.tolist(), "B": B.tolist(), "C": C.tolist()}}
+    t.update(extra)
+    return t
+
+
+def test_size_bounds_accept_nz_1000_and_n_500():
+    ok = parse({"name": "big", "controllers": {"c": masses_controller(2, 500)}})
+    assert law_data(ok.controllers["c"], None).nz == 1000
+    with pytest.raises(ConfigError, match="N"):
+        parse({"name": "big", "controllers": {"c": masses_controller(1, 501)}})
+    with pytest.raises(ConfigError, match="1000"):
+        parse({"name": "big", "controllers": {"c": masses_controller(3, 334)}})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, N", [(2, 100), (4, 50)])
+def test_long_horizons_build_and_equal_the_independent_qp(n, N, tmp_path):
+    """N = 100 with two inputs and N = 50 with four (refused before issue 25): the C's plans
+    equal the sparse reference's, input bounds active on most steps."""
+    cfg = parse({"name": f"m{n}", "controllers": {"c": masses_controller(n, N, y_min=[-0.9] * n,
+                                                                          y_max=[0.9] * n)}})
+    mod = compile_config(cfg, tmp_path)
+    ctl, law = c_controllers(mod, cfg)["c"], python_laws(cfg)["c"]
+    worst, active, _ = fly_against_sparse(ctl, law, np.random.default_rng(1), 12)
+    assert worst <= TOL, f"plan differs by {worst:.3g}"
+    assert active >= 6
