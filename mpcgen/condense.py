@@ -105,14 +105,35 @@ class CondensedQP:
         return Yx, Yu, Yc
 
 
-def steady_state_map(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
+def steady_state_map(model: DiscreteModel, nd: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """``S`` (nx, ny), ``s0`` (nx,): ``x_s = S w + s0`` is the least-squares, minimum-norm
-    steady state of the model whose output is w (``x = A x + B u + c``, ``y = w``)."""
+    steady state of the model whose output is w (``x = A x + B u + c``, ``y = w``). With
+    ``nd`` disturbance states last (an observer's, constant), the steady state of the
+    model's own states for the current disturbance: ``x_s = S w + Sd d + s0``
+    (:func:`disturbance_steady_state`); S and s0 are then those of the model's states
+    (zero rows for the disturbances)."""
     A, B, C, D = model.A, model.B, model.C, model.Dm
-    nx = model.nx
-    M = np.block([[A - np.eye(nx), B], [C, D]])
+    nx = model.nx - nd
+    M = np.block([[A[:nx, :nx] - np.eye(nx), B[:nx]], [C[:, :nx], D]])
     Mp = np.linalg.pinv(M)[:nx]
-    return Mp[:, nx:], Mp @ np.concatenate([-model.c, -model.em])
+    S, s0 = Mp[:, nx:], Mp @ np.concatenate([-model.c[:nx], -model.em])
+    if nd:
+        S, s0 = np.vstack([S, np.zeros((nd, S.shape[1]))]), np.concatenate([s0, np.zeros(nd)])
+    return S, s0
+
+
+def disturbance_steady_state(model: DiscreteModel, nd: int) -> np.ndarray:
+    """``Sx`` (nx, nx): the current state's share of the steady state x_s (nonzero only in
+    the columns of the ``nd`` disturbance states: x = A x + B u + A_d d + c, C x + D u +
+    C_d d = w)."""
+    A, B, C, D = model.A, model.B, model.C, model.Dm
+    n, nx = model.nx - nd, model.nx
+    Sx = np.zeros((nx, nx))
+    if nd:
+        M = np.block([[A[:n, :n] - np.eye(n), B[:n]], [C[:, :n], D]])
+        Mp = np.linalg.pinv(M)[:n]
+        Sx[:n, n:] = -Mp @ np.vstack([A[:n, n:], C[:, n:]])
+    return Sx
 
 
 def dare_terminal_weight(model: DiscreteModel, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -157,7 +178,7 @@ def blocking_matrix(blocks, nu: int) -> np.ndarray:
 
 def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
              P: np.ndarray | None = None, Rd: np.ndarray | None = None,
-             blocks: tuple[int, ...] | None = None) -> CondensedQP:
+             blocks: tuple[int, ...] | None = None, nd: int = 0) -> CondensedQP:
     """Build Φ, Ψ, Θg̃, H and F1..F4 for horizon ``N``, with the terminal weight ``P``
     (the term ``‖x(k+N) - x_s‖²_P``) when given; with a rate weight ``Rd`` the cost gains
     Σ_{i=0..N-1} ‖u(k+i) - u(k+i-1)‖²_Rd (u(k-1) the previous input): H gets 2 Dᵀ(I⊗Rd)D
@@ -216,11 +237,11 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
     elif model.e is not None:  # ‖C x + e - w‖ = ‖C x - (w - e)‖
         F4 = F4 - F2 @ np.tile(model.e, N)
     if P is not None:
-        S, s0 = steady_state_map(model)
+        S, s0 = steady_state_map(model, nd)
         rows = slice((N - 1) * nx, N * nx)
         PsiP = Psi[rows].T @ P
         H = H + 2 * PsiP @ Psi[rows]
-        F1 = F1 + 2 * PsiP @ Phi[rows]
+        F1 = F1 + 2 * PsiP @ (Phi[rows] - disturbance_steady_state(model, nd) if nd else Phi[rows])
         F2 = F2.copy()
         F2[:, (N - 1) * ny :] += -2 * PsiP @ S
         F4 = F4 + 2 * PsiP @ (Theta_g[rows] - s0)

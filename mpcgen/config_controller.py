@@ -4,6 +4,7 @@ options, read into a :class:`~mpcgen.config.ControllerSpec` (its observer table 
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -116,11 +117,14 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
         obs = observer_spec(f"{key}.observer", t["observer"], nx, nu, ny)
     if obs is not None and isinstance(model, MatrixModel) and model.discrete:
         raise ConfigError(f"{key}.observer", t["observer"], "a continuous-time model (not discrete = true)")
-    if obs is not None and terminal is not None:
-        raise ConfigError(f"{key}.terminal", t["terminal"], "no terminal cost on a controller with an observer")
-    if obs is not None and extra.get("constraints"):
-        raise ConfigError(f"{key}.constraint", t["constraint"],
-                          "no [[constraint]] tables on a controller with an observer (y and du bounds are fine)")
+    if obs is not None and obs.nd:  # the MPC's state is [x; d]: the rows and P read x only
+        pad = np.zeros((1, obs.nd))
+        extra["constraints"] = tuple(dataclasses.replace(c, Ax=np.hstack([c.Ax, np.repeat(pad, len(c.Ax), 0)]))
+                                     for c in extra.get("constraints", ()))
+        if not extra["constraints"]:
+            del extra["constraints"]
+        if isinstance(terminal, np.ndarray):
+            terminal = np.pad(terminal, ((0, obs.nd), (0, obs.nd)))
     return ControllerSpec(
         name=name, Ts=Ts, N=N, Q=Q, R=R, u_min=u_min, u_max=u_max, u_ref=u_ref, law=law,
         model=model, nx=nx + (obs.nd if obs else 0), nu=nu, ny=ny, qp_max_iter=qp_max_iter,

@@ -201,7 +201,7 @@ class LawData:
         WN = np.zeros((N * nu, ny))
         WN[(N - 1) * nu:] += Dt
         if q.P is not None:
-            S, _ = steady_state_map(m)
+            S, _ = steady_state_map(m, s.nd)
             last = slice((N - 1) * m.nx, N * m.nx)
             WN += -2 * q.Psi[last].T @ q.P @ S
         return T, Dt, WN
@@ -256,7 +256,7 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         P = terminal_weight(spec, dm) if ok else None
         try:
             d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P, Rd=spec.Rd,
-                                           blocks=spec.move_blocks)) if ok else None
+                                           blocks=spec.move_blocks, nd=spec.nd)) if ok else None
             ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
         except (ValueError, np.linalg.LinAlgError):
             ok = False
@@ -282,7 +282,12 @@ def terminal_weight(spec: ControllerSpec, dm: DiscreteModel) -> np.ndarray | Non
     """
     if spec.terminal is None or not isinstance(spec.terminal, str):
         return spec.terminal
-    try:
+    n = spec.nx_model  # with an observer, of the model's own states (the disturbances are
+    try:               # constant, no input moves them)
+        if spec.nd:
+            m = DiscreteModel(A=dm.A[:n, :n], B=dm.B[:n], C=dm.C[:, :n], c=dm.c[:n], Ts=dm.Ts,
+                              D=dm.D, e=dm.e)
+            return np.pad(dare_terminal_weight(m, spec.Q, spec.R), ((0, spec.nd), (0, spec.nd)))
         return dare_terminal_weight(dm, spec.Q, spec.R)
     except ValueError:
         raise ConfigError(f"controllers.{spec.name}.terminal", "dare",

@@ -115,7 +115,7 @@ def tracking_pass(data: LawData) -> TrackingPass | None:
         Pn = (Qxx if i >= 1 else 0.0) + Ah.T @ Pn @ Ah - G.T @ K[i]
         Pn = 0.5 * (Pn + Pn.T)
     CQ = C.T @ Q
-    TN = CQ + (q.P @ steady_state_map(m)[0] if q.P is not None else 0.0)
+    TN = CQ + (q.P @ steady_state_map(m, s.nd)[0] if q.P is not None else 0.0)
     tp = TrackingPass(A=A.copy(), B=B.copy(), K=K, Hinv=Hinv, CQ=CQ, TN=TN, rate=rate)
     Kw = data.G[:, nx:nx + N * m.ny]
     with np.errstate(all="ignore"):

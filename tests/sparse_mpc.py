@@ -154,17 +154,23 @@ def solve(p: Problem, x0, w, ud, u_prev) -> np.ndarray | None:
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         return None
     z = np.array(sol.x)
-    # polish: the KKT system of the rows Clarabel leaves active (within 1e-7)
-    act = Ain @ z >= np.array(hi) - 1e-7 * (1 + np.abs(hi))
-    Ae = np.vstack([Aeq, Ain[act]])
-    be = np.concatenate([beq, np.array(hi)[act]])
-    # drop dependent active rows (a bound repeated by another row)
-    _, R_, piv = __import__("scipy.linalg").linalg.qr(Ae.T, mode="economic", pivoting=True)
-    rank = int(np.sum(np.abs(np.diag(R_)) > 1e-10 * abs(R_[0, 0])))
-    keep = np.sort(piv[:rank])
-    Ae, be = Ae[keep], be[keep]
-    K = np.block([[Pm, Ae.T], [Ae, np.zeros((len(keep), len(keep)))]])
-    zp = np.linalg.solve(K, np.concatenate([-q, be]))[:n]
-    ok = np.all(Ain @ zp <= np.array(hi) + 1e-9 * (1 + np.abs(hi)))
-    z = zp if ok else z
+    hi = np.array(hi)
+    # polish: the KKT system of the rows Clarabel leaves active, corrected row by row (add
+    # the most violated row, or drop the most negative multiplier) until it is optimal
+    act = set(np.flatnonzero(Ain @ z >= hi - 1e-7 * (1 + np.abs(hi))).tolist())
+    scale = 1 + np.abs(q).max()
+    for _ in range(200):
+        rows = sorted(act)
+        Ae = np.vstack([Aeq, Ain[rows]])
+        K = np.block([[Pm, Ae.T], [Ae, np.zeros((Ae.shape[0], Ae.shape[0]))]])
+        sol_k = np.linalg.lstsq(K, np.concatenate([-q, beq, hi[rows]]), rcond=1e-14)[0]
+        zp, lam = sol_k[:n], sol_k[n + len(eq):]
+        viol = Ain @ zp - hi - 1e-10 * (1 + np.abs(hi))
+        if viol.max() > 0:
+            act.add(int(np.argmax(viol)))
+        elif lam.size and lam.min() < -1e-9 * scale:
+            act.discard(rows[int(np.argmin(lam))])
+        else:
+            z = zp
+            break
     return z[N * nx:N * nx + N * nu].reshape(N, nu)

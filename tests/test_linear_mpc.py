@@ -154,3 +154,79 @@ def test_long_horizons_build_and_equal_the_independent_qp(n, N, tmp_path):
     worst, active, _ = fly_against_sparse(ctl, law, np.random.default_rng(1), 12)
     assert worst <= TOL, f"plan differs by {worst:.3g}"
     assert active >= 6
+
+
+def loaded_servo(**extra) -> dict:
+    """A damped mass (position, velocity) under a constant input load the controller does not
+    know, with an offset-free observer of the position (one observer step per sample)."""
+    t = servo(N=20, Q=[10.0], R=[0.01], u_min=[-2.0], u_max=[2.0],
+              model={"A": [[0.0, 1.0], [0.0, -0.5]], "B": [[0.0], [1.0]], "C": [[1.0, 0.0]]},
+              observer={"disturbance": "input", "rate": 10.0, "delay": 0.0,
+                        "process_noise": [1e-6, 1e-6, 1e-4], "measurement_noise": [1e-4]})
+    t.update(extra)
+    return t
+
+
+def fly_loaded(cfg, mod, name, w_level: float, load: float, steps: int = 400, settle: int = 100):
+    """Closed loop of the C controller, the reference observer and the true plant (the model
+    plus the load on its input): reference 0 while the observer learns the load (``settle``
+    steps), then ``w_level``; returns the states after the settling, the C's and the
+    reference's worst plan difference."""
+    from mpcgen.observer import PythonObserver, observer_designs
+
+    s = cfg.controllers[name]
+    ctl, law = c_controllers(mod, cfg)[name], python_laws(cfg)[name]
+    obs = PythonObserver(observer_designs(cfg)[name])
+    m = law.data.model
+    n = s.nx_model
+    A, B = m.A[:n, :n], m.B[:n]
+    x = np.zeros(n)
+    u = np.array(s.u_ref, float)
+    worst, xs = 0.0, []
+    for k in range(steps):
+        obs.update(m.C[:, :n] @ x, True, u)
+        xa, ud = obs.mpc_input(s.u_ref)
+        w = np.full(s.N * s.ny, w_level if k >= settle else 0.0)
+        u, st = ctl.solve(xa, w, ud)
+        ur, sr = law.solve(xa, w, ud)
+        assert st in (0, 1) and sr == st
+        worst = max(worst, rel_err(ctl.plan, law.plan))
+        x = A @ x + B @ (u + load)  # the load: a constant force the model does not have
+        xs.append(x.copy())
+    return np.array(xs[settle:]), worst
+
+
+@pytest.fixture(scope="module")
+def loaded(tmp_path_factory):
+    rows = [{"Ax": [[0.0, 1.0]], "lb": [-0.3], "ub": [0.3]}]
+    cfg = parse({"name": "ld", "controllers": {
+        # a velocity bound active on the way, a terminal cost and a control horizon
+        "vel": loaded_servo(constraint=rows, terminal="dare", Nc=6),
+        # a position bound below the reference: the position rests on it
+        "pos": loaded_servo(constraint=[{"Ax": [[1.0, 0.0]], "ub": [0.8]}], terminal="dare",
+                            move_blocks=[1, 1, 2, 4, 12]),
+    }})
+    return cfg, compile_config(cfg, tmp_path_factory.mktemp("ld"))
+
+
+def test_observer_with_constraints_terminal_and_nc_is_offset_free(loaded):
+    """A constant load of 0.4 on the input, learnt at rest: after a step of the reference the
+    position reaches it to 1e-9, the velocity bound |v| <= 0.3 held by the plant (to the
+    observer's residual error) and active on the way."""
+    cfg, mod = loaded
+    xs, worst = fly_loaded(cfg, mod, "vel", 1.0, 0.4)
+    assert worst <= TOL
+    assert abs(xs[-1, 0] - 1.0) < 1e-9, f"steady-state error {xs[-1, 0] - 1.0:.3g}"
+    assert np.max(np.abs(xs[:, 1])) <= 0.3 + 1e-6
+    assert np.sum(np.abs(xs[:, 1]) > 0.3 - 1e-3) >= 3, "the velocity bound is never active"
+
+
+def test_disturbance_enters_the_constraint_rows_prediction(loaded):
+    """Reference 1 above the bound x <= 0.8, under the load: the plant's position settles on
+    the bound itself (0.8 to 1e-9), not 0.8 plus an offset the load would leave."""
+    cfg, mod = loaded
+    xs, worst = fly_loaded(cfg, mod, "pos", 1.0, 0.4)
+    # at rest 20 rows on one position over 5 free moves are dependent: the C meets them to
+    # its row tolerance 1e-9 (1 + |side|), which moves its plan from the reference's by ~1e-8
+    assert worst <= 1e-7
+    assert abs(xs[-1, 0] - 0.8) < 1e-9, f"rests at {xs[-1, 0]:.12g}"
