@@ -362,6 +362,7 @@ class PythonLaw:
         self._lb, self._ub = data.lb, data.ub
         self.u_prev = np.clip(s.u_ref, s.u_min, s.u_max)
         self._plan = np.tile(np.clip(s.u_ref, s.u_min, s.u_max), (s.N, 1))
+        self._plan_steps = 0  # moves of the last solved plan still ahead (general controllers)
 
     def set_u_prev(self, u) -> int:
         """The previous input u(k-1) of the next solve, as ``NAME_set_u_prev``: SOLVED, or
@@ -423,9 +424,18 @@ class PythonLaw:
         e = rows.E @ np.concatenate([x, self.u_prev])
         lo, hi = self.lo_base + rows.off + e, self.hi_base + rows.off + e
         z = self._gqp.solve(f, lo, hi)
-        if z is None:
-            return self._safe(), INFEASIBLE
-        self._plan = d.qp.expand(z[: d.nz]).reshape(s.N, s.nu)
+        if z is None:  # the last solved plan shifted by one step, else the safe output
+            nxt = self._plan[1] if self._plan_steps > 1 else None
+            if nxt is not None and np.all((nxt >= self.u_min) & (nxt <= self.u_max)):
+                self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
+                self._plan_steps -= 1
+                u = self._plan[0].copy()
+            else:
+                self._plan_steps, u = 0, self._safe()
+            self.u_prev = u.copy()
+            return u, INFEASIBLE
+        self._plan_steps = s.N
+        self._plan = np.clip(d.qp.expand(z[: d.nz]).reshape(s.N, s.nu), self.u_min, self.u_max)
         g = rows.G @ z
         tol = 1e-9 * (1 + np.abs(g))
         active = np.any((g >= hi - tol) | (g <= lo + tol))

@@ -266,6 +266,7 @@ static void ctl_reset(ctl_workspace *ws)
     ws->iterations = 0;
     ws->max_iter = CTL_MAX_ITER;
     ws->warm_start = 1;
+    ws->plan_steps = 0;
 }
 
 void ctl_init(ctl_workspace *ws)
@@ -364,6 +365,29 @@ int ctl_set_u_prev(ctl_workspace *ws, const mpcgen_real *u_prev)
     return CTL_SOLVED;
 }
 
+/* The output of an infeasible solve: the last solved plan shifted by one step when it has a
+ * move left that lies within the input bounds in force (the plan in z shifts, its last move
+ * held), else the safe output. Either becomes u_prev. */
+static void ctl_fallback(ctl_workspace *ws, mpcgen_real *u)
+{
+    int i, ok = ws->plan_steps > 1;
+    for (i = 0; i < CTL_NU && ok; ++i) {
+        ok = ws->z[CTL_NU + i] >= ws->u_min[i] && ws->z[CTL_NU + i] <= ws->u_max[i];
+    }
+    if (ok) {
+        for (i = 0; i + CTL_NU < CTL_NZ; ++i) {
+            ws->z[i] = ws->z[i + CTL_NU];
+        }
+        ws->plan_steps -= 1;
+    } else {
+        ws->plan_steps = 0;
+    }
+    for (i = 0; i < CTL_NU; ++i) {
+        u[i] = ok ? ws->z[i] : ws->u_safe[i];
+        ws->u_prev[i] = u[i];
+    }
+}
+
 int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
            mpcgen_real *u)
 {
@@ -411,14 +435,16 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     status = cfg_general_qp(&ctl_rowqp, CTL_WS_LO(ws), CTL_WS_HI(ws), CTL_WS_LOT(ws),
                             CTL_WS_HIT(ws), CTL_WS_ACT(ws), CTL_WS_ZS(ws), ws->max_iter,
                             ws->warm_start, &iters, &s, CTL_WS_XS(ws));
-    if (status == CTL_INFEASIBLE || status == CTL_NUMERICAL_ERROR) {
-        if (status == CTL_NUMERICAL_ERROR) {
-            ctl_reset(ws);
-        }
+    if (status == CTL_NUMERICAL_ERROR) {
+        ctl_reset(ws);
         for (i = 0; i < CTL_NU; ++i) {
             u[i] = ws->u_safe[i];
         }
-        return status; /* infeasible: warm start, plan and u_prev untouched */
+        return status;
+    }
+    if (status == CTL_INFEASIBLE) {
+        ctl_fallback(ws, u);
+        return status; /* the warm start untouched */
     }
     for (i = 0; i < CTL_NC; ++i) {
         ws->active[i] = CTL_WS_ACT(ws)[i];
@@ -434,6 +460,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
         }
     }
     ws->iterations = iters;
+    ws->plan_steps = CTL_N;
     if (status == CTL_SOLVED && clipped) {
         status = CTL_SOLVED_ACTIVE;
     }

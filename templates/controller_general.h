@@ -43,8 +43,10 @@ ${cascade}
 ${sp}                                    entry lies outside [U_MIN, U_MAX]; clip before applying */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output; a setter: rejected */
 #define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
-#define ${P}_INFEASIBLE (-3)       /* no plan meets the hard constraints: safe output, warm
-${sp}                                    start, plan and u_prev untouched */
+#define ${P}_INFEASIBLE (-3)       /* no plan meets the hard constraints: the last solved plan
+${sp}                                    shifted by one step (its next move, when it is within the
+${sp}                                    input bounds in force), else the safe output; u_prev is
+${sp}                                    the output, the warm start untouched */
 
 /* Caller-owned memory of one controller: sizeof(${p}_workspace) bytes, in static or automatic
  * storage (no heap). ${p}_init makes any content valid. Callers may read the fields up to
@@ -62,6 +64,7 @@ typedef struct {
     int iterations; /* QP iterations of the last call */
     int max_iter; /* iteration cap, ${P}_MAX_ITER after init */
     int warm_start; /* 1: start from the previous active set (default) */
+    int plan_steps; /* moves of the last solved plan in z still ahead (0: none) */
     signed char internal_c[${P}_NC];
     int internal_i[${P}_NV];
     mpcgen_real internal_r[${internal_reals}];

@@ -100,9 +100,9 @@ def fly(ctl, law, rng, steps: int):
         ur, str_ = law.solve(x, w, s.u_ref)
         if stc != str_:
             mismatched.append((k, stc, str_))
-        if str_ == INFEASIBLE:
+        if str_ == INFEASIBLE:  # both follow their last plan (or give u_ref clipped)
             infeasible += 1
-            assert np.array_equal(uc, ur)
+            assert rel_err(uc, ur) <= TOL
         else:
             worst = max(worst, rel_err(ctl.plan, law.plan))
             active += stc == 1
@@ -293,28 +293,37 @@ def _state(ctl) -> dict:
             ("active", "z", "u_prev", "u_min", "u_max", "u_safe", "lo0", "hi0")}
 
 
-def test_infeasible_hard_constraints_give_status_and_keep_workspace(servo_module):
+def test_infeasible_hard_constraints_give_status_and_the_shifted_plan(servo_module):
     cfg, mod = servo_module
     ctl, law = CController(mod, "hard"), python_laws(cfg)["hard"]
     w = np.full(10, 0.3)
-    u, st = ctl.solve([0.2, 0.1], w, [0.0])  # feasible: a warm start worth keeping
+    u, st = ctl.solve([0.2, 0.1], w, [0.0])  # feasible: a plan worth following
+    law.solve([0.2, 0.1], w, [0.0])
     assert st in (0, 1)
-    before, iters = _state(ctl), ctl.iterations
+    plan, active, iters = ctl.plan.copy(), bytes(ctl.ffi.buffer(ctl.ws.active)), ctl.iterations
     # 3 m away, |u| <= 1 cannot bring y_1 within 0.5; a velocity of 2 where |v| <= 0.4 is
-    # required from step 1 on
-    for x in ([3.0, 0.0], [0.0, 2.0]):
-        law.set_u_prev(ctl.u_prev)
+    # required from step 1 on: each infeasible solve applies the next move of that plan
+    for k, x in enumerate(([3.0, 0.0], [0.0, 2.0])):
         u, st = ctl.solve(x, w, [0.0])
         assert st == -3, f"x = {x}: status {st}"
-        np.testing.assert_array_equal(u, [0.0])  # u_ref clipped
-        assert _state(ctl) == before and ctl.iterations == iters
+        np.testing.assert_array_equal(u, plan[k + 1])
+        np.testing.assert_array_equal(ctl.u_prev, u)
+        np.testing.assert_array_equal(ctl.plan[: 10 - k - 1], plan[k + 1:])
+        assert bytes(ctl.ffi.buffer(ctl.ws.active)) == active and ctl.iterations == iters
         ur, sr = law.solve(x, w, [0.0])
-        assert sr == INFEASIBLE and np.array_equal(ur, u)
-    # rates against the input bounds: u_prev far outside [-1, 1] with |du| <= 0.2
+        assert sr == INFEASIBLE and rel_err(ur, u) <= TOL  # the reference's plan, shifted
+    # a plan whose next move leaves the input bounds in force is not followed: u_ref clipped
+    assert ctl.set_u_bounds([0.9], [1.0]) == 0 and law.set_bounds("u", [0.9], [1.0]) == 0
+    u, st = ctl.solve([3.0, 0.0], w, [0.0])
+    ur, sr = law.solve([3.0, 0.0], w, [0.0])
+    assert st == sr == -3 and np.array_equal(u, [0.9]) and np.array_equal(ur, u)
+    assert ctl.set_u_bounds([-1.0], [1.0]) == 0
+    # no solved plan (after init): u_ref clipped. Rates against the input bounds: u_prev far
+    # outside [-1, 1] with |du| <= 0.2
+    ctl.init()
     assert ctl.set_u_prev([2.0]) == 0
     u, st = ctl.solve([0.0, 0.0], w, [0.0])
-    assert st == -3
-    assert ctl.set_u_prev([0.0]) == 0
+    assert st == -3 and np.array_equal(u, [0.0])
     u, st = ctl.solve([0.2, 0.1], w, [0.0])  # and the next feasible instant solves
     assert st in (0, 1) and np.all(np.isfinite(u))
 
