@@ -28,7 +28,9 @@ Scenarios are ``[[sim.scenario]]`` tables::
 Outputs in the ``--out`` folder: ``SCENARIO_CONTROLLER.csv`` (t, states, outputs and their
 references, inputs, status, solve time), ``SCENARIO.png`` and ``summary.json`` (per scenario
 and controller: per-output RMSE, largest and final error, settling time, the fraction of
-samples with an input at a bound, statuses, solve-time statistics).
+samples with an input at a bound, the count of each status, solve-time statistics, and
+``failed`` with its ``failures``: diverged, an output beyond its bounds, or more than half
+the solves infeasible). The table shows the status counts and marks failed flights.
 """
 
 from __future__ import annotations
@@ -307,6 +309,28 @@ def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
     return float(t[last + 1]) if last + 1 < t.size else float("inf")
 
 
+INFEASIBLE_SHARE = 0.5  # a flight whose solves are more often infeasible than this failed
+BOUND_TOL = 1e-6  # relative: an output beyond its bound by more than this has left it
+
+
+def failures(f: Flight, ok: bool) -> list[str]:
+    """Why the flight failed (empty: it did not): it diverged, an output left its bounds
+    (y_min/y_max) or most solves were infeasible (status -3)."""
+    spec, lab = f.spec, f.spec.labels
+    why = [] if ok else [f"diverged at {f.diverged_t:.3g} s"]
+    if spec.y_min is not None and ok:
+        for j, name in enumerate(lab["outputs"]):
+            lo, hi = spec.y_min[j], spec.y_max[j]
+            tol = BOUND_TOL * (1 + max(abs(lo) if np.isfinite(lo) else 0, abs(hi) if np.isfinite(hi) else 0))
+            worst = max(float(np.max(lo - f.y[:, j])), float(np.max(f.y[:, j] - hi)))
+            if worst > tol:
+                why.append(f"output {name} left its bounds [{lo:g}, {hi:g}] by {worst:.3g}")
+    share = float(np.mean(f.status == -3)) if f.status.size else 0.0
+    if share > INFEASIBLE_SHARE:
+        why.append(f"{share:.0%} of the solves infeasible")
+    return why
+
+
 def summarize(f: Flight, scale: float = 1.0) -> dict:
     """The summary.json entry of one flight (see the module docstring)."""
     from .metrics import solve_stats
@@ -327,12 +351,15 @@ def summarize(f: Flight, scale: float = 1.0) -> dict:
     tol = 1e-9 * (1 + np.maximum(np.abs(spec.u_min), np.abs(spec.u_max)))
     at_bound = ((f.u[done] <= spec.u_min + tol) | (f.u[done] >= spec.u_max - tol)).any(axis=1)
     stats = solve_stats(f.solve_ns[done])
+    why = failures(f, ok)
     return {
         "plant": f.plant,
         "outputs": per,
         "samples": int(f.t.size),
         "diverged": not ok,
         "diverged_t": f.diverged_t,
+        "failed": bool(why),
+        "failures": why,
         "input_at_bound_fraction": float(at_bound.mean()) if at_bound.size else 0.0,
         "statuses": {str(int(s)): int(c) for s, c in zip(*np.unique(f.status[done], return_counts=True))},
         "solve_us": stats,
@@ -410,14 +437,17 @@ def _laws(cfg: Config, law: str, build_dir):
 def table(summary: dict) -> str:
     """The terminal table: one line per scenario, controller and output."""
     lines = [(f"{'scenario':<12} {'controller':<12} {'output':<10} {'rmse':>9} {'max err':>9} "
-              f"{'final':>9} {'settle s':>8} {'u at bound':>10} {'solve p99 us':>12}")]
+              f"{'final':>9} {'settle s':>8} {'u at bound':>10} {'solve p99 us':>12}  statuses")]
     for s, d in summary.items():
         for c, e in d.items():
+            counts = " ".join(f"{k}:{v}" for k, v in sorted(e["statuses"].items(), key=lambda kv: int(kv[0])))
             for o, v in e["outputs"].items():
                 lines.append(f"{s:<12} {c:<12} {o:<10} {v['rmse']:9.4g} {v['max_abs_error']:9.4g} "
                              f"{v['final_abs_error']:9.3g} {v['settling_s']:8.3g} "
-                             f"{e['input_at_bound_fraction']:10.2f} {e['solve_us']['p99']:12.1f}"
-                             + ("  DIVERGED" if e["diverged"] else ""))
+                             f"{e['input_at_bound_fraction']:10.2f} {e['solve_us']['p99']:12.1f}  {counts}"
+                             + ("  FAILED: " + "; ".join(e["failures"]) if e["failed"] else ""))
+    lines.append("statuses: count per NAME_solve status (0 solved, 1 active, 2 iteration cap, "
+                 "-1 bad input, -2 numerical error, -3 infeasible: the plan shifted)")
     return "\n".join(lines)
 
 

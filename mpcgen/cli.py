@@ -226,8 +226,10 @@ def _cmd_build(args) -> int:
 # (name, module, one-line help, description).
 DELEGATED = (
     ("sim", "firmware_sim.run", "fly the controllers in the software-in-the-loop harness",
-     "Fly the paper's scenarios against the nonlinear quadrotor with the compiled C (or the "
-     "Python reference) and the PIV baselines."),
+     "Fly a config's scenarios with the compiled C (or the Python reference): the quadrotor "
+     "cascade's (the paper's) against the nonlinear quadrotor, beside the PIV baselines; any "
+     "other config's [[sim.scenario]] tables against each controller's own model (its CasADi "
+     "function, else the linear model), with per-status counts and failed flights marked."),
     ("campaign", "firmware_sim.campaign", "many SIL flights over uncertain plant parameters (Dask)",
      "K SIL flights, each with its own seed and sampled plant parameters (the controllers keep "
      "their nominal model), run as Dask tasks; results are written incrementally and a rerun "

@@ -230,3 +230,54 @@ def test_disturbance_enters_the_constraint_rows_prediction(loaded):
     # its row tolerance 1e-9 (1 + |side|), which moves its plan from the reference's by ~1e-8
     assert worst <= 1e-7
     assert abs(xs[-1, 0] - 0.8) < 1e-9, f"rests at {xs[-1, 0]:.12g}"
+
+
+INFEASIBLE_SIM = """
+name = "ifs"
+[controllers.di]
+Ts = 0.1
+N = 10
+Q = [10.0]
+R = [0.1]
+u_min = [-1.0]
+u_max = [1.0]
+y_min = [-0.5]
+y_max = [0.5]
+[controllers.di.model]
+A = [[0.0, 1.0], [0.0, 0.0]]
+B = [[0.0], [1.0]]
+C = [[1.0, 0.0]]
+outputs = ["pos"]
+[[sim.scenario]]
+name = "far"                 # starts 3 m out: |u| <= 1 cannot bring it within 0.5 m soon
+duration = 2.0
+x0 = [3.0, 0.0]
+reference = [{ output = "pos", step = 0.0, at = 0.0 }]
+[[sim.scenario]]
+name = "near"                # starts inside its bounds, stays there
+duration = 2.0
+x0 = [0.2, 0.0]
+reference = [{ output = "pos", step = 0.3, at = 0.5 }]
+"""
+
+
+def test_sim_counts_statuses_and_fails_an_infeasible_flight(tmp_path, capsys):
+    import json
+
+    from mpcgen.cli import main
+
+    p = tmp_path / "ifs.toml"
+    p.write_text(INFEASIBLE_SIM)
+    rc = main(["sim", str(p), "--out", str(tmp_path / "out"), "--quiet", "--law", "python"])
+    table, err = capsys.readouterr()
+    assert rc == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    far, near = summary["far"]["di"], summary["near"]["di"]
+    # 3 m out at |u| <= 1: y within 0.5 is out of reach for the first steps (x = 3 - t^2 / 2
+    # at best), and the output is outside its bounds
+    assert far["statuses"].get("-3", 0) >= 10 and far["failed"]
+    assert any("left its bounds" in w for w in far["failures"])
+    assert not near["failed"] and "-3" not in near["statuses"]
+    assert sum(near["statuses"].values()) == near["samples"]
+    far_line = next(ln for ln in table.splitlines() if ln.startswith("far"))
+    assert "FAILED" in far_line and f"-3:{far['statuses']['-3']}" in far_line
