@@ -123,7 +123,7 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
             "nact": d.rows.m if s.general else d.nz,
             "nv": d.rows.G.shape[1] if s.general else d.nz,
             "setters": (["u_bounds"] + (["du_bounds"] if s.du_min is not None else [])
-                        + (["y_bounds"] if s.y_min is not None else [])
+                        + (["y_bounds"] if s.y_min is not None and s.y_soft is None else [])
                         + (["u_prev"] if s.general else [])),
         }
         if s.general:  # the QP's free moves (NZ without move blocking)

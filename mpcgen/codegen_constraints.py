@@ -85,7 +85,12 @@ def general_terms(data: LawData) -> tuple[str, list[str]]:
     lines = ["     u_min <= u_i <= u_max                            i = 0..N-1"]
     if s.du_min is not None:
         lines.append("     du_min <= u_i - u_{i-1} <= du_max                i = 0..N-1")
-    if s.y_min is not None:
+    if s.y_min is not None and s.y_soft is not None:
+        soft_out = [n for n, f in zip(s.labels["outputs"], s.y_soft) if f]
+        cost += f" + sum_i (rho s_i^2 + l1 s_i) over the soft outputs ({', '.join(soft_out)})"
+        lines.append(f"     y_min - s_i <= y_i <= y_max + s_i, s_i >= 0       i = 1..N "
+                     f"(soft: rho = {s.soft_weight:g}, l1 = {s.soft_l1:g}; the others hard)")
+    elif s.y_min is not None:
         lines.append("     y_min <= y_i <= y_max                            i = 1..N")
     for t, c in enumerate(s.constraints):
         what = f"soft, rho_{t} = {c.soft:g}" if c.soft is not None else "hard"
@@ -111,15 +116,15 @@ def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> s
     """``NAME.h`` of a general controller."""
     s, rows = data.spec, data.rows
     lab = s.labels
-    counts = [int(np.sum(rows.kind == k)) for k in range(4)]
+    counts = [int(np.sum(rows.kind == k)) for k in range(5)]
     summary = (f"{counts[0]} input, {counts[1]} rate, {counts[2]} output, "
-               f"{counts[3]} constraint-table rows")
+               f"{counts[3]} constraint-table rows" + (f", {counts[4]} slack signs" if counts[4] else ""))
     protos = []
     if s.du_min is not None:
         protos += ["", "/* Rate bounds: du_min[j] <= u_i[j] - u_{i-1}[j] <= du_max[j] (+-Inf: none). */",
                    f"int {s.name}_set_du_bounds({s.name}_workspace *ws, const mpcgen_real *du_min, "
                    "const mpcgen_real *du_max);"]
-    if s.y_min is not None:
+    if s.y_min is not None and s.y_soft is None:
         protos += ["", "/* Output bounds: y_min[j] <= y_i[j] <= y_max[j], i = 1..N (+-Inf: none). */",
                    f"int {s.name}_set_y_bounds({s.name}_workspace *ws, const mpcgen_real *y_min, "
                    "const mpcgen_real *y_max);"]
@@ -164,6 +169,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
     if tp is not None:  # the reference's columns by the tracking pass
         K = np.hstack([K[:, :nx], K[:, nx + nw:]])
     has_k0 = bool(np.any(data.g0 != 0))
+    l1 = rows.slack_linear if rows.slack_linear is not None else np.zeros(0)
+    has_l1 = bool(np.any(l1 != 0))
     nm = data.nz
     Gm = rows.G[:, :nm]
     W = Gm @ data.M_full[:nm, :nm]  # row r: (M G_r')' over the moves (M block diagonal)
@@ -191,13 +198,14 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         f"#define CTL_INF {'HUGE_VAL' if prec.name == 'double' else 'HUGE_VALF'}",
         f"#define CTL_GUARD {lit(s.input_guard)}",
         f"#define CTL_HAS_DU {int(s.du_min is not None)}",
-        f"#define CTL_HAS_Y {int(s.y_min is not None)}",
+        f"#define CTL_HAS_Y {int(s.y_min is not None and s.y_soft is None)}",
         f"#define CTL_ROW_DU {first[1]} /* first rate row */",
         f"#define CTL_ROW_Y {first[2]} /* first output row */",
         f"#define CTL_K0(i) {f'{p}_k0[i]' if has_k0 else 'CTL_ZERO'}",
         f"#define CTL_TRACK {int(tp is not None)} /* the reference's share by the tracking pass */",
         f"#define CTL_NT {tp.n if tp is not None else nx}",
         f"#define CTL_NB {s.n_moves} /* free moves per input */",
+        "#define CTL_SLACK_UNC(i) " + (f"({p}_slack_unc[i])" if has_l1 else "CTL_ZERO"),
         "#define CTL_MOVE_OF(i) " + ("(i) /* every move free */" if s.move_blocks is None else
                                      f"({p}_move_of[i]) /* the block of step i */"),
         f"#define CTL_XS_REALS {(s.N + 1) * nx if roll else 0} /* predicted states of the scan */",
@@ -231,6 +239,9 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         ]
     if has_k0:
         parts.append(f"{real} {p}_k0[{data.nz}] = {_vec(prec, data.g0)};")
+    if has_l1:
+        parts += ["/* each slack's unconstrained value -l1 / (2 rho) (exact L1 weights l1) */",
+                  f"{real} {p}_slack_unc[{l1.size}] = {_vec(prec, -l1 / (2 * rows.slack_weight))};"]
     if s.move_blocks is not None:
         of = [b for b, n in enumerate(s.move_blocks) for _ in range(n)]
         parts += ["/* move blocking: the free move (block) each step of the horizon holds */",

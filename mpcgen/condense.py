@@ -290,6 +290,7 @@ class ConstraintRows:
     comp: np.ndarray
     nxt: np.ndarray
     slack_weight: np.ndarray  # (n_slack,) ρ of each slack: Hessian entry 2ρ
+    slack_linear: np.ndarray | None = None  # (n_slack,) L1 weight of each slack: gradient entry
     step: np.ndarray | None = None  # (m,) the predicted state each row reads, -1: none
     Xc: np.ndarray | None = None  # (m, nx)
     U: np.ndarray | None = None  # (m, N·nu)
@@ -347,6 +348,9 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
                     e[nx + a] = 1.0
                 rows.append((D[a], None, e, 0.0, spec.du_min[a], spec.du_max[a], 1, a, (1, a), i,
                              None, D[a]))
+    n_slack = 0
+    weights, linear = [], []
+    soft_y = []  # slacks of the soft outputs, whose sign rows follow the tables
     if spec.y_min is not None:
         Yx, Yu, Yc = qp.output_prediction()  # with the feedthrough of a model with D
         for i in range(1, N + 1):
@@ -356,10 +360,22 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
                 direct = np.zeros(nzm)
                 if m_.D is not None:
                     direct = m_.D[j] @ sel(min(i, N - 1))
-                rows.append((Yu[r], None, e, -Yc[r], spec.y_min[j], spec.y_max[j], 2, j, (2, j), i,
-                             m_.C[j], direct))
-    n_slack = 0
-    weights = []
+                more = (i, m_.C[j], direct)
+                if spec.y_soft is None or not spec.y_soft[j]:
+                    rows.append((Yu[r], None, e, -Yc[r], spec.y_min[j], spec.y_max[j], 2, j, (2, j),
+                                 *more))
+                    continue
+                # a soft output: one slack s >= 0 per step moves both sides (rho s^2 + l1 s);
+                # the row keeps its kind (the setter of y bounds moves its sides)
+                s = n_slack
+                n_slack += 1
+                weights.append(spec.soft_weight)
+                linear.append(spec.soft_l1)
+                soft_y.append(s)
+                rows.append((Yu[r], (s, -1.0), e, -Yc[r], -np.inf, spec.y_max[j], 2, j, (2, j, 1),
+                             *more))
+                rows.append((Yu[r], (s, 1.0), e, -Yc[r], spec.y_min[j], np.inf, 2, j, (2, j, -1),
+                             *more))
     for t, c in enumerate(spec.constraints):
         for i in c.steps:
             P, Px, p0 = pred(i)
@@ -376,12 +392,16 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
                 s = n_slack
                 n_slack += 1
                 weights.append(c.soft)
+                linear.append(0.0)
                 if np.isfinite(c.ub[r]):
                     rows.append((Gm[r], (s, -1.0), e, off, -np.inf, c.ub[r], 3, r, key + (1,), i,
                                  *more))
                 if np.isfinite(c.lb[r]):
                     rows.append((Gm[r], (s, 1.0), e, off, c.lb[r], np.inf, 3, r, key + (-1,), i,
                                  *more))
+    for s in soft_y:  # s >= 0 (an L1 weight would otherwise pay a negative slack)
+        rows.append((np.zeros(nzm), (s, 1.0), np.zeros(nx + nu), 0.0, 0.0, np.inf, 4, s, (4, s), -1,
+                     None, np.zeros(nzm)))
     m = len(rows)
     G = np.zeros((m, nzm + n_slack))
     for k, row in enumerate(rows):
@@ -396,6 +416,7 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
         off=np.array([r[3] for r in rows], float), lo_base=np.array([r[4] for r in rows], float),
         hi_base=np.array([r[5] for r in rows], float), kind=np.array([r[6] for r in rows], int),
         comp=np.array([r[7] for r in rows], int), nxt=nxt, slack_weight=np.array(weights, float),
+        slack_linear=np.array(linear, float),
         step=np.array([-1 if r[10] is None else r[9] for r in rows], int).reshape(m),
         Xc=np.array([np.zeros(nx) if r[10] is None else r[10] for r in rows]).reshape(m, nx),
         U=np.array([r[11] for r in rows]).reshape(m, nzm),

@@ -11,6 +11,12 @@ from .config import Constraint
 from .config_readers import ConfigError, _check_keys, _integer, _matrix, _positive, _vector, _weight
 
 
+def _finite_nonneg(key: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+        raise ConfigError(key, v, "a finite number >= 0")
+    return float(v)
+
+
 def _bound_pair(key: str, t: dict, lo: str, hi: str, n: int):
     """Optional lower/upper bound vectors of length n: (None, None) when both are absent,
     else arrays with an absent side at -inf / +inf."""
@@ -34,6 +40,24 @@ def constraint_keys(key: str, t: dict, nx: int, nu: int, ny: int, N: int) -> dic
         out.update(y_min=y_min, y_max=y_max)
     if du_min is not None:
         out.update(du_min=du_min, du_max=du_max)
+    if "y_soft" in t:
+        v = t["y_soft"]
+        if y_min is None:
+            raise ConfigError(f"{key}.y_soft", v, "y_min or y_max beside it (the bounds made soft)")
+        if not isinstance(v, list) or len(v) != ny or not all(isinstance(e, bool) for e in v):
+            raise ConfigError(f"{key}.y_soft", v, f"a list of {ny} booleans (one per output)")
+        l1 = _finite_nonneg(f"{key}.soft_l1", t.get("soft_l1", 0.0))
+        rho = t.get("soft_weight", None)
+        if rho is None and l1 == 0:
+            raise ConfigError(f"{key}.soft_weight", None, "soft_weight or soft_l1 (or both) beside y_soft")
+        # the QP's Hessian needs a positive slack weight: an exact L1 penalty alone gets a
+        # quadratic one of 1e-6 of it
+        rho = _positive(f"{key}.soft_weight", rho) if rho is not None else 1e-6 * l1
+        out.update(y_soft=np.array(v, bool), soft_weight=float(rho), soft_l1=float(l1))
+    else:
+        for k in ("soft_weight", "soft_l1"):
+            if k in t:
+                raise ConfigError(f"{key}.{k}", t[k], "y_soft beside it (which outputs are soft)")
     if "Rd" in t:
         out["Rd"] = _weight(f"{key}.Rd", t["Rd"], nu, definite=False)
     tabs = t.get("constraint", [])

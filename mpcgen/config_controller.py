@@ -109,6 +109,8 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
                           '"speed" (output, rate and general constraints, Rd and move blocking use the dense form)')
     if extra and "qp_max_iter" not in t:
         m = sum(2 * c.Ax.shape[0] * len(c.steps) for c in extra.get("constraints", ()))
+        if extra.get("y_soft") is not None:  # a soft output's two rows and its slack's sign
+            m += 6 * N * int(np.sum(extra["y_soft"]))
         qp_max_iter = 4 * nu * (len(blocks) if blocks else N) + 2 * m + 10
     obs = None
     if "observer" in t:

@@ -380,6 +380,8 @@ class PythonLaw:
         lo, hi = np.array(np.ravel(lo), float), np.array(np.ravel(hi), float)
         if not np.all(lo <= hi) or (kind == "u" and not np.all(np.isfinite(lo) & np.isfinite(hi))):
             return BAD_INPUT
+        if kind == "y" and self.spec.y_soft is not None:  # soft outputs: no run-time setter
+            return BAD_INPUT
         if kind == "u":
             self.u_min, self.u_max = lo.copy(), hi.copy()
             self._lb, self._ub = np.tile(lo, self.spec.N), np.tile(hi, self.spec.N)
@@ -420,7 +422,7 @@ class PythonLaw:
     def _solve_general(self, x, w, ud):
         d, s, rows = self.data, self.spec, self.data.rows
         f = np.asarray(gradient_extended(d, x, w, ud, self.u_prev), dtype=float)
-        f = np.concatenate([f, np.zeros(rows.G.shape[1] - d.nz)])
+        f = np.concatenate([f, rows.slack_linear])  # the slacks' exact L1 weights
         e = rows.E @ np.concatenate([x, self.u_prev])
         lo, hi = self.lo_base + rows.off + e, self.hi_base + rows.off + e
         z = self._gqp.solve(f, lo, hi)

@@ -7,7 +7,8 @@
  * NAME_NX); its configuration, defined in NAME.c: CTL_FABS, CTL_ZERO, CTL_ONE, CTL_TOL,
  * CTL_INF, CTL_GUARD, CTL_HAS_DU, CTL_HAS_Y, CTL_ROW_DU, CTL_ROW_Y, CTL_K0(i), CTL_NB (the
  * free moves per input: N, or the blocks of a blocked controller), CTL_MOVE_OF(i) (the free
- * move that step i holds: i, or its block), and CTL_TRACK
+ * move that step i holds: i, or its block), CTL_SLACK_UNC(i) (slack i's unconstrained value,
+ * -l1 / (2 rho) of an exact L1 weight l1, else zero), and CTL_TRACK
  * (1: the reference's share of the plan by the tracking pass, over CTL_NT states, from the
  * data ctl_ta, ctl_tb, ctl_tk, ctl_th, ctl_tq, ctl_tn, ctl_kw1; 0: the dense K over w) and
  * CTL_XS_REALS (the solver's scratch for the predicted states, (N + 1) NX or 0).
@@ -402,7 +403,7 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
     }
     ctl_plan_unc(x, w, ud, ws->u_prev, CTL_WS_ZUNC(ws));
     for (i = CTL_NM; i < CTL_NV; ++i) {
-        CTL_WS_ZUNC(ws)[i] = CTL_ZERO; /* slacks */
+        CTL_WS_ZUNC(ws)[i] = CTL_SLACK_UNC(i - CTL_NM); /* slacks: -l1 / (2 rho) */
     }
     for (j = 0; j < CTL_NX; ++j) {
         q[j] = x[j];

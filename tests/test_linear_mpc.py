@@ -281,3 +281,72 @@ def test_sim_counts_statuses_and_fails_an_infeasible_flight(tmp_path, capsys):
     assert sum(near["statuses"].values()) == near["samples"]
     far_line = next(ln for ln in table.splitlines() if ln.startswith("far"))
     assert "FAILED" in far_line and f"-3:{far['statuses']['-3']}" in far_line
+
+
+@pytest.fixture(scope="module")
+def soft_outputs(tmp_path_factory):
+    y = {"y_min": [-0.5], "y_max": [0.6], "du_min": [-0.4], "du_max": [0.4]}
+    cfg = parse({"name": "so", "controllers": {
+        "l1": servo(y_soft=[True], soft_l1=1e3, soft_weight=1.0, **y),
+        "quad": servo(y_soft=[True], soft_weight=10.0, **y),
+    }})
+    return cfg, compile_config(cfg, tmp_path_factory.mktemp("so"))
+
+
+def test_exact_l1_soft_outputs_equal_the_hard_optimum_where_feasible(soft_outputs):
+    """With an L1 weight above the hard problem's multipliers the soft optimum is the hard
+    one (an exact penalty): the C's plan equals the hard sparse reference's to 1e-9 on every
+    feasible instant, and the soft one's (with its slacks) everywhere, solving (status 0/1)
+    where the hard problem has no solution. (The Python reference's OSQP polish misses the
+    optimum on some of these instances by up to 0.3: it is not the reference here.)"""
+    cfg, mod = soft_outputs
+    ctl, law = c_controllers(mod, cfg)["l1"], python_laws(cfg)["l1"]
+    hard = problem_of(law)
+    hard.y_soft = None
+    soft = problem_of(law)
+    rng = np.random.default_rng(5)
+    worst, feasible, infeasible, active = 0.0, 0, 0, 0
+    for k in range(120):
+        x = rng.normal(size=2) * (0.3 if k % 4 else 1.5)
+        w = np.full(12, rng.uniform(-1.5, 1.5))
+        ref = sparse_mpc.solve(hard, x, w, [0.0], ctl.u_prev.copy())
+        ref_soft = sparse_mpc.solve(soft, x, w, [0.0], ctl.u_prev.copy())
+        u, st = ctl.solve(x, w, [0.0])
+        assert st in (0, 1), f"step {k}: status {st}"
+        worst = max(worst, rel_err(ctl.plan, ref_soft))
+        if ref is None:
+            infeasible += 1
+        else:
+            feasible += 1
+            active += st == 1
+            worst = max(worst, rel_err(ctl.plan, ref))
+    assert worst <= TOL, f"soft L1 optimum differs from the hard one by {worst:.3g}"
+    assert feasible >= 40 and infeasible >= 5 and active >= 20, (feasible, infeasible, active)
+
+
+def test_quadratic_soft_outputs_are_the_independent_soft_qp(soft_outputs):
+    cfg, mod = soft_outputs
+    ctl, law = c_controllers(mod, cfg)["quad"], python_laws(cfg)["quad"]
+    prob = problem_of(law)
+    rng = np.random.default_rng(6)
+    worst = 0.0
+    for _ in range(60):
+        x = rng.normal(size=2)
+        w = np.full(12, rng.uniform(-1.5, 1.5))
+        ref = sparse_mpc.solve(prob, x, w, [0.0], ctl.u_prev.copy())
+        u, st = ctl.solve(x, w, [0.0])
+        assert st in (0, 1)
+        worst = max(worst, rel_err(ctl.plan, ref))
+    assert worst <= TOL, worst
+
+
+@pytest.mark.parametrize("extra, needle", [
+    ({"y_soft": [True]}, "y_min or y_max"),
+    ({"y_min": [-1.0], "y_soft": [True]}, "soft_weight or soft_l1"),
+    ({"y_min": [-1.0], "y_soft": [1], "soft_l1": 1.0}, "booleans"),
+    ({"soft_l1": 1.0}, "y_soft beside it"),
+    ({"y_min": [-1.0], "y_soft": [True], "soft_l1": -1.0}, "soft_l1"),
+])
+def test_bad_soft_output_keys_name_the_key(extra, needle):
+    with pytest.raises(ConfigError, match=needle):
+        parse({"name": "b", "controllers": {"c": servo(**extra)}})
