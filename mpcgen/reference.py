@@ -17,7 +17,6 @@ import scipy.linalg
 import scipy.optimize
 import scipy.sparse as sp
 
-
 # n^2 k above which solve_refined forms its residual in double: the extended-precision
 # product runs without BLAS (about 1e8 products a second), so a QP of 1000 moves with 1000
 # parameters would spend tens of seconds there; this keeps it for every QP of up to 120

@@ -46,8 +46,8 @@ def solve(p: Problem, x0, w, ud, u_prev) -> np.ndarray | None:
     soft = np.zeros(ny, bool) if p.y_soft is None else np.asarray(p.y_soft, bool)
     ns = int(soft.sum()) * N if p.y_min is not None else 0
     n = N * nx + N * nu + ns
-    X = lambda i: slice((i - 1) * nx, i * nx)  # noqa: E731  x_i, i = 1..N
-    U = lambda i: slice(N * nx + i * nu, N * nx + (i + 1) * nu)  # noqa: E731
+    X = lambda i: slice((i - 1) * nx, i * nx)
+    U = lambda i: slice(N * nx + i * nu, N * nx + (i + 1) * nu)
     Pm = np.zeros((n, n))
     q = np.zeros(n)
     w = np.asarray(w).reshape(N, ny)

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 import sparse_mpc
+
 from mpcgen.config import ConfigError, parse
 from mpcgen.laws import law_data, python_laws
 from mpcgen.runtime import c_controllers, compile_config
