@@ -1,4 +1,4 @@
-"""Linear MPC as its users know it (issue 25): large horizons, control horizon and move
+"""Linear MPC as its users know it: large horizons, control horizon and move
 blocking, observers with constraints, soft outputs, infeasibility.
 
 Every plan of the generated C is compared with an independent computation: the problem in
@@ -145,7 +145,7 @@ def test_size_bounds_accept_nz_1000_and_n_500():
 @pytest.mark.slow
 @pytest.mark.parametrize("n, N", [(2, 100), (4, 50)])
 def test_long_horizons_build_and_equal_the_independent_qp(n, N, tmp_path):
-    """N = 100 with two inputs and N = 50 with four (refused before issue 25): the C's plans
+    """N = 100 with two inputs and N = 50 with four: the C's plans
     equal the sparse reference's, input bounds active on most steps."""
     cfg = parse({"name": f"m{n}", "controllers": {"c": masses_controller(n, N, y_min=[-0.9] * n,
                                                                           y_max=[0.9] * n)}})
