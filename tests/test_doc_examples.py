@@ -3,7 +3,8 @@
 Python examples run in a fresh interpreter in the repository (the folder their paths are
 relative to). A C example with ``main`` is compiled against the shipped generated sources
 and run; a fragment (``NAME`` standing for a controller) is compiled inside a function of a
-program that declares the arrays it uses, with NAME read as the shipped ``xy`` controller.
+program that declares the arrays it uses, with NAME read as the shipped ``xy`` controller, and
+run (compiled only when it loops forever on the caller's own functions).
 """
 
 from __future__ import annotations
@@ -73,14 +74,24 @@ def test_c_example_compiles_and_runs(where, code, tmp_path):
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.skip("no C compiler")
+    # a fragment that loops forever on the caller's hooks (wait_tick(), read_sensors(), ...)
+    # is compiled, not run: its calls of mpcgen's API are type-checked
+    loop = "for (;;)" in code
     if "int main" not in code:
         body = code.replace("P_", "XY_").replace("NAME", "xy")
-        code = FRAGMENT % body
+        includes = "".join(ln + "\n" for ln in body.splitlines() if ln.startswith("#include"))
+        body = "\n".join(ln for ln in body.splitlines() if not ln.startswith("#include"))
+        code = includes + FRAGMENT % body
     src = tmp_path / "example.c"
     src.write_text(code)
     sources = [str(p) for p in sorted(GENERATED.glob("*.c"))]
-    r = subprocess.run([cc, "-std=c99", "-O1", "-w", "-I", str(GENERATED), str(src), *sources,
-                        "-lm", "-o", str(tmp_path / "a.out")], capture_output=True, text=True)
+    flags = ["-c", "-Wno-implicit-function-declaration"] if loop else []
+    out = tmp_path / ("example.o" if loop else "a.out")
+    r = subprocess.run([cc, "-std=c99", "-O1", "-w", *flags, "-I", str(GENERATED), str(src),
+                        *([] if loop else [*sources, "-lm"]), "-o", str(out)],
+                       capture_output=True, text=True)
     assert r.returncode == 0, f"{where} does not compile:\n{r.stderr[-3000:]}\n{code}"
+    if loop:
+        return
     run = subprocess.run([str(tmp_path / "a.out")], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, f"{where} exits {run.returncode}: {run.stdout}{run.stderr}"
