@@ -94,7 +94,7 @@ typedef struct {{
 typedef struct {{
     {alt}_workspace alt; {pos}_workspace pos; {att}_workspace att;
     long release[6]; int misses[6]; int dropped[6]; int holds; int lat_lag; mpcgen_real U1;
-    int skip[3];
+    int skip[3]; int policy;
     {p}_flight_output out;
     ...;
 }} {p}_flight_workspace;

@@ -505,10 +505,10 @@ static int fl_late(fl_workspace *ws, int loop, int iterations)
         return 0;
     }
     ws->misses[loop] += 1;
-    if (FC_POLICY == 2) { /* "count" */
+    if (ws->policy == 2) { /* "count" */
         return 0;
     }
-    if (FC_POLICY == 1) { /* "hold" */
+    if (ws->policy == 1) { /* "hold" */
         return -1;
     }
     delay = (long)FC_CEIL_D(target_us * 1e-6 / FL_DT - 1e-9);
@@ -554,6 +554,7 @@ void fl_reset(fl_workspace *ws, const fl_measurements *m, long first_tick)
         ws->out.status[i] = 0;
     }
     ws->last_tick = first_tick;
+    ws->policy = FC_POLICY;
     ws->U1 = fl_clip(alt_u_ref[0], ws->alt.u_min[0], ws->alt.u_max[0]);
     ws->tilt[0] = m->attitude[0];
     ws->tilt[1] = m->attitude[1];

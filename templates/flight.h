@@ -147,6 +147,8 @@ ${observer_fields}
     int skip[3];
     int moves_skipped[3];
     int solved[3];
+    int policy;              /* deadline policy: 0 late, 1 hold, 2 count; "${policy}" after
+                                reset, the caller may change it */
     int misses[${P}_FLIGHT_NLOOPS]; /* deadline misses */
     int dropped[${P}_FLIGHT_NLOOPS]; /* commands dropped */
     int status[${P}_FLIGHT_NLOOPS];

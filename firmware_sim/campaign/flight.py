@@ -66,7 +66,9 @@ def fly_flight(spec: CampaignSpec, index: int, controller: str, make_controller=
     """Fly flight ``index`` with ``controller``; returns its row and log (None on error).
     Never raises for a failing flight: the exception becomes the row's status.
     ``make_controller(cfg, name, scenario, laws)`` builds the flight controller (default:
-    :func:`firmware_sim.run.make_controller`)."""
+    :func:`firmware_sim.run.make_controller`, the MPC as the generated flight C under
+    ``spec.stack = "c"``; a caller's builder gets the laws of ``spec.law``)."""
+    custom = make_controller is not None  # a caller's (cfg, name, scenario, laws) builder
     if make_controller is None:
         from ..run import make_controller
 
@@ -78,7 +80,7 @@ def fly_flight(spec: CampaignSpec, index: int, controller: str, make_controller=
         params = {v.name: row[v.name] for v in spec.vary}
         pcfg = plant_config(spec, cfg, params)
         sc = flight_scenario(spec, cfg, params)
-        if controller == "mpc" and spec.stack == "c":  # the generated flight C, nominal model
+        if controller == "mpc" and spec.stack == "c" and not custom:  # the flight C, nominal model
             ctl = make_controller(cfg, controller, sc, stack="c",
                                   module=compiled(cfg, "c", spec.c_module))
         else:

@@ -68,6 +68,7 @@ class CFlightStack:
         self.has_reference = hasattr(scenario, "reference")
         self.scale = cfg.target.scale
         self.pwm_out = np.zeros(4)
+        self.policy: int | None = None  # set_timing's, else the generated default
         self._skips: dict[int, tuple[int, int]] = {}  # MPC j -> (first solve, count)
 
     def skip_solves(self, controller: str, first: int, count: int) -> None:
@@ -78,11 +79,13 @@ class CFlightStack:
         self._skips[names.index(controller)] = (int(first), int(count))
 
     def set_timing(self, policy: str, scale: float) -> None:
-        """The flight C's deadline policy is compiled in (``sim.deadline_policy``)."""
-        if policy != self.cfg.sim.deadline_policy:
-            raise ValueError(f"the flight C was generated with sim.deadline_policy = "
-                             f"{self.cfg.sim.deadline_policy!r}, not {policy!r}: generate it again")
-        self.scale = float(scale)
+        """The deadline policy of this flight (``ws->policy`` after each reset; the generated
+        default is ``sim.deadline_policy``) and the target's time scale."""
+        from mpcgen.flight_design import POLICIES
+
+        if policy not in POLICIES:
+            raise ValueError(f"deadline policy: got {policy!r}, expected one of {POLICIES}")
+        self.policy, self.scale = POLICIES.index(policy), float(scale)
 
     def tick(self, t: float) -> int:
         """The base tick a time ``t`` (s) falls in."""
@@ -127,6 +130,8 @@ class CFlightStack:
         """Start a flight from the measurements ``meas``."""
         self._measure(meas)
         self._reset(self.ws, self.m, 0)
+        if self.policy is not None:
+            self.ws.policy = self.policy
         self.pwm_out = np.array(list(self.ws.out.pwm), float)
 
     def due(self, t: float) -> bool:
@@ -210,7 +215,15 @@ class PilFlightStack(CFlightStack):
         self.trace: list = []  # per step: (loops ran, QP iterations of the three MPCs)
 
     def skip_solves(self, controller: str, first: int, count: int) -> None:
+        """Not on the target: the PIL driver has no skip command."""
         raise NotImplementedError("the PIL driver has no skip command")
+
+    def set_timing(self, policy: str, scale: float) -> None:
+        """The PIL driver flies the generated default policy (``sim.deadline_policy``) only."""
+        if policy != self.cfg.sim.deadline_policy:
+            raise ValueError(f"the PIL driver flies sim.deadline_policy = "
+                             f"{self.cfg.sim.deadline_policy!r}, not {policy!r}")
+        self.scale = float(scale)
 
     @staticmethod
     def _fmt(v) -> str:

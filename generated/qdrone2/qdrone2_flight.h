@@ -152,6 +152,8 @@ typedef struct {
     int skip[3];
     int moves_skipped[3];
     int solved[3];
+    int policy;              /* deadline policy: 0 late, 1 hold, 2 count; "late" after
+                                reset, the caller may change it */
     int misses[QDRONE2_FLIGHT_NLOOPS]; /* deadline misses */
     int dropped[QDRONE2_FLIGHT_NLOOPS]; /* commands dropped */
     int status[QDRONE2_FLIGHT_NLOOPS];
