@@ -17,7 +17,7 @@ sequence (same seed), so the comparison is fair. ``"table5"`` uses each controll
 
 The two rows differ only because the paper's two flights were two experiments with the blower
 switched by hand; nothing about a controller sets them. A baseline the paper did not fly
-(``se3``) gets the row of the paper's baseline flight, the PIV's: the same gust as the other
+(``se3``, ``px4``) gets the row of the paper's baseline flight, the PIV's: the same gust as the other
 baselines, and the longer of the two (it starts 2.6 s earlier), so no baseline is given an
 easier gust than the one the MPC is compared against in the paper.
 """
@@ -31,7 +31,7 @@ import numpy as np
 from mpcgen.config import SimSettings
 
 TABLE5 = {"piv": (7.005, 22.965), "mpc": (9.645, 23.0)}
-TABLE5_ROW = {"mpc": "mpc", "piv": "piv", "se3": "piv"}  # controller kind -> its Table 5 row
+TABLE5_ROW = {"mpc": "mpc", "piv": "piv", "se3": "piv", "px4": "piv"}  # controller kind -> its Table 5 row
 COMMON = (7.005, 23.0)
 
 

@@ -22,7 +22,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
-COLORS = {"mpc": "tab:blue", "piv": "tab:red", "piv_stock": "tab:green", "se3": "tab:purple"}
+COLORS = {"mpc": "tab:blue", "piv": "tab:red", "piv_stock": "tab:green", "se3": "tab:purple",
+          "se3i": "tab:pink", "px4": "tab:orange"}
 STATUS_NAMES = {0: "solved", 1: "bounds active", 2: "iteration cap", 3: "out of bounds",
                 -1: "bad input", -2: "numerical error"}
 DPI = 100

@@ -21,10 +21,11 @@ from .flight.stack import FlightStack
 from .harness import WORLD, FlightLog, World, fly
 from .metrics import host_timing, summarize
 from .piv import PIV
-from .scenarios import NAMES as SCENARIOS, scenario as make_scenario
-from .se3 import SE3
+from .px4 import PX4
+from .scenarios import AGGRESSIVE, ALL as SCENARIOS, NAMES as PAPER, scenario as make_scenario
+from .se3 import KI_SE3I, SE3
 
-CONTROLLERS = ("mpc", "piv", "piv_stock", "se3")
+CONTROLLERS = ("mpc", "piv", "piv_stock", "se3", "se3i", "px4")
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
 
 
@@ -59,8 +60,9 @@ def flight_module(cfg: Config, build_dir=None):
 
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
                     build_dir=None, record: bool = False, stack: str = "python", module=None):
-    """The flight controller ``name`` (mpc, piv, piv_stock, se3) for scenario ``sc``; ``record``
-    keeps the MPC's solve instances (:class:`~firmware_sim.flight.stack.FlightStack`).
+    """The flight controller ``name`` (mpc, piv, piv_stock, se3, se3i: SE(3) with integral
+    action, px4: :mod:`firmware_sim.px4`) for scenario ``sc``; ``record`` keeps the MPC's solve
+    instances (:class:`~firmware_sim.flight.stack.FlightStack`).
 
     ``stack``: the MPC cascade as the Python :class:`~firmware_sim.flight.stack.FlightStack`
     around ``law`` (``"python"``) or as the generated flight C (``"c"``,
@@ -80,6 +82,10 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
         return PIV(cfg, sc, "stock")
     if name == "se3":
         return SE3(cfg, sc)
+    if name == "se3i":
+        return SE3(cfg, sc, integral=KI_SE3I, name="se3i")
+    if name == "px4":
+        return PX4(cfg, sc)
     raise ValueError(f"unknown controller {name!r}, expected one of {CONTROLLERS}")
 
 
@@ -137,7 +143,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the arguments of ``mpcgen sim``."""
     parser.add_argument("config", help="configuration file (config.toml)")
     parser.add_argument("--scenario", default="all",
-                        help=f"scenario name or all: the quadrotor's {', '.join(SCENARIOS)}; for "
+                        help=f"scenario name, all (the paper's {', '.join(PAPER)}) or aggressive "
+                        f"({', '.join(AGGRESSIVE)}) for the quadrotor; for "
                         "any other config the names of its [[sim.scenario]] tables")
     parser.add_argument("--controller", default="all",
                         help=f"the quadrotor's {', '.join(CONTROLLERS)}, or for any other config one "
@@ -168,11 +175,11 @@ def main(args: argparse.Namespace) -> int:
     if not is_quadrotor(cfg):  # any other config: each controller against its own model
         from .generic import main as generic_main
         return generic_main(cfg, args)
-    for key, v, known in (("--scenario", args.scenario, SCENARIOS),
+    for key, v, known in (("--scenario", args.scenario, (*SCENARIOS, "aggressive")),
                           ("--controller", args.controller, CONTROLLERS)):
         if v != "all" and v not in known:
             raise ConfigError(key, v, f"one of {list(known)} or all (the quadrotor's)")
-    scen = SCENARIOS if args.scenario == "all" else (args.scenario,)
+    scen = {"all": PAPER, "aggressive": AGGRESSIVE}.get(args.scenario, (args.scenario,))
     ctls = CONTROLLERS if args.controller == "all" else (args.controller,)
     quiet = bool(getattr(args, "quiet", False))
     law = getattr(args, "law", "c")

@@ -26,6 +26,13 @@ reference velocity (a known term of the vehicle's model, as the MPC's models may
 ``F`` is limited to a tilt of ``tilt_max`` from e3 (the horizontal part is scaled down, the
 vertical part kept) and ``U1 = F . R e3``, clipped to ``[0, 4 vehicle.thrust_max]``.
 
+With ``integral`` (``Ki`` s^-3, default 0: Lee et al. have none; controller ``se3i`` flies
+:data:`KI_SE3I`), ``F`` gains ``- m Ki int(e_x) dt``, the integral limited so that
+``Ki |int e_x|`` stays within ``integral_limit`` (m/s^2, default 2: 3 N on the QDrone, above
+the 2.5 N gust) and held (not grown) on a tick whose tilt or thrust limit binds
+(conditional integration, the usual anti-windup). A loop tick whose tilt or thrust limit binds
+reports status 1 (as an MPC solve with a bound active), else 0.
+
 Attitude: ``b3d = F / |F|``, ``b1d`` from the reference yaw (0) projected onto the plane normal
 to ``b3d``; ``Rd = [b2d x b3d, b3d x b1c / |.|, b3d]``. Errors on SO(3)::
 
@@ -65,6 +72,7 @@ from .sensors import _ticks
 
 E3 = np.array([0.0, 0.0, 1.0])
 TILT_MAX = math.radians(45.0)  # same limit as the PIV's angle saturation
+KI_SE3I = 10.0  # s^-3, the integral gain of controller se3i (tools/tune_se3.py --integral)
 FF_STEP = 0.01  # s, central-difference step of the reference attitude (angular feed-forward)
 
 
@@ -128,7 +136,8 @@ class SE3(Stepper):
 
     def __init__(self, cfg: Config, scenario: Scenario, gains: Gains | None = None,
                  rate: float | None = None, drag_ff: bool = True, angular_ff: bool = True,
-                 align: bool = True, rate_max: float = RATE_MAX, name: str = "se3"):
+                 align: bool = True, rate_max: float = RATE_MAX, name: str = "se3",
+                 integral: float = 0.0, integral_limit: float = 2.0):
         self.name = name
         self.cfg, self.scenario = cfg, scenario
         self.gains = gains if gains is not None else Gains()
@@ -144,6 +153,9 @@ class SE3(Stepper):
         self.age_v = (self.age_x + 1.0 / (2 * math.pi * sim.velocity_filter_hz) + half
                       if align else 0.0)
         self.U1_max = 4.0 * v.thrust_max
+        self.ki, self.i_max = float(integral), float(integral_limit)
+        self.e_int = np.zeros(3)
+        self.limited = False
         G = self.gains
         self.kx, self.kv = self.m * G.Kx, self.m * G.Kv
         self.kR, self.kW = self.J * G.KR, self.J * G.KW
@@ -158,6 +170,8 @@ class SE3(Stepper):
         """Start a flight from the measurements ``meas`` (hover command until the first loop runs)."""
         self._start(meas)
         self._U = np.array([self.m * self.g, 0.0, 0.0, 0.0])
+        self.e_int = np.zeros(3)
+        self.limited = False
 
     def _reference_attitude(self, t: float):
         """``(W_d, dW_d)`` of the attitude the reference alone asks for, at time ``t``."""
@@ -178,12 +192,18 @@ class SE3(Stepper):
         ref = self.scenario.reference(np.array([t - self.age_x, t - self.age_v, t]))
         p_r, v_r = ref[0][0], ref[1][1]  # at the times the measurements describe
         v_f, a_f = ref[1][2], ref[2][2]  # feed-forward at the loop's time
-        F = (-self.kx * (pos - p_r) - self.kv * (vel - v_r) + self.m * (self.g * E3 + a_f)
-             + self.D * v_f)
-        F = limit_tilt(F, TILT_MAX)
+        e_x = pos - p_r
+        if self.ki > 0.0 and not self.limited:  # conditional integration
+            lim = self.i_max / self.ki
+            self.e_int = np.clip(self.e_int + e_x * self.dt, -lim, lim)
+        F0 = (-self.kx * e_x - self.kv * (vel - v_r) + self.m * (self.g * E3 + a_f)
+              + self.D * v_f - self.m * self.ki * self.e_int)
+        F = limit_tilt(F0, TILT_MAX)
         R = rotation_zyx(att[0], att[1], yaw)
         Rd = desired_attitude(F, 0.0)
-        U1 = min(max(float(F @ R[:, 2]), 0.0), self.U1_max)
+        U1_raw = float(F @ R[:, 2])
+        U1 = min(max(U1_raw, 0.0), self.U1_max)
+        self.limited = bool(np.any(np.abs(F - F0) > 1e-9) or U1 != U1_raw)
         W = np.asarray(rates, float)
         RtRd = R.T @ Rd
         if self.angular_ff:
@@ -205,7 +225,8 @@ class SE3(Stepper):
 
     def _compute(self, tick: int, t: float):
         s = self.meas
-        return self.control(t, s.position, s.velocity, s.attitude, s.yaw, s.rates), 0, None
+        U = self.control(t, s.position, s.velocity, s.attitude, s.yaw, s.rates)
+        return U, int(self.limited), None
 
     def _apply(self, U) -> None:
         self._U = U

@@ -25,8 +25,9 @@ from .table import RESULTS, cell
 
 CONTROLLER_CHOICES = {
     "mpc": ("mpc",), "piv": ("piv",), "piv_stock": ("piv_stock",), "se3": ("se3",),
+    "se3i": ("se3i",), "px4": ("px4",),
     "both": ("mpc", "piv_stock"),  # the MPC and the PIV baseline that flies (piv_stock)
-    "all": ("mpc", "piv", "piv_stock", "se3"),
+    "all": ("mpc", "piv", "piv_stock", "se3", "se3i", "px4"),
 }
 
 
