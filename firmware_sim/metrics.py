@@ -105,3 +105,44 @@ def at_clip(pwm: np.ndarray, clip: float) -> np.ndarray:
 def deadline_misses(log: FlightLog) -> int:
     """The deadline misses of every loop of a flight."""
     return int(sum(lp["deadline_misses"] for lp in log.loops.values()))
+
+
+# the loops whose status 1 means a tilt or thrust limit binds, by controller
+LIMIT_LOOPS = {"mpc": ("altitude", "xy"), "px4": ("px4_pos",), "se3": ("se3",), "se3i": ("se3i",)}
+MPC_LOOPS = ("altitude", "xy", "attitude")
+GROUND_M = 0.01  # a flight whose vehicle gets this close to the floor counts as crashed
+
+
+def tilt_deg(log: FlightLog) -> np.ndarray:
+    """The vehicle's total tilt (angle of its body z axis from the vertical), deg."""
+    C = log.columns
+    return np.degrees(np.arccos(np.clip(np.cos(C["phi"]) * np.cos(C["theta"]), -1.0, 1.0)))
+
+
+def limit_summary(log: FlightLog) -> dict:
+    """A flight near the limits, in numbers: ``rmse`` (3-D, m), ``worst_m`` (largest 3-D
+    deviation), ``at_limits`` (fraction of the samples with a tilt or thrust limit active in
+    the controller: a status 1 in :data:`LIMIT_LOOPS`), ``pwm_clip`` (fraction with a motor's
+    PWM at its clip), ``max_tilt_deg``, ``crashed`` (a ground contact, or below
+    :data:`GROUND_M`) and ``bounds_held`` (the MPC: no solve with a status outside 0-2, i.e.
+    every command within its bounds; None for other controllers)."""
+    C = log.columns
+    pos = np.column_stack([C["x"], C["y"], C["z"]])
+    finite = bool(np.all(np.isfinite(pos)))
+    dev = deviation(log)
+    loops = LIMIT_LOOPS.get(log.controller, ())
+    cols = [np.asarray(C[f"status_{n}"]) == 1 for n in loops if f"status_{n}" in C]
+    at = np.any(cols, axis=0) if cols else np.zeros(log.samples, bool)
+    held = None
+    if log.controller == "mpc":
+        held = all(int(k) in (0, 1, 2) for n in MPC_LOOPS if n in log.loops
+                   for k in log.loops[n]["statuses"])
+    return {
+        "rmse": float(np.sqrt(np.mean(dev**2))) if finite else float("inf"),
+        "worst_m": float(np.max(dev)) if finite else float("inf"),
+        "at_limits": float(np.mean(at)),
+        "pwm_clip": float(np.mean(np.any(at_clip(pwm(log), log.pwm_max), axis=1))),
+        "max_tilt_deg": float(np.nanmax(tilt_deg(log))),
+        "crashed": bool(log.crashed or not finite or np.nanmin(C["z"]) < GROUND_M),
+        "bounds_held": held,
+    }

@@ -42,7 +42,6 @@ The flight starts hovering at ``reference(0)`` position, at rest.
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np

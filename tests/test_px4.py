@@ -8,8 +8,17 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from firmware_sim.harness import fly
-from firmware_sim.px4 import (PX4, Params, PositionControl, RateControl, attitude_error,
-                              attitude_from_body_z, constrain_xy, limit_tilt, quat_from_dcm)
+from firmware_sim.px4 import (
+    PX4,
+    Params,
+    PositionControl,
+    RateControl,
+    attitude_error,
+    attitude_from_body_z,
+    constrain_xy,
+    limit_tilt,
+    quat_from_dcm,
+)
 from firmware_sim.scenarios import scenario
 
 

@@ -98,7 +98,7 @@ def test_minimum_snap_path_has_less_snap_than_any_admissible_perturbation(sim):
     base = snap_cost(0.0)
     rng = np.random.default_rng(0)
     seg = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(knots) - 2)
-    a, b = knots[seg], knots[seg + 1]
+
     for _ in range(5):
         c = rng.normal(size=(len(knots) - 1, 3)) * 1e-2
         # bump (t - a)^4 (b - t)^4 per segment, its 4th derivative by numpy's polynomials

@@ -186,3 +186,23 @@ def test_se3_flies_the_fault_catalogue_holding_through_skipped_solves(cfg):
         assert np.all(u == u[0])  # the command before the skip holds
         assert np.ptp(np.asarray(C[k])[held[0] - 10: held[0]]) > 0  # it moves otherwise
     assert np.isclose(inj.end - inj.onset, 0.05, atol=0.0051)
+
+
+def test_integral_action_accumulates_the_position_error_and_stops_at_its_limit(cfg):
+    # at hover attitude with a constant 1 cm x error: F_x changes by m Ki e dt per loop tick
+    sc = scenario("wind", cfg.sim, 1.0)
+    ctl = SE3(cfg, sc, integral=10.0, integral_limit=0.5, angular_ff=False, align=False)
+    p_r = sc.reference(0.0)[0]
+    pos = p_r + np.array([0.01, 0.0, 0.0])
+    m = cfg.vehicle.mass
+    ctl.control(0.0, pos, np.zeros(3), np.zeros(2), 0.0, np.zeros(3))
+    e1 = ctl.e_int.copy()
+    ctl.control(0.0, pos, np.zeros(3), np.zeros(2), 0.0, np.zeros(3))
+    assert np.allclose(ctl.e_int - e1, [0.01 * ctl.dt, 0.0, 0.0], atol=1e-15)
+    for _ in range(20000):
+        ctl.control(0.0, pos, np.zeros(3), np.zeros(2), 0.0, np.zeros(3))
+    # Ki |int e| capped at integral_limit: the integral's force is at most m * 0.5 N
+    assert np.isclose(10.0 * ctl.e_int[0], 0.5) and m * 10.0 * ctl.e_int[0] <= m * 0.5 + 1e-12
+    plain = SE3(cfg, sc)
+    plain.control(0.0, pos, np.zeros(3), np.zeros(2), 0.0, np.zeros(3))
+    assert np.all(plain.e_int == 0.0)

@@ -4,29 +4,32 @@
 Start: PX4's default parameters (:data:`firmware_sim.px4.PX4_DEFAULTS`). Stages, each at the
 best of the previous ones:
 
-1. inner loops: the rate PID scaled as a whole (P, I, D of roll and pitch) x the attitude P
-   of roll and pitch;
+1. inner loops: the rate PID scaled as a whole (P, I, D of roll and pitch) together with the
+   attitude P of roll and pitch (:data:`INNER`, one diagonal: the inner loops stiffened
+   together, the attitude loop staying about 6x slower than the rate loop);
 2. position and velocity P (``MPC_XY_P`` x ``MPC_XY_VEL_P_ACC``);
-3. velocity I and D (``MPC_XY_VEL_I_ACC`` x ``MPC_XY_VEL_D_ACC``);
+3. velocity I (``MPC_XY_VEL_I_ACC``; D stays PX4's 0.2);
 4. the vertical gains (``MPC_Z_P``, ``MPC_Z_VEL_P_ACC``) together;
 5. (``se3i``) the SE(3) integral gain ``Ki`` at the SE(3) defaults.
 
 Every set flies a mix of the gentle and the aggressive scenarios (:data:`MIX`: the first 10 s
-of the helix, whose start at rest behind a moving reference is the hardest part, 8 s of the
-lemniscate, the wind hover to the gust's plateau (24 s), the first 14 s of the fast
-figure-eight (ramp and a lap), the whole step-climb and minimum-snap path; seed 0 by default)
-and the four robustness corners of ``tools/tune_se3.py`` (plant mass x0.8 / x1.2, inertia
-x0.7 / x1.3, the controller nominal, the first 4 s of the helix). The durations are cut so a
-sweep runs in about 15 minutes on two cores; the results fly the full scenarios. Criterion (that of ``tune_se3.py``): a set
-that crashes in a corner is out; a set's score is its worst ratio, over the scenarios, of its
-3-D RMSE to the best surviving set's of the stage; lowest wins. ``--check-seeds`` re-ranks the
+of the helix, whose start at rest behind a moving reference is the hardest part, 6 s of the
+lemniscate, the wind hover into the gust (16 s: 9 s of gust), the first 10 s of the fast
+figure-eight (its ramp and the fastest half lap), the whole step-climb and minimum-snap path;
+seed 0 by default) and two robustness corners of ``tools/tune_se3.py`` (plant mass x0.8 with
+inertia x1.3, mass x1.2 with inertia x0.7: the extreme ratios of inertia to mass; the
+controller nominal, the first 4 s of the helix). The durations and grids are cut so that a
+sweep runs in about 20 minutes on two free cores; the results fly the full scenarios.
+Criterion (that of ``tune_se3.py``): a set that crashes in a corner is out; a set's score is
+its worst ratio, over the scenarios, of its 3-D RMSE to the best surviving set's of the stage;
+lowest wins. ``--check-seeds`` re-ranks the
 best sets of the last PX4 stage on more seeds.
 
     PYTHONPATH=. python tools/tune_px4.py config.toml [--workers 2] [--out out/tune_px4]
 
 writes ``tune_px4.md`` and ``tune_px4.json`` to ``--out``; ``--ablate`` adds flights of the
-chosen set without the state prediction and without the velocity / acceleration feed-forward,
-and at other loop rates.
+chosen set without the state prediction, without the acceleration feed-forward, and with
+the attitude and rate loop at 200 Hz.
 """
 
 from __future__ import annotations
@@ -49,18 +52,16 @@ from firmware_sim.scenarios import scenario as make_scenario
 from firmware_sim.se3 import SE3
 from mpcgen.config import ConfigError, load
 
-MIX = {"helix": 10.0, "lemniscate": 8.0, "wind": 24.0, "figure8_fast": 14.0,
+MIX = {"helix": 10.0, "lemniscate": 6.0, "wind": 16.0, "figure8_fast": 10.0,
        "step_climb": None, "minsnap_gates": None}  # scenario: duration (None: all of it)
-CORNERS = tuple((m, j) for m in (0.8, 1.2) for j in (0.7, 1.3))  # (mass, inertia) factors
+CORNERS = ((0.8, 1.3), (1.2, 0.7))  # (mass, inertia) factors: the two extreme ratios
 CORNER_S = 4.0
-RATE_SCALE = (1.0, 1.5, 2.0)
-ATT_P = (6.5, 9.0, 12.0)
+INNER = ((1.0, 6.5), (1.5, 9.0), (2.0, 12.0))  # (rate PID scale, attitude P): one diagonal
 XY_P = (0.95, 1.5, 2.5)
 XY_VEL_P = (1.8, 3.0, 4.5)
 XY_VEL_I = (0.4, 1.5, 4.0)
-XY_VEL_D = (0.0, 0.2)
 Z_GAINS = ((1.0, 4.0), (2.0, 6.0))  # (MPC_Z_P, MPC_Z_VEL_P_ACC)
-SE3_KI = (0.0, 5.0, 15.0)
+SE3_KI = (0.0, 10.0, 30.0)  # Ki 0: se3 itself
 
 _CFG: dict = {}
 
@@ -103,6 +104,15 @@ def fly_one(job) -> dict:
     return {"label": label, "scenario": scen, "seed": seed, "corner": corner, "xyz": xyz}
 
 
+_CACHE: dict = {}  # job key -> result, from and to --out/flights.jsonl (a rerun resumes)
+
+
+def _key(job) -> str:
+    label, kind, spec, scen, seed, corner = job
+    return repr((kind, sorted((k, repr(v)) for k, v in spec.items()), scen, MIX.get(scen),
+                 seed, corner, CORNER_S if corner else None))
+
+
 def stage(pool, sets: dict, seeds, corners: bool = True) -> dict:
     """``{label: {scenario: seed-mean 3-D RMSE, "corners": worst (inf if any crashed)}}`` of
     ``sets`` (``{label: (kind, spec)}``)."""
@@ -110,9 +120,15 @@ def stage(pool, sets: dict, seeds, corners: bool = True) -> dict:
     if corners:
         jobs += [(lb, *ks, "helix", seeds[0], c) for lb, ks in sets.items() for c in CORNERS]
     out: dict = {lb: {s: [] for s in (*MIX, "corners")} for lb in sets}
-    flown = pool.imap(fly_one, jobs) if pool is not None else map(fly_one, jobs)
-    for r in flown:
-        out[r["label"]]["corners" if r["corner"] else r["scenario"]].append(r["xyz"])
+    todo = [j for j in jobs if _key(j) not in _CACHE]
+    flown = pool.imap(fly_one, todo) if pool is not None else map(fly_one, todo)
+    for j, r in zip(todo, flown):
+        _CACHE[_key(j)] = r
+        if _CACHE.get("_file"):
+            with open(_CACHE["_file"], "a") as f:
+                f.write(json.dumps({"key": _key(j), "xyz": r["xyz"]}) + "\n")
+    for j in jobs:
+        out[j[0]]["corners" if j[5] else j[3]].append(_CACHE[_key(j)]["xyz"])
     return {lb: {s: (max(v) if s == "corners" else float(np.mean(v))) for s, v in d.items() if v}
             for lb, d in out.items()}
 
@@ -175,6 +191,14 @@ def main(argv=None) -> int:
         _init(a.config)
     seeds = [a.seed]
     md, record, params = [], {}, {}
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / "flights.jsonl"
+    if cache.exists():
+        for line in cache.read_text().splitlines():
+            d = json.loads(line)
+            _CACHE[d["key"]] = {"xyz": d["xyz"], "scenario": None, "corner": None}
+    _CACHE["_file"] = str(cache)
 
     def px4_sets(items):
         out = {}
@@ -190,19 +214,17 @@ def main(argv=None) -> int:
         return best_of(t), t
 
     P0 = PX4_DEFAULTS
-    b1, _ = run("Stage 1: rate PID scale x attitude P (roll, pitch), PX4 defaults elsewhere",
+    b1, _ = run("Stage 1: rate PID scale with attitude P (roll, pitch), PX4 defaults elsewhere",
                 px4_sets((f"rate x{k:g}, att P {ap:g}", dataclasses.replace(
-                    with_rate_scale(P0, k), att_p=(ap, ap, P0.att_p[2])))
-                    for k, ap in itertools.product(RATE_SCALE, ATT_P)))
+                    with_rate_scale(P0, k), att_p=(ap, ap, P0.att_p[2]))) for k, ap in INNER))
     P1 = params[b1]
     b2, _ = run(f"Stage 2: MPC_XY_P x MPC_XY_VEL_P_ACC at {b1}",
                 px4_sets((f"xy P {kp:g}, vel P {kv:g}", dataclasses.replace(
                     P1, xy_p=kp, xy_vel_p=kv)) for kp, kv in itertools.product(XY_P, XY_VEL_P)))
     P2 = params[b2]
-    b3, _ = run(f"Stage 3: MPC_XY_VEL_I_ACC x MPC_XY_VEL_D_ACC at {b2}",
-                px4_sets((f"vel I {ki:g}, vel D {kd:g}", dataclasses.replace(
-                    P2, xy_vel_i=ki, xy_vel_d=kd))
-                    for ki, kd in itertools.product(XY_VEL_I, XY_VEL_D)))
+    b3, _ = run(f"Stage 3: MPC_XY_VEL_I_ACC at {b2}",
+                px4_sets((f"vel I {ki:g}", dataclasses.replace(P2, xy_vel_i=ki))
+                         for ki in XY_VEL_I))
     P3 = params[b3]
     b4, t4 = run(f"Stage 4: MPC_Z_P, MPC_Z_VEL_P_ACC at {b3}",
                  px4_sets((f"z P {zp:g}, z vel P {zv:g}", dataclasses.replace(
@@ -210,7 +232,7 @@ def main(argv=None) -> int:
     chosen = b4
     check = [int(s) for s in a.check_seeds.split(",") if s.strip()]
     if check:  # the best of stages 3 and 4 on more seeds
-        pool_t = {**record[f"Stage 3: MPC_XY_VEL_I_ACC x MPC_XY_VEL_D_ACC at {b2}"], **t4}
+        pool_t = {**record[f"Stage 3: MPC_XY_VEL_I_ACC at {b2}"], **t4}
         sc = score(pool_t)
         top = [g for g in sorted(pool_t, key=lambda g: sc[g])[: a.check_top]
                if math.isfinite(sc[g])]
@@ -223,11 +245,9 @@ def main(argv=None) -> int:
     Pc = params[chosen]
     md.append(f"**Chosen:** {chosen}: ``{Pc}``\n")
     if a.ablate:
-        variants = {"chosen": {}, "no prediction": {"predict": False},
-                    "no velocity feed-forward": {"ff_vel": False},
+        variants = {"no prediction": {"predict": False},
                     "no acceleration feed-forward": {"ff_acc": False},
-                    "attitude/rate loop 200 Hz": {"att_rate": 200.0},
-                    "PX4 defaults": {"params": P0}}
+                    "attitude/rate loop 200 Hz": {"att_rate": 200.0}}
         t = stage(pool, {lb: ("px4", {"params": Pc, **o}) for lb, o in variants.items()}, seeds)
         md.append(markdown(f"Variants of the chosen set (seed {a.seed})", t))
         record["variants"] = t
@@ -238,8 +258,6 @@ def main(argv=None) -> int:
     if pool is not None:
         pool.close()
         pool.join()
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     text = "# PX4-style gain sweep\n\n" + "\n".join(md)
     (out / "tune_px4.md").write_text(text)
     with open(out / "tune_px4.json", "w") as f:
