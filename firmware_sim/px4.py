@@ -8,11 +8,13 @@ the SIL's frame (world z up, body z up) on the SIL's sensors. Two loops:
 rate of its position estimate), position P to velocity PID to acceleration, thrust and
 attitude set-points:
 
-- state: the mocap position and the filtered-difference velocity, moved to the loop's time by
-  the accelerometer (``predict``: ``v + a age_v``, ``p + v age_x``, the ages as in
-  :mod:`firmware_sim.se3`), which is what PX4's EKF2 output predictor does with a delayed
-  external-vision position; the acceleration ``a = R f - g e3`` from the accelerometer,
-  low-passed at ``Params.veld_lp`` Hz (PX4's velocity-derivative filter);
+- state: the mocap position and the filtered-difference velocity as they come (with
+  ``predict``, moved to the loop's time by the accelerometer, ``v + a age_v``, ``p + v age_x``
+  with the ages of :mod:`firmware_sim.se3`, as PX4's EKF2 output predictor does with a
+  delayed external-vision position: off by default, the sweep's variants fly worse with it,
+  the 5 Hz acceleration lagging the manoeuvres it should predict); the acceleration
+  ``a = R f - g e3`` from the accelerometer, low-passed at ``Params.veld_lp`` Hz (PX4's
+  velocity-derivative filter), for the derivative term;
 - ``v_sp = v_r + K_p (p_r - p)``, horizontal part limited to ``vel_max_xy`` keeping the
   position component first, vertical to ``[-vel_max_dn, vel_max_up]``;
 - ``a_sp = a_r + K_v (v_sp - v) + i - K_d a`` (derivative on the measurement);
@@ -53,8 +55,8 @@ Gains (:class:`Params`) start at PX4's defaults (v1.14 parameter files: ``MPC_XY
 position gains are accelerations per error, independent of mass; the hover thrust scales
 the vertical ones to the QDrone's mass. The rate gains act on normalised torque; on the QDrone
 (``tau_max / J`` = 85 and 67 rad/s^2 in roll and pitch) PX4's 0.15 is 12.8 and 10.1 rad/s^2 per
-rad/s, within 15 % of Quanser's stock rate gains (0.188 and 0.154 N m s/rad). The defaults
-below are the documented sweep's choice: ``tools/tune_px4.py`` (docs/baselines.md).
+rad/s, within 15 % of Quanser's stock rate gains (0.188 and 0.154 N m s/rad). The controller
+flies :data:`TUNED`, the documented sweep's choice (``tools/tune_px4.py``, docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -108,6 +110,12 @@ class Params:
 
 
 PX4_DEFAULTS = Params()
+# the sweep's choice (``PYTHONPATH=. python tools/tune_px4.py config.toml --ablate``): inner loops
+# stiffened together (rate PID x2, attitude P 12), position / velocity P 3 / 7 (past PX4's
+# parameter ranges, whose tops 2 / 5 are 2.3x worse on the mix), velocity I 4, z P 2 / 6
+TUNED = Params(xy_p=3.0, z_p=2.0, xy_vel_p=7.0, xy_vel_i=4.0, z_vel_p=6.0,
+               att_p=(12.0, 12.0, 2.8), rate_p=(0.3, 0.3, 0.2), rate_i=(0.4, 0.4, 0.1),
+               rate_d=(0.006, 0.006, 0.0))
 
 
 # --- quaternions [w, x, y, z], Hamilton product, body -> world -------------------------------
@@ -310,11 +318,11 @@ class PX4(Stepper):
     kind = "px4"
 
     def __init__(self, cfg: Config, scenario: Scenario, params: Params | None = None,
-                 pos_rate: float = 120.0, att_rate: float = 300.0, predict: bool = True,
+                 pos_rate: float = 120.0, att_rate: float = 300.0, predict: bool = False,
                  ff_vel: bool = True, ff_acc: bool = True, name: str = "px4"):
         self.name = name
         self.cfg, self.scenario = cfg, scenario
-        self.P = params if params is not None else Params()
+        self.P = params if params is not None else TUNED
         v = cfg.vehicle
         self.m, self.g = v.mass, v.g
         self.thr_full = 4.0 * v.thrust_max  # N at normalised thrust 1

@@ -72,7 +72,7 @@ from .sensors import _ticks
 
 E3 = np.array([0.0, 0.0, 1.0])
 TILT_MAX = math.radians(45.0)  # same limit as the PIV's angle saturation
-KI_SE3I = 10.0  # s^-3, the integral gain of controller se3i (tools/tune_se3.py --integral)
+KI_SE3I = 30.0  # s^-3, the integral gain of controller se3i (tools/tune_px4.py, stage 5)
 FF_STEP = 0.01  # s, central-difference step of the reference attitude (angular feed-forward)
 
 

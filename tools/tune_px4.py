@@ -7,7 +7,8 @@ best of the previous ones:
 1. inner loops: the rate PID scaled as a whole (P, I, D of roll and pitch) together with the
    attitude P of roll and pitch (:data:`INNER`, one diagonal: the inner loops stiffened
    together, the attitude loop staying about 6x slower than the rate loop);
-2. position and velocity P (``MPC_XY_P`` x ``MPC_XY_VEL_P_ACC``);
+2. position and velocity P (``MPC_XY_P``, ``MPC_XY_VEL_P_ACC``: :data:`XY_GAINS`, a
+   diagonal from the defaults past the tops of PX4's parameter ranges);
 3. velocity I (``MPC_XY_VEL_I_ACC``; D stays PX4's 0.2);
 4. the vertical gains (``MPC_Z_P``, ``MPC_Z_VEL_P_ACC``) together;
 5. (``se3i``) the SE(3) integral gain ``Ki`` at the SE(3) defaults.
@@ -28,15 +29,16 @@ best sets of the last PX4 stage on more seeds.
     PYTHONPATH=. python tools/tune_px4.py config.toml [--workers 2] [--out out/tune_px4]
 
 writes ``tune_px4.md`` and ``tune_px4.json`` to ``--out``; ``--ablate`` adds flights of the
-chosen set without the state prediction, without the acceleration feed-forward, and with
-the attitude and rate loop at 200 Hz.
+chosen set with the state prediction and without the acceleration feed-forward (no corners);
+the best of those variants is what ``px4`` flies (stages 1-4 fly with the prediction on, the
+structure the sweep started from; the variants then show it costs on five scenarios and ties
+on the wind). The SE(3) integral stage flies no corners either.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import json
 import math
 import sys
@@ -57,8 +59,9 @@ MIX = {"helix": 10.0, "lemniscate": 6.0, "wind": 16.0, "figure8_fast": 10.0,
 CORNERS = ((0.8, 1.3), (1.2, 0.7))  # (mass, inertia) factors: the two extreme ratios
 CORNER_S = 4.0
 INNER = ((1.0, 6.5), (1.5, 9.0), (2.0, 12.0))  # (rate PID scale, attitude P): one diagonal
-XY_P = (0.95, 1.5, 2.5)
-XY_VEL_P = (1.8, 3.0, 4.5)
+# (MPC_XY_P, MPC_XY_VEL_P_ACC): PX4's defaults, up to its parameter ranges' tops (2, 5) and
+# beyond, towards the stiffness of the tuned SE(3) (Kx 36 = 3.6 x 10, Kv 10)
+XY_GAINS = ((0.95, 1.8), (1.5, 3.0), (2.0, 5.0), (2.5, 6.0), (3.0, 7.0), (3.5, 8.5), (4.0, 10.0))
 XY_VEL_I = (0.4, 1.5, 4.0)
 Z_GAINS = ((1.0, 4.0), (2.0, 6.0))  # (MPC_Z_P, MPC_Z_VEL_P_ACC)
 SE3_KI = (0.0, 10.0, 30.0)  # Ki 0: se3 itself
@@ -171,11 +174,11 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="tools/tune_px4.py", description=__doc__.split("\n")[0])
     p.add_argument("config")
     p.add_argument("--seed", type=int, default=0, help="seed of the sweep (default 0)")
-    p.add_argument("--check-seeds", dest="check_seeds", default="1",
-                   help="seeds for re-ranking the best sets (default 1; '' to skip)")
+    p.add_argument("--check-seeds", dest="check_seeds", default="",
+                   help="seeds for re-ranking the best sets (default none)")
     p.add_argument("--check-top", dest="check_top", type=int, default=2)
     p.add_argument("--ablate", action="store_true",
-                   help="fly the chosen set without prediction / feed-forward, at other rates")
+                   help="fly the chosen set without prediction / feed-forward")
     p.add_argument("--no-se3i", dest="se3i", action="store_false",
                    help="skip the SE(3) integral-gain stage")
     p.add_argument("--workers", type=int, default=2)
@@ -204,7 +207,7 @@ def main(argv=None) -> int:
         out = {}
         for lb, P in items:
             params[lb] = P
-            out[lb] = ("px4", {"params": P})
+            out[lb] = ("px4", {"params": P, "predict": True})  # stages: prediction on
         return out
 
     def run(title, sets):
@@ -218,9 +221,9 @@ def main(argv=None) -> int:
                 px4_sets((f"rate x{k:g}, att P {ap:g}", dataclasses.replace(
                     with_rate_scale(P0, k), att_p=(ap, ap, P0.att_p[2]))) for k, ap in INNER))
     P1 = params[b1]
-    b2, _ = run(f"Stage 2: MPC_XY_P x MPC_XY_VEL_P_ACC at {b1}",
+    b2, _ = run(f"Stage 2: MPC_XY_P, MPC_XY_VEL_P_ACC at {b1}",
                 px4_sets((f"xy P {kp:g}, vel P {kv:g}", dataclasses.replace(
-                    P1, xy_p=kp, xy_vel_p=kv)) for kp, kv in itertools.product(XY_P, XY_VEL_P)))
+                    P1, xy_p=kp, xy_vel_p=kv)) for kp, kv in XY_GAINS))
     P2 = params[b2]
     b3, _ = run(f"Stage 3: MPC_XY_VEL_I_ACC at {b2}",
                 px4_sets((f"vel I {ki:g}", dataclasses.replace(P2, xy_vel_i=ki))
@@ -236,7 +239,8 @@ def main(argv=None) -> int:
         sc = score(pool_t)
         top = [g for g in sorted(pool_t, key=lambda g: sc[g])[: a.check_top]
                if math.isfinite(sc[g])]
-        tc = stage(pool, {g: ("px4", {"params": params[g]}) for g in top}, seeds + check,
+        tc = stage(pool, {g: ("px4", {"params": params[g], "predict": True}) for g in top},
+                   seeds + check,
                    corners=False)
         chosen = min(score(tc), key=score(tc).get)
         md.append(markdown(f"Check: the best {len(top)} of stages 3-4, mean over seeds "
@@ -245,14 +249,16 @@ def main(argv=None) -> int:
     Pc = params[chosen]
     md.append(f"**Chosen:** {chosen}: ``{Pc}``\n")
     if a.ablate:
-        variants = {"no prediction": {"predict": False},
-                    "no acceleration feed-forward": {"ff_acc": False},
-                    "attitude/rate loop 200 Hz": {"att_rate": 200.0}}
-        t = stage(pool, {lb: ("px4", {"params": Pc, **o}) for lb, o in variants.items()}, seeds)
+        variants = {"chosen": {"predict": True}, "no prediction": {"predict": False},
+                    "no acceleration feed-forward": {"ff_acc": False, "predict": True}}
+        t = stage(pool, {lb: ("px4", {"params": Pc, **o}) for lb, o in variants.items()}, seeds,
+                  corners=False)
         md.append(markdown(f"Variants of the chosen set (seed {a.seed})", t))
         record["variants"] = t
+        md.append(f"**Flown (the best variant):** {best_of(t)}\n")
     if a.se3i:
-        t = stage(pool, {f"Ki {k:g}": ("se3i", {"Ki": k}) for k in SE3_KI}, seeds)
+        t = stage(pool, {f"Ki {k:g}": ("se3i", {"Ki": k}) for k in SE3_KI}, seeds,
+                  corners=False)
         md.append(markdown("Stage 5: the SE(3) integral gain Ki (s^-3) at the SE(3) defaults", t))
         record["se3i"] = t
     if pool is not None:
