@@ -68,11 +68,11 @@ import numpy as np
 
 from mpcgen.config import Config
 
+from .flight.frames import rotation as rotation_zyx  # the plant's Rz(psi) Ry(theta) Rx(phi)
+from .flight.stepping import Loop, Measurements, Stepper
 from .piv import TORQUE_MAX
-from .plant import rotation as rotation_zyx
 from .scenarios import Scenario
 from .sensors import _ticks
-from .stepping import Loop, Measurements, Stepper
 
 DEG = math.pi / 180.0
 E3 = np.array([0.0, 0.0, 1.0])
