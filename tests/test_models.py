@@ -9,9 +9,17 @@ from mpcgen.config import Vehicle
 from mpcgen.models import continuous_model, linearise_at_hover, quadrotor_dynamics
 
 
-def test_altitude_model_equals_paper_35(shipped_cfg):
-    v = shipped_cfg.vehicle
-    m = continuous_model(shipped_cfg.controllers["altitude"], v)
+@pytest.fixture(scope="module")
+def paper_cfg(shipped_cfg):
+    """The shipped config with the paper's drag-free named models (config.toml ships
+    ``vehicle.model_drag = true``)."""
+    return dataclasses.replace(shipped_cfg, vehicle=dataclasses.replace(shipped_cfg.vehicle,
+                                                                         model_drag=False))
+
+
+def test_altitude_model_equals_paper_35(paper_cfg):
+    v = paper_cfg.vehicle
+    m = continuous_model(paper_cfg.controllers["altitude"], v)
     # (35)-(36), typed from the paper: zddot = U1/m - g
     np.testing.assert_allclose(m.A, [[0, 1], [0, 0]], atol=1e-15)
     np.testing.assert_allclose(m.B, [[0], [1 / v.mass]], rtol=1e-14)
@@ -19,9 +27,9 @@ def test_altitude_model_equals_paper_35(shipped_cfg):
     np.testing.assert_allclose(m.C, [[1, 0]])
 
 
-def test_xy_model_equals_paper_37(shipped_cfg):
-    g = shipped_cfg.vehicle.g
-    m = continuous_model(shipped_cfg.controllers["xy"], shipped_cfg.vehicle)
+def test_xy_model_equals_paper_37(paper_cfg):
+    g = paper_cfg.vehicle.g
+    m = continuous_model(paper_cfg.controllers["xy"], paper_cfg.vehicle)
     A = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 0]])
     B = np.array([[0, 0], [g, 0], [0, 0], [0, -g]])  # inputs (theta_d, phi_d)
     np.testing.assert_allclose(m.A, A, atol=1e-15)
@@ -38,9 +46,9 @@ def _paper_38(v):
     return A, B
 
 
-def test_attitude_model_equals_paper_38_with_model_inertia(shipped_cfg):
-    v = shipped_cfg.vehicle
-    spec = dataclasses.replace(shipped_cfg.controllers["attitude"], model="quadrotor.attitude")
+def test_attitude_model_equals_paper_38_with_model_inertia(paper_cfg):
+    v = paper_cfg.vehicle
+    spec = dataclasses.replace(paper_cfg.controllers["attitude"], model="quadrotor.attitude")
     m = continuous_model(spec, v)
     A, B = _paper_38(v)
     np.testing.assert_allclose(m.A, A, atol=1e-15)
@@ -48,11 +56,11 @@ def test_attitude_model_equals_paper_38_with_model_inertia(shipped_cfg):
     np.testing.assert_allclose(m.c, 0, atol=1e-15)
 
 
-def test_attitude_lag_model_is_paper_38_behind_the_motor_lag(shipped_cfg):
+def test_attitude_lag_model_is_paper_38_behind_the_motor_lag(paper_cfg):
     """quadrotor.attitude_lag: (38) driven by the delivered torques, which follow the
     commands with the motors' time constant: d/dt u_act = (u - u_act) / tau."""
-    v = shipped_cfg.vehicle
-    spec = dataclasses.replace(shipped_cfg.controllers["attitude"], model="quadrotor.attitude_lag")
+    v = paper_cfg.vehicle
+    spec = dataclasses.replace(paper_cfg.controllers["attitude"], model="quadrotor.attitude_lag")
     m = continuous_model(spec, v)
     A38, B38 = _paper_38(v)
     A = np.zeros((9, 9))
@@ -104,15 +112,15 @@ def test_thrust_tilts_with_pitch_as_eq_17(angle):
     assert xdot[5] == pytest.approx(10.0 / v.mass * np.cos(angle) - v.g, rel=1e-12)
 
 
-def test_model_drag_adds_the_linear_drag_to_the_named_models(shipped_cfg):
+def test_model_drag_adds_the_linear_drag_to_the_named_models(paper_cfg):
     """With vehicle.model_drag, the x-y and altitude models' velocity rows carry -k_d / m
     (the values of [vehicle] drag_linear), and nothing else changes."""
     import dataclasses
 
-    v = shipped_cfg.vehicle
+    v = paper_cfg.vehicle
     vd = dataclasses.replace(v, model_drag=True)
     for name, axis_rows in (("xy", ((1, 0), (3, 1))), ("altitude", ((1, 2),))):
-        spec = shipped_cfg.controllers[name]
+        spec = paper_cfg.controllers[name]
         a, b = continuous_model(spec, v), continuous_model(spec, vd)
         diff = b.A - a.A
         for row, axis in axis_rows:
