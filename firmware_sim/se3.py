@@ -65,10 +65,9 @@ import numpy as np
 from mpcgen.config import Config
 
 from .flight.frames import rotation as rotation_zyx  # the plant's Rz(psi) Ry(theta) Rx(phi)
-from .flight.stepping import Loop, Measurements, Stepper
+from .flight.stepping import Loop, Measurements, Stepper, ticks as _ticks
 from .piv import RATE_MAX, TORQUE_MAX
 from .scenarios import Scenario
-from .sensors import _ticks
 
 E3 = np.array([0.0, 0.0, 1.0])
 TILT_MAX = math.radians(45.0)  # same limit as the PIV's angle saturation
