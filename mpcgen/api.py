@@ -26,15 +26,19 @@ from . import config as _config
 from .config import Config, ControllerSpec
 
 
-def load(path: str | Path) -> Config:
+def load(path: str | Path, allow_code: bool | None = None) -> Config:
     """Read and validate a TOML configuration file (see :func:`mpcgen.config.load`).
+
+    A model given as Python code or as a ``.casadi`` file that loads native code runs only
+    with ``allow_code=True`` (or the config's ``allow_code = true``, or
+    ``MPCGEN_ALLOW_CODE=1``): see :mod:`mpcgen.user_code`.
 
     Raises
     ------
     mpcgen.config.ConfigError
         On an unreadable file, invalid TOML or any invalid value.
     """
-    return _config.load(path)
+    return _config.load(path, allow_code=allow_code)
 
 
 def _plain(v: Any) -> Any:
@@ -50,7 +54,8 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def parse(data: dict, name: str = "config", base: str | Path | None = None) -> Config:
+def parse(data: dict, name: str = "config", base: str | Path | None = None,
+          allow_code: bool | None = None) -> Config:
     """Validate a configuration given as a dict of the TOML file's tables.
 
     Parameters
@@ -63,6 +68,9 @@ def parse(data: dict, name: str = "config", base: str | Path | None = None) -> C
     base : path, optional
         The folder that model files (``casadi = "PATH"``, ``python = "module:function"``)
         are found in; the working directory by default.
+    allow_code : bool, optional
+        Whether a model's Python code (or native code of a ``.casadi`` file) may run, as
+        for :func:`load`.
 
     Raises
     ------
@@ -71,7 +79,7 @@ def parse(data: dict, name: str = "config", base: str | Path | None = None) -> C
     """
     plain = _plain(data)
     raw = json.dumps(plain, sort_keys=True, default=repr).encode()
-    return _config.parse(plain, name=name, raw=raw, base=base)
+    return _config.parse(plain, name=name, raw=raw, base=base, allow_code=allow_code)
 
 
 class Controller:

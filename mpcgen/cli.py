@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import time
 import warnings
@@ -12,6 +13,7 @@ from pathlib import Path
 from . import __version__
 from .config import ConfigError, load
 from .outputs import OutputError
+from .user_code import ENV_ALLOW
 
 EXIT_CHECK_FAILED = 1  # mpcgen check --strict: unstable cascade or margins below the config's
 EXIT_BAD_CONFIG = 2
@@ -313,6 +315,10 @@ def make_parser() -> argparse.ArgumentParser:
         mod = importlib.import_module(module)
         mod.add_arguments(sp)
         sp.set_defaults(func=lambda args, mod=mod: mod.main(args) or 0)
+    for sp in sub.choices.values():
+        sp.add_argument("--allow-code", action="store_true",
+                        help="let the config's models run code: import a python = \"module:function\" "
+                        "model, load a .casadi file that loads a shared library (off by default)")
     return p
 
 
@@ -323,6 +329,9 @@ def main(argv: list[str] | None = None) -> int:
     args, extra = parser.parse_known_args(argv)
     if extra:  # in the words of the subcommand that was given them
         parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    saved = os.environ.get(ENV_ALLOW)
+    if getattr(args, "allow_code", False):  # the environment carries it to worker processes
+        os.environ[ENV_ALLOW] = "1"
     try:
         return args.func(args)
     except (ConfigError, UsageError, OutputError) as e:
@@ -332,6 +341,11 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{e.filename}: " if e.filename else ""
         print(f"mpcgen: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
+    finally:
+        if saved is None:
+            os.environ.pop(ENV_ALLOW, None)
+        else:
+            os.environ[ENV_ALLOW] = saved
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -408,17 +408,33 @@ def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLin
 
 
 def parse(data: dict, name: str = "config", path: Path | None = None, raw: bytes = b"",
-          base: Path | None = None) -> Config:
+          base: Path | None = None, allow_code: bool | None = None) -> Config:
     """Validate an already-parsed TOML document.
 
     Files a model names (``casadi = "PATH"``, ``python = "module:function"``) are found
     relative to ``base``, by default the folder of ``path``, else the working directory.
+    Their code runs only with an opt-in (:mod:`mpcgen.user_code`): ``allow_code`` (None: the
+    environment's ``MPCGEN_ALLOW_CODE=1``, what ``--allow-code`` sets) or the document's
+    ``allow_code = true``.
     """
+    from . import user_code
+
+    _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim", "analysis",
+                           "allow_code"}, {"controllers"})
+    own = data.get("allow_code", False)
+    if not isinstance(own, bool):
+        raise ConfigError("allow_code", own, "true or false (true: the config's models may run code)")
+    token = user_code.ALLOWED.set(own or user_code.code_allowed(allow_code))
+    try:
+        return _parse(data, name, path, raw, base)
+    finally:
+        user_code.ALLOWED.reset(token)
+
+
+def _parse(data: dict, name: str, path: Path | None, raw: bytes, base: Path | None) -> Config:
     from . import limits  # limits.py builds on this module's types
 
     base = Path(base) if base is not None else (Path(path).parent if path is not None else Path.cwd())
-    _check_keys("", data, {"name", "vehicle", "controllers", "cascade", "target", "sim", "analysis"},
-                {"controllers"})
     cname = data.get("name", name)
     if not isinstance(cname, str) or not _C_IDENT.fullmatch(cname):
         raise ConfigError("name", cname, "a name made of letters, digits and _ (a C identifier)")
@@ -520,8 +536,8 @@ def read_config_bytes(p: Path) -> bytes:
     return raw
 
 
-def load(path: str | Path) -> Config:
-    """Read and validate a configuration file.
+def load(path: str | Path, allow_code: bool | None = None) -> Config:
+    """Read and validate a configuration file (``allow_code``: as for :func:`parse`).
 
     Raises
     ------
@@ -536,4 +552,5 @@ def load(path: str | Path) -> Config:
         raise ConfigError(str(p), str(e), "valid TOML") from None
     except RecursionError:  # arrays or tables nested thousands deep
         raise ConfigError(str(p), "nesting too deep to read", "valid TOML of a config") from None
-    return parse(data, name=re.sub(r"\W", "_", p.stem) or "config", path=p, raw=raw)
+    return parse(data, name=re.sub(r"\W", "_", p.stem) or "config", path=p, raw=raw,
+                 allow_code=allow_code)

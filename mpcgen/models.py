@@ -8,15 +8,14 @@ attitude subsystems.
 A ``[controllers.NAME.model]`` table is read here (:func:`model_from_table`): either matrices
 (continuous or, with ``discrete = true``, discrete time, optional ``D``), or a CasADi function
 ``(x, u) -> xdot[, y]`` -- from a file saved with ``Function.save`` (``casadi = "PATH"``) or
-returned by a Python function (``python = "module:function"``) -- linearised by CasADi's
+returned by a Python function (``python = "module:function"``), both loaded by
+:mod:`mpcgen.user_code` (code runs only with the config's opt-in) -- linearised by CasADi's
 Jacobians at the operating point ``x_op``, ``u_op`` (the trim input, found with IPOPT, when
 ``u_op`` is left out). Either way the result is a :class:`~mpcgen.config.MatrixModel`.
 """
 
 from __future__ import annotations
 
-import importlib
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ import numpy as np
 
 from .config import _C_IDENT, NAMED_MODELS, ControllerSpec, MatrixModel, ObserverSpec, Vehicle
 from .config_readers import ConfigError, _check_keys, _matrix, _vector
+from .user_code import load_function
 
 # Order of the 12 states of (24) and of the inputs U of (23).
 STATES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
@@ -245,46 +245,6 @@ def _names(key: str, t: dict, nx: int, nu: int, ny: int) -> dict[str, tuple[str,
     return out
 
 
-def _load_function(key: str, t: dict, base: Path) -> tuple[ca.Function, str]:
-    """The CasADi function a model table names, and a short description of where from."""
-    if "casadi" in t and "python" in t:
-        raise ConfigError(f"{key}.python", t["python"], 'either "casadi" or "python", not both')
-    if "casadi" in t:
-        v = t["casadi"]
-        if isinstance(v, ca.Function):  # given from Python (mpcgen.parse)
-            return v, f"casadi function {v.name()}"
-        if not isinstance(v, str) or not v:
-            raise ConfigError(f"{key}.casadi", v, "the path of a file saved with casadi.Function.save")
-        path = Path(v) if Path(v).is_absolute() else base / v
-        if not path.is_file():
-            raise ConfigError(f"{key}.casadi", v, f"an existing file (looked for {path})")
-        try:
-            return ca.Function.load(str(path)), f"casadi {v}"
-        except RuntimeError:
-            raise ConfigError(f"{key}.casadi", v, "a file saved with casadi.Function.save") from None
-    v = t["python"]
-    if not isinstance(v, str) or v.count(":") != 1 or not all(v.split(":")):
-        raise ConfigError(f"{key}.python", v, '"module:function", a function returning a casadi.Function')
-    mod_name, fn_name = v.split(":")
-    saved = list(sys.path)
-    sys.path.insert(0, str(base))
-    try:
-        cached = mod_name in sys.modules
-        mod = importlib.import_module(mod_name)
-        if cached and Path(getattr(mod, "__file__", None) or "/").resolve().is_relative_to(base.resolve()):
-            mod = importlib.reload(mod)  # the config's own module: read it as it is now
-        f = getattr(mod, fn_name)()
-    except Exception as e:  # any failure of the user's code is a config error
-        msg = " ".join(str(e).split())[:120] or type(e).__name__
-        raise ConfigError(f"{key}.python", v, f"an importable function returning a casadi.Function ({msg})") from None
-    finally:
-        sys.path[:] = saved
-    if not isinstance(f, ca.Function):
-        raise ConfigError(f"{key}.python", v,
-                          f"a function returning a casadi.Function (it returned {type(f).__name__})")
-    return f, f"python {v}"
-
-
 def _signature(key: str, f: ca.Function) -> tuple[int, int, int | None]:
     """nx, nu and ny (None without a second output) of ``f: (x, u) -> xdot[, y]``."""
     ok = f.n_in() == 2 and f.n_out() in (1, 2) and all(
@@ -347,7 +307,7 @@ def linearise(f: ca.Function, x_op: np.ndarray, u_op: np.ndarray):
 
 def _function_model(key: str, t: dict, base: Path) -> MatrixModel:
     _check_keys(key, t, _FUNCTION_KEYS)
-    f, source = _load_function(key, t, base)
+    f, source = load_function(key, t, base)
     nx, nu, ny = _signature(f"{key}.{'casadi' if 'casadi' in t else 'python'}", f)
     x_op = _vector(f"{key}.x_op", t["x_op"], nx) if "x_op" in t else np.zeros(nx)
     if "u_op" in t:

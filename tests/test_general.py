@@ -41,8 +41,10 @@ def one_line_error(capsys, argv, *needles):
 
 
 def controller_toml(model: str, extra: str = "", nu: int = 1, ny: int = 1, name: str = "c") -> str:
-    """A controller table with the given model table body (TOML lines)."""
-    return (f"[controllers.{name}]\nTs = 0.1\nN = 10\nQ = {[1.0] * ny}\nR = {[0.1] * nu}\n"
+    """A controller table with the given model table body (TOML lines); a Python model's
+    config opts in to running it."""
+    opt_in = "allow_code = true\n" if "python =" in model else ""
+    return (f"{opt_in}[controllers.{name}]\nTs = 0.1\nN = 10\nQ = {[1.0] * ny}\nR = {[0.1] * nu}\n"
             f"u_min = {[-20.0] * nu}\nu_max = {[20.0] * nu}\n{extra}\n"
             f"[controllers.{name}.model]\n{model}\n")
 
@@ -264,7 +266,7 @@ BAD_MODELS = [
     ('A = [[-1.0]]\nB = [[1.0]]\nC = [[1.0]]\ninputs = ["a b"]', "controllers.c.model.inputs", "names"),
     ('casadi = "missing.casadi"', "controllers.c.model.casadi", "an existing file"),
     ('casadi = "bad.casadi"', "controllers.c.model.casadi", "Function.save"),
-    ('python = "nosuchmodule_xyz:f"', "controllers.c.model.python", "importable"),
+    ('python = "nosuchmodule_xyz:f"', "controllers.c.model.python", "a module file beside the config"),
     ('python = "nocolon"', "controllers.c.model.python", "module:function"),
     ('python = "usermod:not_a_function"', "controllers.c.model.python", "returning a casadi.Function"),
     ('python = "usermod:wrong_signature"', "controllers.c.model.python", "(x, u) -> xdot"),
