@@ -67,9 +67,11 @@ _OBS = """typedef struct {{
     mpcgen_real P[{ns2}];
     mpcgen_real ystd[{ny}];
     int gated;
+    int steady;
+    int lost;
     ...;
 }} {p}_observer;
-void {p}_observer_init({p}_observer *o, const mpcgen_real *x0);
+int {p}_observer_init({p}_observer *o, const mpcgen_real *x0);
 int {p}_observer_update({p}_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u);
 void {p}_observer_mpc_input(const {p}_observer *o, const mpcgen_real *u_ref, mpcgen_real *x, mpcgen_real *ud);
 int {p}_observer_healthy(const {p}_observer *o);

@@ -490,10 +490,8 @@ def _parse(data: dict, name: str, path: Path | None, raw: bytes, base: Path | No
         if v not in choices:
             raise ConfigError(f"sim.{fname}", v, " or ".join(f'"{c}"' for c in choices))
     limits.check_sim(sim)
-    if vehicle is not None and vehicle.motor_tau < sim.physics_dt / 2.5:
-        raise ConfigError("vehicle.motor_tau", vehicle.motor_tau,
-                          f">= sim.physics_dt / 2.5 = {sim.physics_dt / 2.5:.3g} s (the plant's RK4 "
-                          "step is stable for physics_dt < 2.78 motor_tau)")
+    if vehicle is not None:
+        limits.check_vehicle_sim(vehicle, sim)
     analysis = _dataclass_table("analysis", data.get("analysis", {}), Analysis)
     for k in analysis.delay:
         if k not in controllers:

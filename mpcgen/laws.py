@@ -257,7 +257,9 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         try:
             d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P, Rd=spec.Rd,
                                            blocks=spec.move_blocks, nd=spec.nd)) if ok else None
-            ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
+            ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all()) and all(
+                np.isfinite(M).all() for M in (d.qp.F1, d.qp.F2, d.qp.F3, d.qp.F4, d.qp.F5, d.qp.Phi,
+                                               d.qp.Psi, d.qp.Theta_g) if M is not None)
         except (ValueError, np.linalg.LinAlgError):
             ok = False
     if not ok:

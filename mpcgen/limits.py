@@ -135,6 +135,26 @@ def check_vehicle(v: Vehicle) -> None:
 
 
 MAX_SIM_DURATION = 600.0  # s: the harness keeps every step of a flight in memory
+MAX_LATENCY = 1.0  # s, sim.mocap_latency (as observer.delay)
+
+
+def check_vehicle_sim(v: Vehicle, sim: SimSettings) -> None:
+    """[vehicle] against the plant's RK4 step ``sim.physics_dt``: a lag, a drag or a rotational
+    drag faster than the step makes the integration diverge (RK4 is stable for a decay rate
+    times the step below 2.78)."""
+    dt = sim.physics_dt
+    if v.motor_tau < dt / 2.5:
+        raise ConfigError("vehicle.motor_tau", v.motor_tau,
+                          f">= sim.physics_dt / 2.5 = {dt / 2.5:.3g} s (the plant's RK4 "
+                          "step is stable for physics_dt < 2.78 motor_tau)")
+    for i, k in enumerate(v.drag_linear):
+        if k / v.mass * dt > 2.5:
+            raise ConfigError(f"vehicle.drag_linear[{i}]", k, f"<= 2.5 mass / sim.physics_dt = "
+                              f"{2.5 * v.mass / dt:.3g} N s/m (the plant's RK4 step stays stable)")
+    for i, k in enumerate(v.drag_angular):
+        if k / v.inertia[i] * dt > 2.5:
+            raise ConfigError(f"vehicle.drag_angular[{i}]", k, f"<= 2.5 inertia[{i}] / sim.physics_dt = "
+                              f"{2.5 * v.inertia[i] / dt:.3g} N m s (the plant's RK4 step stays stable)")
 
 
 def check_sim(sim: SimSettings) -> None:
@@ -150,6 +170,9 @@ def check_sim(sim: SimSettings) -> None:
               "rejoin_time"):
         if getattr(sim, f) < 0:
             raise ConfigError(f"sim.{f}", getattr(sim, f), "a number >= 0")
+    if sim.mocap_latency > MAX_LATENCY:
+        raise ConfigError("sim.mocap_latency", sim.mocap_latency, f"a latency in [0, {MAX_LATENCY:g}] s "
+                          "(the observers' delays are bounded alike)")
     if sim.wind_duration > MAX_SIM_DURATION:
         raise ConfigError("sim.wind_duration", sim.wind_duration, f"at most {MAX_SIM_DURATION:g} s")
     if not 0 < sim.battery_soc0 <= 1:

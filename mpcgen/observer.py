@@ -51,6 +51,15 @@ CORRECTED = 0  # fresh measurement used
 PREDICTED = 1  # no fresh measurement: predicted through
 GATED = 2  # fresh measurement rejected by the innovation gate
 BAD_INPUT = -1  # non-finite or absurd measurement or input: nothing changed
+NUMERICAL_ERROR = -2  # the update failed: the filter restarted, and is lost until corrected
+HUGE = 1e300  # a covariance entry beyond this is not finite (the double C's CTL_OBS_HUGE)
+# a squared Cholesky pivot below PD_TOL times its diagonal entry: not positive definite (a
+# correlation condition number past ~1e10 is singular to rounding); the float C's PD_TOL_FLOAT
+PD_TOL, PD_TOL_FLOAT = 1e-10, 1e-5
+MIN_RATE, MAX_RATE = 0.01, 10_000.0  # Hz, observer rates accepted
+MAX_DELAY_STEPS = 1000  # observer steps of delay the C's input buffer may hold
+MAX_INIT_COND = 1e12  # cond(S) of the first correction from P_init (double keeps ~4 digits)
+RESTART_DECADES, RESTART_COND = 6, 1e8  # the restart covariance's search (restart_covariance)
 STEADY_TOL = 1e-2  # |P - P_post| <= this * max|P_post| entry by entry: the steady state again
 
 
@@ -91,6 +100,7 @@ class ObserverDesign:
     P_prior: np.ndarray  # steady-state prior covariance (the DARE's solution)
     P_post: np.ndarray  # steady-state posterior covariance
     P_init: np.ndarray  # covariance at reset: P_post plus diag(observer.initial_std^2)
+    P_restart: np.ndarray  # covariance after a failed update (restart_covariance)
     L: np.ndarray  # steady-state gain (ns, nm)
     T: np.ndarray  # (nu, nd) target shift
     Cy: np.ndarray  # (ny, ns): the model outputs of the observer state (for ystd)
@@ -114,6 +124,20 @@ class ObserverDesign:
     def obs(self) -> ObserverSpec:
         """The observer's configuration."""
         return self.spec.observer
+
+
+def positive_definite(M: np.ndarray) -> bool:
+    """Whether the symmetric ``M`` is finite (entries within :data:`HUGE`) and positive
+    definite: its Cholesky factorisation succeeds with every squared pivot above
+    :data:`PD_TOL` times its diagonal entry (as the generated C tests it)."""
+    if not np.all(np.abs(M) <= HUGE):
+        return False
+    try:
+        L = np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return False
+    piv = np.diag(L) ** 2
+    return bool(np.all(np.isfinite(L)) and np.all(piv > PD_TOL * np.diag(M)))
 
 
 def _detectable(A: np.ndarray, C: np.ndarray) -> bool:
@@ -144,6 +168,14 @@ def design(spec: ControllerSpec, model: LinearModel, rate: float, delay: float) 
     key = f"controllers.{spec.name}.observer"
     h = 1.0 / (obs.rate if obs.rate is not None else rate)
     delay = obs.delay if obs.delay is not None else delay
+    if not MIN_RATE <= 1.0 / h <= MAX_RATE:
+        raise ConfigError(f"{key}.rate", 1.0 / h, f"an observer rate in [{MIN_RATE:g}, {MAX_RATE:g}] Hz "
+                          "(without observer.rate: sim.mocap_rate)")
+    for k, v in ((f"{key}.delay" if obs.delay is not None else "sim.mocap_latency", delay),
+                 (f"{key}.max_delay", obs.max_delay)):
+        if round(v / h) > MAX_DELAY_STEPS:
+            raise ConfigError(k, v, f"a delay of at most {MAX_DELAY_STEPS} observer steps ({MAX_DELAY_STEPS * h:g} s "
+                              f"at the observer's {1.0 / h:g} Hz: the C's input buffer holds them)")
     aug = augment(model, obs)
     n, m = model.B.shape
     nd, nb = obs.nd, obs.nb
@@ -186,14 +218,63 @@ def design(spec: ControllerSpec, model: LinearModel, rate: float, delay: float) 
     I_KC = np.eye(ns) - L @ Cm
     P_post = I_KC @ P @ I_KC.T + L @ V @ L.T
     Cy = np.hstack([model.C, np.zeros((model.C.shape[0], nd + nb))])
+    P_post = 0.5 * (P_post + P_post.T)
+    if obs.initial_std is not None and np.any(obs.initial_std > spec.input_guard):
+        raise ConfigError(f"{key}.initial_std", obs.initial_std.tolist(),
+                          f"standard deviations <= the input guard {spec.input_guard:g}")
+    P_init = P_post + (np.diag(obs.initial_std ** 2) if obs.initial_std is not None else 0.0)
+    if not (positive_definite(P) and positive_definite(P_post)):
+        raise ConfigError(f"{key}.process_noise", np.diag(W).tolist(),
+                          "noise covariances that make the steady-state covariance positive definite "
+                          "(a small process noise on every state)")
+    if obs.initial_std is not None:
+        _check_initial_std(key, obs, dm.A, Cm, W, V, P_init)
     return ObserverDesign(
         spec=spec, h=h, delay_steps=int(round(delay / h)),
         max_delay_steps=max(int(round(delay / h)), int(round(obs.max_delay / h))), Ao=dm.A, Bo=dm.B, co=dm.c,
-        Cm=Cm, Dm=Dm, em=em, W=W, V=V, P_prior=P, P_post=0.5 * (P_post + P_post.T), L=L,
-        P_init=0.5 * (P_post + P_post.T) + (np.diag(obs.initial_std ** 2) if obs.initial_std is not None
-                                              else 0.0),
+        Cm=Cm, Dm=Dm, em=em, W=W, V=V, P_prior=P, P_post=P_post, L=L, P_init=P_init,
+        P_restart=restart_covariance(dm.A, Cm, W, V, P_init),
         T=target_shift(model, obs), Cy=Cy,
     )
+
+
+def first_correction_sound(Ao, Cm, W, V, P0, max_cond: float = MAX_INIT_COND) -> bool:
+    """Whether the first correction of the full filter from ``P0`` is sound: its innovation
+    covariance positive definite of condition number at most ``max_cond``, the covariance
+    after it positive definite (:func:`positive_definite`)."""
+    with np.errstate(all="ignore"):
+        P = Ao @ P0 @ Ao.T + W
+        S = Cm @ P @ Cm.T + V
+        if not (positive_definite(S) and np.linalg.cond(S) <= max_cond):
+            return False
+        K = np.linalg.solve(S, Cm @ P).T
+        I_KC = np.eye(len(P)) - K @ Cm
+        return positive_definite(I_KC @ P @ I_KC.T + K @ V @ K.T)
+
+
+def restart_covariance(Ao, Cm, W, V, P_init) -> np.ndarray:
+    """The covariance a failed update restarts the filter from: ``P_init + r^2 I`` with the
+    largest ``r^2 = 10^k max(diag P_init)``, k = 0..RESTART_DECADES, whose first correction is
+    sound with margin (condition number <= RESTART_COND), so that the frames after a failure
+    pull the estimate to the measurements; ``P_init`` itself when none is."""
+    scale = float(np.abs(np.diag(P_init)).max())
+    best = P_init
+    for k in range(RESTART_DECADES + 1):
+        Pr = P_init + 10.0 ** k * scale * np.eye(len(P_init))
+        if not first_correction_sound(Ao, Cm, W, V, Pr, RESTART_COND):
+            break
+        best = Pr
+    return best
+
+
+def _check_initial_std(key: str, obs: ObserverSpec, Ao, Cm, W, V, P_init) -> None:
+    """The first correction from ``P_init`` sound (:func:`first_correction_sound`)."""
+    k = f"{key}.initial_std"
+    if not first_correction_sound(Ao, Cm, W, V, P_init):
+        raise ConfigError(k, obs.initial_std.tolist(),
+                          f"standard deviations small enough for the first correction to be sound "
+                          f"(the innovation covariance's condition number <= {MAX_INIT_COND:g} against "
+                          "measurement_noise, and a positive definite covariance after it)")
 
 
 class PythonObserver:
@@ -210,12 +291,15 @@ class PythonObserver:
         self.guard = d.spec.input_guard
         self.reset(x0)
 
-    def reset(self, x0=None) -> None:
-        """Estimate ``[x0; 0; 0]`` (x0 = 0 when left out), P at its steady-state posterior,
-        the input history ``u_ref``."""
+    def reset(self, x0=None) -> int:
+        """Estimate ``[x0; 0; 0]`` (x0 = 0 when left out), P at its start (``P_init``), the
+        input history ``u_ref``. Returns :data:`CORRECTED`, or :data:`BAD_INPUT` for an x0
+        with a non-finite value or one beyond the input guard: the estimate then starts at
+        zero and the observer is lost until its first correction."""
         d = self.d
         self.xd = np.zeros(d.ns)
-        if x0 is not None:
+        ok = x0 is None or bool(np.all(np.abs(np.ravel(np.asarray(x0, float))) <= self.guard))
+        if x0 is not None and ok:
             self.xd[: d.spec.nx_model] = np.ravel(x0)
         self.P = d.P_init.copy()
         # applied inputs, oldest first; as if u_ref had been applied before
@@ -223,7 +307,9 @@ class PythonObserver:
         self.delay = d.delay_steps
         self.gated = 0
         self.steady = not d.init_transient
+        self.lost = not ok
         self.x = self._now()
+        return CORRECTED if ok else BAD_INPUT
 
     def set_delay(self, steps: int) -> int:
         """The measurement delay in observer steps (0..max_delay_steps), else BAD_INPUT."""
@@ -250,33 +336,44 @@ class PythonObserver:
             return BAD_INPUT
         self.ubuf = np.vstack([self.ubuf[1:], u])
         u_del = self.ubuf[self.d.max_delay_steps - self.delay]
-        self.xd = d.Ao @ self.xd + d.Bo @ u_del + d.co
-        status = PREDICTED
-        gate = d.obs.gate
-        nu_ = y - (d.Cm @ self.xd + d.Dm @ u_del + d.em) if fresh else None
-        if self.steady:  # the steady-state filter: precomputed gain and covariances
-            S_ss = np.diag(d.Cm @ d.P_prior @ d.Cm.T + d.V)
-            out = fresh and gate > 0 and self.gated < d.obs.gate_reset and bool(
-                np.any(nu_ * nu_ > gate * gate * S_ss))
-            if fresh and not out:
-                self.xd = self.xd + d.L @ nu_
-                status = CORRECTED
-            elif fresh:
-                status = GATED
-            P = d.P_post if status == CORRECTED else d.P_prior
-        else:
-            P = d.Ao @ self.P @ d.Ao.T + d.W
-            if fresh:
-                S = d.Cm @ P @ d.Cm.T + d.V
-                if gate > 0 and self.gated < d.obs.gate_reset and np.any(
-                        nu_ * nu_ > gate * gate * np.diag(S)):
-                    status = GATED
-                else:
-                    K = np.linalg.solve(S, d.Cm @ P).T
-                    self.xd = self.xd + K @ nu_
-                    I_KC = np.eye(d.ns) - K @ d.Cm
-                    P = I_KC @ P @ I_KC.T + K @ d.V @ K.T
+        with np.errstate(all="ignore"):  # overflow is found below, as the C finds it
+            xc = d.Ao @ self.xd + d.Bo @ u_del + d.co  # the candidate estimate
+            status = PREDICTED
+            gate = d.obs.gate
+            nu_ = y - (d.Cm @ xc + d.Dm @ u_del + d.em) if fresh else None
+            failed = False
+            if self.steady:  # the steady-state filter: precomputed gain and covariances
+                S_ss = np.diag(d.Cm @ d.P_prior @ d.Cm.T + d.V)
+                out = fresh and gate > 0 and self.gated < d.obs.gate_reset and bool(
+                    np.any(nu_ * nu_ > gate * gate * S_ss))
+                if fresh and not out:
+                    xc = xc + d.L @ nu_
                     status = CORRECTED
+                elif fresh:
+                    status = GATED
+                P = d.P_post if status == CORRECTED else d.P_prior
+            else:
+                P = d.Ao @ self.P @ d.Ao.T + d.W
+                if fresh:
+                    S = d.Cm @ P @ d.Cm.T + d.V
+                    if gate > 0 and self.gated < d.obs.gate_reset and np.any(
+                            nu_ * nu_ > gate * gate * np.diag(S)):
+                        status = GATED
+                    elif not positive_definite(S):
+                        failed = True
+                    else:
+                        K = np.linalg.solve(S, d.Cm @ P).T
+                        xc = xc + K @ nu_
+                        I_KC = np.eye(d.ns) - K @ d.Cm
+                        P = I_KC @ P @ I_KC.T + K @ d.V @ K.T
+                        status = CORRECTED
+                failed = failed or not positive_definite(P)
+            failed = failed or not bool(np.all(np.abs(xc) <= self.guard))
+        if failed:
+            self._restart(u_del)
+            return NUMERICAL_ERROR
+        self.xd = xc
+        self.lost = self.lost and status != CORRECTED
         self.gated = self.gated + 1 if status == GATED else (0 if status == CORRECTED else self.gated)
         if self.steady:
             self.steady = status == CORRECTED
@@ -287,6 +384,20 @@ class PythonObserver:
         self.x = self._now()
         return status
 
+    def _restart(self, u_del) -> None:
+        """After a failed update: the estimate predicted through (when finite and within the
+        guard; else zero, as after reset without x0), P at ``P_restart`` in the full filter, the next fresh
+        frame accepted whatever its innovation, lost until a correction succeeds."""
+        d = self.d
+        with np.errstate(all="ignore"):
+            xc = d.Ao @ self.xd + d.Bo @ u_del + d.co
+        self.xd = xc if np.all(np.abs(xc) <= self.guard) else np.zeros(d.ns)
+        self.P = d.P_restart.copy()
+        self.steady = False
+        self.gated = d.obs.gate_reset
+        self.lost = True
+        self.x = self._now()
+
     @property
     def ystd(self) -> np.ndarray:
         """Std of each model output of the estimate (at the measurement time)."""
@@ -294,8 +405,10 @@ class PythonObserver:
 
     @property
     def healthy(self) -> bool:
-        """Every output's std within ``max_std``."""
-        return bool(np.all(self.ystd <= self.d.obs.max_std))
+        """Not lost (init and every update since the last failure succeeded), the estimate
+        finite and within the input guard, and every output's std within ``max_std``."""
+        return (not self.lost and bool(np.all(np.abs(self.x) <= self.guard))
+                and bool(np.all(self.ystd <= self.d.obs.max_std)))
 
     def mpc_input(self, u_ref) -> tuple[np.ndarray, np.ndarray]:
         """The MPC's state ``[x; d]`` and input target ``u_ref + T d`` from the estimate."""

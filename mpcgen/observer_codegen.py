@@ -16,7 +16,7 @@ import numpy as np
 from .c_names import define_block, macros_defined, template_names
 from .c_text import TEMPLATES, Precision, banner, comment, vector
 from .config import Config
-from .observer import STEADY_TOL, ObserverDesign, observer_designs
+from .observer import PD_TOL, PD_TOL_FLOAT, STEADY_TOL, ObserverDesign, observer_designs
 
 
 def _describe(d: ObserverDesign) -> dict[str, str]:
@@ -70,7 +70,12 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
         f"#define CTL_OBS_ZERO {lit(0.0)}",
         f"#define CTL_OBS_ONE {lit(1.0)}",
         f"#define CTL_OBS_HALF {lit(0.5)}",
-        f"#define CTL_OBS_GUARD {lit(s.input_guard)} /* |y|, |u| above this are rejected */",
+        f"#define CTL_OBS_GUARD {lit(s.input_guard)} /* |y|, |u|, |x0| above this are rejected, "
+        "an estimate beyond it is lost */",
+        f"#define CTL_OBS_HUGE {lit(1e300 if prec.name == 'double' else 1e37)} "
+        "/* a covariance entry beyond this is not finite */",
+        f"#define CTL_OBS_PD_TOL {lit(PD_TOL if prec.name == 'double' else PD_TOL_FLOAT)} "
+        "/* a squared Cholesky pivot of P below this times its diagonal: not positive definite */",
         f"#define CTL_OBS_GATE {lit(o.gate)} /* sigmas; 0: no gate */",
         f"#define CTL_OBS_MAX_STD {lit(min(o.max_std, 1e30))}",
         f"#define CTL_OBS_STEADY_TOL {lit(STEADY_TOL * float(np.abs(d.P_post).max()))} "
@@ -99,6 +104,7 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
         *([arr("Pi", d.P_init, "Pi: covariance at init (P0 plus observer.initial_std squared)")]
           if d.init_transient else []),
         arr("Pp", d.P_prior, "Pp: steady-state prior covariance"),
+        arr("Pr", d.P_restart, "Pr: covariance after a failed update (mpcgen.observer.restart_covariance)"),
         arr("L", d.L, f"L ({d.ns} x {d.nm}): steady-state gain"),
         arr("Sss", np.diag(d.Cm @ d.P_prior @ d.Cm.T + d.V), "Sss: steady-state innovation variances"),
         arr("T", T, f"T ({s.nu} x {o.nd}): input target shift, ud = u_ref + T d"),

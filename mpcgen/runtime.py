@@ -147,13 +147,18 @@ class CObserver:
         a = np.ascontiguousarray(np.ravel(a), dtype=self.dtype)
         return a, self.ffi.from_buffer(f"{self.real}[]", a)
 
-    def reset(self, x0=None) -> None:
-        """Estimate ``[x0; 0; 0]``, P at its steady state (``NAME_observer_init``)."""
+    def reset(self, x0=None) -> int:
+        """Estimate ``[x0; 0; 0]``, P at its start (``NAME_observer_init``); returns its status
+        (BAD_INPUT for a non-finite or absurd x0: the observer is then lost)."""
         if x0 is None:
-            getattr(self.lib, f"{self.name}_observer_init")(self.o, self.ffi.NULL)
-        else:
-            keep, p = self._buf(x0)
-            getattr(self.lib, f"{self.name}_observer_init")(self.o, p)
+            return int(getattr(self.lib, f"{self.name}_observer_init")(self.o, self.ffi.NULL))
+        keep, p = self._buf(x0)
+        return int(getattr(self.lib, f"{self.name}_observer_init")(self.o, p))
+
+    @property
+    def lost(self) -> bool:
+        """Whether init refused x0 or an update failed, with no correction since."""
+        return bool(self.o.lost)
 
     def set_delay(self, steps: int) -> int:
         """``NAME_observer_set_delay``: the measurement delay in observer steps."""
@@ -191,7 +196,7 @@ class CObserver:
 
     @property
     def healthy(self) -> bool:
-        """Every output's std within the configured max_std."""
+        """Not lost, the estimate finite, every output's std within the configured max_std."""
         return bool(self._healthy(self.o))
 
     def mpc_input(self, u_ref, nx: int | None = None) -> tuple[np.ndarray, np.ndarray]:

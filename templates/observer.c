@@ -5,7 +5,10 @@
  * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
  * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
  * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
- * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
+ * CTL_OBS_MAX_STD, CTL_OBS_STEADY_TOL, CTL_OBS_INIT_TRANSIENT, CTL_OBS_HUGE and CTL_OBS_PD_TOL.
+ * A candidate update whose estimate is not finite and within CTL_OBS_GUARD, or whose
+ * covariance is not finite and positive definite, is not committed: the filter restarts
+ * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
@@ -48,6 +51,39 @@ static int ctl_obs_valid(const mpcgen_real *v, int n)
     return ok;
 }
 
+/* 1 when the NS x NS matrix P is finite and positive definite: a Cholesky factorisation in
+ * the scratch L succeeds with every squared pivot above CTL_OBS_PD_TOL times its diagonal entry
+ * (a covariance singular to rounding is not positive definite) */
+static int ctl_obs_positive_definite(const mpcgen_real *P, mpcgen_real *L)
+{
+    int i, j, k;
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        if (!(CTL_OBS_FABS(P[i]) <= CTL_OBS_HUGE)) {
+            return 0;
+        }
+        L[i] = P[i];
+    }
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real d = L[j * CTL_OBS_NS + j];
+        for (k = 0; k < j; ++k) {
+            d -= L[j * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+        }
+        if (!(d > CTL_OBS_PD_TOL * P[j * CTL_OBS_NS + j])) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        L[j * CTL_OBS_NS + j] = d;
+        for (i = j + 1; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = L[i * CTL_OBS_NS + j];
+            for (k = 0; k < j; ++k) {
+                v -= L[i * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+            }
+            L[i * CTL_OBS_NS + j] = v / d;
+        }
+    }
+    return 1;
+}
+
 /* The input applied j steps before the newest one in the ring. */
 static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
@@ -80,11 +116,11 @@ static void ctl_obs_refresh(ctl_observer *o)
     }
 }
 
-void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+int ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
-    int i;
+    int i, ok = x0 == 0 || ctl_obs_valid(x0, CTL_OBS_NXM);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+        o->xd[i] = (ok && x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
 #if CTL_OBS_INIT_TRANSIENT
@@ -98,9 +134,11 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
     }
     o->gated = 0;
     o->steady = !CTL_OBS_INIT_TRANSIENT;
+    o->lost = !ok; /* a refused x0: the estimate starts at 0 and is lost until corrected */
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);
+    return ok ? CTL_OBS_CORRECTED : CTL_OBS_BAD_INPUT;
 }
 
 int ctl_observer_set_delay(ctl_observer *o, int steps)
@@ -138,9 +176,34 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
+/* A failed update: the estimate predicted through with u_del when that is finite and within
+ * the guard (else it restarts at zero, as init without x0), P restarts at Pr (the init covariance widened, so that the next frames
+ * pull the estimate to the measurements) in the full filter, the next fresh frame is accepted
+ * whatever its innovation, and the observer is lost until a correction succeeds. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del, const mpcgen_real *u)
+{
+    int i, ok;
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = ok ? o->internal_xd[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_Pr[i];
+    }
+    o->steady = 0;
+    o->gated = CTL_OBS_GATE_RESET;
+    o->lost = 1;
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* the input was applied all the same */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
+    }
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
+}
+
 int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = CTL_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
     mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
@@ -209,10 +272,9 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
         if (out) {
             status = CTL_OBS_GATED;
+        } else if (!ctl_obs_cholesky(S)) {
+            failed = 1;
         } else {
-            if (!ctl_obs_cholesky(S)) {
-                return CTL_OBS_NUMERICAL_ERROR;
-            }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
@@ -270,9 +332,18 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
             status = CTL_OBS_CORRECTED;
         }
     }
+    /* the full filter's candidate covariance must be finite and positive definite */
+    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    }
+    /* and every candidate's estimate finite and within the guard */
+    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    if (failed) {
+        ctl_obs_restart(o, u_del, u);
+        return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
     o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
     } else if (status == CTL_OBS_CORRECTED) {
@@ -319,7 +390,7 @@ void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpc
 
 int ctl_observer_healthy(const ctl_observer *o)
 {
-    int i, ok = 1;
+    int i, ok = !o->lost && ctl_obs_valid(o->x, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NY; ++i) {
         ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }

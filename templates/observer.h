@@ -41,7 +41,7 @@ extern "C" {
 #define ${P}_OBS_PREDICTED 1      /* no fresh frame: predicted through */
 #define ${P}_OBS_GATED 2          /* fresh frame rejected by the innovation gate, predicted */
 #define ${P}_OBS_BAD_INPUT (-1)   /* non-finite or absurd y or u: nothing changed */
-#define ${P}_OBS_NUMERICAL_ERROR (-2) /* innovation covariance not positive: nothing changed */
+#define ${P}_OBS_NUMERICAL_ERROR (-2) /* the update failed (below): the filter restarted, lost */
 
 /* Caller-owned memory of the observer: sizeof(${p}_observer) bytes, in static or automatic
  * storage. Callers may read the fields up to steady; the internal_ fields are the update's
@@ -56,6 +56,7 @@ typedef struct {
     mpcgen_real ystd[${P}_OBS_NY]; /* std of each model output (of xd) */
     int gated; /* frames gated in a row */
     int steady; /* 1: P is the steady-state posterior */
+    int lost; /* 1: init refused x0 or an update failed, until a correction succeeds */
     mpcgen_real internal_xd[${P}_OBS_NS];
     mpcgen_real internal_P[${P}_OBS_NS * ${P}_OBS_NS];
     mpcgen_real internal_T[${P}_OBS_NS * ${P}_OBS_NS];
@@ -66,8 +67,11 @@ typedef struct {
 } ${p}_observer;
 
 /* Estimate [x0; 0; 0] (x0: ${P}_OBS_NXM model states; NULL: zero), P at its start (above), the
- * input history u_ref (as if the controller's reference input had been applied). */
-void ${p}_observer_init(${p}_observer *o, const mpcgen_real *x0);
+ * input history u_ref (as if the controller's reference input had been applied). Returns
+ * ${P}_OBS_CORRECTED, or ${P}_OBS_BAD_INPUT for an x0 with a non-finite value or one beyond the
+ * input guard: the estimate then starts at zero and the observer is lost (not healthy) until
+ * its first correction. */
+int ${p}_observer_init(${p}_observer *o, const mpcgen_real *x0);
 
 /* Set the measurement delay (steps of ${P}_OBS_PERIOD, 0..${P}_OBS_MAX_DELAY): a known latency
  * of the position source. Returns ${P}_OBS_BAD_INPUT (nothing changed) outside that range. */
@@ -75,7 +79,14 @@ int ${p}_observer_set_delay(${p}_observer *o, int steps);
 
 /* One observer step. y: ${P}_OBS_NM measured values (read only when fresh is nonzero);
  * fresh: 1 for a new frame, 0 for a missed or repeated one (predicted through, y not read);
- * u: the ${P}_OBS_NU inputs actually applied over the step that just ended. */
+ * u: the ${P}_OBS_NU inputs actually applied over the step that just ended.
+ * An update fails (${P}_OBS_NUMERICAL_ERROR) when the innovation covariance or the new
+ * covariance is not finite and positive definite, or the new estimate is not finite and
+ * within the input guard (an unstable model after a long gap, extreme covariances). The filter
+ * then restarts: the estimate is the prediction (if finite and within the guard; else zero), P is
+ * the restart covariance (the init covariance plus r^2 I, r as large as keeps the first
+ * correction sound: mpcgen/observer.py), the next fresh frame is accepted whatever its innovation,
+ * and the observer is lost (not healthy) until a correction succeeds. */
 int ${p}_observer_update(${p}_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u);
 
 /* The MPC's arguments from the estimate: x (${P}_NX = model states and disturbances) and the
@@ -83,7 +94,10 @@ int ${p}_observer_update(${p}_observer *o, const mpcgen_real *y, int fresh, cons
 void ${p}_observer_mpc_input(const ${p}_observer *o, const mpcgen_real *u_ref, mpcgen_real *x,
                             mpcgen_real *ud);
 
-/* 1 when every output's std is within ${max_std}, else 0. */
+/* 1 when the observer is not lost (init and the updates since the last failure succeeded), the
+ * estimate is finite and within the input guard, and every output's std is within ${max_std};
+ * else 0. The covariance is finite and positive definite after every update (a candidate that
+ * is not restarts the filter). */
 int ${p}_observer_healthy(const ${p}_observer *o);
 
 #ifdef __cplusplus

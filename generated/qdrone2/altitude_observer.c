@@ -8,7 +8,9 @@
 #define CTL_OBS_ZERO 0.0
 #define CTL_OBS_ONE 1.0
 #define CTL_OBS_HALF 0.5
-#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u|, |x0| above this are rejected, an estimate beyond it is lost */
+#define CTL_OBS_HUGE 1.0000000000000001e+300 /* a covariance entry beyond this is not finite */
+#define CTL_OBS_PD_TOL 1e-10 /* a squared Cholesky pivot of P below this times its diagonal: not positive definite */
 #define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
 #define CTL_OBS_MAX_STD 0.050000000000000003
 #define CTL_OBS_STEADY_TOL 3.0205194785101835e-06 /* |P - P0| entry by entry: the steady state again */
@@ -69,6 +71,12 @@ static const mpcgen_real altitude_obs_Pp[16] = {
     1.5888246540063817e-05, -8.549565566882029e-06, 6.2369788165253607e-07, 1.5888246540063817e-05, 0.00030405194785101659, -0.00015799158434218381,
     -3.4324683853431222e-07, -8.549565566882029e-06, -0.00015799158434218381, 0.00014496963478383644
 };
+/* Pr: covariance after a failed update (mpcgen.observer.restart_covariance) */
+static const mpcgen_real altitude_obs_Pr[16] = {
+    4000302.0519479006, 6.5825378389283611e-07, 4.9826917479569179e-07, -2.7564794478114227e-07, 6.5825378389283611e-07, 4000302.0519670928,
+    1.4214643105606838e-05, -7.6741689337745227e-06, 4.9826917479569179e-07, 1.4214643105606838e-05, 4000306.0522499029, -0.0001579915843421798,
+    -2.7564794478114227e-07, -7.6741689337745227e-06, -0.0001579915843421798, 4000302.0520918202
+};
 /* L (4 x 2): steady-state gain */
 static const mpcgen_real altitude_obs_L[8] = {
     0.19952850105185224, 2.2259219639588789e-05, 2.6330151355713447, 0.00071082261415158479, 1.9930766991827675, 0.017136331117122323,
@@ -104,6 +112,7 @@ static const mpcgen_real altitude_obs_Cy[4] = {
 #define ctl_obs_P0 altitude_obs_P0
 #define ctl_obs_Pi altitude_obs_Pi
 #define ctl_obs_Pp altitude_obs_Pp
+#define ctl_obs_Pr altitude_obs_Pr
 #define ctl_obs_Sss altitude_obs_Sss
 #define ctl_obs_T altitude_obs_T
 #define ctl_obs_V altitude_obs_V
@@ -113,8 +122,10 @@ static const mpcgen_real altitude_obs_Cy[4] = {
 #define ctl_obs_co altitude_obs_co
 #define ctl_obs_em altitude_obs_em
 #define ctl_obs_matmul altitude_obs_matmul
+#define ctl_obs_positive_definite altitude_obs_positive_definite
 #define ctl_obs_predict altitude_obs_predict
 #define ctl_obs_refresh altitude_obs_refresh
+#define ctl_obs_restart altitude_obs_restart
 #define ctl_obs_u0 altitude_obs_u0
 #define ctl_obs_valid altitude_obs_valid
 #define ctl_observer altitude_observer
@@ -145,7 +156,10 @@ static const mpcgen_real altitude_obs_Cy[4] = {
  * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
  * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
  * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
- * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
+ * CTL_OBS_MAX_STD, CTL_OBS_STEADY_TOL, CTL_OBS_INIT_TRANSIENT, CTL_OBS_HUGE and CTL_OBS_PD_TOL.
+ * A candidate update whose estimate is not finite and within CTL_OBS_GUARD, or whose
+ * covariance is not finite and positive definite, is not committed: the filter restarts
+ * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
@@ -188,6 +202,39 @@ static int ctl_obs_valid(const mpcgen_real *v, int n)
     return ok;
 }
 
+/* 1 when the NS x NS matrix P is finite and positive definite: a Cholesky factorisation in
+ * the scratch L succeeds with every squared pivot above CTL_OBS_PD_TOL times its diagonal entry
+ * (a covariance singular to rounding is not positive definite) */
+static int ctl_obs_positive_definite(const mpcgen_real *P, mpcgen_real *L)
+{
+    int i, j, k;
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        if (!(CTL_OBS_FABS(P[i]) <= CTL_OBS_HUGE)) {
+            return 0;
+        }
+        L[i] = P[i];
+    }
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real d = L[j * CTL_OBS_NS + j];
+        for (k = 0; k < j; ++k) {
+            d -= L[j * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+        }
+        if (!(d > CTL_OBS_PD_TOL * P[j * CTL_OBS_NS + j])) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        L[j * CTL_OBS_NS + j] = d;
+        for (i = j + 1; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = L[i * CTL_OBS_NS + j];
+            for (k = 0; k < j; ++k) {
+                v -= L[i * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+            }
+            L[i * CTL_OBS_NS + j] = v / d;
+        }
+    }
+    return 1;
+}
+
 /* The input applied j steps before the newest one in the ring. */
 static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
@@ -220,11 +267,11 @@ static void ctl_obs_refresh(ctl_observer *o)
     }
 }
 
-void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+int ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
-    int i;
+    int i, ok = x0 == 0 || ctl_obs_valid(x0, CTL_OBS_NXM);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+        o->xd[i] = (ok && x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
 #if CTL_OBS_INIT_TRANSIENT
@@ -238,9 +285,11 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
     }
     o->gated = 0;
     o->steady = !CTL_OBS_INIT_TRANSIENT;
+    o->lost = !ok; /* a refused x0: the estimate starts at 0 and is lost until corrected */
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);
+    return ok ? CTL_OBS_CORRECTED : CTL_OBS_BAD_INPUT;
 }
 
 int ctl_observer_set_delay(ctl_observer *o, int steps)
@@ -278,9 +327,34 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
+/* A failed update: the estimate predicted through with u_del when that is finite and within
+ * the guard (else it restarts at zero, as init without x0), P restarts at Pr (the init covariance widened, so that the next frames
+ * pull the estimate to the measurements) in the full filter, the next fresh frame is accepted
+ * whatever its innovation, and the observer is lost until a correction succeeds. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del, const mpcgen_real *u)
+{
+    int i, ok;
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = ok ? o->internal_xd[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_Pr[i];
+    }
+    o->steady = 0;
+    o->gated = CTL_OBS_GATE_RESET;
+    o->lost = 1;
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* the input was applied all the same */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
+    }
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
+}
+
 int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = CTL_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
     mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
@@ -349,10 +423,9 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
         if (out) {
             status = CTL_OBS_GATED;
+        } else if (!ctl_obs_cholesky(S)) {
+            failed = 1;
         } else {
-            if (!ctl_obs_cholesky(S)) {
-                return CTL_OBS_NUMERICAL_ERROR;
-            }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
@@ -410,9 +483,18 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
             status = CTL_OBS_CORRECTED;
         }
     }
+    /* the full filter's candidate covariance must be finite and positive definite */
+    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    }
+    /* and every candidate's estimate finite and within the guard */
+    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    if (failed) {
+        ctl_obs_restart(o, u_del, u);
+        return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
     o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
     } else if (status == CTL_OBS_CORRECTED) {
@@ -459,7 +541,7 @@ void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpc
 
 int ctl_observer_healthy(const ctl_observer *o)
 {
-    int i, ok = 1;
+    int i, ok = !o->lost && ctl_obs_valid(o->x, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NY; ++i) {
         ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }

@@ -8,7 +8,9 @@
 #define CTL_OBS_ZERO 0.0
 #define CTL_OBS_ONE 1.0
 #define CTL_OBS_HALF 0.5
-#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u|, |x0| above this are rejected, an estimate beyond it is lost */
+#define CTL_OBS_HUGE 1.0000000000000001e+300 /* a covariance entry beyond this is not finite */
+#define CTL_OBS_PD_TOL 1e-10 /* a squared Cholesky pivot of P below this times its diagonal: not positive definite */
 #define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
 #define CTL_OBS_MAX_STD 1e+30
 #define CTL_OBS_STEADY_TOL 4.7392814397139769e-05 /* |P - P0| entry by entry: the steady state again */
@@ -232,6 +234,47 @@ static const mpcgen_real attitude_obs_Pp[225] = {
     1.6709164968236291e-17, 1.1300853857534941e-15, 1.3705099694601356e-05, 1.6705266715271296e-17, 1.1296759736500148e-15, 1.3705099635519983e-05,
     4.7850197773751995e-17, 2.3642914207295296e-15, 1.2999759998011837e-05
 };
+/* Pr: covariance after a failed update (mpcgen.observer.restart_covariance) */
+static const mpcgen_real attitude_obs_Pr[225] = {
+    4739.2814435656837, 3.5909534192157321e-09, 4.1025646587528657e-21, 4.019977663148284e-20, -8.609141619602204e-23, 1.3363578655059125e-20,
+    4.6397717756894423e-07, -2.1073775171128599e-19, -3.7848157009781748e-20, 4.6612319318005632e-07, -2.0962735553254159e-19, -4.5994872215929198e-20,
+    -3.557605777686525e-09, -4.0294920261234123e-20, -1.3624257163098474e-20, 3.5909534192157321e-09, 4739.2815527036028, -2.2306248211284566e-20,
+    1.4679485824386675e-16, 1.8914156471542498e-22, 4.7842714830449635e-17, -5.5806813835136574e-06, -5.5105916782408682e-16, -2.0174886884578061e-16,
+    -5.5792749893144804e-06, -5.5121360064736754e-16, -2.0149106649455181e-16, -1.2999989008965946e-05, -1.4682937383010722e-16, -4.7848453123032986e-17,
+    4.1025646587528657e-21, -2.2306248211284566e-20, 4739.2814435656819, 3.5896874395945942e-09, -2.3563256537224414e-22, 6.4681233416734007e-19,
+    -3.5310299726475082e-19, 4.6402847241270121e-07, -8.4857068305309634e-19, -3.9951997165898212e-19, 4.6607929946477127e-07, -8.4997938731233624e-19,
+    2.2919977816719397e-20, -3.5576938190286153e-09, -6.4677557245350696e-19, 4.019977663148284e-20, 1.4679485824386675e-16, 3.5896874395945942e-09,
+    4739.2815527036009, 4.174662610759291e-20, 2.3641076862280278e-15, -6.4201050132313639e-17, -5.8555642488776009e-06, -2.8031368103564592e-15,
+    -6.4200668490043785e-17, -5.8542203186640374e-06, -2.8031440234953091e-15, -1.4679904969369358e-16, -1.2999987817289987e-05, -2.3641843559248007e-15,
+    -8.609141619602204e-23, 1.8914156471542498e-22, -2.3563256537224414e-22, 4.174662610759291e-20, 4739.2814399633544, 2.316499195978905e-10,
+    -1.2982107201731572e-20, 4.8471571126642194e-21, 9.3399524380822267e-09, -2.7119003852999698e-21, 6.782228607854472e-21, 9.3458207937370935e-09,
+    -1.9008871312225709e-22, -4.1739517612145259e-20, -2.3118731061945764e-10, 1.3363578655059125e-20, 4.7842714830449635e-17, 6.4681233416734007e-19,
+    2.3641076862280278e-15, 2.316499195978905e-10, 4739.2815527028915, -1.6701878200845475e-17, -1.130041643441963e-15, -1.3612475160885325e-05,
+    -1.6702836869540608e-17, -1.1296325362320336e-15, -1.3612416526206886e-05, -4.7843805566406299e-17, -2.3641781499015033e-15, -1.2999285123484163e-05,
+    4.6397717756894423e-07, -5.5806813835136574e-06, -3.5310299726475082e-19, -6.4201050132313639e-17, -1.2982107201731572e-20, -1.6701878200845475e-17,
+    4739.2858920922736, -1.5664770983165995e-16, 1.4320768423067739e-16, 0.004475923897915202, -1.3989286633760682e-16, 1.427683876112264e-16,
+    5.8710195046005834e-06, 6.4190543404152017e-17, 1.6714743527008794e-17, -2.1073775171128599e-19, -5.5105916782408682e-16, 4.6402847241270121e-07,
+    -5.8555642488776009e-06, 4.8471571126642194e-21, -1.130041643441963e-15, -1.5664770983165995e-16, 4739.2861025068933, 5.5841791621110136e-16,
+    -1.5736989508413631e-16, 0.0046863496977145296, 5.5631936939549397e-16, 5.5104883648433898e-16, 6.1459860093221093e-06, 1.1300627973030841e-15,
+    -3.7848157009781748e-20, -2.0174886884578061e-16, -8.4857068305309634e-19, -2.8031368103564592e-15, 9.3399524380822267e-09, -1.3612475160885325e-05,
+    1.4320768423067739e-16, 5.5841791621110136e-16, 4739.2848271642852, 1.4325044425071332e-16, 5.5544840552606242e-16, 0.0033898003335121577,
+    2.0175817547247723e-16, 2.8031718002740189e-15, 1.3705099708287251e-05, 4.6612319318005632e-07, -5.5792749893144804e-06, -3.9951997165898212e-19,
+    -6.4200668490043785e-17, -2.7119003852999698e-21, -1.6702836869540608e-17, 0.004475923897915202, -1.5736989508413631e-16, 1.4325044425071332e-16,
+    4739.285968558379, -1.4072725910512844e-16, 1.4277955862155494e-16, 5.8710087969187567e-06, 6.4189958345052771e-17, 1.6714743884391069e-17,
+    -2.0962735553254159e-19, -5.5121360064736754e-16, 4.6607929946477127e-07, -5.8542203186640374e-06, 6.782228607854472e-21, -1.1296325362320336e-15,
+    -1.3989286633760682e-16, 0.0046863496977145296, 5.5544840552606242e-16, -1.4072725910512844e-16, 4739.2861789954159, 5.5432826473810024e-16,
+    5.5120456248110415e-16, 6.1459758283160069e-06, 1.1296536481598844e-15, -4.5994872215929198e-20, -2.0149106649455181e-16, -8.4997938731233624e-19,
+    -2.8031440234953091e-15, 9.3458207937370935e-09, -1.3612416526206886e-05, 1.427683876112264e-16, 5.5631936939549397e-16, 0.0033898003335121577,
+    1.4277955862155494e-16, 5.5432826473810024e-16, 4739.2848348283014, 2.0150039244827641e-16, 2.8031788547344408e-15, 1.3705099635521171e-05,
+    -3.557605777686525e-09, -1.2999989008965946e-05, 2.2919977816719397e-20, -1.4679904969369358e-16, -1.9008871312225709e-22, -4.7843805566406299e-17,
+    5.8710195046005834e-06, 5.5104883648433898e-16, 2.0175817547247723e-16, 5.8710087969187567e-06, 5.5120456248110415e-16, 2.0150039244827641e-16,
+    4739.2814527143482, 1.4683356342680473e-16, 4.7849543975051576e-17, -4.0294920261234123e-20, -1.4682937383010722e-16, -3.5576938190286153e-09,
+    -1.2999987817289987e-05, -4.1739517612145259e-20, -2.3641781499015033e-15, 6.4190543404152017e-17, 6.1459860093221093e-06, 2.8031718002740189e-15,
+    6.4189958345052771e-17, 6.1459758283160069e-06, 2.8031788547344408e-15, 1.4683356342680473e-16, 4739.2814527143473, 2.3642548206839081e-15,
+    -1.3624257163098474e-20, -4.7848453123032986e-17, -6.4677557245350696e-19, -2.3641843559248007e-15, -2.3118731061945764e-10, -1.2999285123484163e-05,
+    1.6714743527008794e-17, 1.1300627973030841e-15, 1.3705099708287251e-05, 1.6714743884391069e-17, 1.1296536481598844e-15, 1.3705099635521171e-05,
+    4.7849543975051576e-17, 2.3642548206839081e-15, 4739.2814527136361
+};
 /* L (15 x 6): steady-state gain */
 static const mpcgen_real attitude_obs_L[90] = {
     0.96292683204281271, 1.0256411646882193e-15, -3.4436566478408858e-16, 3.3347641529206682e-07, -9.5143629751276763e-19, -2.6067850803934772e-18,
@@ -288,6 +331,7 @@ static const mpcgen_real attitude_obs_Cy[45] = {
 #define ctl_obs_P0 attitude_obs_P0
 #define ctl_obs_Pi attitude_obs_Pi
 #define ctl_obs_Pp attitude_obs_Pp
+#define ctl_obs_Pr attitude_obs_Pr
 #define ctl_obs_Sss attitude_obs_Sss
 #define ctl_obs_T attitude_obs_T
 #define ctl_obs_V attitude_obs_V
@@ -297,8 +341,10 @@ static const mpcgen_real attitude_obs_Cy[45] = {
 #define ctl_obs_co attitude_obs_co
 #define ctl_obs_em attitude_obs_em
 #define ctl_obs_matmul attitude_obs_matmul
+#define ctl_obs_positive_definite attitude_obs_positive_definite
 #define ctl_obs_predict attitude_obs_predict
 #define ctl_obs_refresh attitude_obs_refresh
+#define ctl_obs_restart attitude_obs_restart
 #define ctl_obs_u0 attitude_obs_u0
 #define ctl_obs_valid attitude_obs_valid
 #define ctl_observer attitude_observer
@@ -329,7 +375,10 @@ static const mpcgen_real attitude_obs_Cy[45] = {
  * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
  * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
  * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
- * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
+ * CTL_OBS_MAX_STD, CTL_OBS_STEADY_TOL, CTL_OBS_INIT_TRANSIENT, CTL_OBS_HUGE and CTL_OBS_PD_TOL.
+ * A candidate update whose estimate is not finite and within CTL_OBS_GUARD, or whose
+ * covariance is not finite and positive definite, is not committed: the filter restarts
+ * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
@@ -372,6 +421,39 @@ static int ctl_obs_valid(const mpcgen_real *v, int n)
     return ok;
 }
 
+/* 1 when the NS x NS matrix P is finite and positive definite: a Cholesky factorisation in
+ * the scratch L succeeds with every squared pivot above CTL_OBS_PD_TOL times its diagonal entry
+ * (a covariance singular to rounding is not positive definite) */
+static int ctl_obs_positive_definite(const mpcgen_real *P, mpcgen_real *L)
+{
+    int i, j, k;
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        if (!(CTL_OBS_FABS(P[i]) <= CTL_OBS_HUGE)) {
+            return 0;
+        }
+        L[i] = P[i];
+    }
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real d = L[j * CTL_OBS_NS + j];
+        for (k = 0; k < j; ++k) {
+            d -= L[j * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+        }
+        if (!(d > CTL_OBS_PD_TOL * P[j * CTL_OBS_NS + j])) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        L[j * CTL_OBS_NS + j] = d;
+        for (i = j + 1; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = L[i * CTL_OBS_NS + j];
+            for (k = 0; k < j; ++k) {
+                v -= L[i * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+            }
+            L[i * CTL_OBS_NS + j] = v / d;
+        }
+    }
+    return 1;
+}
+
 /* The input applied j steps before the newest one in the ring. */
 static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
@@ -404,11 +486,11 @@ static void ctl_obs_refresh(ctl_observer *o)
     }
 }
 
-void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+int ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
-    int i;
+    int i, ok = x0 == 0 || ctl_obs_valid(x0, CTL_OBS_NXM);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+        o->xd[i] = (ok && x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
 #if CTL_OBS_INIT_TRANSIENT
@@ -422,9 +504,11 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
     }
     o->gated = 0;
     o->steady = !CTL_OBS_INIT_TRANSIENT;
+    o->lost = !ok; /* a refused x0: the estimate starts at 0 and is lost until corrected */
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);
+    return ok ? CTL_OBS_CORRECTED : CTL_OBS_BAD_INPUT;
 }
 
 int ctl_observer_set_delay(ctl_observer *o, int steps)
@@ -462,9 +546,34 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
+/* A failed update: the estimate predicted through with u_del when that is finite and within
+ * the guard (else it restarts at zero, as init without x0), P restarts at Pr (the init covariance widened, so that the next frames
+ * pull the estimate to the measurements) in the full filter, the next fresh frame is accepted
+ * whatever its innovation, and the observer is lost until a correction succeeds. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del, const mpcgen_real *u)
+{
+    int i, ok;
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = ok ? o->internal_xd[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_Pr[i];
+    }
+    o->steady = 0;
+    o->gated = CTL_OBS_GATE_RESET;
+    o->lost = 1;
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* the input was applied all the same */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
+    }
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
+}
+
 int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = CTL_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
     mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
@@ -533,10 +642,9 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
         if (out) {
             status = CTL_OBS_GATED;
+        } else if (!ctl_obs_cholesky(S)) {
+            failed = 1;
         } else {
-            if (!ctl_obs_cholesky(S)) {
-                return CTL_OBS_NUMERICAL_ERROR;
-            }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
@@ -594,9 +702,18 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
             status = CTL_OBS_CORRECTED;
         }
     }
+    /* the full filter's candidate covariance must be finite and positive definite */
+    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    }
+    /* and every candidate's estimate finite and within the guard */
+    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    if (failed) {
+        ctl_obs_restart(o, u_del, u);
+        return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
     o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
     } else if (status == CTL_OBS_CORRECTED) {
@@ -643,7 +760,7 @@ void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpc
 
 int ctl_observer_healthy(const ctl_observer *o)
 {
-    int i, ok = 1;
+    int i, ok = !o->lost && ctl_obs_valid(o->x, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NY; ++i) {
         ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }

@@ -8,7 +8,9 @@
 #define CTL_OBS_ZERO 0.0
 #define CTL_OBS_ONE 1.0
 #define CTL_OBS_HALF 0.5
-#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u|, |x0| above this are rejected, an estimate beyond it is lost */
+#define CTL_OBS_HUGE 1.0000000000000001e+300 /* a covariance entry beyond this is not finite */
+#define CTL_OBS_PD_TOL 1e-10 /* a squared Cholesky pivot of P below this times its diagonal: not positive definite */
 #define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
 #define CTL_OBS_MAX_STD 0.050000000000000003
 #define CTL_OBS_STEADY_TOL 1.8138209878206262e-06 /* |P - P0| entry by entry: the steady state again */
@@ -119,6 +121,20 @@ static const mpcgen_real xy_obs_Pp[64] = {
     0.00018238209878206139, -5.7341021006798336e-18, 2.6075630522313731e-19, -1.0698169546864245e-18, -5.2736803510080116e-07, -1.3335560280578646e-05,
     5.2592397170142315e-19, 1.6850439816050763e-05, -5.7341021006798336e-18, 0.00018238209878205028
 };
+/* Pr: covariance after a failed update (mpcgen.observer.restart_covariance) */
+static const mpcgen_real xy_obs_Pr[64] = {
+    403.77054515636769, 6.8180343760726116e-07, 1.7571984422027367e-20, -5.154860453288183e-19, 6.5220677143859565e-08, 6.6005348307907315e-20,
+    -4.2197804715849123e-07, 2.4775924712228463e-19, 6.8180343760726116e-07, 403.77056512657964, 2.6202852246183151e-19, -6.4201762748038379e-20,
+    2.1250026024850584e-06, -3.3537241084201456e-21, -1.1958036825625668e-05, -1.2180729645975746e-18, 1.7571984422027367e-20, 2.6202852246183151e-19,
+    403.77054515636769, 6.8180343760720875e-07, 2.5276600010280274e-20, -6.5220677143829283e-08, -1.5484900287826103e-19, -4.2197804715839562e-07,
+    -5.154860453288183e-19, -6.4201762748038379e-20, 6.8180343760720875e-07, 403.77056512657964, -7.4458966161078875e-20, -2.1250026024849381e-06,
+    1.5065399583156177e-18, -1.1958036825617845e-05, 6.5220677143859565e-08, 2.1250026024850584e-06, 2.5276600010280274e-20, -7.4458966161078875e-20,
+    403.77094887624696, 6.1511727123348386e-20, -1.6850439816051596e-05, 5.1644189368550095e-19, 6.6005348307907315e-20, -3.3537241084201456e-21,
+    -6.5220677143829283e-08, -2.1250026024849381e-06, 6.1511727123348386e-20, 403.77094887624696, -6.1734101671052433e-19, 1.6850439816050952e-05,
+    -4.2197804715849123e-07, -1.1958036825625668e-05, -1.5484900287826103e-19, 1.5065399583156177e-18, -1.6850439816051596e-05, -6.1734101671052433e-19,
+    403.77072648780063, -5.6199012310536983e-18, 2.4775924712228463e-19, -1.2180729645975746e-18, -4.2197804715839562e-07, -1.1958036825617845e-05,
+    5.1644189368550095e-19, 1.6850439816050952e-05, -5.6199012310536983e-18, 403.77072648780063
+};
 /* L (8 x 4): steady-state gain */
 static const mpcgen_real xy_obs_L[32] = {
     0.20266337632216408, 7.0287937688109466e-14, 8.7134718249108473e-05, -1.5990128791131438e-16, 2.7272137504290446, 1.0481140898473259e-12,
@@ -160,6 +176,7 @@ static const mpcgen_real xy_obs_Cy[16] = {
 #define ctl_obs_P0 xy_obs_P0
 #define ctl_obs_Pi xy_obs_Pi
 #define ctl_obs_Pp xy_obs_Pp
+#define ctl_obs_Pr xy_obs_Pr
 #define ctl_obs_Sss xy_obs_Sss
 #define ctl_obs_T xy_obs_T
 #define ctl_obs_V xy_obs_V
@@ -169,8 +186,10 @@ static const mpcgen_real xy_obs_Cy[16] = {
 #define ctl_obs_co xy_obs_co
 #define ctl_obs_em xy_obs_em
 #define ctl_obs_matmul xy_obs_matmul
+#define ctl_obs_positive_definite xy_obs_positive_definite
 #define ctl_obs_predict xy_obs_predict
 #define ctl_obs_refresh xy_obs_refresh
+#define ctl_obs_restart xy_obs_restart
 #define ctl_obs_u0 xy_obs_u0
 #define ctl_obs_valid xy_obs_valid
 #define ctl_observer xy_observer
@@ -201,7 +220,10 @@ static const mpcgen_real xy_obs_Cy[16] = {
  * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
  * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
  * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
- * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
+ * CTL_OBS_MAX_STD, CTL_OBS_STEADY_TOL, CTL_OBS_INIT_TRANSIENT, CTL_OBS_HUGE and CTL_OBS_PD_TOL.
+ * A candidate update whose estimate is not finite and within CTL_OBS_GUARD, or whose
+ * covariance is not finite and positive definite, is not committed: the filter restarts
+ * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
@@ -244,6 +266,39 @@ static int ctl_obs_valid(const mpcgen_real *v, int n)
     return ok;
 }
 
+/* 1 when the NS x NS matrix P is finite and positive definite: a Cholesky factorisation in
+ * the scratch L succeeds with every squared pivot above CTL_OBS_PD_TOL times its diagonal entry
+ * (a covariance singular to rounding is not positive definite) */
+static int ctl_obs_positive_definite(const mpcgen_real *P, mpcgen_real *L)
+{
+    int i, j, k;
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        if (!(CTL_OBS_FABS(P[i]) <= CTL_OBS_HUGE)) {
+            return 0;
+        }
+        L[i] = P[i];
+    }
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real d = L[j * CTL_OBS_NS + j];
+        for (k = 0; k < j; ++k) {
+            d -= L[j * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+        }
+        if (!(d > CTL_OBS_PD_TOL * P[j * CTL_OBS_NS + j])) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        L[j * CTL_OBS_NS + j] = d;
+        for (i = j + 1; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = L[i * CTL_OBS_NS + j];
+            for (k = 0; k < j; ++k) {
+                v -= L[i * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+            }
+            L[i * CTL_OBS_NS + j] = v / d;
+        }
+    }
+    return 1;
+}
+
 /* The input applied j steps before the newest one in the ring. */
 static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
@@ -276,11 +331,11 @@ static void ctl_obs_refresh(ctl_observer *o)
     }
 }
 
-void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+int ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
-    int i;
+    int i, ok = x0 == 0 || ctl_obs_valid(x0, CTL_OBS_NXM);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+        o->xd[i] = (ok && x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
 #if CTL_OBS_INIT_TRANSIENT
@@ -294,9 +349,11 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
     }
     o->gated = 0;
     o->steady = !CTL_OBS_INIT_TRANSIENT;
+    o->lost = !ok; /* a refused x0: the estimate starts at 0 and is lost until corrected */
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);
+    return ok ? CTL_OBS_CORRECTED : CTL_OBS_BAD_INPUT;
 }
 
 int ctl_observer_set_delay(ctl_observer *o, int steps)
@@ -334,9 +391,34 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
+/* A failed update: the estimate predicted through with u_del when that is finite and within
+ * the guard (else it restarts at zero, as init without x0), P restarts at Pr (the init covariance widened, so that the next frames
+ * pull the estimate to the measurements) in the full filter, the next fresh frame is accepted
+ * whatever its innovation, and the observer is lost until a correction succeeds. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del, const mpcgen_real *u)
+{
+    int i, ok;
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = ok ? o->internal_xd[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_Pr[i];
+    }
+    o->steady = 0;
+    o->gated = CTL_OBS_GATE_RESET;
+    o->lost = 1;
+    for (i = 0; i < CTL_OBS_NU; ++i) { /* the input was applied all the same */
+        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
+    }
+    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
+    ctl_obs_refresh(o);
+}
+
 int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = CTL_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
     mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
@@ -405,10 +487,9 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
         if (out) {
             status = CTL_OBS_GATED;
+        } else if (!ctl_obs_cholesky(S)) {
+            failed = 1;
         } else {
-            if (!ctl_obs_cholesky(S)) {
-                return CTL_OBS_NUMERICAL_ERROR;
-            }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
@@ -466,9 +547,18 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
             status = CTL_OBS_CORRECTED;
         }
     }
+    /* the full filter's candidate covariance must be finite and positive definite */
+    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    }
+    /* and every candidate's estimate finite and within the guard */
+    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    if (failed) {
+        ctl_obs_restart(o, u_del, u);
+        return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
     o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
     } else if (status == CTL_OBS_CORRECTED) {
@@ -515,7 +605,7 @@ void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpc
 
 int ctl_observer_healthy(const ctl_observer *o)
 {
-    int i, ok = 1;
+    int i, ok = !o->lost && ctl_obs_valid(o->x, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NY; ++i) {
         ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }
