@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpcgen.cli import MAX_SEEDS, max_workers
 from mpcgen.config import Config, ConfigError, load
 from mpcgen.progress import bar
 
@@ -241,16 +242,13 @@ def main(a) -> int:
     if cfg.vehicle is None:
         print("mpcgen: error: vehicle: the simulation needs a [vehicle] table", file=sys.stderr)
         return 2
-    if a.seeds < 1:
-        print("mpcgen: error: --seeds: a number of seeds >= 1", file=sys.stderr)
+    why = (f"--seeds: a number of seeds in [1, {MAX_SEEDS}]" if not 1 <= a.seeds <= MAX_SEEDS else
+           "--duration: a time in (0, 600] s" if not 0 < a.duration <= 600 else
+           f"--workers: a number in [1, {max_workers()}] (twice the cores of this host)"
+           if not 1 <= a.workers <= max_workers() else None)
+    if why:
+        print(f"mpcgen: error: faults: {why}", file=sys.stderr)
         return 2
-    if a.seeds < 1 or not 0 < a.duration <= 600:
-        print("error: --seeds: a number >= 1; --duration: a time in (0, 600] s", file=sys.stderr)
-        return 2
-    if a.deadline_policy == "count" and cfg.sim.deadline_policy != "count":
-        print(f"note: deadline policy count (misses counted, commands on time), where mpcgen sim "
-              f"flies sim.deadline_policy = {cfg.sim.deadline_policy}; --deadline-policy config "
-              "to fly that", file=sys.stderr)
     known = {**FAULTS, **EXTRA}
     faults = []
     for n in (n.strip() for n in a.faults.split(",")):
@@ -259,8 +257,16 @@ def main(a) -> int:
         elif n in known:
             faults.append(known[n])
         elif n:
-            print(f"mpcgen: error: --faults: unknown fault {n!r}; known: {list(known)}", file=sys.stderr)
+            print(f"mpcgen: error: faults: --faults: unknown fault {n!r}; known: {list(known)}",
+                  file=sys.stderr)
             return 2
+    if not faults:  # --faults "" flew nothing and wrote an empty report
+        print('mpcgen: error: faults: --faults: at least one fault name, "all" or "extra"', file=sys.stderr)
+        return 2
+    if a.deadline_policy == "count" and cfg.sim.deadline_policy != "count":
+        print(f"note: deadline policy count (misses counted, commands on time), where mpcgen sim "
+              f"flies sim.deadline_policy = {cfg.sim.deadline_policy}; --deadline-policy config "
+              "to fly that", file=sys.stderr)
     pb = bar(len(faults) * a.seeds, "faults", unit="flight", quiet=a.quiet)
 
     def progress(i, n, r):

@@ -248,6 +248,16 @@ DELEGATED = (
 )
 
 
+MAX_FLIGHTS = 100_000  # campaign --flights; faults: seeds times faults (the rows are kept in memory)
+MAX_SEEDS = 10_000  # faults --seeds (per fault)
+
+
+def max_workers() -> int:
+    """The most local worker processes a campaign starts: twice the cores of this host
+    (999 workers on 2 cores hung the host)."""
+    return 2 * (os.cpu_count() or 1)
+
+
 def count_arg(text: str) -> int:
     """An argparse type: a whole number >= 1."""
     return _int_at_least(text, 1, "a whole number >= 1")

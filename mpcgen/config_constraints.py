@@ -81,6 +81,7 @@ def constraint_keys(key: str, t: dict, nx: int, nu: int, ny: int, N: int) -> dic
         if "lb" not in c and "ub" not in c:
             raise ConfigError(f"{ck}.ub", None, "lb or ub (or both)")
         lb, ub = _bound_pair(ck, c, "lb", "ub", r)
+        _row_scale(ck, c, Ax, Au, lb, ub)
         has_u = bool(np.any(Au != 0))
         first, last = (0, N - 1) if has_u else (1, N)
         what = "steps in 0..N-1 (Au is nonzero; u(k+N) is no move)" if has_u else \
@@ -98,6 +99,37 @@ def constraint_keys(key: str, t: dict, nx: int, nu: int, ny: int, N: int) -> dic
             raise ConfigError(f"{ck}.steps", list(steps), what)
         soft = _positive(f"{ck}.soft", c["soft"]) if "soft" in c else None
         cons.append(Constraint(Ax, Au, lb, ub, steps, soft))
+    rows = sum(len(c.lb) * len(c.steps) for c in cons) + N * (
+        (ny if y_min is not None else 0) + (nu if du_min is not None else 0))
+    if rows > MAX_ROWS:
+        raise ConfigError(f"{key}.constraint", f"{rows} inequality rows over the horizon",
+                          f"at most {MAX_ROWS} (the rows of the tables times their steps, plus N * ny "
+                          "for y bounds and N * nu for du bounds): check and build grow with them")
     if cons:
         out["constraints"] = tuple(cons)
     return out
+
+
+# Inequality rows of one controller over its horizon: with 4000 rows `check` took 24 s and
+# `build` 20 s on the project's loaded 2-core host (10,000 ran past 300 s).
+MAX_ROWS = 4000
+# A row's largest |entry| and its finite bounds: beyond them the condensed rows and the
+# solver's tolerances (relative to 1 + |bound|) lose their meaning, or overflow into nan.
+ROW_SCALE = (1e-9, 1e9)
+MAX_ROW_BOUND = 1e12
+
+
+def _row_scale(ck: str, c: dict, Ax: np.ndarray, Au: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> None:
+    """Each row's largest |entry| within ROW_SCALE, its finite bounds within +-MAX_ROW_BOUND."""
+    lo, hi = ROW_SCALE
+    for i in range(len(lb)):
+        m = max(np.abs(Ax[i]).max(initial=0.0), np.abs(Au[i]).max(initial=0.0))
+        if not lo <= m <= hi:
+            name = "Ax" if "Ax" in c and np.abs(Ax[i]).max(initial=0.0) == m else "Au"
+            raise ConfigError(f"{ck}.{name}[{i}]", (Ax[i] if name == "Ax" else Au[i]).tolist(),
+                              f"a row whose largest |entry| is in [{lo:g}, {hi:g}] (scale the row and "
+                              "its bounds)")
+        for side, b in (("lb", lb), ("ub", ub)):
+            if np.isfinite(b[i]) and abs(b[i]) > MAX_ROW_BOUND:
+                raise ConfigError(f"{ck}.{side}[{i}]", float(b[i]), f"a bound within +-{MAX_ROW_BOUND:g} "
+                                  "(or leave the side out)")

@@ -161,3 +161,66 @@ def test_a_damaged_casadi_file_is_refused_within_its_memory_limit(tmp_path, caps
 def test_allow_code_must_be_a_boolean(tmp_path):
     with pytest.raises(ConfigError, match="allow_code"):
         mpcgen.parse({"allow_code": "yes", "controllers": {}})
+
+
+# ------------------------------------------------------------------------------------------
+# 4. Every accepted value works: the review's broken values are refused in one line
+
+
+DI_ROWS = {"model": {"A": [[0.0, 1.0], [0.0, 0.0]], "B": [[0.0], [1.0]], "C": [[1.0, 0.0]]},
+           "Ts": 0.1, "N": 10, "Q": [1.0], "R": [0.1], "u_min": [-1.0], "u_max": [1.0]}
+
+
+def rows_config(**constraint) -> dict:
+    c = dict(DI_ROWS, constraint=[constraint])
+    return {"name": "rows", "controllers": {"c": c}}
+
+
+@pytest.mark.parametrize("changes, key", [
+    ({"controllers.altitude.Q": [1e308]}, "controllers.altitude"),           # review: traceback
+    ({"controllers.altitude.observer.initial_std": [1e200] * 4}, "initial_std"),  # bare inf in C
+    ({"controllers.altitude.observer.initial_std": [0.0, 0.0, 1e15, 0.0]}, "initial_std"),
+    ({"controllers.altitude.observer.rate": 1e-300}, "observer.rate"),       # review: LinAlgError
+    ({"controllers.altitude.observer.rate": 1e6}, "observer.rate"),          # review: check > 240 s
+    ({"controllers.altitude.observer.rate": 1e4, "controllers.altitude.observer.max_delay": 1.0},
+     "observer.max_delay"),                                                   # review: 240 MB struct
+    ({"sim.mocap_latency": 1e300}, "sim.mocap_latency"),                     # review: OverflowError
+    ({"vehicle.drag_linear": [1e300, 0.5, 0.3]}, "vehicle.drag_linear[0]"),  # review: matplotlib
+])
+def test_the_reviews_broken_values_are_refused_in_one_line(tmp_path, capsys, changes, key):
+    from config_variants import variant, write
+
+    p = write(tmp_path, variant(changes))
+    for cmd in (["check", "--no-certify"], ["build", "--no-compile", "--out", tmp_path / "g"]):
+        one_line_error(capsys, [*cmd, p], key)
+    assert not (tmp_path / "g" / "altitude.c").exists()
+
+
+@pytest.mark.parametrize("constraint, key", [
+    ({"Ax": [[1e200, 0.0]], "ub": [1.0]}, "constraint[0].Ax[0]"),  # review: nan in the C
+    ({"Au": [[1e300]], "ub": [1.0]}, "constraint[0].Au[0]"),       # review: status 1, violated 9e299
+    ({"Ax": [[0.0, 0.0]], "ub": [1.0]}, "constraint[0].Ax[0]"),    # a row of zeros
+    ({"Ax": [[1.0, 0.0]], "ub": [1e200]}, "constraint[0].ub[0]"),
+    ({"Ax": [[1.0, 0.0]] * 1000, "ub": [1.0] * 1000}, "controllers.c.constraint"),  # 10,000 rows
+])
+def test_constraint_rows_that_break_the_c_or_the_time_budget_are_refused(tmp_path, capsys, constraint, key):
+    # review: a 10,000-row table ran `build` past 300 s (2,000 rows: `check` 83 s)
+    from config_variants import write
+
+    p = write(tmp_path, rows_config(**constraint))
+    one_line_error(capsys, ["check", "--no-certify", p], key)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["faults", "@", "--workers", "999"], "--workers"),            # review: hung, 500+ processes
+    (["faults", "@", "--seeds", "1000000000"], "--seeds"),         # review: MemoryError
+    (["faults", "@", "--faults", ""], "--faults"),                 # review: exit 0, empty report
+    (["faults", "@", "--faults", "nosuch"], "--faults"),
+    (["faults", "@", "--duration", "0"], "--duration"),            # review: named --seeds, no prefix
+    (["campaign", "@", "--flights", "1000000000", "--vary", "mass=0.9..1.1"], "--flights"),
+    (["campaign", "@", "--flights", "2", "--workers", "999", "--vary", "mass=0.9..1.1"], "--workers"),
+])
+def test_counts_and_workers_are_bounded(tmp_path, capsys, argv, needle):
+    argv = [str(ROOT / "config.toml") if a == "@" else a for a in argv]
+    one_line_error(capsys, [*argv, "--out", tmp_path / "o", "--quiet"], needle)
+    assert not (tmp_path / "o" / "faults.md").exists()

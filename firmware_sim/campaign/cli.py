@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from mpcgen.cli import count_arg, seed_arg
+from mpcgen.cli import MAX_FLIGHTS, count_arg, max_workers, seed_arg
 from mpcgen.config import ConfigError
 
 from ..harness import POLICIES
@@ -129,8 +129,10 @@ def _replay(spec: CampaignSpec, args, controllers) -> int:
 def spec_of(args: argparse.Namespace) -> CampaignSpec:
     """The validated spec of parsed ``mpcgen campaign`` arguments (a :class:`CampaignError`
     or :class:`ConfigError` names the bad option); notes a deadline policy other than sim's."""
-    if args.workers < 0:
-        raise CampaignError("--workers: a number >= 0")
+    if not 0 <= args.workers <= max_workers():
+        raise CampaignError(f"--workers: a number in [0, {max_workers()}] (twice the cores of this host)")
+    if args.flights is not None and args.flights > MAX_FLIGHTS:
+        raise CampaignError(f"--flights: at most {MAX_FLIGHTS} flights per campaign")
     if args.batch < 1:
         raise CampaignError("--batch: a number of flights per task >= 1")
     spec = make_spec(args.config, scenario=args.scenario, vary=args.vary, seed=args.seed,
