@@ -51,7 +51,7 @@ CORRECTED = 0  # fresh measurement used
 PREDICTED = 1  # no fresh measurement: predicted through
 GATED = 2  # fresh measurement rejected by the innovation gate
 BAD_INPUT = -1  # non-finite or absurd measurement or input: nothing changed
-NUMERICAL_ERROR = -2  # the update failed: the filter restarted, and is lost until corrected
+NUMERICAL_ERROR = -2  # the update failed: the filter restarted (lost until corrected), time unmoved
 HUGE = 1e300  # a covariance entry beyond this is not finite (the double C's CTL_OBS_HUGE)
 # a squared Cholesky pivot below PD_TOL times its diagonal entry: not positive definite (a
 # correlation condition number past ~1e10 is singular to rounding); the float C's PD_TOL_FLOAT
@@ -334,6 +334,7 @@ class PythonObserver:
         vals = np.concatenate([u, y]) if fresh else u
         if not np.all(np.isfinite(vals)) or np.abs(vals).max(initial=0.0) > self.guard:
             return BAD_INPUT
+        ubuf = self.ubuf
         self.ubuf = np.vstack([self.ubuf[1:], u])
         u_del = self.ubuf[self.d.max_delay_steps - self.delay]
         with np.errstate(all="ignore"):  # overflow is found below, as the C finds it
@@ -370,6 +371,7 @@ class PythonObserver:
                 failed = failed or not positive_definite(P)
             failed = failed or not bool(np.all(np.abs(xc) <= self.guard))
         if failed:
+            self.ubuf = ubuf  # the estimate's time does not move
             self._restart(u_del)
             return NUMERICAL_ERROR
         self.xd = xc
@@ -385,13 +387,15 @@ class PythonObserver:
         return status
 
     def _restart(self, u_del) -> None:
-        """After a failed update: the estimate predicted through (when finite and within the
-        guard; else zero, as after reset without x0), P at ``P_restart`` in the full filter, the next fresh
-        frame accepted whatever its innovation, lost until a correction succeeds."""
+        """After a failed update: P at ``P_restart`` in the full filter, the next fresh frame
+        accepted whatever its innovation, lost until a correction succeeds; the estimate kept
+        (zero when its prediction is not finite and within the guard), its time unmoved (the
+        caller predicts through, as after BAD_INPUT)."""
         d = self.d
         with np.errstate(all="ignore"):
             xc = d.Ao @ self.xd + d.Bo @ u_del + d.co
-        self.xd = xc if np.all(np.abs(xc) <= self.guard) else np.zeros(d.ns)
+        if not np.all(np.abs(xc) <= self.guard):
+            self.xd = np.zeros(d.ns)
         self.P = d.P_restart.copy()
         self.steady = False
         self.gated = d.obs.gate_reset

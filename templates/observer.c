@@ -176,17 +176,19 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
-/* A failed update: the estimate predicted through with u_del when that is finite and within
- * the guard (else it restarts at zero, as init without x0), P restarts at Pr (the init covariance widened, so that the next frames
- * pull the estimate to the measurements) in the full filter, the next fresh frame is accepted
- * whatever its innovation, and the observer is lost until a correction succeeds. */
-static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del, const mpcgen_real *u)
+/* A failed update restarts the filter: P at Pr (the init covariance widened, so that the next
+ * frames pull the estimate to the measurements) in the full filter, the next fresh frame
+ * accepted whatever its innovation, lost until a correction succeeds; the estimate is kept,
+ * or restarts at zero (as init without x0) when its prediction is not finite and within the
+ * guard. Neither the estimate's time nor the input history moves: the caller predicts
+ * through (fresh = 0), as after a bad input. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del)
 {
     int i, ok;
     ctl_obs_predict(o->xd, u_del, o->internal_xd);
     ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = ok ? o->internal_xd[i] : CTL_OBS_ZERO;
+        o->xd[i] = ok ? o->xd[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
         o->P[i] = ctl_obs_Pr[i];
@@ -194,10 +196,6 @@ static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del, const mpc
     o->steady = 0;
     o->gated = CTL_OBS_GATE_RESET;
     o->lost = 1;
-    for (i = 0; i < CTL_OBS_NU; ++i) { /* the input was applied all the same */
-        o->ubuf[o->head * CTL_OBS_NU + i] = u[i];
-    }
-    o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
     ctl_obs_refresh(o);
 }
 
@@ -338,7 +336,7 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
     /* and every candidate's estimate finite and within the guard */
     failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
     if (failed) {
-        ctl_obs_restart(o, u_del, u);
+        ctl_obs_restart(o, u_del);
         return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */

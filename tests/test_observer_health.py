@@ -37,6 +37,15 @@ def assert_truthful(ob, where) -> None:
     assert lam.min() > 0, (where, lam.min())
 
 
+def step(ob, y, fresh, u) -> int:
+    """One observer period as the flight stacks run it: a rejected or failed update is
+    predicted through."""
+    status = ob.update(y, fresh, u)
+    if status < 0:
+        ob.update(y, False, u)
+    return status
+
+
 def controller(A, B, C, disturbance="output", process=None, measurement=None, rate=50.0,
                optimize="speed") -> dict:
     A, B, C = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C))
@@ -71,14 +80,14 @@ def test_an_unstable_plant_after_a_25_s_gap_is_reported_lost_not_corrected(tmp_p
         for ob in obs:
             ob.reset([0.01, 0.0])
             for k in range(50):
-                ob.update([0.0], True, [0.0])
+                step(ob, [0.0], True, [0.0])
             assert ob.healthy
             statuses = []
             for k in range(50 * 25):  # 25 s without a frame
-                statuses.append(ob.update([0.0], False, [0.0]))
+                statuses.append(step(ob, [0.0], False, [0.0]))
                 assert_truthful(ob, ("gap", k))
             for k in range(200):
-                statuses.append(ob.update([0.0], True, [0.0]))
+                statuses.append(step(ob, [0.0], True, [0.0]))
                 assert_truthful(ob, ("after", k))
             assert NUMERICAL_ERROR in statuses  # the estimate left the guard: it said so
             # and it recovers: the measurements (0) bring the estimate back
@@ -188,7 +197,7 @@ def test_healthy_implies_a_finite_estimate_and_a_positive_definite_covariance(tm
                 gap = range(20, 20 + int(gap_s / d.h))
                 for k in range(gap.stop + 60):
                     y = noise * rng.normal(size=d.nm)
-                    ob.update(y, k not in gap, [0.0])
+                    step(ob, y, k not in gap, [0.0])
                     assert_truthful(ob, (name, gap_s, noise, k))
                     count["steps"] += 1
                     count["healthy"] += ob.healthy

@@ -41,7 +41,8 @@ extern "C" {
 #define XY_OBS_PREDICTED 1      /* no fresh frame: predicted through */
 #define XY_OBS_GATED 2          /* fresh frame rejected by the innovation gate, predicted */
 #define XY_OBS_BAD_INPUT (-1)   /* non-finite or absurd y or u: nothing changed */
-#define XY_OBS_NUMERICAL_ERROR (-2) /* the update failed (below): the filter restarted, lost */
+#define XY_OBS_NUMERICAL_ERROR (-2) /* the update failed (below): the filter restarted, lost;
+                                       * the estimate's time did not move */
 
 /* Caller-owned memory of the observer: sizeof(xy_observer) bytes, in static or automatic
  * storage. Callers may read the fields up to steady; the internal_ fields are the update's
@@ -83,10 +84,12 @@ int xy_observer_set_delay(xy_observer *o, int steps);
  * An update fails (XY_OBS_NUMERICAL_ERROR) when the innovation covariance or the new
  * covariance is not finite and positive definite, or the new estimate is not finite and
  * within the input guard (an unstable model after a long gap, extreme covariances). The filter
- * then restarts: the estimate is the prediction (if finite and within the guard; else zero), P is
- * the restart covariance (the init covariance plus r^2 I, r as large as keeps the first
- * correction sound: mpcgen/observer.py), the next fresh frame is accepted whatever its innovation,
- * and the observer is lost (not healthy) until a correction succeeds. */
+ * then restarts: P is the restart covariance (the init covariance plus r^2 I, r as large as
+ * keeps the first correction sound: mpcgen/observer.py), the next fresh frame is accepted
+ * whatever its innovation, and the observer is lost (not healthy) until a correction
+ * succeeds; the estimate is kept (zero when its prediction is not finite and within the
+ * guard), and neither its time nor the input history moves: predict through (fresh = 0), as
+ * after XY_OBS_BAD_INPUT. */
 int xy_observer_update(xy_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u);
 
 /* The MPC's arguments from the estimate: x (XY_NX = model states and disturbances) and the
