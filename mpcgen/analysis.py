@@ -111,7 +111,8 @@ def format_report(d: LawData, r: ControllerReport) -> str:
         f"  Q diag {np.diag(s.Q).tolist()}, R diag {np.diag(s.R).tolist()}",
         f"  bounds u_min {s.u_min.tolist()}, u_max {s.u_max.tolist()}, u_ref {s.u_ref.tolist()}",
         *_model_lines(s),
-        f"  cond(H) {r.cond_H:.3g}" + _precision_notes(d),
+        f"  cond(H) {r.cond_H:.3g}" + _precision_notes(d)
+        + (f"; with the slack weights {d.cond_H_slack:.3g}" if d.cond_H_slack != d.cond_H else ""),
         f"  controllable {'yes' if r.controllable else 'no'}, stabilizable {'yes' if r.stabilizable else 'NO'}",
         "  first-move gains u = Kx x + Kw w + Kud ud + k0 (Kw summed over the horizon):",
     ]
@@ -119,3 +120,33 @@ def format_report(d: LawData, r: ControllerReport) -> str:
     lines += _fmt_matrix(r.Kw, lab["inputs"], [f"Kw.{c}" for c in lab["outputs"]])
     lines.append(f"      k0 {np.array2string(r.k0 + 0.0, precision=4)}")
     return "\n".join(lines)
+
+
+def contradictory_rows(d: LawData) -> str | None:
+    """Why the hard rows of a general controller can never be met together over the region
+    ``check`` samples (mpcgen.certify.region_of): the feasibility LP (scipy's HiGHS) over the
+    moves, the slacks, the state in the region and the previous input within the input
+    bounds is infeasible. None when some point meets them, or without rows."""
+    import scipy.optimize
+
+    from .certify import region_of
+
+    rows = d.rows
+    if rows is None:
+        return None
+    s = d.spec
+    xl, xh, _, _, desc = region_of(s)
+    nzv = rows.G.shape[1]
+    A = np.hstack([rows.G, -rows.E])  # G z - E q within [lo0, hi0]
+    up, dn = np.isfinite(rows.hi0), np.isfinite(rows.lo0)
+    A_ub = np.vstack([A[up], -A[dn]])
+    b_ub = np.concatenate([rows.hi0[up], -rows.lo0[dn]])
+    bounds = [(None, None)] * nzv + list(zip(xl, xh)) + list(zip(s.u_min, s.u_max))
+    with np.errstate(all="ignore"):
+        res = scipy.optimize.linprog(np.zeros(A.shape[1]), A_ub=A_ub, b_ub=b_ub, bounds=bounds,
+                                     method="highs")
+    if res.status == 2:
+        return (f"its hard rows are contradictory: no input sequence meets them for any state of "
+                f"the region ({desc}; feasibility LP)")
+    return None
+

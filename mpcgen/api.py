@@ -157,7 +157,20 @@ class Controller:
     def set_bounds(self, kind: str, lo, hi) -> int:
         """Input (``kind = "u"``), rate (``"du"``, with du_min/du_max in the config) or output
         (``"y"``, with y_min/y_max) bounds from the next solve on, as ``NAME_set_KIND_bounds``
-        in C; returns 0, or -1 (nothing changed) for a NaN or a minimum above its maximum."""
+        in C; returns 0, or -1 (nothing changed) for a NaN, a minimum above its maximum or a
+        side at the wrong infinity (as +inf, +inf). Raises ValueError, in both backends, for
+        another kind, a kind the controller has no bounds of, or a wrong length."""
+        s = self.spec
+        has = {"u": True, "du": s.du_min is not None, "y": s.y_min is not None}
+        if kind not in has:
+            raise ValueError(f'{self.name}: set_bounds kind {kind!r}, expected "u", "du" or "y"')
+        if not has[kind]:
+            raise ValueError(f"{self.name}: no {kind} bounds to set (the config gives no "
+                             f"{kind}_min/{kind}_max)")
+        n = s.ny if kind == "y" else s.nu
+        for what, v in (("lo", lo), ("hi", hi)):
+            if np.size(v) != n:
+                raise ValueError(f"{self.name}: set_bounds {what} has {np.size(v)} entries, expected {n}")
         ctl = getattr(self._law, "ctl", None)
         if ctl is not None:
             return getattr(ctl, f"set_{kind}_bounds")(lo, hi)
@@ -165,7 +178,12 @@ class Controller:
 
     def set_u_prev(self, u) -> int:
         """The previous input of the rate terms (controllers with du bounds, Rd or
-        constraints), when the input applied differs from the last one returned."""
+        constraints), when the input applied differs from the last one returned. Raises
+        ValueError, in both backends, for a controller without them or a wrong length."""
+        if not self.spec.general:
+            raise ValueError(f"{self.name}: no previous input to set (no rate terms or constraints)")
+        if np.size(u) != self.spec.nu:
+            raise ValueError(f"{self.name}: u_prev has {np.size(u)} entries, expected {self.spec.nu}")
         ctl = getattr(self._law, "ctl", None)
         return ctl.set_u_prev(u) if ctl is not None else self._law.set_u_prev(u)
 

@@ -82,7 +82,7 @@ def _check_scenarios(cfg) -> str:
 
 
 def _cmd_check(args) -> int:
-    from .analysis import controller_report, format_report
+    from .analysis import contradictory_rows, controller_report, format_report
     from .laws import law_data
     from .progress import bar
 
@@ -104,6 +104,10 @@ def _cmd_check(args) -> int:
         if not r.stabilizable:
             print(f"  warning: controller {name!r}: the model is not stabilizable; "
                   "the MPC cannot steer its unstable uncontrollable modes", file=sys.stderr)
+        why = contradictory_rows(d)
+        if why:
+            print(f"  {'FAIL' if args.strict else 'warning'}: controller {name!r}: {why}")
+            status = EXIT_CHECK_FAILED if args.strict else status
     for link in cfg.cascade:
         src, dst = cfg.controllers[link.source], cfg.controllers[link.target]
         outs = [dst.labels["outputs"][i] for i in link.into]

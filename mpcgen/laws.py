@@ -238,6 +238,16 @@ class LawData:
         ev = np.linalg.eigvalsh(self.qp.H)
         return float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
 
+    @cached_property
+    def cond_H_slack(self) -> float:
+        """2-norm condition number of the Hessian over [moves; slacks] (``H_full``): H's
+        eigenvalues with the slack weights 2ρ (cond_H without soft rows)."""
+        w = self.rows.slack_weight if self.rows is not None else np.zeros(0)
+        if not w.size:
+            return self.cond_H
+        lam = np.linalg.eigvalsh(self.qp.H)
+        return float(max(lam.max(), 2 * w.max()) / min(lam.min(), 2 * w.min()))
+
 def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
     """Model -> discretise -> condense for one controller.
 
@@ -271,7 +281,29 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         raise ConfigError(f"controllers.{spec.name}", f"kappa(H) = {d.cond_H:.3g}",
                           f"a condensed Hessian with kappa(H) <= {KAPPA_MAX:g}, which the solver "
                           "can factor (scale the weights, shorten the horizon or stabilise the model)")
+    _check_soft_weights(spec, d)
     return d
+
+
+# Largest κ of the Hessian with a soft row's slack weight 2ρ: beyond it the slack swamps the
+# hard rows in the solver's factor (ρ = 1e12 on a double integrator met a hard rate row only
+# to 1e-5; ρ = 1e300 reported 43 of 100 feasible states infeasible).
+SOFT_KAPPA_MAX = 1e10
+
+
+def _check_soft_weights(spec: ControllerSpec, d: LawData) -> None:
+    """Each soft table's ρ within the range that keeps the Hessian with its slack weight 2ρ
+    of condition number at most SOFT_KAPPA_MAX: 2ρ in [λmax / K, λmin K] of H."""
+    if not any(c.soft is not None for c in spec.constraints):
+        return
+    lam = np.linalg.eigvalsh(d.qp.H)
+    lo, hi = lam.max() / SOFT_KAPPA_MAX / 2, lam.min() * SOFT_KAPPA_MAX / 2
+    for t, c in enumerate(spec.constraints):
+        if c.soft is not None and not lo <= c.soft <= hi:
+            raise ConfigError(f"controllers.{spec.name}.constraint[{t}].soft", c.soft,
+                              f"a weight in [{lo:.3g}, {hi:.3g}] for this Hessian (kappa of H with "
+                              f"the slack weight 2 rho <= {SOFT_KAPPA_MAX:g}; beyond it the slack "
+                              "swamps the hard rows)")
 
 
 def terminal_weight(spec: ControllerSpec, dm: DiscreteModel) -> np.ndarray | None:
@@ -378,10 +410,11 @@ class PythonLaw:
     def set_bounds(self, kind: str, lo, hi) -> int:
         """Bounds "u" (inputs), "du" (rates) or "y" (outputs) from the next solve on, as
         ``NAME_set_KIND_bounds``: SOLVED, or BAD_INPUT (nothing changed) for a NaN, a minimum
-        above its maximum or an infinite input bound."""
+        above its maximum, a side at the wrong infinity or an infinite input bound."""
         lo, hi = np.array(np.ravel(lo), float), np.array(np.ravel(hi), float)
-        if not np.all(lo <= hi) or (kind == "u" and not np.all(np.isfinite(lo) & np.isfinite(hi))):
-            return BAD_INPUT
+        if not (np.all(lo <= hi) and np.all(lo < np.inf) and np.all(hi > -np.inf)) or (
+                kind == "u" and not np.all(np.isfinite(lo) & np.isfinite(hi))):
+            return BAD_INPUT  # (+inf, +inf) is an empty set, not an absent bound
         if kind == "y" and self.spec.y_soft is not None:  # soft outputs: no run-time setter
             return BAD_INPUT
         if kind == "u":

@@ -286,12 +286,15 @@ void ctl_init(ctl_workspace *ws)
     ctl_reset(ws);
 }
 
-/* 1 when lo[j] <= hi[j] for every j (false for NaN); finite: both finite too. */
+/* 1 when lo[j] <= hi[j] for every j (false for NaN), lo[j] < +Inf and hi[j] > -Inf (a side
+ * at the wrong infinity, as (+Inf, +Inf), is no bound but an empty set); finite: both
+ * finite too. */
 static int ctl_bounds_ok(const mpcgen_real *lo, const mpcgen_real *hi, int n, int finite)
 {
     int j;
     for (j = 0; j < n; ++j) {
-        if (!(lo[j] <= hi[j]) || (finite && !(lo[j] > -CTL_INF && hi[j] < CTL_INF))) {
+        if (!(lo[j] <= hi[j]) || !(lo[j] < CTL_INF && hi[j] > -CTL_INF)
+            || (finite && !(lo[j] > -CTL_INF && hi[j] < CTL_INF))) {
             return 0;
         }
     }

@@ -408,6 +408,18 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
             return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown */
         }
     }
+    /* A status >= 0 only with every row met within its tolerance (lot, hit), checked on the
+     * final point: an ill-scaled row or slack weight whose factor lost the row's accuracy is
+     * a numerical error, never a solution. */
+    if (g->nx > 0) {
+        cfg_rollout(g, z, xs);
+    }
+    for (r = 0; r < m; ++r) {
+        const mpcgen_real v = g->nx > 0 ? cfg_grow_x(g, r, z, xs) : cfg_grow(g, r, z);
+        if (!(v >= lot[r] && v <= hit[r])) {
+            return CFG_NUMERICAL_ERROR;
+        }
+    }
     if (capped) {
         return CFG_MAX_ITER_REACHED;
     }
