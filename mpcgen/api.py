@@ -228,7 +228,19 @@ def compile(config: Config | str | Path | dict, *, backend: str = "c",
         Where the C is generated and compiled (a new temporary folder by default).
     precision : {"double", "float"}
         The C's real type.
+
+    Raises
+    ------
+    ValueError
+        For a backend or precision not listed above (``mpcgen.config.ConfigError``, a
+        ValueError, for an invalid config).
+    TypeError
+        For a ``config`` that is none of the above.
     """
+    if precision not in ("double", "float"):
+        raise ValueError(f'precision: got {precision!r}, expected "double" or "float"')
+    if not isinstance(config, (Config, str, Path, dict)):
+        raise TypeError(f"config: got {type(config).__name__}, expected a Config, a path or a dict")
     if isinstance(config, (str, Path)):
         config = load(config)
     elif isinstance(config, dict):

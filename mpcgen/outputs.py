@@ -5,7 +5,9 @@ files mpcgen wrote there. A later build overwrites only those; any other file of
 name, a ``manifest.json`` that is not mpcgen's, and any symlink (which could lead out of the
 directory) are refused with an :class:`OutputError`. Each file is written under a temporary
 name and renamed into place, so an interrupted build leaves whole files, and the manifest
-is written first, so that what an interrupted build wrote stays owned.
+is written first, so that what an interrupted build wrote stays owned. The files an earlier
+build listed that this one does not write (another config built into the same directory)
+are removed, so that the directory holds one build and a rebuild of either config works.
 """
 
 from __future__ import annotations
@@ -58,3 +60,7 @@ def write_files(outdir: Path, files: dict[str, str]) -> None:
         tmp = outdir / f".{name}.{os.getpid()}.tmp"
         tmp.write_text(files[name])
         os.replace(tmp, outdir / name)
+    for name in sorted(ours - set(files)):  # a previous build's files this one does not write
+        stale = outdir / name
+        if stale.is_file() and not stale.is_symlink():
+            stale.unlink()

@@ -224,3 +224,38 @@ def test_counts_and_workers_are_bounded(tmp_path, capsys, argv, needle):
     argv = [str(ROOT / "config.toml") if a == "@" else a for a in argv]
     one_line_error(capsys, [*argv, "--out", tmp_path / "o", "--quiet"], needle)
     assert not (tmp_path / "o" / "faults.md").exists()
+
+
+# ------------------------------------------------------------------------------------------
+# 6. The small ones
+
+
+def test_two_configs_built_into_one_out_leave_no_orphans(tmp_path, capsys):
+    # review: two configs built into one --out left orphans, and then the rebuild was refused
+    from config_variants import write
+
+    a = write(tmp_path, {"name": "one", "controllers": {"c": dict(DI_ROWS)}}, "a")
+    b = write(tmp_path, {"name": "two", "controllers": {"d": dict(DI_ROWS)}}, "b")
+    out = tmp_path / "g"
+    for p in (a, b, a):
+        assert main(["build", "--no-compile", "--out", str(out), str(p)]) == 0
+    names = sorted(f.name for f in out.iterdir())
+    assert names == ["c.c", "c.h", "manifest.json", "one_solver.c", "one_solver.h"], names
+    (out / "mine.txt").write_text("a user's file")
+    assert main(["build", "--no-compile", "--out", str(out), str(b)]) == 0
+    assert (out / "mine.txt").read_text() == "a user's file"  # never mpcgen's to remove
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("kwargs, error", [
+    ({"precision": "half"}, ValueError),    # review: KeyError
+    ({"backend": "fortran"}, ValueError),
+])
+def test_compile_refuses_bad_arguments_in_words(kwargs, error):
+    with pytest.raises(error, match="precision|backend"):
+        mpcgen.compile({"name": "x", "controllers": {"c": dict(DI_ROWS)}}, **kwargs)
+
+
+def test_compile_refuses_a_config_of_the_wrong_type():
+    with pytest.raises(TypeError, match="config: got int"):  # review: AttributeError
+        mpcgen.compile(123)
