@@ -263,6 +263,13 @@ def main(a) -> int:
     if not faults:  # --faults "" flew nothing and wrote an empty report
         print('mpcgen: error: faults: --faults: at least one fault name, "all" or "extra"', file=sys.stderr)
         return 2
+    late = [f for f in faults if not f.from_start and f.at + f.jitter + RECOVERY_HOLD > a.duration]
+    if late:  # its onset after the flight (or too late to see it recover) counted as recovered
+        f = late[0]
+        print(f"mpcgen: error: faults: --duration: {a.duration:g} s ends before fault {f.name!r} can "
+              f"be seen to recover (its onset is up to {f.at + f.jitter:g} s, then {RECOVERY_HOLD:g} s "
+              "in the band are needed)", file=sys.stderr)
+        return 2
     if a.deadline_policy == "count" and cfg.sim.deadline_policy != "count":
         print(f"note: deadline policy count (misses counted, commands on time), where mpcgen sim "
               f"flies sim.deadline_policy = {cfg.sim.deadline_policy}; --deadline-policy config "

@@ -408,16 +408,24 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
             return CFG_NUMERICAL_ERROR; /* NaN or Inf: a breakdown */
         }
     }
-    /* A status >= 0 only with every row met within its tolerance (lot, hit), checked on the
-     * final point: an ill-scaled row or slack weight whose factor lost the row's accuracy is
-     * a numerical error, never a solution. */
+    /* A status >= 0 only with every row met within its tolerance, checked on the final point:
+     * TOL (1 + |side| + max |z|) (lot, hit widened by the rounding of the point's own scale,
+     * e.g. the slacks of a state far outside soft rows). An ill-scaled row or slack weight
+     * whose factor lost the row's accuracy is a numerical error, never a solution. */
     if (g->nx > 0) {
         cfg_rollout(g, z, xs);
     }
-    for (r = 0; r < m; ++r) {
-        const mpcgen_real v = g->nx > 0 ? cfg_grow_x(g, r, z, xs) : cfg_grow(g, r, z);
-        if (!(v >= lot[r] && v <= hit[r])) {
-            return CFG_NUMERICAL_ERROR;
+    {
+        mpcgen_real zmax = CFG_ZERO;
+        for (i = 0; i < n; ++i) {
+            zmax = CFG_FABS(z[i]) > zmax ? CFG_FABS(z[i]) : zmax;
+        }
+        zmax *= CFG_TOL;
+        for (r = 0; r < m; ++r) {
+            const mpcgen_real v = g->nx > 0 ? cfg_grow_x(g, r, z, xs) : cfg_grow(g, r, z);
+            if (!(v >= lot[r] - zmax && v <= hit[r] + zmax)) {
+                return CFG_NUMERICAL_ERROR;
+            }
         }
     }
     if (capped) {

@@ -37,7 +37,7 @@ def review_config(soft: float | None, hard_Au: float | None = None) -> dict:
 
 
 def independent_plan(d, x, w, ud, u_prev):
-    """The optimum over [moves; slacks] by Clarabel (interior point), and its moves."""
+    """The optimum over [moves; slacks] by Clarabel (interior point) and its status."""
     rows = d.rows
     H = d.H_full
     f = np.concatenate([np.asarray(gradient_extended(d, x, w, ud, u_prev), float),
@@ -53,20 +53,38 @@ def independent_plan(d, x, w, ud, u_prev):
     sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(H)), f, A, b, [clarabel.NonnegativeConeT(len(b))],
                                  st).solve()
     ok = str(sol.status) in ("Solved", "AlmostSolved")
-    return (np.array(sol.x)[: d.nz] if ok else None), str(sol.status)
+    return (np.array(sol.x) if ok else None), str(sol.status)
 
 
-def hard_rows_hold(d, z, x, u_prev) -> float:
-    """The worst violation of a hard row by the moves z, relative to 1 + |side| (<= 0: held)."""
+def hard_rows_hold(d, z, x, u_prev, scale: float = 0.0) -> float:
+    """The worst violation of a hard row by the moves z, relative to 1 + |side| + ``scale``
+    (the solver's stated tolerance is TOL (1 + |side| + max |z|), slacks included; <= TOL:
+    held)."""
     rows = d.rows
     lo, hi = rows.bounds(x, u_prev)
     hard = ~np.any(rows.G[:, d.nz:] != 0, axis=1)
     v = rows.G[hard, : d.nz] @ z
     lo, hi = lo[hard], hi[hard]
     with np.errstate(invalid="ignore"):
-        over = np.where(np.isfinite(hi), (v - hi) / (1 + np.abs(hi)), -np.inf)
-        under = np.where(np.isfinite(lo), (lo - v) / (1 + np.abs(lo)), -np.inf)
+        over = np.where(np.isfinite(hi), (v - hi) / (1 + np.abs(hi) + scale), -np.inf)
+        under = np.where(np.isfinite(lo), (lo - v) / (1 + np.abs(lo) + scale), -np.inf)
     return float(max(over.max(initial=-np.inf), under.max(initial=-np.inf)))
+
+
+def cost(d, moves, x, w, ud, u_prev) -> float:
+    """The QP's objective at ``moves`` with each slack at its least feasible value (a soft
+    row's violation by the moves: the optimal slack for those moves)."""
+    rows, nz = d.rows, d.nz
+    lo, hi = rows.bounds(x, u_prev)
+    s = np.zeros(rows.G.shape[1] - nz)
+    v = rows.G[:, :nz] @ moves
+    for r in np.flatnonzero(np.any(rows.G[:, nz:] != 0, axis=1)):
+        j = int(np.flatnonzero(rows.G[r, nz:])[0])
+        need = v[r] - hi[r] if np.isfinite(hi[r]) else lo[r] - v[r]
+        s[j] = max(s[j], need, 0.0)
+    z = np.concatenate([moves, s])
+    f = np.concatenate([np.asarray(gradient_extended(d, x, w, ud, u_prev), float), np.zeros(s.size)])
+    return float(0.5 * z @ d.H_full @ z + f @ z)
 
 
 # ------------------------------------------------------------------------------------------
@@ -94,9 +112,10 @@ def test_the_reviews_config_with_an_accepted_soft_weight_never_lies(tmp_path):
         u, st = ctl.solve(x, w, [0.0])
         assert st >= 0, (k, st)  # feasible: the soft row takes up any velocity excess
         z = ctl.plan.ravel()
-        assert hard_rows_hold(d, z, x, u_prev) <= TOL
         zr, why = independent_plan(d, x, w, np.zeros(1), u_prev)
         assert zr is not None, why
+        assert hard_rows_hold(d, z, x, u_prev, np.abs(zr).max()) <= TOL
+        zr = zr[: d.nz]
         assert np.abs(z - zr).max() <= 1e-6 * (1 + np.abs(zr).max()), k
 
 
@@ -182,6 +201,8 @@ def fuzz_controller(rng) -> dict:
 
 @pytest.mark.slow
 def test_status_ok_means_feasible_and_optimal_against_an_independent_solver(tmp_path):
+    """8 random general controllers x 60 states: every status >= 0 has its hard rows within the
+    solver's tolerance and a cost within 1e-8 (relative) of Clarabel's optimum."""
     rng = np.random.default_rng(30)
     raw = {"name": "pq", "controllers": {f"q{i}": fuzz_controller(rng) for i in range(8)}}
     cfg = parse(raw)
@@ -202,13 +223,16 @@ def test_status_ok_means_feasible_and_optimal_against_an_independent_solver(tmp_
                 continue
             counts["ok"] += 1
             z = ctl.plan.ravel()
-            viol = hard_rows_hold(d, z, x, u_prev)
-            counts["worst_violation"] = max(counts["worst_violation"], viol)
-            assert viol <= TOL, (name, k, st, viol)
             zr, why = independent_plan(d, x, w, s.u_ref, u_prev)
             assert zr is not None, (name, k, why)
-            err = np.abs(z - zr).max() / (1 + np.abs(zr).max())
-            counts["worst_plan"] = max(counts["worst_plan"], err)
-            assert err <= 1e-5, (name, k, st, err)
+            viol = hard_rows_hold(d, z, x, u_prev, np.abs(zr).max())
+            counts["worst_violation"] = max(counts["worst_violation"], viol)
+            assert viol <= TOL, (name, k, st, viol)
+            zr = zr[: d.nz]
+            Jc, Jr = cost(d, z, x, w, s.u_ref, u_prev), cost(d, zr, x, w, s.u_ref, u_prev)
+            gap = (Jc - Jr) / (1 + abs(Jr))
+            counts["worst_gap"] = max(counts.get("worst_gap", -np.inf), gap)
+            counts["worst_plan"] = max(counts["worst_plan"], np.abs(z - zr).max() / (1 + np.abs(zr).max()))
+            assert gap <= 1e-8, (name, k, st, gap)  # optimal: no better point than the C's
     print(counts)
     assert counts["ok"] >= 0.8 * 8 * 60, counts

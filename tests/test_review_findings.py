@@ -217,6 +217,8 @@ def test_constraint_rows_that_break_the_c_or_the_time_budget_are_refused(tmp_pat
     (["faults", "@", "--faults", ""], "--faults"),                 # review: exit 0, empty report
     (["faults", "@", "--faults", "nosuch"], "--faults"),
     (["faults", "@", "--duration", "0"], "--duration"),            # review: named --seeds, no prefix
+    (["faults", "@", "--duration", "3"], "--duration"),            # review: onset after the flight
+                                                                   # counted as recovered
     (["campaign", "@", "--flights", "1000000000", "--vary", "mass=0.9..1.1"], "--flights"),
     (["campaign", "@", "--flights", "2", "--workers", "999", "--vary", "mass=0.9..1.1"], "--workers"),
 ])

@@ -55,7 +55,9 @@ faults present from t = 0; the helix starts at rest behind a moving reference, ~
 anywhere in the log; a ground contact (the harness ends the flight there: a crash); and
 *recovery*: the flight is recovered when it is finite, did not crash, and from some time on
 ``e <= RECOVERY_TOL`` (0.1 m) until the end, that time being at least ``RECOVERY_HOLD`` (2 s)
-before the end. The recovery time is that time minus the end of the fault (0 if ``e`` never
+before the end, and the onset too (a fault whose onset falls after the flight, or within its
+last 2 s, is not recovered; ``mpcgen faults`` refuses a ``--duration`` that short).
+The recovery time is that time minus the end of the fault (0 if ``e`` never
 left the band after it).
 
 CLI (:mod:`firmware_sim.fault_campaign`): ``mpcgen faults CONFIG [--seeds 20] [--out DIR]``

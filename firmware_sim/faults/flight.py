@@ -83,7 +83,7 @@ def flight_metrics(log, inj: Injection) -> dict:
     t_a = t[after]
     t_last_out = float(t_a[out[-1]]) if out.size else None
     T = float(t[-1])
-    recovered = (not nan and crash_t is None
+    recovered = (not nan and crash_t is None and inj.onset <= T - RECOVERY_HOLD  # the fault was flown
                  and (t_last_out is None or t_last_out <= T - RECOVERY_HOLD))
     rec_time = None
     if recovered:
