@@ -287,8 +287,10 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
 
 # Largest κ of the Hessian with a soft row's slack weight 2ρ: beyond it the slack swamps the
 # hard rows in the solver's factor (ρ = 1e12 on a double integrator met a hard rate row only
-# to 1e-5; ρ = 1e300 reported 43 of 100 feasible states infeasible).
-SOFT_KAPPA_MAX = 1e10
+# to 1e-5; ρ = 1e300 reported 43 of 100 feasible states infeasible). Planted QPs with ρ at the
+# edges of the range (tests/test_qp_truth.py): at κ 1e10, 52 of 480 solves met a hard row
+# only to 1e-9..1e-6 with costs off by up to 1e4 (now status -2); at 1e6, none.
+SOFT_KAPPA_MAX = 1e6
 
 
 def _check_soft_weights(spec: ControllerSpec, d: LawData) -> None:
