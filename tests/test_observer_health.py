@@ -1,4 +1,4 @@
-"""An observer that knows when it is lost (issue 30): ``healthy()`` implies a finite estimate
+"""An observer that knows when it is lost: ``healthy()`` implies a finite estimate
 and a finite, positive-definite covariance, in the generated C and in the Python reference.
 
 The review's cases re-run (an unstable plant after a 25 s gap, an extreme ``initial_std``, a

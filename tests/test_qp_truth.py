@@ -1,4 +1,4 @@
-"""QPs that never lie (issue 30): a status >= 0 from the generated general-inequality solver
+"""QPs that never lie: a status >= 0 from the generated general-inequality solver
 only when every hard row holds within its tolerance and the plan is the optimum, checked
 against an independent interior-point solver (Clarabel) on planted QPs with extreme weights,
 soft rows at the edges of their accepted range, and degenerate (repeated) rows; soft weights

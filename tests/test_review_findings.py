@@ -1,4 +1,4 @@
-"""The adversarial review's cases (issue 30), re-run: code in configs runs only with the
+"""An adversarial review's cases, re-run: code in configs runs only with the
 opt-in, and every value the review found accepted-but-broken is refused in one line or works.
 
 Each case states the review's finding it re-runs. The observer's and the QP's cases are in
