@@ -232,19 +232,27 @@ def test_counts_and_workers_are_bounded(tmp_path, capsys, argv, needle):
 # 6. The small ones
 
 
-def test_two_configs_built_into_one_out_leave_no_orphans(tmp_path, capsys):
+def test_two_configs_built_into_one_out_stay_owned_and_rebuild(tmp_path, capsys):
     # review: two configs built into one --out left orphans, and then the rebuild was refused
+    import json
+
     from config_variants import write
 
     a = write(tmp_path, {"name": "one", "controllers": {"c": dict(DI_ROWS)}}, "a")
     b = write(tmp_path, {"name": "two", "controllers": {"d": dict(DI_ROWS)}}, "b")
     out = tmp_path / "g"
-    for p in (a, b, a):
+    for p in (a, b, a, b):
         assert main(["build", "--no-compile", "--out", str(out), str(p)]) == 0
     names = sorted(f.name for f in out.iterdir())
-    assert names == ["c.c", "c.h", "manifest.json", "one_solver.c", "one_solver.h"], names
+    assert names == ["c.c", "c.h", "d.c", "d.h", "manifest.json", "one_solver.c", "one_solver.h",
+                     "two_solver.c", "two_solver.h"], names
+    assert json.loads((out / "manifest.json").read_text())["other_files"] == {
+        "c.c": "one", "c.h": "one", "one_solver.c": "one", "one_solver.h": "one"}
+    # the same config with its controller renamed: its old files go, the other config's stay
+    b2 = write(tmp_path, {"name": "two", "controllers": {"e": dict(DI_ROWS)}}, "b2")
     (out / "mine.txt").write_text("a user's file")
-    assert main(["build", "--no-compile", "--out", str(out), str(b)]) == 0
+    assert main(["build", "--no-compile", "--out", str(out), str(b2)]) == 0
+    assert not (out / "d.c").exists() and (out / "e.c").exists() and (out / "c.c").exists()
     assert (out / "mine.txt").read_text() == "a user's file"  # never mpcgen's to remove
     capsys.readouterr()
 
