@@ -125,8 +125,7 @@ def format_report(d: LawData, r: ControllerReport) -> str:
 def contradictory_rows(d: LawData) -> str | None:
     """Why the hard rows of a general controller can never be met together over the region
     ``check`` samples (mpcgen.certify.region_of): the feasibility LP (scipy's HiGHS) over the
-    moves, the slacks, the state in the region and the previous input within the input
-    bounds is infeasible. None when some point meets them, or without rows."""
+    moves, the slacks, the state and the previous input in the region is infeasible. None when some point meets them, or without rows."""
     import scipy.optimize
 
     from .certify import region_of
@@ -135,13 +134,13 @@ def contradictory_rows(d: LawData) -> str | None:
     if rows is None:
         return None
     s = d.spec
-    xl, xh, _, _, desc = region_of(s)
+    r, desc = region_of(s)
     nzv = rows.G.shape[1]
     A = np.hstack([rows.G, -rows.E])  # G z - E q within [lo0, hi0]
     up, dn = np.isfinite(rows.hi0), np.isfinite(rows.lo0)
     A_ub = np.vstack([A[up], -A[dn]])
     b_ub = np.concatenate([rows.hi0[up], -rows.lo0[dn]])
-    bounds = [(None, None)] * nzv + list(zip(xl, xh)) + list(zip(s.u_min, s.u_max))
+    bounds = [(None, None)] * nzv + list(zip(r.x_lo, r.x_hi)) + list(zip(r.up_lo, r.up_hi))
     with np.errstate(all="ignore"):
         res = scipy.optimize.linprog(np.zeros(A.shape[1]), A_ub=A_ub, b_ub=b_ub, bounds=bounds,
                                      method="highs")
