@@ -125,7 +125,8 @@ def format_report(d: LawData, r: ControllerReport) -> str:
 def contradictory_rows(d: LawData) -> str | None:
     """Why the hard rows of a general controller can never be met together over the region
     ``check`` samples (mpcgen.certify.region_of): the feasibility LP (scipy's HiGHS) over the
-    moves, the slacks, the state and the previous input in the region is infeasible. None when some point meets them, or without rows."""
+    moves, the slacks, the state and the previous input in the region is infeasible. None
+    when some point meets them, or without rows."""
     import scipy.optimize
 
     from .certify import region_of
