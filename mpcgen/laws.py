@@ -243,6 +243,7 @@ class LawData:
         """2-norm condition number of the Hessian over [moves; slacks] (``H_full``): H's
         eigenvalues with the slack weights 2ρ (cond_H without soft rows)."""
         w = self.rows.slack_weight if self.rows is not None else np.zeros(0)
+        w = w[w > 0]  # an exact (L1) penalty's slack has no quadratic weight
         if not w.size:
             return self.cond_H
         lam = np.linalg.eigvalsh(self.qp.H)
