@@ -26,15 +26,19 @@ from . import config as _config
 from .config import Config, ControllerSpec
 
 
-def load(path: str | Path) -> Config:
+def load(path: str | Path, allow_code: bool | None = None) -> Config:
     """Read and validate a TOML configuration file (see :func:`mpcgen.config.load`).
+
+    A model given as Python code or as a ``.casadi`` file that loads native code runs only
+    with ``allow_code=True`` (or the config's ``allow_code = true``, or
+    ``MPCGEN_ALLOW_CODE=1``): see :mod:`mpcgen.user_code`.
 
     Raises
     ------
     mpcgen.config.ConfigError
         On an unreadable file, invalid TOML or any invalid value.
     """
-    return _config.load(path)
+    return _config.load(path, allow_code=allow_code)
 
 
 def _plain(v: Any) -> Any:
@@ -50,7 +54,8 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def parse(data: dict, name: str = "config", base: str | Path | None = None) -> Config:
+def parse(data: dict, name: str = "config", base: str | Path | None = None,
+          allow_code: bool | None = None) -> Config:
     """Validate a configuration given as a dict of the TOML file's tables.
 
     Parameters
@@ -63,6 +68,9 @@ def parse(data: dict, name: str = "config", base: str | Path | None = None) -> C
     base : path, optional
         The folder that model files (``casadi = "PATH"``, ``python = "module:function"``)
         are found in; the working directory by default.
+    allow_code : bool, optional
+        Whether a model's Python code (or native code of a ``.casadi`` file) may run, as
+        for :func:`load`.
 
     Raises
     ------
@@ -71,7 +79,7 @@ def parse(data: dict, name: str = "config", base: str | Path | None = None) -> C
     """
     plain = _plain(data)
     raw = json.dumps(plain, sort_keys=True, default=repr).encode()
-    return _config.parse(plain, name=name, raw=raw, base=base)
+    return _config.parse(plain, name=name, raw=raw, base=base, allow_code=allow_code)
 
 
 class Controller:
@@ -149,7 +157,20 @@ class Controller:
     def set_bounds(self, kind: str, lo, hi) -> int:
         """Input (``kind = "u"``), rate (``"du"``, with du_min/du_max in the config) or output
         (``"y"``, with y_min/y_max) bounds from the next solve on, as ``NAME_set_KIND_bounds``
-        in C; returns 0, or -1 (nothing changed) for a NaN or a minimum above its maximum."""
+        in C; returns 0, or -1 (nothing changed) for a NaN, a minimum above its maximum or a
+        side at the wrong infinity (as +inf, +inf). Raises ValueError, in both backends, for
+        another kind, a kind the controller has no bounds of, or a wrong length."""
+        s = self.spec
+        has = {"u": True, "du": s.du_min is not None, "y": s.y_min is not None}
+        if kind not in has:
+            raise ValueError(f'{self.name}: set_bounds kind {kind!r}, expected "u", "du" or "y"')
+        if not has[kind]:
+            raise ValueError(f"{self.name}: no {kind} bounds to set (the config gives no "
+                             f"{kind}_min/{kind}_max)")
+        n = s.ny if kind == "y" else s.nu
+        for what, v in (("lo", lo), ("hi", hi)):
+            if np.size(v) != n:
+                raise ValueError(f"{self.name}: set_bounds {what} has {np.size(v)} entries, expected {n}")
         ctl = getattr(self._law, "ctl", None)
         if ctl is not None:
             return getattr(ctl, f"set_{kind}_bounds")(lo, hi)
@@ -157,7 +178,12 @@ class Controller:
 
     def set_u_prev(self, u) -> int:
         """The previous input of the rate terms (controllers with du bounds, Rd or
-        constraints), when the input applied differs from the last one returned."""
+        constraints), when the input applied differs from the last one returned. Raises
+        ValueError, in both backends, for a controller without them or a wrong length."""
+        if not self.spec.general:
+            raise ValueError(f"{self.name}: no previous input to set (no rate terms or constraints)")
+        if np.size(u) != self.spec.nu:
+            raise ValueError(f"{self.name}: u_prev has {np.size(u)} entries, expected {self.spec.nu}")
         ctl = getattr(self._law, "ctl", None)
         return ctl.set_u_prev(u) if ctl is not None else self._law.set_u_prev(u)
 
@@ -202,7 +228,19 @@ def compile(config: Config | str | Path | dict, *, backend: str = "c",
         Where the C is generated and compiled (a new temporary folder by default).
     precision : {"double", "float"}
         The C's real type.
+
+    Raises
+    ------
+    ValueError
+        For a backend or precision not listed above (``mpcgen.config.ConfigError``, a
+        ValueError, for an invalid config).
+    TypeError
+        For a ``config`` that is none of the above.
     """
+    if precision not in ("double", "float"):
+        raise ValueError(f'precision: got {precision!r}, expected "double" or "float"')
+    if not isinstance(config, (Config, str, Path, dict)):
+        raise TypeError(f"config: got {type(config).__name__}, expected a Config, a path or a dict")
     if isinstance(config, (str, Path)):
         config = load(config)
     elif isinstance(config, dict):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import time
 import warnings
@@ -12,6 +13,7 @@ from pathlib import Path
 from . import __version__
 from .config import ConfigError, load
 from .outputs import OutputError
+from .user_code import ENV_ALLOW
 
 EXIT_CHECK_FAILED = 1  # mpcgen check --strict: unstable cascade or margins below the config's
 EXIT_BAD_CONFIG = 2
@@ -80,7 +82,7 @@ def _check_scenarios(cfg) -> str:
 
 
 def _cmd_check(args) -> int:
-    from .analysis import controller_report, format_report
+    from .analysis import contradictory_rows, controller_report, format_report
     from .laws import law_data
     from .progress import bar
 
@@ -102,6 +104,10 @@ def _cmd_check(args) -> int:
         if not r.stabilizable:
             print(f"  warning: controller {name!r}: the model is not stabilizable; "
                   "the MPC cannot steer its unstable uncontrollable modes", file=sys.stderr)
+        why = contradictory_rows(d)
+        if why:
+            print(f"  {'FAIL' if args.strict else 'warning'}: controller {name!r}: {why}")
+            status = EXIT_CHECK_FAILED if args.strict else status
     for link in cfg.cascade:
         src, dst = cfg.controllers[link.source], cfg.controllers[link.target]
         outs = [dst.labels["outputs"][i] for i in link.into]
@@ -246,6 +252,16 @@ DELEGATED = (
 )
 
 
+MAX_FLIGHTS = 100_000  # campaign --flights; faults: seeds times faults (the rows are kept in memory)
+MAX_SEEDS = 10_000  # faults --seeds (per fault)
+
+
+def max_workers() -> int:
+    """The most local worker processes a campaign starts: twice the cores of this host
+    (999 workers on 2 cores hung the host)."""
+    return 2 * (os.cpu_count() or 1)
+
+
 def count_arg(text: str) -> int:
     """An argparse type: a whole number >= 1."""
     return _int_at_least(text, 1, "a whole number >= 1")
@@ -313,6 +329,10 @@ def make_parser() -> argparse.ArgumentParser:
         mod = importlib.import_module(module)
         mod.add_arguments(sp)
         sp.set_defaults(func=lambda args, mod=mod: mod.main(args) or 0)
+    for sp in sub.choices.values():
+        sp.add_argument("--allow-code", action="store_true",
+                        help="let the config's models run code: import a python = \"module:function\" "
+                        "model, load a .casadi file that loads a shared library (off by default)")
     return p
 
 
@@ -323,6 +343,9 @@ def main(argv: list[str] | None = None) -> int:
     args, extra = parser.parse_known_args(argv)
     if extra:  # in the words of the subcommand that was given them
         parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    saved = os.environ.get(ENV_ALLOW)
+    if getattr(args, "allow_code", False):  # the environment carries it to worker processes
+        os.environ[ENV_ALLOW] = "1"
     try:
         return args.func(args)
     except (ConfigError, UsageError, OutputError) as e:
@@ -332,6 +355,11 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{e.filename}: " if e.filename else ""
         print(f"mpcgen: error: {where}{e.strerror or e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
+    finally:
+        if saved is None:
+            os.environ.pop(ENV_ALLOW, None)
+        else:
+            os.environ[ENV_ALLOW] = saved
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,9 @@
 #define CTL_OBS_ZERO 0.0
 #define CTL_OBS_ONE 1.0
 #define CTL_OBS_HALF 0.5
-#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u|, |x0| above this are rejected, an estimate beyond it is lost */
+#define CTL_OBS_HUGE 1.0000000000000001e+300 /* a covariance entry beyond this is not finite */
+#define CTL_OBS_PD_TOL 1e-10 /* a squared Cholesky pivot of P below this times its diagonal: not positive definite */
 #define CTL_OBS_GATE 6.0 /* sigmas; 0: no gate */
 #define CTL_OBS_MAX_STD 1e+30
 #define CTL_OBS_STEADY_TOL 4.7461704497189784e-05 /* |P - P0| entry by entry: the steady state again */
@@ -232,6 +234,47 @@ static const mpcgen_real attitude_obs_Pp[225] = {
     3.3124521539067567e-17, 3.0109629800825907e-16, 1.3602059169780766e-05, 3.3121651253255242e-17, 3.0110663651745391e-16, 1.3602059108191635e-05,
     7.4066263135890936e-17, 6.5791408706032278e-16, 1.3000647588520019e-05
 };
+/* Pr: covariance after a failed update (mpcgen.observer.restart_covariance) */
+static const mpcgen_real attitude_obs_Pr[225] = {
+    4746.1704535706858, 3.5905991804238776e-09, 6.4442175586375676e-22, 9.0760144972847342e-21, 4.4751770715722757e-22, 2.0196816871210578e-20,
+    4.6421205967101458e-07, 8.3601452398113566e-20, -1.8455847466144036e-19, 4.6635582741160328e-07, 8.9966367418297104e-20, -1.9510524413939753e-19,
+    -3.557301747857983e-09, -9.0583897517866663e-21, -2.0308980271647116e-20, 3.5905991804238776e-09, 4746.1705627096508, -7.3233124278592912e-21,
+    4.0473630389382613e-17, -2.9677269334196072e-21, 7.4044428841486314e-17, -5.5282040938474634e-06, -1.9504382097542921e-17, -7.0157005068394977e-16,
+    -5.5267998606520842e-06, -1.9441403821144183e-17, -7.0149896125821604e-16, -1.3001035049066158e-05, -4.0474845063744002e-17, -7.4063879531758008e-17,
+    6.4442175586375676e-22, -7.3233124278592912e-21, 4746.170453570684, 3.5893497662146063e-09, 1.9356003278547746e-23, 1.8055131470884786e-19,
+    -1.8791732153244287e-19, 4.6425334966592303e-07, -1.4818718642211369e-19, -1.9774515473785073e-19, 4.6630212328458312e-07, -1.061763304656333e-19,
+    7.288575309660743e-21, -3.557402621939929e-09, -1.8043460292520318e-19, 9.0760144972847342e-21, 4.0473630389382613e-17, 3.5893497662146063e-09,
+    4746.1705627096026, 1.4170788861891907e-20, 6.5789930043095435e-16, -3.5543217060233718e-17, -5.8030931628613901e-06, 5.1571755574642736e-16,
+    -3.5541532940695939e-17, -5.8017512056839588e-06, 5.1634710156475178e-16, -4.0475960631386144e-17, -1.300098689999323e-05, -6.5788534720698233e-16,
+    4.4751770715722757e-22, -2.9677269334196072e-21, 1.9356003278547746e-23, 1.4170788861891907e-20, 4746.1704499683565, 2.3162620734455125e-10,
+    7.9945080445541749e-20, -1.4996797221348604e-20, 9.3455546458478024e-09, 8.3170241729936617e-20, -1.8068547973039889e-20, 9.3514177717216294e-09,
+    2.9711890512414539e-21, -1.4175275969297626e-20, -2.3116470543956874e-10, 2.0196816871210578e-20, 7.4044428841486314e-17, 1.8055131470884786e-19,
+    6.5789930043095435e-16, 2.3162620734455125e-10, 4746.1705627087804, -3.3134078519578673e-17, -3.0118169307322921e-16, -1.3509443578113916e-05,
+    -3.3131867407962025e-17, -3.0119124793963587e-16, -1.3509385017399331e-05, -7.404661118575212e-17, -6.5791824461771778e-16, -1.3000172489890861e-05,
+    4.6421205967101458e-07, -5.5282040938474634e-06, -1.8791732153244287e-19, -3.5543217060233718e-17, 7.9945080445541749e-20, -3.3134078519578673e-17,
+    4746.1749089878522, 9.8406262002945351e-18, 3.4981667171422171e-16, 0.0044828148486079043, 3.6467243624255271e-17, 3.5115848516585243e-16,
+    5.8185200554236324e-06, 3.5509146432445645e-17, 3.3154211444621747e-17, 8.3601452398113566e-20, -1.9504382097542921e-17, 4.6425334966592303e-07,
+    -5.8030931628613901e-06, -1.4996797221348604e-20, -3.0118169307322921e-16, 9.8406262002945351e-18, 4746.17511940022, -2.6409783507341424e-15,
+    8.880181440335566e-18, 0.004693238364057278, -2.6435406705109281e-15, 1.9505130308074506e-17, 6.0934935791001734e-06, 3.0110810659656594e-16,
+    -1.8455847466144036e-19, -7.0157005068394977e-16, -1.4818718642211369e-19, 5.1571755574642736e-16, 9.3455546458478024e-09, -1.3509443578113916e-05,
+    3.4981667171422171e-16, -2.6409783507341424e-15, 4746.1738413383619, 3.4933681228056508e-16, -2.6426147709617261e-15, 0.0033939694124966108,
+    7.0159308840613086e-16, -5.1588177548979515e-16, 1.3602059184046538e-05, 4.6635582741160328e-07, -5.5267998606520842e-06, -1.9774515473785073e-19,
+    -3.5541532940695939e-17, 8.3170241729936617e-20, -3.3131867407962025e-17, 0.0044828148486079043, 8.880181440335566e-18, 3.4933681228056508e-16,
+    4746.1749854547079, 3.5375295581667394e-17, 3.5063535258676224e-16, 5.8185093387479556e-06, 3.5505679125106539e-17, 3.3152512654115032e-17,
+    8.9966367418297104e-20, -1.9441403821144183e-17, 4.6630212328458312e-07, -5.8017512056839588e-06, -1.8068547973039889e-20, -3.0119124793963587e-16,
+    3.6467243624255271e-17, 0.004693238364057278, -2.6426147709617261e-15, 3.5375295581667394e-17, 4746.1751958894283, -2.6451769312767586e-15,
+    1.9443919874038442e-17, 6.0934833893783255e-06, 3.0111728672492764e-16, -1.9510524413939753e-19, -7.0149896125821604e-16, -1.061763304656333e-19,
+    5.1634710156475178e-16, 9.3514177717216294e-09, -1.3509385017399331e-05, 3.5115848516585243e-16, -2.6435406705109281e-15, 0.0033939694124966108,
+    3.5063535258676224e-16, -2.6451769312767586e-15, 4746.1738490023872, 7.0152210563159135e-16, -5.165114749844848e-16, 1.3602059108191862e-05,
+    -3.557301747857983e-09, -1.3001035049066158e-05, 7.288575309660743e-21, -4.0475960631386144e-17, 2.9711890512414539e-21, -7.404661118575212e-17,
+    5.8185200554236324e-06, 1.9505130308074506e-17, 7.0159308840613086e-16, 5.8185093387479556e-06, 1.9443919874038442e-17, 7.0152210563159135e-16,
+    4746.1704627203972, 4.0477169797654175e-17, 7.4066063206700063e-17, -9.0583897517866663e-21, -4.0474845063744002e-17, -3.557402621939929e-09,
+    -1.300098689999323e-05, -1.4175275969297626e-20, -6.5791824461771778e-16, 3.5509146432445645e-17, 6.0934935791001734e-06, -5.1588177548979515e-16,
+    3.5505679125106539e-17, 6.0934833893783255e-06, -5.165114749844848e-16, 4.0477169797654175e-17, 4746.170462720349, 6.5790428818825069e-16,
+    -2.0308980271647116e-20, -7.4063879531758008e-17, -1.8043460292520318e-19, -6.5788534720698233e-16, -2.3116470543956874e-10, -1.3000172489890861e-05,
+    3.3154211444621747e-17, 3.0110810659656594e-16, 1.3602059184046538e-05, 3.3152512654115032e-17, 3.0111728672492764e-16, 1.3602059108191862e-05,
+    7.4066063206700063e-17, 6.5790428818825069e-16, 4746.1704627195259
+};
 /* L (15 x 6): steady-state gain */
 static const mpcgen_real attitude_obs_L[90] = {
     0.96292681674255343, 1.6110543896593916e-16, 1.7900708286289106e-15, 3.3297432565894787e-07, 1.7624745498068338e-19, -1.1216340043653408e-18,
@@ -288,6 +331,7 @@ static const mpcgen_real attitude_obs_Cy[45] = {
 #define ctl_obs_P0 attitude_obs_P0
 #define ctl_obs_Pi attitude_obs_Pi
 #define ctl_obs_Pp attitude_obs_Pp
+#define ctl_obs_Pr attitude_obs_Pr
 #define ctl_obs_Sss attitude_obs_Sss
 #define ctl_obs_T attitude_obs_T
 #define ctl_obs_V attitude_obs_V
@@ -297,8 +341,10 @@ static const mpcgen_real attitude_obs_Cy[45] = {
 #define ctl_obs_co attitude_obs_co
 #define ctl_obs_em attitude_obs_em
 #define ctl_obs_matmul attitude_obs_matmul
+#define ctl_obs_positive_definite attitude_obs_positive_definite
 #define ctl_obs_predict attitude_obs_predict
 #define ctl_obs_refresh attitude_obs_refresh
+#define ctl_obs_restart attitude_obs_restart
 #define ctl_obs_u0 attitude_obs_u0
 #define ctl_obs_valid attitude_obs_valid
 #define ctl_observer attitude_observer
@@ -329,7 +375,10 @@ static const mpcgen_real attitude_obs_Cy[45] = {
  * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
  * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
  * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
- * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
+ * CTL_OBS_MAX_STD, CTL_OBS_STEADY_TOL, CTL_OBS_INIT_TRANSIENT, CTL_OBS_HUGE and CTL_OBS_PD_TOL.
+ * A candidate update whose estimate is not finite and within CTL_OBS_GUARD, or whose
+ * covariance is not finite and positive definite, is not committed: the filter restarts
+ * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
@@ -372,6 +421,39 @@ static int ctl_obs_valid(const mpcgen_real *v, int n)
     return ok;
 }
 
+/* 1 when the NS x NS matrix P is finite and positive definite: a Cholesky factorisation in
+ * the scratch L succeeds with every squared pivot above CTL_OBS_PD_TOL times its diagonal entry
+ * (a covariance singular to rounding is not positive definite) */
+static int ctl_obs_positive_definite(const mpcgen_real *P, mpcgen_real *L)
+{
+    int i, j, k;
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        if (!(CTL_OBS_FABS(P[i]) <= CTL_OBS_HUGE)) {
+            return 0;
+        }
+        L[i] = P[i];
+    }
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real d = L[j * CTL_OBS_NS + j];
+        for (k = 0; k < j; ++k) {
+            d -= L[j * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+        }
+        if (!(d > CTL_OBS_PD_TOL * P[j * CTL_OBS_NS + j])) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        L[j * CTL_OBS_NS + j] = d;
+        for (i = j + 1; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = L[i * CTL_OBS_NS + j];
+            for (k = 0; k < j; ++k) {
+                v -= L[i * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+            }
+            L[i * CTL_OBS_NS + j] = v / d;
+        }
+    }
+    return 1;
+}
+
 /* The input applied j steps before the newest one in the ring. */
 static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
@@ -404,11 +486,11 @@ static void ctl_obs_refresh(ctl_observer *o)
     }
 }
 
-void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+int ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
-    int i;
+    int i, ok = x0 == 0 || ctl_obs_valid(x0, CTL_OBS_NXM);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+        o->xd[i] = (ok && x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
 #if CTL_OBS_INIT_TRANSIENT
@@ -422,9 +504,11 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
     }
     o->gated = 0;
     o->steady = !CTL_OBS_INIT_TRANSIENT;
+    o->lost = !ok; /* a refused x0: the estimate starts at 0 and is lost until corrected */
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);
+    return ok ? CTL_OBS_CORRECTED : CTL_OBS_BAD_INPUT;
 }
 
 int ctl_observer_set_delay(ctl_observer *o, int steps)
@@ -462,9 +546,32 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
+/* A failed update restarts the filter: P at Pr (the init covariance widened, so that the next
+ * frames pull the estimate to the measurements) in the full filter, the next fresh frame
+ * accepted whatever its innovation, lost until a correction succeeds; the estimate is kept,
+ * or restarts at zero (as init without x0) when its prediction is not finite and within the
+ * guard. Neither the estimate's time nor the input history moves: the caller predicts
+ * through (fresh = 0), as after a bad input. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del)
+{
+    int i, ok;
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = ok ? o->xd[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_Pr[i];
+    }
+    o->steady = 0;
+    o->gated = CTL_OBS_GATE_RESET;
+    o->lost = 1;
+    ctl_obs_refresh(o);
+}
+
 int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = CTL_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
     mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
@@ -533,10 +640,9 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
         if (out) {
             status = CTL_OBS_GATED;
+        } else if (!ctl_obs_cholesky(S)) {
+            failed = 1;
         } else {
-            if (!ctl_obs_cholesky(S)) {
-                return CTL_OBS_NUMERICAL_ERROR;
-            }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
@@ -594,9 +700,18 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
             status = CTL_OBS_CORRECTED;
         }
     }
+    /* the full filter's candidate covariance must be finite and positive definite */
+    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    }
+    /* and every candidate's estimate finite and within the guard */
+    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    if (failed) {
+        ctl_obs_restart(o, u_del);
+        return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
     o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
     } else if (status == CTL_OBS_CORRECTED) {
@@ -643,7 +758,7 @@ void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpc
 
 int ctl_observer_healthy(const ctl_observer *o)
 {
-    int i, ok = 1;
+    int i, ok = !o->lost && ctl_obs_valid(o->x, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NY; ++i) {
         ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }

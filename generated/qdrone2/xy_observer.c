@@ -8,7 +8,9 @@
 #define CTL_OBS_ZERO 0.0
 #define CTL_OBS_ONE 1.0
 #define CTL_OBS_HALF 0.5
-#define CTL_OBS_GUARD 1000000.0 /* |y|, |u| above this are rejected */
+#define CTL_OBS_GUARD 1000000.0 /* |y|, |u|, |x0| above this are rejected, an estimate beyond it is lost */
+#define CTL_OBS_HUGE 1.0000000000000001e+300 /* a covariance entry beyond this is not finite */
+#define CTL_OBS_PD_TOL 1e-10 /* a squared Cholesky pivot of P below this times its diagonal: not positive definite */
 #define CTL_OBS_GATE 20.0 /* sigmas; 0: no gate */
 #define CTL_OBS_MAX_STD 0.050000000000000003
 #define CTL_OBS_STEADY_TOL 1.813604077123664e-06 /* |P - P0| entry by entry: the steady state again */
@@ -119,6 +121,20 @@ static const mpcgen_real xy_obs_Pp[64] = {
     0.00018236040771235664, -3.1571926596914479e-18, 5.7432022377484309e-19, 7.4860857357776431e-19, -5.1510177846333363e-07, -1.3039941072186463e-05,
     2.3436965677033655e-19, 1.6975537919421899e-05, -3.1571926596914479e-18, 0.00018236040771236765
 };
+/* Pr: covariance after a failed update (mpcgen.observer.restart_covariance) */
+static const mpcgen_real xy_obs_Pr[64] = {
+    403.81743628790304, 6.7538125875702968e-07, 3.9217347161528937e-20, -8.1298438566700716e-19, 7.7101290684446432e-08, 9.7977450346193462e-20,
+    -4.1207257595465439e-07, 5.4043947410032031e-19, 6.7538125875702968e-07, 403.81745603121743, 5.3594486441624807e-19, -3.4497358947616398e-19,
+    2.3430699699721934e-06, 1.3677506727154008e-19, -1.1686442576818445e-05, 3.1081273556496994e-19, 3.9217347161528937e-20, 5.3594486441624807e-19,
+    403.81743628790304, 6.7538125875736362e-07, 5.7416727458388382e-20, -7.7101290684415449e-08, -2.9973894507165018e-19, -4.1207257595466657e-07,
+    -8.1298438566700716e-19, -3.4497358947616398e-19, 6.7538125875736362e-07, 403.81745603121743, 1.4620620553470756e-20, -2.3430699699729244e-06,
+    2.2988182883346543e-19, -1.1686442576829322e-05, 7.7101290684446432e-08, 2.3430699699721934e-06, 5.7416727458388382e-20, 1.4620620553470756e-20,
+    403.81784005486611, 2.1690526015759481e-20, -1.69755379194207e-05, 1.8453519218651454e-19, 9.7977450346193462e-20, 1.3677506727154008e-19,
+    -7.7101290684415449e-08, -2.3430699699729244e-06, 2.1690526015759481e-20, 403.81784005486611, -3.0783607985363387e-19, 1.6975537919421767e-05,
+    -4.1207257595465439e-07, -1.1686442576818445e-05, -2.9973894507165018e-19, 2.2988182883346543e-19, -1.69755379194207e-05, -3.0783607985363387e-19,
+    403.81761759783762, -2.8208330305016841e-18, 5.4043947410032031e-19, 3.1081273556496994e-19, -4.1207257595466657e-07, -1.1686442576829322e-05,
+    1.8453519218651454e-19, 1.6975537919421767e-05, -2.8208330305016841e-18, 403.81761759783762
+};
 /* L (8 x 4): steady-state gain */
 static const mpcgen_real xy_obs_L[32] = {
     0.2018925880812818, 1.5686938864611581e-13, 4.7905096663237212e-05, -6.0178099764743653e-17, 2.7015250350281188, 2.1437794576649925e-12,
@@ -160,6 +176,7 @@ static const mpcgen_real xy_obs_Cy[16] = {
 #define ctl_obs_P0 xy_obs_P0
 #define ctl_obs_Pi xy_obs_Pi
 #define ctl_obs_Pp xy_obs_Pp
+#define ctl_obs_Pr xy_obs_Pr
 #define ctl_obs_Sss xy_obs_Sss
 #define ctl_obs_T xy_obs_T
 #define ctl_obs_V xy_obs_V
@@ -169,8 +186,10 @@ static const mpcgen_real xy_obs_Cy[16] = {
 #define ctl_obs_co xy_obs_co
 #define ctl_obs_em xy_obs_em
 #define ctl_obs_matmul xy_obs_matmul
+#define ctl_obs_positive_definite xy_obs_positive_definite
 #define ctl_obs_predict xy_obs_predict
 #define ctl_obs_refresh xy_obs_refresh
+#define ctl_obs_restart xy_obs_restart
 #define ctl_obs_u0 xy_obs_u0
 #define ctl_obs_valid xy_obs_valid
 #define ctl_observer xy_observer
@@ -201,7 +220,10 @@ static const mpcgen_real xy_obs_Cy[16] = {
  * this file's names the controller's prefix (ctl_observer_update is NAME_observer_update,
  * CTL_OBS_NS is NAME_OBS_NS); its configuration, defined in NAME_observer.c: CTL_OBS_FABS,
  * CTL_OBS_SQRT, CTL_OBS_ZERO, CTL_OBS_ONE, CTL_OBS_HALF, CTL_OBS_GUARD, CTL_OBS_GATE,
- * CTL_OBS_MAX_STD and CTL_OBS_STEADY_TOL.
+ * CTL_OBS_MAX_STD, CTL_OBS_STEADY_TOL, CTL_OBS_INIT_TRANSIENT, CTL_OBS_HUGE and CTL_OBS_PD_TOL.
+ * A candidate update whose estimate is not finite and within CTL_OBS_GUARD, or whose
+ * covariance is not finite and positive definite, is not committed: the filter restarts
+ * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
 static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
@@ -244,6 +266,39 @@ static int ctl_obs_valid(const mpcgen_real *v, int n)
     return ok;
 }
 
+/* 1 when the NS x NS matrix P is finite and positive definite: a Cholesky factorisation in
+ * the scratch L succeeds with every squared pivot above CTL_OBS_PD_TOL times its diagonal entry
+ * (a covariance singular to rounding is not positive definite) */
+static int ctl_obs_positive_definite(const mpcgen_real *P, mpcgen_real *L)
+{
+    int i, j, k;
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        if (!(CTL_OBS_FABS(P[i]) <= CTL_OBS_HUGE)) {
+            return 0;
+        }
+        L[i] = P[i];
+    }
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real d = L[j * CTL_OBS_NS + j];
+        for (k = 0; k < j; ++k) {
+            d -= L[j * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+        }
+        if (!(d > CTL_OBS_PD_TOL * P[j * CTL_OBS_NS + j])) {
+            return 0;
+        }
+        d = CTL_OBS_SQRT(d);
+        L[j * CTL_OBS_NS + j] = d;
+        for (i = j + 1; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = L[i * CTL_OBS_NS + j];
+            for (k = 0; k < j; ++k) {
+                v -= L[i * CTL_OBS_NS + k] * L[j * CTL_OBS_NS + k];
+            }
+            L[i * CTL_OBS_NS + j] = v / d;
+        }
+    }
+    return 1;
+}
+
 /* The input applied j steps before the newest one in the ring. */
 static const mpcgen_real *ctl_obs_back(const ctl_observer *o, int j)
 {
@@ -276,11 +331,11 @@ static void ctl_obs_refresh(ctl_observer *o)
     }
 }
 
-void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
+int ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
 {
-    int i;
+    int i, ok = x0 == 0 || ctl_obs_valid(x0, CTL_OBS_NXM);
     for (i = 0; i < CTL_OBS_NS; ++i) {
-        o->xd[i] = (x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
+        o->xd[i] = (ok && x0 != 0 && i < CTL_OBS_NXM) ? x0[i] : CTL_OBS_ZERO;
     }
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
 #if CTL_OBS_INIT_TRANSIENT
@@ -294,9 +349,11 @@ void ctl_observer_init(ctl_observer *o, const mpcgen_real *x0)
     }
     o->gated = 0;
     o->steady = !CTL_OBS_INIT_TRANSIENT;
+    o->lost = !ok; /* a refused x0: the estimate starts at 0 and is lost until corrected */
     o->head = 0;
     o->delay = CTL_OBS_DELAY;
     ctl_obs_refresh(o);
+    return ok ? CTL_OBS_CORRECTED : CTL_OBS_BAD_INPUT;
 }
 
 int ctl_observer_set_delay(ctl_observer *o, int steps)
@@ -334,9 +391,32 @@ static int ctl_obs_cholesky(mpcgen_real *S)
     return 1;
 }
 
+/* A failed update restarts the filter: P at Pr (the init covariance widened, so that the next
+ * frames pull the estimate to the measurements) in the full filter, the next fresh frame
+ * accepted whatever its innovation, lost until a correction succeeds; the estimate is kept,
+ * or restarts at zero (as init without x0) when its prediction is not finite and within the
+ * guard. Neither the estimate's time nor the input history moves: the caller predicts
+ * through (fresh = 0), as after a bad input. */
+static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del)
+{
+    int i, ok;
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    ok = ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        o->xd[i] = ok ? o->xd[i] : CTL_OBS_ZERO;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        o->P[i] = ctl_obs_Pr[i];
+    }
+    o->steady = 0;
+    o->gated = CTL_OBS_GATE_RESET;
+    o->lost = 1;
+    ctl_obs_refresh(o);
+}
+
 int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
 {
-    int i, j, status = CTL_OBS_PREDICTED;
+    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
     const mpcgen_real *u_del;
     mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
     mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
@@ -405,10 +485,9 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
         }
         if (out) {
             status = CTL_OBS_GATED;
+        } else if (!ctl_obs_cholesky(S)) {
+            failed = 1;
         } else {
-            if (!ctl_obs_cholesky(S)) {
-                return CTL_OBS_NUMERICAL_ERROR;
-            }
             /* solve S K' = Cm P column by column (forward, then backward substitution) */
             for (j = 0; j < CTL_OBS_NS; ++j) {
                 int k;
@@ -466,9 +545,18 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
             status = CTL_OBS_CORRECTED;
         }
     }
+    /* the full filter's candidate covariance must be finite and positive definite */
+    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    }
+    /* and every candidate's estimate finite and within the guard */
+    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
+    if (failed) {
+        ctl_obs_restart(o, u_del);
+        return CTL_OBS_NUMERICAL_ERROR;
     }
     /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
     o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
+    o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
     } else if (status == CTL_OBS_CORRECTED) {
@@ -515,7 +603,7 @@ void ctl_observer_mpc_input(const ctl_observer *o, const mpcgen_real *u_ref, mpc
 
 int ctl_observer_healthy(const ctl_observer *o)
 {
-    int i, ok = 1;
+    int i, ok = !o->lost && ctl_obs_valid(o->x, CTL_OBS_NS);
     for (i = 0; i < CTL_OBS_NY; ++i) {
         ok &= o->ystd[i] <= CTL_OBS_MAX_STD;
     }
