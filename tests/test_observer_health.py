@@ -126,7 +126,8 @@ def test_init_refuses_a_non_finite_or_absurd_x0(shipped, bad):
             x0 = np.zeros(nxm)
             x0[nxm // 2] = bad
             assert ob.reset(x0) == BAD_INPUT
-            assert not ob.healthy and np.all(ob.x == 0)
+            assert not ob.healthy and np.all(np.abs(ob.x) < 1e-12)  # the zero estimate (its
+            # prediction over the buffered hover inputs cancels to rounding)
             y = np.zeros(d.nm)
             assert ob.update(y, True, cfg.controllers[name].u_ref) == CORRECTED
             assert ob.healthy  # a correction ends it

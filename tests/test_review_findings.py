@@ -177,7 +177,9 @@ def rows_config(**constraint) -> dict:
 
 
 @pytest.mark.parametrize("changes, key", [
-    ({"controllers.altitude.Q": [1e308]}, "controllers.altitude"),           # review: traceback
+    # review: Q = 1e308 gave a traceback; with the drag model's smaller prediction matrices its
+    # Hessian stays finite (1e305) and builds, so the weight that overflows H is R's
+    ({"controllers.altitude.R": [1e308]}, "controllers.altitude"),
     ({"controllers.altitude.observer.initial_std": [1e200] * 4}, "initial_std"),  # bare inf in C
     ({"controllers.altitude.observer.initial_std": [0.0, 0.0, 1e15, 0.0]}, "initial_std"),
     ({"controllers.altitude.observer.rate": 1e-300}, "observer.rate"),       # review: LinAlgError
