@@ -21,12 +21,17 @@ import importlib.util
 import json
 import os
 import re
+import shlex
 import shutil
+import subprocess
+import sys
+import sysconfig
 import tempfile
 from pathlib import Path
 from types import ModuleType
 
 import cffi
+from cffi import VerificationError
 
 # The extension also compiles cffi's own glue, which is not -Wpedantic clean; the strict
 # flags of STRICT_CFLAGS are checked on the generated sources alone (tests/test_c_quality.py).
@@ -112,6 +117,75 @@ _STEP = """int {p}_step({p}_workspace *ws, {p}_observer *obs, const mpcgen_real 
 """
 
 
+class ToolchainError(RuntimeError):
+    """The C compiler is missing or fails: one line naming it and how to get one (exit 2)."""
+
+
+GET_COMPILER = "install gcc (Debian: apt-get install gcc) or set CC to a working C compiler"
+
+
+def c_compiler() -> list[str]:
+    """The compiler command the extension is built with: ``$CC``, else Python's own (sysconfig)."""
+    cmd = shlex.split(os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc")
+    return cmd or ["cc"]
+
+
+def require_compiler() -> str:
+    """The compiler's program, found on PATH; else a :class:`ToolchainError`."""
+    cmd = c_compiler()
+    if shutil.which(cmd[0]) is None:
+        how = f"CC={os.environ['CC']}" if os.environ.get("CC") else f"{cmd[0]} (Python's default compiler)"
+        raise ToolchainError(f"no C compiler: {how} is not on PATH; {GET_COMPILER}")
+    return cmd[0]
+
+
+def probe_compiler() -> None:
+    """Compile a one-line C file with the extension's compiler: a missing or broken compiler
+    (or a full temporary disk) is a :class:`ToolchainError` before any work is dispatched."""
+    cc = require_compiler()
+    with tempfile.TemporaryDirectory(prefix="mpcgen-cc-") as tmp:
+        src = Path(tmp) / "probe.c"
+        try:
+            src.write_text("int mpcgen_probe(void) { return 0; }\n")
+            r = subprocess.run([*c_compiler(), "-c", str(src), "-o", str(Path(tmp) / "probe.o")],
+                               capture_output=True, text=True, timeout=120)
+        except (OSError, subprocess.TimeoutExpired) as e:
+            raise _compile_failure(cc, "", e, "a one-line C file") from None
+        if r.returncode != 0:
+            raise _compile_failure(cc, r.stdout + r.stderr, RuntimeError(f"exit status {r.returncode}"),
+                                   "a one-line C file")
+
+
+@contextlib.contextmanager
+def _compiler_output():
+    """Send what the compiler writes to file descriptors 1 and 2 (distutils lets it through)
+    to a temporary file; yields a function that returns that text."""
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile(mode="w+b") as f:
+        text = []
+        try:
+            for fd in (1, 2):
+                os.dup2(f.fileno(), fd)
+            yield lambda: "".join(text)
+        finally:
+            for fd, s in zip((1, 2), saved):
+                os.dup2(s, fd)
+                os.close(s)
+            f.seek(0)
+            text.append(f.read().decode(errors="replace"))
+
+
+def _compile_failure(cc: str, output: str, e: Exception, what: str = "the generated sources") -> ToolchainError:
+    """One line for a compiler that ran and failed: its first error line, else the exception."""
+    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if "error" in ln.lower() or "no space" in ln.lower()]
+    why = (errors or lines or [str(e)])[0][:300]
+    if "no space left" in (output + str(e)).lower():
+        return ToolchainError(f"the C compiler {cc} could not write its output: no space left on "
+                              f"the device ({why}); free some space or give another --build-dir")
+    return ToolchainError(f"the C compiler {cc} failed on {what}: {why}; {GET_COMPILER}")
+
+
 def controllers_in(src_dir: Path) -> dict[str, dict]:
     """Controller sizes recorded in ``src_dir/manifest.json``."""
     return json.loads((src_dir / "manifest.json").read_text())["controllers"]
@@ -174,9 +248,20 @@ def build_extension(
             sources=[str(s) for s in sources], include_dirs=[str(src_dir)],
             extra_compile_args=list(cflags), libraries=["m"],
         )
+        cc = require_compiler()
         tmp = Path(tempfile.mkdtemp(prefix=f".{modname}-", dir=build_dir))
         try:
-            built = Path(ffi.compile(tmpdir=str(tmp), verbose=not quiet))
+            with _compiler_output() as output:
+                try:
+                    built = Path(ffi.compile(tmpdir=str(tmp), verbose=not quiet))
+                except (VerificationError, OSError) as e:
+                    failure = e
+                else:
+                    failure = None
+            if failure is not None:
+                if not quiet:
+                    print(output(), file=sys.stderr)
+                raise _compile_failure(cc, output(), failure) from None
             so = build_dir / built.name
             os.replace(built, so)
             _write_atomic(build_dir / f"{modname}.stamp", _sha256(so))

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
 import warnings
 from pathlib import Path
 
 from . import __version__
+from .build import ToolchainError
 from .config import ConfigError, load
 from .outputs import OutputError
 
@@ -163,11 +165,34 @@ def _certify(cfg, args) -> int:
     return status
 
 
+def default_out(name: str, precision: str) -> Path:
+    """Where ``mpcgen build`` writes without ``--out``: generated/<name>/ for double, its
+    float/ subdirectory for float (so neither precision overwrites the other)."""
+    base = Path("generated") / name
+    return base if precision == "double" else base / precision
+
+
+def _precision_in(out: Path) -> str | None:
+    """The precision of the sources in ``out`` (its manifest's), None without a readable one."""
+    import json
+
+    try:
+        return json.loads((out / "manifest.json").read_text(encoding="utf-8")).get("precision")
+    except (OSError, ValueError, AttributeError):
+        return None  # no manifest; one that is not mpcgen's is refused by mpcgen.outputs
+
+
 def _cmd_build(args) -> int:
     from .codegen import PrecisionWarning, generate
 
     cfg = load(args.config)
-    out = out_dir(args.out if args.out else Path("generated") / cfg.name, "--out")
+    out = out_dir(args.out if args.out else default_out(cfg.name, args.precision), "--out")
+    other = _precision_in(out)
+    if other not in (None, args.precision):
+        raise UsageError(f"--out {out}: it holds the {other} sources (its manifest.json); a "
+                         f"{args.precision} build does not overwrite them: give another --out "
+                         f"(by default a {args.precision} build goes to "
+                         f"{default_out(cfg.name, args.precision)})")
     build_dir = out_dir(args.build_dir, "--build-dir") if args.build_dir else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", PrecisionWarning)
@@ -260,7 +285,8 @@ def make_parser() -> argparse.ArgumentParser:
                        description="Write NAME.h/NAME.c per controller and manifest.json, then "
                        "compile them into a cffi extension (unless --no-compile).")
     b.add_argument("config", help="path of the TOML config")
-    b.add_argument("--out", help="output directory (default generated/<config name>)")
+    b.add_argument("--out", help="output directory (default generated/<config name>, and its float/ "
+                   "for --precision float); a directory holding the other precision's sources is refused")
     b.add_argument("--precision", choices=("double", "float"), default="double",
                    help="type of mpcgen_real (default double)")
     b.add_argument("--no-compile", action="store_true", help="only write the C sources")
@@ -287,12 +313,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
-    except (ConfigError, UsageError, OutputError) as e:
+    except (ConfigError, UsageError, OutputError, ToolchainError) as e:
         print(f"mpcgen: error: {e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     except OSError as e:  # a path of the command line that cannot be read or written
         where = f"{e.filename}: " if e.filename else ""
-        print(f"mpcgen: error: {where}{e.strerror or e}", file=sys.stderr)
+        hint = "; free some space, or write elsewhere (--out, --build-dir)" if e.errno == errno.ENOSPC else ""
+        print(f"mpcgen: error: {where}{e.strerror or e}{hint}", file=sys.stderr)
         return EXIT_BAD_CONFIG
 
 

@@ -9,7 +9,9 @@ controllers share ``CONFIG_solver.h`` / ``.c`` (:mod:`mpcgen.codegen_solver`); c
 with an observer get ``NAME_observer.h`` / ``.c`` (:mod:`mpcgen.observer_codegen`). A
 ``manifest.json`` records the config hash, the tool versions and the sizes. Output is
 deterministic: the same config and tool versions give the same bytes (no dates, no absolute
-paths). This module also holds the precision checks of a build.
+paths), and every emitted number is computed by :mod:`mpcgen.exact` (exactly, rounded once),
+so the bytes do not depend on the CPU or its BLAS kernel either. This module also holds the
+precision checks of a build.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from .codegen_header import render_header
 from .codegen_solver import render_solver
 from .codegen_step import render_steps
 from .config import Config, ConfigError
+from .exact import cond_spd
 from .laws import LawData, all_law_data
 from .outputs import write_files
 
@@ -117,7 +120,7 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
             files[f"{name}.c"] = render_source(cfg, d, prec)
         sizes[name] = {
             "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": d.nz, "np": d.n_param,
-            "Ts": s.Ts, "law": s.law.value, "cond_H": float(f"{d.cond_H:.6g}"),
+            "Ts": s.Ts, "law": s.law.value, "cond_H": float(f"{cond_spd(d.qp.H):.6g}"),
             "blocks": [list(b.umap) for b in d.blocks],
             "optimize": s.optimize,
             "nact": d.rows.m if s.general else d.nz,

@@ -21,6 +21,7 @@ from .c_names import define_block, macros_defined, template_names
 from .c_text import TEMPLATES, Precision, banner, comment, int_vector, vector
 from .codegen_header import controller_preamble
 from .config import Config, Law
+from .exact import mul
 from .laws import Block, LawData
 
 # Largest block kept in scalar accumulators by the gain product (registers on most FPUs).
@@ -297,13 +298,13 @@ class SizeRoute(BoxSource):
         xm, ym = list(b.xmap), list(b.ymap)
         Ab, Cb = A[np.ix_(xm, xm)], C[np.ix_(ym, xm)]
         F1 = np.zeros_like(b.F1)
-        Pk, Afull = Cb @ Ab, A.copy()
+        Pk, Afull = mul(Cb, Ab), A.copy()
         for i in range(N):  # C A^(i+1), from the block's model and from the whole one
-            Pf = (C @ Afull)[np.ix_(ym, xm)]
+            Pf = mul(C, Afull)[np.ix_(ym, xm)]
             if not np.allclose(Pk, Pf, rtol=0, atol=1e-13 * (1 + np.abs(Pf).max())):
                 return None  # states outside the block reach its output
             F1[: i + 1] -= np.outer(b.T[i::-1, 0, 0], Pk[0])  # rows m <= i: T[i - m]
-            Pk, Afull = Pk @ Ab, A @ Afull
+            Pk, Afull = mul(Pk, Ab), mul(A, Afull)
         if not np.abs(F1 - b.F1).max() <= 1e-12 * np.abs(b.F1).max():
             return None
         return Ab, Cb

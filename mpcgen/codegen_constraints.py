@@ -16,6 +16,7 @@ import string
 
 import numpy as np
 
+from .exact import mul
 from .laws import LawData
 from .tracking import tracking_pass
 
@@ -164,7 +165,7 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
     has_k0 = bool(np.any(data.g0 != 0))
     nm = data.nz
     Gm = rows.G[:, :nm]
-    W = Gm @ data.M_full[:nm, :nm]  # row r: (M G_r')' over the moves (M block diagonal)
+    W = mul(Gm, data.M_full[:nm, :nm])  # row r: (M G_r')' over the moves (M block diagonal)
     sl = np.full(rows.m, -1)
     coef = np.zeros(rows.m)
     for r in range(rows.m):
@@ -172,7 +173,8 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
         if nzs.size:
             sl[r], coef[r] = nzs[0], rows.G[r, nm + nzs[0]]
     hs = 1.0 / (2.0 * rows.slack_weight) if rows.slack_weight.size else np.zeros(1)
-    srr = np.einsum("ij,ij->i", Gm, W) + np.where(sl >= 0, coef ** 2 * hs[np.maximum(sl, 0)], 0.0)
+    srr = (np.array([mul(g, v) for g, v in zip(Gm, W)]).reshape(rows.m)
+           + np.where(sl >= 0, coef ** 2 * hs[np.maximum(sl, 0)], 0.0))
     rscale = 1.0 / np.sqrt(np.maximum(srr, np.finfo(float).tiny))
     span, Gp = _packed(Gm)
     roll = rollout_pays(data)

@@ -16,6 +16,10 @@ minimum-norm solution of ``x = A x + B u + c``, ``C x + D u + e = w``). For ``te
 problem, so that x(k+N) is weighted by ``P_∞`` in all: with D = 0 and a consistent reference,
 the horizon-N cost is then the infinite-horizon cost and the unconstrained first move is the
 LQR's.
+
+Every product, the pseudo-inverse and the Riccati solution are computed by :mod:`mpcgen.exact`
+(exactly, rounded once), so the matrices do not depend on the BLAS kernel; sums of two
+rounded terms are IEEE additions, the same everywhere.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import numpy as np
 import scipy.linalg
 
 from .discretise import DiscreteModel
+from .exact import dare, mul, pinv
 
 
 @dataclass(frozen=True)
@@ -76,9 +81,9 @@ class CondensedQP:
         Yc = np.zeros(N * ny)
         for i in range(1, N + 1):
             rows, xr = slice((i - 1) * ny, i * ny), slice((i - 1) * nx, i * nx)
-            Yx[rows] = m.C @ self.Phi[xr]
-            Yu[rows] = m.C @ self.Psi[xr]
-            Yc[rows] = m.C @ self.Theta_g[xr] + m.em
+            Yx[rows] = mul(m.C, self.Phi[xr])
+            Yu[rows] = mul(m.C, self.Psi[xr])
+            Yc[rows] = mul(m.C, self.Theta_g[xr]) + m.em
             if m.D is not None:
                 j = min(i, N - 1)
                 Yu[rows, j * nu : (j + 1) * nu] += m.D
@@ -91,8 +96,8 @@ def steady_state_map(model: DiscreteModel) -> tuple[np.ndarray, np.ndarray]:
     A, B, C, D = model.A, model.B, model.C, model.Dm
     nx = model.nx
     M = np.block([[A - np.eye(nx), B], [C, D]])
-    Mp = np.linalg.pinv(M)[:nx]
-    return Mp[:, nx:], Mp @ np.concatenate([-model.c, -model.em])
+    Mp = pinv(M)[:nx]
+    return Mp[:, nx:], mul(Mp, np.concatenate([-model.c, -model.em]))
 
 
 def dare_terminal_weight(model: DiscreteModel, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -106,13 +111,14 @@ def dare_terminal_weight(model: DiscreteModel, Q: np.ndarray, R: np.ndarray) -> 
         When the equation has no stabilising solution (e.g. (A, B) not stabilisable).
     """
     A, B, C, D = model.A, model.B, model.C, model.Dm
-    Qx, S, Ru = C.T @ Q @ C, C.T @ Q @ D, R + D.T @ Q @ D
-    try:
+    Qx, S, Ru = mul(C.T, Q, C), mul(C.T, Q, D), R + mul(D.T, Q, D)
+    try:  # scipy's solution says whether there is one; exact.dare gives its bytes
         P = scipy.linalg.solve_discrete_are(A, B, Qx, Ru, s=S)
+        if not np.all(np.isfinite(P)):
+            raise ValueError("not finite")
+        P = dare(A, B, Qx, Ru, S)
     except (np.linalg.LinAlgError, ValueError) as e:
         raise ValueError(f"no stabilising solution of the discrete Riccati equation ({e})") from None
-    if not np.all(np.isfinite(P)):
-        raise ValueError("no stabilising solution of the discrete Riccati equation")
     Pt = P - Qx
     return 0.5 * (Pt + Pt.T)
 
@@ -132,16 +138,16 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
     g_acc = np.zeros(nx)
     AiB = [B]  # A^j B, j = 0..N-1
     for j in range(1, N):
-        AiB.append(A @ AiB[-1])
+        AiB.append(mul(A, AiB[-1]))
     for i in range(1, N + 1):
-        g_acc = A @ g_acc + c  # Σ_{j<i} A^j c
-        Ai = A @ Ai
+        g_acc = mul(A, g_acc) + c  # Σ_{j<i} A^j c
+        Ai = mul(A, Ai)
         rows = slice((i - 1) * nx, i * nx)
         Phi[rows] = Ai
         Theta_g[rows] = g_acc
         for j in range(i):  # u(k+j) reaches x(k+i) through A^{i-1-j} B
             Psi[rows, j * nu : (j + 1) * nu] = AiB[i - 1 - j]
-    CQC = C.T @ Q @ C
+    CQC = mul(C.T, Q, C)
     H = np.zeros((N * nu, N * nu))
     F1 = np.zeros((N * nu, nx))
     F2 = np.zeros((N * nu, N * ny))
@@ -150,35 +156,35 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
     for i in range(1, N + 1):
         rows = slice((i - 1) * nx, i * nx)
         Psi_i = Psi[rows]
-        H += 2 * Psi_i.T @ CQC @ Psi_i
+        H += 2 * mul(Psi_i.T, CQC, Psi_i)
         H[(i - 1) * nu : i * nu, (i - 1) * nu : i * nu] += 2 * R  # Π_iᵀ R Π_i
-        F1 += 2 * Psi_i.T @ CQC @ Phi[rows]
-        F2[:, (i - 1) * ny : i * ny] = -2 * Psi_i.T @ C.T @ Q
+        F1 += 2 * mul(Psi_i.T, CQC, Phi[rows])
+        F2[:, (i - 1) * ny : i * ny] = -2 * mul(Psi_i.T, C.T, Q)
         F3[(i - 1) * nu : i * nu] = -2 * R
-        F4 += 2 * Psi_i.T @ CQC @ Theta_g[rows]
+        F4 += 2 * mul(Psi_i.T, CQC, Theta_g[rows])
     qp = CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P)
     if model.D is not None:  # the output terms again, from the predicted outputs
         Yx, Yu, Yc = qp.output_prediction()
         Qb = np.kron(np.eye(N), Q)
-        H = 2 * Yu.T @ Qb @ Yu
+        H = 2 * mul(Yu.T, Qb, Yu)
         for i in range(N):
             H[i * nu : (i + 1) * nu, i * nu : (i + 1) * nu] += 2 * R
-        F1, F2, F4 = 2 * Yu.T @ Qb @ Yx, -2 * Yu.T @ Qb, 2 * Yu.T @ Qb @ Yc
+        F1, F2, F4 = 2 * mul(Yu.T, Qb, Yx), -2 * mul(Yu.T, Qb), 2 * mul(Yu.T, Qb, Yc)
     elif model.e is not None:  # ‖C x + e - w‖ = ‖C x - (w - e)‖
-        F4 = F4 - F2 @ np.tile(model.e, N)
+        F4 = F4 - mul(F2, np.tile(model.e, N))
     if P is not None:
         S, s0 = steady_state_map(model)
         rows = slice((N - 1) * nx, N * nx)
-        PsiP = Psi[rows].T @ P
-        H = H + 2 * PsiP @ Psi[rows]
-        F1 = F1 + 2 * PsiP @ Phi[rows]
+        PsiP = mul(Psi[rows].T, P)
+        H = H + 2 * mul(PsiP, Psi[rows])
+        F1 = F1 + 2 * mul(PsiP, Phi[rows])
         F2 = F2.copy()
-        F2[:, (N - 1) * ny :] += -2 * PsiP @ S
-        F4 = F4 + 2 * PsiP @ (Theta_g[rows] - s0)
+        F2[:, (N - 1) * ny :] += -2 * mul(PsiP, S)
+        F4 = F4 + 2 * mul(PsiP, Theta_g[rows] - s0)
     F5 = None
     if Rd is not None:
         Dm = np.eye(N * nu) - np.eye(N * nu, k=-nu)
-        H = H + 2 * Dm.T @ np.kron(np.eye(N), Rd) @ Dm
+        H = H + 2 * mul(Dm.T, np.kron(np.eye(N), Rd), Dm)
         F5 = np.zeros((N * nu, nu))
         F5[:nu] = -2 * Rd
     H = 0.5 * (H + H.T)
@@ -288,11 +294,11 @@ def constraint_rows(spec, qp: CondensedQP) -> ConstraintRows:
     for t, c in enumerate(spec.constraints):
         for i in c.steps:
             P, Px, p0 = pred(i)
-            Gu = c.Au @ sel(i) if i < N else np.zeros((c.Ax.shape[0], nzm))  # Au = 0 on step N
-            Gm = c.Ax @ P + Gu
+            Gu = mul(c.Au, sel(i)) if i < N else np.zeros((c.Ax.shape[0], nzm))  # Au = 0 on step N
+            Gm = mul(c.Ax, P) + Gu
             for r in range(c.Ax.shape[0]):
-                e = np.concatenate([-(c.Ax @ Px)[r], np.zeros(nu)])
-                off = -(c.Ax @ p0)[r]
+                e = np.concatenate([-mul(c.Ax, Px)[r], np.zeros(nu)])
+                off = -mul(c.Ax, p0)[r]
                 key = (3, t, r)
                 more = (c.Ax[r], Gu[r])
                 if c.soft is None:

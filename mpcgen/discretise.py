@@ -6,7 +6,8 @@ For ``xdot = A x + B u + c`` held over one sample ``Ts``,
 
 All three come from one matrix exponential of the augmented matrix [[A, B, c], [0, 0, 0]]
 (Van Loan), so the affine term is discretised exactly -- the paper's (35)/(39) adds the
-continuous g to the discrete model, an erratum (docs/paper.md).
+continuous g to the discrete model, an erratum (docs/paper.md). The exponential is FLINT's,
+rounded once (:func:`mpcgen.exact.expm`), so the model's bytes do not depend on the BLAS kernel.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
+from . import exact
 from .config import ControllerSpec, MatrixModel, Vehicle
 from .models import LinearModel, augment, continuous_model
 
@@ -80,7 +81,7 @@ def zoh(model: LinearModel, Ts: float) -> DiscreteModel:
     M[:n, :n] = model.A
     M[:n, n : n + m] = model.B
     M[:n, n + m] = model.c
-    E = expm(M * Ts)
+    E = exact.expm(M * Ts)  # kernel-independent (mpcgen/exact.py)
     return DiscreteModel(
         A=E[:n, :n], B=E[:n, n : n + m], C=model.C.copy(), c=E[:n, n + m].copy(), Ts=Ts,
         D=None if model.D is None else model.D.copy(), e=None if model.e is None else model.e.copy(),

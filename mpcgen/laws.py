@@ -8,6 +8,9 @@ From the condensed QP this module derives what the generated C needs (the *law d
 - ``M = H⁻¹``, used by the box-constrained QP path;
 - the per-move bounds.
 
+The gains and inverses are the exact solutions, rounded once (:func:`mpcgen.exact.solve`),
+so the generated C's data does not depend on the BLAS kernel that computes them.
+
 It also holds the Python reference laws that the C is tested against: the explicit law
 computed by a linear solve with H (not with G), and the QP solved by the reference solvers
 of :mod:`mpcgen.reference` (OSQP at high accuracy, polished on the active set).
@@ -25,6 +28,7 @@ import scipy.optimize
 from .condense import CondensedQP, ConstraintRows, condense, constraint_rows, dare_terminal_weight, steady_state_map
 from .config import Config, ConfigError, ControllerSpec, Law, Vehicle
 from .discretise import DiscreteModel, discrete_model
+from .exact import mul, solve
 from .reference import BoxQP, GeneralQP, solve_refined
 
 # Status codes, the same as the generated C's (NAME_SOLVED, ...).
@@ -120,12 +124,12 @@ class LawData:
     def G(self) -> np.ndarray:
         """(nz, n_param): ũ_unc = G p + g0."""
         q = self.qp
-        return -solve_refined(q.H, np.hstack([q.F1, q.F2, q.F3]))
+        return -solve(q.H, np.hstack([q.F1, q.F2, q.F3]))
 
     @cached_property
     def g0(self) -> np.ndarray:
         """(nz,) constant part of the unconstrained plan (from the model's affine term)."""
-        return -solve_refined(self.qp.H, self.qp.F4)
+        return -solve(self.qp.H, self.qp.F4)
 
     @property
     def lb(self) -> np.ndarray:
@@ -168,7 +172,7 @@ class LawData:
                 umap=tuple(grp), xmap=xmap, ymap=ymap, rows=rows, F1=F1[:, list(xmap)],
                 T=Tb[:, :, list(ymap)], R2=-2 * s.R[np.ix_(grp, grp)], F4=q.F4[rows],
                 Dt=Dtb[:, list(ymap)], WN=WNb[:, list(ymap)],
-                M=_sym(solve_refined(q.H[np.ix_(rows, rows)], np.eye(rows.size))),
+                M=_sym(solve(q.H[np.ix_(rows, rows)], np.eye(rows.size))),
                 H=_sym(q.H[np.ix_(rows, rows)]),
                 lb=s.u_min[grp], ub=s.u_max[grp],
             ))
@@ -185,17 +189,17 @@ class LawData:
         s, q, m = self.spec, self.qp, self.model
         nu, N, ny = s.nu, s.N, s.ny
         T = np.zeros((N, nu, ny))
-        AtCQ = m.C.T @ s.Q
+        AtCQ = mul(m.C.T, s.Q)
         for d in range(N):
-            T[d] = -2 * m.B.T @ AtCQ
-            AtCQ = m.A.T @ AtCQ
-        Dt = -2 * m.D.T @ s.Q if m.D is not None else np.zeros((nu, ny))
+            T[d] = -2 * mul(m.B.T, AtCQ)
+            AtCQ = mul(m.A.T, AtCQ)
+        Dt = -2 * mul(m.D.T, s.Q) if m.D is not None else np.zeros((nu, ny))
         WN = np.zeros((N * nu, ny))
         WN[(N - 1) * nu:] += Dt
         if q.P is not None:
             S, _ = steady_state_map(m)
             last = slice((N - 1) * m.nx, N * m.nx)
-            WN += -2 * q.Psi[last].T @ q.P @ S
+            WN += -2 * mul(q.Psi[last].T, q.P, S)
         return T, Dt, WN
 
     @cached_property
@@ -211,15 +215,16 @@ class LawData:
 
     @cached_property
     def M_full(self) -> np.ndarray:
-        """H_full⁻¹, symmetrised."""
-        return _sym(solve_refined(self.H_full, np.eye(self.H_full.shape[0])))
+        """H_full⁻¹, symmetrised: H⁻¹, then 1/(2ρ) for each slack."""
+        w = self.rows.slack_weight if self.rows is not None else np.zeros(0)
+        return scipy.linalg.block_diag(_sym(solve(self.qp.H, np.eye(self.nz))), np.diag(1.0 / (2 * w)))
 
     @cached_property
     def G_prev(self) -> np.ndarray:
         """(nz, nu): the previous input's share of the unconstrained plan (with Rd)."""
         if self.qp.F5 is None:
             return np.zeros((self.nz, self.spec.nu))
-        return -solve_refined(self.qp.H, self.qp.F5)
+        return -solve(self.qp.H, self.qp.F5)
 
     @cached_property
     def cond_H(self) -> float:
@@ -244,7 +249,8 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         P = terminal_weight(spec, dm) if ok else None
         try:
             d = LawData(spec, dm, condense(dm, spec.N, spec.Q, spec.R, P=P, Rd=spec.Rd)) if ok else None
-            ok = ok and bool(np.isfinite(d.qp.H).all() and np.isfinite(d.G).all())
+            ok = ok and bool(np.isfinite(d.qp.H).all())
+            ok = ok and np.linalg.cholesky(d.qp.H).size > 0 and bool(np.isfinite(d.G).all())
         except (ValueError, np.linalg.LinAlgError):
             ok = False
     if not ok:

@@ -26,6 +26,7 @@ import numpy as np
 
 from .config import _C_IDENT, NAMED_MODELS, ControllerSpec, MatrixModel, ObserverSpec, Vehicle
 from .config_readers import ConfigError, _check_keys, _matrix, _vector
+from .exact import mul
 
 # Order of the 12 states of (24) and of the inputs U of (23).
 STATES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
@@ -114,7 +115,7 @@ def linearise_at_hover(vehicle: Vehicle) -> LinearModel:
     X0 = np.zeros(12)
     U0 = np.array([vehicle.mass * vehicle.g, 0.0, 0.0, 0.0])
     A, B, f0 = (np.array(v, dtype=float) for v in jac(X0, U0))
-    c = f0.ravel() - A @ X0 - B @ U0
+    c = f0.ravel() - mul(A, X0) - mul(B, U0)
     return LinearModel(A, B, np.eye(12), c)
 
 
@@ -338,11 +339,11 @@ def linearise(f: ca.Function, x_op: np.ndarray, u_op: np.ndarray):
         exprs += [o, ca.jacobian(o, x), ca.jacobian(o, u)]
     vals = [np.array(v, dtype=float) for v in ca.Function("lin", [x, u], exprs)(x_op, u_op)]
     f0, A, B = vals[0].ravel(), vals[1], vals[2]
-    c = f0 - A @ x_op - B @ u_op
+    c = f0 - mul(A, x_op) - mul(B, u_op)
     if len(outs) == 1:
         return A, B, c, None, None, None
     y0, C, D = vals[3].ravel(), vals[4], vals[5]
-    return A, B, c, C, D, y0 - C @ x_op - D @ u_op
+    return A, B, c, C, D, y0 - mul(C, x_op) - mul(D, u_op)
 
 
 def _function_model(key: str, t: dict, base: Path) -> MatrixModel:

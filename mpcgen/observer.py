@@ -25,8 +25,9 @@ measures a velocity state's derivative plus a bias). Discrete model at ``h`` (ex
    unless ``gate_reset`` frames in a row were gated; else ``K = P Cmᵀ S⁻¹``,
    ``s += K ν``, ``P = (I - K Cm) P (I - K Cm)ᵀ + K V Kᵀ`` (Joseph form).
 
-``P`` starts at the steady-state posterior of the discrete Riccati equation (scipy's
-``solve_discrete_are``): with a fresh frame every step it stays there, so in normal operation
+``P`` starts at the steady-state posterior of the discrete Riccati equation
+(:func:`mpcgen.exact.dare`, with the gain and covariances by :mod:`mpcgen.exact`: the same
+bytes on every BLAS kernel): with a fresh frame every step it stays there, so in normal operation
 this *is* the steady-state Kalman filter; during a sensor gap ``P`` grows, which widens the
 gate for the frame that ends the gap and tells the flight stack how far the estimate can be
 trusted (``ystd``, the std of each model output, against ``max_std``).
@@ -45,6 +46,7 @@ import scipy.linalg
 
 from .config import Config, ConfigError, ControllerSpec, ObserverSpec
 from .discretise import zoh
+from .exact import dare, lstsq, mul, solve
 from .models import LinearModel, augment
 
 CORRECTED = 0  # fresh measurement used
@@ -66,7 +68,7 @@ def target_shift(model: LinearModel, obs: ObserverSpec | None) -> np.ndarray:
     p = model.C.shape[0]
     K = np.block([[model.A, model.B], [model.C, np.zeros((p, m))]])
     rhs = np.vstack([np.zeros((n, p)), -np.eye(p)])
-    sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+    sol = lstsq(K, rhs)
     T = sol[n:]
     T[np.abs(T) < 1e-12 * max(1.0, np.abs(T).max(initial=0.0))] = 0.0
     return T
@@ -174,17 +176,17 @@ def design(spec: ControllerSpec, model: LinearModel, rate: float, delay: float) 
     try:
         with np.errstate(all="ignore"):
             P = scipy.linalg.solve_discrete_are(dm.A.T, Cm.T, W, V)
-        P = 0.5 * (P + P.T)
         if not np.all(np.isfinite(P)):
             raise ValueError
+        P = dare(dm.A.T, Cm.T, W, V)  # scipy's says there is a solution; this one's bytes
     except (ValueError, np.linalg.LinAlgError):
         raise ConfigError(key, {"process_noise": np.diag(W).tolist()},
                           "noise covariances for which the Riccati equation has a stabilising "
                           "solution (every unstable or constant mode excited and measured)") from None
-    S = Cm @ P @ Cm.T + V
-    L = np.linalg.solve(S, Cm @ P).T
-    I_KC = np.eye(ns) - L @ Cm
-    P_post = I_KC @ P @ I_KC.T + L @ V @ L.T
+    S = mul(Cm, P, Cm.T) + V
+    L = solve(S, mul(Cm, P)).T
+    I_KC = np.eye(ns) - mul(L, Cm)
+    P_post = mul(I_KC, P, I_KC.T) + mul(L, V, L.T)
     Cy = np.hstack([model.C, np.zeros((model.C.shape[0], nd + nb))])
     return ObserverDesign(
         spec=spec, h=h, delay_steps=int(round(delay / h)),

@@ -16,6 +16,7 @@ import numpy as np
 from .c_names import define_block, macros_defined, template_names
 from .c_text import TEMPLATES, Precision, banner, comment, vector
 from .config import Config
+from .exact import mul
 from .observer import STEADY_TOL, ObserverDesign, observer_designs
 
 
@@ -100,7 +101,7 @@ def render_observer_source(cfg: Config, d: ObserverDesign, prec: Precision) -> s
           if d.init_transient else []),
         arr("Pp", d.P_prior, "Pp: steady-state prior covariance"),
         arr("L", d.L, f"L ({d.ns} x {d.nm}): steady-state gain"),
-        arr("Sss", np.diag(d.Cm @ d.P_prior @ d.Cm.T + d.V), "Sss: steady-state innovation variances"),
+        arr("Sss", np.diag(mul(d.Cm, d.P_prior, d.Cm.T) + d.V), "Sss: steady-state innovation variances"),
         arr("T", T, f"T ({s.nu} x {o.nd}): input target shift, ud = u_ref + T d"),
         arr("u0", s.u_ref, "u0: the input history after init (u_ref)"),
         arr("Cy", d.Cy, f"Cy ({s.ny} x {d.ns}): the model outputs of the observer state"),

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .condense import steady_state_map
+from .exact import inv, mul
 from .laws import LawData
 
 # Largest difference between the pass's K_w and the condensed one (by H⁻¹), relative to the
@@ -90,7 +91,7 @@ def tracking_pass(data: LawData) -> TrackingPass | None:
     A, B, C = m.A, m.B, m.C
     nx, nu, N = m.nx, m.nu, s.N
     Q, R = np.atleast_2d(s.Q), np.atleast_2d(s.R)
-    CQC = C.T @ Q @ C
+    CQC = mul(C.T, Q, C)
     rate = s.Rd is not None
     n = nx + nu if rate else nx
     Ah, Bh = np.zeros((n, n)), np.zeros((n, nu))
@@ -107,15 +108,15 @@ def tracking_pass(data: LawData) -> TrackingPass | None:
     Pn[:nx, :nx] = CQC + (q.P if q.P is not None else 0.0)
     K, Hinv = np.zeros((N, nu, n)), np.zeros((N, nu, nu))
     for i in range(N - 1, -1, -1):
-        Huu = Ruu + Bh.T @ Pn @ Bh
-        G = Nux + Bh.T @ Pn @ Ah
-        Hi = np.linalg.inv(0.5 * (Huu + Huu.T))
+        Huu = Ruu + mul(Bh.T, Pn, Bh)
+        G = Nux + mul(Bh.T, Pn, Ah)
+        Hi = inv(0.5 * (Huu + Huu.T))
         Hinv[i] = 0.5 * (Hi + Hi.T)
-        K[i] = Hinv[i] @ G
-        Pn = (Qxx if i >= 1 else 0.0) + Ah.T @ Pn @ Ah - G.T @ K[i]
+        K[i] = mul(Hinv[i], G)
+        Pn = (Qxx if i >= 1 else 0.0) + mul(Ah.T, Pn, Ah) - mul(G.T, K[i])
         Pn = 0.5 * (Pn + Pn.T)
-    CQ = C.T @ Q
-    TN = CQ + (q.P @ steady_state_map(m)[0] if q.P is not None else 0.0)
+    CQ = mul(C.T, Q)
+    TN = CQ + (mul(q.P, steady_state_map(m)[0]) if q.P is not None else 0.0)
     tp = TrackingPass(A=A.copy(), B=B.copy(), K=K, Hinv=Hinv, CQ=CQ, TN=TN, rate=rate)
     Kw = data.G[:, nx:nx + N * m.ny]
     with np.errstate(all="ignore"):

@@ -165,6 +165,14 @@ def main(args: argparse.Namespace) -> int:
     from mpcgen.cli import out_dir
 
     out_dir(args.out, "--out")  # a file, or a path under one, is one line from mpcgen.cli
+    if spec.law == "c":  # the workers compile the C: a compiler that cannot is one line here
+        from mpcgen.build import ToolchainError, probe_compiler
+
+        try:
+            probe_compiler()
+        except ToolchainError as e:
+            print(f"mpcgen: error: {e}", file=sys.stderr)
+            return 2
     if args.only is not None:
         return _replay(spec, args, controllers)
     t0 = time.monotonic()

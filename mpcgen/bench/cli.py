@@ -322,6 +322,9 @@ def main(args) -> int:
     from ..cli import UsageError, out_dir
 
     cfg = load(args.config)
+    from ..build import probe_compiler
+
+    probe_compiler()  # a missing or broken compiler: one line (mpcgen.cli), before any work
     if args.public:
         return _main_public(cfg, args)
     if args.horizons is not None:

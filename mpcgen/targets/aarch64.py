@@ -24,7 +24,7 @@ from .golden import (
     run_driver,
     write_inputs,
 )
-from .toolchain import AARCH64_TOOLS, WARNINGS, TargetError, generate_quiet, missing_tools
+from .toolchain import AARCH64_TOOLS, WARNINGS, generate_quiet, require_tools
 
 
 @dataclass
@@ -44,9 +44,7 @@ def aarch64_run(cfg: Config, work_dir: Path, precision: str = "double",
     """Generate ``cfg`` in ``precision``, cross-compile every ``*.c`` with the driver
     (``aarch64-linux-gnu-gcc -static -O2``), run it under qemu-aarch64 on golden vectors and
     compare with the reference. Raises :class:`TargetError` when a tool is missing or fails."""
-    miss = missing_tools(AARCH64_TOOLS)
-    if miss:
-        raise TargetError("missing " + ", ".join(miss))
+    require_tools(AARCH64_TOOLS)
     work_dir = Path(work_dir)
     src = generate_quiet(cfg, work_dir / f"src_{precision}", precision)
     goldens = goldens if goldens is not None else golden_vectors(cfg, n)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..config import Config, load
 from .cortex_m4 import cortex_m4_report, format_table
-from .toolchain import TargetError
+from .toolchain import TargetError, one_line
 
 
 def report_command(cfg: Config, build_dir: Path) -> int:
@@ -20,8 +20,8 @@ def report_command(cfg: Config, build_dir: Path) -> int:
     try:
         rep = cortex_m4_report(cfg, work)
     except TargetError as e:
-        print(f"mpcgen: error: Cortex-M4 report: {e}", file=sys.stderr)
-        return 1
+        print(f"mpcgen: error: build --report: Cortex-M4: {one_line(e)}", file=sys.stderr)
+        return 2
     if rep.diagnostics:
         print(f"mpcgen: warning: arm-none-eabi-gcc:\n{rep.diagnostics}", file=sys.stderr)
     print()

@@ -18,7 +18,7 @@ from .toolchain import (
     TargetError,
     c_sources,
     generate_quiet,
-    missing_tools,
+    require_tools,
     run,
 )
 
@@ -135,9 +135,7 @@ def cortex_m4_build(src_dir: Path, work_dir: Path, flags=CORTEX_M4_CFLAGS,
                     cc: str = "arm-none-eabi-gcc") -> CortexM4Report:
     """Compile every ``*.c`` of ``src_dir`` for the Cortex-M4 (objects, .su and .ci files in
     ``work_dir``) and measure it. Raises :class:`TargetError` when a tool is missing."""
-    miss = missing_tools(CORTEX_M4_TOOLS if cc == "arm-none-eabi-gcc" else (cc,))
-    if miss:
-        raise TargetError("missing " + ", ".join(miss))
+    require_tools(CORTEX_M4_TOOLS if cc == "arm-none-eabi-gcc" else (cc,))
     src_dir, work = Path(src_dir).resolve(), Path(work_dir).resolve()
     work.mkdir(parents=True, exist_ok=True)
     for stale in list(work.glob("*.o")) + list(work.glob("*.su")) + list(work.glob("*.ci")):

@@ -42,6 +42,22 @@ def missing_tools(tools) -> list[str]:
             if shutil.which(t) is None]
 
 
+def require_tools(tools) -> None:
+    """A :class:`TargetError` of one line naming the missing tools and how to install them."""
+    miss = [t for t in tools if shutil.which(t) is None]
+    if miss:
+        pkgs = sorted({DEBIAN_PACKAGES[t] for t in miss if t in DEBIAN_PACKAGES})
+        how = f"install them with apt-get install {' '.join(pkgs)}" if pkgs else "put them on PATH"
+        raise TargetError(f"missing {', '.join(missing_tools(miss))}: {how}")
+
+
+def one_line(e: TargetError) -> str:
+    """A target error as one line: its first line, and the tool's first error line."""
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    errors = [ln for ln in lines[1:] if "error" in ln.lower()]
+    return " | ".join(lines[:1] + errors[:1])[:400]
+
+
 def c_sources(src_dir: Path) -> list[Path]:
     """Every C file of a generated directory, in a stable order."""
     return sorted(Path(src_dir).glob("*.c"))
