@@ -165,6 +165,10 @@ def main(args: argparse.Namespace) -> int:
     out = out_dir(args.out, "--out")
     if getattr(args, "build_dir", None):
         out_dir(args.build_dir, "--build-dir")
+    if getattr(args, "law", "c") == "c":  # a missing or broken compiler: one line, before flying
+        from mpcgen.build import probe_compiler
+
+        probe_compiler()
     if not is_quadrotor(cfg):  # any other config: each controller against its own model
         from .generic import main as generic_main
         return generic_main(cfg, args)

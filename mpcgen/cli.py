@@ -82,6 +82,10 @@ def _cmd_check(args) -> int:
     from .laws import all_law_data
 
     cfg = load(args.config)
+    if not args.no_certify:  # the work bound compiles the C: a compiler that cannot is one line, first
+        from .build import probe_compiler
+
+        probe_compiler()
     datas = all_law_data(cfg)  # part of the validation: weights and model give a solvable QP
     flown = _check_scenarios(cfg)
     print(f"config {cfg.name} ({args.config}): {len(cfg.controllers)} controller(s){flown}, valid")
@@ -186,6 +190,17 @@ def _cmd_build(args) -> int:
     from .codegen import PrecisionWarning, generate
 
     cfg = load(args.config)
+    if not args.no_compile:  # a missing or broken compiler is one line, before any writing
+        from .build import probe_compiler
+
+        probe_compiler()
+    if args.report:
+        from .targets import CORTEX_M4_TOOLS, TargetError, one_line, require_tools
+
+        try:
+            require_tools(CORTEX_M4_TOOLS)
+        except TargetError as e:
+            raise UsageError(f"build --report: Cortex-M4: {one_line(e)}") from None
     out = out_dir(args.out if args.out else default_out(cfg.name, args.precision), "--out")
     other = _precision_in(out)
     if other not in (None, args.precision):

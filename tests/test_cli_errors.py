@@ -239,3 +239,105 @@ def test_config_paths_that_would_block_or_never_end(tmp_path):
         for cmd in (["check"], ["build"], ["sim"], ["campaign", "--flights", "1"]):
             rc, err = run([cmd[0], str(path), *cmd[1:]])
             assert_one_line_error(rc, err, *words)
+
+
+# ------------------------------------------------------------------------------------------
+# The C toolchain: a missing or broken compiler, a missing cross compiler, a full disk
+
+
+def _script(tmp_path, name, body):
+    """An executable shell script ``name`` in tmp_path/bin (a stand-in compiler)."""
+    d = tmp_path / "bin"
+    d.mkdir(exist_ok=True)
+    f = d / name
+    f.write_text("#!/bin/sh\n" + body + "\n")
+    f.chmod(0o755)
+    return f
+
+
+# every subcommand that compiles, with a fresh build directory (a cached extension is reused
+# without a compiler); campaign, faults, sim and bench check the compiler before their work
+COMPILING = [
+    ["build", CONFIG, "--out", "{OUT}", "--build-dir", "{DIR}/b"],
+    ["check", CONFIG, "--samples", "1"],
+    ["sim", CONFIG, "--scenario", "helix", "--controller", "mpc", "--out", "{OUT}", "--build-dir", "{DIR}/b",
+     "--quiet"],
+    ["bench", CONFIG, "--out", "{OUT}", "--build-dir", "{DIR}/b"],
+    ["faults", CONFIG, "--seeds", "1", "--out", "{OUT}", "--build-dir", "{DIR}/b"],
+    ["campaign", CONFIG, "--flights", "1", "--out", "{OUT}", "--quiet"],
+]
+
+
+@pytest.mark.parametrize("how", ["CC", "PATH"])
+@pytest.mark.parametrize("argv", COMPILING, ids=[a[0] for a in COMPILING])
+def test_no_compiler_is_one_line_naming_it(paths, monkeypatch, argv, how):
+    # Given CC naming no program, or a PATH without any compiler (and no CC), when a
+    # subcommand that compiles runs, then one line names the compiler and how to get one
+    if how == "CC":
+        monkeypatch.setenv("CC", "nonexistent-cc")
+    else:
+        monkeypatch.delenv("CC", raising=False)
+        monkeypatch.setenv("PATH", paths["DIR"])
+    rc, err = run([a.format(**paths) for a in argv])
+    assert_one_line_error(rc, err, "no C compiler", "apt-get install gcc")
+    assert ("nonexistent-cc" if how == "CC" else "not on PATH") in err
+
+
+def test_broken_compiler_is_one_line_with_its_error(paths, tmp_path, monkeypatch):
+    cc = _script(tmp_path, "brokencc", 'echo "brokencc: error: licence expired" >&2; exit 1')
+    monkeypatch.setenv("CC", str(cc))
+    rc, err = run(["build", CONFIG, "--out", paths["OUT"], "--build-dir", str(tmp_path / "b")])
+    assert_one_line_error(rc, err, "brokencc", "licence expired", "set CC")
+
+
+def test_compiler_on_a_full_disk_is_one_line_saying_so(paths, tmp_path, monkeypatch):
+    cc = _script(tmp_path, "fullcc", 'echo "fatal error: error writing to /tmp/ccX.s: No space left on device" >&2; '
+                 "exit 1")
+    monkeypatch.setenv("CC", str(cc))
+    rc, err = run(["check", CONFIG, "--samples", "1"])
+    assert_one_line_error(rc, err, "no space left", "free some space")
+
+
+def test_full_disk_while_writing_the_sources_is_one_line(paths, monkeypatch):
+    import errno
+    import pathlib
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(self))
+
+    monkeypatch.setattr(pathlib.Path, "write_text", full)
+    rc, err = run(["build", CONFIG, "--out", paths["OUT"], "--no-compile"])
+    assert_one_line_error(rc, err, "No space left on device", "free some space")
+
+
+def test_report_without_the_cross_compiler_names_its_package(paths, monkeypatch):
+    monkeypatch.setenv("PATH", paths["DIR"])  # no arm-none-eabi-gcc (nor anything else)
+    rc, err = run(["build", CONFIG, "--out", paths["OUT"], "--no-compile", "--report",
+                   "--build-dir", paths["DIR"] + "/b"])
+    assert_one_line_error(rc, err, "arm-none-eabi-gcc", "apt-get install", "gcc-arm-none-eabi")
+
+
+def test_aarch64_run_without_qemu_is_one_line_naming_its_package(tmp_path, monkeypatch):
+    from mpcgen import targets
+    from mpcgen.config import load
+
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(targets.TargetError) as e:
+        targets.aarch64_run(load(CONFIG), tmp_path / "w")
+    msg = str(e.value)
+    assert "\n" not in msg and "qemu-aarch64" in msg and "apt-get install" in msg and "qemu-user" in msg
+
+
+# ------------------------------------------------------------------------------------------
+# Float sources beside the double ones
+
+
+def test_build_does_not_overwrite_the_other_precision(paths):
+    # Given double sources in a directory, when a float build is sent there, then it is
+    # refused in one line naming both and leaves the double sources as they were
+    rc, _ = run(["build", CONFIG, "--out", paths["OUT"], "--no-compile"])
+    assert rc == 0
+    before = (Path(paths["OUT"]) / "xy.c").read_bytes()
+    rc, err = run(["build", CONFIG, "--out", paths["OUT"], "--no-compile", "--precision", "float"])
+    assert_one_line_error(rc, err, "double sources", "--out", "generated/qdrone2/float")
+    assert (Path(paths["OUT"]) / "xy.c").read_bytes() == before

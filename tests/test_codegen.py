@@ -223,3 +223,20 @@ def test_iteration_cap_gives_status_2_and_a_feasible_output(shipped_module, ship
     assert st == 2
     assert np.all(np.isfinite(u)) and np.all(u >= s.u_min) and np.all(u <= s.u_max)
     assert np.all(ctl.plan >= s.u_min) and np.all(ctl.plan <= s.u_max)
+
+
+def test_float_sources_go_beside_the_double_ones(root, tmp_path):
+    # Given no --out, when a float and then a double build run in one directory, then the
+    # float sources are in generated/<name>/float/ and the double ones in generated/<name>/
+    import json
+    import sys
+
+    for prec in ("float", "double"):
+        r = subprocess.run([sys.executable, "-m", "mpcgen", "build", str(root / "config.toml"), "--no-compile",
+                            "--precision", prec], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+    base = tmp_path / "generated" / "qdrone2"
+    assert json.loads((base / "manifest.json").read_text())["precision"] == "double"
+    assert json.loads((base / "float" / "manifest.json").read_text())["precision"] == "float"
+    assert "typedef float mpcgen_real;" in (base / "float" / "qdrone2_solver.h").read_text()
+    assert "typedef double mpcgen_real;" in (base / "qdrone2_solver.h").read_text()

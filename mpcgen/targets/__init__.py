@@ -67,6 +67,8 @@ from .toolchain import (
                         c_sources,
                         generate_quiet,
                         missing_tools,
+                        one_line,
+                        require_tools,
 )
 
 __all__ = [
@@ -75,7 +77,7 @@ __all__ = [
     "ControllerSize", "CortexM4Report", "CrossRun", "Golden", "ObjectSizes", "Outputs",
     "TargetError", "aarch64_run", "agreement", "build_driver", "c_sources", "cortex_m4_build",
     "cortex_m4_report", "driver_header", "format_table", "generate_quiet", "golden_vectors",
-    "host_outputs", "main", "missing_tools", "parse_callgraph", "parse_outputs", "parse_su",
-    "platform_difference", "rel_err", "report_command", "run_driver", "section_sizes",
+    "host_outputs", "main", "missing_tools", "one_line", "parse_callgraph", "parse_outputs", "parse_su",
+    "platform_difference", "rel_err", "report_command", "require_tools", "run_driver", "section_sizes",
     "update_readme", "worst_stack", "write_inputs",
 ]
