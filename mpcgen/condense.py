@@ -147,21 +147,16 @@ def condense(model: DiscreteModel, N: int, Q: np.ndarray, R: np.ndarray,
         Theta_g[rows] = g_acc
         for j in range(i):  # u(k+j) reaches x(k+i) through A^{i-1-j} B
             Psi[rows, j * nu : (j + 1) * nu] = AiB[i - 1 - j]
-    CQC = mul(C.T, Q, C)
-    H = np.zeros((N * nu, N * nu))
-    F1 = np.zeros((N * nu, nx))
-    F2 = np.zeros((N * nu, N * ny))
+    # Σ_i Ψ_iᵀ CᵀQC X_i = Ψᵀ (I ⊗ CᵀQC) X: each sum over the horizon exact, rounded once
+    CQC_N = np.kron(np.eye(N), mul(C.T, Q, C))
+    H = 2 * mul(Psi.T, CQC_N, Psi)
+    F1 = 2 * mul(Psi.T, CQC_N, Phi)
+    F2 = -2 * mul(Psi.T, np.kron(np.eye(N), mul(C.T, Q)))
     F3 = np.zeros((N * nu, nu))
-    F4 = np.zeros(N * nu)
-    for i in range(1, N + 1):
-        rows = slice((i - 1) * nx, i * nx)
-        Psi_i = Psi[rows]
-        H += 2 * mul(Psi_i.T, CQC, Psi_i)
-        H[(i - 1) * nu : i * nu, (i - 1) * nu : i * nu] += 2 * R  # Π_iᵀ R Π_i
-        F1 += 2 * mul(Psi_i.T, CQC, Phi[rows])
-        F2[:, (i - 1) * ny : i * ny] = -2 * mul(Psi_i.T, C.T, Q)
-        F3[(i - 1) * nu : i * nu] = -2 * R
-        F4 += 2 * mul(Psi_i.T, CQC, Theta_g[rows])
+    F4 = 2 * mul(Psi.T, CQC_N, Theta_g)
+    for i in range(N):
+        H[i * nu : (i + 1) * nu, i * nu : (i + 1) * nu] += 2 * R  # Π_iᵀ R Π_i
+        F3[i * nu : (i + 1) * nu] = -2 * R
     qp = CondensedQP(model, N, Q, R, Phi, Psi, Theta_g, H, F1, F2, F3, F4, P)
     if model.D is not None:  # the output terms again, from the predicted outputs
         Yx, Yu, Yc = qp.output_prediction()

@@ -46,9 +46,11 @@ def _scaled(A: np.ndarray) -> tuple[fmpz_mat, int]:
     m, e = np.frexp(A)  # A = m 2^e, 0.5 <= |m| < 1: m 2^53 is an integer
     mant = (m * 2.0**53).astype(np.int64)
     e = e.astype(np.int64) - 53
-    nz = mant != 0
-    e0 = int(e[nz].min()) if nz.any() else 0
-    ints = [int(v) << int(s) if v else 0 for v, s in zip(mant.ravel().tolist(), (e - e0).ravel().tolist())]
+    where = np.flatnonzero(mant)
+    e0 = int(e.ravel()[where].min()) if where.size else 0
+    ints = [0] * A.size
+    for i, v, s in zip(where.tolist(), mant.ravel()[where].tolist(), (e.ravel()[where] - e0).tolist()):
+        ints[i] = v << s
     return fmpz_mat(A.shape[0], A.shape[1], ints), e0
 
 

@@ -94,3 +94,32 @@ def tool(name: str):
     if tools not in sys.path:
         sys.path.insert(0, tools)
     return importlib.import_module(name)
+
+
+def count_analysis_work(monkeypatch) -> dict:
+    """Count the work ``mpcgen check``'s cascade analysis does: every monodromy it forms adds
+    the lifted model's own estimate (``LiftedCascade.work``, floating-point operations) to
+    ``["ops"]`` and 1 to ``["monodromies"]``. The bounds of mpcgen.cascade (MAX_WORK for the
+    spectral radius, MAX_MARGIN_WORK for the margin search) then bound the total."""
+    from mpcgen.cascade import LiftedCascade
+    from mpcgen.cascade_observers import ObservedCascade
+
+    counts = {"ops": 0.0, "monodromies": 0}
+    for cls in (LiftedCascade, ObservedCascade):
+        original = cls.monodromy
+
+        def counted(self, _original=original):
+            counts["ops"] += self.work()
+            counts["monodromies"] += 1
+            return _original(self)
+
+        monkeypatch.setattr(cls, "monodromy", counted)
+    return counts
+
+
+def analysis_work_bound() -> float:
+    """The most work the bounds of mpcgen.cascade let one ``mpcgen check`` do: the spectral
+    radius (MAX_WORK) and the margin search (MAX_MARGIN_WORK), each with its own monodromy."""
+    from mpcgen.cascade import MAX_MARGIN_WORK, MAX_WORK
+
+    return 2 * MAX_WORK + MAX_MARGIN_WORK

@@ -2,28 +2,26 @@
 
 Each case is the shipped config with a few values changed, each one a config the validator
 accepted before and ``mpcgen check`` then failed on with a traceback, or ran for minutes.
-``check`` must now end within its time bound with exit 0 and either the cascade analysis
-or one line saying why there is none. Names next to the refused ones compile; a float build
-of a point box (u_min == u_max) keeps its output in the box; a double build warns where
-its conditioning makes the solver inaccurate, and a float build whose data overflows the
-float range is refused.
+``check`` must now end with exit 0 and either the cascade analysis or one line saying why
+there is none, within the analysis's work bound (counted in operations, not seconds). Names
+next to the refused ones compile; a float build of a point box (u_min == u_max) keeps its
+output in the box; a double build warns where its conditioning makes the solver inaccurate,
+and a float build whose data overflows the float range is refused.
 """
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
 import pytest
 from config_variants import DELETE, SHIPPED, variant, write
 
+from helpers import analysis_work_bound, count_analysis_work
 from mpcgen.cli import main
 from mpcgen.codegen import PrecisionWarning, generate
 from mpcgen.config import ConfigError, parse
 from mpcgen.runtime import CController, compile_config
-
-CHECK_SECONDS = 60
 
 XY_ONLY = {"name": "xyonly", "vehicle": SHIPPED["vehicle"],
            "controllers": {"xy": SHIPPED["controllers"]["xy"]}}
@@ -46,13 +44,12 @@ CHECK_CASES = [
 
 
 @pytest.mark.parametrize(("data", "why"), CHECK_CASES)
-def test_check_ends_cleanly_on_accepted_configs(tmp_path, capsys, data, why):
+def test_check_ends_cleanly_on_accepted_configs(tmp_path, capsys, monkeypatch, data, why):
     path = write(tmp_path, data)
-    t0 = time.perf_counter()
+    work = count_analysis_work(monkeypatch)
     rc = main(["check", str(path), "--samples", "100"])
-    took = time.perf_counter() - t0
     out, err = capsys.readouterr()
-    assert took < CHECK_SECONDS, f"check took {took:.0f} s"
+    assert work["ops"] <= analysis_work_bound(), f"the analysis did {work['ops']:.3g} operations"
     if why and why.startswith("2: "):  # now refused by the validator, in one line
         assert rc == 2 and err.startswith("mpcgen: error: " + why[3:]) and len(err.splitlines()) == 1
         return

@@ -32,7 +32,6 @@ import dataclasses
 import io
 import os
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +39,7 @@ import pytest
 from config_variants import SHIPPED, mutate, mutations, toml_text
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from helpers import sample_instance
+from helpers import analysis_work_bound, count_analysis_work, sample_instance
 from mpcgen.config import Law, SimSettings, Vehicle
 from mpcgen.laws import OUT_OF_BOUNDS, gradient_extended, law_data
 from mpcgen.reference import kkt_residual
@@ -248,7 +247,6 @@ def test_fuzz_entry_points(modules, shipped_module, shipped_cfg, precision, reco
 
 CONFIG_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_CONFIGS", "40"))
 SIM_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_SIMS", "25"))
-CHECK_SECONDS = 60
 
 
 def _cli(argv) -> tuple[int, str]:
@@ -273,8 +271,9 @@ def _fuzz_settings(n):
                     suppress_health_check=list(HealthCheck), print_blob=True)
 
 
-def test_fuzz_configs_through_check_build_and_compile(record_property):
-    stats = {"examples": 0, "accepted": 0, "refused": 0, "slowest_check_s": 0.0}
+def test_fuzz_configs_through_check_build_and_compile(record_property, monkeypatch):
+    stats = {"examples": 0, "accepted": 0, "refused": 0, "most_analysis_ops": 0.0}
+    work = count_analysis_work(monkeypatch)
     refused_keys: dict = {}
 
     @_fuzz_settings(CONFIG_EXAMPLES)
@@ -284,12 +283,12 @@ def test_fuzz_configs_through_check_build_and_compile(record_property):
         with tempfile.TemporaryDirectory(prefix="mpcgen-fuzz-") as tmp:
             path = Path(tmp) / "fuzz.toml"
             path.write_text(toml_text(data))
-            t0 = time.perf_counter()
+            ops0 = work["ops"]
             rc, err = _cli(["check", str(path), "--samples", "20"])
-            took = time.perf_counter() - t0
+            took = work["ops"] - ops0
             stats["examples"] += 1
-            stats["slowest_check_s"] = max(stats["slowest_check_s"], round(took, 1))
-            assert took < CHECK_SECONDS, (changes, took)
+            stats["most_analysis_ops"] = max(stats["most_analysis_ops"], float(f"{took:.3g}"))
+            assert took <= analysis_work_bound(), (changes, took)
             if rc == 2:
                 _one_line(rc, err, changes)
                 stats["refused"] += 1
@@ -305,8 +304,8 @@ def test_fuzz_configs_through_check_build_and_compile(record_property):
     for k, v in stats.items():
         record_property(f"fuzz_configs_{k}", v)
     print(f"\nfuzz (configs): {stats['examples']} mutated configs, {stats['accepted']} accepted "
-          f"(checked, compiled, built), {stats['refused']} refused in one line; slowest check "
-          f"{stats['slowest_check_s']} s; refused keys {dict(sorted(refused_keys.items()))}")
+          f"(checked, compiled, built), {stats['refused']} refused in one line; most analysis work "
+          f"{stats['most_analysis_ops']:g} operations; refused keys {dict(sorted(refused_keys.items()))}")
     assert stats["examples"] >= CONFIG_EXAMPLES * 0.9
     assert stats["accepted"] > 0 and stats["refused"] > 0
 

@@ -90,24 +90,47 @@ def test_reference_is_optimal_on_a_planted_qp(prob):
     assert res <= 1e-10
 
 
-def test_drivers_match_the_reference(prob, ins, tmp_path):
-    """mpcgen's generated controller and DAQP (same condensed QP, its C fetched when absent)
-    solve the instances in closed-loop order to within 1e-6 of the reference."""
-    from mpcgen.bench.measure import run_timing
-    from mpcgen.bench.peers import fetch_daqp
-    from mpcgen.bench.public import _accuracy
-    from mpcgen.bench.public_peers import build_daqp, build_mpcgen
-
+def _closed_loop_inputs(ins, tmp_path):
     (tmp_path / "bin").mkdir()
     io_ = {"p": tmp_path / "p.bin", "problem": tmp_path / "problem.bin"}
     ins.p.astype(np.float64).tofile(io_["p"])
     np.zeros(1).tofile(io_["problem"])
+    return io_
+
+
+def test_mpcgen_driver_matches_the_reference(prob, ins, tmp_path):
+    """mpcgen's generated controller solves the instances in closed-loop order to within
+    1e-6 of the reference."""
+    from mpcgen.bench.measure import run_timing
+    from mpcgen.bench.public import _accuracy
+    from mpcgen.bench.public_peers import build_mpcgen
+
+    io_ = _closed_loop_inputs(ins, tmp_path)
     drv, _ = build_mpcgen(prob, tmp_path, io_)
     r = run_timing(drv, ins.n, 1, tmp_path)
     assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
-    # DAQP's source distribution, fetched from PyPI once (as mpcgen bench does), then cached
-    cache = ROOT / "build" / "bench" / "cache" / "daqp"
-    fetch_daqp(cache)
+
+
+def test_daqp_driver_matches_the_reference(prob, ins, tmp_path):
+    """DAQP on the same condensed QP, to within 1e-6 of the reference. Its C comes from the
+    source distribution ``make bench`` leaves in build/bench/cache/daqp (a test fetches
+    nothing): copied into tmp_path, unpacked and built there; skipped without it."""
+    import shutil
+
+    from mpcgen.bench.measure import run_timing
+    from mpcgen.bench.peers import DAQP_SPEC, fetch_daqp
+    from mpcgen.bench.public import _accuracy
+    from mpcgen.bench.public_peers import build_daqp
+
+    version = DAQP_SPEC.split("==", 1)[1] if "==" in DAQP_SPEC else "*"
+    sdists = sorted((ROOT / "build" / "bench" / "cache" / "daqp").glob(f"daqp-{version}.tar.gz"))
+    if not sdists:
+        pytest.skip(f"no {DAQP_SPEC} source distribution in build/bench/cache/daqp (make bench fetches it)")
+    cache = tmp_path / "daqp"
+    cache.mkdir()
+    shutil.copy(sdists[-1], cache)
+    io_ = _closed_loop_inputs(ins, tmp_path)
+    fetch_daqp(cache, DAQP_SPEC)  # finds the copy: no download
     drv, _ = build_daqp(prob, tmp_path, cache, io_, 1e-12, "daqp_tuned")
     r = run_timing(drv, ins.n, 1, tmp_path)
     assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
