@@ -1,6 +1,7 @@
 # mpcgen: the two commands of the README, and the benchmarks.
 #   make run    set up, build the shipped config.toml and fly it (SIL)
-#   make test   set up and run the test suite
+#   make test   set up and run the test suite (all of it: what CI runs)
+#   make test-fast  the tests not marked slow (a developer's loop, under 2 minutes)
 #   make bench  per-solve benchmarks (not part of make test)
 
 VENV    ?= .venv
@@ -10,7 +11,7 @@ STAMP    = $(VENV)/.mpcgen-installed
 CONFIG  ?= config.toml
 OUT     ?= out
 
-.PHONY: run test bench check build sim system-deps clean
+.PHONY: run test test-fast bench check build sim system-deps clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@echo "setting up $(VENV): mpcgen (editable) and its test dependencies (pyproject.toml, at the versions of constraints.txt)"
@@ -52,6 +53,9 @@ run: $(STAMP)
 
 test: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q tests --ignore=tests/bench
+
+test-fast: $(STAMP) system-deps
+	$(BIN)/python -m pytest -q tests --ignore=tests/bench -m "not slow"
 
 bench: $(STAMP) system-deps
 	$(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench

@@ -42,6 +42,10 @@ CHECK_CASES = [
                           "controllers.altitude.N": 100}), None, id="largest-horizons"),
 ]
 
+# the cases that reach the cascade analysis take a minute each on a busy host: slow
+CHECK_CASES = [p if p.values[1] and p.values[1].startswith("2: ")
+               else pytest.param(*p.values, marks=(*p.marks, pytest.mark.slow), id=p.id) for p in CHECK_CASES]
+
 
 @pytest.mark.parametrize(("data", "why"), CHECK_CASES)
 def test_check_ends_cleanly_on_accepted_configs(tmp_path, capsys, monkeypatch, data, why):

@@ -133,6 +133,7 @@ def test_sampling_depends_on_seed_flight_and_name_only():
 
 
 # -- runs ----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_serial_rows_and_a_crashing_flight_is_a_row(serial):
     out, rows = serial
     assert [(r["flight"], r["controller"]) for r in rows] == [
@@ -155,6 +156,7 @@ def test_serial_rows_and_a_crashing_flight_is_a_row(serial):
     assert meta["identity"]["vary"] == "mass=±20%,inertia=±30%,wind=0..4N,latency=0..0.1s"
 
 
+@pytest.mark.slow
 def test_local_cluster_of_two_workers_gives_the_same_rows(serial, tmp_path):
     pytest.importorskip("distributed")
     _, ref = serial
@@ -185,6 +187,7 @@ def test_batches_partition_the_flights_in_order():
         cp.batches(todo, 0)
 
 
+@pytest.mark.slow
 def test_batched_tasks_give_the_same_rows_and_a_killed_batch_is_split(serial, tmp_path):
     pytest.importorskip("distributed")
     _, ref = serial
@@ -211,6 +214,7 @@ def _load_laws_in_a_fresh_process(spec, q):
            getattr(next(iter(laws.values())).ctl.mod, "__file__", None)))
 
 
+@pytest.mark.slow
 def test_workers_load_the_laws_the_parent_built(tmp_path):
     """A local worker loads the parent's C module (spec.c_module) instead of building its own;
     without it (a remote worker) it builds them into its own directory."""
@@ -240,6 +244,7 @@ def tempfile_root():
     return tempfile.gettempdir()
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption(serial, tmp_path):
     _, ref = serial
     spec = _spec()
@@ -260,6 +265,7 @@ def test_resume_after_an_interruption(serial, tmp_path):
             cp.run_campaign(spec, tmp_path, K, BOTH, workers=0)
 
 
+@pytest.mark.slow
 def test_cli_report_and_replay_of_one_flight(serial, tmp_path, capsys):
     out, ref = serial
     base = [CONFIG, "--vary", VARY, "--duration", str(DURATION), "--seed", str(SEED),

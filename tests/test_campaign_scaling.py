@@ -21,6 +21,7 @@ def _strip(rows):
                                             if c not in cp.TIMING_COLUMNS} for r in rows}
 
 
+@pytest.mark.slow
 def test_scaling_measures_the_same_flights_every_way(tmp_path):
     """tools/campaign_scaling.py: each run flies the same rows (compared here with flights flown in this
     process), the speed-ups are the ratios of the recorded wall times."""

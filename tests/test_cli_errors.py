@@ -138,6 +138,7 @@ def test_bad_invocation_is_one_line_exit_2(paths, argv, words):
     ["check", CONFIG, "--bogus"], ["build", CONFIG, "--out", "{FILE/x}"],
     ["sim", CONFIG, "--out", "{FILE}"], ["campaign", CONFIG, "--flights", "1", "--seed", "-1"],
 ])
+@pytest.mark.slow
 def test_bad_invocation_from_a_real_process(paths, argv):
     argv = [a.format(**paths) for a in argv]
     r = subprocess.run([sys.executable, "-m", "mpcgen", *argv], capture_output=True, text=True,
@@ -176,11 +177,13 @@ def _campaign(tmp_path, *extra):
                 "piv_stock", "--quiet", "--out", str(tmp_path / "c"), *extra])
 
 
+@pytest.mark.slow
 def test_campaign_with_a_closed_scheduler_port(tmp_path, fast_scheduler_timeout):
     rc, err = _campaign(tmp_path, "--scheduler", f"tcp://127.0.0.1:{_free_port()}")
     assert_one_line_error(rc, err, "--scheduler", "no Dask scheduler answered")
 
 
+@pytest.mark.slow
 def test_campaign_with_an_http_server_on_the_scheduler_port(tmp_path, fast_scheduler_timeout):
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def log_message(self, *args):  # the scheduler's bytes are a bad HTTP request: no log
@@ -310,6 +313,7 @@ def test_full_disk_while_writing_the_sources_is_one_line(paths, monkeypatch):
     assert_one_line_error(rc, err, "No space left on device", "free some space")
 
 
+@pytest.mark.slow
 def test_report_without_the_cross_compiler_names_its_package(paths, monkeypatch):
     monkeypatch.setenv("PATH", paths["DIR"])  # no arm-none-eabi-gcc (nor anything else)
     rc, err = run(["build", CONFIG, "--out", paths["OUT"], "--no-compile", "--report",

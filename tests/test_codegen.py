@@ -65,6 +65,7 @@ def test_no_allocation_io_or_forbidden_calls(shipped_cfg, tmp_path):
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 @pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.slow
 def test_strict_warning_free_compile(shipped_cfg, tmp_path, compiler, precision):
     if shutil.which(compiler) is None:
         pytest.skip(f"{compiler} is not installed (make test installs it with apt-get)")
@@ -82,6 +83,7 @@ def test_strict_warning_free_compile(shipped_cfg, tmp_path, compiler, precision)
         assert r.returncode == 0 and r.stderr == "", r.stderr
 
 
+@pytest.mark.slow
 def test_objects_need_only_libm_and_export_only_prefixed_symbols(shipped_cfg, tmp_path):
     files = generate(shipped_cfg, tmp_path)
     objs = []
@@ -165,6 +167,7 @@ int main(void) {
 """
 
 
+@pytest.mark.slow
 def test_controllers_of_two_configs_link_into_one_binary(shipped_cfg, tmp_path):
     generate(shipped_cfg, tmp_path)
     other = tmp_path / "other.toml"
@@ -225,6 +228,7 @@ def test_iteration_cap_gives_status_2_and_a_feasible_output(shipped_module, ship
     assert np.all(ctl.plan >= s.u_min) and np.all(ctl.plan <= s.u_max)
 
 
+@pytest.mark.slow
 def test_float_sources_go_beside_the_double_ones(root, tmp_path):
     # Given no --out, when a float and then a double build run in one directory, then the
     # float sources are in generated/<name>/float/ and the double ones in generated/<name>/

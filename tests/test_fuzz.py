@@ -46,6 +46,8 @@ from mpcgen.reference import kkt_residual
 from mpcgen.runtime import CController
 from test_reliability import GUARDED, box, call, guard_modules, safe_output, ws_bytes
 
+pytestmark = pytest.mark.slow  # hypothesis runs hundreds of examples through the C and the CLI
+
 EXAMPLES = {"double": 1200, "float": 1000}
 BAD_INPUT, NUMERICAL_ERROR = -1, -2
 STATUSES = {-2, -1, 0, 1, 2, 3}

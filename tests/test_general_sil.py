@@ -46,6 +46,7 @@ def test_parse_takes_numpy_and_a_casadi_function_like_the_file():
     np.testing.assert_array_equal(a.G, b.G)
 
 
+@pytest.mark.slow
 def test_compiled_controller_solves_like_the_reference_and_reset_clears_the_warm_start(tmp_path):
     import mpcgen
 
@@ -108,6 +109,7 @@ def test_sil_plant_integrates_the_nonlinear_model():
 
 
 @pytest.mark.parametrize("example", ["cartpole", "dcmotor"])
+@pytest.mark.slow
 def test_shipped_example_checks_builds_and_flies(example, tmp_path, capsys):
     cfg = CONFIGS / f"{example}.toml"
     assert main(["check", str(cfg), "--samples", "200"]) == 0
@@ -179,6 +181,7 @@ reference = [{ output = 0, sine = 0.3, period = 4.0, at = 1.0 }]
 """
 
 
+@pytest.mark.slow
 def test_matrix_config_without_vehicle_is_flown_on_its_linear_model(tmp_path, capsys):
     p = tmp_path / "di.toml"
     p.write_text(MATRIX_SIM)
@@ -259,6 +262,7 @@ def test_sim_of_a_matrix_cascade_or_an_unknown_scenario_is_one_line(tmp_path, ca
                    "--scenario", "helix")
 
 
+@pytest.mark.slow
 def test_generic_sil_flies_the_compiled_c_as_the_reference_law(tmp_path):
     """The same noisy flight with the compiled C and with the Python reference law."""
     from firmware_sim.generic import fly, scenarios
@@ -276,6 +280,7 @@ def test_generic_sil_flies_the_compiled_c_as_the_reference_law(tmp_path):
     np.testing.assert_array_equal(c.status, p.status)
 
 
+@pytest.mark.slow
 def test_discrete_matrix_model_is_flown_as_given(tmp_path, capsys):
     """A discrete-time model with feedthrough: the logged states follow x+ = A x + B u + c and
     the logged outputs y = C x + D u, with the matrices as written in the config."""

@@ -76,6 +76,7 @@ def test_gain_matches_independent_riccati_solutions():
         assert np.abs(L - d.L).max() <= 1e-7 * np.abs(d.L).max(), name
 
 
+@pytest.mark.slow
 def test_c_observer_equals_python_per_step(shipped_laws):
     """Given random measurement sequences with missed frames, 1 m glitches and NaN frames,
     when the C and the Python observer take the same sequence, then their statuses agree and
@@ -153,6 +154,7 @@ def _first_order() -> dict:
 
 
 @pytest.mark.parametrize("disturbance", ["input", "output"])
+@pytest.mark.slow
 def test_constant_disturbance_leaves_no_steady_state_error(disturbance):
     """Given a double integrator with a constant input load (input model), or a first-order
     lag with a constant output bias (output model), MPC at 10 Hz and the observer at 50 Hz on

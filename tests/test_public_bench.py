@@ -98,6 +98,7 @@ def _closed_loop_inputs(ins, tmp_path):
     return io_
 
 
+@pytest.mark.slow
 def test_mpcgen_driver_matches_the_reference(prob, ins, tmp_path):
     """mpcgen's generated controller solves the instances in closed-loop order to within
     1e-6 of the reference."""
@@ -111,6 +112,7 @@ def test_mpcgen_driver_matches_the_reference(prob, ins, tmp_path):
     assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
 
 
+@pytest.mark.slow
 def test_daqp_driver_matches_the_reference(prob, ins, tmp_path):
     """DAQP on the same condensed QP, to within 1e-6 of the reference. Its C comes from the
     source distribution ``make bench`` leaves in build/bench/cache/daqp (a test fetches

@@ -37,6 +37,8 @@ from mpcgen.config import parse
 from mpcgen.laws import OUT_OF_BOUNDS, law_data
 from mpcgen.runtime import CController, compile_config
 
+pytestmark = pytest.mark.slow  # its module fixture compiles every variant of the shipped controllers
+
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_TOML = tomllib.loads((ROOT / "config.toml").read_text())
 SHIPPED_NAMES = tuple(SHIPPED_TOML["controllers"])

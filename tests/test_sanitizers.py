@@ -39,6 +39,8 @@ from mpcgen.reference import BoxQP
 from mpcgen.runtime import CController
 from test_reliability import VARIANTS, guard_modules
 
+pytestmark = pytest.mark.slow  # sanitizer, valgrind and cppcheck builds and runs
+
 ROOT = Path(__file__).resolve().parent.parent
 DRIVER = targets.DRIVER  # the one golden-vector driver, shared with the cross builds
 

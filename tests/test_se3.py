@@ -116,6 +116,7 @@ def test_reference_angular_velocity_matches_the_log_map(cfg):
         assert np.allclose(dWd, dw, rtol=1e-2, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_se3_hover_converges_from_an_offset(cfg):
     # a 0.41 m step: the chosen gains ring (about 1 Hz in x-y, decaying) before settling
     sc = dataclasses.replace(scenario("wind", cfg.sim, duration=6.0), wind=False)
@@ -131,6 +132,7 @@ def test_se3_hover_converges_from_an_offset(cfg):
     assert tilt.max() < 45.5  # the tilt limit holds
 
 
+@pytest.mark.slow
 def test_se3_tracks_the_helix(cfg):
     # 4 s of the helix with sensor noise: the start at rest behind a moving reference is most
     # of this error; a PD without the velocity and acceleration feed-forward, or with a
@@ -171,6 +173,7 @@ def test_se3_gets_the_baselines_gust_interval(cfg):
     assert gust_interval(sim, "mpc") != TABLE5["piv"]
 
 
+@pytest.mark.slow
 def test_se3_flies_the_fault_catalogue_holding_through_skipped_solves(cfg):
     from firmware_sim.faults import FAULTS, SKIPPED, fly_fault
     log, inj, ctl = fly_fault(cfg, FAULTS["skip_10"], {}, seed=0, duration=5.0,

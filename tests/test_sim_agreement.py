@@ -55,6 +55,7 @@ def _assert_same_flight(py, c):
     assert py.crashed_t == c.crashed_t
 
 
+@pytest.mark.slow
 def test_c_and_python_laws_fly_the_same_helix(tmp_path):
     # Given the shipped config and a 10 s helix with sensor noise (seed 4)
     cfg = _count(load(CONFIG))
@@ -65,6 +66,7 @@ def test_c_and_python_laws_fly_the_same_helix(tmp_path):
     assert not py.crashed
 
 
+@pytest.mark.slow
 def test_c_and_python_agree_in_closed_loop_with_active_bounds(tmp_path):
     # Given narrow input bounds and a start 0.5 m off the helix in x, y and 0.3 m in z
     cfg = _count(tight_bounds(load(CONFIG)))

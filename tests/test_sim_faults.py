@@ -190,6 +190,7 @@ def test_faulty_plant_weakens_a_motor_and_sags_the_battery(shipped_cfg):
             assert p.battery()[1] < 14.6 < ref.battery()[1]
 
 
+@pytest.mark.slow
 def test_cli_writes_the_table(tmp_path, shipped_cfg, root):
     out = tmp_path / "out"
     rc = FC.main([str(root / "config.toml"), "--seeds", "2", "--faults", "none,skip_3",
@@ -218,12 +219,14 @@ def test_cli_writes_the_table(tmp_path, shipped_cfg, root):
 
 # ---------------------------------------------------------------------------------------------
 # One test per fault
+@pytest.mark.slow
 def test_no_fault(flights):
     runs = flights("none")
     sound(runs)
     recovered(runs, worst=0.15)  # the helix starts at rest behind a moving reference: ~0.12 m
 
 
+@pytest.mark.slow
 def test_mocap_loss_in_hover_recovers(flights):
     runs = flights("mocap_loss_0.5", scenario="hover")
     sound(runs)
@@ -233,6 +236,7 @@ def test_mocap_loss_in_hover_recovers(flights):
     recovered(runs, worst=0.5)
 
 
+@pytest.mark.slow
 def test_long_mocap_loss_in_hover_is_sound(flights):
     runs = flights("mocap_loss_2", scenario="hover", seeds=SEEDS + (4,))
     sound(runs)
@@ -240,15 +244,18 @@ def test_long_mocap_loss_in_hover_is_sound(flights):
         assert r["mocap_lost"] == 240
 
 
+@pytest.mark.slow
 def test_long_mocap_loss_in_hover_recovers(flights):
     recovered(flights("mocap_loss_2", scenario="hover", seeds=SEEDS + (4,)))
 
 
 @pytest.mark.parametrize("name", ["mocap_loss_0.5", "mocap_loss_2"])
+@pytest.mark.slow
 def test_mocap_loss_on_the_helix_is_sound(flights, name):
     sound(flights(name))
 
 
+@pytest.mark.slow
 def test_mocap_loss_on_the_helix_recovers(flights):
     # 0.5 s: flown through on the accelerometer-fused estimate, no hold
     runs = flights("mocap_loss_0.5")
@@ -257,6 +264,7 @@ def test_mocap_loss_on_the_helix_recovers(flights):
         assert r["frames_rejected"] == 0
 
 
+@pytest.mark.slow
 def test_long_mocap_loss_on_the_helix_holds_and_rejoins(flights):
     # 2 s: the estimate's std passes max_std, the stack holds the estimated position while the
     # trajectory moves on (so the distance to it grows, to ~0.7 m), then blends back on
@@ -264,6 +272,7 @@ def test_long_mocap_loss_on_the_helix_holds_and_rejoins(flights):
 
 
 @pytest.mark.parametrize("name", ["delay_20", "delay_50"])
+@pytest.mark.slow
 def test_mocap_delay_recovers(flights, name):
     runs = flights(name)
     sound(runs)
@@ -271,6 +280,7 @@ def test_mocap_delay_recovers(flights, name):
 
 
 @pytest.mark.parametrize("name", ["delay_100", "delay_150"])
+@pytest.mark.slow
 def test_known_mocap_delay_is_compensated(flights, name):
     # the observers predict the delayed frames forward over the inputs applied since (the
     # latency is known: the stack sets it from sim.mocap_latency), and the yaw is carried over
@@ -281,6 +291,7 @@ def test_known_mocap_delay_is_compensated(flights, name):
 
 
 @pytest.mark.parametrize("name", ["mocap_glitch", "mocap_nan", "accel_bias"])
+@pytest.mark.slow
 def test_sensor_faults_recover(flights, name):
     runs = flights(name)
     sound(runs)
@@ -294,6 +305,7 @@ def test_sensor_faults_recover(flights, name):
 
 
 @pytest.mark.parametrize("n", [1, 3, 10])
+@pytest.mark.slow
 def test_skipped_solves_recover(flights, n):
     runs = flights(f"skip_{n}")
     sound(runs)
@@ -302,6 +314,7 @@ def test_skipped_solves_recover(flights, n):
     recovered(runs, worst=0.3)
 
 
+@pytest.mark.slow
 def test_motor_at_70_percent(flights):
     # PWM 1.0 gives thrust_max (8.5 N) at full charge, so a 70 % motor still has ~5.9 N, above
     # its hover share m g / 4 = 3.69 N: the drone keeps flying, and the observers estimate the
@@ -311,6 +324,7 @@ def test_motor_at_70_percent(flights):
     recovered(runs, worst=0.4)
 
 
+@pytest.mark.slow
 def test_motor_at_90_percent_recovers(flights):
     # ... while a 90 % motor (4.3 N available) is recoverable, and recovers
     runs = flights("motor_90")
@@ -318,6 +332,7 @@ def test_motor_at_90_percent_recovers(flights):
     recovered(runs, worst=0.15)
 
 
+@pytest.mark.slow
 def test_battery_sag_is_sound(flights):
     runs = flights("battery_14.4")
     sound(runs)
@@ -325,32 +340,39 @@ def test_battery_sag_is_sound(flights):
         assert r["pwm_max"] < 1.0, r["pwm_max"]
 
 
+@pytest.mark.slow
 def test_battery_sag_recovers(flights):
     recovered(flights("battery_14.4"))
 
 
+@pytest.mark.slow
 def test_initial_tilt_is_sound(flights):
     sound(flights("tilt_30"))
 
 
+@pytest.mark.slow
 def test_initial_tilt_recovers(flights):
     recovered(flights("tilt_30"))
 
 
+@pytest.mark.slow
 def test_imu_noise_recovers(flights):
     runs = flights("imu_noise_5")
     sound(runs)
     recovered(runs, worst=0.15)
 
 
+@pytest.mark.slow
 def test_heavy_imu_noise_is_sound(flights):
     sound(flights("imu_noise_10"))
 
 
+@pytest.mark.slow
 def test_heavy_imu_noise_recovers(flights):
     recovered(flights("imu_noise_10"))
 
 
+@pytest.mark.slow
 def test_imu_bias_recovers(flights):
     runs = flights("imu_bias")
     sound(runs)

@@ -36,6 +36,7 @@ def test_scenario_lengths_match_the_paper(cfg):
 
 
 @pytest.mark.parametrize("form,noise", [("stock", True), ("paper", False)])
+@pytest.mark.slow
 def test_piv_hovers(cfg, form, noise):
     # the paper's form only holds the exact equilibrium: its x axis is unstable (test below)
     sc = dataclasses.replace(scenario("wind", cfg.sim, duration=4.0), wind=False)
@@ -51,6 +52,7 @@ def test_paper_piv_x_axis_unstable_as_printed():
     assert np.max(np.roots(routh_x_paper(0.0134, 9.81, "stock")).real) < 0
 
 
+@pytest.mark.slow
 def test_paper_piv_on_an_ideal_plant_rides_a_limit_cycle(cfg):
     # Without motor lag and rotor limits (firmware_sim.piv_ideal) the unstable x axis of the
     # paper's PIV is held by its own saturations: no crash, but pitch swings past the +-45 deg
@@ -63,6 +65,7 @@ def test_paper_piv_on_an_ideal_plant_rides_a_limit_cycle(cfg):
     assert stock["max_pitch_deg"] < 15.0
 
 
+@pytest.mark.slow
 def test_piv_stock_tracks_helix_start(cfg):
     log = simrun.run_flight(cfg, "helix", "piv_stock", duration=8.0, seed=0)
     e = _err(log)
@@ -76,6 +79,7 @@ def laws_available():
 
 
 @pytest.mark.parametrize("name", ["helix", "lemniscate", "wind"])
+@pytest.mark.slow
 def test_each_scenario_flies_without_nan(cfg, laws_available, name):
     duration = 10.0 if name == "wind" else 3.0
     if name == "wind":  # gust from 7.005 s: start it early so it is in the test
@@ -99,6 +103,7 @@ def test_mpc_flight_reproducible_and_logs(cfg, laws_available):
     assert a.loops["altitude"]["solves"] == round(1.0 / cfg.controllers["altitude"].Ts)
 
 
+@pytest.mark.slow
 def test_deadline_miss_is_counted_and_simulated(cfg, laws_available, monkeypatch):
     import firmware_sim.flight.stack as stack
     t = {"now": 0}
@@ -132,6 +137,7 @@ def test_deadline_miss_is_counted_and_simulated(cfg, laws_available, monkeypatch
     assert np.any(C["U3"] == 0.0) and np.all(C["U2"] == 0.0)
 
 
+@pytest.mark.slow
 def test_cli_main_writes_summary(cfg, laws_available, tmp_path, monkeypatch):
     import argparse
     p = argparse.ArgumentParser()

@@ -25,6 +25,8 @@ from mpcgen.config import load
 from mpcgen.runtime import c_laws
 from test_sim_agreement import tight_bounds
 
+pytestmark = pytest.mark.slow  # helix flights in float and double
+
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"
 
 

@@ -92,6 +92,7 @@ def test_paper_piv_crashes_on_the_helix_within_the_actuator_limits():
     assert np.all(pwm[C["t"] > log.crashed_t + 0.005] == 0.0)
 
 
+@pytest.mark.slow
 def test_mpc_and_stock_piv_do_not_crash_on_the_helix_start():
     cfg = load(CONFIG)
     for ctl in ("mpc", "piv_stock"):
@@ -99,6 +100,7 @@ def test_mpc_and_stock_piv_do_not_crash_on_the_helix_start():
         assert not log.crashed and summarize(log)["crashed"] is False, ctl
 
 
+@pytest.mark.slow
 def test_shipped_config_with_held_attitude_references_flies_within_pwm_limits():
     import dataclasses
     cfg = load(CONFIG)

@@ -66,6 +66,7 @@ def own_loop(cfg, sc, stack):
     return np.array(X), np.array(U + [U[-1]])
 
 
+@pytest.mark.slow
 def test_a_loop_of_its_own_flies_the_harness_flight():
     # Given the cascade (Python reference laws, observers on) on 2 s of the helix
     cfg = _cfg()

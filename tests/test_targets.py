@@ -49,6 +49,7 @@ def check_run(run, n, datas):
         assert a.active_share >= 0.2, f"{name}: bounds active in only {a.active_share:.0%}"
 
 
+@pytest.mark.slow
 def test_aarch64_double_build_agrees_with_the_python_reference(shipped_cfg, goldens, datas, tmp_path):
     need(targets.AARCH64_TOOLS)
     run = targets.aarch64_run(shipped_cfg, tmp_path, "double", goldens)
@@ -65,6 +66,7 @@ def test_aarch64_double_build_agrees_with_the_python_reference(shipped_cfg, gold
         assert worst <= 1e-14, f"{name}: aarch64 and x86-64 differ by {worst:.3g}"
 
 
+@pytest.mark.slow
 def test_aarch64_float_build_agrees_where_conditioning_allows(shipped_cfg, goldens, datas, tmp_path):
     need(targets.AARCH64_TOOLS)
     run = targets.aarch64_run(shipped_cfg, tmp_path, "float", goldens)
@@ -82,6 +84,7 @@ def test_aarch64_float_build_agrees_where_conditioning_allows(shipped_cfg, golde
         assert worst <= 1e-6, f"{name}: aarch64 and x86-64 float builds differ by {worst:.3g}"
 
 
+@pytest.mark.slow
 def test_driver_compiles_every_c_file_of_the_generated_directory(shipped_cfg, tmp_path):
     """Extra shared files (a solver core, ...) are picked up by name pattern, not listed."""
     src = targets.generate_quiet(shipped_cfg, tmp_path / "src", "double")
@@ -100,6 +103,7 @@ def m4_report(shipped_cfg, tmp_path_factory):
     return targets.cortex_m4_report(shipped_cfg, tmp_path_factory.mktemp("m4"))
 
 
+@pytest.mark.slow
 def test_cortex_m4_build_is_warning_free_and_measures_every_controller(m4_report, shipped_cfg):
     rep = m4_report
     assert rep.diagnostics == "", f"arm-none-eabi-gcc warned:\n{rep.diagnostics}"
@@ -116,6 +120,7 @@ def test_cortex_m4_build_is_warning_free_and_measures_every_controller(m4_report
         assert set(c.external) <= {"sqrtf", "memset", "memcpy", "memmove"}, c.external
 
 
+@pytest.mark.slow
 def test_build_report_prints_the_table_and_writes_markdown_outside_generated(root, tmp_path, capsys):
     need(targets.CORTEX_M4_TOOLS)
     out, build = tmp_path / "gen", tmp_path / "build"
@@ -148,6 +153,7 @@ SUMMARY = re.compile(
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.slow
 def test_firmware_main_flies_the_helix_on_the_host(root, shipped_cfg, tmp_path, precision):
     """The example firmware (the board shim around NAME_flight.c) flies the helix on its host
     stand-in: tracking error after the first 2 s measured against the helix's own formula."""
@@ -174,6 +180,7 @@ def test_firmware_main_flies_the_helix_on_the_host(root, shipped_cfg, tmp_path, 
     assert vals[9:13] == [0, 0, 0, 0]  # no deadline miss, no rejected input
 
 
+@pytest.mark.slow
 def test_firmware_main_compiles_for_cortex_m4(root, shipped_cfg, tmp_path):
     need(("arm-none-eabi-gcc",))
     src = targets.generate_quiet(shipped_cfg, tmp_path / "gen", "float")
