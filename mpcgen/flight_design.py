@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config, ConfigError
+from .exact import pinv
 from .models import continuous_model
 from .observer import observer_designs
 
@@ -64,7 +65,7 @@ class Feedforward:
         """The feed-forward of controller ``spec`` (its continuous model at ``vehicle``)."""
         lin = continuous_model(spec, vehicle)
         states = spec.labels["states"][: spec.nx_model]
-        return cls(np.asarray(lin.A, float), np.linalg.pinv(np.asarray(lin.B, float)),
+        return cls(np.asarray(lin.A, float), pinv(np.asarray(lin.B, float)),
                    np.asarray(lin.c, float).ravel(), tuple("xyz".index(s[0]) for s in states),
                    tuple(s.endswith("dot") for s in states))
 
