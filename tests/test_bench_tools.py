@@ -32,6 +32,7 @@ def module(cfg, tmp_path_factory):
     return compile_config(cfg, tmp_path_factory.mktemp("bench-sim"))
 
 
+@pytest.mark.slow
 def test_sequence_deterministic_and_roundtrip(cfg, module, tmp_path):
     from mpcgen.runtime import CController
 
@@ -46,6 +47,7 @@ def test_sequence_deterministic_and_roundtrip(cfg, module, tmp_path):
     assert back.head(10).n == 10
 
 
+@pytest.mark.slow
 def test_reference_is_the_qp_optimum(cfg, module):
     from mpcgen.runtime import CController
 
@@ -62,6 +64,7 @@ def test_reference_is_the_qp_optimum(cfg, module):
 
 
 @pytest.mark.skipif(not shutil.which("gcc"), reason="needs gcc")
+@pytest.mark.slow
 def test_plain_loop_baseline_computes_the_first_move(cfg, tmp_path):
     d = law_data(cfg.controllers["xy"], cfg.vehicle)
     s = d.spec
@@ -84,6 +87,7 @@ def test_plain_loop_baseline_computes_the_first_move(cfg, tmp_path):
     np.testing.assert_allclose(u, d.G[: s.nu] @ p + d.g0[: s.nu], rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_sequence_at_a_high_active_fraction(cfg, module):
     from mpcgen.runtime import CController
 
@@ -102,6 +106,7 @@ def test_sequence_at_a_high_active_fraction(cfg, module):
 @pytest.mark.skipif(not shutil.which("gcc"), reason="needs gcc")
 @pytest.mark.parametrize("name,split", [("altitude", True), ("xy", True), ("attitude", True),
                                         ("attitude", False)])
+@pytest.mark.slow
 def test_daqp_gets_the_same_qp(cfg, tmp_path, name, split):
     """The data DAQP's driver solves: per block H_b, bounds and the linear term built from p
     in C, reassembled into the controller's order, equal H, the bounds and F1 x + F2 w +

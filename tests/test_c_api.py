@@ -101,6 +101,7 @@ def _cpp_program(cfg, cases) -> str:
 
 
 @pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.slow
 def test_cpp_program_links_every_controller_and_reads_the_api(root, tmp_path, config):
     if shutil.which("g++") is None:
         pytest.skip("g++ not installed")

@@ -70,6 +70,7 @@ def test_bad_samples_are_ignored():
     assert np.all(np.isfinite(est.S))
 
 
+@pytest.mark.slow
 def test_the_stack_learns_an_unknown_latency_in_flight():
     """The shipped stack (nominal 5 ms) flown on a plant whose motion capture is 105 ms late:
     the observers' delay becomes the plant's latency, in frames."""

@@ -98,6 +98,7 @@ def _solve(so: Path) -> int:
 
 
 @pytest.mark.parametrize("damage", ["empty", "truncated", "no stamp"])
+@pytest.mark.slow
 def test_a_damaged_cached_object_is_rebuilt(small_src, tmp_path, damage):
     build = tmp_path / "build"
     so = build_extension(small_src, build)
@@ -114,6 +115,7 @@ def test_a_damaged_cached_object_is_rebuilt(small_src, tmp_path, damage):
     assert _solve(again) in (0, 1)
 
 
+@pytest.mark.slow
 def test_a_complete_cached_object_is_reused(small_src, tmp_path):
     build = tmp_path / "build"
     so = build_extension(small_src, build)
@@ -127,6 +129,7 @@ _CHILD = ("import sys; from mpcgen.build import build_extension; "
           "print(build_extension(sys.argv[1], sys.argv[2]))")
 
 
+@pytest.mark.slow
 def test_builds_into_one_directory_wait_for_each_other(small_src, tmp_path):
     """A build holding the module's lock makes a second build of it wait, then reuse it."""
     build = tmp_path / "build"

@@ -87,6 +87,7 @@ def test_a_loop_of_its_own_flies_the_harness_flight():
     assert np.abs(X[-1, 0:3] - sc.position(sc.duration)).max() < 0.1
 
 
+@pytest.mark.slow
 def test_the_documented_example_runs_and_tracks(tmp_path, monkeypatch, capsys):
     # Given the example of docs/stepping.md, run as shown (the compiled C laws) next to a copy
     # of the shipped config
