@@ -268,6 +268,10 @@ def main(a) -> int:
         pb.set_postfix_str(f"{r['fault']} seed {r['seed']}{flag}", refresh=False)
         pb.update(i - pb.n)
 
+    if a.law == "c" or getattr(a, "stack", "c") == "c":  # the flights compile: a compiler that cannot is one line
+        from mpcgen.build import probe_compiler
+
+        probe_compiler()
     with pb:
         res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,
                            workers=a.workers, law=a.law, build_dir=a.build_dir,
