@@ -174,12 +174,13 @@ def _planted_errors(tmp_path, route: str, kappas, sizes=(12, 30), qps: int = 40)
 
 
 def test_double_warning_thresholds_follow_the_measured_error(tmp_path):
-    """Below its threshold each route is accurate to 1e-6 relative; the size route past its
-    threshold is not (the error the warning announces)."""
+    """Below its threshold each route is accurate to 1e-6 relative; the size route well past
+    its threshold is not (the error the warning announces: with exactly rounded data it
+    passes 1e-6 near kappa = 3e10, so the threshold 1e7 has room)."""
     from mpcgen.codegen import DOUBLE_KAPPA_WARN
 
-    size = _planted_errors(tmp_path, "size", (DOUBLE_KAPPA_WARN["size"], 1e9))
-    assert size[DOUBLE_KAPPA_WARN["size"]] <= 1e-6 < size[1e9], size
+    size = _planted_errors(tmp_path, "size", (DOUBLE_KAPPA_WARN["size"], 1e11))
+    assert size[DOUBLE_KAPPA_WARN["size"]] <= 1e-6 < size[1e11], size
     speed = _planted_errors(tmp_path, "speed", (DOUBLE_KAPPA_WARN["speed"],))
     assert speed[DOUBLE_KAPPA_WARN["speed"]] <= 1e-6, speed
 
