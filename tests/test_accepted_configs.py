@@ -70,6 +70,7 @@ _SMALL = {"Ts": 0.1, "N": 3, "Q": [1.0], "R": [0.1], "u_min": [-1.0], "u_max": [
           "model": {"A": [[0.0, 1.0], [0.0, 0.0]], "B": [[0.0], [1.0]], "C": [[1.0, 0.0]]}}
 
 
+@pytest.mark.slow
 def test_names_next_to_the_refused_ones_compile_and_solve(tmp_path):
     """The refused patterns are exactly the colliding ones: their neighbours build."""
     names = ["q", "Ctl_x", "q_blockx", "q_x", "ctl", "a", "a_b0", "a_qp", "x", "x_max", "n" * 64]
@@ -173,6 +174,7 @@ def _planted_errors(tmp_path, route: str, kappas, sizes=(12, 30), qps: int = 40)
     return worst
 
 
+@pytest.mark.slow
 def test_double_warning_thresholds_follow_the_measured_error(tmp_path):
     """Below its threshold each route is accurate to 1e-6 relative; the size route well past
     its threshold is not (the error the warning announces: with exactly rounded data it

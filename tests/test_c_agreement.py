@@ -53,6 +53,7 @@ def assert_shipped_agreement(res):
         assert share >= 0.2, f"{name}: only {share:.0%} of instances had bounds active"
 
 
+@pytest.mark.slow
 def test_shipped_config_c_agrees_with_python(shipped_cfg, shipped_module):
     rng = np.random.default_rng(2026)
     res = check_agreement(shipped_module, shipped_cfg, N_INSTANCES, 0.5, rng)
@@ -63,6 +64,7 @@ def test_shipped_config_c_agrees_with_python(shipped_cfg, shipped_module):
 # outputs per block: the size route's general loops)
 @pytest.mark.parametrize("route, seed", [("speed", s) for s in range(6)]
                          + [("size", 100 + s) for s in range(3)])
+@pytest.mark.slow
 def test_random_lti_controllers_agree(route, seed, tmp_path):
     from mpcgen.bench import size_route
 
@@ -85,6 +87,7 @@ def test_random_lti_controllers_agree(route, seed, tmp_path):
 # feedthrough D and a terminal cost (DARE or a given P), on both routes: the size route's
 # gradient then has the feedthrough band and the last reference's own gain (WN) besides T
 @pytest.mark.parametrize("route, seed", [(r, s) for r in ("speed", "size") for s in range(200, 204)])
+@pytest.mark.slow
 def test_feedthrough_and_terminal_controllers_agree(route, seed, tmp_path):
     from mpcgen.bench import size_route
 
@@ -108,6 +111,7 @@ def test_feedthrough_and_terminal_controllers_agree(route, seed, tmp_path):
         assert share > 0.05, f"{what}: bounds were active in only {share:.0%} of instances"
 
 
+@pytest.mark.slow
 def test_float_build_agrees_where_conditioning_allows(shipped_cfg, tmp_path):
     mod = compile_config(shipped_cfg, tmp_path, precision="float")
     datas = all_law_data(shipped_cfg)
@@ -127,6 +131,7 @@ def test_float_build_agrees_where_conditioning_allows(shipped_cfg, tmp_path):
         assert worst <= 1e-4, f"{name}: float build differs by {worst:.3g}"
 
 
+@pytest.mark.slow
 def test_size_route_build_agrees_with_python(shipped_cfg, tmp_path):
     """Every shipped controller on optimize = "size" (a size-only build: packed inverse
     Hessians, Toeplitz gradients, the solver's speed-route code compiled out) against the

@@ -154,6 +154,7 @@ def test_cpp_program_links_every_controller_and_reads_the_api(root, tmp_path, co
 
 
 @pytest.mark.parametrize("config", CONFIGS)
+@pytest.mark.slow
 def test_headers_state_the_problem_and_export_the_config(root, tmp_path, config):
     cfg = load(root / config)
     files = generate(cfg, tmp_path)

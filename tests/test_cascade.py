@@ -214,6 +214,7 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.slow
 def test_analysis_verdict_is_confirmed_by_a_sil_flight(root, case, tmp_path):
     path, changes = CASES[case]
     cfg = variant(root, path, **changes)
@@ -245,6 +246,7 @@ def _late_error(log):
     return err[len(err) // 2:]
 
 
+@pytest.mark.slow
 def test_output_feedback_margin_is_confirmed_by_sil_flights(root, tmp_path):
     """The shipped stack with its observers: stable as analysed, and its computed margin on an
     extra unknown latency of the motion-capture frames brackets what the SIL flies. The

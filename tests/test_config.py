@@ -391,6 +391,7 @@ def test_unreadable_or_non_toml_file_is_one_line_exit_2(tmp_path, capsys, make):
     assert_config_error(rc, out, err, str(path), value, expected)
 
 
+@pytest.mark.slow
 def test_bad_config_from_the_command_line_exits_2_without_traceback(tmp_path):
     bad = write(tmp_path, controller(ctl={"R": "[0.0]"}))
     r = subprocess.run([sys.executable, "-m", "mpcgen.cli", "check", str(bad)],
@@ -414,6 +415,7 @@ def _blocks(stdout: str) -> dict[str, str]:
     return out
 
 
+@pytest.mark.slow
 def test_shipped_config_checks_with_its_rates_and_horizons(capsys):
     rc, out, err = check(capsys, SHIPPED)
     assert rc == 0, err
@@ -434,6 +436,7 @@ def test_shipped_config_loads_its_rates_and_horizons():
     assert got == {"altitude": (0.25, 10), "xy": (0.05, 10), "attitude": (0.025, 15)}
 
 
+@pytest.mark.slow
 def test_matrix_only_config_without_vehicle_is_valid(tmp_path, capsys):
     rc, out, err = check(capsys, write(tmp_path, controller(two=True)))
     assert rc == 0, err
@@ -452,6 +455,7 @@ VALID_EDGES = [
 
 
 @pytest.mark.parametrize("ctl", VALID_EDGES)
+@pytest.mark.slow
 def test_boundary_values_are_valid(tmp_path, capsys, ctl):
     rc, out, err = check(capsys, write(tmp_path, controller(ctl=ctl)))
     assert rc == 0, err
@@ -501,6 +505,7 @@ def test_law_explicit_is_read(tmp_path):
 UNSTABILIZABLE = {"A": "[[1.0, 0.0], [0.0, 1.0]]", "B": "[[1.0], [0.0]]", "C": "[[1.0, 0.0]]"}
 
 
+@pytest.mark.slow
 def test_unstabilizable_model_is_accepted_with_a_warning(tmp_path, capsys):
     rc, out, err = check(capsys, write(tmp_path, controller("drift", model=UNSTABILIZABLE)))
     assert rc == 0, err
@@ -508,6 +513,7 @@ def test_unstabilizable_model_is_accepted_with_a_warning(tmp_path, capsys):
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_stabilizable_model_gives_no_warning(tmp_path, capsys):
     # Same structure, but the input-free state is stable (eigenvalue -1): stabilizable.
     model = dict(UNSTABILIZABLE, A="[[1.0, 0.0], [0.0, -1.0]]")

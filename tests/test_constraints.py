@@ -116,6 +116,7 @@ def fly(ctl, law, rng, steps: int):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.slow
 def test_random_general_controllers_agree_with_reference(seed, tmp_path):
     rng = np.random.default_rng(seed)
     cfg = parse(general_config(rng, [f"g{seed}_{k}" for k in range(2)]))
@@ -123,6 +124,7 @@ def test_random_general_controllers_agree_with_reference(seed, tmp_path):
 
 
 @pytest.mark.parametrize("seed", [4])
+@pytest.mark.slow
 def test_long_horizon_controllers_scan_rows_by_rollout_and_agree(seed, tmp_path):
     """At N = 60 the solver's scan evaluates the state rows from the predicted states (the
     rollout pays there), and the plans still equal the reference's."""
@@ -148,6 +150,7 @@ def _agree(cfg, rng, tmp_path, steps: int = 150):
         print(f"{what}: max rel err {worst:.2g}, active {share:.0%}, infeasible {infeasible}")
 
 
+@pytest.mark.slow
 def test_each_kind_of_constraint_is_active_and_met(servo_module):
     """The double integrator with input, rate, output and velocity bounds, flown to
     references beyond its output bound: every kind of row is active at some step, the C
@@ -225,6 +228,7 @@ def plant_general(rng, H, Ac, lb, ub, umin, umax):
     return ud, z
 
 
+@pytest.mark.slow
 def test_planted_general_qps(tmp_path):
     rng = np.random.default_rng(20261215)
     specs = [(n, r, kappa) for n, r, kappa in
@@ -319,6 +323,7 @@ def test_infeasible_hard_constraints_give_status_and_keep_workspace(servo_module
     assert st in (0, 1) and np.all(np.isfinite(u))
 
 
+@pytest.mark.slow
 def test_soft_constraints_are_feasible_for_every_state(servo_module):
     cfg, mod = servo_module
     ctl, law = CController(mod, "soft"), python_laws(cfg)["soft"]
@@ -382,6 +387,7 @@ def test_runtime_bounds_take_effect_on_the_next_solve(servo_module):
 
 
 @pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.slow
 def test_box_path_runtime_input_bounds_agree_with_box_reference(seed, tmp_path):
     """The box-only path (blocks, widened bounds in the workspace) with bounds set at run time:
     plans equal the box QP of the new bounds to 1e-9."""
@@ -438,6 +444,7 @@ def test_bad_constraint_keys_name_the_key(extra, key):
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 @pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.slow
 def test_general_controllers_compile_warning_free(servo_module, tmp_path, compiler, precision):
     if shutil.which(compiler) is None:
         pytest.skip(f"{compiler} is not installed")
@@ -472,6 +479,7 @@ def test_reference_qp_meets_kkt_on_general_rows():
         assert z is not None and qp.residual < 1e-9
 
 
+@pytest.mark.slow
 def test_python_api_setters_on_both_backends(servo_module, tmp_path):
     """mpcgen.compile's controllers take the bounds and u_prev at run time, the compiled and
     the reference backend alike, with the same guards."""

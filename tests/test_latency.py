@@ -43,6 +43,7 @@ def run(lag_frames: int, seconds: float = 15.0, scale: float = 3.0, seed: int = 
 
 
 @pytest.mark.parametrize("lag", [0, 5, 12, 20])
+@pytest.mark.slow
 def test_finds_the_latency_of_the_frames(lag):
     est, out = run(lag)
     assert abs(est.fit - lag) < 0.5  # the fit, to half a frame
@@ -58,6 +59,7 @@ def test_keeps_its_latency_when_there_is_only_noise():
     assert set(out) == {1}
 
 
+@pytest.mark.slow
 def test_a_gap_in_the_frames_does_not_move_it():
     est, out = run(12, seconds=25.0, drop=lambda k: 1200 <= k < 1440)  # 2 s without frames
     assert est.lag == 12

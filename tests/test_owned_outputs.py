@@ -168,6 +168,7 @@ def _modname(src: Path) -> str:
     return f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"
 
 
+@pytest.mark.slow
 def test_load_of_the_built_object(small_src, tmp_path):
     mod = load_extension(build_extension(small_src, tmp_path / "b"))
     assert mod.lib.C_NZ == 3
@@ -194,6 +195,7 @@ def test_build_out_never_writes_through_a_symlink(tmp_path, capsys):
     assert precious.read_text() == "my work\n"
 
 
+@pytest.mark.slow
 def test_build_out_refuses_files_it_did_not_write(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
@@ -208,6 +210,7 @@ def test_build_out_refuses_files_it_did_not_write(tmp_path, capsys):
     assert "not a manifest mpcgen wrote" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_build_out_overwrites_its_own_files(tmp_path):
     out = tmp_path / "out"
     assert _build(out) == 0

@@ -292,6 +292,7 @@ def _check(stats, tol):
     assert not apart, f"output u is not the plan's first move: {apart}"
 
 
+@pytest.mark.slow
 def test_planted_qps_double(results, record_property):
     stats = results["double"]
     total, worst, viol = _report(stats, "double")

@@ -79,6 +79,7 @@ def test_drop_from_hover_is_a_crash_at_the_right_time():
     assert s["crashed"] is True and s["crash_t"] == log.crashed_t
 
 
+@pytest.mark.slow
 def test_paper_piv_crashes_on_the_helix_within_the_actuator_limits():
     # The paper's PIV as printed is unstable on x (test_sim_flight); with real actuator limits
     # its oscillation ends on the ground within a few seconds instead of flying off to -150 m

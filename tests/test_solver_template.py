@@ -94,6 +94,7 @@ def random_block(rng, N, nu):
 
 
 @pytest.mark.parametrize("packed", [0, 1], ids=["M-full", "M-packed"])
+@pytest.mark.slow
 def test_block_qp_finds_the_box_optimum(driver, packed):
     rng = np.random.default_rng(1)
     cases, want = [], []
@@ -114,6 +115,7 @@ def test_block_qp_finds_the_box_optimum(driver, packed):
 
 
 @pytest.mark.parametrize("packed", [0, 1], ids=["M-full", "M-packed"])
+@pytest.mark.slow
 def test_block_qp_warm_start_reaches_the_same_optimum(driver, packed):
     """From a given warm start (a fresh memory: the set as given, or shifted by one move when
     that matches it better from the set before) the solve ends where a cold start does: from
@@ -136,6 +138,7 @@ def test_block_qp_warm_start_reaches_the_same_optimum(driver, packed):
 
 
 @pytest.mark.parametrize("packed", [0, 1], ids=["M-full", "M-packed"])
+@pytest.mark.slow
 def test_block_qp_sequence_with_its_kept_factor(driver, packed):
     """One block solved over a sequence with one memory, as a controller does: the factor of
     the last active set is kept and reused, the guess is the last set or it shifted by one
