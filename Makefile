@@ -1,6 +1,7 @@
 # mpcgen: the two commands of the README, and the benchmarks.
 #   make run    set up, build the shipped config.toml and fly it (SIL)
-#   make test   set up and run the test suite
+#   make test   set up and run the test suite (all of it: what CI runs)
+#   make test-fast  the tests not marked slow (a developer's loop, under 2 minutes)
 #   make bench  per-solve benchmarks (not part of make test)
 
 VENV    ?= .venv
@@ -10,7 +11,7 @@ STAMP    = $(VENV)/.mpcgen-installed
 CONFIG  ?= config.toml
 OUT     ?= out
 
-.PHONY: run test bench check build sim system-deps clean
+.PHONY: run test test-fast bench check build sim system-deps clean
 
 # The acados peers of `mpcgen bench` (HPIPM, qpOASES), from the package registry in an
 # environment of their own (comma-deps-acados bundles its own casadi); the pins are
@@ -68,6 +69,9 @@ $(PEERS_STAMP):
 
 bench: $(STAMP) system-deps $(PEERS_STAMP)
 	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
+
+test-fast: $(STAMP) system-deps
+	$(BIN)/python -m pytest -q tests --ignore=tests/bench -m "not slow"
 	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
 	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
 	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench

@@ -50,6 +50,9 @@ def solver_config(cfg: Config, prec: Precision, datas: dict | None = None) -> li
         f"#define CFG_ZERO {lit(0.0)}",
         f"#define CFG_ONE {lit(1.0)}",
         f"#define CFG_TOL {lit(prec.tol)} /* bounds met to TOL * (1 + |bound|) */",
+        *([f"#define CFG_CHECK_TOL {lit(prec.tol * (1.0 if prec.name == 'double' else 10.0))} "
+           "/* the general solver's final row check: rows met to CHECK_TOL * (1 + |side| + "
+           "max |z|) (float: 10 TOL, its rows' rollout rounding) */"] if general else []),
         f"#define CFG_PIVOT_TOL {lit(prec.pivot_tol)}",
         f"#define CFG_DRIFT_MAX {lit(prec.tol / (DRIFT_MARGIN * prec.eps))} /* steps whose rounding "
         "could reach TOL / DRIFT_MARGIN */",

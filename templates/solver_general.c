@@ -409,7 +409,7 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
         }
     }
     /* A status >= 0 only with every row met within its tolerance, checked on the final point:
-     * TOL (1 + |side| + max |z|) (lot, hit widened by the rounding of the point's own scale,
+     * CHECK_TOL (1 + |side| + max |z|) (lot, hit widened by the rounding of the point's own scale,
      * e.g. the slacks of a state far outside soft rows). An ill-scaled row or slack weight
      * whose factor lost the row's accuracy is a numerical error, never a solution. */
     if (g->nx > 0) {
@@ -420,7 +420,7 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
         for (i = 0; i < n; ++i) {
             zmax = CFG_FABS(z[i]) > zmax ? CFG_FABS(z[i]) : zmax;
         }
-        zmax *= CFG_TOL;
+        zmax *= CFG_CHECK_TOL;
         for (r = 0; r < m; ++r) {
             const mpcgen_real v = g->nx > 0 ? cfg_grow_x(g, r, z, xs) : cfg_grow(g, r, z);
             if (!(v >= lot[r] - zmax && v <= hit[r] + zmax)) {

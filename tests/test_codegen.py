@@ -68,6 +68,7 @@ def test_no_allocation_io_or_forbidden_calls(shipped_cfg, tmp_path):
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 @pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.slow
 def test_strict_warning_free_compile(shipped_cfg, tmp_path, compiler, precision):
     if shutil.which(compiler) is None:
         pytest.skip(f"{compiler} is not installed (make test installs it with apt-get)")
@@ -85,6 +86,7 @@ def test_strict_warning_free_compile(shipped_cfg, tmp_path, compiler, precision)
         assert r.returncode == 0 and r.stderr == "", r.stderr
 
 
+@pytest.mark.slow
 def test_objects_need_only_libm_and_export_only_prefixed_symbols(shipped_cfg, tmp_path):
     files = generate(shipped_cfg, tmp_path)
     objs = []
@@ -168,6 +170,7 @@ int main(void) {
 """
 
 
+@pytest.mark.slow
 def test_controllers_of_two_configs_link_into_one_binary(shipped_cfg, tmp_path):
     generate(shipped_cfg, tmp_path)
     other = tmp_path / "other.toml"
@@ -226,3 +229,21 @@ def test_iteration_cap_gives_status_2_and_a_feasible_output(shipped_module, ship
     assert st == 2
     assert np.all(np.isfinite(u)) and np.all(u >= s.u_min) and np.all(u <= s.u_max)
     assert np.all(ctl.plan >= s.u_min) and np.all(ctl.plan <= s.u_max)
+
+
+@pytest.mark.slow
+def test_float_sources_go_beside_the_double_ones(root, tmp_path):
+    # Given no --out, when a float and then a double build run in one directory, then the
+    # float sources are in generated/<name>/float/ and the double ones in generated/<name>/
+    import json
+    import sys
+
+    for prec in ("float", "double"):
+        r = subprocess.run([sys.executable, "-m", "mpcgen", "build", str(root / "config.toml"), "--no-compile",
+                            "--precision", prec], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+    base = tmp_path / "generated" / "qdrone2"
+    assert json.loads((base / "manifest.json").read_text())["precision"] == "double"
+    assert json.loads((base / "float" / "manifest.json").read_text())["precision"] == "float"
+    assert "typedef float mpcgen_real;" in (base / "float" / "qdrone2_solver.h").read_text()
+    assert "typedef double mpcgen_real;" in (base / "qdrone2_solver.h").read_text()

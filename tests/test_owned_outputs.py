@@ -98,6 +98,7 @@ def _solve(so: Path) -> int:
 
 
 @pytest.mark.parametrize("damage", ["empty", "truncated", "no stamp"])
+@pytest.mark.slow
 def test_a_damaged_cached_object_is_rebuilt(small_src, tmp_path, damage):
     build = tmp_path / "build"
     so = build_extension(small_src, build)
@@ -114,6 +115,7 @@ def test_a_damaged_cached_object_is_rebuilt(small_src, tmp_path, damage):
     assert _solve(again) in (0, 1)
 
 
+@pytest.mark.slow
 def test_a_complete_cached_object_is_reused(small_src, tmp_path):
     build = tmp_path / "build"
     so = build_extension(small_src, build)
@@ -127,6 +129,7 @@ _CHILD = ("import sys; from mpcgen.build import build_extension; "
           "print(build_extension(sys.argv[1], sys.argv[2]))")
 
 
+@pytest.mark.slow
 def test_builds_into_one_directory_wait_for_each_other(small_src, tmp_path):
     """A build holding the module's lock makes a second build of it wait, then reuse it."""
     build = tmp_path / "build"
@@ -165,6 +168,7 @@ def _modname(src: Path) -> str:
     return f"_mpcgen_{manifest['config']}_{h.hexdigest()[:12]}"
 
 
+@pytest.mark.slow
 def test_load_of_the_built_object(small_src, tmp_path):
     mod = load_extension(build_extension(small_src, tmp_path / "b"))
     assert mod.lib.C_NZ == 3
@@ -191,6 +195,7 @@ def test_build_out_never_writes_through_a_symlink(tmp_path, capsys):
     assert precious.read_text() == "my work\n"
 
 
+@pytest.mark.slow
 def test_build_out_refuses_files_it_did_not_write(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
@@ -205,6 +210,7 @@ def test_build_out_refuses_files_it_did_not_write(tmp_path, capsys):
     assert "not a manifest mpcgen wrote" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_build_out_overwrites_its_own_files(tmp_path):
     out = tmp_path / "out"
     assert _build(out) == 0

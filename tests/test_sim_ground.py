@@ -79,6 +79,7 @@ def test_drop_from_hover_is_a_crash_at_the_right_time():
     assert s["crashed"] is True and s["crash_t"] == log.crashed_t
 
 
+@pytest.mark.slow
 def test_paper_piv_crashes_on_the_helix_within_the_actuator_limits():
     # The paper's PIV as printed is unstable on x (test_sim_flight); with real actuator limits
     # its oscillation ends on the ground within a few seconds instead of flying off to -150 m
@@ -92,6 +93,7 @@ def test_paper_piv_crashes_on_the_helix_within_the_actuator_limits():
     assert np.all(pwm[C["t"] > log.crashed_t + 0.005] == 0.0)
 
 
+@pytest.mark.slow
 def test_mpc_and_stock_piv_do_not_crash_on_the_helix_start():
     cfg = load(CONFIG)
     for ctl in ("mpc", "piv_stock"):
@@ -99,6 +101,7 @@ def test_mpc_and_stock_piv_do_not_crash_on_the_helix_start():
         assert not log.crashed and summarize(log)["crashed"] is False, ctl
 
 
+@pytest.mark.slow
 def test_shipped_config_with_held_attitude_references_flies_within_pwm_limits():
     import dataclasses
     cfg = load(CONFIG)

@@ -66,6 +66,7 @@ def own_loop(cfg, sc, stack):
     return np.array(X), np.array(U + [U[-1]])
 
 
+@pytest.mark.slow
 def test_a_loop_of_its_own_flies_the_harness_flight():
     # Given the cascade (Python reference laws, observers on) on 2 s of the helix
     cfg = _cfg()
@@ -86,6 +87,7 @@ def test_a_loop_of_its_own_flies_the_harness_flight():
     assert np.abs(X[-1, 0:3] - sc.position(sc.duration)).max() < 0.1
 
 
+@pytest.mark.slow
 def test_the_documented_example_runs_and_tracks(tmp_path, monkeypatch, capsys):
     # Given the example of docs/stepping.md, run as shown (the compiled C laws) next to a copy
     # of the shipped config

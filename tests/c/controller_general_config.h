@@ -15,6 +15,7 @@
 #define CTL_NY 1
 #define CTL_N 2
 #define CTL_NZ 2
+#define CTL_NM 2 /* free moves (no blocking) */
 #define CTL_NV 2
 #define CTL_NC 6
 #define CTL_MAX_ITER 10
@@ -37,6 +38,7 @@ typedef struct {
     int iterations;
     int max_iter;
     int warm_start;
+    int plan_steps;
     signed char internal_c[CTL_NC];
     int internal_i[CTL_NV];
     mpcgen_real internal_r[4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2 + 3];
@@ -54,6 +56,9 @@ typedef struct {
 #define CTL_ROW_DU 2
 #define CTL_ROW_Y 4
 #define CTL_K0(i) CTL_ZERO
+#define CTL_NB 2 /* free moves per input: N */
+#define CTL_MOVE_OF(i) (i)
+#define CTL_SLACK_UNC(i) CTL_ZERO /* no slacks */
 #define CTL_TRACK 0
 #define CTL_NT 1
 #define CTL_XS_REALS 3 /* (N + 1) NX: the rows' values from the predicted states */

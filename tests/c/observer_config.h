@@ -36,6 +36,7 @@ typedef struct {
     mpcgen_real ystd[CTL_OBS_NY];
     int gated;
     int steady;
+    int lost;
     mpcgen_real internal_xd[CTL_OBS_NS];
     mpcgen_real internal_P[CTL_OBS_NS * CTL_OBS_NS];
     mpcgen_real internal_T[CTL_OBS_NS * CTL_OBS_NS];
@@ -52,6 +53,8 @@ typedef struct {
 #define CTL_OBS_ONE 1.0
 #define CTL_OBS_HALF 0.5
 #define CTL_OBS_GUARD 1000000.0
+#define CTL_OBS_HUGE 1e300
+#define CTL_OBS_PD_TOL 1e-12
 #define CTL_OBS_GATE 5.0
 #define CTL_OBS_MAX_STD 1e30
 #define CTL_OBS_STEADY_TOL 1e-6
@@ -68,6 +71,7 @@ static const mpcgen_real ctl_obs_W[4] = {1e-4, 0.0, 0.0, 1e-6};
 static const mpcgen_real ctl_obs_V[1] = {1e-2};
 static const mpcgen_real ctl_obs_P0[4] = {1e-3, 1e-5, 1e-5, 1e-4};
 static const mpcgen_real ctl_obs_Pp[4] = {1.1e-3, 1e-5, 1e-5, 1.1e-4};
+static const mpcgen_real ctl_obs_Pr[4] = {1e-2, 0.0, 0.0, 1e-2};
 static const mpcgen_real ctl_obs_L[2] = {0.1, 0.01};
 static const mpcgen_real ctl_obs_Sss[1] = {1.1e-2};
 static const mpcgen_real ctl_obs_T[1] = {-1.0};
