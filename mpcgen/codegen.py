@@ -28,7 +28,7 @@ from . import __version__
 from .c_text import PRECISION, PRECISIONS, TEMPLATES, Precision, banner
 from .codegen_box import render_source
 from .codegen_constraints import render_general_header, render_general_source
-from .codegen_flight import render_flight
+from .codegen_flight import flight_or_reason, has_flight, render_flight
 from .codegen_header import render_header
 from .codegen_solver import render_solver
 from .codegen_step import render_steps
@@ -153,7 +153,8 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         "numpy": np.__version__,
         "precision": precision,
         "controllers": sizes,
-        **({"flight": _flight_manifest(cfg)} if flight else {}),
+        **({"flight": _flight_manifest(cfg)} if flight else
+           {"flight_skipped": flight_or_reason(cfg)[1]} if has_flight(cfg) else {}),
         "files": {f: hashlib.sha256(t.encode()).hexdigest() for f, t in sorted(files.items())},
     }
     files["manifest.json"] = json.dumps(manifest, indent=2, sort_keys=True) + "\n"

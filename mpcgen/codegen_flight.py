@@ -18,7 +18,7 @@ import numpy as np
 
 from .c_names import define_block, macros_defined, template_names
 from .c_text import TEMPLATES, Precision, banner, vector
-from .config import Config
+from .config import Config, ConfigError
 from .flight_design import LATENCY, POLICIES, FlightDesign, flight_design
 
 ROLE_PREFIX = (("alt", "alt"), ("pos", "xy"), ("att", "att"))  # template prefix, design field
@@ -108,7 +108,9 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
         f"#define FC_V_NOM {_d(veh.pwm_map_voltage)} /* vehicle.pwm_map_voltage, V */",
         f"#define FC_BATTERY_EXPONENT {_d(sim.battery_thrust_exponent)}",
         f"#define FC_THRUST_PER_PWM {_d(1.0 / (4.0 * T_m[0, 0]))} /* N per unit of duty cycle */",
-        f"#define fc_into {d.xy.name}_into_{d.att.name}",
+        f"/* input j of {d.xy.name} is the reference of output fc_into[j] of {d.att.name} "
+        "([[cascade]], default [1, 0]) */",
+        f"static const int fc_into[{len(d.into)}] = {{{', '.join(map(str, d.into))}}};",
         "",
         f"/* vehicle.pwm_map T_m (4 x 4), row-major: PWM = T_m U */\n"
         f"const {real} {cfg.name}_flight_pwm_map[16] = {vector(prec, T_m)};",
@@ -207,10 +209,22 @@ def render_flight_source(cfg: Config, d: FlightDesign, prec: Precision) -> str:
     ])
 
 
-def render_flight(cfg: Config, prec: Precision) -> dict[str, str]:
-    """The flight files of ``cfg`` (none for a config that is not the quadrotor cascade)."""
+def flight_or_reason(cfg: Config) -> tuple[FlightDesign | None, str | None]:
+    """The flight design of ``cfg``, or None and why not: not the quadrotor cascade, or rates
+    that are not whole numbers of ``sim.physics_dt`` (the flight C's base tick)."""
     if not has_flight(cfg):
+        return None, "not the quadrotor cascade"
+    try:
+        return flight_design(cfg), None
+    except ConfigError as e:
+        return None, str(e)
+
+
+def render_flight(cfg: Config, prec: Precision) -> dict[str, str]:
+    """The flight files of ``cfg`` (none for a config that is not the quadrotor cascade, or
+    whose rates do not fit the base tick: :func:`flight_or_reason`)."""
+    d, _ = flight_or_reason(cfg)
+    if d is None:
         return {}
-    d = flight_design(cfg)
     return {f"{cfg.name}_flight.h": render_flight_header(cfg, d),
             f"{cfg.name}_flight.c": render_flight_source(cfg, d, prec)}

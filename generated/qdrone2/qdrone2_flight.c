@@ -65,7 +65,8 @@
 #define FC_V_NOM 12.9 /* vehicle.pwm_map_voltage, V */
 #define FC_BATTERY_EXPONENT 2
 #define FC_THRUST_PER_PWM 5.112474437627812 /* N per unit of duty cycle */
-#define fc_into xy_into_attitude
+/* input j of xy is the reference of output fc_into[j] of attitude ([[cascade]], default [1, 0]) */
+static const int fc_into[2] = {1, 0};
 
 /* vehicle.pwm_map T_m (4 x 4), row-major: PWM = T_m U */
 const mpcgen_real qdrone2_flight_pwm_map[16] = {
