@@ -74,7 +74,7 @@ def test_sim_says_what_it_wrote(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(simrun, "make_scenario", lambda n, s, d=None: scenario(n, s, 1.0))
     assert simrun.main(args) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
-    assert last == (f"wrote 1 CSV (wind_piv_stock.csv), 2 JSON (summary.json, sim_settings.json), "
+    assert last == (f"wrote 1 CSV (wind_piv_stock.csv), 3 JSON (summary.json, sim_settings.json, timing.json), "
                     f"4 PNG to {tmp_path}/")  # no solve-time figure without an MPC
     assert sorted(f.name for f in tmp_path.iterdir() if f.suffix == ".png") == [
         "rmse.png", "wind.png", "wind_inputs.png", "wind_pwm.png"]
