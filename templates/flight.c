@@ -99,10 +99,11 @@ static void fl_follow_latency(fl_workspace *ws, int j, const fl_measurements *m,
 static int fl_observe_alt(fl_workspace *ws, const fl_measurements *m)
 {
     mpcgen_real acc_now[3], y[ALT_OBS_NM], u[1];
-    int i, fresh, status, set_ok = 1;
+    int i, fresh, status;
     const mpcgen_real *acc;
     fl_world_accel(m, fl_yaw(ws), acc_now);
     if (ws->lat_on) {
+        int set_ok = 1;
         if (ws->delay_due[FL_OBS_ALT] >= 0) {
             set_ok = alt_observer_set_delay(&ws->obs_alt, ws->delay_due[FL_OBS_ALT]) >= 0;
         }
@@ -129,10 +130,11 @@ static int fl_observe_alt(fl_workspace *ws, const fl_measurements *m)
 static int fl_observe_pos(fl_workspace *ws, const fl_measurements *m)
 {
     mpcgen_real acc_now[3], y[POS_OBS_NM], u[POS_NU], yaw, c, s;
-    int i, fresh, status, set_ok = 1;
+    int i, fresh, status;
     const mpcgen_real *acc;
     fl_world_accel(m, fl_yaw(ws), acc_now);
     if (ws->lat_on) {
+        int set_ok = 1;
         if (ws->delay_due[FL_OBS_POS] >= 0) {
             set_ok = pos_observer_set_delay(&ws->obs_pos, ws->delay_due[FL_OBS_POS]) >= 0;
         }
@@ -706,7 +708,7 @@ int fl_step(fl_workspace *ws, long tick, const fl_measurements *m, const fl_refe
     if (running) {
         ws->tilt[0] = m->attitude[0];
         ws->tilt[1] = m->attitude[1];
-        if (m->yaw == m->yaw && m->yaw - m->yaw == 0) { /* the latest finite mocap yaw */
+        if (fl_finite(m->yaw)) { /* the latest finite mocap yaw */
             ws->last_yaw = m->yaw;
         }
     }

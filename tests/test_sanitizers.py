@@ -283,7 +283,8 @@ CPPCHECK = ["cppcheck", "-q", "--error-exitcode=1", "--enable=warning,style,perf
 
 
 def false_positive_suppressions(src_dir: Path) -> list[str]:
-    """Line-exact suppressions of two false positives of cppcheck 2.x on the generated C:
+    """Suppressions of three false positives of cppcheck 2.x on the generated C (the last two
+    line-exact):
 
     - duplicateExpression on ``v - v == 0``: the template's branch-free finiteness test
       (false exactly for NaN and ±Inf under IEEE 754); cppcheck flags it for float, where it
@@ -294,6 +295,11 @@ def false_positive_suppressions(src_dir: Path) -> list[str]:
     Each is matched by its source pattern and suppressed at that file and line only, so a
     new instance elsewhere is still reported."""
     out = []
+    # - ctuArrayIndex in the flight software's float build: cppcheck 2.10's whole-program pass
+    #   sizes its callers' fixed arrays (acc_now[3], m_now[2]) at 0 there, not in double; the
+    #   flight C runs clean under ASan and UBSan in float (test_flight_c_under_sanitizers)
+    for f in sorted(src_dir.glob("*_flight.c")):
+        out.append(f"--suppress=ctuArrayIndex:{f}")
     finite = re.compile(r"\(\s*([A-Za-z_][\w\[\]\->.]*)\s*-\s*\1\s*==\s*\w+_ZERO\s*\)")
     modulo = re.compile(r"%\s*[A-Z][A-Z0-9_]*_NU\b")
     for f in sorted(src_dir.glob("*.c")):
@@ -366,3 +372,24 @@ def test_cppcheck_style_variable_scope(cppcheck_findings):
              for d, lines in cppcheck_findings.items()}
     found = {d: v for d, v in found.items() if v}
     assert not found, found
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_flight_c_under_sanitizers(tmp_path, precision):
+    """The generated flight software, driven by templates/firmware_main.c over 20 s of helix,
+    under ASan and UBSan (every finding fatal): no report, and it still tracks."""
+    need("gcc")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        generate(load(ROOT / "config.toml"), tmp_path / "g", precision=precision)
+    exe = tmp_path / "fw"
+    r = subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-fsanitize=address,undefined",
+                        "-fno-sanitize-recover=all", "-I", str(tmp_path / "g"),
+                        str(ROOT / "templates/firmware_main.c"),
+                        *map(str, sorted((tmp_path / "g").glob("*.c"))), "-lm", "-o", str(exe)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and "runtime error" not in run.stderr, run.stderr[-2000:]
+    rmse = float(re.search(r"rmse (\S+)", run.stdout).group(1))
+    assert rmse < 0.02, run.stdout
