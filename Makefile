@@ -59,7 +59,7 @@ run: $(STAMP)
 	$(BIN)/mpcgen sim $(CONFIG) --scenario all --controller all --out $(OUT)/sim
 
 test: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q tests --ignore=tests/bench
+	$(BIN)/python -m pytest -q -n auto --dist worksteal tests --ignore=tests/bench
 
 $(PEERS_STAMP):
 	@echo "setting up $(PEERS_VENV): the acados peers ($(PEERS_PACKAGES))"
@@ -69,12 +69,12 @@ $(PEERS_STAMP):
 
 bench: $(STAMP) system-deps $(PEERS_STAMP)
 	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench $(CONFIG) --out $(OUT)/bench
-
-test-fast: $(STAMP) system-deps
-	$(BIN)/python -m pytest -q tests --ignore=tests/bench -m "not slow"
 	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
 	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
 	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench
+
+test-fast: $(STAMP) system-deps
+	$(BIN)/python -m pytest -q -n auto --dist worksteal tests --ignore=tests/bench -m "not slow"
 
 clean:
 	rm -rf build $(OUT) .pytest_cache
