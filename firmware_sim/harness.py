@@ -7,7 +7,8 @@ own loops and deadline policy (:mod:`firmware_sim.flight.stepping`); the harness
 
 Time base: one tick = ``sim.physics_dt`` (1/600 s). Everything happens on ticks:
 
-- the plant is integrated from event tick to event tick with one CasADi ``mapaccum`` call;
+- the plant is integrated from event tick to event tick with one call (:meth:`~firmware_sim.plant.Plant.run`:
+  the compiled RK4, or CasADi's ``mapaccum``);
 - motion capture every ``600/120 = 5`` ticks (sample of the state ``latency`` ticks earlier);
 - each control loop every ``Ts/dt`` ticks (MPC: attitude 15, x-y 30, altitude 150; the PIV
   baselines run commander and stabilizer together every ``1/(sim.piv_rate dt)`` = 3 ticks,
@@ -191,8 +192,9 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
         # the battery voltage are sampled for the loops that run)
         t = tick * dt
         if controller.due(t):
-            sensors.imu(X[tick], plant.specific_force(X[tick], fext_all[min(tick, n_ticks - 1)]))
-            sensors.battery(plant.battery(X[tick])[1], tick)
+            force, volt = plant.sense(X[tick], fext_all[min(tick, n_ticks - 1)])
+            sensors.imu(X[tick], force)
+            sensors.battery(volt, tick)
         U = controller.step(t, sensors.measurements())
         own = getattr(controller, "pwm_out", None)  # the flight C's own PWM chain
         if own is not None and world.pwm_max == PWM_MAX:

@@ -30,8 +30,12 @@ the ground and the harness treats it as a crash and stops the flight there
 (:mod:`firmware_sim.harness`), the wreck resting at :meth:`Plant.at_rest_on_ground`.
 
 The plant uses ``vehicle.inertia`` (physically consistent), not ``model_inertia``.
-Integration: a CasADi-built fixed-step RK4 ``Function`` with step ``sim.physics_dt``; ``Plant.run``
-integrates many steps with one call of a cached ``mapaccum``.
+Integration: a CasADi-built fixed-step RK4 ``Function`` with step ``sim.physics_dt``. ``Plant.run``
+integrates many steps with one call: by default of CasADi's C of that function, compiled
+(:mod:`firmware_sim.plant_c`: same instruction sequence, states equal to rounding), else (no C
+compiler, or ``backend="casadi"``) of a cached ``mapaccum`` of the CasADi function itself, the
+reference the compiled plant is tested against. :meth:`Plant.sense` gives the accelerometer's
+specific force and the battery voltage the same way (``quad_sense``).
 """
 
 from __future__ import annotations
@@ -187,19 +191,42 @@ def rk4_step(P: PlantParams, dt: float) -> ca.Function:
     return ca.Function("quad_rk4", [x, u], [xn], ["x", "u"], ["x_next"])
 
 
+def sense_fn(P: PlantParams) -> ca.Function:
+    """What the sensors read of a state: ``[specific force (3, body frame); battery current;
+    terminal voltage] = S(x, fext)`` (:meth:`Plant.specific_force`, :func:`battery_expr`)."""
+    x = ca.SX.sym("x", NX)
+    fext = ca.SX.sym("fext", 3)
+    Rl = _rotation(x[6], x[7], x[8])
+    f_world = Rl[:, 2] * ca.sum1(x[12:16]) - ca.DM(P.drag_linear) * x[3:6] + fext
+    current, volt = battery_expr(P, x[12:16], x[16])
+    out = ca.vertcat(ca.mtimes(Rl.T, f_world) / P.mass, current, volt)
+    return ca.Function("quad_sense", [x, fext], [out], ["x", "fext"], ["sensed"])
+
+
+BACKENDS = ("auto", "c", "casadi")
+
+
 class Plant:
     """The simulated quadrotor: holds the state and integrates it.
 
     Parameters
     ----------
     vehicle, sim : the config's tables.
+    backend : ``"auto"`` (the compiled plant if a C compiler works, else CasADi), ``"c"``
+        (the compiled plant, :mod:`firmware_sim.plant_c`; no compiler is a ToolchainError) or
+        ``"casadi"`` (CasADi's own evaluation of the same functions).
     """
 
-    def __init__(self, vehicle: Vehicle, sim: SimSettings):
+    def __init__(self, vehicle: Vehicle, sim: SimSettings, backend: str = "auto"):
+        if backend not in BACKENDS:
+            raise ValueError(f"plant backend: got {backend!r}, expected one of {BACKENDS}")
         self.params = PlantParams.from_config(vehicle, sim)
         self.dt = sim.physics_dt
         self.step_fn = rk4_step(self.params, self.dt)
+        self.sense_fn = sense_fn(self.params)
+        self.backend = backend
         self._accum: dict[int, ca.Function] = {}
+        self._c = None  # the compiled plant, built at first use (backend "auto" or "c")
         self.x = np.zeros(NX)
 
     @classmethod
@@ -228,7 +255,10 @@ class Plant:
     def ground_contact(X: np.ndarray) -> Contact | None:
         """The first ground contact in the states ``X`` (n, NX) of consecutive steps, ``X[0]``
         being the state the run started from: the first ``X[k]``, k >= 1, with z < 0, or None."""
-        below = np.flatnonzero(X[1:, 2] < 0.0)
+        z = X[1:, 2]
+        if z.size == 0 or z.min() >= 0.0:  # the common case, fast (NaN falls through)
+            return None
+        below = np.flatnonzero(z < 0.0)
         if below.size == 0:
             return None
         k = int(below[0]) + 1
@@ -264,6 +294,32 @@ class Plant:
         f = P.F1 * np.asarray(pwm, float) * (voltage / P.v_nom) ** P.thrust_exponent
         return np.clip(f, 0.0, P.thrust_max)
 
+    def compiled(self):
+        """The compiled plant (:class:`~firmware_sim.plant_c.CompiledPlant`), or None when
+        this plant evaluates with CasADi (backend ``"casadi"``, or ``"auto"`` without a
+        working C compiler)."""
+        if self._c is None and self.backend != "casadi":
+            from mpcgen.build import ToolchainError
+
+            from .plant_c import compiled_plant
+            try:
+                self._c = compiled_plant(self.params, self.dt, self.step_fn, self.sense_fn)
+            except ToolchainError:
+                if self.backend == "c":
+                    raise
+                self.backend = "casadi"
+        return self._c
+
+    def sense(self, x, fext) -> tuple[np.ndarray, float]:
+        """(specific force (3,), battery voltage) at state ``x`` under the external force
+        ``fext``: :meth:`specific_force` and :meth:`battery`'s voltage, in one call of
+        ``quad_sense`` (compiled, or CasADi's)."""
+        c = self.compiled()
+        x = np.ascontiguousarray(x, dtype=float)
+        fext = np.ascontiguousarray(fext, dtype=float)
+        out = c.sense(x, fext) if c is not None else np.asarray(self.sense_fn(x, fext)).ravel()
+        return out[0:3].copy(), float(out[4])
+
     def _mapaccum(self, n: int) -> ca.Function:
         F = self._accum.get(n)
         if F is None:
@@ -274,8 +330,15 @@ class Plant:
     def run(self, pwm, fext: np.ndarray) -> np.ndarray:
         """Integrate ``len(fext)`` steps with constant ``pwm`` and a per-step external force
         ``fext`` (n, 3). Returns the states after each step, shape (n, NX)."""
-        fext = np.asarray(fext, float).reshape(-1, 3)
+        fext = np.ascontiguousarray(fext, dtype=float).reshape(-1, 3)
         n = fext.shape[0]
+        c = self.compiled()
+        if c is not None:
+            X = c.run(np.ascontiguousarray(self.x, dtype=float),
+                      np.ascontiguousarray(pwm, dtype=float), fext)
+            if n:
+                self.x = X[-1].copy()
+            return X
         U = np.empty((NU, n))
         U[0:4, :] = np.asarray(pwm, float)[:, None]
         U[4:7, :] = fext.T

@@ -93,12 +93,11 @@ class CFlightStack:
 
     def _measure(self, meas: Measurements) -> None:
         m = self.m
-        for k in range(3):
-            m.position[k] = meas.position[k]
-            m.velocity[k] = meas.velocity[k]
-            m.rates[k] = meas.rates[k]
-            m.specific_force[k] = meas.specific_force[k]
-        m.attitude[0], m.attitude[1] = meas.attitude[0], meas.attitude[1]
+        m.position[0:3] = meas.position.tolist()
+        m.velocity[0:3] = meas.velocity.tolist()
+        m.rates[0:3] = meas.rates.tolist()
+        m.specific_force[0:3] = meas.specific_force.tolist()
+        m.attitude[0:2] = meas.attitude.tolist()
         m.yaw, m.frame, m.voltage = meas.yaw, meas.frame, meas.voltage
 
     def _horizon(self, t: float, spec) -> np.ndarray:
@@ -107,24 +106,34 @@ class CFlightStack:
         return np.full(spec.N, t)
 
     def _sample(self, t: float, due: int) -> None:
-        """The trajectory where the MPC loops due at ``t`` read it."""
+        """The trajectory where the MPC loops due at ``t`` read it, from one call of the
+        scenario: the position now, each due loop's horizon and (with derivatives) the
+        position, velocity and acceleration one period ahead."""
         d, ref, sc = self.design, self.ref, self.scenario
         if not due & (0b11 << 3):
             return
-        ref.position_now[0:3] = [float(v) for v in sc.position(np.array([t]))[0]]
+        loops = [(bit, spec) for bit, spec in ((3, d.alt), (4, d.xy)) if due & (1 << bit)]
+        times = [np.array([t])]
+        times += [self._horizon(t, spec) for _, spec in loops]
+        if self.has_reference:
+            times += [np.array([t + spec.Ts]) for _, spec in loops]
+            p, v, a = sc.reference(np.concatenate(times))
+        else:
+            p = sc.position(np.concatenate(times))
+        ref.position_now[0:3] = p[0].tolist()
         ref.derivatives = int(self.has_reference)
-        for bit, spec, axes in ((3, d.alt, (2,)), (4, d.xy, (0, 1))):
-            if not due & (1 << bit):
-                continue
-            P = sc.position(self._horizon(t, spec))[:, axes].ravel()
+        k = 1
+        for bit, spec in loops:
             if bit == 3:
-                ref.altitude_z[0:P.size] = [float(v) for v in P]
+                ref.altitude_z[0:spec.N] = p[k:k + spec.N, 2].tolist()
             else:
-                ref.xy_position[0:P.size] = [float(v) for v in P]
-            if self.has_reference:
-                pva = np.concatenate([q[0] for q in sc.reference(np.array([t + spec.Ts]))])
+                ref.xy_position[0:2 * spec.N] = p[k:k + spec.N, 0:2].ravel().tolist()
+            k += spec.N
+        if self.has_reference:
+            for bit, _ in loops:
                 target = ref.altitude_ahead if bit == 3 else ref.xy_ahead
-                target[0:9] = [float(v) for v in pva]
+                target[0:9] = p[k].tolist() + v[k].tolist() + a[k].tolist()
+                k += 1
 
     def reset(self, meas: Measurements) -> None:
         """Start a flight from the measurements ``meas``."""
@@ -161,13 +170,18 @@ class CFlightStack:
         if result < 0:
             raise ValueError(f"the flight C refused tick {k} (t = {t!r} s): before the last step's")
         out, ws = self.out, self.ws
-        iters = (ws.alt.iterations, ws.pos.iterations, ws.att.iterations)
-        base, per_iteration = self.cfg.target.solve_base_us, self.cfg.target.iteration_us
+        misses, dropped, ran = list(ws.misses), list(ws.dropped), out.ran
+        if ran:
+            status = list(out.status)
+            if ran & 0b111000:
+                per_iteration = self.cfg.target.iteration_us
+                base = self.cfg.target.solve_base_us
+                iters = (ws.alt.iterations, ws.pos.iterations, ws.att.iterations)
         for lp, i in zip(self.loops, self._index):
-            lp.misses, lp.dropped = ws.misses[i], ws.dropped[i]
-            if not out.ran & (1 << i):
+            lp.misses, lp.dropped = misses[i], dropped[i]
+            if not ran & (1 << i):
                 continue
-            st = int(out.status[i])
+            st = int(status[i])
             lp.last_status = st
             lp.statuses[st] = lp.statuses.get(st, 0) + 1
             if i >= 3:
