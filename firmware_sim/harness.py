@@ -219,7 +219,7 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
             U, pwm = np.zeros(4), np.zeros(4)
             tick = k
             break
-        if not np.all(np.isfinite(plant.x)):
+        if not np.isfinite(plant.x).all():
             X[nxt + 1:] = np.nan
             U_hist[nxt:] = np.nan
             PWM_hist[nxt:] = np.nan

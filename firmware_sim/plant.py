@@ -230,10 +230,10 @@ class Plant:
         self.x = np.zeros(NX)
 
     @classmethod
-    def from_config(cls, cfg: Config) -> "Plant":
+    def from_config(cls, cfg: Config, backend: str = "auto") -> "Plant":
         if cfg.vehicle is None:
             raise ValueError("the SIL plant needs a [vehicle] table")
-        return cls(cfg.vehicle, cfg.sim)
+        return cls(cfg.vehicle, cfg.sim, backend)
 
     # -- equilibrium and helpers ---------------------------------------------------------
     def hover_state(self, pos, soc: float = 1.0, yaw: float = 0.0) -> np.ndarray:

@@ -138,7 +138,12 @@ class CompiledPlant:
         return self._sense_out
 
 
-def _build(source: str, build_dir: Path) -> Path:
+def module_name(source: str) -> str:
+    """The module's name: a hash of its C source and the compiler flags."""
+    return f"_sil_plant_{hashlib.sha256((source + ' '.join(CFLAGS)).encode()).hexdigest()[:16]}"
+
+
+def build(source: str, build_dir: Path) -> Path:
     """Compile ``source`` into a cffi module in ``build_dir`` (cached by its hash)."""
     import cffi
     from cffi import VerificationError
@@ -146,8 +151,7 @@ def _build(source: str, build_dir: Path) -> Path:
     from mpcgen.build import (_cached, _compile_failure, _compiler_output, _locked, _sha256,
                               _write_atomic, require_compiler)
 
-    h = hashlib.sha256((source + " ".join(CFLAGS)).encode()).hexdigest()[:16]
-    modname = f"_sil_plant_{h}"
+    modname = module_name(source)
     build_dir = Path(build_dir).resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
     with _locked(build_dir / f"{modname}.lock"):
@@ -196,6 +200,6 @@ def compiled_plant(params, dt: float, step: ca.Function, sense: ca.Function,
     with _LOCK:
         mod = _LOADED.get(key)
         if mod is None:
-            so = _build(c_source(step, sense), build_dir or default_build_dir())
+            so = build(c_source(step, sense), build_dir or default_build_dir())
             mod = _LOADED[key] = load_extension(so)
     return CompiledPlant(mod, step.size1_in(0))
