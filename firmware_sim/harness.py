@@ -124,6 +124,7 @@ class FlightLog:
     crashed_t: float | None = None  # time of ground contact (a crash: see the module doc)
     impact_speed: float | None = None  # m/s, speed at the ground contact
     pwm_max: float = PWM_MAX  # the PWM clip the flight flew with (World.pwm_max)
+    cpu_s: float | None = None  # CPU time of the flight loop (this thread's), beside wall_s
 
     @property
     def crashed(self) -> bool:
@@ -185,7 +186,7 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
 
     crashed_t: float | None = None
     impact_speed: float | None = None
-    t_wall = time.perf_counter()
+    t_wall, t_cpu = time.perf_counter(), time.thread_time()
     tick = 0
     while tick < n_ticks:
         # 1. the flight software's step: late commands due, then the loops due (the IMU and
@@ -232,7 +233,7 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
         if progress is not None and tick >= next_report:
             progress(tick / n_ticks)
             next_report = tick + report_every
-    wall = time.perf_counter() - t_wall
+    wall, cpu = time.perf_counter() - t_wall, time.thread_time() - t_cpu
     if crashed_t is None and tick >= n_ticks:
         U_hist[n_ticks] = U
         PWM_hist[n_ticks] = pwm
@@ -279,4 +280,4 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
     # sim_s: the simulated time actually integrated (up to a crash or a non-finite state)
     return FlightLog(scenario.name, controller.name, cols, stats, wall, tick * dt,
                      instances=controller.instances, crashed_t=crashed_t,
-                     impact_speed=impact_speed, pwm_max=float(world.pwm_max))
+                     impact_speed=impact_speed, pwm_max=float(world.pwm_max), cpu_s=cpu)

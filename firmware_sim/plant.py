@@ -304,7 +304,7 @@ class Plant:
             from .plant_c import compiled_plant
             try:
                 self._c = compiled_plant(self.params, self.dt, self.step_fn, self.sense_fn)
-            except ToolchainError:
+            except (ToolchainError, OSError):  # no compiler, or no place to build
                 if self.backend == "c":
                     raise
                 self.backend = "casadi"

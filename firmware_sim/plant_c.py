@@ -31,7 +31,11 @@ import threading
 from pathlib import Path
 
 import casadi as ca
+import cffi
 import numpy as np
+from cffi import VerificationError
+
+from mpcgen import build as mb
 
 CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off")
 
@@ -145,26 +149,20 @@ def module_name(source: str) -> str:
 
 def build(source: str, build_dir: Path) -> Path:
     """Compile ``source`` into a cffi module in ``build_dir`` (cached by its hash)."""
-    import cffi
-    from cffi import VerificationError
-
-    from mpcgen.build import (_cached, _compile_failure, _compiler_output, _locked, _sha256,
-                              _write_atomic, require_compiler)
-
     modname = module_name(source)
     build_dir = Path(build_dir).resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
-    with _locked(build_dir / f"{modname}.lock"):
-        cached = _cached(build_dir, modname)
+    with mb._locked(build_dir / f"{modname}.lock"):
+        cached = mb._cached(build_dir, modname)
         if cached is not None:
             return cached
-        cc = require_compiler()
+        cc = mb.require_compiler()
         ffi = cffi.FFI()
         ffi.cdef(_CDEF)
         ffi.set_source(modname, source, extra_compile_args=list(CFLAGS), libraries=["m"])
         tmp = Path(tempfile.mkdtemp(prefix=f".{modname}-", dir=build_dir))
         try:
-            with _compiler_output() as output:
+            with mb._compiler_output() as output:
                 try:
                     built = Path(ffi.compile(tmpdir=str(tmp)))
                 except (VerificationError, OSError) as e:
@@ -172,10 +170,10 @@ def build(source: str, build_dir: Path) -> Path:
                 else:
                     failure = None
             if failure is not None:
-                raise _compile_failure(cc, output(), failure, "the SIL plant") from None
+                raise mb._compile_failure(cc, output(), failure, "the SIL plant") from None
             so = build_dir / built.name
             os.replace(built, so)
-            _write_atomic(build_dir / f"{modname}.stamp", _sha256(so))
+            mb._write_atomic(build_dir / f"{modname}.stamp", mb._sha256(so))
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return so
@@ -194,12 +192,10 @@ def compiled_plant(params, dt: float, step: ca.Function, sense: ca.Function,
     """The compiled plant of ``params`` and ``dt`` whose CasADi functions are ``step`` and
     ``sense`` (loaded once per process; built once per content in ``build_dir``). A missing or
     failing compiler is a :class:`mpcgen.build.ToolchainError`."""
-    from mpcgen.build import load_extension
-
     key = params_key(params, dt)
     with _LOCK:
         mod = _LOADED.get(key)
         if mod is None:
             so = build(c_source(step, sense), build_dir or default_build_dir())
-            mod = _LOADED[key] = load_extension(so)
+            mod = _LOADED[key] = mb.load_extension(so)
     return CompiledPlant(mod, step.size1_in(0))

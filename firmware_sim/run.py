@@ -211,6 +211,9 @@ def main(args: argparse.Namespace) -> int:
                 written.append(out / f"{s}_{c}.csv")
                 entry = summarize(log, cfg.target.scale)
                 timing.setdefault(s, {})[c] = host_timing(log, cfg.target.scale)
+                if log.cpu_s:  # the loop's CPU time: its speed on a busy host, where wall lies
+                    timing[s][c]["cpu_s"] = log.cpu_s
+                    timing[s][c]["realtime_factor_cpu"] = log.sim_s / log.cpu_s
                 if c == "mpc":
                     entry["stack"] = stack
                     entry["law"] = "c" if stack == "c" else law
