@@ -40,6 +40,7 @@ specific force and the battery voltage the same way (``quad_sense``).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -138,10 +139,14 @@ def battery_expr(P: PlantParams, f, soc):
     return current, v_oc - P.r_internal * current
 
 
-def dynamics(P: PlantParams) -> ca.Function:
-    """Continuous-time right-hand side ``xdot = f(x, u)`` as a CasADi SX Function."""
-    x = ca.SX.sym("x", NX)
-    u = ca.SX.sym("u", NU)
+def _const(v):
+    """A number of the plant in an expression: symbolic as it is, numeric as a DM."""
+    return v if isinstance(v, (ca.SX, ca.MX)) else ca.DM(v)
+
+
+def _ode(P: PlantParams, x, u):
+    """The right-hand side ``xdot(x, u)`` as an SX expression (``P``'s numbers numeric or
+    symbolic)."""
     vel = x[3:6]
     phi, theta, psi = x[6], x[7], x[8]
     om = x[9:12]
@@ -154,12 +159,12 @@ def dynamics(P: PlantParams) -> ca.Function:
     f_ss = ca.fmin(ca.fmax(P.F1 * pwm * (volt / P.v_nom) ** P.thrust_exponent, 0), P.thrust_max)
     fdot = (f_ss - f) / P.motor_tau
 
-    U = ca.mtimes(ca.DM(P.mixer), f)
+    U = ca.mtimes(_const(P.mixer), f)
     U1, tau = U[0], U[1:4]
 
     Rl = _rotation(phi, theta, psi)
     thrust_w = ca.mtimes(Rl, ca.vertcat(0, 0, U1))
-    acc = (thrust_w - ca.DM(P.drag_linear) * vel + fext) / P.mass - ca.vertcat(0, 0, P.g)
+    acc = (thrust_w - _const(P.drag_linear) * vel + fext) / P.mass - ca.vertcat(0, 0, P.g)
 
     # Euler-angle kinematics: eta_dot = W gamma (W = R_R^-1)
     p, q, r = om[0], om[1], om[2]
@@ -167,28 +172,45 @@ def dynamics(P: PlantParams) -> ca.Function:
     cf, sf = ca.cos(phi), ca.sin(phi)
     eta_dot = ca.vertcat(p + sf * tt * q + cf * tt * r, cf * q - sf * r, (sf * q + cf * r) / ct)
 
-    J = ca.DM(P.inertia)
+    J = _const(P.inertia)
     omega_rotor = ca.sqrt(ca.fmax(f, 0) / P.lift_constant + 1e-6)
     omega_gamma = ca.dot(ca.DM(SPIN), omega_rotor)
     mu = P.rotor_inertia * omega_gamma * ca.vertcat(q, -p, 0)  # I_R gamma x e3 omega_Gamma
-    om_dot = (tau - ca.cross(om, J * om) - mu - ca.DM(P.drag_angular) * om) / J
+    om_dot = (tau - ca.cross(om, J * om) - mu - _const(P.drag_angular) * om) / J
 
     soc_dot = -current / (3600.0 * P.capacity_ah)
-    xdot = ca.vertcat(vel, acc, eta_dot, om_dot, fdot, soc_dot)
-    return ca.Function("quad_ode", [x, u], [xdot], ["x", "u"], ["xdot"])
+    return ca.vertcat(vel, acc, eta_dot, om_dot, fdot, soc_dot)
+
+
+def dynamics(P: PlantParams) -> ca.Function:
+    """Continuous-time right-hand side ``xdot = f(x, u)`` as a CasADi SX Function."""
+    x = ca.SX.sym("x", NX)
+    u = ca.SX.sym("u", NU)
+    return ca.Function("quad_ode", [x, u], [_ode(P, x, u)], ["x", "u"], ["xdot"])
+
+
+def _rk4(P: PlantParams, dt, x, u):
+    """One RK4 step of length ``dt`` from ``x`` under ``u`` (SX)."""
+    k1 = _ode(P, x, u)
+    k2 = _ode(P, x + dt / 2 * k1, u)
+    k3 = _ode(P, x + dt / 2 * k2, u)
+    k4 = _ode(P, x + dt * k3, u)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def rk4_step(P: PlantParams, dt: float) -> ca.Function:
-    """One fixed RK4 step of length ``dt``: ``x_next = F(x, u)``."""
-    ode = dynamics(P)
+    """One fixed RK4 step of length ``dt``: ``x_next = F(x, u)``, ``P``'s numbers and ``dt``
+    folded in as constants."""
     x = ca.SX.sym("x", NX)
     u = ca.SX.sym("u", NU)
-    k1 = ode(x, u)
-    k2 = ode(x + dt / 2 * k1, u)
-    k3 = ode(x + dt / 2 * k2, u)
-    k4 = ode(x + dt * k3, u)
-    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("quad_rk4", [x, u], [xn], ["x", "u"], ["x_next"])
+    return ca.Function("quad_rk4", [x, u], [_rk4(P, dt, x, u)], ["x", "u"], ["x_next"])
+
+
+def _sensed(P: PlantParams, x, fext):
+    Rl = _rotation(x[6], x[7], x[8])
+    f_world = Rl[:, 2] * ca.sum1(x[12:16]) - _const(P.drag_linear) * x[3:6] + fext
+    current, volt = battery_expr(P, x[12:16], x[16])
+    return ca.vertcat(ca.mtimes(Rl.T, f_world) / P.mass, current, volt)
 
 
 def sense_fn(P: PlantParams) -> ca.Function:
@@ -196,11 +218,54 @@ def sense_fn(P: PlantParams) -> ca.Function:
     terminal voltage] = S(x, fext)`` (:meth:`Plant.specific_force`, :func:`battery_expr`)."""
     x = ca.SX.sym("x", NX)
     fext = ca.SX.sym("fext", 3)
-    Rl = _rotation(x[6], x[7], x[8])
-    f_world = Rl[:, 2] * ca.sum1(x[12:16]) - ca.DM(P.drag_linear) * x[3:6] + fext
-    current, volt = battery_expr(P, x[12:16], x[16])
-    out = ca.vertcat(ca.mtimes(Rl.T, f_world) / P.mass, current, volt)
-    return ca.Function("quad_sense", [x, fext], [out], ["x", "fext"], ["sensed"])
+    return ca.Function("quad_sense", [x, fext], [_sensed(P, x, fext)], ["x", "fext"], ["sensed"])
+
+
+# The plant's numbers as one parameter vector p = [dt; these fields, in this order] (the mixer
+# column by column): the input of the parametric functions, so one compiled plant serves
+# every vehicle (a campaign varies mass and inertia from flight to flight).
+PARAM_LAYOUT = (("mass", 1), ("g", 1), ("inertia", 3), ("drag_linear", 3), ("drag_angular", 3),
+                ("rotor_inertia", 1), ("lift_constant", 1), ("motor_tau", 1), ("thrust_max", 1),
+                ("F1", 1), ("mixer", 16), ("v_full", 1), ("v_cutoff", 1), ("r_internal", 1),
+                ("capacity_ah", 1), ("v_nom", 1), ("thrust_exponent", 1), ("current_coeff", 1))
+NP = 1 + sum(n for _, n in PARAM_LAYOUT)
+
+
+def param_vector(P: PlantParams, dt: float) -> np.ndarray:
+    """``p`` of the parametric functions (:data:`PARAM_LAYOUT`) for the numbers ``P``, step ``dt``."""
+    parts = [np.array([float(dt)])]
+    parts += [np.ravel(np.asarray(getattr(P, name), float), order="F") for name, _ in PARAM_LAYOUT]
+    p = np.concatenate(parts)
+    assert p.size == NP
+    return p
+
+
+def _symbolic(p: ca.SX) -> tuple[PlantParams, ca.SX]:
+    """The numbers and the step of the parameter vector ``p``, symbolic."""
+    fields, k = {}, 1
+    for name, n in PARAM_LAYOUT:
+        fields[name] = ca.reshape(p[k:k + n], 4, 4) if name == "mixer" else p[k] if n == 1 else p[k:k + n]
+        k += n
+    return PlantParams(T_m=np.zeros((4, 4)), **fields), p[0]
+
+
+@functools.lru_cache(maxsize=None)
+def parametric() -> tuple[ca.Function, ca.Function]:
+    """``quad_rk4(x, u, p)`` (one RK4 step) and ``quad_sense(x, fext, p)`` (:func:`sense_fn`)
+    with the plant's numbers and step in ``p`` (:func:`param_vector`)."""
+    x, u, fext = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("fext", 3)
+    p = ca.SX.sym("p", NP)
+    P, dt = _symbolic(p)
+    step = ca.Function("quad_rk4", [x, u, p], [_rk4(P, dt, x, u)], ["x", "u", "p"], ["x_next"])
+    sense = ca.Function("quad_sense", [x, fext, p], [_sensed(P, x, fext)], ["x", "fext", "p"],
+                        ["sensed"])
+    return step, sense
+
+
+@functools.lru_cache(maxsize=256)
+def _mapaccum(n: int) -> ca.Function:
+    """``n`` steps of the parametric RK4 in one call (CasADi's evaluation)."""
+    return parametric()[0].mapaccum("quad_rk4_acc", n)
 
 
 BACKENDS = ("auto", "c", "casadi")
@@ -222,10 +287,9 @@ class Plant:
             raise ValueError(f"plant backend: got {backend!r}, expected one of {BACKENDS}")
         self.params = PlantParams.from_config(vehicle, sim)
         self.dt = sim.physics_dt
-        self.step_fn = rk4_step(self.params, self.dt)
-        self.sense_fn = sense_fn(self.params)
+        self.p = param_vector(self.params, self.dt)
+        self.step_fn, self.sense_fn = parametric()  # (x, u, p) and (x, fext, p)
         self.backend = backend
-        self._accum: dict[int, ca.Function] = {}
         self._c = None  # the compiled plant, built at first use (backend "auto" or "c")
         self.x = np.zeros(NX)
 
@@ -303,7 +367,7 @@ class Plant:
 
             from .plant_c import compiled_plant
             try:
-                self._c = compiled_plant(self.params, self.dt, self.step_fn, self.sense_fn)
+                self._c = compiled_plant(self.step_fn, self.sense_fn)
             except (ToolchainError, OSError):  # no compiler, or no place to build
                 if self.backend == "c":
                     raise
@@ -317,14 +381,12 @@ class Plant:
         c = self.compiled()
         x = np.ascontiguousarray(x, dtype=float)
         fext = np.ascontiguousarray(fext, dtype=float)
-        out = c.sense(x, fext) if c is not None else np.asarray(self.sense_fn(x, fext)).ravel()
+        out = (c.sense(x, fext, self.p) if c is not None
+               else np.asarray(self.sense_fn(x, fext, self.p)).ravel())
         return out[0:3].copy(), float(out[4])
 
     def _mapaccum(self, n: int) -> ca.Function:
-        F = self._accum.get(n)
-        if F is None:
-            F = self._accum[n] = self.step_fn.mapaccum("quad_rk4_acc", n)
-        return F
+        return _mapaccum(n)
 
     # -- integration ---------------------------------------------------------------------
     def run(self, pwm, fext: np.ndarray) -> np.ndarray:
@@ -335,13 +397,13 @@ class Plant:
         c = self.compiled()
         if c is not None:
             X = c.run(np.ascontiguousarray(self.x, dtype=float),
-                      np.ascontiguousarray(pwm, dtype=float), fext)
+                      np.ascontiguousarray(pwm, dtype=float), fext, self.p)
             if n:
                 self.x = X[-1].copy()
             return X
         U = np.empty((NU, n))
         U[0:4, :] = np.asarray(pwm, float)[:, None]
         U[4:7, :] = fext.T
-        X = np.asarray(self._mapaccum(n)(self.x, U))  # (NX, n)
+        X = np.asarray(self._mapaccum(n)(self.x, U, np.repeat(self.p[:, None], n, 1)))  # (NX, n)
         self.x = X[:, -1].copy()
         return X.T

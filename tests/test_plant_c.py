@@ -1,5 +1,6 @@
-"""The compiled SIL plant (firmware_sim/plant_c.py) against its reference, CasADi's own
-evaluation of the same functions, and the sensed quantities against the numpy formulas."""
+"""The compiled SIL plant (firmware_sim/plant_c.py) against its references: CasADi's own
+evaluation of the same functions, the RK4 built with the plant's numbers folded in
+(``rk4_step``), and the sensed quantities' numpy formulas."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 from firmware_sim.harness import World, fly
 from firmware_sim.piv import PIV
-from firmware_sim.plant import NX, Plant
+from firmware_sim.plant import NP, NX, Plant, rk4_step
 from firmware_sim.plant_c import CompiledPlant, build, c_source, module_name
 from firmware_sim.scenarios import scenario as make_scenario
 from mpcgen.build import c_compiler, load_extension
@@ -29,7 +30,7 @@ def reference():
 def compiled(reference, tmp_path_factory):
     """The compiled plant built into this test's own directory (not the process's cache)."""
     so = build(c_source(reference.step_fn, reference.sense_fn), tmp_path_factory.mktemp("plant"))
-    plant = CompiledPlant(load_extension(so), NX)
+    plant = CompiledPlant(load_extension(so), NX, NP)
     plant.so = so
     return plant
 
@@ -44,15 +45,21 @@ def random_states(plant, rng, n):
     return X
 
 
-def test_one_step_equals_casadis_on_random_states(reference, compiled):
+@pytest.mark.parametrize("vehicle", [Vehicle(), Vehicle(mass=0.9, inertia=(0.004, 0.005, 0.009))])
+def test_one_step_equals_casadis_on_random_states(reference, compiled, vehicle):
+    """Against the RK4 with the numbers folded in (built for this vehicle: the compiled plant
+    reads them from p) and CasADi's evaluation of the parametric step."""
+    plant = Plant(vehicle, SimSettings(), backend="casadi")
+    folded = rk4_step(plant.params, plant.dt)
     rng = np.random.default_rng(0)
     worst = 0.0
-    for x in random_states(reference, rng, 200):
+    for x in random_states(plant, rng, 200):
         pwm = rng.uniform(-0.1, 1.2, 4)  # both clips of the thrust command are exercised
         fext = rng.normal(0, 1.0, 3)
-        want = np.asarray(reference.step_fn(x, np.concatenate([pwm, fext]))).ravel()
-        got = compiled.run(x, pwm, fext.reshape(1, 3))[0]
-        worst = max(worst, float(np.max(np.abs(got - want) / (1e-300 + np.abs(want)))))
+        u = np.concatenate([pwm, fext])
+        got = compiled.run(x, pwm, fext.reshape(1, 3), plant.p)[0]
+        for want in (np.asarray(folded(x, u)).ravel(), np.asarray(plant.step_fn(x, u, plant.p)).ravel()):
+            worst = max(worst, float(np.max(np.abs(got - want) / (1e-300 + np.abs(want)))))
     assert worst <= 1e-12, worst
 
 
@@ -63,7 +70,7 @@ def test_many_steps_equal_casadis_mapaccum(reference, compiled):
     fext = rng.normal(0, 0.5, (300, 3))
     reference.x = x0.copy()
     want = reference.run(pwm, fext)  # CasADi's mapaccum: the backend the compiled one replaces
-    got = compiled.run(x0, pwm, fext)
+    got = compiled.run(x0, pwm, fext, reference.p)
     assert got.shape == want.shape == (300, NX)
     assert np.max(np.abs(got - want) / (1.0 + np.abs(want))) <= 1e-12
 
@@ -72,7 +79,7 @@ def test_sensed_quantities_equal_the_numpy_formulas(reference, compiled):
     rng = np.random.default_rng(2)
     for x in random_states(reference, rng, 100):
         fext = rng.normal(0, 1.0, 3)
-        out = compiled.sense(x, fext)
+        out = compiled.sense(x, fext, reference.p)
         force, (current, volt) = reference.specific_force(x, fext), reference.battery(x)
         assert np.allclose(out[0:3], force, rtol=1e-12, atol=1e-12)
         assert out[3] == pytest.approx(current, rel=1e-12)
@@ -80,18 +87,22 @@ def test_sensed_quantities_equal_the_numpy_formulas(reference, compiled):
 
 
 def test_wrong_shapes_are_refused(compiled):
+    p = np.zeros(NP)
     with pytest.raises(ValueError, match="pwm"):
-        compiled.run(np.zeros(NX), np.zeros(3), np.zeros((2, 3)))
+        compiled.run(np.zeros(NX), np.zeros(3), np.zeros((2, 3)), p)
+    with pytest.raises(ValueError, match="p "):
+        compiled.run(np.zeros(NX), np.zeros(4), np.zeros((2, 3)), np.zeros(NP - 1))
     with pytest.raises(ValueError, match="fext"):
-        compiled.sense(np.zeros(NX), np.zeros(2))
+        compiled.sense(np.zeros(NX), np.zeros(2), p)
     with pytest.raises(ValueError, match="backend"):
         Plant(Vehicle(), SimSettings(), backend="fortran")
 
 
-def test_the_cache_is_by_content(reference, compiled):
-    src = c_source(reference.step_fn, reference.sense_fn)
+def test_one_module_serves_every_vehicle_and_is_cached_by_content(reference, compiled):
     heavier = Plant(Vehicle(mass=0.9), SimSettings(), backend="casadi")
-    assert module_name(c_source(heavier.step_fn, heavier.sense_fn)) != module_name(src)
+    src = c_source(reference.step_fn, reference.sense_fn)
+    assert c_source(heavier.step_fn, heavier.sense_fn) == src  # the numbers are inputs
+    assert not np.array_equal(heavier.p, reference.p)
     assert compiled.so.name.startswith(module_name(src) + ".")
     stamp = compiled.so.stat().st_mtime_ns
     assert build(src, compiled.so.parent) == compiled.so  # found, not rebuilt
