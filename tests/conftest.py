@@ -1,4 +1,5 @@
-"""Shared fixtures: the shipped config, and its controllers compiled once per session."""
+"""Shared fixtures: the shipped config, its controllers compiled once per session, and the
+compiled SIL plant's cache directory."""
 
 from __future__ import annotations
 
@@ -27,3 +28,18 @@ def shipped_module(shipped_cfg, tmp_path_factory):
     from mpcgen.runtime import compile_config
 
     return compile_config(shipped_cfg, tmp_path_factory.mktemp("shipped"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def plant_cache(tmp_path_factory):
+    """The compiled SIL plant (firmware_sim/plant_c.py) is built into this session's temporary
+    directory (``MPCGEN_PLANT_DIR``, inherited by the CLI subprocesses), not the user's cache."""
+    import os
+
+    old = os.environ.get("MPCGEN_PLANT_DIR")
+    os.environ["MPCGEN_PLANT_DIR"] = str(tmp_path_factory.mktemp("sil_plant"))
+    yield
+    if old is None:
+        os.environ.pop("MPCGEN_PLANT_DIR", None)
+    else:
+        os.environ["MPCGEN_PLANT_DIR"] = old
