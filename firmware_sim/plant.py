@@ -207,18 +207,12 @@ def rk4_step(P: PlantParams, dt: float) -> ca.Function:
 
 
 def _sensed(P: PlantParams, x, fext):
+    """What the sensors read of a state: ``[specific force (3, body frame); battery current;
+    terminal voltage]`` (:meth:`Plant.specific_force`, :func:`battery_expr`), SX."""
     Rl = _rotation(x[6], x[7], x[8])
     f_world = Rl[:, 2] * ca.sum1(x[12:16]) - _const(P.drag_linear) * x[3:6] + fext
     current, volt = battery_expr(P, x[12:16], x[16])
     return ca.vertcat(ca.mtimes(Rl.T, f_world) / P.mass, current, volt)
-
-
-def sense_fn(P: PlantParams) -> ca.Function:
-    """What the sensors read of a state: ``[specific force (3, body frame); battery current;
-    terminal voltage] = S(x, fext)`` (:meth:`Plant.specific_force`, :func:`battery_expr`)."""
-    x = ca.SX.sym("x", NX)
-    fext = ca.SX.sym("fext", 3)
-    return ca.Function("quad_sense", [x, fext], [_sensed(P, x, fext)], ["x", "fext"], ["sensed"])
 
 
 # The plant's numbers as one parameter vector p = [dt; these fields, in this order] (the mixer
@@ -251,7 +245,7 @@ def _symbolic(p: ca.SX) -> tuple[PlantParams, ca.SX]:
 
 @functools.lru_cache(maxsize=None)
 def parametric() -> tuple[ca.Function, ca.Function]:
-    """``quad_rk4(x, u, p)`` (one RK4 step) and ``quad_sense(x, fext, p)`` (:func:`sense_fn`)
+    """``quad_rk4(x, u, p)`` (one RK4 step) and ``quad_sense(x, fext, p)`` (what the sensors read)
     with the plant's numbers and step in ``p`` (:func:`param_vector`)."""
     x, u, fext = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("fext", 3)
     p = ca.SX.sym("p", NP)

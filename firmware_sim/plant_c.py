@@ -139,8 +139,9 @@ class CompiledPlant:
                              f"p {p.shape}; expected ({self.nx},), (4,), (n, 3), ({self.n_p},)")
         X = np.empty((n, self.nx))
         if n:
-            self.lib.plant_run(self._ptr(x0), self._ptr(pwm), self._ptr(fext), n, self._ptr(p),
-                               self._ptr(X))
+            if self.lib.plant_run(self._ptr(x0), self._ptr(pwm), self._ptr(fext), n,
+                                  self._ptr(p), self._ptr(X)) != 0:
+                raise RuntimeError("compiled plant: quad_rk4 failed")
         return X
 
     def sense(self, x: np.ndarray, fext: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -149,7 +150,8 @@ class CompiledPlant:
         if x.size != self.nx or fext.size != 3 or p.size != self.n_p:
             raise ValueError(f"compiled plant: x {x.shape}, fext {fext.shape}, p {p.shape}; "
                              f"expected ({self.nx},), (3,), ({self.n_p},)")
-        self.lib.plant_sense(self._ptr(x), self._ptr(fext), self._ptr(p), self._p_sense_out)
+        if self.lib.plant_sense(self._ptr(x), self._ptr(fext), self._ptr(p), self._p_sense_out):
+            raise RuntimeError("compiled plant: quad_sense failed")
         return self._sense_out
 
 

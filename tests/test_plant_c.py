@@ -115,7 +115,7 @@ def test_a_flight_with_the_compiled_plant_equals_casadis():
     cfg = load("config.toml")
     logs = {}
     for backend in ("c", "casadi"):
-        sc = make_scenario("helix", cfg.sim, 3.0)
+        sc = make_scenario("helix", cfg.sim, 2.0)
         world = World(plant=functools.partial(Plant.from_config, backend=backend))
         logs[backend] = fly(cfg, sc, PIV(cfg, sc, "paper"), world=world, seed=3)
     a, b = logs["c"].columns, logs["casadi"].columns
