@@ -13,7 +13,7 @@ import pytest
 from firmware_sim.harness import World, fly
 from firmware_sim.piv import PIV
 from firmware_sim.plant import NP, NX, Plant, rk4_step
-from firmware_sim.plant_c import CompiledPlant, build, c_source, module_name
+from firmware_sim.plant_c import CompiledPlant, build, c_source, default_build_dir, module_name
 from firmware_sim.scenarios import scenario as make_scenario
 from mpcgen.build import c_compiler, load_extension
 from mpcgen.config import SimSettings, Vehicle, load
@@ -28,8 +28,9 @@ def reference():
 
 @pytest.fixture(scope="module")
 def compiled(reference, tmp_path_factory):
-    """The compiled plant built into this test's own directory (not the process's cache)."""
-    so = build(c_source(reference.step_fn, reference.sense_fn), tmp_path_factory.mktemp("plant"))
+    """The compiled plant, built (or found) in the session's plant cache (tests/conftest.py:
+    a temporary directory), where the flights' plants find it."""
+    so = build(c_source(reference.step_fn, reference.sense_fn), default_build_dir())
     plant = CompiledPlant(load_extension(so), NX, NP)
     plant.so = so
     return plant
@@ -107,7 +108,7 @@ def test_one_module_serves_every_vehicle_and_is_cached_by_content(reference, com
     stamp = compiled.so.stat().st_mtime_ns
     assert build(src, compiled.so.parent) == compiled.so  # found, not rebuilt
     assert compiled.so.stat().st_mtime_ns == stamp
-    assert len(list(compiled.so.parent.glob("*.so"))) == 1
+    assert len(list(compiled.so.parent.glob(module_name(src) + ".*so"))) == 1
 
 
 def test_a_flight_with_the_compiled_plant_equals_casadis():
