@@ -7,8 +7,9 @@ fixed). Absent keys take the default of :func:`default_region`::
 
     [controllers.altitude.region]
     state = [[0.0, 3.0], [-2.0, 2.0], [-1.5, 1.5]]   # z, zdot, d_U1 (the observer's load)
-    reference = [[0.0, 3.0]]          # z, at each step of the horizon
-    reference_profile = "constant"    # "any" (default): each step's reference on its own
+    reference = [[0.0, 3.0]]          # z: the reference's value at the first step
+    reference_profile = "ramp"        # w_i = w + i Ts v over the horizon (default of the flown loops)
+    reference_rate = [[-2.0, 2.0]]    # v, per output, in units per second ("ramp" only)
     desired = [14.75424]              # u^d (default: u_ref)
     previous_input = [[0.0, 34.0]]    # u(k-1), read by controllers with rate terms or rows
 """
@@ -22,30 +23,37 @@ import numpy as np
 
 from .config_readers import ConfigError, _check_keys, _finite_number
 
-REGION_KEYS = {"state", "reference", "reference_profile", "desired", "previous_input"}
-PROFILES = ("any", "constant")
+REGION_KEYS = {"state", "reference", "reference_profile", "reference_rate", "desired", "previous_input"}
+PROFILES = ("constant", "ramp", "any")
 
-# Flight envelopes (low, high) per state and per output reference of the named models.
+# Flight envelopes (low, high) per state and per output reference of the named models, and
+# the reference the flight stack feeds each loop over its horizon: the altitude and x-y loops
+# read the trajectory's preview (a ramp: its value and rate over the 1 s horizon, the rate
+# within the velocity envelope), the attitude loop the x-y loop's current command, held.
 NAMED_REGIONS = {
-    "quadrotor.altitude": {"x": [(0.0, 3.0), (-2.0, 2.0)], "w": [(0.0, 3.0)]},
+    "quadrotor.altitude": {"x": [(0.0, 3.0), (-2.0, 2.0)], "w": [(0.0, 3.0)],
+                           "profile": "ramp", "rate": [(-2.0, 2.0)]},
     "quadrotor.xy": {"x": [(-2.0, 2.0), (-2.0, 2.0), (-2.0, 2.0), (-2.0, 2.0)],
-                     "w": [(-2.0, 2.0), (-2.0, 2.0)]},
+                     "w": [(-2.0, 2.0), (-2.0, 2.0)], "profile": "ramp",
+                     "rate": [(-2.0, 2.0), (-2.0, 2.0)]},
     "quadrotor.attitude": {"x": [(-0.785, 0.785), (-3.0, 3.0)] * 2 + [(-np.pi, np.pi), (-3.0, 3.0)],
-                           "w": [(-0.785, 0.785), (-0.785, 0.785), (-np.pi, np.pi)]},
+                           "w": [(-0.785, 0.785), (-0.785, 0.785), (-np.pi, np.pi)],
+                           "profile": "constant"},
 }
 NAMED_REGIONS["quadrotor.attitude_lag"] = {  # the delivered torques within the stock limits
     "x": NAMED_REGIONS["quadrotor.attitude"]["x"] + [(-1.09, 1.09), (-0.90, 0.90), (-0.098, 0.098)],
-    "w": NAMED_REGIONS["quadrotor.attitude"]["w"]}
+    "w": NAMED_REGIONS["quadrotor.attitude"]["w"], "profile": "constant"}
 
 
 @dataclass(frozen=True)
 class RegionSpec:
     """Lower and upper corners of the region (``lo == hi``: a fixed component).
 
-    ``reference_profile`` "any": the reference of each step of the horizon ranges over
-    ``[w_lo, w_hi]`` on its own (``N ny`` parameters); "constant": one set point held over
-    the horizon (``ny`` parameters). ``given``: the keys the config set (the others are the
-    defaults)."""
+    ``reference_profile`` "constant": one set point ``w`` in ``[w_lo, w_hi]`` held over the
+    horizon (``ny`` parameters); "ramp": ``w_i = w + i Ts v`` at step ``i = 0 .. N-1`` of the
+    horizon, ``v`` in ``[v_lo, v_hi]`` (``2 ny`` parameters); "any": the reference of each step
+    ranges over ``[w_lo, w_hi]`` on its own (``N ny`` parameters). ``given``: the keys the
+    config set (the others are the defaults)."""
 
     x_lo: np.ndarray
     x_hi: np.ndarray
@@ -55,8 +63,10 @@ class RegionSpec:
     ud_hi: np.ndarray
     up_lo: np.ndarray
     up_hi: np.ndarray
-    reference_profile: str = "any"
+    reference_profile: str = "constant"
     given: tuple[str, ...] = ()
+    v_lo: np.ndarray | None = None  # "ramp": the reference's rate per output, units per second
+    v_hi: np.ndarray | None = None
 
 
 def _ranges(key: str, v: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -81,13 +91,18 @@ def region_table(key: str, t: Any, nx: int, nu: int, ny: int) -> dict:
     with the observer's disturbance states), for :func:`default_region` to complete."""
     _check_keys(key, t, REGION_KEYS)
     out: dict[str, Any] = {}
-    for k, n in (("state", nx), ("reference", ny), ("desired", nu), ("previous_input", nu)):
+    for k, n in (("state", nx), ("reference", ny), ("reference_rate", ny), ("desired", nu),
+                 ("previous_input", nu)):
         if k in t:
             out[k] = _ranges(f"{key}.{k}", t[k], n)
     if "reference_profile" in t:
         if t["reference_profile"] not in PROFILES:
-            raise ConfigError(f"{key}.reference_profile", t["reference_profile"], '"any" or "constant"')
+            raise ConfigError(f"{key}.reference_profile", t["reference_profile"],
+                              '"constant", "ramp" or "any"')
         out["reference_profile"] = t["reference_profile"]
+    if "reference_rate" in t and out.get("reference_profile", "ramp") != "ramp":
+        raise ConfigError(f"{key}.reference_rate", t["reference_rate"],
+                          'absent unless reference_profile = "ramp"')
     return out
 
 
@@ -99,16 +114,30 @@ def default_region(spec, given: dict | None = None) -> RegionSpec:
       (:data:`NAMED_REGIONS`), for matrix models every state and reference in [-1, 1];
       disturbance estimates of an observer: a tenth of each input's range either way (input
       disturbances), [-1, 1] (output disturbances);
-    - desired input: ``u_ref``; previous input: ``u_ref``; reference profile "any".
+    - reference profile: what the flight stack feeds the loop (:data:`NAMED_REGIONS`: a ramp
+      for the altitude and x-y loops, their rate in [-2, 2] m/s; one held set point for the
+      attitude loop), for matrix models "constant"; a "ramp" without ``reference_rate``: the
+      rate in [-1, 1] units per second;
+    - desired input: ``u_ref``; previous input: ``u_ref``.
     """
     given = dict(given or {})
-    if isinstance(spec.model, str) and spec.model in NAMED_REGIONS:
-        r = NAMED_REGIONS[spec.model]
-        xl, xh = (np.array(a, float) for a in zip(*r["x"]))
-        wl, wh = (np.array(a, float) for a in zip(*r["w"]))
+    named = NAMED_REGIONS.get(spec.model) if isinstance(spec.model, str) else None
+    if named is not None:
+        xl, xh = (np.array(a, float) for a in zip(*named["x"]))
+        wl, wh = (np.array(a, float) for a in zip(*named["w"]))
+        profile = named["profile"]
     else:
         xl, xh = -np.ones(spec.nx_model), np.ones(spec.nx_model)
         wl, wh = -np.ones(spec.ny), np.ones(spec.ny)
+        profile = "constant"
+    profile = given.get("reference_profile", profile)
+    if named is not None and "rate" in named:
+        vl, vh = (np.array(a, float) for a in zip(*named["rate"]))
+    else:
+        vl, vh = -np.ones(spec.ny), np.ones(spec.ny)
+    vl, vh = given.get("reference_rate", (vl, vh))
+    if profile != "ramp":
+        vl = vh = None
     if spec.nd:
         span = 0.1 * (spec.u_max - spec.u_min) if spec.observer.disturbance == "input" else np.ones(spec.nd)
         xl, xh = np.concatenate([xl, -span]), np.concatenate([xh, span])
@@ -118,8 +147,7 @@ def default_region(spec, given: dict | None = None) -> RegionSpec:
     dl, dh = given.get("desired", (ur, ur))
     pl, ph = given.get("previous_input", (ur, ur))
     return RegionSpec(x_lo=xl, x_hi=xh, w_lo=wl, w_hi=wh, ud_lo=dl, ud_hi=dh, up_lo=pl, up_hi=ph,
-                      reference_profile=given.get("reference_profile", "any"),
-                      given=tuple(sorted(given)))
+                      reference_profile=profile, given=tuple(sorted(given)), v_lo=vl, v_hi=vh)
 
 
 def region_of_spec(spec) -> RegionSpec:
@@ -137,7 +165,11 @@ def describe(spec, r: RegionSpec) -> str:
 
     out = rng(lab["states"], r.x_lo, r.x_hi)
     out += "; references " + rng(lab["outputs"], r.w_lo, r.w_hi)
-    out += " (one set point)" if r.reference_profile == "constant" else " (each step)"
+    if r.reference_profile == "ramp":
+        out += " at the first step, rising at " + rng([f"d{o}/dt" for o in lab["outputs"]],
+                                                      r.v_lo, r.v_hi) + " per second (a ramp)"
+    else:
+        out += " (one set point)" if r.reference_profile == "constant" else " (each step)"
     out += "; u^d " + rng(lab["inputs"], r.ud_lo, r.ud_hi)
     if spec.general:
         out += "; u(k-1) " + rng(lab["inputs"], r.up_lo, r.up_hi)
@@ -151,6 +183,10 @@ def sample(spec, r: RegionSpec, rng: np.random.Generator, n: int):
     X = rng.uniform(r.x_lo, r.x_hi, size=(n, spec.nx))
     if r.reference_profile == "constant":
         W = np.tile(rng.uniform(r.w_lo, r.w_hi, size=(n, spec.ny)), spec.N)
+    elif r.reference_profile == "ramp":
+        w0 = rng.uniform(r.w_lo, r.w_hi, size=(n, spec.ny))
+        v = rng.uniform(r.v_lo, r.v_hi, size=(n, spec.ny))
+        W = np.hstack([w0 + i * spec.Ts * v for i in range(spec.N)])
     else:
         W = rng.uniform(np.tile(r.w_lo, spec.N), np.tile(r.w_hi, spec.N), size=(n, spec.N * spec.ny))
     UD = rng.uniform(r.ud_lo, r.ud_hi, size=(n, spec.nu))
@@ -166,12 +202,13 @@ def parameter_map(spec, r: RegionSpec) -> tuple[np.ndarray, np.ndarray, np.ndarr
     n_p = nx + N * ny + 2 * nu
     cols, p0, lo, hi = [], np.zeros(n_p), [], []
 
-    def add(rows, a, b):
+    def add(rows, a, b, weights=None):
+        wts = np.ones(len(rows)) if weights is None else np.asarray(weights, float)
         if a == b:
-            p0[rows] = a
+            p0[rows] += a * wts
         else:
             c = np.zeros(n_p)
-            c[rows] = 1.0
+            c[rows] = wts
             cols.append(c)
             lo.append(a)
             hi.append(b)
@@ -179,9 +216,12 @@ def parameter_map(spec, r: RegionSpec) -> tuple[np.ndarray, np.ndarray, np.ndarr
     for i in range(nx):
         add([i], r.x_lo[i], r.x_hi[i])
     for j in range(ny):
-        if r.reference_profile == "constant":
+        if r.reference_profile in ("constant", "ramp"):
             add([nx + m * ny + j for m in range(N)], r.w_lo[j], r.w_hi[j])
-    if r.reference_profile != "constant":
+        if r.reference_profile == "ramp":
+            add([nx + m * ny + j for m in range(N)], r.v_lo[j], r.v_hi[j],
+                [m * spec.Ts for m in range(N)])
+    if r.reference_profile == "any":
         for m in range(N):
             for j in range(ny):
                 add([nx + m * ny + j], r.w_lo[j], r.w_hi[j])

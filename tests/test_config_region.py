@@ -6,7 +6,7 @@ import pytest
 from mpcgen.certify import qp_work_bounds
 from mpcgen.cli import main
 from mpcgen.config import ConfigError, load
-from mpcgen.config_region import region_of_spec, sample
+from mpcgen.config_region import describe, parameter_map, region_of_spec, sample
 from mpcgen.runtime import CController, compile_config
 
 BASE = """
@@ -36,7 +36,7 @@ def test_default_region_is_the_unit_box_at_u_ref(tmp_path):
     spec = load(_cfg(tmp_path, "")).controllers["c"]
     r = region_of_spec(spec)
     assert np.all(r.x_lo == -1) and np.all(r.x_hi == 1) and np.all(r.w_hi == 1)
-    assert np.all(r.ud_lo == spec.u_ref) and r.reference_profile == "any" and r.given == ()
+    assert np.all(r.ud_lo == spec.u_ref) and r.reference_profile == "constant" and r.given == ()
 
 
 def test_region_keys_are_read(tmp_path):
@@ -48,11 +48,35 @@ def test_region_keys_are_read(tmp_path):
     assert np.all(W == W[:, :1]) and np.all((W >= 1) & (W <= 2)) and np.all(X[:, 1] == 0.5)
 
 
+def test_ramp_region_is_a_set_point_and_a_rate(tmp_path):
+    # Given a ramp region: the reference at the first step in [1, 2], rising at [-0.5, 0.5]/s
+    spec = load(_cfg(tmp_path, '[controllers.c.region]\nreference = [[1.0, 2.0]]\n'
+                     'reference_profile = "ramp"\nreference_rate = [[-0.5, 0.5]]\n')).controllers["c"]
+    r = region_of_spec(spec)
+    # When it is sampled and mapped to the certifier's box
+    _, W, _, _ = sample(spec, r, np.random.default_rng(1), 200)
+    P, p0, lo, hi = parameter_map(spec, r)
+    # Then each sampled reference is w0 + i Ts v, and the box's corners are such ramps
+    steps = np.diff(W, axis=1)
+    assert np.allclose(steps, steps[:, :1]) and np.all(np.abs(steps) <= 0.5 * spec.Ts + 1e-12)
+    assert np.all((W[:, 0] >= 1) & (W[:, 0] <= 2))
+    wrows = slice(spec.nx, spec.nx + spec.N)
+    corner = P @ hi + p0
+    assert np.allclose(corner[wrows], 2.0 + 0.5 * spec.Ts * np.arange(spec.N))
+    assert "(a ramp)" in describe(spec, r)
+
+
+def test_shipped_loops_default_to_what_the_stack_feeds_them(shipped_cfg):
+    profiles = {n: region_of_spec(s).reference_profile for n, s in shipped_cfg.controllers.items()}
+    assert profiles == {"altitude": "ramp", "xy": "ramp", "attitude": "constant"}
+
+
 @pytest.mark.parametrize("table, key", [
     ("state = [[-5.0, 5.0]]", "controllers.c.region.state"),
     ("state = [[5.0, -5.0], 0.0]", "controllers.c.region.state[0]"),
     ("reference = [[0.0, \"a\"]]", "controllers.c.region.reference[0][1]"),
-    ('reference_profile = "ramp"', "controllers.c.region.reference_profile"),
+    ('reference_profile = "linear"', "controllers.c.region.reference_profile"),
+    ('reference_profile = "any"\nreference_rate = [[0.0, 1.0]]', "controllers.c.region.reference_rate"),
     ("speed = [1.0]", "controllers.c.region.speed"),
 ])
 def test_bad_region_is_one_line_naming_the_key(tmp_path, capsys, table, key):

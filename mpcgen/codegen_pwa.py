@@ -1,0 +1,88 @@
+"""Render the explicit MPC of one controller (law "pwa", :mod:`mpcgen.pwa`): ``NAME_pwa.h``
+and ``NAME_pwa.c``, its critical regions and point-location tree as static data, then
+``templates/pwa.c`` verbatim. The files stand on their own (they include no other generated
+header), so the law can sit beside the controller's QP as its fast path: where
+``NAME_pwa`` returns ``NAME_PWA_OUTSIDE`` the parameter is in no critical region that was
+computed (outside the region of ``[controllers.NAME.region]``), and the caller solves the QP."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .c_names import define_block, template_names
+from .c_text import PRECISION, REAL_TYPE, TEMPLATES, comment, int_vector, vector
+
+TOL = {"double": 1e-9, "float": 1e-4}  # a halfspace holds when row . zu <= TOL (unit rows)
+
+
+def _sizes(spec, ex) -> dict[str, int]:
+    return {"NX": spec.nx, "NW": spec.N * spec.ny, "NUD": spec.nu, "NU": len(ex.umap),
+            "NZ": ex.G.shape[0], "NG": ex.G.shape[1]}
+
+
+def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[str, str]:
+    """The two files of ``ex`` (:class:`mpcgen.pwa.Explicit`) for controller ``spec``."""
+    prec = PRECISION[precision]
+    p, P = spec.name, spec.name.upper()
+    sz = _sizes(spec, ex)
+    nz = sz["NZ"]
+    nodes = ex.nodes or [(np.zeros(nz + 1), -1, -1)]  # one region: a node whose sides agree
+    rows = [r.rows for r in ex.regions]
+    first = np.concatenate([[0], np.cumsum([r.shape[0] for r in rows])])
+    lfirst = np.concatenate([[0], np.cumsum([len(lf) for lf in ex.leaves])])
+    depth = max(ex.depth, 1)
+    head = [
+        f"/* {banner} */",
+        f"#ifndef {P}_PWA_H", f"#define {P}_PWA_H", "",
+        "/*", *comment(
+            f'{p}_pwa: the explicit MPC of controller "{p}" (law "pwa"): the first move of its '
+            f"box-constrained QP's optimum, as a piecewise-affine law over {len(ex.regions)} "
+            f"critical regions, located by a binary tree of {len(ex.nodes)} nodes (depth "
+            f"{ex.depth}, at most {max(len(lf) for lf in ex.leaves)} regions checked at a leaf).",
+            f"Arguments as {p}_qp's: x ({sz['NX']} states), w ({sz['NW']} references, w[i*NY + j]), "
+            f"ud ({sz['NUD']} desired inputs); u receives {sz['NU']} inputs. Statuses: "
+            f"{P}_PWA_SOLVED (no bound active), {P}_PWA_SOLVED_ACTIVE, {P}_PWA_OUTSIDE (no "
+            f"critical region holds the parameter: outside the region the law was computed "
+            f"over; u is untouched, solve the QP), {P}_PWA_BAD_INPUT (a NaN or infinite input)."),
+        " */", "", REAL_TYPE.format(real=prec.real, is_double=int(prec.name == "double")), "",
+        f"#define {P}_PWA_SOLVED 0", f"#define {P}_PWA_SOLVED_ACTIVE 1", f"#define {P}_PWA_OUTSIDE 4",
+        f"#define {P}_PWA_BAD_INPUT (-1)", "",
+        "#ifdef __cplusplus", 'extern "C" {', "#endif", "",
+        f"int {p}_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);",
+        "", "#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {P}_PWA_H */", ""]
+    body = (TEMPLATES / "pwa.c").read_text()
+    defined = [f"CTL_PWA_{k}" for k in ("NX", "NW", "NUD", "NU", "NZ", "NG", "TOL")]
+    names = template_names(body, "ctl", defined)
+
+    def reals(a):
+        return vector(prec, np.ravel(a))
+
+    law = np.vstack([r.law for r in ex.regions])
+    src = [
+        f"/* {banner} */", f'#include "{p}_pwa.h"', "",
+        *[f"#define CTL_PWA_{k} {v}" for k, v in sz.items()],
+        f"#define CTL_PWA_TOL {prec.literal(TOL[precision])}", "",
+        "/* The unconstrained optimum zunc = G p[pmap] + g0 (p = [x; w; ud]). */",
+        f"static const int {p}_pwa_pmap[{sz['NG']}] = {int_vector(ex.pmap)};",
+        f"static const mpcgen_real {p}_pwa_G[{nz * sz['NG']}] = {reals(ex.G)};",
+        f"static const mpcgen_real {p}_pwa_g0[{nz}] = {reals(ex.g0)};",
+        f"static const int {p}_pwa_umap[{sz['NU']}] = {int_vector(ex.umap)};", "",
+        f"/* The tree: {len(nodes)} hyperplanes over [zunc; 1], and each side's child (< 0: leaf "
+        f"-child - 1); depth {depth}. */",
+        f"static const mpcgen_real {p}_pwa_plane[{len(nodes) * (nz + 1)}] = "
+        f"{reals(np.array([nd[0] for nd in nodes]))};",
+        f"static const int {p}_pwa_child[{2 * len(nodes)}] = "
+        f"{int_vector([c for nd in nodes for c in nd[1:]])};",
+        f"static const int {p}_pwa_leaf_first[{len(lfirst)}] = {int_vector(lfirst)};",
+        f"static const int {p}_pwa_leaf_region[{max(int(lfirst[-1]), 1)}] = "
+        f"{int_vector([k for lf in ex.leaves for k in lf] or [0])};", "",
+        f"/* The {len(ex.regions)} critical regions: their halfspaces row . [zunc; 1] <= TOL (rows "
+        "of unit norm over zunc), whether a bound is active, and the first move's law. */",
+        f"static const int {p}_pwa_row_first[{len(first)}] = {int_vector(first)};",
+        f"static const mpcgen_real {p}_pwa_row[{int(first[-1]) * (nz + 1)}] = {reals(np.vstack(rows))};",
+        f"static const int {p}_pwa_bounds_active[{len(ex.regions)}] = "
+        f"{int_vector([int(any(r.active)) for r in ex.regions])};",
+        f"static const mpcgen_real {p}_pwa_law[{law.size}] = {reals(law)};", "",
+        "/* templates/pwa.c follows verbatim; its names as this controller's: */",
+        *define_block(names, "ctl", p), "", body]
+    return {f"{p}_pwa.h": "\n".join(head), f"{p}_pwa.c": "\n".join(src)}
