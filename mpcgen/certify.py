@@ -153,8 +153,8 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
     for name, spec in cfg.controllers.items():
         r, desc = region_of(spec)
         base = dict(cap=spec.qp_max_iter, budget_us=budget_of(cfg, spec), region=desc)
-        if spec.law.value != "qp" or spec.general:
-            why = ("the explicit law solves no QP" if spec.law.value != "qp" else
+        if spec.law.value not in ("qp", "pwa") or spec.general:
+            why = ("the explicit law solves no QP" if spec.law.value == "explicit" else
                    "the general-inequality solver (templates/solver_general.c) is not certified")
             out[name] = CertifiedBound(name, "not covered", None, None, None, None, target_us=0.0,
                                        why=why, **base)

@@ -345,9 +345,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-regions", type=count_arg, default=20000,
                    help="with --certify: stop (and claim no bound) beyond this many regions per "
                    "group of blocks (default 20000)")
-    c.add_argument("--certify-seconds", type=count_arg, default=120,
+    c.add_argument("--certify-seconds", type=count_arg, default=240,
                    help="with --certify: stop (and claim no bound) a controller's certification "
-                   "after this many seconds (default 120)")
+                   "after this many seconds (default 240)")
     c.set_defaults(func=_cmd_check)
 
     b = sub.add_parser("build", help="generate C sources (and compile the Python extension)",

@@ -118,6 +118,10 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         else:
             files[f"{name}.h"] = render_header(cfg, d, prec)
             files[f"{name}.c"] = render_source(cfg, d, prec)
+        if s.law.value == "pwa":  # explicit MPC beside the QP (mpcgen/pwa.py)
+            from .codegen_pwa import pwa_files
+
+            files.update(pwa_files(cfg, d, precision))
         sizes[name] = {
             "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": s.N * s.nu, "np": d.n_param,
             "Ts": s.Ts, "law": s.law.value, "cond_H": float(f"{cond_spd(d.qp.H):.6g}"),

@@ -86,7 +86,7 @@ class BoxSource:
         s, lit, prec = self.s, self.prec.literal, self.prec
         return [
             "/* The configuration of templates/controller.c for this controller. */",
-            f"#define CTL_LAW_QP {int(s.law is Law.QP)}",
+            f"#define CTL_LAW_QP {int(s.law in (Law.QP, Law.PWA))}",
             f"#define CTL_FABS {prec.fabs}",
             f"#define CTL_ZERO {lit(0.0)}",
             f"#define CTL_ONE {lit(1.0)}",

@@ -20,6 +20,23 @@ def _sizes(spec, ex) -> dict[str, int]:
             "NZ": ex.G.shape[0], "NG": ex.G.shape[1]}
 
 
+def pwa_files(cfg, data, precision: str) -> dict[str, str]:
+    """The explicit MPC files of controller ``data`` (law "pwa") over its region; a
+    :class:`~mpcgen.config.ConfigError` naming ``controllers.NAME.law`` where it does not apply
+    (more than :data:`mpcgen.pwa.MAX_REGIONS` critical regions, or not a single block)."""
+    from .c_text import banner
+    from .config import ConfigError
+    from .config_region import region_of_spec
+    from .pwa import PwaError, explicit_law
+
+    spec = data.spec
+    try:
+        ex = explicit_law(data, region_of_spec(spec))
+    except PwaError as e:
+        raise ConfigError(f"controllers.{spec.name}.law", "pwa", f'"qp": {e}') from None
+    return render_pwa(spec, ex, precision, banner(cfg, spec.name))
+
+
 def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[str, str]:
     """The two files of ``ex`` (:class:`mpcgen.pwa.Explicit`) for controller ``spec``."""
     prec = PRECISION[precision]

@@ -82,7 +82,7 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
     try:
         law = Law(law_v)
     except ValueError:
-        raise ConfigError(f"{key}.law", law_v, '"explicit" or "qp"') from None
+        raise ConfigError(f"{key}.law", law_v, '"explicit", "qp" or "pwa"') from None
     nz = N * nu
     limits.sizes(key, N, nx, nu, ny)
     qp_max_iter = _integer(f"{key}.qp_max_iter", t.get("qp_max_iter", default_max_iter(nz)), 1,
@@ -104,6 +104,8 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
     if extra and law is not Law.QP:
         raise ConfigError(f"{key}.law", law.value,
                           '"qp" (output, rate and general constraints, Rd and move blocking need the QP law)')
+    if law is Law.PWA and optimize == "size":
+        raise ConfigError(f"{key}.optimize", optimize, '"speed" (law "pwa" reads the speed route\'s gains)')
     if extra and optimize == "size":
         raise ConfigError(f"{key}.optimize", optimize,
                           '"speed" (output, rate and general constraints, Rd and move blocking use the dense form)')

@@ -397,7 +397,8 @@ class PythonLaw:
         self.spec = data.spec
         self.observer = observer  # its mpcgen.observer.PythonObserver, or None
         s = data.spec
-        self._qp = BoxQP(data.qp.H, data.lb, data.ub) if s.law is Law.QP and not s.general else None
+        self._qp = BoxQP(data.qp.H, data.lb, data.ub) if s.law in (Law.QP, Law.PWA) and not s.general \
+            else None
         self._gqp = GeneralQP(data.H_full, data.rows.G) if s.general else None
         self.u_min, self.u_max = s.u_min.copy(), s.u_max.copy()
         if s.general:

@@ -136,18 +136,20 @@ def _cheb(rows_u: np.ndarray, d: int) -> tuple[float, np.ndarray | None]:
     return (-1.0, None) if x is None else (float(x[-1]), x[:d])
 
 
-def explicit_law(data, region, max_regions: int = MAX_REGIONS, certificate=None,
+def explicit_law(data, region, max_regions: int | None = None, certificate=None,
                  samples: int = 2000, seed: int = 0) -> Explicit:
     """The explicit law of ``data`` (:class:`mpcgen.laws.LawData`) over ``region``
     (:class:`mpcgen.config_region.RegionSpec`); :class:`PwaError` where it does not apply."""
     from .certify_box import block_problems, certify_controller
 
     spec = data.spec
+    max_regions = MAX_REGIONS if max_regions is None else max_regions
     if spec.general or len(data.blocks) != 1 or spec.optimize != "speed":
         raise PwaError("one block of bounds on the speed route only (no output, rate or general "
                        "rows, inputs sharing a cost, optimize = \"speed\")")
     b = data.blocks[0]
-    cert = certificate or certify_controller(data, region, max_regions=20 * max_regions)
+    cert = certificate or certify_controller(data, region, max_regions=20000,
+                                             max_seconds=120)
     if not cert.complete:
         raise PwaError(f"the region's partition did not finish ({cert.why})")
     finals = sorted({lf.finals[0] for _, _, leaves in cert.leaves for lf in leaves})

@@ -1,0 +1,129 @@
+"""Explicit MPC (law "pwa": mpcgen/pwa.py, codegen_pwa.py, templates/pwa.c) against the
+generated QP solver: the same first move on instances of the region, through the compiled C."""
+
+import ctypes
+import subprocess
+
+import numpy as np
+import pytest
+
+from mpcgen.build import STRICT_CFLAGS
+from mpcgen.cli import main
+from mpcgen.codegen_pwa import render_pwa
+from mpcgen.config import load
+from mpcgen.config_region import region_of_spec, sample
+from mpcgen.laws import PythonLaw, law_data
+from mpcgen.pwa import explicit_law
+from mpcgen.runtime import CController, compile_config
+
+_D = ctypes.POINTER(ctypes.c_double)
+
+
+def _pwa_config(root, tmp_path, name="dint", src="configs/double_integrator.toml"):
+    text = (root / src).read_text().replace("\nN = ", '\nlaw = "pwa"\nN = ', 1)
+    path = tmp_path / f"{name}_pwa.toml"
+    path.write_text(text)
+    return path
+
+
+def _agreement(cfg, mod, name, n, seed):
+    """Largest |u_pwa - u_qp| over n instances of the region, and how many found no region."""
+    spec = cfg.controllers[name]
+    fn = getattr(ctypes.CDLL(mod.__file__), f"{name}_pwa")
+    fn.restype = ctypes.c_int
+    ctl = CController(mod, name)
+    X, W, UD, _ = sample(spec, region_of_spec(spec), np.random.default_rng(seed), n)
+    u = np.zeros(spec.nu)
+    err, outside = 0.0, 0
+    for k in range(n):
+        ctl.init()
+        uq, st = ctl.qp(X[k], W[k], UD[k])
+        x, w, ud = (np.ascontiguousarray(a, float) for a in (X[k], W[k], UD[k]))
+        s = fn(x.ctypes.data_as(_D), w.ctypes.data_as(_D), ud.ctypes.data_as(_D), u.ctypes.data_as(_D))
+        if s == 4:
+            outside += 1
+            continue
+        assert s == st, f"instance {k}: pwa status {s}, QP status {st}"
+        err = max(err, float(np.max(np.abs(np.asarray(uq) - u))))
+    return err, outside
+
+
+def test_pwa_c_equals_the_reference_qp_on_a_short_double_integrator(root, tmp_path):
+    # Given the double integrator with N = 3 (6 bounds), its explicit law over its region,
+    # rendered alone and compiled under the strict flags (and as C++)
+    text = (root / "configs" / "double_integrator.toml").read_text().replace("N = 5 ", "N = 3 ")
+    (tmp_path / "d3.toml").write_text(text)
+    cfg = load(tmp_path / "d3.toml")
+    spec = cfg.controllers["dint"]
+    data = law_data(spec, None)
+    ex = explicit_law(data, region_of_spec(spec))
+    for f, t in render_pwa(spec, ex, banner="test").items():
+        (tmp_path / f).write_text(t)
+    so = tmp_path / "pwa.so"
+    subprocess.run(["cc", *STRICT_CFLAGS, "-O1", "-shared", "-fPIC", "-o", str(so),
+                    str(tmp_path / "dint_pwa.c")], check=True)
+    subprocess.run(["c++", "-fsyntax-only", "-x", "c++", "-Wall", "-Werror",
+                    str(tmp_path / "dint_pwa.c")], check=True)
+    fn = ctypes.CDLL(str(so)).dint_pwa
+    ref = PythonLaw(data)  # the QP by the reference solver (OSQP, polished), not the C
+    # When 500 instances of the region go through both
+    X, W, UD, _ = sample(spec, region_of_spec(spec), np.random.default_rng(3), 500)
+    u = np.zeros(1)
+    for k in range(len(X)):
+        x, w, ud = (np.ascontiguousarray(a, float) for a in (X[k], W[k], UD[k]))
+        st = fn(x.ctypes.data_as(_D), w.ctypes.data_as(_D), ud.ctypes.data_as(_D), u.ctypes.data_as(_D))
+        ur, sr = ref.solve(x, w, ud)
+        # Then each finds its critical region and the first moves agree to 1e-9
+        assert st == sr and abs(u[0] - ur[0]) <= 1e-9, (k, st, sr, u, ur)
+
+
+@pytest.mark.slow
+def test_pwa_equals_the_qp_law_on_the_double_integrator(root, tmp_path):
+    # Given the double integrator (N = 5, 10 bounds) with law "pwa", built
+    cfg = load(_pwa_config(root, tmp_path))
+    mod = compile_config(cfg, tmp_path / "build")
+    # When 5,000 instances of its region go through dint_pwa and through the QP (dint_qp)
+    err, outside = _agreement(cfg, mod, "dint", 5000, seed=11)
+    # Then the first moves agree to 1e-9, and every instance finds its critical region
+    assert err <= 1e-9 and outside == 0
+    # and outside the region the law was computed over it says so rather than guess
+    fn = getattr(ctypes.CDLL(mod.__file__), "dint_pwa")
+    x, w, ud, u = (np.array(v, float) for v in ([400.0, -90.0], np.zeros(5), [0.0], [7.0]))
+    assert fn(x.ctypes.data_as(_D), w.ctypes.data_as(_D), ud.ctypes.data_as(_D), u.ctypes.data_as(_D)) == 4
+    assert u[0] == 7.0
+    x[0] = np.nan
+    assert fn(x.ctypes.data_as(_D), w.ctypes.data_as(_D), ud.ctypes.data_as(_D), u.ctypes.data_as(_D)) == -1
+
+
+def test_pwa_above_the_region_limit_is_refused_in_one_line(root, tmp_path, capsys, monkeypatch):
+    import mpcgen.pwa
+
+    monkeypatch.setattr(mpcgen.pwa, "MAX_REGIONS", 5)
+    path = _pwa_config(root, tmp_path)
+    path.write_text(path.read_text().replace("N = 5 ", "N = 3 "))
+    assert main(["build", str(path), "--out", str(tmp_path / "out"), "--no-compile"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mpcgen: error: controllers.dint.law")
+    assert "above the limit 5" in err[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, src", [("dint", "configs/double_integrator.toml"),
+                                       ("altitude", "config.toml")])
+def test_pwa_equals_the_qp_law_on_100000_instances(root, tmp_path, name, src):
+    # Given the double integrator, and the shipped altitude loop over its default region (a ramp
+    # reference), with law "pwa"
+    text = (root / src).read_text()
+    if name == "altitude":
+        text = text.replace("[controllers.altitude]\n", '[controllers.altitude]\nlaw = "pwa"\n', 1)
+        assert 'law = "pwa"' in text
+        path = tmp_path / "alt_pwa.toml"
+        path.write_text(text)
+    else:
+        path = _pwa_config(root, tmp_path)
+    cfg = load(path)
+    mod = compile_config(cfg, tmp_path / "build")
+    # When 100,000 instances of the region go through NAME_pwa and NAME_qp
+    err, outside = _agreement(cfg, mod, name, 100_000, seed=5)
+    # Then they agree to 1e-9, and (but for thin slivers the partition skips) all find a region
+    assert err <= 1e-9 and outside <= 10
