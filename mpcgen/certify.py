@@ -11,8 +11,9 @@ The time estimate is the host time of the worst instance (median of repeated run
 the target scale factor of ``[target]``.
 
 The region: ``[controllers.NAME.region]``, completed by the defaults of
-:func:`mpcgen.config_region.default_region` (for the quadrotor models flight envelopes, for
-matrix models every state and reference within ±1; ``u^d`` and ``u(k-1)`` at ``u_ref``).
+:func:`mpcgen.config_region.default_region` (for the quadrotor models flight envelopes and
+the reference the cascade feeds the loop, a ramp or a held set point; for matrix models every
+state and a constant reference within ±1; ``u^d`` and ``u(k-1)`` at ``u_ref``).
 ``mpcgen check --certify`` proves the exact worst case over the same region
 (:mod:`mpcgen.certify_box`, :mod:`mpcgen.certify_partition`).
 """

@@ -37,6 +37,14 @@ def pwa_files(cfg, data, precision: str) -> dict[str, str]:
     return render_pwa(spec, ex, precision, banner(cfg, spec.name))
 
 
+def _sum(v: str, n: int) -> list[str]:
+    """``return a[0] * v[0] + ... + a[n-1] * v[n-1];`` over lines of four terms."""
+    terms = [f"a[{i}] * {v}[{i}]" for i in range(n)]
+    lines = [" + ".join(terms[i:i + 4]) for i in range(0, n, 4)]
+    return ["    return " + lines[0] + ("" if len(lines) > 1 else ";")] + [
+        "        + " + ln + (";" if k == len(lines) - 2 else "") for k, ln in enumerate(lines[1:])]
+
+
 def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[str, str]:
     """The two files of ``ex`` (:class:`mpcgen.pwa.Explicit`) for controller ``spec``."""
     prec = PRECISION[precision]
@@ -44,8 +52,11 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
     sz = _sizes(spec, ex)
     nz = sz["NZ"]
     nodes = ex.nodes or [(np.zeros(nz + 1), -1, -1)]  # one region: a node whose sides agree
-    rows = [r.rows for r in ex.regions]
-    first = np.concatenate([[0], np.cumsum([r.shape[0] for r in rows])])
+    aff = np.vstack([r.aff for r in ex.regions])
+    tol = TOL[precision]
+    lo = np.concatenate([r.lo for r in ex.regions])
+    hi = np.concatenate([r.hi for r in ex.regions])
+    lo, hi = lo - tol * (1 + np.abs(lo)), np.minimum(hi + tol * (1 + np.abs(hi)), 1e300)
     lfirst = np.concatenate([[0], np.cumsum([len(lf) for lf in ex.leaves])])
     depth = max(ex.depth, 1)
     head = [
@@ -68,7 +79,7 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
         f"int {p}_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);",
         "", "#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {P}_PWA_H */", ""]
     body = (TEMPLATES / "pwa.c").read_text()
-    defined = [f"CTL_PWA_{k}" for k in ("NX", "NW", "NUD", "NU", "NZ", "NG", "TOL")]
+    defined = [f"CTL_PWA_{k}" for k in ("NX", "NW", "NUD", "NU", "NZ", "NG")]
     names = template_names(body, "ctl", defined)
 
     def reals(a):
@@ -78,7 +89,7 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
     src = [
         f"/* {banner} */", f'#include "{p}_pwa.h"', "",
         *[f"#define CTL_PWA_{k} {v}" for k, v in sz.items()],
-        f"#define CTL_PWA_TOL {prec.literal(TOL[precision])}", "",
+        "",
         "/* The unconstrained optimum zunc = G p[pmap] + g0 (p = [x; w; ud]). */",
         f"static const int {p}_pwa_pmap[{sz['NG']}] = {int_vector(ex.pmap)};",
         f"static const mpcgen_real {p}_pwa_G[{nz * sz['NG']}] = {reals(ex.G)};",
@@ -93,13 +104,20 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
         f"static const int {p}_pwa_leaf_first[{len(lfirst)}] = {int_vector(lfirst)};",
         f"static const int {p}_pwa_leaf_region[{max(int(lfirst[-1]), 1)}] = "
         f"{int_vector([k for lf in ex.leaves for k in lf] or [0])};", "",
-        f"/* The {len(ex.regions)} critical regions: their halfspaces row . [zunc; 1] <= TOL (rows "
-        "of unit norm over zunc), whether a bound is active, and the first move's law. */",
-        f"static const int {p}_pwa_row_first[{len(first)}] = {int_vector(first)};",
-        f"static const mpcgen_real {p}_pwa_row[{int(first[-1]) * (nz + 1)}] = {reals(np.vstack(rows))};",
+        f"/* The {len(ex.regions)} critical regions: per variable a row over [zunc; 1] and its range "
+        "lo <= row . [zunc; 1] <= hi (widened by the tolerance), whether a bound is active, and "
+        "the first move's law. */",
+        f"static const mpcgen_real {p}_pwa_row[{aff.size}] = {reals(aff)};",
+        f"static const mpcgen_real {p}_pwa_lo[{lo.size}] = {reals(lo)};",
+        f"static const mpcgen_real {p}_pwa_hi[{hi.size}] = {reals(hi)};",
         f"static const int {p}_pwa_bounds_active[{len(ex.regions)}] = "
         f"{int_vector([int(any(r.active)) for r in ex.regions])};",
         f"static const mpcgen_real {p}_pwa_law[{law.size}] = {reals(law)};", "",
+        "/* The dot products, straight-line (the loops' fixed lengths, unrolled). */",
+        f"static mpcgen_real {p}_pwa_dot(const mpcgen_real *a, const mpcgen_real *zu)", "{",
+        *_sum("zu", nz + 1), "}", "",
+        f"static mpcgen_real {p}_pwa_dot_p(const mpcgen_real *a, const mpcgen_real *pg)", "{",
+        *_sum("pg", sz["NG"]), "}", "",
         "/* templates/pwa.c follows verbatim; its names as this controller's: */",
         *define_block(names, "ctl", p), "", body]
     return {f"{p}_pwa.h": "\n".join(head), f"{p}_pwa.c": "\n".join(src)}

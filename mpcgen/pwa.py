@@ -22,7 +22,9 @@ programs over the region (scaled to [-1, 1]^d): each node splits the regions tha
 cell by one facet hyperplane (the one that leaves the fewest regions on its larger side among
 up to ``TRIES`` facets), a leaf lists the regions that meet its cell. Online the C forms
 ``zunc``, walks the tree (one dot product per level) and checks the leaf's regions in turn,
-each with all its halfspaces (so a point outside every region is never given a wrong law).
+each completely: one dot product per variable (its value when free, its signed multiplier
+when at a bound) against its range, so a point outside every region is never given a wrong
+law.
 """
 
 from __future__ import annotations
@@ -34,10 +36,12 @@ import numpy as np
 from .certify_partition import _max_last
 
 EPS = 1e-7  # smallest Chebyshev radius (scaled region) of a region or a tree cell kept
-TRIES = 24  # facets scored per tree node
+TRIES = 64  # facets scored per tree node
+EXACT_TRIES = 16  # of those, the best few whose sides are decided exactly, until one splits
 MAX_REGIONS = 400  # above this many critical regions "pwa" is refused
 MAX_DEPTH = 24
-TOL = 1e-9  # online: a halfspace holds when its value (rows of unit norm in zunc) is <= TOL
+TOL = 1e-9  # online: a region holds when lo - TOL (1 + |lo|) <= aff . [zunc; 1] <= hi + ...
+BIG = 1e300  # the upper side of a multiplier's row (none)
 
 
 class PwaError(ValueError):
@@ -47,8 +51,17 @@ class PwaError(ValueError):
 @dataclass
 class Region:
     active: tuple  # +1 upper, -1 lower, 0 free per variable of the block
-    rows: np.ndarray  # (m, nz + 1): halfspaces rows . [zunc; 1] <= 0
+    rows: np.ndarray  # (m, nz + 1): halfspaces rows . [zunc; 1] <= 0 (unit norm over zunc)
     law: np.ndarray  # (nu, nz + 1): the first move u = law . [zunc; 1]
+    aff: np.ndarray  # (nz, nz + 1): per variable z_i (free) or its signed multiplier (active)
+    lo: np.ndarray  # (nz,): the region is lo <= aff . [zunc; 1] <= hi
+    hi: np.ndarray
+
+    def holds(self, zu: np.ndarray) -> bool:
+        """Whether [zunc; 1] is in the region, as the C decides it (a relative tolerance)."""
+        v = self.aff @ zu
+        return bool(np.all(v >= self.lo - TOL * (1 + np.abs(self.lo)))
+                    and np.all(v <= self.hi + TOL * (1 + np.abs(self.hi))))
 
 
 @dataclass
@@ -87,7 +100,7 @@ class Explicit:
         else:
             cands = self.leaves[0]
         for k in cands:
-            if np.all(self.regions[k].rows @ zu <= TOL):
+            if self.regions[k].holds(zu):
                 return self.regions[k].law @ zu
         return None
 
@@ -107,6 +120,10 @@ def critical_region(b, active) -> Region:
     z = np.hstack([np.eye(n), np.zeros((n, 1))]) - b.M[:, A] @ mult
     z[A] = 0.0
     z[A, n] = bA
+    aff, lo, hi = z.copy(), lb.copy(), ub.copy()
+    for k, j in enumerate(A):
+        aff[j] = s[j] * mult[k]
+        lo[j], hi[j] = 0.0, BIG
     rows = [-s[j] * mult[k] for k, j in enumerate(A)]
     for i in np.flatnonzero(s == 0):
         r = z[i].copy()
@@ -118,7 +135,7 @@ def critical_region(b, active) -> Region:
     R = np.array(rows).reshape(len(rows), n + 1)
     nrm = np.linalg.norm(R[:, :n], axis=1)
     R = R[nrm > 1e-14] / nrm[nrm > 1e-14, None]
-    return Region(tuple(int(a) for a in active), R, z[:len(b.umap)])
+    return Region(tuple(int(a) for a in active), R, z[:len(b.umap)], aff, lo, hi)
 
 
 def _cheb(rows_u: np.ndarray, d: int) -> tuple[float, np.ndarray | None]:
@@ -203,8 +220,8 @@ def _tree(regions, rows_u, points, Zaff, d):
         return rad > EPS, (ctr[None, :] if rad > EPS else None)
 
     def build(cands, cell, depth, pts):
-        if len(cands) <= 1 or depth >= MAX_DEPTH:
-            leaves.append(list(cands))
+        if len(cands) <= 1 or depth >= MAX_DEPTH:  # the most sampled region first
+            leaves.append(sorted(cands, key=lambda k: -pts[k].shape[0]))
             return -len(leaves)
         facets = {}
         for k in cands:
@@ -213,28 +230,33 @@ def _tree(regions, rows_u, points, Zaff, d):
         keys = sorted(facets)
         if len(keys) > TRIES:
             keys = [keys[i] for i in sorted(rng.choice(len(keys), TRIES, replace=False))]
-        best = None
+        scored = []
         for key in keys:  # scored by the points: a lower bound on each side's regions
             h = facets[key]
             hu = to_u(h)
             v = [pts[k] @ hu[:d] + hu[d] for k in cands]
             nl = sum(bool(np.any(x < 0)) for x in v)
             nr = sum(bool(np.any(x > 0)) for x in v)
-            score = (max(nl, nr), -min(nl, nr))
-            if best is None or score < best[0]:
-                best = (score, h, hu)
-        _, h, hu = best
-        sides = []
-        for sgn in (1.0, -1.0):
-            ks, kp = [], {}
-            for k in cands:
-                ok, on = side(k, cell, sgn * hu, pts)
-                if ok:
-                    ks.append(k)
-                    kp[k] = on
-            sides.append((ks, kp))
-        if max(len(sides[0][0]), len(sides[1][0])) >= len(cands):
-            leaves.append(list(cands))
+            scored.append(((max(nl, nr), -min(nl, nr)), key))
+        scored.sort()
+        sides = None
+        for _, key in scored[:EXACT_TRIES]:  # the best that splits by the exact sides
+            h = facets[key]
+            hu = to_u(h)
+            trial = []
+            for sgn in (1.0, -1.0):
+                ks, kp = [], {}
+                for k in cands:
+                    ok, on = side(k, cell, sgn * hu, pts)
+                    if ok:
+                        ks.append(k)
+                        kp[k] = on
+                trial.append((ks, kp))
+            if max(len(trial[0][0]), len(trial[1][0])) < len(cands):
+                sides = trial
+                break
+        if sides is None:
+            leaves.append(sorted(cands, key=lambda k: -pts[k].shape[0]))
             return -len(leaves)
         i = len(nodes)
         nodes.append([h, 0, 0])

@@ -6,24 +6,18 @@
  *
  * zu = [G p[pmap] + g0; 1] is the QP's unconstrained optimum; the tree's nodes each compare
  * one hyperplane h . zu with 0 (child 0: <= 0, child 1: > 0; a child < 0 is leaf -child - 1),
- * and the leaf's critical regions are checked in turn with all their halfspaces
- * (row . zu <= CTL_PWA_TOL). The first region that holds gives u = L zu. The cost is fixed by
- * the tree's depth and the leaves' lengths: no loop depends on anything but them.
+ * and the leaf's critical regions are checked in turn, each completely: per variable one row
+ * a (its value when free, its signed multiplier when at a bound) with lo <= a . zu <= hi
+ * (the data's sides are widened by the tolerance). The first region that holds gives
+ * u = L zu. The cost is fixed by
+ * the tree's depth and the leaves' lengths: no loop depends on anything but them. The dot
+ * products ctl_pwa_dot (NZ + 1 terms) and ctl_pwa_dot_p (NG terms) are generated straight-line
+ * before this file.
  */
-
-static mpcgen_real ctl_pwa_dot(const mpcgen_real *a, const mpcgen_real *zu)
-{
-    mpcgen_real s = 0;
-    int i;
-    for (i = 0; i <= CTL_PWA_NZ; ++i) {
-        s += a[i] * zu[i];
-    }
-    return s;
-}
 
 int ctl_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u)
 {
-    mpcgen_real p[CTL_PWA_NX + CTL_PWA_NW + CTL_PWA_NUD];
+    mpcgen_real p[CTL_PWA_NX + CTL_PWA_NW + CTL_PWA_NUD], pg[CTL_PWA_NG];
     mpcgen_real zu[CTL_PWA_NZ + 1];
     int i, j, k, node, leaf;
     for (i = 0; i < CTL_PWA_NX; ++i) {
@@ -35,11 +29,11 @@ int ctl_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, m
     for (i = 0; i < CTL_PWA_NUD; ++i) {
         p[CTL_PWA_NX + CTL_PWA_NW + i] = ud[i];
     }
+    for (j = 0; j < CTL_PWA_NG; ++j) {
+        pg[j] = p[ctl_pwa_pmap[j]];
+    }
     for (i = 0; i < CTL_PWA_NZ; ++i) {
-        mpcgen_real s = ctl_pwa_g0[i];
-        for (j = 0; j < CTL_PWA_NG; ++j) {
-            s += ctl_pwa_G[i * CTL_PWA_NG + j] * p[ctl_pwa_pmap[j]];
-        }
+        const mpcgen_real s = ctl_pwa_g0[i] + ctl_pwa_dot_p(&ctl_pwa_G[i * CTL_PWA_NG], pg);
         if (!(s - s == 0)) { /* NaN or infinite: no law */
             return CTL_PWA_BAD_INPUT;
         }
@@ -55,8 +49,9 @@ int ctl_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, m
     for (k = ctl_pwa_leaf_first[leaf]; k < ctl_pwa_leaf_first[leaf + 1]; ++k) {
         const int r = ctl_pwa_leaf_region[k];
         int inside = 1;
-        for (j = ctl_pwa_row_first[r]; j < ctl_pwa_row_first[r + 1] && inside; ++j) {
-            inside = ctl_pwa_dot(&ctl_pwa_row[j * (CTL_PWA_NZ + 1)], zu) <= CTL_PWA_TOL;
+        for (j = r * CTL_PWA_NZ; j < (r + 1) * CTL_PWA_NZ && inside; ++j) {
+            const mpcgen_real v = ctl_pwa_dot(&ctl_pwa_row[j * (CTL_PWA_NZ + 1)], zu);
+            inside = v >= ctl_pwa_lo[j] && v <= ctl_pwa_hi[j];
         }
         if (inside) {
             for (i = 0; i < CTL_PWA_NU; ++i) {

@@ -140,3 +140,26 @@ def test_check_certify_reports_and_stops_honestly(root, capsys):
     out = capsys.readouterr().out
     assert "NOT CERTIFIED: stopped, group of blocks [0]: the partition passed 5 regions" in out
     assert "cold start: worst" not in out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["altitude", "xy"])
+def test_default_region_certificate_holds_on_100000_instances(shipped_cfg, shipped_module, name):
+    # Given a shipped loop over its default region: the reference a ramp over the horizon (the
+    # trajectory's preview the stack feeds it), its value and rate both free
+    spec = shipped_cfg.controllers[name]
+    region = region_of_spec(spec)
+    assert region.reference_profile == "ramp"
+    cert = certify_controller(law_data(spec, shipped_cfg.vehicle), region)
+    assert cert.complete
+    # When 100,000 instances of that region are solved by the C from a cold start
+    ctl = CController(shipped_module, name)
+    X, W, UD, _ = sample(spec, region, np.random.default_rng(2027), 100_000)
+    worst = 0
+    for k in range(len(X)):
+        ctl.init()
+        ctl.qp(X[k], W[k], UD[k])
+        worst = max(worst, ctl.iterations)
+    # Then none exceeds the certificate, and its witness reaches it exactly
+    assert worst <= cert.worst
+    assert replay(ctl, cert) == cert.worst

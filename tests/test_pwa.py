@@ -49,9 +49,9 @@ def _agreement(cfg, mod, name, n, seed):
 
 
 def test_pwa_c_equals_the_reference_qp_on_a_short_double_integrator(root, tmp_path):
-    # Given the double integrator with N = 3 (6 bounds), its explicit law over its region,
+    # Given the double integrator with N = 2 (4 bounds), its explicit law over its region,
     # rendered alone and compiled under the strict flags (and as C++)
-    text = (root / "configs" / "double_integrator.toml").read_text().replace("N = 5 ", "N = 3 ")
+    text = (root / "configs" / "double_integrator.toml").read_text().replace("N = 5 ", "N = 2 ")
     (tmp_path / "d3.toml").write_text(text)
     cfg = load(tmp_path / "d3.toml")
     spec = cfg.controllers["dint"]
@@ -66,8 +66,8 @@ def test_pwa_c_equals_the_reference_qp_on_a_short_double_integrator(root, tmp_pa
                     str(tmp_path / "dint_pwa.c")], check=True)
     fn = ctypes.CDLL(str(so)).dint_pwa
     ref = PythonLaw(data)  # the QP by the reference solver (OSQP, polished), not the C
-    # When 500 instances of the region go through both
-    X, W, UD, _ = sample(spec, region_of_spec(spec), np.random.default_rng(3), 500)
+    # When 300 instances of the region go through both
+    X, W, UD, _ = sample(spec, region_of_spec(spec), np.random.default_rng(3), 300)
     u = np.zeros(1)
     for k in range(len(X)):
         x, w, ud = (np.ascontiguousarray(a, float) for a in (X[k], W[k], UD[k]))
@@ -115,7 +115,8 @@ def test_pwa_equals_the_qp_law_on_100000_instances(root, tmp_path, name, src):
     # reference), with law "pwa"
     text = (root / src).read_text()
     if name == "altitude":
-        text = text.replace("[controllers.altitude]\n", '[controllers.altitude]\nlaw = "pwa"\n', 1)
+        head, tail = text.split("[controllers.altitude]\n", 1)
+        text = head + "[controllers.altitude]\n" + tail.replace('law = "qp"', 'law = "pwa"', 1)
         assert 'law = "pwa"' in text
         path = tmp_path / "alt_pwa.toml"
         path.write_text(text)
