@@ -21,10 +21,10 @@ PEERS_PACKAGES  = comma-deps-acados==0.2.2.post92 cmeel-qpoases==3.2.2
 PEERS_STAMP     = $(PEERS_VENV)/.mpcgen-peers-installed
 
 $(STAMP): pyproject.toml constraints.txt
-	@echo "setting up $(VENV): mpcgen (editable) and its test dependencies (pyproject.toml, at the versions of constraints.txt)"
+	@echo "setting up $(VENV): mpcgen (editable), its test dependencies and HiGHS for check --certify (pyproject.toml, at the versions of constraints.txt)"
 	$(PYTHON3) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install -c constraints.txt -e ".[test]"
+	$(BIN)/pip install -c constraints.txt -e ".[test,certify]"
 	touch $(STAMP)
 
 # Debian packages the tests use (C compilers and analysers); installed only when missing.
