@@ -5,9 +5,9 @@ timing budgets, metrics and plots. Entry points: :func:`firmware_sim.run.run_fli
 simulator :class:`FlightStack` with ``reset(meas)`` / ``step(t, meas)``, :class:`Measurements`
 and the mixer :func:`mix` (:mod:`firmware_sim.flight.stepping`)."""
 
-from .flight.mixer import mix, pwm
-from .flight.stack import FlightStack
-from .flight.stepping import Measurements, Stepper
-from .harness import FlightLog, fly
+from firmware_sim.flight.mixer import mix, pwm
+from firmware_sim.flight.stack import FlightStack
+from firmware_sim.flight.stepping import Measurements, Stepper
+from firmware_sim.harness import FlightLog, fly
 
 __all__ = ["FlightLog", "FlightStack", "Measurements", "Stepper", "fly", "mix", "pwm"]

@@ -45,7 +45,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from mpcgen.config import Config, ConfigError, ControllerSpec, MatrixModel
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config, ControllerSpec, MatrixModel
 from mpcgen.progress import bar, wrote
 
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
@@ -333,7 +334,7 @@ def failures(f: Flight, ok: bool) -> list[str]:
 
 def summarize(f: Flight, scale: float = 1.0) -> dict:
     """The summary.json entry of one flight (see the module docstring)."""
-    from .metrics import solve_stats
+    from firmware_sim.metrics import solve_stats
 
     spec, lab = f.spec, f.spec.labels
     ok = f.diverged_t is None

@@ -7,7 +7,7 @@ own loops and deadline policy (:mod:`firmware_sim.flight.stepping`); the harness
 
 Time base: one tick = ``sim.physics_dt`` (1/600 s). Everything happens on ticks:
 
-- the plant is integrated from event tick to event tick with one call (:meth:`~firmware_sim.plant.Plant.run`:
+- the plant is integrated from event tick to event tick with one call (:meth:`~firmware_sim.world.plant.Plant.run`:
   the compiled RK4, or CasADi's ``mapaccum``);
 - motion capture every ``600/120 = 5`` ticks (sample of the state ``latency`` ticks earlier);
 - each control loop every ``Ts/dt`` ticks (MPC: attitude 15, x-y 30, altitude 150; the PIV
@@ -32,7 +32,7 @@ over budget is a deadline miss, counted, and with ``sim.deadline_policy``:
 - ``"count"``: only counted, the command is applied on time (for exactly reproducible runs).
 
 Ground: the plant cannot go below z = 0. The first physics step that ends below the ground is
-a crash (:meth:`~firmware_sim.plant.Plant.ground_contact`): the flight stops there, the motors
+a crash (:meth:`~firmware_sim.world.plant.Plant.ground_contact`): the flight stops there, the motors
 are cut (U and PWM logged as 0 from then on) and the drone rests where it touched, at z = 0,
 at rest, for the remaining samples, so the log keeps the scenario's length and its RMSE counts
 the wreck's distance to the reference. The contact time (interpolated between the two steps)
@@ -55,15 +55,14 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from mpcgen.config import Config
+from firmware_sim.flight.mixer import PWM_MAX, actuator_chain, pwm as pwm_of
+from firmware_sim.flight.stepping import POLICIES, Loop, Measurements, ticks
+from firmware_sim.scenarios import LOG_DT, Scenario
+from firmware_sim.world.disturbances import gust_force, gust_interval
+from firmware_sim.world.plant import Plant, battery_expr
+from firmware_sim.world.sensors import Sensors
+from mpcgen.config.types import Config
 from mpcgen.flight_design import budget_us
-
-from .disturbances import gust_force, gust_interval
-from .flight.mixer import PWM_MAX, actuator_chain, pwm as pwm_of
-from .flight.stepping import POLICIES, Loop, Measurements
-from .plant import Plant, battery_expr
-from .scenarios import LOG_DT, Scenario
-from .sensors import Sensors, _ticks
 
 __all__ = ["POLICIES", "PWM_MAX", "WORLD", "FlightController", "FlightLog", "Loop", "World",
            "actuator_chain", "budget_us", "fly"]
@@ -98,8 +97,8 @@ class FlightController(Protocol):
 @dataclass(frozen=True)
 class World:
     """The world a flight flies in: ``plant(cfg)`` builds its plant (a
-    :class:`~firmware_sim.plant.Plant`), ``sensors(sim, rng, noise=...)`` its sensors (a
-    :class:`~firmware_sim.sensors.Sensors`), and the motors' PWM is clipped to
+    :class:`~firmware_sim.world.plant.Plant`), ``sensors(sim, rng, noise=...)`` its sensors (a
+    :class:`~firmware_sim.world.sensors.Sensors`), and the motors' PWM is clipped to
     [0, ``pwm_max``] (``inf``: no clip, for analyses that model no saturation)."""
 
     plant: Callable[[Config], Plant] = Plant.from_config
@@ -149,7 +148,7 @@ def fly(cfg: Config, scenario: Scenario, controller: FlightController, *, world:
     if sim.deadline_policy not in POLICIES:
         raise ValueError(f"sim.deadline_policy: got {sim.deadline_policy!r}, expected one of {POLICIES}")
     dt = sim.physics_dt
-    log_every = _ticks(LOG_DT, dt, "the 5 ms log period", "sim.physics_dt", dt)
+    log_every = ticks(LOG_DT, dt, "the 5 ms log period", "sim.physics_dt", dt)
     n_ticks = int(round(scenario.duration / dt))
     n_ticks -= n_ticks % log_every
     seed = sim.seed if seed is None else seed

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .harness import FlightLog
+from firmware_sim.harness import FlightLog
 
 
 def rmse(ref, actual) -> float:

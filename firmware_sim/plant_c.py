@@ -1,9 +1,9 @@
 """The SIL plant compiled: CasADi's own C of the plant's RK4 step, called through cffi.
 
-:func:`firmware_sim.plant.parametric` builds the plant's RK4 step ``quad_rk4(x, u, p)`` and its
+:func:`firmware_sim.world.plant.parametric` builds the plant's RK4 step ``quad_rk4(x, u, p)`` and its
 sensed quantities ``quad_sense(x, fext, p)`` (specific force, battery current and voltage) as
 CasADi ``Function`` objects, the plant's numbers and step in the parameter vector ``p``
-(:func:`~firmware_sim.plant.param_vector`), so one compiled module serves every vehicle.
+(:func:`~firmware_sim.world.plant.param_vector`), so one compiled module serves every vehicle.
 :func:`compiled_plant` hands both to CasADi's code generator (``CodeGenerator``) and wraps them
 in two C entry points:
 

@@ -14,16 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcgen.config import Config, ConfigError, load
+from firmware_sim.flight.piv import PIV
+from firmware_sim.flight.px4 import PX4
+from firmware_sim.flight.se3 import KI_SE3I, SE3
+from firmware_sim.flight.stack import FlightStack
+from firmware_sim.harness import WORLD, FlightLog, World, fly
+from firmware_sim.metrics import host_timing, summarize
+from firmware_sim.scenarios import AGGRESSIVE, ALL as SCENARIOS, NAMES as PAPER, scenario as make_scenario
+from mpcgen.config.loader import load
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config
 from mpcgen.progress import Fraction, bar, wrote
-
-from .flight.stack import FlightStack
-from .harness import WORLD, FlightLog, World, fly
-from .metrics import host_timing, summarize
-from .piv import PIV
-from .px4 import PX4
-from .scenarios import AGGRESSIVE, ALL as SCENARIOS, NAMES as PAPER, scenario as make_scenario
-from .se3 import KI_SE3I, SE3
 
 CONTROLLERS = ("mpc", "piv", "piv_stock", "se3", "se3i", "px4")
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
@@ -61,7 +62,7 @@ def flight_module(cfg: Config, build_dir=None):
 def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
                     build_dir=None, record: bool = False, stack: str = "python", module=None):
     """The flight controller ``name`` (mpc, piv, piv_stock, se3, se3i: SE(3) with integral
-    action, px4: :mod:`firmware_sim.px4`) for scenario ``sc``; ``record`` keeps the MPC's solve
+    action, px4: :mod:`firmware_sim.flight.px4`) for scenario ``sc``; ``record`` keeps the MPC's solve
     instances (:class:`~firmware_sim.flight.stack.FlightStack`).
 
     ``stack``: the MPC cascade as the Python :class:`~firmware_sim.flight.stack.FlightStack`
@@ -71,7 +72,7 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
     if stack not in STACKS:
         raise ValueError(f"stack: got {stack!r}, expected one of {STACKS}")
     if name == "mpc" and stack == "c":
-        from .flight.c_stack import CFlightStack
+        from firmware_sim.flight.c_stack import CFlightStack
         return CFlightStack(cfg, module if module is not None else flight_module(cfg, build_dir), sc)
     if name == "mpc":
         return FlightStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
@@ -149,7 +150,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", default="all",
                         help=f"the quadrotor's {', '.join(CONTROLLERS)}, or for any other config one "
                         "of its controllers, or all")
-    from mpcgen.cli import seed_arg
+    from mpcgen.args import seed_arg
 
     parser.add_argument("--seed", type=seed_arg, default=None, help="noise seed (default: sim.seed)")
     parser.add_argument("--out", default="out/sim", help="output directory (default out/sim)")
@@ -166,7 +167,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``mpcgen sim``; returns the exit status."""
-    from mpcgen.cli import out_dir
+    from mpcgen.args import out_dir
 
     cfg = load(args.config)  # a ConfigError is one line from mpcgen.cli.main
     out = out_dir(args.out, "--out")
@@ -177,7 +178,7 @@ def main(args: argparse.Namespace) -> int:
 
         probe_compiler()
     if not is_quadrotor(cfg):  # any other config: each controller against its own model
-        from .generic import main as generic_main
+        from firmware_sim.generic import main as generic_main
         return generic_main(cfg, args)
     for key, v, known in (("--scenario", args.scenario, (*SCENARIOS, "aggressive")),
                           ("--controller", args.controller, CONTROLLERS)):
@@ -190,7 +191,7 @@ def main(args: argparse.Namespace) -> int:
     stack = getattr(args, "stack", "c")
     module = (flight_module(cfg, getattr(args, "build_dir", None))
               if stack == "c" and "mpc" in ctls else None)
-    from .plots import plot_all, plot_rmse  # matplotlib only where figures are drawn
+    from firmware_sim.plots import plot_all, plot_rmse  # matplotlib only where figures are drawn
 
     scenarios = {s: make_scenario(s, cfg.sim) for s in scen}
     summary: dict = {}

@@ -6,7 +6,7 @@
 - ``lemniscate`` (67): ``x = 2 cos(t/45)``, ``y = sin(2t/45)``, ``z = sim.lemniscate_altitude``;
   9,026 samples (45.125 s).
 - ``wind`` (68): hover at (-1.987, 0.21, 0.753) m for ``sim.wind_duration`` s with the gust of
-  :mod:`firmware_sim.disturbances`.
+  :mod:`firmware_sim.world.disturbances`.
 
 Aggressive scenarios (:data:`AGGRESSIVE`; not the paper's): where the tilt and thrust limits bind
 and the future matters. Each starts hovering at rest at its reference's start, and none asks for
@@ -25,7 +25,7 @@ more than the vehicle has (34 N of thrust, 1.504 kg: 22.6 m/s^2 along the body a
   axis, the PX4 and SE(3) limit is 45 deg). Why: a large repositioning where the tilt limits
   bind; the reference is smooth (no jump to preview) but too fast to follow exactly.
 - ``helix_gust``: the helix flown through the wind scenario's gust (same interval and noise,
-  :mod:`firmware_sim.disturbances`), 30 s. Why: tracking and disturbance rejection at once
+  :mod:`firmware_sim.world.disturbances`), 30 s. Why: tracking and disturbance rejection at once
   (the paper's wind scenario is a hover).
 - ``minsnap_gates``: a minimum-snap path (a C^6 degree-7 spline through the gates, at rest at
   both ends: the minimiser of the integral of the squared snap for the given times) through
@@ -47,7 +47,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from mpcgen.config import SimSettings
+from mpcgen.config.types import SimSettings
 
 LOG_DT = 0.005
 SAMPLES = {"helix": 10039, "lemniscate": 9026}

@@ -6,6 +6,6 @@ The Python API (:mod:`mpcgen.api`): :func:`load` a config file or :func:`parse` 
 
 __version__ = "0.1.0"
 
-from .api import Controller, compile, load, parse
+from mpcgen.api import Controller, compile, load, parse
 
 __all__ = ["Controller", "compile", "load", "parse", "__version__"]

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from . import config as _config
-from .config import Config, ControllerSpec
+from mpcgen import config as _config
+from mpcgen.config.types import Config, ControllerSpec
 
 
 def load(path: str | Path, allow_code: bool | None = None) -> Config:
@@ -246,14 +246,14 @@ def compile(config: Config | str | Path | dict, *, backend: str = "c",
     elif isinstance(config, dict):
         config = parse(config)
     if backend == "python":
-        from .laws import PythonLaw, python_laws
+        from mpcgen.laws import PythonLaw, python_laws
 
         laws = python_laws(config)  # each with its observer
         return {n: Controller(s, laws[n], lambda law: PythonLaw(law.data, law.observer))
                 for n, s in config.controllers.items()}
     if backend != "c":
         raise ValueError(f'backend: got {backend!r}, expected "c" or "python"')
-    from .runtime import CLaw, compile_config, laws_of_module
+    from mpcgen.runtime import CLaw, compile_config, laws_of_module
 
     mod = compile_config(config, Path(build_dir) if build_dir is not None else None, precision)
 

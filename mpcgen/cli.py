@@ -11,18 +11,16 @@ import time
 import warnings
 from pathlib import Path
 
-from . import __version__
-from .build import ToolchainError
-from .config import ConfigError, load
-from .outputs import OutputError
-from .user_code import ENV_ALLOW
+from mpcgen import __version__
+from mpcgen.args import UsageError, count_arg, out_dir
+from mpcgen.build import ToolchainError
+from mpcgen.config.loader import load
+from mpcgen.config.readers import ConfigError
+from mpcgen.outputs import OutputError
+from mpcgen.user_code import ENV_ALLOW
 
 EXIT_CHECK_FAILED = 1  # mpcgen check --strict: unstable cascade or margins below the config's
 EXIT_BAD_CONFIG = 2
-
-
-class UsageError(Exception):
-    """A bad argument or path on the command line: printed as one line, exit 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,36 +30,6 @@ class _Parser(argparse.ArgumentParser):
         sub = self.prog.split(" ", 1)[1] if " " in self.prog else ""
         self.exit(EXIT_BAD_CONFIG, f"mpcgen: error: {sub + ': ' if sub else ''}{message} "
                                    f"(see {self.prog} --help)\n")
-
-
-def out_dir(path: str | Path, option: str) -> Path:
-    """``path`` as an output directory, created if missing; a path that is a file, or under
-    one, or cannot be created is a :class:`UsageError`."""
-    p = Path(path)
-    for q in [p, *p.parents]:
-        if q.exists() and not q.is_dir():
-            raise UsageError(f"{option} {path}: {q} is a file, not a directory")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"{option} {path}: {e.strerror or e}") from None
-    return p
-
-
-def _int_at_least(text: str, minimum: int, what: str) -> int:
-    """``text`` as an integer >= ``minimum``, else an argparse type error naming ``what``."""
-    try:
-        v = int(text)
-    except ValueError:
-        v = minimum - 1
-    if v < minimum:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}")
-    return v
-
-
-def seed_arg(text: str) -> int:
-    """An argparse type: a seed >= 0 (numpy's generators take no negative seed)."""
-    return _int_at_least(text, 0, "an integer seed >= 0")
 
 
 DEFAULT_SAMPLES = 5000  # instances per controller of the QP work bound
@@ -84,13 +52,13 @@ def _check_scenarios(cfg) -> str:
 
 
 def _cmd_check(args) -> int:
-    from .analysis import contradictory_rows, controller_report, format_report
-    from .laws import law_data
-    from .progress import bar
+    from mpcgen.analysis.report import contradictory_rows, controller_report, format_report
+    from mpcgen.laws import law_data
+    from mpcgen.progress import bar
 
     cfg = load(args.config)
     if not args.no_certify:  # the work bound compiles the C: a compiler that cannot is one line, first
-        from .build import probe_compiler
+        from mpcgen.build import probe_compiler
 
         probe_compiler()
     # progress: each controller's condensing, then the work bound's compile and sampling
@@ -120,7 +88,7 @@ def _cmd_check(args) -> int:
         pairs = ", ".join(f"{a} -> {b}" for a, b in zip(src.labels["inputs"], outs))
         print(f"\ncascade {link.source} -> {link.target}: {pairs}"
               f" (rates {1 / src.Ts:g} Hz -> {1 / dst.Ts:g} Hz)")
-    from .cascade import analyse, format_report as format_cascade, not_analysable, strict_failures
+    from mpcgen.analysis.cascade import analyse, format_report as format_cascade, not_analysable, strict_failures
 
     why_not = not_analysable(cfg, datas)
     if why_not is None:
@@ -134,7 +102,7 @@ def _cmd_check(args) -> int:
             status = EXIT_CHECK_FAILED
     else:
         print(f"\nno cascade analysis: {why_not}")
-    from .costs import CERTIFY_BUDGET_S, certify_plan, samples_within
+    from mpcgen.analysis.costs import CERTIFY_BUDGET_S, certify_plan, samples_within
 
     skip = None if args.samples is not None else certify_plan(datas)
     if skip is not None and not args.no_certify:
@@ -143,8 +111,8 @@ def _cmd_check(args) -> int:
     elif not args.no_certify:
         import tempfile
 
-        from .certify import format_bounds, qp_work_bounds
-        from .runtime import compile_config
+        from mpcgen.analysis.work_bound import format_bounds, qp_work_bounds
+        from mpcgen.runtime import compile_config
 
         with tempfile.TemporaryDirectory(prefix="mpcgen-check-") as tmp:
             t0 = time.perf_counter()
@@ -175,9 +143,9 @@ def _certify(cfg, args) -> int:
     a bound is not proven, reaches the cap or does not fit the budget)."""
     import tempfile
 
-    from .certify import certified_bounds, format_certified
-    from .progress import bar
-    from .runtime import compile_config
+    from mpcgen.analysis.work_bound import certified_bounds, format_certified
+    from mpcgen.progress import bar
+    from mpcgen.runtime import compile_config
 
     pbar = bar(None, "certify", unit="region")
 
@@ -221,15 +189,16 @@ def _precision_in(out: Path) -> str | None:
 
 
 def _cmd_build(args) -> int:
-    from .codegen import PrecisionWarning, generate
+    from mpcgen.codegen import generate
+    from mpcgen.precision import PrecisionWarning
 
     cfg = load(args.config)
     if not args.no_compile:  # a missing or broken compiler is one line, before any writing
-        from .build import probe_compiler
+        from mpcgen.build import probe_compiler
 
         probe_compiler()
     if args.report:
-        from .targets import CORTEX_M4_TOOLS, TargetError, one_line, require_tools
+        from mpcgen.targets import CORTEX_M4_TOOLS, TargetError, one_line, require_tools
 
         try:
             require_tools(CORTEX_M4_TOOLS)
@@ -250,19 +219,19 @@ def _cmd_build(args) -> int:
         print(f"mpcgen: warning: {w.message}", file=sys.stderr)
     for f in sorted(files):
         print(f"wrote {out / f}")
-    from .costs import build_data_report
+    from mpcgen.analysis.costs import build_data_report
 
     line, warn = build_data_report(files, args.precision)
     print(line)
     if warn:
         print(f"mpcgen: warning: {warn}", file=sys.stderr)
     if not args.no_compile:
-        from .build import build_extension
+        from mpcgen.build import build_extension
 
         so = build_extension(out, build_dir or Path("build") / cfg.name / args.precision)
         print(f"compiled {so}")
     if args.report:  # Cortex-M4 size and stack table (mpcgen/targets/), under build/, not out
-        from .targets import report_command
+        from mpcgen.targets import report_command
 
         return report_command(cfg, build_dir or Path("build") / cfg.name)
     return 0
@@ -280,7 +249,7 @@ DELEGATED = (
      "K SIL flights, each with its own seed and sampled plant parameters (the controllers keep "
      "their nominal model), run as Dask tasks; results are written incrementally and a rerun "
      "resumes."),
-    ("faults", "firmware_sim.fault_campaign", "fly the fault catalogue (sensor loss, delays, motor, ...)",
+    ("faults", "firmware_sim.faults.campaign", "fly the fault catalogue (sensor loss, delays, motor, ...)",
      "Fly every fault of the catalogue (motion-capture loss, glitches and NaN frames, extra "
      "latency, skipped solves, a weak motor, battery sag, initial tilt, IMU and accelerometer "
      "faults) with many seeds, with the compiled C; writes faults.md and faults.json."),
@@ -290,21 +259,6 @@ DELEGATED = (
      "OSQP's generated C and the Python reference, on the same instances; then mpcgen's QP "
      "against DAQP on sequences at several active fractions and seeds (see docs/bench.md)."),
 )
-
-
-MAX_FLIGHTS = 100_000  # campaign --flights; faults: seeds times faults (the rows are kept in memory)
-MAX_SEEDS = 10_000  # faults --seeds (per fault)
-
-
-def max_workers() -> int:
-    """The most local worker processes a campaign starts: twice the cores of this host
-    (999 workers on 2 cores hung the host)."""
-    return 2 * (os.cpu_count() or 1)
-
-
-def count_arg(text: str) -> int:
-    """An argparse type: a whole number >= 1."""
-    return _int_at_least(text, 1, "a whole number >= 1")
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .discretise import DiscreteModel
-from .exact import dare, mul, pinv
+from mpcgen.discretise import DiscreteModel
+from mpcgen.exact import dare, mul, pinv
 
 
 @dataclass(frozen=True)

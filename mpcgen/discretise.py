@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import exact
-from .config import ControllerSpec, MatrixModel, Vehicle
-from .models import LinearModel, augment, continuous_model
+from mpcgen import exact
+from mpcgen.config.types import ControllerSpec, MatrixModel, Vehicle
+from mpcgen.models import LinearModel, augment, continuous_model
 
 
 @dataclass(frozen=True)

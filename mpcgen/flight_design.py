@@ -1,8 +1,8 @@
 """One description of what the cascade's flight software does, read by the generator of the
-flight C (:mod:`mpcgen.codegen_flight`) and by its Python reference
+flight C (:mod:`mpcgen.codegen.flight`) and by its Python reference
 (:class:`firmware_sim.flight.stack.FlightStack`).
 
-The lifted analysis of ``mpcgen check`` (:mod:`mpcgen.cascade_observers`) takes the observers'
+The lifted analysis of ``mpcgen check`` (:mod:`mpcgen.analysis.observed_cascade`) takes the observers'
 periods and delays from the same designs (:func:`mpcgen.observer.observer_designs`) that this
 description is built on.
 
@@ -20,10 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config, ConfigError
-from .exact import pinv
-from .models import continuous_model
-from .observer import observer_designs
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config
+from mpcgen.exact import pinv
+from mpcgen.models import continuous_model
+from mpcgen.observer import observer_designs
 
 ROLES = ("quadrotor.altitude", "quadrotor.xy", "quadrotor.attitude")
 POLICIES = ("late", "hold", "count")  # sim.deadline_policy, in the flight C's FC_POLICY order

@@ -25,11 +25,19 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .condense import CondensedQP, ConstraintRows, condense, constraint_rows, dare_terminal_weight, steady_state_map
-from .config import Config, ConfigError, ControllerSpec, Law, Vehicle
-from .discretise import DiscreteModel, discrete_model
-from .exact import mul, solve
-from .reference import BoxQP, GeneralQP, solve_refined
+from mpcgen.condense import (
+    CondensedQP,
+    ConstraintRows,
+    condense,
+    constraint_rows,
+    dare_terminal_weight,
+    steady_state_map,
+)
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config, ControllerSpec, Law, Vehicle
+from mpcgen.discretise import DiscreteModel, discrete_model
+from mpcgen.exact import mul, solve
+from mpcgen.reference import BoxQP, GeneralQP, solve_refined
 
 # Status codes, the same as the generated C's (NAME_SOLVED, ...).
 SOLVED = 0
@@ -498,7 +506,7 @@ class PythonLaw:
 
 def python_laws(cfg: Config) -> dict[str, PythonLaw]:
     """The reference laws of every controller of ``cfg``, by name."""
-    from .observer import PythonObserver, observer_designs
+    from mpcgen.observer import PythonObserver, observer_designs
 
     obs = {n: PythonObserver(d) for n, d in observer_designs(cfg).items()}
     return {n: PythonLaw(d, obs.get(n)) for n, d in all_law_data(cfg).items()}

@@ -23,10 +23,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .config import _C_IDENT, NAMED_MODELS, ControllerSpec, MatrixModel, ObserverSpec, Vehicle
-from .config_readers import ConfigError, _check_keys, _matrix, _vector
-from .exact import mul
-from .user_code import load_function
+from mpcgen.config.readers import ConfigError, check_keys, matrix, vector
+from mpcgen.config.types import C_IDENT, NAMED_MODELS, ControllerSpec, MatrixModel, ObserverSpec, Vehicle
+from mpcgen.exact import mul
+from mpcgen.user_code import load_function
 
 # Order of the 12 states of (24) and of the inputs U of (23).
 STATES = ("x", "y", "z", "xdot", "ydot", "zdot", "phi", "theta", "psi", "p", "q", "r")
@@ -204,8 +204,8 @@ def model_from_table(key: str, t: Any, base: Path) -> MatrixModel:
     """
     if isinstance(t, dict) and ("casadi" in t or "python" in t):
         return _function_model(key, t, base)
-    _check_keys(key, t, _MATRIX_KEYS, {"A", "B", "C"})
-    A, B, C = (_matrix(f"{key}.{m}", t[m]) for m in "ABC")
+    check_keys(key, t, _MATRIX_KEYS, {"A", "B", "C"})
+    A, B, C = (matrix(f"{key}.{m}", t[m]) for m in "ABC")
     n = A.shape[0]
     if A.shape != (n, n):
         raise ConfigError(f"{key}.A", t["A"], f"a square matrix (got {A.shape[0]}x{A.shape[1]})")
@@ -213,7 +213,7 @@ def model_from_table(key: str, t: Any, base: Path) -> MatrixModel:
         raise ConfigError(f"{key}.B", t["B"], f"{n} rows, as A has {n} states")
     if C.shape[1] != n:
         raise ConfigError(f"{key}.C", t["C"], f"{n} columns, as A has {n} states")
-    c = _vector(f"{key}.affine", t["affine"], n) if "affine" in t else np.zeros(n)
+    c = vector(f"{key}.affine", t["affine"], n) if "affine" in t else np.zeros(n)
     D = _feedthrough(key, t, C.shape[0], B.shape[1])
     discrete = t.get("discrete", False)
     if not isinstance(discrete, bool):
@@ -225,7 +225,7 @@ def model_from_table(key: str, t: Any, base: Path) -> MatrixModel:
 def _feedthrough(key: str, t: dict, ny: int, nu: int) -> np.ndarray | None:
     if "D" not in t:
         return None
-    D = _matrix(f"{key}.D", t["D"])
+    D = matrix(f"{key}.D", t["D"])
     if D.shape != (ny, nu):
         raise ConfigError(f"{key}.D", t["D"], f"a {ny}x{nu} matrix (outputs x inputs)")
     return D
@@ -238,7 +238,7 @@ def _names(key: str, t: dict, nx: int, nu: int, ny: int) -> dict[str, tuple[str,
             continue
         v = t[k]
         if (not isinstance(v, list) or len(v) != n
-                or not all(isinstance(e, str) and _C_IDENT.fullmatch(e) for e in v)):
+                or not all(isinstance(e, str) and C_IDENT.fullmatch(e) for e in v)):
             raise ConfigError(f"{key}.{k}", v, f"a list of {n} names made of letters, digits and _")
         if len(set(v)) != n:
             raise ConfigError(f"{key}.{k}", v, "distinct names")
@@ -307,12 +307,12 @@ def linearise(f: ca.Function, x_op: np.ndarray, u_op: np.ndarray):
 
 
 def _function_model(key: str, t: dict, base: Path) -> MatrixModel:
-    _check_keys(key, t, _FUNCTION_KEYS)
+    check_keys(key, t, _FUNCTION_KEYS)
     f, source = load_function(key, t, base)
     nx, nu, ny = _signature(f"{key}.{'casadi' if 'casadi' in t else 'python'}", f)
-    x_op = _vector(f"{key}.x_op", t["x_op"], nx) if "x_op" in t else np.zeros(nx)
+    x_op = vector(f"{key}.x_op", t["x_op"], nx) if "x_op" in t else np.zeros(nx)
     if "u_op" in t:
-        u_op = _vector(f"{key}.u_op", t["u_op"], nu)
+        u_op = vector(f"{key}.u_op", t["u_op"], nu)
     else:
         u_op, res = trim_input(f, x_op, nu)
         scale = 1.0 + float(np.abs(np.array(f(x_op, np.zeros(nu))[0] if f.n_out() > 1
@@ -330,7 +330,7 @@ def _function_model(key: str, t: dict, base: Path) -> MatrixModel:
     if ny is None:
         if "C" not in t:
             raise ConfigError(f"{key}.C", None, "a value (the function has no output y, so C is required)")
-        C = _matrix(f"{key}.C", t["C"])
+        C = matrix(f"{key}.C", t["C"])
         if C.shape[1] != nx:
             raise ConfigError(f"{key}.C", t["C"], f"{nx} columns, as the function has {nx} states")
         D = _feedthrough(key, t, C.shape[0], nu)

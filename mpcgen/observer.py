@@ -44,10 +44,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .config import Config, ConfigError, ControllerSpec, ObserverSpec
-from .discretise import zoh
-from .exact import dare, lstsq, mul, solve
-from .models import LinearModel, augment
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config, ControllerSpec, ObserverSpec
+from mpcgen.discretise import zoh
+from mpcgen.exact import dare, lstsq, mul, solve
+from mpcgen.models import LinearModel, augment
 
 CORRECTED = 0  # fresh measurement used
 PREDICTED = 1  # no fresh measurement: predicted through
@@ -446,7 +447,7 @@ def period_ok(h: float, Ts: float) -> bool:
 
 def observer_designs(cfg: Config) -> dict[str, ObserverDesign]:
     """The observers of every controller of ``cfg`` that has one, by controller name."""
-    from .models import continuous_model
+    from mpcgen.models import continuous_model
 
     return {n: design(s, continuous_model(s, cfg.vehicle), cfg.sim.mocap_rate, cfg.sim.mocap_latency)
             for n, s in cfg.controllers.items() if s.observer is not None}

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import DEFAULT_CFLAGS, build_extension, load_extension
-from .codegen import generate
-from .config import Config, ControllerSpec
+from mpcgen.build import DEFAULT_CFLAGS, build_extension, load_extension
+from mpcgen.codegen import generate
+from mpcgen.config.types import Config, ControllerSpec
 
 
 class CController:

@@ -27,9 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .condense import steady_state_map
-from .exact import inv, mul
-from .laws import LawData
+from mpcgen.condense import steady_state_map
+from mpcgen.exact import inv, mul
+from mpcgen.laws import LawData
 
 # Largest difference between the pass's K_w and the condensed one (by H⁻¹), relative to the
 # largest entry of K_w, for the pass to be used: both are exact up to rounding, and the

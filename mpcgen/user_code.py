@@ -29,7 +29,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .config_readers import ConfigError
+from mpcgen.config.readers import ConfigError
 
 ENV_ALLOW = "MPCGEN_ALLOW_CODE"
 TIME_LIMIT_S = 120.0  # a model function or a .casadi file that takes longer is refused

@@ -99,10 +99,10 @@ def tool(name: str):
 def count_analysis_work(monkeypatch) -> dict:
     """Count the work ``mpcgen check``'s cascade analysis does: every monodromy it forms adds
     the lifted model's own estimate (``LiftedCascade.work``, floating-point operations) to
-    ``["ops"]`` and 1 to ``["monodromies"]``. The bounds of mpcgen.cascade (MAX_WORK for the
+    ``["ops"]`` and 1 to ``["monodromies"]``. The bounds of mpcgen.analysis.cascade (MAX_WORK for the
     spectral radius, MAX_MARGIN_WORK for the margin search) then bound the total."""
-    from mpcgen.cascade import LiftedCascade
-    from mpcgen.cascade_observers import ObservedCascade
+    from mpcgen.analysis.cascade import LiftedCascade
+    from mpcgen.analysis.observed_cascade import ObservedCascade
 
     counts = {"ops": 0.0, "monodromies": 0}
     for cls in (LiftedCascade, ObservedCascade):
@@ -118,8 +118,8 @@ def count_analysis_work(monkeypatch) -> dict:
 
 
 def analysis_work_bound() -> float:
-    """The most work the bounds of mpcgen.cascade let one ``mpcgen check`` do: the spectral
+    """The most work the bounds of mpcgen.analysis.cascade let one ``mpcgen check`` do: the spectral
     radius (MAX_WORK) and the margin search (MAX_MARGIN_WORK), each with its own monodromy."""
-    from mpcgen.cascade import MAX_MARGIN_WORK, MAX_WORK
+    from mpcgen.analysis.cascade import MAX_MARGIN_WORK, MAX_WORK
 
     return 2 * MAX_WORK + MAX_MARGIN_WORK

@@ -19,8 +19,9 @@ from config_variants import DELETE, SHIPPED, variant, write
 
 from helpers import analysis_work_bound, count_analysis_work
 from mpcgen.cli import main
-from mpcgen.codegen import PrecisionWarning, generate
+from mpcgen.codegen import generate
 from mpcgen.config import ConfigError, parse
+from mpcgen.precision import PrecisionWarning
 from mpcgen.runtime import CController, compile_config
 
 XY_ONLY = {"name": "xyonly", "vehicle": SHIPPED["vehicle"],
@@ -130,9 +131,9 @@ def test_float_warning_does_not_contradict_itself():
     """kappa(H) = 168 was reported as 'kappa * 2^-24 = 1e-05 > 1e-5'."""
     from config_variants import ROOT
 
-    from mpcgen.codegen import precision_warning
     from mpcgen.config import load
     from mpcgen.laws import all_law_data
+    from mpcgen.precision import precision_warning
 
     d = all_law_data(load(ROOT / "config.toml"))["attitude"]
     text = precision_warning(d, "float")
@@ -179,7 +180,7 @@ def test_double_warning_thresholds_follow_the_measured_error(tmp_path):
     """Below its threshold each route is accurate to 1e-6 relative; the size route well past
     its threshold is not (the error the warning announces: with exactly rounded data it
     passes 1e-6 near kappa = 3e10, so the threshold 1e7 has room)."""
-    from mpcgen.codegen import DOUBLE_KAPPA_WARN
+    from mpcgen.precision import DOUBLE_KAPPA_WARN
 
     size = _planted_errors(tmp_path, "size", (DOUBLE_KAPPA_WARN["size"], 1e11))
     assert size[DOUBLE_KAPPA_WARN["size"]] <= 1e-6 < size[1e11], size

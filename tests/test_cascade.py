@@ -11,8 +11,8 @@ import pytest
 import scipy.linalg
 
 from firmware_sim.run import run_flight
-from mpcgen.cascade import LiftedCascade, analyse, format_report, plant_model
-from mpcgen.cascade_observers import ObservedCascade
+from mpcgen.analysis.cascade import LiftedCascade, analyse, format_report, plant_model
+from mpcgen.analysis.observed_cascade import ObservedCascade
 from mpcgen.config import parse
 from mpcgen.laws import all_law_data, explicit_move, explicit_plan
 from mpcgen.observer import CORRECTED, PythonObserver, observer_designs

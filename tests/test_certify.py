@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from mpcgen.certify import qp_work_bounds
-from mpcgen.config_region import region_of_spec, sample
+from mpcgen.analysis.work_bound import qp_work_bounds
+from mpcgen.config.region import region_of_spec, sample
 from mpcgen.runtime import CController
 
 

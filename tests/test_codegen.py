@@ -12,9 +12,10 @@ import pytest
 
 from mpcgen.build import STRICT_CFLAGS
 from mpcgen.cli import main as cli_main
-from mpcgen.codegen import PrecisionWarning, generate
+from mpcgen.codegen import generate
 from mpcgen.config import load
 from mpcgen.laws import all_law_data
+from mpcgen.precision import PrecisionWarning
 from mpcgen.runtime import CController
 
 LIBM = {"sqrt", "sqrtf", "fabs", "fabsf"}

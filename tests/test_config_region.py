@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from mpcgen.certify import qp_work_bounds
+from mpcgen.analysis.work_bound import qp_work_bounds
 from mpcgen.cli import main
 from mpcgen.config import ConfigError, load
-from mpcgen.config_region import describe, parameter_map, region_of_spec, sample
+from mpcgen.config.region import describe, parameter_map, region_of_spec, sample
 from mpcgen.runtime import CController, compile_config
 
 BASE = """

@@ -24,7 +24,7 @@ import pytest
 from helpers import random_controller_toml
 from mpcgen.build import STRICT_CFLAGS
 from mpcgen.codegen import generate
-from mpcgen.codegen_constraints import rollout_pays
+from mpcgen.codegen.general import rollout_pays
 from mpcgen.config import ConfigError, parse
 from mpcgen.laws import INFEASIBLE, law_data, python_laws
 from mpcgen.reference import BoxQP, GeneralQP, kkt_residual_general

@@ -173,7 +173,8 @@ def test_float_build_flies_within_ten_percent(cfg, tmp_path):
 def test_flight_c_compiles_clean(cfg, tmp_path, cc, precision):
     if shutil.which(cc) is None:
         pytest.skip(f"{cc} not installed")
-    from mpcgen.codegen import PrecisionWarning, generate
+    from mpcgen.codegen import generate
+    from mpcgen.precision import PrecisionWarning
 
     with warnings.catch_warnings():  # the attitude MPC's kappa(H) warns in float
         warnings.simplefilter("ignore", PrecisionWarning)

@@ -243,7 +243,8 @@ def test_discrete_model_is_used_as_given(tmp_path):
     np.testing.assert_array_equal(d.model.B, [[0.0], [0.1]])
     np.testing.assert_array_equal(d.model.c, [0.01, 0.0])
     # the names show in mpcgen check and in the generated header
-    from mpcgen.codegen import PRECISION, render_header
+    from mpcgen.codegen import render_header
+    from mpcgen.precision import PRECISION
     cfg = load(p)
     hdr = render_header(cfg, d, PRECISION["double"])
     assert "pos, vel" in hdr and "force" in hdr and "position" in hdr

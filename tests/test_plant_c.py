@@ -10,11 +10,11 @@ import shutil
 import numpy as np
 import pytest
 
+from firmware_sim.flight.piv import PIV
 from firmware_sim.harness import World, fly
-from firmware_sim.piv import PIV
-from firmware_sim.plant import NP, NX, Plant, rk4_step
 from firmware_sim.plant_c import CompiledPlant, build, c_source, default_build_dir, module_name
 from firmware_sim.scenarios import scenario as make_scenario
+from firmware_sim.world.plant import NP, NX, Plant, rk4_step
 from mpcgen.build import c_compiler, load_extension
 from mpcgen.config import SimSettings, Vehicle, load
 

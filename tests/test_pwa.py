@@ -11,7 +11,7 @@ from mpcgen.build import STRICT_CFLAGS
 from mpcgen.cli import main
 from mpcgen.codegen_pwa import render_pwa
 from mpcgen.config import load
-from mpcgen.config_region import region_of_spec, sample
+from mpcgen.config.region import region_of_spec, sample
 from mpcgen.laws import PythonLaw, law_data
 from mpcgen.pwa import explicit_law
 from mpcgen.runtime import CController, compile_config

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from firmware_sim.harness import fly
-from firmware_sim.px4 import (
+from firmware_sim.flight.px4 import (
     PX4,
     Params,
     PositionControl,
@@ -19,6 +18,7 @@ from firmware_sim.px4 import (
     limit_tilt,
     quat_from_dcm,
 )
+from firmware_sim.harness import fly
 from firmware_sim.scenarios import scenario
 
 

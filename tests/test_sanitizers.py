@@ -32,9 +32,10 @@ import pytest
 
 from helpers import sample_instance
 from mpcgen import targets
-from mpcgen.codegen import float_ok, generate
+from mpcgen.codegen import generate
 from mpcgen.config import Law, load
 from mpcgen.laws import all_law_data, explicit_move, explicit_plan
+from mpcgen.precision import float_ok
 from mpcgen.reference import BoxQP
 from mpcgen.runtime import CController
 from test_reliability import VARIANTS, guard_modules

@@ -8,9 +8,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from firmware_sim import run as simrun
+from firmware_sim.flight.se3 import SE3, Gains, attitude_error, desired_attitude, hat, limit_tilt, rotation_zyx, vee
 from firmware_sim.harness import fly
 from firmware_sim.scenarios import scenario
-from firmware_sim.se3 import SE3, Gains, attitude_error, desired_attitude, hat, limit_tilt, rotation_zyx, vee
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +167,7 @@ def test_se3_is_a_sim_controller(cfg):
 
 
 def test_se3_gets_the_baselines_gust_interval(cfg):
-    from firmware_sim.disturbances import TABLE5, gust_interval
+    from firmware_sim.world.disturbances import TABLE5, gust_interval
     sim = dataclasses.replace(cfg.sim, gust_intervals="table5")
     assert gust_interval(sim, "se3") == gust_interval(sim, "piv") == TABLE5["piv"]
     assert gust_interval(sim, "mpc") != TABLE5["piv"]

@@ -22,9 +22,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware_sim import fault_campaign as FC, faults as F, harness
-from firmware_sim.plant import Plant
-from firmware_sim.sensors import Sensors
+from firmware_sim import faults as F, harness
+from firmware_sim.faults import campaign as FC
+from firmware_sim.world.plant import Plant
+from firmware_sim.world.sensors import Sensors
 
 SEEDS = (0, 1, 2)
 DURATION = 12.0

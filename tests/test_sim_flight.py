@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from firmware_sim import run as simrun
+from firmware_sim.flight.piv import PIV, routh_x_paper
 from firmware_sim.harness import fly
-from firmware_sim.piv import PIV, routh_x_paper
 from firmware_sim.scenarios import SAMPLES, scenario
 from mpcgen.config import load
 
@@ -54,10 +54,10 @@ def test_paper_piv_x_axis_unstable_as_printed():
 
 @pytest.mark.slow
 def test_paper_piv_on_an_ideal_plant_rides_a_limit_cycle(cfg):
-    # Without motor lag and rotor limits (firmware_sim.piv_ideal) the unstable x axis of the
+    # Without motor lag and rotor limits (firmware_sim.flight.piv_ideal) the unstable x axis of the
     # paper's PIV is held by its own saturations: no crash, but pitch swings past the +-45 deg
     # reference limit (in the SIL it crashes: test_sim_ground)
-    from firmware_sim.piv_ideal import fly_ideal
+    from firmware_sim.flight.piv_ideal import fly_ideal
     r = fly_ideal(cfg, "helix", duration=6.0)
     assert r["finite"] and r["xyz"] < 1.0
     assert r["max_pitch_deg"] > 50.0

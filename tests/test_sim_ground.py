@@ -8,8 +8,8 @@ from firmware_sim import run as simrun
 from firmware_sim.flight.stepping import Stepper
 from firmware_sim.harness import Loop, actuator_chain, fly
 from firmware_sim.metrics import summarize
-from firmware_sim.plant import Plant
 from firmware_sim.scenarios import scenario
+from firmware_sim.world.plant import Plant
 from mpcgen.config import Vehicle, load
 
 CONFIG = __file__.rsplit("/tests/", 1)[0] + "/config.toml"

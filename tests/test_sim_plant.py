@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from firmware_sim.harness import actuator_chain
-from firmware_sim.plant import Plant, dynamics
-from firmware_sim.sensors import Sensors
+from firmware_sim.world.plant import Plant, dynamics
+from firmware_sim.world.sensors import Sensors
 from mpcgen.config import SimSettings, Vehicle
 
 V = Vehicle()
@@ -120,7 +120,7 @@ def test_rmse_by_hand():
 
 
 def test_gust_shape():
-    from firmware_sim.disturbances import gust_force
+    from firmware_sim.world.disturbances import gust_force
     sim = dataclasses.replace(SimSettings(), gust_force=2.0)
     F = gust_force(sim, 600 * 10, (2.0, 8.0), np.random.default_rng(0))
     t = np.arange(F.shape[0]) * sim.physics_dt

@@ -21,10 +21,10 @@ import mpcgen
 from firmware_sim import FlightStack, Measurements, mix, pwm
 from firmware_sim.flight.stepping import Loop, Stepper
 from firmware_sim.harness import fly
-from firmware_sim.plant import Plant
 from firmware_sim.run import make_laws
 from firmware_sim.scenarios import LOG_DT, scenario
-from firmware_sim.sensors import Sensors
+from firmware_sim.world.plant import Plant
+from firmware_sim.world.sensors import Sensors
 from mpcgen.config import load
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,8 +15,9 @@ import pytest
 from mpcgen import targets
 from mpcgen.build import STRICT_CFLAGS
 from mpcgen.cli import main as cli_main
-from mpcgen.codegen import PrecisionWarning, float_ok, generate
+from mpcgen.codegen import generate
 from mpcgen.laws import all_law_data
+from mpcgen.precision import PrecisionWarning, float_ok
 
 N_GOLDEN = 200
 

@@ -1,7 +1,7 @@
-"""Tune the PX4-style baseline (:mod:`firmware_sim.px4`), and the SE(3) integral gain of
+"""Tune the PX4-style baseline (:mod:`firmware_sim.flight.px4`), and the SE(3) integral gain of
 ``se3i``, by a documented sweep.
 
-Start: PX4's default parameters (:data:`firmware_sim.px4.PX4_DEFAULTS`). Stages, each at the
+Start: PX4's default parameters (:data:`firmware_sim.flight.px4.PX4_DEFAULTS`). Stages, each at the
 best of the previous ones:
 
 1. inner loops: the rate PID scaled as a whole (P, I, D of roll and pitch) together with the
@@ -47,11 +47,11 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.flight.px4 import PX4, PX4_DEFAULTS, Params
+from firmware_sim.flight.se3 import SE3
 from firmware_sim.harness import fly
 from firmware_sim.metrics import rmse_xyz
-from firmware_sim.px4 import PX4, PX4_DEFAULTS, Params
 from firmware_sim.scenarios import scenario as make_scenario
-from firmware_sim.se3 import SE3
 from mpcgen.config import ConfigError, load
 
 MIX = {"helix": 10.0, "lemniscate": 6.0, "wind": 16.0, "figure8_fast": 10.0,

@@ -1,4 +1,4 @@
-"""Tune the SE(3) baseline (:mod:`firmware_sim.se3`) by a documented sweep.
+"""Tune the SE(3) baseline (:mod:`firmware_sim.flight.se3`) by a documented sweep.
 
 Stage 1 sweeps the position gains (Kx, Kv per unit mass) with the attitude gains at their
 starting point; stage 2 sweeps the attitude gains (KR, KW per unit inertia) at stage 1's best
@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.flight.se3 import SE3, Gains
 from firmware_sim.harness import fly
 from firmware_sim.metrics import rmse_xyz
 from firmware_sim.scenarios import NAMES as SCENARIOS, scenario as make_scenario
-from firmware_sim.se3 import SE3, Gains
 from mpcgen.config import ConfigError, load
 
 START = Gains(25.0, 8.0, 300.0, 40.0)

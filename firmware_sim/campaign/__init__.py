@@ -64,23 +64,31 @@ flight's row), :mod:`.executors`, :mod:`.table` (``flights.csv``), :mod:`.runner
 lock, progress), :mod:`.report` and :mod:`.plots`, :mod:`.cli`.
 """
 
-from .cli import CONTROLLER_CHOICES, add_arguments, main
-from .executors import DASK_QUIET, batches, run_dask, run_serial, scheduler_address
-from .flight import CampaignJob, base_row, error_row, flight_metrics, fly_flight, fly_one
-from .params import PARAMS, CampaignError, Param, Variation, parse_vary, vary_text
-from .report import PERCENTILES, campaign_command, replay_command, stats, summary_table, worst_flights, write_report
-from .runner import META, CampaignProgress, run_campaign
-from .spec import (
-                     METRIC_COLUMNS,
-                     TIMING_COLUMNS,
-                     CampaignSpec,
-                     flight_scenario,
-                     flight_seed,
-                     make_spec,
-                     plant_config,
-                     sample,
+from firmware_sim.campaign.cli import CONTROLLER_CHOICES, add_arguments, main
+from firmware_sim.campaign.executors import DASK_QUIET, batches, run_dask, run_serial, scheduler_address
+from firmware_sim.campaign.flight import CampaignJob, base_row, error_row, flight_metrics, fly_flight, fly_one
+from firmware_sim.campaign.params import PARAMS, CampaignError, Param, Variation, parse_vary, vary_text
+from firmware_sim.campaign.report import (
+    PERCENTILES,
+    campaign_command,
+    replay_command,
+    stats,
+    summary_table,
+    worst_flights,
+    write_report,
 )
-from .table import INT_COLUMNS, RESULTS, STR_COLUMNS, ResultsTable, is_error, latest, read_rows
+from firmware_sim.campaign.runner import META, CampaignProgress, run_campaign
+from firmware_sim.campaign.spec import (
+    METRIC_COLUMNS,
+    TIMING_COLUMNS,
+    CampaignSpec,
+    flight_scenario,
+    flight_seed,
+    make_spec,
+    plant_config,
+    sample,
+)
+from firmware_sim.campaign.table import INT_COLUMNS, RESULTS, STR_COLUMNS, ResultsTable, is_error, latest, read_rows
 
 __all__ = [
     "CONTROLLER_CHOICES", "DASK_QUIET", "INT_COLUMNS", "META", "METRIC_COLUMNS", "PARAMS",

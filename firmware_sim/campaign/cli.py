@@ -10,18 +10,17 @@ import sys
 import time
 from pathlib import Path
 
-from mpcgen.cli import MAX_FLIGHTS, count_arg, max_workers, seed_arg
-from mpcgen.config import ConfigError
-
-from ..harness import POLICIES
-from ..scenarios import NAMES as SCENARIOS, scenario as make_scenario
-from .executors import scheduler_address
-from .flight import fly_flight
-from .params import PARAMS, CampaignError
-from .report import campaign_command, fmt, stats, summary_table, write_report
-from .runner import run_campaign
-from .spec import CampaignSpec, make_spec
-from .table import RESULTS, cell
+from firmware_sim.campaign.executors import scheduler_address
+from firmware_sim.campaign.flight import fly_flight
+from firmware_sim.campaign.params import PARAMS, CampaignError
+from firmware_sim.campaign.report import campaign_command, fmt, stats, summary_table, write_report
+from firmware_sim.campaign.runner import run_campaign
+from firmware_sim.campaign.spec import CampaignSpec, make_spec
+from firmware_sim.campaign.table import RESULTS, cell
+from firmware_sim.harness import POLICIES
+from firmware_sim.scenarios import NAMES as SCENARIOS, scenario as make_scenario
+from mpcgen.args import MAX_FLIGHTS, count_arg, max_workers, seed_arg
+from mpcgen.config.readers import ConfigError
 
 CONTROLLER_CHOICES = {
     "mpc": ("mpc",), "piv": ("piv",), "piv_stock": ("piv_stock",), "se3": ("se3",),
@@ -98,8 +97,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _replay(spec: CampaignSpec, args, controllers) -> int:
-    from ..plots import plot_scenario
-    from ..run import write_csv
+    from firmware_sim.plots import plot_scenario
+    from firmware_sim.run import write_csv
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -160,12 +159,12 @@ def main(args: argparse.Namespace) -> int:
     if any(v.name == "wind" for v in spec.vary):
         dur = spec.duration if spec.duration is not None else \
             make_scenario(spec.scenario, spec.config().sim).duration
-        from ..disturbances import gust_interval
+        from firmware_sim.world.disturbances import gust_interval
         start = min(gust_interval(spec.config().sim, k)[0] for k in ("mpc", "piv"))
         if dur <= start:
             print(f"warning: the gust blows from {start:g} s on: flights of {dur:g} s see no wind",
                   file=sys.stderr)
-    from mpcgen.cli import out_dir
+    from mpcgen.args import out_dir
 
     out_dir(args.out, "--out")  # a file, or a path under one, is one line from mpcgen.cli
     if spec.law == "c":  # the workers compile the C: a compiler that cannot is one line here

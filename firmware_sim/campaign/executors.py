@@ -23,7 +23,7 @@ import re
 import threading
 from typing import Callable, Protocol, Sequence
 
-from .params import CampaignError
+from firmware_sim.campaign.params import CampaignError
 
 
 class Job(Protocol):

@@ -18,7 +18,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from mpcgen.config import Config
+from mpcgen.config.types import Config
 
 _COMPILED: dict[tuple[str, str], object] = {}  # (config sha, law) -> cffi module / law data
 _LOCK = threading.Lock()

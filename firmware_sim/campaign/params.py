@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass, replace
 from typing import Callable, Iterable, Sequence
 
-from mpcgen.config import Config
+from mpcgen.config.types import Config
 
 
 class CampaignError(ValueError):
@@ -74,7 +74,7 @@ _RANGE = re.compile(rf"({_NUM})\s*(%?)\s*([A-Za-z]*)\s*\.\.\s*({_NUM})\s*(%?)\s*
 _ONE = re.compile(rf"({_NUM})\s*(%?)\s*([A-Za-z]*)")
 
 
-def _num(v: float) -> str:
+def num(v: float) -> str:
     """Shortest text that reads back as ``v``."""
     s = repr(float(v))
     return s[:-2] if s.endswith(".0") else s
@@ -98,13 +98,13 @@ class Variation:
         p = self.param
         if self.relative:
             if math.isclose(self.lo + self.hi, 2.0) and self.hi >= 1.0:
-                return f"{self.name}=±{_num(round((self.hi - 1) * 100, 12))}%"
-            a, b = (_num(round(x * 100, 12)) for x in (self.lo, self.hi))
+                return f"{self.name}=±{num(round((self.hi - 1) * 100, 12))}%"
+            a, b = (num(round(x * 100, 12)) for x in (self.lo, self.hi))
             return f"{self.name}={a}%..{b}%"
         unit = "" if p.unit in ("x", "soc") else p.unit
         if self.lo == self.hi:
-            return f"{self.name}={_num(self.lo)}{unit}"
-        return f"{self.name}={_num(self.lo)}..{_num(self.hi)}{unit}"
+            return f"{self.name}={num(self.lo)}{unit}"
+        return f"{self.name}={num(self.lo)}..{num(self.hi)}{unit}"
 
     def value(self, nominal: float, u: float) -> float:
         v = self.lo + (self.hi - self.lo) * u

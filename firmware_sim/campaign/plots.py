@@ -9,8 +9,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .spec import CampaignSpec
-from .table import is_error
+from firmware_sim.campaign.spec import CampaignSpec
+from firmware_sim.campaign.table import is_error
 
 
 def plot_campaign(spec: CampaignSpec, rows: Sequence[dict], controllers: Sequence[str],

@@ -12,12 +12,12 @@ from typing import Sequence
 
 import numpy as np
 
-from ..scenarios import scenario as make_scenario
-from .params import _num, vary_text
-from .plots import plot_campaign
-from .runner import META
-from .spec import CampaignSpec
-from .table import is_error, latest
+from firmware_sim.campaign.params import num, vary_text
+from firmware_sim.campaign.plots import plot_campaign
+from firmware_sim.campaign.runner import META
+from firmware_sim.campaign.spec import CampaignSpec
+from firmware_sim.campaign.table import is_error, latest
+from firmware_sim.scenarios import scenario as make_scenario
 
 PERCENTILES = (50, 90, 95, 99)
 
@@ -100,7 +100,7 @@ def _spec_args(spec: CampaignSpec, controllers: Sequence[str]) -> list[str]:
     if spec.vary:
         parts += ["--vary", vary_text(spec.vary)]
     if spec.duration is not None:
-        parts += ["--duration", _num(spec.duration)]
+        parts += ["--duration", num(spec.duration)]
     if spec.stack != "c":
         parts += ["--stack", spec.stack]
     if spec.law != "c":
@@ -108,7 +108,7 @@ def _spec_args(spec: CampaignSpec, controllers: Sequence[str]) -> list[str]:
     if spec.deadline_policy != "count":
         parts += ["--deadline-policy", spec.deadline_policy]
     if spec.diverge_m != 1.0:
-        parts += ["--diverge-m", _num(spec.diverge_m)]
+        parts += ["--diverge-m", num(spec.diverge_m)]
     return parts
 
 

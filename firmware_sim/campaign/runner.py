@@ -12,13 +12,12 @@ import time
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from firmware_sim.campaign.executors import run_dask, run_serial
+from firmware_sim.campaign.flight import CampaignJob
+from firmware_sim.campaign.params import CampaignError
+from firmware_sim.campaign.spec import CampaignSpec
+from firmware_sim.campaign.table import RESULTS, ResultsTable, is_error, latest, read_rows
 from mpcgen.progress import bar
-
-from .executors import run_dask, run_serial
-from .flight import CampaignJob
-from .params import CampaignError
-from .spec import CampaignSpec
-from .table import RESULTS, ResultsTable, is_error, latest, read_rows
 
 META = "campaign.json"
 

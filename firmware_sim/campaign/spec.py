@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcgen.config import Config, ConfigError, parse, read_config_bytes
-from mpcgen.limits import MAX_SIM_DURATION
-
-from ..harness import POLICIES
-from ..scenarios import NAMES as SCENARIOS, flight_scenario as _flight_scenario
-from .params import PARAMS, CampaignError, Variation, parse_vary, vary_text
+from firmware_sim.campaign.params import PARAMS, CampaignError, Variation, parse_vary, vary_text
+from firmware_sim.harness import POLICIES
+from firmware_sim.scenarios import NAMES as SCENARIOS, flight_scenario as _flight_scenario
+from mpcgen.config.limits import MAX_SIM_DURATION
+from mpcgen.config.loader import parse, read_config_bytes
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config
 
 METRIC_COLUMNS = ("status", "rmse_x", "rmse_y", "rmse_z", "rmse_xyz", "max_dev_m",
                   "sat_time_s", "crash_t", "deadline_misses", "wall_s")

@@ -10,7 +10,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .params import CampaignError
+from firmware_sim.campaign.params import CampaignError
 
 INT_COLUMNS = ("flight", "seed", "deadline_misses")
 STR_COLUMNS = ("controller", "status")

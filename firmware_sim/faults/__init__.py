@@ -60,7 +60,7 @@ last 2 s, is not recovered; ``mpcgen faults`` refuses a ``--duration`` that shor
 The recovery time is that time minus the end of the fault (0 if ``e`` never
 left the band after it).
 
-CLI (:mod:`firmware_sim.fault_campaign`): ``mpcgen faults CONFIG [--seeds 20] [--out DIR]``
+CLI (:mod:`firmware_sim.faults.campaign`): ``mpcgen faults CONFIG [--seeds 20] [--out DIR]``
 (or ``python -m firmware_sim.faults``) flies the campaign
 with the compiled C laws (built once into a temporary directory), on ``--workers`` processes
 (default 2), prints the markdown table and writes ``DIR/faults.md`` and ``DIR/faults.json``
@@ -72,10 +72,10 @@ Modules: :mod:`.catalogue` (the faults), :mod:`.injection` (a fault realised for
 :mod:`.wrappers` (the faulty plant, sensors and laws), :mod:`.flight` (flying and measuring).
 """
 
-from .catalogue import EXTRA, FAULTS, FROM_START, KINDS, SCENARIOS, SKIPPED, Fault
-from .flight import RECOVERY_HOLD, RECOVERY_TOL, flight_metrics, fly_fault, reset_laws, run_one
-from .injection import Injection, fault_rng, realize
-from .wrappers import FaultyPlant, FaultySensors, SkippingLaw, fault_world
+from firmware_sim.faults.catalogue import EXTRA, FAULTS, FROM_START, KINDS, SCENARIOS, SKIPPED, Fault
+from firmware_sim.faults.flight import RECOVERY_HOLD, RECOVERY_TOL, flight_metrics, fly_fault, reset_laws, run_one
+from firmware_sim.faults.injection import Injection, fault_rng, realize
+from firmware_sim.faults.wrappers import FaultyPlant, FaultySensors, SkippingLaw, fault_world
 
 __all__ = ["EXTRA", "FAULTS", "FROM_START", "KINDS", "RECOVERY_HOLD", "RECOVERY_TOL", "SCENARIOS",
            "SKIPPED", "Fault", "FaultyPlant", "FaultySensors", "Injection", "SkippingLaw",

@@ -9,16 +9,15 @@ import traceback
 
 import numpy as np
 
-from mpcgen.config import Config
-
-from ..flight.stack import FlightStack
-from ..harness import fly
-from ..metrics import at_clip, deadline_misses, deviation, pwm as pwm_of
-from ..run import make_controller
-from ..scenarios import flight_scenario
-from .catalogue import SKIPPED, Fault
-from .injection import Injection, realize
-from .wrappers import SkippingLaw, fault_world, hold_through_skips
+from firmware_sim.faults.catalogue import SKIPPED, Fault
+from firmware_sim.faults.injection import Injection, realize
+from firmware_sim.faults.wrappers import SkippingLaw, fault_world, hold_through_skips
+from firmware_sim.flight.stack import FlightStack
+from firmware_sim.harness import fly
+from firmware_sim.metrics import at_clip, deadline_misses, deviation, pwm as pwm_of
+from firmware_sim.run import make_controller
+from firmware_sim.scenarios import flight_scenario
+from mpcgen.config.types import Config
 
 RECOVERY_TOL = 0.1  # m
 RECOVERY_HOLD = 2.0  # s, the drone must stay within RECOVERY_TOL at least this long at the end

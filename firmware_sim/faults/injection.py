@@ -10,9 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpcgen.config import Config
-
-from .catalogue import Fault
+from firmware_sim.faults.catalogue import Fault
+from mpcgen.config.types import Config
 
 
 @dataclass

@@ -8,13 +8,12 @@ import functools
 
 import numpy as np
 
-from mpcgen.config import Config
-
-from ..harness import WORLD, World
-from ..plant import Plant
-from ..sensors import Sensors
-from .catalogue import SKIPPED
-from .injection import Injection
+from firmware_sim.faults.catalogue import SKIPPED
+from firmware_sim.faults.injection import Injection
+from firmware_sim.harness import WORLD, World
+from firmware_sim.world.plant import Plant
+from firmware_sim.world.sensors import Sensors
+from mpcgen.config.types import Config
 
 
 class FaultyPlant(Plant):

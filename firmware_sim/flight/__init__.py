@@ -9,6 +9,6 @@
 - :mod:`.mixer`: the actuator chain (rotor thrusts, PWM with battery compensation).
 
 This Python stack is the reference implementation of the generated flight C
-(``NAME_flight.c``, :mod:`mpcgen.codegen_flight`): both are flown by the SIL and compared
+(``NAME_flight.c``, :mod:`mpcgen.codegen.flight`): both are flown by the SIL and compared
 tick by tick (tests/test_flight_c.py).
 """

@@ -20,10 +20,9 @@ import time
 
 import numpy as np
 
-from mpcgen.config import Config
+from firmware_sim.flight.stepping import Loop, Measurements
+from mpcgen.config.types import Config
 from mpcgen.flight_design import flight_design
-
-from .stepping import Loop, Measurements
 
 LOOP_ROLES = ("alt", "xy", "att")
 

@@ -3,7 +3,7 @@ rotors: the mixer (rotor thrusts) and the PWM chain (duty cycles) of the vehicle
 
 The vehicle's PWM map ``T_m`` (``vehicle.pwm_map``, paper (55)) gives the duty cycles
 ``PWM = T_m U`` at the battery voltage ``vehicle.pwm_map_voltage``, and a rotor gives
-``F1 = 1 / (4 T_m[0,0])`` newtons per unit of duty cycle there (:mod:`firmware_sim.plant`), so
+``F1 = 1 / (4 T_m[0,0])`` newtons per unit of duty cycle there (:mod:`firmware_sim.world.plant`), so
 the rotor thrusts asked for are ``f = F1 T_m U`` (:func:`mix`). Motor order M1 rear-right, M2
 front-right, M3 rear-left, M4 front-left.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpcgen.config import SimSettings, Vehicle
+from mpcgen.config.types import SimSettings, Vehicle
 
 PWM_MAX = 1.0  # full duty cycle
 

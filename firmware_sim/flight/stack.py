@@ -50,13 +50,13 @@ import time
 
 import numpy as np
 
-from mpcgen.config import Config, ConfigError
+from firmware_sim.flight.frames import to_body, to_world, world_acceleration
+from firmware_sim.flight.governor import ReferenceGovernor
+from firmware_sim.flight.latency import LatencyEstimator
+from firmware_sim.flight.stepping import Loop, Measurements, Stepper
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config
 from mpcgen.flight_design import flight_design
-
-from .frames import to_body, to_world, world_acceleration
-from .governor import ReferenceGovernor
-from .latency import LatencyEstimator
-from .stepping import Loop, Measurements, Stepper
 
 clock = time.perf_counter_ns  # the solve timer (a module attribute, so tests can replace it)
 

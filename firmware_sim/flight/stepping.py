@@ -38,7 +38,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from mpcgen.config import Config, ConfigError
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config
 
 POLICIES = ("late", "hold", "count")
 

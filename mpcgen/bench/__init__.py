@@ -29,13 +29,20 @@ toolchain      running commands and the C compiler
 =============  ===========================================================================
 """
 
-from .cli import add_arguments, main, run_bench
-from .drivers import DRIVER_CFLAGS, Driver, generate_sources, render_plain_loop, size_route
-from .peers import DAQP_SPEC, fetch_daqp
-from .reference import OFF_TOL, accuracy, gradients, reference_plans
-from .report import format_tables
-from .sequences import TARGET_ACTIVE, Sequence, generate_sequence, load_sequences, save_sequences, sequences_for
-from .toolchain import BenchError
+from mpcgen.bench.cli import add_arguments, main, run_bench
+from mpcgen.bench.drivers import DRIVER_CFLAGS, Driver, generate_sources, render_plain_loop, size_route
+from mpcgen.bench.peers import DAQP_SPEC, fetch_daqp
+from mpcgen.bench.reference import OFF_TOL, accuracy, gradients, reference_plans
+from mpcgen.bench.report import format_tables
+from mpcgen.bench.sequences import (
+    TARGET_ACTIVE,
+    Sequence,
+    generate_sequence,
+    load_sequences,
+    save_sequences,
+    sequences_for,
+)
+from mpcgen.bench.toolchain import BenchError
 
 __all__ = [
     "BenchError", "DAQP_SPEC", "DRIVER_CFLAGS", "Driver", "OFF_TOL", "Sequence", "TARGET_ACTIVE",

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..laws import LawData
-from .acados_peers import AcadosInstall, find_install
-from .drivers import C_DIR, DRIVER_CFLAGS, Driver
-from .toolchain import BenchError, cc, compile_many, run
+from mpcgen.bench.acados_peers import AcadosInstall, find_install
+from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
+from mpcgen.bench.toolchain import BenchError, cc, compile_many, run
+from mpcgen.laws import LawData
 
 SCRIPT = Path(__file__).resolve().parent / "acados" / "ocp_codegen.py"
 # solver name -> acados' QP solver
@@ -99,9 +99,9 @@ def build_acados_drivers(datas: dict[str, LawData], root: Path, bindir: Path, io
             out[(solver, name)] = Driver(solver, name, exe, io[name]["problem"], io[name]["p"],
                                          d.nz, "bench_solve")
     compile_many(jobs)
-    from .acados_peers import _blasfeo_target, _dist_version
+    from mpcgen.bench.acados_peers import blasfeo_target, dist_version
 
-    return out, {"version": _dist_version(inst, "comma_deps_acados"),
-                 "blasfeo_target": _blasfeo_target(inst), **SETTINGS,
+    return out, {"version": dist_version(inst, "comma_deps_acados"),
+                 "blasfeo_target": blasfeo_target(inst), **SETTINGS,
                  "qp_solvers": {k: QP_SOLVERS[k] for k in solvers},
                  "per_solve": "x_0 and every stage's reference set, one SQP-RTI iteration"}

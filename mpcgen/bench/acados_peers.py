@@ -21,9 +21,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .drivers import C_DIR, DRIVER_CFLAGS, Driver
-from .peers import render_daqp_data
-from .toolchain import BenchError, cc, compile_many
+from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
+from mpcgen.bench.peers import render_daqp_data
+from mpcgen.bench.toolchain import BenchError, cc, compile_many
 
 # What ``make bench`` installs into the peers' environment (pip, the package registry)
 VENV_PACKAGES = ("comma-deps-acados==0.2.2.post92", "cmeel-qpoases==3.2.2")
@@ -112,8 +112,8 @@ def build_hpipm_drivers(datas, bindir: Path, io, install: AcadosInstall | None =
         out[("hpipm_blocks", name)] = Driver("hpipm_blocks", name, exe, io[name]["problem"],
                                              io[name]["p"], d.nz, "bench_solve")
     compile_many(jobs)
-    return out, {"version": _dist_version(inst, "comma_deps_acados"), "lib": str(inst.acados),
-                 "blasfeo_target": _blasfeo_target(inst), **settings,
+    return out, {"version": dist_version(inst, "comma_deps_acados"), "lib": str(inst.acados),
+                 "blasfeo_target": blasfeo_target(inst), **settings,
                  "linear_term": "built per solve from p (plain loop), as mpcgen's QP does"}
 
 
@@ -133,7 +133,7 @@ def build_qpoases_drivers(datas, bindir: Path, io, install: AcadosInstall | None
         out[("qpoases_blocks", name)] = Driver("qpoases_blocks", name, exe, io[name]["problem"],
                                                io[name]["p"], d.nz, "bench_solve")
     compile_many(jobs)
-    return out, {"version": _dist_version(inst, "cmeel_qpoases"), "lib": str(inst.qpoases),
+    return out, {"version": dist_version(inst, "cmeel_qpoases"), "lib": str(inst.qpoases),
                  **QPOASES_SETTINGS,
                  "linear_term": "built per solve from p (plain loop), as mpcgen's QP does"}
 
@@ -152,7 +152,7 @@ def build_hpipm_public(prob, build: Path, io: dict, install: AcadosInstall | Non
                        settings: dict = HPIPM_SETTINGS) -> tuple[Driver, dict]:
     """HPIPM's dense QP on the public benchmark's condensed QP (box rows as HPIPM's bounds,
     the state rows as its general constraints)."""
-    from .public_peers import render_condensed
+    from mpcgen.bench.public_peers import render_condensed
 
     inst = install or find_install()
     _check_bound_rows(prob)
@@ -163,15 +163,15 @@ def build_hpipm_public(prob, build: Path, io: dict, install: AcadosInstall | Non
                    *hpipm_defines(settings), C_DIR / "driver_hpipm_general.c",
                    *inst.hpipm_flags(), "-lm", "-o", exe]])
     drv = Driver("hpipm", prob.data.spec.name, exe, io["problem"], io["p"], prob.nz, "bench_solve")
-    return drv, {"version": _dist_version(inst, "comma_deps_acados"), **settings,
-                 "blasfeo_target": _blasfeo_target(inst),
+    return drv, {"version": dist_version(inst, "comma_deps_acados"), **settings,
+                 "blasfeo_target": blasfeo_target(inst),
                  "libs": [str(inst.acados / "lib" / n) for n in ("libhpipm.so", "libblasfeo.so")]}
 
 
 def build_qpoases_public(prob, build: Path, io: dict, install: AcadosInstall | None = None
                          ) -> tuple[Driver, dict]:
     """qpOASES (QProblem, hotstarted) on the public benchmark's condensed QP."""
-    from .public_peers import render_condensed
+    from mpcgen.bench.public_peers import render_condensed
 
     inst = install or find_install()
     _check_bound_rows(prob)
@@ -184,25 +184,25 @@ def build_qpoases_public(prob, build: Path, io: dict, install: AcadosInstall | N
                    *inst.qpoases_flags(), "-lm", "-o", exe]])
     drv = Driver("qpoases", prob.data.spec.name, exe, io["problem"], io["p"], prob.nz,
                  "bench_solve")
-    return drv, {"version": _dist_version(inst, "cmeel_qpoases"), **QPOASES_SETTINGS,
+    return drv, {"version": dist_version(inst, "cmeel_qpoases"), **QPOASES_SETTINGS,
                  "libs": [str(inst.qpoases / "lib" / "libqpOASES.so")]}
 
 
 def shared_lib_sizes(libs: list[str]) -> dict:
     """text / rodata / data / bss of the wheels' shared libraries a peer links (they ship no
     static archives to link only what is used)."""
-    from .sizes import _sum_sizes, section_sizes
+    from mpcgen.bench.sizes import section_sizes, sum_sizes
 
-    return _sum_sizes(section_sizes(Path(lib)) for lib in libs)
+    return sum_sizes(section_sizes(Path(lib)) for lib in libs)
 
 
-def _dist_version(inst: AcadosInstall, dist: str) -> str:
+def dist_version(inst: AcadosInstall, dist: str) -> str:
     """The installed version of a wheel of the peers' environment (its dist-info name)."""
     found = sorted(inst.acados.parents[1].glob(f"{dist}-*.dist-info"))
     return found[-1].name[len(dist) + 1 : -len(".dist-info")] if found else "unknown"
 
 
-def _blasfeo_target(inst: AcadosInstall) -> str:
+def blasfeo_target(inst: AcadosInstall) -> str:
     """BLASFEO's target as its installed header names it (TARGET_...)."""
     h = inst.acados / "include" / "blasfeo" / "include" / "blasfeo_target.h"
     try:

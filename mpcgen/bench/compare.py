@@ -28,13 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Config
-from ..laws import LawData
-from .drivers import Driver
-from .measure import profile, run_callgrind, run_timing
-from .reference import accuracy, gradients, reference_plans
-from .sequences import sequences_for
-from .toolchain import BenchError, log
+from mpcgen.bench.drivers import Driver
+from mpcgen.bench.measure import profile, run_callgrind, run_timing
+from mpcgen.bench.reference import accuracy, gradients, reference_plans
+from mpcgen.bench.sequences import sequences_for
+from mpcgen.bench.toolchain import BenchError, log
+from mpcgen.config.types import Config
+from mpcgen.laws import LawData
 
 # The solvers of the comparison, and the pairs whose instruction ratios are reported.
 COMPARED = ("mpcgen_qp", "mpcgen_qp_size", "daqp_blocks", "daqp", "hpipm_blocks",

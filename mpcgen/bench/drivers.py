@@ -10,9 +10,9 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import Config
-from ..laws import LawData
-from .toolchain import cc, compile_many
+from mpcgen.bench.toolchain import cc, compile_many
+from mpcgen.config.types import Config
+from mpcgen.laws import LawData
 
 C_DIR = Path(__file__).resolve().parent / "c"
 DRIVER_CFLAGS = ("-O2", "-g", "-std=c99")
@@ -33,7 +33,7 @@ class Driver:
 
 def generate_sources(cfg: Config, dest: Path, precision: str) -> tuple[list[str], list[str]]:
     """Generated C of ``cfg`` in ``dest``; returns (controller .c files, shared .c files)."""
-    from ..codegen import generate
+    from mpcgen.codegen import generate
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -46,7 +46,7 @@ def generate_sources(cfg: Config, dest: Path, precision: str) -> tuple[list[str]
 def render_plain_loop(data: LawData) -> str:
     """The baseline of the explicit law: u = K [x; w; ud] + k0 with K, k0 the first NU rows
     of the same G, g0 as the generated code, as one plain loop per input."""
-    from ..codegen import PRECISION
+    from mpcgen.precision import PRECISION
 
     s, lit = data.spec, PRECISION["double"].literal
     K, k0 = data.G[: s.nu], data.g0[: s.nu]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Config
+from mpcgen.config.types import Config
 
 
 def flight_bench(cfg: Config, work_dir: Path, seconds: float = 2.0, seed: int = 0) -> dict:
@@ -24,9 +24,8 @@ def flight_bench(cfg: Config, work_dir: Path, seconds: float = 2.0, seed: int = 
     from firmware_sim.harness import fly
     from firmware_sim.run import flight_module, make_controller
     from firmware_sim.scenarios import scenario
-
-    from ..flight_design import flight_design
-    from ..targets.pil import build_pil, count_instructions
+    from mpcgen.flight_design import flight_design
+    from mpcgen.targets.pil import build_pil, count_instructions
 
     work_dir = Path(work_dir)
     exe = build_pil(cfg, work_dir)

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Law
-from ..laws import LawData, PythonLaw
-from .drivers import Driver
-from .sequences import Sequence
-from .toolchain import BenchError, run
+from mpcgen.bench.drivers import Driver
+from mpcgen.bench.sequences import Sequence
+from mpcgen.bench.toolchain import BenchError, run
+from mpcgen.config.types import Law
+from mpcgen.laws import LawData, PythonLaw
 
 
 def run_timing(drv: Driver, n: int, reps: int, workdir: Path) -> dict:

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Config
-from ..observer import observer_designs
-from .drivers import C_DIR, DRIVER_CFLAGS, Driver
-from .measure import run_callgrind
-from .toolchain import cc, compile_many
+from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
+from mpcgen.bench.measure import run_callgrind
+from mpcgen.bench.toolchain import cc, compile_many
+from mpcgen.config.types import Config
+from mpcgen.observer import observer_designs
 
 
 def observer_sequence(d, n: int, seed: int) -> np.ndarray:

@@ -23,10 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import Config
-from .acados_peers import build_hpipm_public, build_qpoases_public, shared_lib_sizes
-from .measure import run_callgrind, run_timing
-from .public_peers import (
+from mpcgen.bench.acados_peers import build_hpipm_public, build_qpoases_public, shared_lib_sizes
+from mpcgen.bench.measure import run_callgrind, run_timing
+from mpcgen.bench.public_peers import (
     DAQP_TUNED_LADDER,
     OSQP_DEFAULT,
     OSQP_TUNED_LADDER,
@@ -38,8 +37,9 @@ from .public_peers import (
     object_sizes,
     sizeof_workspace,
 )
-from .public_problem import HORIZONS, Instances, improve_references, instances, problem
-from .toolchain import BenchError, cc_version, log
+from mpcgen.bench.public_problem import HORIZONS, Instances, improve_references, instances, problem
+from mpcgen.bench.toolchain import BenchError, cc_version, log
+from mpcgen.config.types import Config
 
 ACCURACY = 1e-6  # the tuned settings' target: first move within this of the reference
 CALLGRIND_BUDGET_S = 3.0  # solvers slower than this per sequence are timed, not counted
@@ -112,7 +112,7 @@ def tuned(make, ladder, ins: Instances, io_dir: Path, nu: int):
 def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str, ...],
                 reps: int, callgrind: bool) -> dict:
     """Every solver at horizon ``N``."""
-    from . import public_codegen
+    from mpcgen.bench import public_codegen
 
     build.mkdir(parents=True, exist_ok=True)
     (build / "bin").mkdir(exist_ok=True)
@@ -188,7 +188,7 @@ def rescore(h: dict, prob, ins: Instances, io_dir: Path) -> dict:
 
 def _memory(solver: str, drv, info: dict, build: Path, n: int) -> dict:
     """Code and data bytes of the solver's objects (-O2) and its workspace."""
-    from . import public_codegen
+    from mpcgen.bench import public_codegen
 
     dest = build / "obj" / solver
     shutil.rmtree(dest, ignore_errors=True)

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .drivers import C_DIR, DRIVER_CFLAGS, Driver
-from .public_peers import _vec, object_sizes
-from .toolchain import BenchError, run
+from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
+from mpcgen.bench.public_peers import object_sizes, vec
+from mpcgen.bench.toolchain import BenchError, run
 
 TINY_DEFAULT = {"rho": 1.0, "abs_pri_tol": 1e-3, "abs_dua_tol": 1e-3, "max_iter": 1000}
 TINY_TUNED = {"rho": 1.0, "abs_pri_tol": 1e-7, "abs_dua_tol": 1e-7, "max_iter": 10000}
@@ -38,7 +38,7 @@ def _cxx() -> str:
 
 def _tiny_form(prob):
     """(A, B, Q, R, x_min, x_max, ref, ref0) of TinyMPC's form of the MPC."""
-    from ..discretise import discrete_model
+    from mpcgen.discretise import discrete_model
 
     spec = prob.data.spec
     if spec.nu != 1:
@@ -97,8 +97,8 @@ def build_tinympc(prob, build: Path, io: dict, settings: dict, solver: str):
     data_h.write_text("\n".join([
         f"#define TM_NX {spec.nx}", f"#define TM_NY {spec.ny}", f"#define TM_N {spec.N}",
         f"#define TM_NP {prob.n_param}",
-        f"static const double tm_ref[{spec.nx + 1}][{spec.ny}] = {_vec(ref)};",
-        f"static const double tm_ref0[{spec.nx + 1}] = {_vec(ref0)};", ""]))
+        f"static const double tm_ref[{spec.nx + 1}][{spec.ny}] = {vec(ref)};",
+        f"static const double tm_ref0[{spec.nx + 1}] = {vec(ref0)};", ""]))
     include = [str(folder), str(folder / "include"), str(folder / "include" / "Eigen"),
                str(folder / "tinympc")]
     objects = _tiny_objects(folder, include, build.parent / "cache" / f"tinympc-{_version('tinympc')}")
@@ -123,7 +123,7 @@ def _tiny_objects(folder: Path, include: list[str], cache: Path) -> list[Path]:
     the line its solve prints to stdout on every converged solve (``std::cout << "Solver
     converged in "``): a print in the timed region would measure the terminal, not the
     solver."""
-    from .toolchain import compile_many
+    from mpcgen.bench.toolchain import compile_many
 
     admm = folder / "tinympc" / "admm.cpp"
     text = admm.read_text()
@@ -191,7 +191,7 @@ def build_cvxpygen(prob, build: Path, io: dict, eps: float | None, solver: str):
 
 def builders(prob, build, io, ins, io_dir) -> dict:
     """name -> () -> (Driver, info) of each peer."""
-    from .public import tuned
+    from mpcgen.bench.public import tuned
 
     def cvx_tuned():
         return tuned(lambda t: build_cvxpygen(prob, build, io, t, "cvxpygen_tuned"),
@@ -208,10 +208,10 @@ def builders(prob, build, io, ins, io_dir) -> dict:
 def memory(solver: str, drv, info: dict, dest: Path, n: int) -> tuple[dict, int]:
     """(object sizes at -O2, workspace bytes beyond them) of a peer: TinyMPC's Eigen
     matrices live on the heap (counted by its driver), cvxpygen's workspace is static."""
-    from .public_peers import heap_bytes
+    from mpcgen.bench.public_peers import heap_bytes
 
     if solver.startswith("tinympc"):
-        from .public_peers import lib_sizes
+        from mpcgen.bench.public_peers import lib_sizes
 
         dest.mkdir(parents=True, exist_ok=True)
         for o in info["objects"]:

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .drivers import C_DIR, DRIVER_CFLAGS, Driver, generate_sources
-from .peers import build_daqp_lib, fetch_daqp, osqp_includes, osqp_sources
-from .public_problem import Problem
-from .toolchain import cc, compile_many, run
+from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver, generate_sources
+from mpcgen.bench.peers import build_daqp_lib, fetch_daqp, osqp_includes, osqp_sources
+from mpcgen.bench.public_problem import Problem
+from mpcgen.bench.toolchain import cc, compile_many, run
 
 # OSQP's documented defaults, and the tightened tolerances tried, loosest first, for a
 # first move within 1e-6 of the reference
@@ -27,7 +27,7 @@ OSQP_TUNED_LADDER = (1e-6, 1e-8)
 DAQP_TUNED_LADDER = (1e-8, 1e-10, 1e-12)  # DAQP's primal tolerance (default 1e-6)
 
 
-def _vec(v, fmt=None) -> str:
+def vec(v, fmt=None) -> str:
     fmt = fmt or (lambda x: repr(float(x)))
     return "{" + ", ".join(fmt(x) for x in np.ravel(v)) + "}"
 
@@ -42,15 +42,15 @@ def render_condensed(prob: Problem) -> str:
         f"/* condensed QP of the public benchmark, N = {prob.N} */",
         f"#define CP_NZ {prob.nz}", f"#define CP_M {prob.m}", f"#define CP_MS {ms}",
         f"#define CP_NP {prob.n_param}", f"#define CP_NQ {len(qmap)}",
-        f"static double cp_H[{prob.nz * prob.nz}] = {_vec(prob.H)};",
+        f"static double cp_H[{prob.nz * prob.nz}] = {vec(prob.H)};",
         f"static double cp_A[{max(1, (prob.m - ms) * prob.nz)}] = "
-        f"{_vec(prob.G[ms:] if prob.m > ms else [0.0])};",
-        f"static const double cp_Fp[CP_NZ][CP_NP] = {_vec(prob.Fp)};",
-        f"static const double cp_f0[CP_NZ] = {_vec(prob.f0)};",
-        f"static const double cp_lo0[CP_M] = {_vec(prob.lo0)};",
-        f"static const double cp_hi0[CP_M] = {_vec(prob.hi0)};",
-        f"static const double cp_E[CP_M][CP_NQ] = {_vec(prob.E)};",
-        f"static const int cp_qmap[CP_NQ] = {_vec(qmap, str)};",
+        f"{vec(prob.G[ms:] if prob.m > ms else [0.0])};",
+        f"static const double cp_Fp[CP_NZ][CP_NP] = {vec(prob.Fp)};",
+        f"static const double cp_f0[CP_NZ] = {vec(prob.f0)};",
+        f"static const double cp_lo0[CP_M] = {vec(prob.lo0)};",
+        f"static const double cp_hi0[CP_M] = {vec(prob.hi0)};",
+        f"static const double cp_E[CP_M][CP_NQ] = {vec(prob.E)};",
+        f"static const int cp_qmap[CP_NQ] = {vec(qmap, str)};",
         "static void cp_build(const double *p, double *f, double *lo, double *hi)",
         "{",
         "    double q[CP_NQ];",
@@ -152,7 +152,7 @@ def build_osqp(prob: Problem, build: Path, io: dict, eps: float, max_iter: int,
 def object_sizes(sources: list[str], include: list[str], dest: Path, opt: str = "-O2",
                  extra: tuple[str, ...] = (), compiler: str | None = None) -> dict:
     """text / rodata / data / bss summed over the objects of ``sources``."""
-    from .sizes import _sum_sizes, section_sizes
+    from mpcgen.bench.sizes import section_sizes, sum_sizes
 
     dest.mkdir(parents=True, exist_ok=True)
     objs, jobs = [], []
@@ -161,14 +161,14 @@ def object_sizes(sources: list[str], include: list[str], dest: Path, opt: str = 
         objs.append(o)
         jobs.append([compiler or cc(), opt, *extra, *[f"-I{d}" for d in include], "-c", s, "-o", o])
     compile_many(jobs)
-    return _sum_sizes(section_sizes(o) for o in objs)
+    return sum_sizes(section_sizes(o) for o in objs)
 
 
 def lib_sizes(lib_dir: Path) -> dict:
     """text / rodata / data / bss of the objects of a built library directory."""
-    from .sizes import _sum_sizes, section_sizes
+    from mpcgen.bench.sizes import section_sizes, sum_sizes
 
-    return _sum_sizes(section_sizes(o) for o in sorted(Path(lib_dir).glob("*.o")))
+    return sum_sizes(section_sizes(o) for o in sorted(Path(lib_dir).glob("*.o")))
 
 
 def heap_bytes(drv: Driver, n: int) -> int:

@@ -23,9 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import Config, ConfigError
-from ..laws import LawData, law_data
-from ..reference import kkt_residual_general
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.types import Config
+from mpcgen.laws import LawData, law_data
+from mpcgen.reference import kkt_residual_general
 
 HORIZONS = (50, 75, 100, 125)
 
@@ -225,8 +226,7 @@ class Instances:
 def instances(prob: Problem, max_per_scenario: int | None = None) -> Instances:
     """The config's scenarios flown on the linear model by the reference law."""
     from firmware_sim.generic import scenarios
-
-    from ..discretise import discrete_model
+    from mpcgen.discretise import discrete_model
 
     single_thread_blas()
     spec = prob.data.spec

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..laws import LawData, gradient_extended
-from ..reference import kkt_residual, solve_on_active_set
-from .sequences import Sequence
+from mpcgen.bench.sequences import Sequence
+from mpcgen.laws import LawData, gradient_extended
+from mpcgen.reference import kkt_residual, solve_on_active_set
 
 OFF_TOL = 1e-6  # an instance whose first move is off by more (relative to the range) is "off"
 

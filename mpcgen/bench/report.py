@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compare import format_compare
-from .reference import accuracy
-from .sizes import OPTS
+from mpcgen.bench.compare import format_compare
+from mpcgen.bench.reference import accuracy
+from mpcgen.bench.sizes import OPTS
 
 SOLVERS = ("mpcgen_explicit", "mpcgen_qp", "mpcgen_explicit_size", "mpcgen_qp_size",
            "daqp_blocks", "daqp", "hpipm_blocks", "qpoases_blocks", "acados_pc", "acados_fc",

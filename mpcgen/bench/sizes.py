@@ -6,10 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import Config
-from .drivers import generate_sources
-from .peers import build_daqp_lib, osqp_codegen, osqp_includes, osqp_sources
-from .toolchain import BenchError, cc, compile_many, run
+from mpcgen.bench.drivers import generate_sources
+from mpcgen.bench.peers import build_daqp_lib, osqp_codegen, osqp_includes, osqp_sources
+from mpcgen.bench.toolchain import BenchError, cc, compile_many, run
+from mpcgen.config.types import Config
 
 _SIZE_KEYS = ("text", "rodata", "data", "bss")
 
@@ -35,7 +35,7 @@ def section_sizes(obj: Path) -> dict[str, int]:
     return out
 
 
-def _sum_sizes(items) -> dict[str, int]:
+def sum_sizes(items) -> dict[str, int]:
     """Section sizes summed over objects, with their text+rodata."""
     tot = dict.fromkeys(_SIZE_KEYS, 0)
     for s in items:
@@ -100,11 +100,11 @@ def code_sizes(cfg: Config, datas, build: Path, peers: dict, want_osqp: bool) ->
         objs = d["objects"]
         d["controllers"] = {n: objs[n] for n in cfg.controllers if n in objs}
         d["shared"] = {n: v for n, v in objs.items() if n not in cfg.controllers}
-        d["total"] = _sum_sizes(objs.values())
+        d["total"] = sum_sizes(objs.values())
     for name, per in out["osqp"].items():
         for key, d in per.items():
             objs = d.pop("objects")
-            d["total"] = _sum_sizes(objs)
+            d["total"] = sum_sizes(objs)
             ws = [o for o in objs if o["workspace_file"]]
             d["workspace_data_bss"] = sum(o["data"] + o["bss"] for o in ws)
     if osqp_err:
@@ -131,7 +131,7 @@ def code_sizes(cfg: Config, datas, build: Path, peers: dict, want_osqp: bool) ->
                 lib = build_daqp_lib(root, Path(peers["daqp"]["info"]["lib"]).parent.parent
                                      / f"{root.name}{opt}", flags=(opt, "-std=c99"))
                 objs = sorted(lib.parent.glob("*.o"))
-                daqp[f"double{opt}"] = {"total": _sum_sizes(section_sizes(o) for o in objs)}
+                daqp[f"double{opt}"] = {"total": sum_sizes(section_sizes(o) for o in objs)}
             out["daqp"] = daqp
         except BenchError as e:
             out["daqp"] = {"available": False, "reason": str(e)}

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..progress import bar
+from mpcgen.progress import bar
 
 
 class BenchError(RuntimeError):

@@ -27,48 +27,48 @@ Modules: :mod:`.toolchain` (tools, flags, running them), :mod:`.golden` (the vec
 the agreement), :mod:`.aarch64`, :mod:`.cortex_m4`, :mod:`.cli`.
 """
 
-from .aarch64 import CrossRun, aarch64_run, host_outputs, platform_difference
-from .cli import README_BEGIN, README_END, main, report_command, update_readme
-from .cortex_m4 import (
-                        ControllerSize,
-                        CortexM4Report,
-                        ObjectSizes,
-                        cortex_m4_build,
-                        cortex_m4_report,
-                        format_table,
-                        parse_callgraph,
-                        parse_su,
-                        section_sizes,
-                        worst_stack,
+from mpcgen.targets.aarch64 import CrossRun, aarch64_run, host_outputs, platform_difference
+from mpcgen.targets.cli import README_BEGIN, README_END, main, report_command, update_readme
+from mpcgen.targets.cortex_m4 import (
+    ControllerSize,
+    CortexM4Report,
+    ObjectSizes,
+    cortex_m4_build,
+    cortex_m4_report,
+    format_table,
+    parse_callgraph,
+    parse_su,
+    section_sizes,
+    worst_stack,
 )
-from .golden import (
-                        DRIVER,
-                        Agreement,
-                        Golden,
-                        Outputs,
-                        agreement,
-                        build_driver,
-                        driver_header,
-                        golden_vectors,
-                        parse_outputs,
-                        rel_err,
-                        run_driver,
-                        write_inputs,
+from mpcgen.targets.golden import (
+    DRIVER,
+    Agreement,
+    Golden,
+    Outputs,
+    agreement,
+    build_driver,
+    driver_header,
+    golden_vectors,
+    parse_outputs,
+    rel_err,
+    run_driver,
+    write_inputs,
 )
-from .toolchain import (
-                        AARCH64_CFLAGS,
-                        AARCH64_TOOLS,
-                        CORTEX_M4_CFLAGS,
-                        CORTEX_M4_TOOLS,
-                        DEBIAN_PACKAGES,
-                        ENTRY_POINTS,
-                        WARNINGS,
-                        TargetError,
-                        c_sources,
-                        generate_quiet,
-                        missing_tools,
-                        one_line,
-                        require_tools,
+from mpcgen.targets.toolchain import (
+    AARCH64_CFLAGS,
+    AARCH64_TOOLS,
+    CORTEX_M4_CFLAGS,
+    CORTEX_M4_TOOLS,
+    DEBIAN_PACKAGES,
+    ENTRY_POINTS,
+    WARNINGS,
+    TargetError,
+    c_sources,
+    generate_quiet,
+    missing_tools,
+    one_line,
+    require_tools,
 )
 
 __all__ = [

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build import controllers_in
-from ..config import Config
-from .golden import (
+from mpcgen.build import controllers_in
+from mpcgen.config.types import Config
+from mpcgen.targets.golden import (
     Agreement,
     Golden,
     Outputs,
@@ -24,7 +24,7 @@ from .golden import (
     run_driver,
     write_inputs,
 )
-from .toolchain import AARCH64_TOOLS, WARNINGS, generate_quiet, require_tools
+from mpcgen.targets.toolchain import AARCH64_TOOLS, WARNINGS, generate_quiet, require_tools
 
 
 @dataclass

@@ -8,9 +8,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..config import Config, load
-from .cortex_m4 import cortex_m4_report, format_table
-from .toolchain import TargetError, one_line
+from mpcgen.config.loader import load
+from mpcgen.config.types import Config
+from mpcgen.targets.cortex_m4 import cortex_m4_report, format_table
+from mpcgen.targets.toolchain import TargetError, one_line
 
 
 def report_command(cfg: Config, build_dir: Path) -> int:

@@ -10,8 +10,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import Config
-from .toolchain import (
+from mpcgen.config.types import Config
+from mpcgen.targets.toolchain import (
     CORTEX_M4_CFLAGS,
     CORTEX_M4_TOOLS,
     ENTRY_POINTS,

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build import controllers_in
-from ..config import Config
-from ..laws import OUT_OF_BOUNDS, SOLVED, all_law_data, explicit_move
-from ..reference import BoxQP
-from .toolchain import AARCH64_CFLAGS, TargetError, c_sources, run
+from mpcgen.build import controllers_in
+from mpcgen.config.types import Config
+from mpcgen.laws import OUT_OF_BOUNDS, SOLVED, all_law_data, explicit_move
+from mpcgen.reference import BoxQP
+from mpcgen.targets.toolchain import AARCH64_CFLAGS, TargetError, c_sources, run
 
 DRIVER = Path(__file__).resolve().parent / "driver.c"
 

@@ -21,8 +21,8 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import Config
-from .toolchain import AARCH64_TOOLS, TargetError, c_sources, generate_quiet, missing_tools, run
+from mpcgen.config.types import Config
+from mpcgen.targets.toolchain import AARCH64_TOOLS, TargetError, c_sources, generate_quiet, missing_tools, run
 
 DRIVER = Path(__file__).with_name("pil.c")
 
@@ -36,7 +36,7 @@ def build_pil(cfg: Config, work_dir: Path, cc: str = "aarch64-linux-gnu-gcc",
             raise TargetError("missing " + ", ".join(miss))
     work_dir = Path(work_dir)
     src = generate_quiet(cfg, work_dir / f"src_{precision}", precision)
-    from ..flight_design import flight_design
+    from mpcgen.flight_design import flight_design
 
     d = flight_design(cfg)
     exe = work_dir / f"pil_{cc.split('-')[0]}_{precision}"

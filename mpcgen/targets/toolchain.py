@@ -9,8 +9,8 @@ import subprocess
 import warnings
 from pathlib import Path
 
-from ..codegen import generate
-from ..config import Config
+from mpcgen.codegen import generate
+from mpcgen.config.types import Config
 
 # Tool -> Debian package (the Makefile's system-deps installs the same).
 DEBIAN_PACKAGES = {
