@@ -45,9 +45,13 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from firmware_sim.metrics import solve_stats
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config, ControllerSpec, MatrixModel
+from mpcgen.discretise import discrete_model
+from mpcgen.laws import PythonLaw, law_data
 from mpcgen.progress import bar, wrote
+from mpcgen.runtime import c_laws
 
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _SCENARIO_KEYS = {"name", "controller", "duration", "x0", "noise", "offset", "reference"}
@@ -210,8 +214,6 @@ class Plant:
     model stepped exactly (see the module docstring)."""
 
     def __init__(self, spec: ControllerSpec, cfg: Config):
-        from mpcgen.discretise import discrete_model
-
         self.spec = spec
         m = spec.model
         self.function = m.function if isinstance(m, MatrixModel) else None
@@ -334,8 +336,6 @@ def failures(f: Flight, ok: bool) -> list[str]:
 
 def summarize(f: Flight, scale: float = 1.0) -> dict:
     """The summary.json entry of one flight (see the module docstring)."""
-    from firmware_sim.metrics import solve_stats
-
     spec, lab = f.spec, f.spec.labels
     ok = f.diverged_t is None
     per = {}
@@ -421,11 +421,7 @@ def plot(f: Flight, path: Path) -> Path:
 
 def _laws(cfg: Config, law: str, build_dir):
     if law == "python":
-        from mpcgen.laws import PythonLaw, law_data
-
         return {n: (lambda s=s: PythonLaw(law_data(s, cfg.vehicle))) for n, s in cfg.controllers.items()}
-    from mpcgen.runtime import c_laws
-
     built = c_laws(cfg, Path(build_dir) if build_dir else Path("build") / cfg.name)
 
     def fresh(name):

@@ -14,17 +14,23 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.flight.c_stack import CFlightStack
 from firmware_sim.flight.piv import PIV
 from firmware_sim.flight.px4 import PX4
 from firmware_sim.flight.se3 import KI_SE3I, SE3
 from firmware_sim.flight.stack import FlightStack
+from firmware_sim.generic import main as generic_main
 from firmware_sim.harness import WORLD, FlightLog, World, fly
 from firmware_sim.metrics import host_timing, summarize
 from firmware_sim.scenarios import AGGRESSIVE, ALL as SCENARIOS, NAMES as PAPER, scenario as make_scenario
+from mpcgen.args import out_dir, seed_arg
+from mpcgen.build import probe_compiler
 from mpcgen.config.loader import load
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config
+from mpcgen.laws import python_laws
 from mpcgen.progress import Fraction, bar, wrote
+from mpcgen.runtime import c_laws, compile_config
 
 CONTROLLERS = ("mpc", "piv", "piv_stock", "se3", "se3i", "px4")
 PAPER_XYZ = {"helix": {"mpc": 0.17, "piv": 0.495}, "lemniscate": {"mpc": 0.095, "piv": 0.315}}
@@ -39,10 +45,8 @@ def is_quadrotor(cfg: Config) -> bool:
 def make_laws(cfg: Config, law: str = "python", build_dir: str | Path | None = None) -> dict:
     """Control laws by controller name: ``"python"`` (mpcgen.laws) or ``"c"`` (mpcgen.runtime)."""
     if law == "python":
-        from mpcgen.laws import python_laws
         return python_laws(cfg)
     if law == "c":
-        from mpcgen.runtime import c_laws  # lazily: needs the cffi build
         bd = Path(build_dir) if build_dir is not None else Path("build") / cfg.name
         return c_laws(cfg, bd)
     raise ValueError(f'law: got {law!r}, expected "c" or "python"')
@@ -54,8 +58,6 @@ STACKS = ("c", "python")
 def flight_module(cfg: Config, build_dir=None):
     """The compiled module of ``cfg`` with its flight C (generated and built once per content:
     :func:`mpcgen.runtime.compile_config`, cached in ``build_dir``, default build/<name>)."""
-    from mpcgen.runtime import compile_config  # needs a C compiler
-
     return compile_config(cfg, Path(build_dir) if build_dir is not None else Path("build") / cfg.name)
 
 
@@ -72,7 +74,6 @@ def make_controller(cfg: Config, name: str, sc, laws=None, law: str = "python",
     if stack not in STACKS:
         raise ValueError(f"stack: got {stack!r}, expected one of {STACKS}")
     if name == "mpc" and stack == "c":
-        from firmware_sim.flight.c_stack import CFlightStack
         return CFlightStack(cfg, module if module is not None else flight_module(cfg, build_dir), sc)
     if name == "mpc":
         return FlightStack(cfg, laws if laws is not None else make_laws(cfg, law, build_dir), sc,
@@ -150,8 +151,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", default="all",
                         help=f"the quadrotor's {', '.join(CONTROLLERS)}, or for any other config one "
                         "of its controllers, or all")
-    from mpcgen.args import seed_arg
-
     parser.add_argument("--seed", type=seed_arg, default=None, help="noise seed (default: sim.seed)")
     parser.add_argument("--out", default="out/sim", help="output directory (default out/sim)")
     parser.add_argument("--stack", default="c", choices=STACKS,
@@ -167,18 +166,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Run ``mpcgen sim``; returns the exit status."""
-    from mpcgen.args import out_dir
-
     cfg = load(args.config)  # a ConfigError is one line from mpcgen.cli.main
     out = out_dir(args.out, "--out")
     if getattr(args, "build_dir", None):
         out_dir(args.build_dir, "--build-dir")
     if getattr(args, "law", "c") == "c":  # a missing or broken compiler: one line, before flying
-        from mpcgen.build import probe_compiler
-
         probe_compiler()
     if not is_quadrotor(cfg):  # any other config: each controller against its own model
-        from firmware_sim.generic import main as generic_main
         return generic_main(cfg, args)
     for key, v, known in (("--scenario", args.scenario, (*SCENARIOS, "aggressive")),
                           ("--controller", args.controller, CONTROLLERS)):
@@ -191,7 +185,7 @@ def main(args: argparse.Namespace) -> int:
     stack = getattr(args, "stack", "c")
     module = (flight_module(cfg, getattr(args, "build_dir", None))
               if stack == "c" and "mpc" in ctls else None)
-    from firmware_sim.plots import plot_all, plot_rmse  # matplotlib only where figures are drawn
+    from firmware_sim.plots import plot_all, plot_rmse  # optional: matplotlib, imported only where figures are drawn
 
     scenarios = {s: make_scenario(s, cfg.sim) for s in scen}
     summary: dict = {}

@@ -24,6 +24,8 @@ import numpy as np
 
 from mpcgen import config as _config
 from mpcgen.config.types import Config, ControllerSpec
+from mpcgen.laws import PythonLaw, python_laws
+from mpcgen.runtime import CLaw, compile_config, laws_of_module
 
 
 def load(path: str | Path, allow_code: bool | None = None) -> Config:
@@ -246,15 +248,11 @@ def compile(config: Config | str | Path | dict, *, backend: str = "c",
     elif isinstance(config, dict):
         config = parse(config)
     if backend == "python":
-        from mpcgen.laws import PythonLaw, python_laws
-
         laws = python_laws(config)  # each with its observer
         return {n: Controller(s, laws[n], lambda law: PythonLaw(law.data, law.observer))
                 for n, s in config.controllers.items()}
     if backend != "c":
         raise ValueError(f'backend: got {backend!r}, expected "c" or "python"')
-    from mpcgen.runtime import CLaw, compile_config, laws_of_module
-
     mod = compile_config(config, Path(build_dir) if build_dir is not None else None, precision)
 
     def reset(law: CLaw) -> CLaw:

@@ -11,13 +11,26 @@ import time
 import warnings
 from pathlib import Path
 
-from mpcgen import __version__
+from firmware_sim.generic import scenarios
+from firmware_sim.run import is_quadrotor
+from mpcgen.analysis.cascade import not_analysable
+from mpcgen.analysis.cascade_check import analyse, format_report as format_cascade, strict_failures
+from mpcgen.analysis.costs import CERTIFY_BUDGET_S, build_data_report, certify_plan, samples_within
+from mpcgen.analysis.report import contradictory_rows, controller_report, format_report
+from mpcgen.analysis.work_bound import certified_bounds, format_bounds, format_certified, qp_work_bounds
 from mpcgen.args import UsageError, count_arg, out_dir
-from mpcgen.build import ToolchainError
+from mpcgen.build import ToolchainError, build_extension, probe_compiler
+from mpcgen.codegen import generate
 from mpcgen.config.loader import load
 from mpcgen.config.readers import ConfigError
+from mpcgen.laws import law_data
 from mpcgen.outputs import OutputError
+from mpcgen.precision import PrecisionWarning
+from mpcgen.progress import bar
+from mpcgen.runtime import compile_config
+from mpcgen.targets import CORTEX_M4_TOOLS, TargetError, one_line, report_command, require_tools
 from mpcgen.user_code import ENV_ALLOW
+from mpcgen.version import __version__
 
 EXIT_CHECK_FAILED = 1  # mpcgen check --strict: unstable cascade or margins below the config's
 EXIT_BAD_CONFIG = 2
@@ -40,26 +53,16 @@ def _check_scenarios(cfg) -> str:
     names the first bad key); returns the count for the summary line."""
     if not cfg.sim.scenario:
         return ""
-    from firmware_sim.run import is_quadrotor
-
     if is_quadrotor(cfg):
         print("  warning: [[sim.scenario]] tables are not flown for the quadrotor cascade "
               "(mpcgen sim flies its own scenarios)", file=sys.stderr)
         return ""
-    from firmware_sim.generic import scenarios
-
     return f", {len(scenarios(cfg, flying=False))} sim scenario(s)"
 
 
 def _cmd_check(args) -> int:
-    from mpcgen.analysis.report import contradictory_rows, controller_report, format_report
-    from mpcgen.laws import law_data
-    from mpcgen.progress import bar
-
     cfg = load(args.config)
     if not args.no_certify:  # the work bound compiles the C: a compiler that cannot is one line, first
-        from mpcgen.build import probe_compiler
-
         probe_compiler()
     # progress: each controller's condensing, then the work bound's compile and sampling
     prog = bar(len(cfg.controllers) + (0 if args.no_certify else 2), "check", unit="step")
@@ -88,8 +91,6 @@ def _cmd_check(args) -> int:
         pairs = ", ".join(f"{a} -> {b}" for a, b in zip(src.labels["inputs"], outs))
         print(f"\ncascade {link.source} -> {link.target}: {pairs}"
               f" (rates {1 / src.Ts:g} Hz -> {1 / dst.Ts:g} Hz)")
-    from mpcgen.analysis.cascade import analyse, format_report as format_cascade, not_analysable, strict_failures
-
     why_not = not_analysable(cfg, datas)
     if why_not is None:
         rep = analyse(cfg, datas=datas)
@@ -102,17 +103,12 @@ def _cmd_check(args) -> int:
             status = EXIT_CHECK_FAILED
     else:
         print(f"\nno cascade analysis: {why_not}")
-    from mpcgen.analysis.costs import CERTIFY_BUDGET_S, certify_plan, samples_within
-
     skip = None if args.samples is not None else certify_plan(datas)
     if skip is not None and not args.no_certify:
         prog.close()
         print(f"\n{skip}")
     elif not args.no_certify:
         import tempfile
-
-        from mpcgen.analysis.work_bound import format_bounds, qp_work_bounds
-        from mpcgen.runtime import compile_config
 
         with tempfile.TemporaryDirectory(prefix="mpcgen-check-") as tmp:
             t0 = time.perf_counter()
@@ -142,10 +138,6 @@ def _certify(cfg, args) -> int:
     """``mpcgen check --certify``: the exact worst-case iterations (exit 1 under --strict when
     a bound is not proven, reaches the cap or does not fit the budget)."""
     import tempfile
-
-    from mpcgen.analysis.work_bound import certified_bounds, format_certified
-    from mpcgen.progress import bar
-    from mpcgen.runtime import compile_config
 
     pbar = bar(None, "certify", unit="region")
 
@@ -189,17 +181,10 @@ def _precision_in(out: Path) -> str | None:
 
 
 def _cmd_build(args) -> int:
-    from mpcgen.codegen import generate
-    from mpcgen.precision import PrecisionWarning
-
     cfg = load(args.config)
     if not args.no_compile:  # a missing or broken compiler is one line, before any writing
-        from mpcgen.build import probe_compiler
-
         probe_compiler()
     if args.report:
-        from mpcgen.targets import CORTEX_M4_TOOLS, TargetError, one_line, require_tools
-
         try:
             require_tools(CORTEX_M4_TOOLS)
         except TargetError as e:
@@ -219,20 +204,14 @@ def _cmd_build(args) -> int:
         print(f"mpcgen: warning: {w.message}", file=sys.stderr)
     for f in sorted(files):
         print(f"wrote {out / f}")
-    from mpcgen.analysis.costs import build_data_report
-
     line, warn = build_data_report(files, args.precision)
     print(line)
     if warn:
         print(f"mpcgen: warning: {warn}", file=sys.stderr)
     if not args.no_compile:
-        from mpcgen.build import build_extension
-
         so = build_extension(out, build_dir or Path("build") / cfg.name / args.precision)
         print(f"compiled {so}")
     if args.report:  # Cortex-M4 size and stack table (mpcgen/targets/), under build/, not out
-        from mpcgen.targets import report_command
-
         return report_command(cfg, build_dir or Path("build") / cfg.name)
     return 0
 

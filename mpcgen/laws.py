@@ -37,6 +37,7 @@ from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config, ControllerSpec, Law, Vehicle
 from mpcgen.discretise import DiscreteModel, discrete_model
 from mpcgen.exact import mul, solve
+from mpcgen.observer import PythonObserver, observer_designs
 from mpcgen.reference import BoxQP, GeneralQP, solve_refined
 
 # Status codes, the same as the generated C's (NAME_SOLVED, ...).
@@ -506,7 +507,5 @@ class PythonLaw:
 
 def python_laws(cfg: Config) -> dict[str, PythonLaw]:
     """The reference laws of every controller of ``cfg``, by name."""
-    from mpcgen.observer import PythonObserver, observer_designs
-
     obs = {n: PythonObserver(d) for n, d in observer_designs(cfg).items()}
     return {n: PythonLaw(d, obs.get(n)) for n, d in all_law_data(cfg).items()}

@@ -48,7 +48,7 @@ from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config, ControllerSpec, ObserverSpec
 from mpcgen.discretise import zoh
 from mpcgen.exact import dare, lstsq, mul, solve
-from mpcgen.models import LinearModel, augment
+from mpcgen.models import LinearModel, augment, continuous_model
 
 CORRECTED = 0  # fresh measurement used
 PREDICTED = 1  # no fresh measurement: predicted through
@@ -447,7 +447,5 @@ def period_ok(h: float, Ts: float) -> bool:
 
 def observer_designs(cfg: Config) -> dict[str, ObserverDesign]:
     """The observers of every controller of ``cfg`` that has one, by controller name."""
-    from mpcgen.models import continuous_model
-
     return {n: design(s, continuous_model(s, cfg.vehicle), cfg.sim.mocap_rate, cfg.sim.mocap_latency)
             for n, s in cfg.controllers.items() if s.observer is not None}

@@ -208,8 +208,7 @@ def test_public_benchmark_peers_match_the_reference(install, tmp_path):
     independent reference's (GeneralQP on the exact active set) to 1e-6."""
     from mpcgen.bench.acados_peers import build_hpipm_public, build_qpoases_public
     from mpcgen.bench.measure import run_timing
-    from mpcgen.bench.public import _accuracy
-    from mpcgen.bench.public_problem import instances, problem
+    from mpcgen.bench.public_problem import accuracy, instances, problem
 
     prob = problem(load(ROOT / "configs" / "cartpole.toml"), 15)
     ins = instances(prob, max_per_scenario=25)
@@ -220,4 +219,4 @@ def test_public_benchmark_peers_match_the_reference(install, tmp_path):
     for build in (build_hpipm_public, build_qpoases_public):
         drv, _ = build(prob, tmp_path, io_, install)
         r = run_timing(drv, ins.n, 1, tmp_path)
-        assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6, drv.solver
+        assert accuracy(r["solution"], ins, 1)["max"] <= 1e-6, drv.solver

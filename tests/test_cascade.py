@@ -11,7 +11,8 @@ import pytest
 import scipy.linalg
 
 from firmware_sim.run import run_flight
-from mpcgen.analysis.cascade import LiftedCascade, analyse, format_report, plant_model
+from mpcgen.analysis.cascade import LiftedCascade, plant_model
+from mpcgen.analysis.cascade_check import analyse, format_report
 from mpcgen.analysis.observed_cascade import ObservedCascade
 from mpcgen.config import parse
 from mpcgen.laws import all_law_data, explicit_move, explicit_plan

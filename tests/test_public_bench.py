@@ -103,13 +103,13 @@ def test_mpcgen_driver_matches_the_reference(prob, ins, tmp_path):
     """mpcgen's generated controller solves the instances in closed-loop order to within
     1e-6 of the reference."""
     from mpcgen.bench.measure import run_timing
-    from mpcgen.bench.public import _accuracy
     from mpcgen.bench.public_peers import build_mpcgen
+    from mpcgen.bench.public_problem import accuracy
 
     io_ = _closed_loop_inputs(ins, tmp_path)
     drv, _ = build_mpcgen(prob, tmp_path, io_)
     r = run_timing(drv, ins.n, 1, tmp_path)
-    assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
+    assert accuracy(r["solution"], ins, 1)["max"] <= 1e-6
 
 
 @pytest.mark.slow
@@ -121,8 +121,8 @@ def test_daqp_driver_matches_the_reference(prob, ins, tmp_path):
 
     from mpcgen.bench.measure import run_timing
     from mpcgen.bench.peers import DAQP_SPEC, fetch_daqp
-    from mpcgen.bench.public import _accuracy
     from mpcgen.bench.public_peers import build_daqp
+    from mpcgen.bench.public_problem import accuracy
 
     version = DAQP_SPEC.split("==", 1)[1] if "==" in DAQP_SPEC else "*"
     sdists = sorted((ROOT / "build" / "bench" / "cache" / "daqp").glob(f"daqp-{version}.tar.gz"))
@@ -135,7 +135,7 @@ def test_daqp_driver_matches_the_reference(prob, ins, tmp_path):
     fetch_daqp(cache, DAQP_SPEC)  # finds the copy: no download
     drv, _ = build_daqp(prob, tmp_path, cache, io_, 1e-12, "daqp_tuned")
     r = run_timing(drv, ins.n, 1, tmp_path)
-    assert _accuracy(r["solution"], ins, 1)["max"] <= 1e-6
+    assert accuracy(r["solution"], ins, 1)["max"] <= 1e-6
 
 
 def _solver(v):

@@ -113,9 +113,17 @@ NAMES[("mpcgen.codegen", "_float_range")] = ("mpcgen.precision", "check_float_ra
 NAMES[("mpcgen.codegen", "TEMPLATES")] = ("mpcgen.template_names", "TEMPLATES", True)
 NAMES[("mpcgen.codegen.text", "TEMPLATES")] = ("mpcgen.template_names", "TEMPLATES", True)
 NAMES[("firmware_sim.world.sensors", "_ticks")] = ("firmware_sim.flight.stepping", "ticks", True)
+for _n in ("analyse", "strict_failures", "format_report", "CascadeReport"):
+    NAMES[("mpcgen.analysis.cascade", _n)] = ("mpcgen.analysis.cascade_check", _n, True)
+NAMES[("mpcgen.codegen.general", "general_terms")] = ("mpcgen.codegen.header", "general_terms", True)
+NAMES[("mpcgen", "__version__")] = ("mpcgen.version", "__version__", True)
+NAMES[("mpcgen.bench.public", "_accuracy")] = ("mpcgen.bench.public_problem", "accuracy", True)
+NAMES[("mpcgen.bench.public", "tuned")] = ("mpcgen.bench.public_problem", "tuned", True)
+NAMES[("mpcgen.bench.public", "ACCURACY")] = ("mpcgen.bench.public_problem", "ACCURACY", True)
 for _n in _ARGS:
     NAMES[("mpcgen.cli", _n)] = ("mpcgen.args", _n, True)
 
+SKIP_FILES = {"tools/relayout_imports.py", "tests/test_layering.py"}  # they spell old paths on purpose
 SKIP_DIRS = {"generated", "build", "out", "node_modules", "__pycache__"}
 DOC_SUFFIXES = {".md", ".toml", ".txt", ".cfg", ".c", ".h"}
 _DOTTED = re.compile(r"(?<![\w.])((?:mpcgen|firmware_sim)(?:\.\w+)+)")
@@ -134,13 +142,24 @@ def _modules(root: Path) -> set[str]:
     return out
 
 
+def _statements(node: ast.AST):
+    """The statements of ``node``, nested ones included (imports are statements: no need to
+    walk the expressions)."""
+    for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+        for child in getattr(node, field, None) or ():
+            if isinstance(child, ast.AST):
+                yield child
+                yield from _statements(child)
+
+
 class Relayout:
     """The rewriting of one tree: its current modules, and the maps above."""
 
     def __init__(self, root: Path):
         self.root = root
         self.modules = _modules(root) | set(MODULES.values()) | {"mpcgen.args", "mpcgen.precision",
-                                                                 "mpcgen.config.loader"}
+                                                                 "mpcgen.config.loader",
+                                                                 "mpcgen.analysis.cascade_check", "mpcgen.version"}
         self.old_of = {new: old for old, new in MODULES.items()}
         self.old_of.update({"mpcgen.config.types": "mpcgen.config", "mpcgen.codegen": "mpcgen.codegen"})
         self.renamed = {}  # new module -> {old name: new name} for names made public in place
@@ -216,7 +235,7 @@ class Relayout:
         in_pkg = path.relative_to(self.root).parts[0] in PACKAGES
         edits = []  # (first line, last line, replacement text)
         renames: dict[str, str] = {}
-        for node in ast.walk(tree):
+        for node in _statements(tree):
             if not isinstance(node, ast.ImportFrom):
                 continue
             if node.level:
@@ -283,8 +302,8 @@ def _function_imports(tree: ast.AST):
     """The project imports inside functions of ``tree``, with their enclosing block."""
     out = []
     for fn in ast.walk(tree):
-        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            continue
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)) or fn.name == "__getattr__":
+            continue  # a package's lazy attributes (PEP 562) stay lazy
         for parent in ast.walk(fn):
             for field in ("body", "orelse", "finalbody"):
                 block = getattr(parent, field, None)
@@ -310,7 +329,7 @@ def hoist(src: str) -> str:
     moved, drop, keep_pass = [], set(), []
     for node, block in _function_imports(tree):
         first, last = node.lineno - 1, node.end_lineno - 1
-        if OPTIONAL_MARK in lines[last] or (first and OPTIONAL_MARK in lines[first - 1]):
+        if OPTIONAL_MARK in lines[last] or (first and lines[first - 1].strip().startswith(OPTIONAL_MARK)):
             continue
         moved.append(ast.unparse(node))
         drop.update(range(first, last + 1))
@@ -349,9 +368,9 @@ def files(root: Path):
         rel = p.relative_to(root)
         if any(part in SKIP_DIRS or part.startswith(".") for part in rel.parts[:-1]) or not p.is_file():
             continue
+        if rel.as_posix() in SKIP_FILES:
+            continue
         if p.suffix == ".py" or p.suffix in DOC_SUFFIXES or p.name == "Makefile":
-            if rel.parts[0] == "generated" or p == Path(__file__).resolve():
-                continue
             yield p
 
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from firmware_sim.metrics import limit_summary
 from firmware_sim.run import run_flight
-from firmware_sim.scenarios import AGGRESSIVE, ALL, NAMES
+from firmware_sim.scenarios import AGGRESSIVE, ALL, NAMES, scenario as make_scenario
 from mpcgen.config import ConfigError, load
 
 _CFG: dict = {}
@@ -142,8 +142,7 @@ def main(argv=None) -> int:
     rows = [cache[j] for j in jobs]
     written = []
     if logs:
-        from firmware_sim.plots import plot_scenario
-        from firmware_sim.scenarios import scenario as make_scenario
+        from firmware_sim.plots import plot_scenario  # optional: matplotlib, imported only where figures are drawn
 
         for s, lg in logs.items():
             written.append(plot_scenario(s, lg, out, make_scenario(s, _CFG["cfg"].sim)))

@@ -18,8 +18,11 @@ from firmware_sim.campaign.runner import run_campaign
 from firmware_sim.campaign.spec import CampaignSpec, make_spec
 from firmware_sim.campaign.table import RESULTS, cell
 from firmware_sim.harness import POLICIES
+from firmware_sim.run import write_csv
 from firmware_sim.scenarios import NAMES as SCENARIOS, scenario as make_scenario
-from mpcgen.args import MAX_FLIGHTS, count_arg, max_workers, seed_arg
+from firmware_sim.world.disturbances import gust_interval
+from mpcgen.args import MAX_FLIGHTS, count_arg, max_workers, out_dir, seed_arg
+from mpcgen.build import ToolchainError, probe_compiler
 from mpcgen.config.readers import ConfigError
 
 CONTROLLER_CHOICES = {
@@ -97,8 +100,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _replay(spec: CampaignSpec, args, controllers) -> int:
-    from firmware_sim.plots import plot_scenario
-    from firmware_sim.run import write_csv
+    from firmware_sim.plots import plot_scenario  # optional: matplotlib, imported only where figures are drawn
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -159,17 +161,12 @@ def main(args: argparse.Namespace) -> int:
     if any(v.name == "wind" for v in spec.vary):
         dur = spec.duration if spec.duration is not None else \
             make_scenario(spec.scenario, spec.config().sim).duration
-        from firmware_sim.world.disturbances import gust_interval
         start = min(gust_interval(spec.config().sim, k)[0] for k in ("mpc", "piv"))
         if dur <= start:
             print(f"warning: the gust blows from {start:g} s on: flights of {dur:g} s see no wind",
                   file=sys.stderr)
-    from mpcgen.args import out_dir
-
     out_dir(args.out, "--out")  # a file, or a path under one, is one line from mpcgen.cli
     if spec.law == "c":  # the workers compile the C: a compiler that cannot is one line here
-        from mpcgen.build import ToolchainError, probe_compiler
-
         try:
             probe_compiler()
         except ToolchainError as e:

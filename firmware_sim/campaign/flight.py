@@ -70,8 +70,7 @@ def fly_flight(spec: CampaignSpec, index: int, controller: str, make_controller=
     ``spec.stack = "c"``; a caller's builder gets the laws of ``spec.law``)."""
     custom = make_controller is not None  # a caller's (cfg, name, scenario, laws) builder
     if make_controller is None:
-        from firmware_sim.run import make_controller
-
+        pass
     t0 = time.perf_counter()
     row = base_row(spec, index, controller)
     log = None

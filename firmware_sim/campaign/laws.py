@@ -18,7 +18,11 @@ import tempfile
 import threading
 from pathlib import Path
 
+from mpcgen.build import load_extension
 from mpcgen.config.types import Config
+from mpcgen.laws import PythonLaw, all_law_data
+from mpcgen.observer import PythonObserver, observer_designs
+from mpcgen.runtime import compile_config, laws_of_module
 
 _COMPILED: dict[tuple[str, str], object] = {}  # (config sha, law) -> cffi module / law data
 _LOCK = threading.Lock()
@@ -45,15 +49,11 @@ def compiled(cfg: Config, law: str = "c", c_module: str | None = None,
         got = _COMPILED.get(key)
         if got is None:
             if law == "c" and c_module and os.path.exists(c_module):
-                from mpcgen.build import load_extension
                 got = load_extension(Path(c_module))  # built by the parent
             elif law == "c":
-                from mpcgen.runtime import compile_config
                 bd = Path(build_dir) if build_dir is not None else build_root() / cfg.sha256[:16]
                 got = compile_config(cfg, bd)
             elif law == "python":
-                from mpcgen.laws import all_law_data
-                from mpcgen.observer import observer_designs
                 got = (all_law_data(cfg), observer_designs(cfg))
             else:
                 raise ValueError(f'law: {law!r}, expected "c" or "python"')
@@ -66,12 +66,9 @@ def flight_laws(cfg: Config, law: str = "c", c_module: str | None = None) -> dic
     (no warm start from the previous flight), or fresh Python laws."""
     got = compiled(cfg, law, c_module)
     if law == "python":
-        from mpcgen.laws import PythonLaw
-        from mpcgen.observer import PythonObserver
         data, observers = got
         return {n: PythonLaw(d, PythonObserver(observers[n]) if n in observers else None)
                 for n, d in data.items()}
-    from mpcgen.runtime import laws_of_module
     cache = _LOCAL.__dict__.setdefault("laws", {})
     laws = cache.get(cfg.sha256)
     if laws is None:

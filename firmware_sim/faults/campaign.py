@@ -25,6 +25,7 @@ from firmware_sim.faults import EXTRA, FAULTS, RECOVERY_HOLD, RECOVERY_TOL, SCEN
 from firmware_sim.harness import WORLD
 from firmware_sim.run import CONTROLLERS
 from mpcgen.args import MAX_SEEDS, max_workers
+from mpcgen.build import probe_compiler
 from mpcgen.config.loader import load
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config
@@ -283,8 +284,6 @@ def main(a) -> int:
         pb.update(i - pb.n)
 
     if a.law == "c" or getattr(a, "stack", "c") == "c":  # the flights compile: a compiler that cannot is one line
-        from mpcgen.build import probe_compiler
-
         probe_compiler()
     with pb:
         res = run_campaign(cfg, faults, range(a.seeds), scenario=a.scenario, duration=a.duration,

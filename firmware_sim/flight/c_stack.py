@@ -22,7 +22,8 @@ import numpy as np
 
 from firmware_sim.flight.stepping import Loop, Measurements
 from mpcgen.config.types import Config
-from mpcgen.flight_design import flight_design
+from mpcgen.flight_design import POLICIES, flight_design
+from mpcgen.targets.pil import PilProcess
 
 LOOP_ROLES = ("alt", "xy", "att")
 
@@ -80,8 +81,6 @@ class CFlightStack:
     def set_timing(self, policy: str, scale: float) -> None:
         """The deadline policy of this flight (``ws->policy`` after each reset; the generated
         default is ``sim.deadline_policy``) and the target's time scale."""
-        from mpcgen.flight_design import POLICIES
-
         if policy not in POLICIES:
             raise ValueError(f"deadline policy: got {policy!r}, expected one of {POLICIES}")
         self.policy, self.scale = POLICIES.index(policy), float(scale)
@@ -203,8 +202,6 @@ class PilFlightStack(CFlightStack):
     def __init__(self, cfg: Config, exe, scenario, emulator: str | None = "qemu-aarch64",
                  name: str = "mpc"):
         from types import SimpleNamespace
-
-        from mpcgen.targets.pil import PilProcess
 
         self.process = PilProcess(exe, emulator)
         d = flight_design(cfg)

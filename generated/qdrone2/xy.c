@@ -231,7 +231,7 @@ static const qdrone2_controller xy_problem = {
  * block by the shared solver (cfg_blocks_solve).
  */
 
-/* Generated per controller (mpcgen/codegen_box.py), after this file: the explicit first move
+/* Generated per controller (mpcgen/codegen/box.py), after this file: the explicit first move
  * (the speed route: u = K p + k0; the size route: the first moves of the blocks'
  * unconstrained plans, as cfg_block_unconstrained forms them) and, on the speed route, the
  * blocks' unconstrained plans into z. */

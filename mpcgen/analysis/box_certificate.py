@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpcgen.analysis.box_partition import BlockProblem, Certifier
+from mpcgen.config.region import parameter_map
 
 
 @dataclass
@@ -38,8 +39,6 @@ class ControllerCertificate:
 def block_problems(data, region, prec_tol: float = 1e-10):
     """The blocks of ``data`` (:class:`mpcgen.laws.LawData`) over ``region``: their problems
     over u in [-1, 1]^d, and the map u -> (x, w, ud)."""
-    from mpcgen.config.region import parameter_map
-
     spec = data.spec
     P, p0, lo, hi = parameter_map(spec, region)
     npar = spec.nx + spec.N * spec.ny + spec.nu

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from mpcgen.laws import LawData
+from mpcgen.runtime import CController
 
 # Constant data above this warns at build time: the flash of a typical microcontroller (a
 # Cortex-M4 of 1 MB holds the code and the data).
@@ -90,8 +91,6 @@ def samples_within(module, cfg, requested: int, budget_s: float) -> tuple[int, s
     """The instances per controller that the sampled work bound can afford in ``budget_s``
     (a few solves of each controller timed), and the one line saying so when fewer than
     ``requested``."""
-    from mpcgen.runtime import CController
-
     rng = np.random.default_rng(1)
     per_instance = 0.0
     for name, spec in cfg.controllers.items():

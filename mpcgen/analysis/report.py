@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpcgen.analysis.work_bound import region_of
 from mpcgen.laws import LawData
+from mpcgen.precision import precision_warning
 
 
 @dataclass(frozen=True)
@@ -88,8 +90,6 @@ def _model_lines(s) -> list[str]:
 
 def _precision_notes(d: LawData) -> str:
     """What cond(H) means for the builds: too large for float, or for an accurate double."""
-    from mpcgen.precision import precision_warning
-
     notes = [what for what, prec in (("too large for a float build", "float"),
                                       ("results in double may be inaccurate", "double"))
              if precision_warning(d, prec)]
@@ -128,8 +128,6 @@ def contradictory_rows(d: LawData) -> str | None:
     moves, the slacks, the state and the previous input in the region is infeasible. None
     when some point meets them, or without rows."""
     import scipy.optimize
-
-    from mpcgen.analysis.work_bound import region_of
 
     rows = d.rows
     if rows is None:

@@ -25,8 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpcgen.analysis.box_certificate import certify_controller, certify_warm, replay
 from mpcgen.config.region import describe, region_of_spec, sample
 from mpcgen.config.types import Config, ControllerSpec
+from mpcgen.laws import law_data
+from mpcgen.runtime import CController
 
 SAFETY = 2
 
@@ -60,8 +63,6 @@ def budget_of(cfg: Config, spec: ControllerSpec) -> float:
 
 def qp_work_bounds(cfg: Config, module, samples: int = 5000, seed: int = 0) -> dict[str, WorkBound]:
     """The sampled worst case of every controller's ``NAME_qp`` (see the module docstring)."""
-    from mpcgen.runtime import CController
-
     out = {}
     for name, spec in cfg.controllers.items():
         ctl = CController(module, name)
@@ -146,10 +147,6 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
     """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
     (:mod:`mpcgen.analysis.box_certificate`, :mod:`mpcgen.analysis.box_partition`), each witness replayed
     through the compiled C of ``module``."""
-    from mpcgen.analysis.box_certificate import certify_controller, certify_warm, replay
-    from mpcgen.laws import law_data
-    from mpcgen.runtime import CController
-
     out = {}
     for name, spec in cfg.controllers.items():
         r, desc = region_of(spec)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcgen.bench.acados_peers import AcadosInstall, find_install
+from mpcgen.bench.acados_peers import AcadosInstall, blasfeo_target, dist_version, find_install
 from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
 from mpcgen.bench.toolchain import BenchError, cc, compile_many, run
 from mpcgen.laws import LawData
@@ -99,8 +99,6 @@ def build_acados_drivers(datas: dict[str, LawData], root: Path, bindir: Path, io
             out[(solver, name)] = Driver(solver, name, exe, io[name]["problem"], io[name]["p"],
                                          d.nz, "bench_solve")
     compile_many(jobs)
-    from mpcgen.bench.acados_peers import blasfeo_target, dist_version
-
     return out, {"version": dist_version(inst, "comma_deps_acados"),
                  "blasfeo_target": blasfeo_target(inst), **SETTINGS,
                  "qp_solvers": {k: QP_SOLVERS[k] for k in solvers},

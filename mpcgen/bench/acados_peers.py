@@ -23,6 +23,8 @@ from pathlib import Path
 
 from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
 from mpcgen.bench.peers import render_daqp_data
+from mpcgen.bench.public_peers import render_condensed
+from mpcgen.bench.sizes import section_sizes, sum_sizes
 from mpcgen.bench.toolchain import BenchError, cc, compile_many
 
 # What ``make bench`` installs into the peers' environment (pip, the package registry)
@@ -152,8 +154,6 @@ def build_hpipm_public(prob, build: Path, io: dict, install: AcadosInstall | Non
                        settings: dict = HPIPM_SETTINGS) -> tuple[Driver, dict]:
     """HPIPM's dense QP on the public benchmark's condensed QP (box rows as HPIPM's bounds,
     the state rows as its general constraints)."""
-    from mpcgen.bench.public_peers import render_condensed
-
     inst = install or find_install()
     _check_bound_rows(prob)
     data_h = build / "bin" / "hpipm_data.h"
@@ -171,8 +171,6 @@ def build_hpipm_public(prob, build: Path, io: dict, install: AcadosInstall | Non
 def build_qpoases_public(prob, build: Path, io: dict, install: AcadosInstall | None = None
                          ) -> tuple[Driver, dict]:
     """qpOASES (QProblem, hotstarted) on the public benchmark's condensed QP."""
-    from mpcgen.bench.public_peers import render_condensed
-
     inst = install or find_install()
     _check_bound_rows(prob)
     data_h = build / "bin" / "qpoases_data.h"
@@ -191,8 +189,6 @@ def build_qpoases_public(prob, build: Path, io: dict, install: AcadosInstall | N
 def shared_lib_sizes(libs: list[str]) -> dict:
     """text / rodata / data / bss of the wheels' shared libraries a peer links (they ship no
     static archives to link only what is used)."""
-    from mpcgen.bench.sizes import section_sizes, sum_sizes
-
     return sum_sizes(section_sizes(Path(lib)) for lib in libs)
 
 

@@ -20,22 +20,30 @@ from pathlib import Path
 
 import numpy as np
 
+from mpcgen.args import UsageError, count_arg, out_dir, seed_arg
 from mpcgen.bench.acados_ocp import build_acados_drivers
 from mpcgen.bench.acados_peers import build_hpipm_drivers, build_qpoases_drivers
 from mpcgen.bench.compare import compare_targets, run_compare
 from mpcgen.bench.drivers import DRIVER_CFLAGS, Driver, build_mpcgen_drivers, generate_sources, size_route
+from mpcgen.bench.flight import flight_bench, format_flight
 from mpcgen.bench.measure import profile, run_callgrind, run_timing, time_python
+from mpcgen.bench.observers import format_observer_table, observer_counts
 from mpcgen.bench.peers import build_daqp_drivers, build_osqp_drivers
+from mpcgen.bench.public import format_public, run_public
+from mpcgen.bench.public_problem import HORIZONS, bench_config
 from mpcgen.bench.reference import gradients, reference_plans
 from mpcgen.bench.report import evaluate_targets, format_tables, summarize
 from mpcgen.bench.sequences import load_sequences, save_sequences, sequences_for
 from mpcgen.bench.sizes import code_sizes
 from mpcgen.bench.toolchain import BenchError, bar_over, cc_version, log
+from mpcgen.build import probe_compiler
+from mpcgen.codegen.flight import has_flight
 from mpcgen.config.loader import load
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config
 from mpcgen.laws import all_law_data
 from mpcgen.reference import solve_refined
+from mpcgen.targets.toolchain import AARCH64_TOOLS, missing_tools
 
 # The solver entries of each peer
 PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",), "hpipm": ("hpipm_blocks",),
@@ -44,8 +52,6 @@ PEER_SOLVERS = {"daqp": ("daqp_blocks", "daqp"), "osqp": ("osqp",), "hpipm": ("h
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The arguments of ``mpcgen bench``."""
-    from mpcgen.args import count_arg, seed_arg
-
     p.add_argument("config", help="path of the TOML config")
     p.add_argument("--out", help="output directory for bench.json (default out/bench)")
     p.add_argument("--build-dir", help="where everything is built (default build/bench/<name>)")
@@ -297,8 +303,6 @@ def run_bench(cfg: Config, out: Path, build: Path, n: int = 1000, seed: int = 0,
     # 9. the observers' updates
     obs = {}
     if callgrind_reason is None:
-        from mpcgen.bench.observers import observer_counts
-
         log("observer updates (callgrind)")
         obs = observer_counts(cfg, src, shared, bindir, n=n, seed=seed)
 
@@ -333,11 +337,7 @@ def _json_default(o):
 
 def main(args) -> int:
     """``mpcgen bench`` with parsed ``args``: run, print the tables, say where it wrote."""
-    from mpcgen.args import UsageError, out_dir
-
     cfg = load(args.config)
-    from mpcgen.build import probe_compiler
-
     probe_compiler()  # a missing or broken compiler: one line (mpcgen.cli), before any work
     if args.public:
         return _main_public(cfg, args)
@@ -363,8 +363,6 @@ def main(args) -> int:
                        sequence=args.sequence, reps=args.reps, callgrind=not args.no_callgrind,
                        sizes=not args.no_sizes, peers=peers, cache=cache,
                        fractions=args.active, seeds=args.seeds, compare=not args.no_compare)
-    from mpcgen.bench.observers import format_observer_table
-
     print(format_tables(report))
     print(format_observer_table(report.get("observers") or {}))
     print(f"\nwrote {out / 'bench.json'} ({report['elapsed_s']} s)")
@@ -376,10 +374,6 @@ def main(args) -> int:
 def _flight_table(cfg, out: Path, build: Path) -> None:
     """The flight C on aarch64 (mpcgen.bench.flight), when the config has one and the cross
     tools are there; flight.json and flight.md beside bench.json."""
-    from mpcgen.bench.flight import flight_bench, format_flight
-    from mpcgen.codegen.flight import has_flight
-    from mpcgen.targets.toolchain import AARCH64_TOOLS, missing_tools
-
     if not has_flight(cfg):
         return
     miss = missing_tools(AARCH64_TOOLS)
@@ -398,10 +392,6 @@ PUBLIC_PEERS = ("daqp", "osqp", "tinympc", "cvxpygen", "hpipm", "qpoases")
 
 def _main_public(cfg, args) -> int:
     """``mpcgen bench CONFIG --public``: run, print the tables, say where it wrote."""
-    from mpcgen.args import UsageError, out_dir
-    from mpcgen.bench.public import format_public, run_public
-    from mpcgen.bench.public_problem import HORIZONS, bench_config
-
     peers = tuple(p.strip() for p in (args.peers or ",".join(PUBLIC_PEERS)).split(",")
                   if p.strip() and p.strip() != "none")
     unknown = [p for p in peers if p not in PUBLIC_PEERS]

@@ -11,8 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mpcgen.bench.toolchain import cc, compile_many
+from mpcgen.codegen import generate
 from mpcgen.config.types import Config
 from mpcgen.laws import LawData
+from mpcgen.precision import PRECISION
 
 C_DIR = Path(__file__).resolve().parent / "c"
 DRIVER_CFLAGS = ("-O2", "-g", "-std=c99")
@@ -33,8 +35,6 @@ class Driver:
 
 def generate_sources(cfg: Config, dest: Path, precision: str) -> tuple[list[str], list[str]]:
     """Generated C of ``cfg`` in ``dest``; returns (controller .c files, shared .c files)."""
-    from mpcgen.codegen import generate
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         files = generate(cfg, dest, precision=precision)
@@ -46,8 +46,6 @@ def generate_sources(cfg: Config, dest: Path, precision: str) -> tuple[list[str]
 def render_plain_loop(data: LawData) -> str:
     """The baseline of the explicit law: u = K [x; w; ud] + k0 with K, k0 the first NU rows
     of the same G, g0 as the generated code, as one plain loop per input."""
-    from mpcgen.precision import PRECISION
-
     s, lit = data.spec, PRECISION["double"].literal
     K, k0 = data.G[: s.nu], data.g0[: s.nu]
     nw = s.N * s.ny

@@ -15,18 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.flight.c_stack import PilFlightStack
+from firmware_sim.harness import fly
+from firmware_sim.run import flight_module, make_controller
+from firmware_sim.scenarios import scenario
 from mpcgen.config.types import Config
+from mpcgen.flight_design import flight_design
+from mpcgen.targets.pil import build_pil, count_instructions
 
 
 def flight_bench(cfg: Config, work_dir: Path, seconds: float = 2.0, seed: int = 0) -> dict:
     """Lockstep agreement and instruction counts of the flight C over ``seconds`` of helix."""
-    from firmware_sim.flight.c_stack import PilFlightStack
-    from firmware_sim.harness import fly
-    from firmware_sim.run import flight_module, make_controller
-    from firmware_sim.scenarios import scenario
-    from mpcgen.flight_design import flight_design
-    from mpcgen.targets.pil import build_pil, count_instructions
-
     work_dir = Path(work_dir)
     exe = build_pil(cfg, work_dir)
     sc = scenario("helix", cfg.sim, seconds)

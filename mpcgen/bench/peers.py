@@ -16,6 +16,7 @@ import numpy as np
 from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
 from mpcgen.bench.toolchain import BenchError, cc, compile_many, log, run
 from mpcgen.laws import LawData
+from mpcgen.precision import PRECISION
 
 # The DAQP release the figures were taken with; its C API (setup_daqp, daqp_update_ldp,
 # daqp_solve) is used as of 0.11.
@@ -77,8 +78,6 @@ def render_daqp_data(data: LawData, split: bool) -> str:
     solves (``split``) or as one block, with each block's linear term
     ``f_b = F4_b + F_b p[pmap_b]`` (``F = [F1 F2 F3]``, pmap the parameters whose columns of
     F are nonzero) as a plain loop with compile-time sizes."""
-    from mpcgen.precision import PRECISION
-
     lit = PRECISION["double"].literal
     q = data.qp
     F = np.hstack([q.F1, q.F2, q.F3])

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpcgen.bench import public_codegen
 from mpcgen.bench.acados_peers import build_hpipm_public, build_qpoases_public, shared_lib_sizes
 from mpcgen.bench.measure import run_callgrind, run_timing
 from mpcgen.bench.public_peers import (
@@ -37,11 +38,19 @@ from mpcgen.bench.public_peers import (
     object_sizes,
     sizeof_workspace,
 )
-from mpcgen.bench.public_problem import HORIZONS, Instances, improve_references, instances, problem
+from mpcgen.bench.public_problem import (
+    ACCURACY,
+    HORIZONS,
+    Instances,
+    accuracy,
+    improve_references,
+    instances,
+    problem,
+    tuned,
+)
 from mpcgen.bench.toolchain import BenchError, cc_version, log
 from mpcgen.config.types import Config
 
-ACCURACY = 1e-6  # the tuned settings' target: first move within this of the reference
 CALLGRIND_BUDGET_S = 3.0  # solvers slower than this per sequence are timed, not counted
 SLOW_SEQUENCE_S = 5.0  # ... and timed over one repetition only
 
@@ -65,13 +74,6 @@ def _cached_instances(prob, path: Path) -> Instances:
     return ins
 
 
-def _accuracy(sol: np.ndarray, ins: Instances, nu: int) -> dict:
-    err = np.abs(sol[:, :nu] - ins.plans[:, :nu]).max(axis=1)
-    err = np.where(np.isfinite(err), err, np.inf)
-    return {"max": float(err.max()), "p99": float(np.percentile(err, 99)),
-            "median": float(np.median(err)), "within": bool(err.max() <= ACCURACY)}
-
-
 def _measure(drv, ins: Instances, reps: int, io_dir: Path, callgrind: bool, nu: int,
              timed: dict | None = None) -> dict:
     """Times (or those of ``timed``, a run already made), accuracy, instructions."""
@@ -82,7 +84,7 @@ def _measure(drv, ins: Instances, reps: int, io_dir: Path, callgrind: bool, nu: 
     r = timed
     out = {"available": True, "time_ns": _stats(r["ns"]), "iterations": _stats(r["iterations"]),
            "status": sorted({int(s) for s in r["status"]}),
-           "accuracy": _accuracy(r["solution"], ins, nu)}
+           "accuracy": accuracy(r["solution"], ins, nu)}
     if callgrind and r["ns"].sum() > CALLGRIND_BUDGET_S * 1e9:
         out["instructions_skipped"] = (f"the sequence takes {r['ns'].sum() / 1e9:.1f} s natively "
                                        "(callgrind would take ~50x that)")
@@ -91,29 +93,9 @@ def _measure(drv, ins: Instances, reps: int, io_dir: Path, callgrind: bool, nu: 
     return out
 
 
-def tuned(make, ladder, ins: Instances, io_dir: Path, nu: int):
-    """The driver of the loosest tolerance of ``ladder`` (``make(tol) -> (driver, info)``)
-    whose first moves are all within ACCURACY of the reference (else the tightest)."""
-    tried = []
-    for tol in ladder:
-        drv, info = make(tol)
-        r = run_timing(drv, ins.n, 1, io_dir)
-        acc = _accuracy(r["solution"], ins, nu)
-        log(f"{drv.solver} at tolerance {tol:g}: first moves within {acc['max']:.1e}")
-        tried.append({"tol": tol, "max_error": acc["max"]})
-        if acc["within"]:
-            break
-    info = dict(info, ladder=tried, timed="the ladder's run (one repetition)")
-    if not acc["within"]:
-        info["note"] = f"no tolerance of the ladder reached {ACCURACY:g}"
-    return drv, dict(info, timing=r)
-
-
 def run_horizon(cfg: Config, N: int, build: Path, cache: Path, peers: tuple[str, ...],
                 reps: int, callgrind: bool) -> dict:
     """Every solver at horizon ``N``."""
-    from mpcgen.bench import public_codegen
-
     build.mkdir(parents=True, exist_ok=True)
     (build / "bin").mkdir(exist_ok=True)
     io_dir = build / "io"
@@ -182,14 +164,12 @@ def rescore(h: dict, prob, ins: Instances, io_dir: Path) -> dict:
     changed = improve_references(prob, ins, [v for k, v in sols.items() if k in EXACT])
     h["references_from_solvers"] = changed
     for s, sol in sols.items():
-        h["solvers"][s]["accuracy"] = _accuracy(sol, ins, prob.data.spec.nu)
+        h["solvers"][s]["accuracy"] = accuracy(sol, ins, prob.data.spec.nu)
     return h
 
 
 def _memory(solver: str, drv, info: dict, build: Path, n: int) -> dict:
     """Code and data bytes of the solver's objects (-O2) and its workspace."""
-    from mpcgen.bench import public_codegen
-
     dest = build / "obj" / solver
     shutil.rmtree(dest, ignore_errors=True)
     if solver == "mpcgen":

@@ -21,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver
-from mpcgen.bench.public_peers import object_sizes, vec
-from mpcgen.bench.toolchain import BenchError, run
+from mpcgen.bench.public_peers import heap_bytes, lib_sizes, object_sizes, vec
+from mpcgen.bench.public_problem import tuned
+from mpcgen.bench.toolchain import BenchError, compile_many, run
+from mpcgen.discretise import discrete_model
 
 TINY_DEFAULT = {"rho": 1.0, "abs_pri_tol": 1e-3, "abs_dua_tol": 1e-3, "max_iter": 1000}
 TINY_TUNED = {"rho": 1.0, "abs_pri_tol": 1e-7, "abs_dua_tol": 1e-7, "max_iter": 10000}
@@ -38,8 +40,6 @@ def _cxx() -> str:
 
 def _tiny_form(prob):
     """(A, B, Q, R, x_min, x_max, ref, ref0) of TinyMPC's form of the MPC."""
-    from mpcgen.discretise import discrete_model
-
     spec = prob.data.spec
     if spec.nu != 1:
         raise BenchError("the TinyMPC form here is written for one input")
@@ -123,8 +123,6 @@ def _tiny_objects(folder: Path, include: list[str], cache: Path) -> list[Path]:
     the line its solve prints to stdout on every converged solve (``std::cout << "Solver
     converged in "``): a print in the timed region would measure the terminal, not the
     solver."""
-    from mpcgen.bench.toolchain import compile_many
-
     admm = folder / "tinympc" / "admm.cpp"
     text = admm.read_text()
     quiet = "\n".join(ln for ln in text.split("\n") if '"Solver converged in "' not in ln)
@@ -191,8 +189,6 @@ def build_cvxpygen(prob, build: Path, io: dict, eps: float | None, solver: str):
 
 def builders(prob, build, io, ins, io_dir) -> dict:
     """name -> () -> (Driver, info) of each peer."""
-    from mpcgen.bench.public import tuned
-
     def cvx_tuned():
         return tuned(lambda t: build_cvxpygen(prob, build, io, t, "cvxpygen_tuned"),
                      CVXPYGEN_TUNED_EPS, ins, io_dir, prob.data.spec.nu)
@@ -208,11 +204,7 @@ def builders(prob, build, io, ins, io_dir) -> dict:
 def memory(solver: str, drv, info: dict, dest: Path, n: int) -> tuple[dict, int]:
     """(object sizes at -O2, workspace bytes beyond them) of a peer: TinyMPC's Eigen
     matrices live on the heap (counted by its driver), cvxpygen's workspace is static."""
-    from mpcgen.bench.public_peers import heap_bytes
-
     if solver.startswith("tinympc"):
-        from mpcgen.bench.public_peers import lib_sizes
-
         dest.mkdir(parents=True, exist_ok=True)
         for o in info["objects"]:
             shutil.copy(o, dest / Path(o).name)

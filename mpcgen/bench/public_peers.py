@@ -18,6 +18,7 @@ import numpy as np
 from mpcgen.bench.drivers import C_DIR, DRIVER_CFLAGS, Driver, generate_sources
 from mpcgen.bench.peers import build_daqp_lib, fetch_daqp, osqp_includes, osqp_sources
 from mpcgen.bench.public_problem import Problem
+from mpcgen.bench.sizes import section_sizes, sum_sizes
 from mpcgen.bench.toolchain import cc, compile_many, run
 
 # OSQP's documented defaults, and the tightened tolerances tried, loosest first, for a
@@ -152,8 +153,6 @@ def build_osqp(prob: Problem, build: Path, io: dict, eps: float, max_iter: int,
 def object_sizes(sources: list[str], include: list[str], dest: Path, opt: str = "-O2",
                  extra: tuple[str, ...] = (), compiler: str | None = None) -> dict:
     """text / rodata / data / bss summed over the objects of ``sources``."""
-    from mpcgen.bench.sizes import section_sizes, sum_sizes
-
     dest.mkdir(parents=True, exist_ok=True)
     objs, jobs = [], []
     for i, s in enumerate(sources):
@@ -166,8 +165,6 @@ def object_sizes(sources: list[str], include: list[str], dest: Path, opt: str = 
 
 def lib_sizes(lib_dir: Path) -> dict:
     """text / rodata / data / bss of the objects of a built library directory."""
-    from mpcgen.bench.sizes import section_sizes, sum_sizes
-
     return sum_sizes(section_sizes(o) for o in sorted(Path(lib_dir).glob("*.o")))
 
 

@@ -20,11 +20,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from firmware_sim.generic import scenarios
+from mpcgen.bench.measure import run_timing
+from mpcgen.bench.toolchain import log
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config
+from mpcgen.discretise import discrete_model
 from mpcgen.laws import LawData, law_data
 from mpcgen.reference import kkt_residual_general
 
@@ -225,9 +230,6 @@ class Instances:
 
 def instances(prob: Problem, max_per_scenario: int | None = None) -> Instances:
     """The config's scenarios flown on the linear model by the reference law."""
-    from firmware_sim.generic import scenarios
-    from mpcgen.discretise import discrete_model
-
     single_thread_blas()
     spec = prob.data.spec
     dm = discrete_model(spec, prob.cfg.vehicle)
@@ -301,3 +303,31 @@ def improve_references(prob: Problem, ins: Instances, plans: list[np.ndarray]) -
             ins.plans[i] = min(cands, key=lambda r: r[1])[0]
             changed.append(i)
     return changed
+
+
+ACCURACY = 1e-6  # the tuned settings' target: first move within this of the reference
+
+
+def accuracy(sol: np.ndarray, ins: Instances, nu: int) -> dict:
+    err = np.abs(sol[:, :nu] - ins.plans[:, :nu]).max(axis=1)
+    err = np.where(np.isfinite(err), err, np.inf)
+    return {"max": float(err.max()), "p99": float(np.percentile(err, 99)),
+            "median": float(np.median(err)), "within": bool(err.max() <= ACCURACY)}
+
+
+def tuned(make, ladder, ins: Instances, io_dir: Path, nu: int):
+    """The driver of the loosest tolerance of ``ladder`` (``make(tol) -> (driver, info)``)
+    whose first moves are all within ACCURACY of the reference (else the tightest)."""
+    tried = []
+    for tol in ladder:
+        drv, info = make(tol)
+        r = run_timing(drv, ins.n, 1, io_dir)
+        acc = accuracy(r["solution"], ins, nu)
+        log(f"{drv.solver} at tolerance {tol:g}: first moves within {acc['max']:.1e}")
+        tried.append({"tol": tol, "max_error": acc["max"]})
+        if acc["within"]:
+            break
+    info = dict(info, ladder=tried, timed="the ladder's run (one repetition)")
+    if not acc["within"]:
+        info["note"] = f"no tolerance of the ladder reached {ACCURACY:g}"
+    return drv, dict(info, timing=r)

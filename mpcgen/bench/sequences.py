@@ -27,6 +27,7 @@ import numpy as np
 
 from mpcgen.config.types import Config
 from mpcgen.laws import LawData, all_law_data
+from mpcgen.runtime import CController, compile_config
 
 GENERATOR_VERSION = 2
 TARGET_ACTIVE = 0.4
@@ -221,8 +222,6 @@ def sequences_for(cfg: Config, n: int = 1000, seed: int = 0, build_dir: Path | N
     ``build_dir`` by config hash, count, seed, target, kind and generator version. The
     region of ``"random_initial"`` is :func:`visited_region` of the default closed-loop
     sequence of the same seed (about 40 % active)."""
-    from mpcgen.runtime import CController, compile_config
-
     build_dir = Path(build_dir) if build_dir else Path("build") / "bench" / cfg.name
     tag = f"{cfg.sha256}/{n}/{seed}/{GENERATOR_VERSION}" + (
         f"/{target!r}" if target != TARGET_ACTIVE else "") + (

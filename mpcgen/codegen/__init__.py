@@ -24,16 +24,17 @@ from pathlib import Path
 import casadi
 import numpy as np
 
-from mpcgen import __version__
 from mpcgen.codegen.box import render_source
 from mpcgen.codegen.flight import flight_or_reason, has_flight, render_flight
 from mpcgen.codegen.general import render_general_header, render_general_source
 from mpcgen.codegen.header import render_header
+from mpcgen.codegen.observer import render_observers
 from mpcgen.codegen.solver import render_solver
 from mpcgen.codegen.step import render_steps
 from mpcgen.codegen.text import banner
 from mpcgen.config.types import Config
 from mpcgen.exact import cond_spd
+from mpcgen.flight_design import flight_design
 from mpcgen.laws import all_law_data
 from mpcgen.outputs import write_files
 from mpcgen.precision import (
@@ -46,6 +47,7 @@ from mpcgen.precision import (
     precision_warning,
 )
 from mpcgen.template_names import TEMPLATES
+from mpcgen.version import __version__
 
 __all__ = ["PRECISION", "PRECISIONS", "TEMPLATES", "Precision", "PrecisionWarning", "banner",
            "float_ok", "generate", "precision_warning", "render_header", "render_solver",
@@ -54,8 +56,6 @@ __all__ = ["PRECISION", "PRECISIONS", "TEMPLATES", "Precision", "PrecisionWarnin
 
 def _flight_manifest(cfg: Config) -> dict:
     """The flight software's sizes, for the cffi build (mpcgen.build)."""
-    from mpcgen.flight_design import flight_design
-
     d = flight_design(cfg)
     return {"alt": d.alt.name, "pos": d.xy.name, "att": d.att.name, "lags": d.max_lag + 1,
             "history": d.history, "observers": sorted(d.observers)}
@@ -102,8 +102,6 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         if s.general:  # the QP's free moves (NZ without move blocking)
             sizes[name]["nm"] = d.nz
     files.update(render_solver(cfg, prec, datas))  # one solver shared by the config's controllers
-    from mpcgen.codegen.observer import render_observers
-
     obs_files, obs_sizes = render_observers(cfg, prec)
     files.update(obs_files)
     for name, o in obs_sizes.items():

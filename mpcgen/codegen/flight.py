@@ -19,7 +19,7 @@ import numpy as np
 from mpcgen.codegen.text import banner, vector
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config
-from mpcgen.flight_design import LATENCY, POLICIES, FlightDesign, flight_design
+from mpcgen.flight_design import LATENCY, POLICIES, ROLES, FlightDesign, flight_design
 from mpcgen.precision import Precision
 from mpcgen.template_names import TEMPLATES, define_block, macros_defined, template_names
 
@@ -28,8 +28,6 @@ ROLE_PREFIX = (("alt", "alt"), ("pos", "xy"), ("att", "att"))  # template prefix
 
 def has_flight(cfg: Config) -> bool:
     """Whether ``cfg``'s controllers form the quadrotor cascade the flight C flies."""
-    from mpcgen.flight_design import ROLES
-
     return cfg.vehicle is not None and all(cfg.controller_for(m) is not None for m in ROLES) \
         and all(isinstance(s.model, str) for s in cfg.controllers.values())
 

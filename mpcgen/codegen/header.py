@@ -11,12 +11,50 @@ import string
 
 import numpy as np
 
-from mpcgen.codegen.general import general_terms
 from mpcgen.codegen.text import NBSP, banner, box_literals, comment, int_vector, real_type, weight_text
 from mpcgen.config.types import Config
 from mpcgen.laws import LawData
 from mpcgen.precision import Precision
 from mpcgen.template_names import TEMPLATES
+
+
+def general_terms(data: LawData) -> tuple[str, list[str]]:
+    """For the header's comment: the cost's extra terms, and the constraints paragraphs."""
+    s = data.spec
+    cost = ""
+    if s.Rd is not None:
+        cost += " + sum_{i=0..N-1} ||u_i - u_{i-1}||_Rd^2"
+    soft = [c for c in s.constraints if c.soft is not None]
+    if soft:
+        cost += " + sum_t rho_t sum s^2"
+    lines = ["     u_min <= u_i <= u_max                            i = 0..N-1"]
+    if s.du_min is not None:
+        lines.append("     du_min <= u_i - u_{i-1} <= du_max                i = 0..N-1")
+    if s.y_min is not None and s.y_soft is not None:
+        soft_out = [n for n, f in zip(s.labels["outputs"], s.y_soft) if f]
+        cost += f" + sum_i (rho s_i^2 + l1 s_i) over the soft outputs ({', '.join(soft_out)})"
+        lines.append(f"     y_min - s_i <= y_i <= y_max + s_i, s_i >= 0       i = 1..N "
+                     f"(soft: rho = {s.soft_weight:g}, l1 = {s.soft_l1:g}; the others hard)")
+    elif s.y_min is not None:
+        lines.append("     y_min <= y_i <= y_max                            i = 1..N")
+    for t, c in enumerate(s.constraints):
+        what = f"soft, rho_{t} = {c.soft:g}" if c.soft is not None else "hard"
+        steps = list(c.steps)
+        shown = (f"{steps[0]}..{steps[-1]}" if steps == list(range(steps[0], steps[-1] + 1))
+                 else ", ".join(map(str, steps)))
+        lines.append(f"     lb_{t} <= Ax_{t} x_i + Au_{t} u_i <= ub_{t}  ({c.Ax.shape[0]} rows, {what})"
+                     f"   i = {shown}")
+    paras = ["\n".join(lines)]
+    if soft:
+        paras.append("A soft row's sides are moved by a slack s >= its violation, and the cost "
+                     "grows by rho s^2 per row and step (the QP is then feasible whatever the "
+                     "state, as far as the soft rows go).")
+    paras.append(
+        f"u_{{-1}} is the previous input (ws->u_prev: the last output, u_ref clipped after "
+        f"{s.name}_init, or set by {s.name}_set_u_prev). The bounds in force start at the "
+        f"config's and change with the setters below. {s.name}_solve applies u_0 of the "
+        "exact optimum.")
+    return cost, paras
 
 
 def about(cfg: Config, data: LawData) -> str:

@@ -12,9 +12,9 @@ import textwrap
 import casadi
 import numpy as np
 
-from mpcgen import __version__
 from mpcgen.config.types import Config
 from mpcgen.precision import Precision
+from mpcgen.version import __version__
 
 
 def vector(prec: Precision, values, per_line: int = 6, indent: str = "    ", inward: int = 0) -> str:

@@ -10,8 +10,14 @@ from typing import Any
 
 import numpy as np
 
+from mpcgen.config import limits
+from mpcgen.config.constraints import constraint_keys
+from mpcgen.config.limits import MAX_DIM
+from mpcgen.config.observer import observer_spec
 from mpcgen.config.readers import ConfigError, check_keys, integer, positive, vector, weight
+from mpcgen.config.region import region_table
 from mpcgen.config.types import C_IDENT, C_KEYWORDS, NAMED_MODELS, ControllerSpec, Law, MatrixModel
+from mpcgen.models import model_from_table
 
 _CONTROLLER_KEYS = {
     "model", "Ts", "N", "Q", "R", "u_min", "u_max", "u_ref", "law", "qp_max_iter", "input_guard",
@@ -24,11 +30,7 @@ def _model(key: str, v: Any, base: Path) -> tuple[str | MatrixModel, int, int, i
             raise ConfigError(key, v, f"one of {sorted(NAMED_MODELS)} or a [{key}] table")
         lab = NAMED_MODELS[v]
         return v, len(lab["states"]), len(lab["inputs"]), len(lab["outputs"])
-    from mpcgen.models import model_from_table  # models.py builds on this module's types
-
     m = model_from_table(key, v, base)
-    from mpcgen.config.limits import MAX_DIM
-
     for mat, dim, what in (("A", m.A.shape[0], "states"), ("B", m.B.shape[1], "inputs"),
                            ("C", m.C.shape[0], "outputs")):
         if dim > MAX_DIM:
@@ -55,8 +57,6 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
     if isinstance(model, str) and not has_vehicle:
         raise ConfigError(f"{key}.model", model, "a [vehicle] table, which a named model needs")
     Ts = positive(f"{key}.Ts", t["Ts"])
-    from mpcgen.config import limits  # limits.py builds on this module's types
-
     N = integer(f"{key}.N", t["N"], 1, limits.MAX_HORIZON)
     Q = weight(f"{key}.Q", t["Q"], ny, definite=False)
     # R may be only semi-definite when a positive definite rate weight Rd is given (the
@@ -92,8 +92,6 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
     if optimize not in ("speed", "size"):
         raise ConfigError(f"{key}.optimize", optimize, '"speed" or "size"')
     terminal = _terminal(f"{key}.terminal", t["terminal"], nx) if "terminal" in t else None
-    from mpcgen.config.constraints import constraint_keys  # it reads with this module's helpers
-
     extra = constraint_keys(key, t, nx, nu, ny, N)
     blocks = move_blocks(key, t, N)
     if blocks is not None:
@@ -116,8 +114,6 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
         qp_max_iter = 4 * nu * (len(blocks) if blocks else N) + 2 * m + 10
     obs = None
     if "observer" in t:
-        from mpcgen.config.observer import observer_spec  # it reads with this module's helpers
-
         obs = observer_spec(f"{key}.observer", t["observer"], nx, nu, ny)
     if obs is not None and isinstance(model, MatrixModel) and model.discrete:
         raise ConfigError(f"{key}.observer", t["observer"], "a continuous-time model (not discrete = true)")
@@ -139,8 +135,6 @@ def controller_spec(name: str, t: Any, has_vehicle: bool, base: Path) -> Control
 
 def _region(key: str, t: dict, nx: int, nu: int, ny: int) -> dict | None:
     """The keys of ``[controllers.NAME.region]`` (:mod:`mpcgen.config.region`), or None."""
-    from mpcgen.config.region import region_table
-
     return region_table(key, t["region"], nx, nu, ny) if "region" in t else None
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from mpcgen.config.readers import ConfigError, positive
 from mpcgen.config.types import SimSettings, Vehicle
+from mpcgen.template_names import TEMPLATES, code_of
 
 # Size bounds. Condensing, the generated data and `mpcgen check` grow with the QP size nz = N nu
 # (as nz^2 to nz^3) and the parameters np = nx + N ny + nu: these keep `mpcgen check` of the
@@ -68,8 +69,6 @@ def _template_names():
     pairs: of a controller's header (seen by every controller's and the extension's
     translation unit), of its source (with the header), and of the solver (the ``cfg_``
     names its ``#define`` block maps; its macros keep the ``CFG_`` spelling)."""
-    from mpcgen.template_names import TEMPLATES, code_of
-
     def read(*names):
         return "\n".join((TEMPLATES / n).read_text() for n in names if (TEMPLATES / n).is_file())
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mpcgen.config.types import Config
+from mpcgen.flight_design import flight_design
 from mpcgen.targets.toolchain import AARCH64_TOOLS, TargetError, c_sources, generate_quiet, missing_tools, run
 
 DRIVER = Path(__file__).with_name("pil.c")
@@ -36,8 +37,6 @@ def build_pil(cfg: Config, work_dir: Path, cc: str = "aarch64-linux-gnu-gcc",
             raise TargetError("missing " + ", ".join(miss))
     work_dir = Path(work_dir)
     src = generate_quiet(cfg, work_dir / f"src_{precision}", precision)
-    from mpcgen.flight_design import flight_design
-
     d = flight_design(cfg)
     exe = work_dir / f"pil_{cc.split('-')[0]}_{precision}"
     flags = ["-O2", "-std=gnu99", "-ffp-contract=off", f"-DPIL(x)={cfg.name}_##x",
