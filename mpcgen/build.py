@@ -27,6 +27,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
@@ -121,6 +122,58 @@ _STEP = """int {p}_step({p}_workspace *ws, {p}_observer *obs, const mpcgen_real 
 
 class ToolchainError(RuntimeError):
     """The C compiler is missing or fails: one line naming it and how to get one (exit 2)."""
+
+
+def run_tool(cmd, *, error: type[Exception] = ToolchainError, cwd: Path | None = None,
+             env: dict | None = None, timeout: float | None = None,
+             tail: int | None = None) -> subprocess.CompletedProcess:
+    """Run an external tool (its arguments as text) and return the finished process.
+
+    A missing program, a timeout or a non-zero exit status raises ``error`` quoting the
+    command and its output: all of it, or with ``tail`` its last ``tail`` error lines (the
+    lines naming an error, else the last lines) joined on one line."""
+    try:
+        p = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True, text=True,
+                           timeout=timeout)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise error(f"{Path(str(cmd[0])).name}: {e}") from e
+    if p.returncode == 0:
+        return p
+    if tail is None:
+        raise error(f"{' '.join(map(str, cmd))} failed ({p.returncode}):\n{p.stdout}{p.stderr}")
+    lines = [ln for ln in (p.stderr or p.stdout).strip().splitlines()
+             if ln.strip() and not ln.startswith("WARNING")]
+    errors = [ln for ln in lines if "error" in ln.lower()]
+    raise error(f"`{' '.join(map(str, cmd[:3]))} ...` failed ({p.returncode}): "
+                + " | ".join((errors or lines)[-tail:]))
+
+
+@dataclass
+class ObjectSizes:
+    """Bytes of an object's sections, grouped as ``size`` (Berkeley format) groups them:
+    ``.text*``; ``.rodata*``; ``.data*`` with ``.data.rel.ro*`` (constant tables of pointers
+    in a position-independent build: the loader writes them, so they take RAM, and Berkeley
+    ``size`` counts them as data); ``.bss*`` with ``COMMON``."""
+
+    text: int = 0
+    rodata: int = 0
+    data: int = 0
+    bss: int = 0
+
+
+def section_sizes(obj: Path, size_tool: str = "size", error: type[Exception] = ToolchainError) -> ObjectSizes:
+    """The section sizes of an object file, from ``size -A`` (SysV format) of ``size_tool``."""
+    s = ObjectSizes()
+    for line in run_tool([size_tool, "-A", "-d", obj], error=error).stdout.splitlines():
+        m = re.match(r"^(\.\S+|COMMON)\s+(\d+)\s+\d+\s*$", line)
+        if not m:
+            continue
+        sec, n = m.group(1), int(m.group(2))
+        group = "bss" if sec == "COMMON" else next(
+            (g for g in ("text", "rodata", "data", "bss") if sec == f".{g}" or sec.startswith(f".{g}.")), None)
+        if group:
+            setattr(s, group, getattr(s, group) + n)
+    return s
 
 
 GET_COMPILER = "install gcc (Debian: apt-get install gcc) or set CC to a working C compiler"

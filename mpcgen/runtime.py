@@ -8,7 +8,6 @@ four entry points); :class:`CLaw` gives it the interface of the Python reference
 from __future__ import annotations
 
 import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -235,9 +234,7 @@ def compile_config(
     """Generate and compile every controller of ``cfg``; returns the loaded module."""
     build_dir = Path(build_dir) if build_dir else Path(tempfile.mkdtemp(prefix="mpcgen-"))
     src = build_dir / f"src_{precision}"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        generate(cfg, src, precision=precision)
+    generate(cfg, src, precision=precision, warn=False)
     return load_extension(build_extension(src, build_dir / "ext", cflags=cflags))
 
 

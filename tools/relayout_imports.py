@@ -123,7 +123,8 @@ NAMES[("mpcgen.bench.public", "ACCURACY")] = ("mpcgen.bench.public_problem", "AC
 for _n in _ARGS:
     NAMES[("mpcgen.cli", _n)] = ("mpcgen.args", _n, True)
 
-SKIP_FILES = {"tools/relayout_imports.py", "tests/test_layering.py"}  # they spell old paths on purpose
+SKIP_FILES = {"tools/relayout_imports.py", "tests/test_layering.py",  # they spell old paths on purpose
+              "pyproject.toml"}  # its package list names mpcgen.analysis, a package now
 SKIP_DIRS = {"generated", "build", "out", "node_modules", "__pycache__"}
 DOC_SUFFIXES = {".md", ".toml", ".txt", ".cfg", ".c", ".h"}
 _DOTTED = re.compile(r"(?<![\w.])((?:mpcgen|firmware_sim)(?:\.\w+)+)")
@@ -283,15 +284,10 @@ class Relayout:
             out = re.sub(rf"(?<![\w.]){re.escape(old)}\b", new, out)
         return out
 
-    def rewrite(self, path: Path) -> bool:
-        src = path.read_text()
-        out = self.text(src)
-        if path.suffix == ".py":
-            out = self.rewrite_python(path, out)
-        if out != src:
-            path.write_text(out)
-            return True
-        return False
+    def rewritten(self, path: Path) -> str:
+        """The text of ``path`` in the new layout."""
+        out = self.text(path.read_text())
+        return self.rewrite_python(path, out) if path.suffix == ".py" else out
 
 
 # -- hoisting function-level project imports ----------------------------------------------
@@ -387,15 +383,11 @@ def main(argv=None) -> int:
     r = Relayout(root)
     changed = []
     for p in files(root):
-        if args.check:
-            src = p.read_text()
-            out = r.text(src)
-            if p.suffix == ".py":
-                out = r.rewrite_python(p, out)
-            if out != src:
-                changed.append(p)
-        elif r.rewrite(p):
+        out = r.rewritten(p)
+        if out != p.read_text():
             changed.append(p)
+            if not args.check:
+                p.write_text(out)
     if args.hoist and not args.check:
         for p in files(root):
             if p.suffix == ".py" and p.relative_to(root).parts[0] in PACKAGES:

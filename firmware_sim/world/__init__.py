@@ -1,1 +1,6 @@
-"""The world."""
+"""The simulated world the flight software flies in, apart from the software itself.
+
+- :mod:`.plant`: the nonlinear quadrotor (CasADi), its rotors, drag and battery;
+- :mod:`.sensors`: motion capture, IMU, battery voltage and the velocity estimate;
+- :mod:`.disturbances`: the external forces (the gust of scenario 3).
+"""

@@ -6,7 +6,6 @@ and either times each solve or runs once for callgrind (``c/bench_common.h``).""
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,9 +34,7 @@ class Driver:
 
 def generate_sources(cfg: Config, dest: Path, precision: str) -> tuple[list[str], list[str]]:
     """Generated C of ``cfg`` in ``dest``; returns (controller .c files, shared .c files)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        files = generate(cfg, dest, precision=precision)
+    files = generate(cfg, dest, precision=precision, warn=False)
     csrc = sorted(f for f in files if f.endswith(".c"))
     own = [f for f in csrc if f[:-2] in cfg.controllers]
     return own, [f for f in csrc if f not in own]

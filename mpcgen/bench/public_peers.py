@@ -29,6 +29,7 @@ DAQP_TUNED_LADDER = (1e-8, 1e-10, 1e-12)  # DAQP's primal tolerance (default 1e-
 
 
 def vec(v, fmt=None) -> str:
+    """A C initialiser ``{a, b, ...}`` of ``v`` (flattened), each entry by ``fmt`` (round-trip repr)."""
     fmt = fmt or (lambda x: repr(float(x)))
     return "{" + ", ".join(fmt(x) for x in np.ravel(v)) + "}"
 

@@ -309,6 +309,8 @@ ACCURACY = 1e-6  # the tuned settings' target: first move within this of the ref
 
 
 def accuracy(sol: np.ndarray, ins: Instances, nu: int) -> dict:
+    """The first moves of ``sol`` against the instances' reference plans: the max, 99th
+    percentile and median error, and whether the max is within ACCURACY."""
     err = np.abs(sol[:, :nu] - ins.plans[:, :nu]).max(axis=1)
     err = np.where(np.isfinite(err), err, np.inf)
     return {"max": float(err.max()), "p99": float(np.percentile(err, 99)),

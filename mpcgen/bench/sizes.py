@@ -4,35 +4,22 @@ the DAQP library."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from mpcgen.bench.drivers import generate_sources
 from mpcgen.bench.peers import build_daqp_lib, osqp_codegen, osqp_includes, osqp_sources
 from mpcgen.bench.toolchain import BenchError, cc, compile_many, run
+from mpcgen.build import section_sizes as object_sizes
 from mpcgen.config.types import Config
 
 _SIZE_KEYS = ("text", "rodata", "data", "bss")
 
 
 def section_sizes(obj: Path) -> dict[str, int]:
-    """text / rodata / data / bss bytes of an object (``size -A``); .data.rel.ro (constant
-    tables of pointers in a position-independent build) counts as rodata."""
-    p = run(["size", "-A", "-d", obj])
-    out = dict.fromkeys(_SIZE_KEYS, 0)
-    for line in p.stdout.splitlines():
-        parts = line.split()
-        if len(parts) < 2 or not parts[1].isdigit():
-            continue
-        sec, n = parts[0], int(parts[1])
-        if sec.startswith(".text"):
-            out["text"] += n
-        elif sec.startswith(".rodata") or sec.startswith(".data.rel.ro"):
-            out["rodata"] += n
-        elif sec.startswith(".data"):
-            out["data"] += n
-        elif sec.startswith(".bss") or sec == "COMMON":
-            out["bss"] += n
-    return out
+    """text / rodata / data / bss bytes of a host object, as :func:`mpcgen.build.section_sizes`
+    groups them (.data.rel.ro is data), by name."""
+    return dataclasses.asdict(object_sizes(obj, error=BenchError))
 
 
 def sum_sizes(items) -> dict[str, int]:

@@ -6,11 +6,11 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
+from mpcgen.build import run_tool
 from mpcgen.progress import bar
 
 
@@ -33,21 +33,9 @@ def bar_over(items, desc: str, unit: str, total: int | None = None):
 
 
 def run(cmd: list, cwd: Path | None = None, env: dict | None = None, timeout: float = 900):
-    """Run ``cmd``; a failure (exit status, timeout, missing program) is a :class:`BenchError`
-    quoting the last error lines of its output."""
-    try:
-        p = subprocess.run([str(c) for c in cmd], cwd=cwd, env=env, capture_output=True,
-                           text=True, timeout=timeout)
-    except (OSError, subprocess.TimeoutExpired) as e:
-        raise BenchError(f"{Path(str(cmd[0])).name}: {e}") from e
-    if p.returncode != 0:
-        lines = [ln for ln in (p.stderr or p.stdout).strip().splitlines()
-                 if ln.strip() and not ln.startswith("WARNING")]
-        errors = [ln for ln in lines if "error" in ln.lower()]
-        tail = (errors or lines)[-4:]
-        raise BenchError(f"`{' '.join(map(str, cmd[:3]))} ...` failed ({p.returncode}): "
-                         + " | ".join(tail))
-    return p
+    """Run ``cmd`` (:func:`mpcgen.build.run_tool`); a failure (exit status, timeout, missing
+    program) is a :class:`BenchError` quoting the last error lines of its output."""
+    return run_tool(cmd, error=BenchError, cwd=cwd, env=env, timeout=timeout, tail=4)
 
 
 def cc() -> str:

@@ -61,11 +61,12 @@ def _flight_manifest(cfg: Config) -> dict:
             "history": d.history, "observers": sorted(d.observers)}
 
 
-def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, str]:
+def generate(cfg: Config, outdir: Path, precision: str = "double", warn: bool = True) -> dict[str, str]:
     """Write ``NAME.h``, ``NAME.c`` per controller and ``manifest.json`` into ``outdir``.
 
     Returns the written files' contents by file name. Warns with :class:`PrecisionWarning`
-    for each controller whose conditioning is too poor for a float build.
+    for each controller whose conditioning is too poor for its precision, unless ``warn`` is
+    false (callers that check :func:`~mpcgen.precision.float_ok` themselves).
     """
     prec = PRECISION[precision]
     datas = all_law_data(cfg)
@@ -75,7 +76,7 @@ def generate(cfg: Config, outdir: Path, precision: str = "double") -> dict[str, 
         if precision == "float":
             check_float_range(d)
         message = precision_warning(d, precision)
-        if message:
+        if message and warn:
             warnings.warn(message, PrecisionWarning, stacklevel=2)
         s = d.spec
         if s.general:

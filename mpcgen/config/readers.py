@@ -37,6 +37,7 @@ class ConfigError(ValueError):
 
 
 def finite_number(key: str, v: Any) -> float:
+    """``v`` as a finite float (a bool, a string or an inf is an error naming ``key``)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(key, v, "a number")
     try:
@@ -49,6 +50,7 @@ def finite_number(key: str, v: Any) -> float:
 
 
 def positive(key: str, v: Any) -> float:
+    """``v`` as a finite float > 0."""
     x = finite_number(key, v)
     if x <= 0:
         raise ConfigError(key, v, "a number > 0")
@@ -56,6 +58,7 @@ def positive(key: str, v: Any) -> float:
 
 
 def integer(key: str, v: Any, minimum: int, maximum: int | None = None) -> int:
+    """``v`` as an int in [``minimum``, ``maximum``] (a bool or a float is an error)."""
     if isinstance(v, bool) or not isinstance(v, int):
         raise ConfigError(key, v, f"an integer >= {minimum}")
     if v < minimum:
@@ -66,6 +69,7 @@ def integer(key: str, v: Any, minimum: int, maximum: int | None = None) -> int:
 
 
 def vector(key: str, v: Any, length: int | None = None) -> np.ndarray:
+    """``v`` as a non-empty 1-D array of finite numbers, of ``length`` entries if given."""
     if not isinstance(v, list) or not v:
         raise ConfigError(key, v, "a non-empty list of numbers")
     out = np.array([finite_number(f"{key}[{i}]", e) for i, e in enumerate(v)])
@@ -75,6 +79,7 @@ def vector(key: str, v: Any, length: int | None = None) -> np.ndarray:
 
 
 def matrix(key: str, v: Any) -> np.ndarray:
+    """``v`` (a list of rows of equal length) as a 2-D array of finite numbers."""
     if not isinstance(v, list) or not v or not all(isinstance(r, list) for r in v):
         raise ConfigError(key, v, "a non-empty list of lists of numbers (a matrix)")
     rows = [vector(f"{key}[{i}]", r) for i, r in enumerate(v)]
@@ -103,6 +108,8 @@ def weight(key: str, v: Any, size: int, definite: bool) -> np.ndarray:
 
 
 def check_keys(key: str, table: Any, allowed: set[str], required: set[str] = frozenset()):
+    """Refuse a ``table`` that is not a table, has a key outside ``allowed`` or lacks one of
+    ``required`` (the error names the dotted key)."""
     if not isinstance(table, dict):
         raise ConfigError(key, table, "a table")
     for k in table:

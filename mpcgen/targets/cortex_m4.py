@@ -10,6 +10,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mpcgen.build import ObjectSizes, section_sizes as object_sizes
 from mpcgen.config.types import Config
 from mpcgen.targets.toolchain import (
     CORTEX_M4_CFLAGS,
@@ -21,16 +22,6 @@ from mpcgen.targets.toolchain import (
     require_tools,
     run,
 )
-
-
-@dataclass
-class ObjectSizes:
-    """Bytes of an object's sections, grouped."""
-
-    text: int = 0
-    rodata: int = 0
-    data: int = 0
-    bss: int = 0
 
 
 @dataclass
@@ -58,17 +49,8 @@ class CortexM4Report:
 
 
 def section_sizes(obj: Path, size_tool: str = "arm-none-eabi-size") -> ObjectSizes:
-    """Sizes of an object's sections, grouped: .text*, .rodata*, .data*, .bss* (SysV format)."""
-    s = ObjectSizes()
-    for line in run([size_tool, "-A", obj]).stdout.splitlines():
-        m = re.match(r"^(\.\S+)\s+(\d+)\s+\d+\s*$", line)
-        if not m:
-            continue
-        sec, n = m.group(1), int(m.group(2))
-        for attr in ("text", "rodata", "data", "bss"):
-            if sec == f".{attr}" or sec.startswith(f".{attr}."):
-                setattr(s, attr, getattr(s, attr) + n)
-    return s
+    """Sizes of an object's sections, grouped (:func:`mpcgen.build.section_sizes`)."""
+    return object_sizes(obj, size_tool, error=TargetError)
 
 
 def parse_su(text: str) -> dict[str, tuple[int, str]]:

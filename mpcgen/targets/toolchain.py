@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import warnings
 from pathlib import Path
 
+from mpcgen.build import run_tool
 from mpcgen.codegen import generate
 from mpcgen.config.types import Config
 
@@ -64,18 +64,13 @@ def c_sources(src_dir: Path) -> list[Path]:
 
 
 def run(cmd, **kw) -> subprocess.CompletedProcess:
-    """Run a tool (arguments turned into text); a failure is a :class:`TargetError` with its output."""
-    r = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
-    if r.returncode != 0:
-        raise TargetError(f"{' '.join(map(str, cmd))} failed ({r.returncode}):\n{r.stdout}{r.stderr}")
-    return r
+    """Run a tool (:func:`mpcgen.build.run_tool`); a failure is a :class:`TargetError` with its output."""
+    return run_tool(cmd, error=TargetError, **kw)
 
 
 def generate_quiet(cfg: Config, outdir: Path, precision: str) -> Path:
     """``generate`` without the float build's PrecisionWarning (callers check float_ok)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        generate(cfg, Path(outdir), precision=precision)
+    generate(cfg, Path(outdir), precision=precision, warn=False)
     return Path(outdir)
 
 
