@@ -29,7 +29,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 # Debian packages the tests use (C compilers and analysers); installed only when missing.
 # gcc brings libasan and libubsan (tests/test_sanitizers.py: -fsanitize=address,undefined).
-SYSTEM_TOOLS = clang:clang valgrind:valgrind cppcheck:cppcheck gcc:gcc
+SYSTEM_TOOLS = clang:clang valgrind:valgrind cppcheck:cppcheck gcc:gcc clang-format:clang-format
 # Cross targets (mpcgen/targets/, tests/test_targets.py): aarch64 run under qemu (static,
 # so the cross libc is needed too) and the compile-only Cortex-M4 build (newlib headers).
 SYSTEM_TOOLS += aarch64-linux-gnu-gcc:gcc-aarch64-linux-gnu aarch64-linux-gnu-gcc:libc6-dev-arm64-cross \

@@ -23,24 +23,24 @@
 
 /* The workspace's internal part (NAME.h sizes it): the solver's scratch, as pointers into
  * the internal_ fields. */
-#define CTL_WS_ACT(ws) ((ws)->internal_c)                  /* [NC] the active set being built */
-#define CTL_WS_LIST(ws) ((ws)->internal_i)                 /* [NV] */
-#define CTL_WS_MULT(ws) ((ws)->internal_r)                 /* [NV] */
-#define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NV)            /* [NV (NV + 1) / 2] */
+#define CTL_WS_ACT(ws) ((ws)->internal_c)       /* [NC] the active set being built */
+#define CTL_WS_LIST(ws) ((ws)->internal_i)      /* [NV] */
+#define CTL_WS_MULT(ws) ((ws)->internal_r)      /* [NV] */
+#define CTL_WS_L(ws) (CTL_WS_MULT(ws) + CTL_NV) /* [NV (NV + 1) / 2] */
 #define CTL_WS_TMP(ws) (CTL_WS_L(ws) + CTL_NV * (CTL_NV + 1) / 2) /* [NV] */
-#define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NV)          /* [NV] */
-#define CTL_WS_ZDIR(ws) (CTL_WS_DVEC(ws) + CTL_NV)         /* [NV] */
-#define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NV)         /* [NV] */
-#define CTL_WS_ZS(ws) (CTL_WS_ZUNC(ws) + CTL_NV)           /* [NV] the QP's optimum */
-#define CTL_WS_LO(ws) (CTL_WS_ZS(ws) + CTL_NV)             /* [NC] the sides of this solve */
-#define CTL_WS_HI(ws) (CTL_WS_LO(ws) + CTL_NC)             /* [NC] */
-#define CTL_WS_LOT(ws) (CTL_WS_HI(ws) + CTL_NC)            /* [NC] the same, widened */
-#define CTL_WS_HIT(ws) (CTL_WS_LOT(ws) + CTL_NC)           /* [NC] */
-#define CTL_WS_XS(ws) (CTL_WS_HIT(ws) + CTL_NC)            /* [CTL_XS_REALS] predicted states */
+#define CTL_WS_DVEC(ws) (CTL_WS_TMP(ws) + CTL_NV)                 /* [NV] */
+#define CTL_WS_ZDIR(ws) (CTL_WS_DVEC(ws) + CTL_NV)                /* [NV] */
+#define CTL_WS_ZUNC(ws) (CTL_WS_ZDIR(ws) + CTL_NV)                /* [NV] */
+#define CTL_WS_ZS(ws) (CTL_WS_ZUNC(ws) + CTL_NV)                  /* [NV] the QP's optimum */
+#define CTL_WS_LO(ws) (CTL_WS_ZS(ws) + CTL_NV)                    /* [NC] the sides of this solve */
+#define CTL_WS_HI(ws) (CTL_WS_LO(ws) + CTL_NC)                    /* [NC] */
+#define CTL_WS_LOT(ws) (CTL_WS_HI(ws) + CTL_NC)                   /* [NC] the same, widened */
+#define CTL_WS_HIT(ws) (CTL_WS_LOT(ws) + CTL_NC)                  /* [NC] */
+#define CTL_WS_XS(ws) (CTL_WS_HIT(ws) + CTL_NC) /* [CTL_XS_REALS] predicted states */
 #define CTL_WS_REALS (4 * CTL_NC + 6 * CTL_NV + CTL_NV * (CTL_NV + 1) / 2 + CTL_XS_REALS)
 /* NAME.h's internal_r holds exactly that (a negative array size if not) */
-typedef char ctl_internal_size[sizeof(((ctl_workspace *)0)->internal_r)
-                               == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
+typedef char ctl_internal_size
+    [sizeof(((ctl_workspace *)0)->internal_r) == CTL_WS_REALS * sizeof(mpcgen_real) ? 1 : -1];
 
 static int ctl_check_each(const mpcgen_real *v, int n)
 {
@@ -53,8 +53,9 @@ static int ctl_check_each(const mpcgen_real *v, int n)
 
 static int ctl_check(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud)
 {
-    return ctl_check_each(x, CTL_NX) && ctl_check_each(w, CTL_N * CTL_NY)
-           && ctl_check_each(ud, CTL_NU) ? 0 : -1;
+    int ok = ctl_check_each(x, CTL_NX) && ctl_check_each(w, CTL_N * CTL_NY)
+             && ctl_check_each(ud, CTL_NU);
+    return ok ? 0 : -1;
 }
 
 static int ctl_finite(const mpcgen_real *v, int n)
@@ -233,8 +234,7 @@ static void ctl_first_move(const mpcgen_real *x, const mpcgen_real *w, const mpc
     }
 }
 
-int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
-                 mpcgen_real *u)
+int ctl_explicit(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u)
 {
     int i;
     if (ctl_check(x, w, ud) == 0) {
@@ -472,8 +472,8 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 }
 
 /* The law of the config: the QP (constraints beyond input bounds need it). */
-int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
-              const mpcgen_real *ud, mpcgen_real *u)
+int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+              mpcgen_real *u)
 {
     return ctl_qp(ws, x, w, ud, u);
 }

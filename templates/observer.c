@@ -11,8 +11,8 @@
  * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
-static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
-                           int n, int k, int m, int transB)
+static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C, int n, int k,
+                           int m, int transB)
 {
     /* C (n x m) = A (n x k) * B (k x m), or A * B' with B (m x k) when transB */
     int i, j, l;

@@ -28,8 +28,9 @@
  *
  * The steps of one block's solve (cfg_block_qp): cfg_warm_start, then per iteration
  * cfg_most_violated, cfg_step_direction and cfg_dual_step (cfg_take_step moves along it).
- * The bounds are read from the caller's workspace (cfg_scratch.bounds), so that they can
- * change at run time; the block's own bounds are their defaults.
+ * The bounds are read from the caller's workspace (cfg_scratch.bounds: lb, ub, lbt, ubt as
+ * cfg_set_bounds computes them from the controller's input bounds), so that they can change
+ * at run time.
  */
 #include <math.h>
 

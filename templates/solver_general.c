@@ -39,7 +39,8 @@ static mpcgen_real cfg_dot(const mpcgen_real *a, const mpcgen_real *b, int n)
 static mpcgen_real cfg_gs(const cfg_general *g, int i, int j)
 {
     const int si = g->slack[i], c0 = g->span[3 * i];
-    const mpcgen_real d = cfg_dot(g->G + g->span[3 * i + 2], g->W + j * g->nm + c0, g->span[3 * i + 1] - c0);
+    const mpcgen_real d =
+        cfg_dot(g->G + g->span[3 * i + 2], g->W + j * g->nm + c0, g->span[3 * i + 1] - c0);
     return (si >= 0 && si == g->slack[j]) ? d + g->coef[i] * g->coef[j] * g->hs[si] : d;
 }
 
@@ -231,9 +232,13 @@ static void cfg_consider(const cfg_general *g, int r, mpcgen_real v, const mpcge
 {
     const mpcgen_real up = v - hit[r], dn = lot[r] - v;
     if (up > CFG_ZERO && up * g->rscale[r] > *worst) {
-        *worst = up * g->rscale[r]; *q = r; *sq = 1;
+        *worst = up * g->rscale[r];
+        *q = r;
+        *sq = 1;
     } else if (dn > CFG_ZERO && dn * g->rscale[r] > *worst) {
-        *worst = dn * g->rscale[r]; *q = r; *sq = -1;
+        *worst = dn * g->rscale[r];
+        *q = r;
+        *sq = -1;
     }
 }
 
@@ -317,7 +322,7 @@ int cfg_general_qp(const cfg_general *g, const mpcgen_real *lo, const mpcgen_rea
             for (j = 0; j < k; ++j) {
                 s->tmp[j] = cfg_gs(g, s->list[j], q);
             }
-            cfg_gforward(s, k, s->tmp); /* y = L^-1 S_Aq: row q's row of the factor */
+            cfg_gforward(s, k, s->tmp);       /* y = L^-1 S_Aq: row q's row of the factor */
             cfg_gback(s, k, s->tmp, s->dvec); /* d = S_AA^-1 S_Aq */
             for (i = 0; i < n; ++i) {
                 s->zdir[i] = CFG_ZERO;

@@ -31,14 +31,14 @@ typedef struct {
                                 and where they start in G */
     /* G z from the predicted states (nx = 0: over the rows' spans of G instead): row r is
        cx_r x_{xstep[r]} + U_r z (+ its slack), x_i the state after moves 0..i-1 from x = 0 */
-    int nx;                  /* the model's states */
-    int nu;                  /* its inputs (nm / nu moves) */
-    const mpcgen_real *A;    /* [nx * nx] x_{i+1} = A x_i + B u_i, row-major */
-    const mpcgen_real *B;    /* [nx * nu] */
-    const int *xstep;        /* [m] the state row r reads, -1: none */
-    const mpcgen_real *cx;   /* [m * nx] its coefficients */
-    const mpcgen_real *U;    /* row r's direct entries uspan[3r] .. uspan[3r+1]-1 at U + uspan[3r+2] */
-    const int *uspan;        /* [3 m] */
+    int nx;                /* the model's states */
+    int nu;                /* its inputs (nm / nu moves) */
+    const mpcgen_real *A;  /* [nx * nx] x_{i+1} = A x_i + B u_i, row-major */
+    const mpcgen_real *B;  /* [nx * nu] */
+    const int *xstep;      /* [m] the state row r reads, -1: none */
+    const mpcgen_real *cx; /* [m * nx] its coefficients */
+    const mpcgen_real *U; /* row r's direct entries uspan[3r] .. uspan[3r+1]-1 at U + uspan[3r+2] */
+    const int *uspan;     /* [3 m] */
     const mpcgen_real *rscale; /* [m] 1 / sqrt(S_rr): the scan compares violations in M's metric */
 } cfg_general;
 

@@ -1,4 +1,4 @@
-"""Rewrite old module paths and names to the subpackage layout (issue #29), idempotently.
+"""Rewrite old module paths and names to the subpackage layout, idempotently.
 
 Run over a tree after merging branches written against the flat layout::
 

@@ -104,7 +104,8 @@ static const qdrone2_block altitude_blocks[ALTITUDE_NBLOCKS] = {
 static const int altitude_block_offset[ALTITUDE_NBLOCKS] = {0};
 /* The controller as the shared solver sees it. */
 static const qdrone2_controller altitude_problem = {
-    ALTITUDE_NBLOCKS, ALTITUDE_NU, ALTITUDE_NX, ALTITUDE_NY, altitude_blocks, altitude_block_offset
+    .nblocks = ALTITUDE_NBLOCKS, .nu = ALTITUDE_NU, .nx = ALTITUDE_NX, .ny = ALTITUDE_NY, .blocks = altitude_blocks,
+    .offset = altitude_block_offset
 };
 
 /*

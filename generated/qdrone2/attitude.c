@@ -452,7 +452,8 @@ static const qdrone2_block attitude_blocks[ATTITUDE_NBLOCKS] = {
 static const int attitude_block_offset[ATTITUDE_NBLOCKS] = {0, 15, 30};
 /* The controller as the shared solver sees it. */
 static const qdrone2_controller attitude_problem = {
-    ATTITUDE_NBLOCKS, ATTITUDE_NU, ATTITUDE_NX, ATTITUDE_NY, attitude_blocks, attitude_block_offset
+    .nblocks = ATTITUDE_NBLOCKS, .nu = ATTITUDE_NU, .nx = ATTITUDE_NX, .ny = ATTITUDE_NY, .blocks = attitude_blocks,
+    .offset = attitude_block_offset
 };
 
 /*

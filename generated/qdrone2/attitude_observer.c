@@ -339,12 +339,20 @@ static const mpcgen_real attitude_obs_Cy[45] = {
 #define ctl_obs_back attitude_obs_back
 #define ctl_obs_cholesky attitude_obs_cholesky
 #define ctl_obs_co attitude_obs_co
+#define ctl_obs_commit attitude_obs_commit
+#define ctl_obs_correct attitude_obs_correct
 #define ctl_obs_em attitude_obs_em
+#define ctl_obs_full_step attitude_obs_full_step
+#define ctl_obs_gain attitude_obs_gain
+#define ctl_obs_innovation attitude_obs_innovation
+#define ctl_obs_joseph attitude_obs_joseph
 #define ctl_obs_matmul attitude_obs_matmul
+#define ctl_obs_outlier attitude_obs_outlier
 #define ctl_obs_positive_definite attitude_obs_positive_definite
 #define ctl_obs_predict attitude_obs_predict
 #define ctl_obs_refresh attitude_obs_refresh
 #define ctl_obs_restart attitude_obs_restart
+#define ctl_obs_steady_step attitude_obs_steady_step
 #define ctl_obs_u0 attitude_obs_u0
 #define ctl_obs_valid attitude_obs_valid
 #define ctl_observer attitude_observer
@@ -381,8 +389,8 @@ static const mpcgen_real attitude_obs_Cy[45] = {
  * (ctl_obs_restart) and the observer reports itself lost until a correction succeeds.
  */
 
-static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C,
-                           int n, int k, int m, int transB)
+static void ctl_obs_matmul(const mpcgen_real *A, const mpcgen_real *B, mpcgen_real *C, int n, int k,
+                           int m, int transB)
 {
     /* C (n x m) = A (n x k) * B (k x m), or A * B' with B (m x k) when transB */
     int i, j, l;
@@ -569,148 +577,172 @@ static void ctl_obs_restart(ctl_observer *o, const mpcgen_real *u_del)
     ctl_obs_refresh(o);
 }
 
-int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
+/* The innovation of a fresh frame against the predicted estimate internal_xd:
+ * nu = y - (Cm xd + Dm u_del + em) */
+static void ctl_obs_innovation(const ctl_observer *o, const mpcgen_real *y,
+                               const mpcgen_real *u_del, mpcgen_real *nu)
 {
-    int i, j, status = CTL_OBS_PREDICTED, failed = 0;
-    const mpcgen_real *u_del;
-    mpcgen_real *P = o->internal_P, *T = o->internal_T, *K = o->internal_K;
-    mpcgen_real *S = o->internal_S, *nu = o->internal_nu;
-    if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
-        return CTL_OBS_BAD_INPUT;
+    int i, j;
+    for (i = 0; i < CTL_OBS_NM; ++i) {
+        mpcgen_real v = y[i] - ctl_obs_em[i];
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->internal_xd[j];
+        }
+        for (j = 0; j < CTL_OBS_NU; ++j) {
+            v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
+        }
+        nu[i] = v;
     }
-    /* u_del: the input applied over the step that ends at the measurement time (the buffer
-     * is shifted by one at the commit) */
-    u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
-    /* predict into scratch: internal_xd, then the innovation of a fresh frame */
-    ctl_obs_predict(o->xd, u_del, o->internal_xd);
-    if (fresh) {
+}
+
+/* 1 when the gate is on (CTL_OBS_GATE > 0 and not reset by a run of gated frames) and an
+ * innovation is beyond CTL_OBS_GATE standard deviations; s2[i * stride] is the variance of
+ * innovation i */
+static int ctl_obs_outlier(const ctl_observer *o, const mpcgen_real *nu, const mpcgen_real *s2,
+                           int stride)
+{
+    int i, out = 0;
+    if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
         for (i = 0; i < CTL_OBS_NM; ++i) {
-            mpcgen_real v = y[i] - ctl_obs_em[i];
-            for (j = 0; j < CTL_OBS_NS; ++j) {
-                v -= ctl_obs_Cm[i * CTL_OBS_NS + j] * o->internal_xd[j];
-            }
-            for (j = 0; j < CTL_OBS_NU; ++j) {
-                v -= ctl_obs_Dm[i * CTL_OBS_NU + j] * u_del[j];
-            }
-            nu[i] = v;
+            out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2[i * stride];
         }
     }
-    if (o->steady) { /* the steady-state filter: precomputed gain and covariances */
-        int out = 0;
-        if (fresh && CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
-            for (i = 0; i < CTL_OBS_NM; ++i) {
-                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * ctl_obs_Sss[i];
+    return out;
+}
+
+/* The steady-state filter: the precomputed gain L corrects internal_xd by L nu unless the
+ * frame is gated, and the candidate covariance P is P0 after a correction, else Pp. */
+static int ctl_obs_steady_step(ctl_observer *o, int fresh, const mpcgen_real *nu, mpcgen_real *P)
+{
+    int i, j, status;
+    if (fresh && !ctl_obs_outlier(o, nu, ctl_obs_Sss, 1)) {
+        for (i = 0; i < CTL_OBS_NS; ++i) {
+            mpcgen_real v = CTL_OBS_ZERO;
+            for (j = 0; j < CTL_OBS_NM; ++j) {
+                v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
             }
+            o->internal_xd[i] += v;
         }
-        if (fresh && !out) {
-            for (i = 0; i < CTL_OBS_NS; ++i) {
-                mpcgen_real v = CTL_OBS_ZERO;
-                for (j = 0; j < CTL_OBS_NM; ++j) {
-                    v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
-                }
-                o->internal_xd[i] += v;
-            }
-            status = CTL_OBS_CORRECTED;
-        } else {
-            status = fresh ? CTL_OBS_GATED : CTL_OBS_PREDICTED;
-        }
-        for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
-            P[i] = status == CTL_OBS_CORRECTED ? ctl_obs_P0[i] : ctl_obs_Pp[i];
-        }
+        status = CTL_OBS_CORRECTED;
     } else {
-    /* P = Ao P Ao' + W */
+        status = fresh ? CTL_OBS_GATED : CTL_OBS_PREDICTED;
+    }
+    for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
+        P[i] = status == CTL_OBS_CORRECTED ? ctl_obs_P0[i] : ctl_obs_Pp[i];
+    }
+    return status;
+}
+
+/* The gain: K' (NM x NS) holds Cm P and S the Cholesky factor of Cm P Cm' + V; solves
+ * S K' = Cm P column by column (forward, then backward substitution), so K' = S^-1 Cm P. */
+static void ctl_obs_gain(mpcgen_real *K, const mpcgen_real *S)
+{
+    int i, j, k;
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        for (i = 0; i < CTL_OBS_NM; ++i) {
+            mpcgen_real v = K[i * CTL_OBS_NS + j];
+            for (k = 0; k < i; ++k) {
+                v -= S[i * CTL_OBS_NM + k] * K[k * CTL_OBS_NS + j];
+            }
+            K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
+        }
+        for (i = CTL_OBS_NM - 1; i >= 0; --i) {
+            mpcgen_real v = K[i * CTL_OBS_NS + j];
+            for (k = i + 1; k < CTL_OBS_NM; ++k) {
+                v -= S[k * CTL_OBS_NM + i] * K[k * CTL_OBS_NS + j];
+            }
+            K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
+        }
+    }
+}
+
+/* The correction of the full filter: internal_xd += K nu, with the gain as K' (NM x NS) */
+static void ctl_obs_correct(ctl_observer *o, const mpcgen_real *K, const mpcgen_real *nu)
+{
+    int i, j;
+    for (j = 0; j < CTL_OBS_NS; ++j) {
+        mpcgen_real v = CTL_OBS_ZERO;
+        for (i = 0; i < CTL_OBS_NM; ++i) {
+            v += K[i * CTL_OBS_NS + j] * nu[i];
+        }
+        o->internal_xd[j] += v;
+    }
+}
+
+/* The corrected covariance in Joseph form: T = I - K Cm; P = T P T' + K V K' (T scratch) */
+static void ctl_obs_joseph(ctl_observer *o, const mpcgen_real *K, mpcgen_real *P, mpcgen_real *T)
+{
+    int i, j, k, l;
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            mpcgen_real v = (i == j) ? CTL_OBS_ONE : CTL_OBS_ZERO;
+            for (k = 0; k < CTL_OBS_NM; ++k) {
+                v -= K[k * CTL_OBS_NS + i] * ctl_obs_Cm[k * CTL_OBS_NS + j];
+            }
+            T[i * CTL_OBS_NS + j] = v;
+        }
+    }
+    ctl_obs_matmul(T, P, o->internal_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
+    ctl_obs_matmul(o->internal_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
+    for (i = 0; i < CTL_OBS_NS; ++i) {
+        for (j = 0; j < CTL_OBS_NS; ++j) {
+            mpcgen_real v = CTL_OBS_ZERO;
+            for (k = 0; k < CTL_OBS_NM; ++k) {
+                mpcgen_real kv = CTL_OBS_ZERO;
+                for (l = 0; l < CTL_OBS_NM; ++l) {
+                    kv += ctl_obs_V[k * CTL_OBS_NM + l] * K[l * CTL_OBS_NS + j];
+                }
+                v += K[k * CTL_OBS_NS + i] * kv;
+            }
+            P[i * CTL_OBS_NS + j] += v;
+        }
+    }
+}
+
+/* The full (time-varying) filter: the candidate covariance P = Ao P Ao' + W; with a fresh
+ * frame S = Cm P Cm' + V, the gate, the gain and the correction. CTL_OBS_NUMERICAL_ERROR when
+ * S or the candidate covariance is not finite and positive definite. */
+static int ctl_obs_full_step(ctl_observer *o, int fresh, const mpcgen_real *nu, mpcgen_real *P)
+{
+    int i, status = CTL_OBS_PREDICTED;
+    mpcgen_real *T = o->internal_T, *K = o->internal_K, *S = o->internal_S;
     ctl_obs_matmul(ctl_obs_Ao, o->P, T, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
     ctl_obs_matmul(T, ctl_obs_Ao, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
     for (i = 0; i < CTL_OBS_NS * CTL_OBS_NS; ++i) {
         P[i] += ctl_obs_W[i];
     }
     if (fresh) {
-        int out = 0;
         /* K' (NM x NS) = Cm P, then S = Cm P Cm' + V */
         ctl_obs_matmul(ctl_obs_Cm, P, K, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NS, 0);
         ctl_obs_matmul(K, ctl_obs_Cm, S, CTL_OBS_NM, CTL_OBS_NS, CTL_OBS_NM, 1);
         for (i = 0; i < CTL_OBS_NM * CTL_OBS_NM; ++i) {
             S[i] += ctl_obs_V[i];
         }
-        if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
-            for (i = 0; i < CTL_OBS_NM; ++i) {
-                mpcgen_real s2 = S[i * CTL_OBS_NM + i];
-                out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2;
-            }
-        }
-        if (out) {
+        if (ctl_obs_outlier(o, nu, S, CTL_OBS_NM + 1)) { /* the variances: S's diagonal */
             status = CTL_OBS_GATED;
         } else if (!ctl_obs_cholesky(S)) {
-            failed = 1;
+            return CTL_OBS_NUMERICAL_ERROR;
         } else {
-            /* solve S K' = Cm P column by column (forward, then backward substitution) */
-            for (j = 0; j < CTL_OBS_NS; ++j) {
-                int k;
-                for (i = 0; i < CTL_OBS_NM; ++i) {
-                    mpcgen_real v = K[i * CTL_OBS_NS + j];
-                    for (k = 0; k < i; ++k) {
-                        v -= S[i * CTL_OBS_NM + k] * K[k * CTL_OBS_NS + j];
-                    }
-                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
-                }
-                for (i = CTL_OBS_NM - 1; i >= 0; --i) {
-                    mpcgen_real v = K[i * CTL_OBS_NS + j];
-                    for (k = i + 1; k < CTL_OBS_NM; ++k) {
-                        v -= S[k * CTL_OBS_NM + i] * K[k * CTL_OBS_NS + j];
-                    }
-                    K[i * CTL_OBS_NS + j] = v / S[i * CTL_OBS_NM + i];
-                }
-            }
-            /* K' is now S^-1 Cm P; internal_xd += K nu */
-            for (j = 0; j < CTL_OBS_NS; ++j) {
-                mpcgen_real v = CTL_OBS_ZERO;
-                for (i = 0; i < CTL_OBS_NM; ++i) {
-                    v += K[i * CTL_OBS_NS + j] * nu[i];
-                }
-                o->internal_xd[j] += v;
-            }
-            /* Joseph form: T = I - K Cm; P = T P T' + K V K' */
-            for (i = 0; i < CTL_OBS_NS; ++i) {
-                for (j = 0; j < CTL_OBS_NS; ++j) {
-                    int k;
-                    mpcgen_real v = (i == j) ? CTL_OBS_ONE : CTL_OBS_ZERO;
-                    for (k = 0; k < CTL_OBS_NM; ++k) {
-                        v -= K[k * CTL_OBS_NS + i] * ctl_obs_Cm[k * CTL_OBS_NS + j];
-                    }
-                    T[i * CTL_OBS_NS + j] = v;
-                }
-            }
-            ctl_obs_matmul(T, P, o->internal_TP, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 0);
-            ctl_obs_matmul(o->internal_TP, T, P, CTL_OBS_NS, CTL_OBS_NS, CTL_OBS_NS, 1);
-            for (i = 0; i < CTL_OBS_NS; ++i) {
-                for (j = 0; j < CTL_OBS_NS; ++j) {
-                    int k;
-                    mpcgen_real v = CTL_OBS_ZERO;
-                    for (k = 0; k < CTL_OBS_NM; ++k) {
-                        int l;
-                        mpcgen_real kv = CTL_OBS_ZERO;
-                        for (l = 0; l < CTL_OBS_NM; ++l) {
-                            kv += ctl_obs_V[k * CTL_OBS_NM + l] * K[l * CTL_OBS_NS + j];
-                        }
-                        v += K[k * CTL_OBS_NS + i] * kv;
-                    }
-                    P[i * CTL_OBS_NS + j] += v;
-                }
-            }
+            ctl_obs_gain(K, S);
+            ctl_obs_correct(o, K, nu);
+            ctl_obs_joseph(o, K, P, T);
             status = CTL_OBS_CORRECTED;
         }
     }
-    /* the full filter's candidate covariance must be finite and positive definite */
-    failed = failed || !ctl_obs_positive_definite(P, o->internal_TP);
+    return ctl_obs_positive_definite(P, o->internal_TP) ? status : CTL_OBS_NUMERICAL_ERROR;
+}
+
+/* Commit a candidate: the count of gated frames, lost and steady (a full filter's covariance
+ * back near the steady state, within CTL_OBS_STEADY_TOL, is the steady state), the estimate,
+ * the covariance symmetrised, and u into the input ring. */
+static void ctl_obs_commit(ctl_observer *o, int status, mpcgen_real *P, const mpcgen_real *u)
+{
+    int i, j;
+    if (status == CTL_OBS_GATED) {
+        o->gated += 1;
+    } else if (status == CTL_OBS_CORRECTED) {
+        o->gated = 0;
     }
-    /* and every candidate's estimate finite and within the guard */
-    failed = failed || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS);
-    if (failed) {
-        ctl_obs_restart(o, u_del);
-        return CTL_OBS_NUMERICAL_ERROR;
-    }
-    /* commit; a covariance back near the steady state (CTL_OBS_STEADY_TOL) is the steady state */
-    o->gated = (status == CTL_OBS_GATED) ? o->gated + 1 : (status == CTL_OBS_CORRECTED ? 0 : o->gated);
     o->lost = o->lost && status != CTL_OBS_CORRECTED;
     if (o->steady) {
         o->steady = status == CTL_OBS_CORRECTED;
@@ -729,7 +761,8 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
     for (i = 0; i < CTL_OBS_NS; ++i) {
         o->xd[i] = o->internal_xd[i];
         for (j = 0; j < CTL_OBS_NS; ++j) {
-            o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * (P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i]);
+            mpcgen_real sum = P[i * CTL_OBS_NS + j] + P[j * CTL_OBS_NS + i];
+            o->P[i * CTL_OBS_NS + j] = CTL_OBS_HALF * sum;
         }
     }
     for (i = 0; i < CTL_OBS_NU; ++i) { /* u replaces the oldest input, which becomes the newest */
@@ -737,6 +770,31 @@ int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const 
     }
     o->head = (o->head + 1) % (CTL_OBS_MAX_DELAY + 1);
     ctl_obs_refresh(o);
+}
+
+int ctl_observer_update(ctl_observer *o, const mpcgen_real *y, int fresh, const mpcgen_real *u)
+{
+    int status;
+    const mpcgen_real *u_del;
+    if (!ctl_obs_valid(u, CTL_OBS_NU) || (fresh && !ctl_obs_valid(y, CTL_OBS_NM))) {
+        return CTL_OBS_BAD_INPUT;
+    }
+    /* u_del: the input applied over the step that ends at the measurement time (the buffer
+     * is shifted by one at the commit) */
+    u_del = (o->delay > 0) ? ctl_obs_back(o, o->delay - 1) : u;
+    /* predict into scratch: internal_xd, then the innovation of a fresh frame */
+    ctl_obs_predict(o->xd, u_del, o->internal_xd);
+    if (fresh) {
+        ctl_obs_innovation(o, y, u_del, o->internal_nu);
+    }
+    status = o->steady ? ctl_obs_steady_step(o, fresh, o->internal_nu, o->internal_P)
+                       : ctl_obs_full_step(o, fresh, o->internal_nu, o->internal_P);
+    /* a candidate is committed only with its estimate finite and within the guard */
+    if (status == CTL_OBS_NUMERICAL_ERROR || !ctl_obs_valid(o->internal_xd, CTL_OBS_NS)) {
+        ctl_obs_restart(o, u_del);
+        return CTL_OBS_NUMERICAL_ERROR;
+    }
+    ctl_obs_commit(o, status, o->internal_P, u);
     return status;
 }
 

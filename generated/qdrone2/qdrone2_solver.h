@@ -139,8 +139,9 @@ typedef struct {
     mpcgen_real *dvec;         /* [nzb] */
     mpcgen_real *zdir;         /* [nzb] */
     mpcgen_real *zunc;         /* [nzb] unconstrained optimum ([nz]: all blocks in cfg_blocks_solve) */
-    const mpcgen_real *bounds; /* [4 nu] the block's bounds in force (as cfg_block.bounds; in
-                                  cfg_blocks_solve: [4 nu] per block, in block order) */
+    const mpcgen_real *bounds; /* [4 nu] the block's bounds in force: lb, ub, lbt, ubt (see
+                                  cfg_set_bounds; in cfg_blocks_solve: [4 nu] per block, in
+                                  block order) */
 } cfg_scratch;
 
 /* Unconstrained optimum of the block's moves into s->zunc (the size route; defined only when

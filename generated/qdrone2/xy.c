@@ -175,7 +175,8 @@ static const qdrone2_block xy_blocks[XY_NBLOCKS] = {
 static const int xy_block_offset[XY_NBLOCKS] = {0, 10};
 /* The controller as the shared solver sees it. */
 static const qdrone2_controller xy_problem = {
-    XY_NBLOCKS, XY_NU, XY_NX, XY_NY, xy_blocks, xy_block_offset
+    .nblocks = XY_NBLOCKS, .nu = XY_NU, .nx = XY_NX, .ny = XY_NY, .blocks = xy_blocks,
+    .offset = xy_block_offset
 };
 
 /*

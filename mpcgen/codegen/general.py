@@ -232,10 +232,13 @@ def render_general_source(cfg, data: LawData, prec, banner: str, templates) -> s
             f"{real} {p}_U[{Up.size}] = {_vec(prec, Up)};",
             f"static const int {p}_uspan[{3 * rows.m}] = {{{', '.join(map(str, uspan))}}};",
         ] if roll else []),
-        f"static const {cfg.name}_general {p}_rowqp = {{{rows.G.shape[1]}, {nm}, {rows.m}, {p}_G, "
-        f"{p}_W, {p}_nxt, {p}_slack, {p}_coef, {p}_hs, {p}_span, "
-        + (f"{nx}, {s.nu}, {p}_ta, {p}_tb, {p}_xstep, {p}_cx, {p}_U, {p}_uspan, " if roll
-           else f"0, {s.nu}, 0, 0, 0, 0, 0, 0, ") + f"{p}_rscale}};",
+        f"static const {cfg.name}_general {p}_rowqp = {{\n"
+        f"    .nz = {rows.G.shape[1]}, .nm = {nm}, .m = {rows.m}, .G = {p}_G, .W = {p}_W, .nxt = {p}_nxt,\n"
+        f"    .slack = {p}_slack, .coef = {p}_coef, .hs = {p}_hs, .span = {p}_span,\n"
+        + (f"    .nx = {nx}, .nu = {s.nu}, .A = {p}_ta, .B = {p}_tb, .xstep = {p}_xstep, .cx = {p}_cx,\n"
+           f"    .U = {p}_U, .uspan = {p}_uspan,\n" if roll
+           else f"    .nx = 0, .nu = {s.nu}, .A = 0, .B = 0, .xstep = 0, .cx = 0, .U = 0, .uspan = 0,\n")
+        + f"    .rscale = {p}_rscale\n}};",
         "",
         "/*", *comment(
             f"templates/controller_general.c follows verbatim. Its names ctl_X and CTL_X are "
