@@ -29,42 +29,9 @@ in our plant (0.04 s motor lag, 200 Hz loop, omega_dot from differences of the I
 destabilises the rate loop of both forms (tested with raw differences and with 50 / 100 Hz
 filters); without it ``piv_stock`` flies the helix at the prototype's ~0.19 m.
 
-Why ``piv`` (Table 3 as printed) crashes, and why a prototype still got ~0.5 m
--------------------------------------------------------------------------------
-Table 3 as printed gives an x axis that is unstable even in continuous time with ideal sensors
-and actuators. With the pitch loop closed (``a = Kp_rate / Jyy = 0.154 / 0.0134``), the x axis
-is ``s^4 + 12.64 s^3 + 137.9 s^2 + 2125 s + 2125`` (:func:`routh_x_paper`): Routh needs
-``12.64 * 137.9 = 1743 > 2125`` and fails; the roots are ``0.89 +- 12.2j`` (a 1.9 Hz
-oscillation doubling every 0.8 s), -13.3 and -1.07. The velocity gain ``Kv_x = pi/2`` (90 deg of
-pitch per m/s) asks the x loop for a bandwidth (g Kv = 15 rad/s) above the pitch loop's own
-(11.7 rad/s). The y axis (``Kv_y = pi/3``, roll) passes Routh. No reading of the controller
-changes this: the ``-Kv_rate omega_dot`` term acts as added inertia (0.0134 + 0.003) and makes it
-worse; the model inertia (0.01337) changes nothing; a faster stabilizer only approaches the
-continuous-time result. In the SIL (40 ms motor lag, PWM within [0, 1], mocap latency, filtered
-velocity) the oscillation grows until the PWM saturates and the drone crashes about 2.2 s into
-the helix, whichever of those readings is used (crash at 2.0-2.3 s on the helix, 2.6-4.3 s on
-the lemniscate, for: as printed, with ``-Kv_rate omega_dot``, 600 Hz stabilizer, plant inertia
-= model inertia, no sensor noise).
-
-A quick numpy prototype of this form comes close to the paper's PIV figures.
-That is reproduced only with a plant that has *no motor lag and no per-rotor thrust or PWM limits*
-(rigid body driven by U1..U4 directly, exact state feedback, RK4, 2 ms loop): the unstable mode
-is then bounded by the controller's own saturations (theta_d at +-45 deg, rate references at
-+-600 deg/s, pitch torque at +-0.9 N m) into a limit cycle of about +-54 deg of pitch at ~1.3 Hz.
-:mod:`firmware_sim.flight.piv_ideal` flies this very class on that plant
-(``python -m firmware_sim.flight.piv_ideal config.toml``, helix / lemniscate 3-D RMSE): as printed at
-500 Hz 0.474 / 0.102; 200 Hz 0.474 / 0.112; with ``-Kv_rate omega_dot`` 0.728 / 0.495; model
-inertia 0.457 / 0.101; no drag 0.560 / 0.239; max pitch 54-59 deg in every case. The RMSE is
-that limit cycle plus the lag of a PIV that feeds back ``-Kv v`` (not
-``Kv (v_d - v)``): on a sine of speed 0.5 m/s the x error is ``Kv/Kp * 0.5 = 0.5 m`` in amplitude
-and the y error 0.33 m, which alone gives 0.43 m of 3-D RMSE. With the motor lag and the PWM
-limits of this plant put back, the same limit cycle reaches the actuator limits and crashes
-(in the SIL with only the motor lag and the PWM / rotor limits removed, sensors kept, it does
-not crash but rides a +-55 deg limit cycle: helix 0.81, lemniscate 0.62).
-None of this is a reading of the paper's controller: motor lag and rotor limits are properties
-of the vehicle. So ``piv`` stays the literal form, and it crashes here; the paper's flights must
-have used a controller that differs from Table 3 as printed (e.g. Quanser's stock scalings,
-``piv_stock``, whose ``0.4 Kv`` makes the x axis pass Routh).
+Table 3 as printed (``piv``) has an x axis that fails Routh (:func:`routh_x_paper`) and crashes
+in the SIL; docs/baselines.md ("PIV baselines") gives the analysis and why a prototype without
+motor lag or rotor limits still flies it near the paper's figures.
 """
 
 from __future__ import annotations
