@@ -97,13 +97,6 @@ def compile_driver(src_dir: Path, out_dir: Path, flags, names) -> Path:
     return exe
 
 
-def fmt(values, real) -> str:
-    """Numbers the driver reads back exactly (repr of the value in the build's real type)."""
-    with np.errstate(over="ignore"):
-        v = np.asarray(values, dtype=np.float64).ravel().astype(real).astype(np.float64)
-    return " ".join(repr(float(e)) for e in v)
-
-
 def golden_records(cfg, mod, precision: str, n_ok: int, seed: int = 7):
     """Records for the driver (see its header): a list of (instance index, line), the index
     -1 for the special records (bad inputs, caps, the guard, overflow)."""
@@ -114,8 +107,7 @@ def golden_records(cfg, mod, precision: str, n_ok: int, seed: int = 7):
     lines = []
 
     def rec(name, op, expect, x, w, ud, ref=(), cap=-1, warm=1, init=0, index=-1):
-        lines.append((index, f"{name} {op} {cap} {warm} {init} {expect} {fmt(x, real)} "
-                             f"{fmt(w, real)} {fmt(ud, real)} {fmt(ref, real)}".rstrip()))
+        lines.append((index, targets.golden.record(name, op, expect, x, w, ud, ref, cap, warm, init, real)))
 
     bases = [n for n in cfg.controllers if not any(n.endswith(s) for s in VARIANTS if s)]
     for base in bases:

@@ -196,3 +196,15 @@ def test_tools_are_reported_missing_with_their_debian_package(monkeypatch):
     miss = targets.missing_tools(targets.AARCH64_TOOLS)
     assert miss == ["aarch64-linux-gnu-gcc (Debian package gcc-aarch64-linux-gnu)",
                     "qemu-aarch64 (Debian package qemu-user)"]
+
+
+def test_a_driver_record_holds_the_numbers_rounded_to_the_build():
+    """Given an instance, when written as a driver record for a float build, then its fields
+    are the driver's (name, op, cap, warm, init, expect) and its numbers read back as the
+    float32 roundings of the values (numpy's, an independent rounding)."""
+    x, w, ud, ref = np.array([0.1, -1e-30, 3.0]), np.array([2.5]), np.array([1 / 3]), np.array([1e39])
+    fields = targets.golden.record("xy", "Q", "ok", x, w, ud, ref, cap=1, warm=0, init=1, real=np.float32).split()
+    assert fields[:6] == ["xy", "Q", "1", "0", "1", "ok"]
+    with np.errstate(over="ignore"):
+        expected = np.concatenate([x, w, ud, ref]).astype(np.float32).astype(np.float64)
+    assert np.array_equal(np.array([float(v) for v in fields[6:]]), expected)  # 1e39 saturates to inf

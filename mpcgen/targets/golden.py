@@ -60,17 +60,32 @@ def golden_vectors(cfg: Config, n: int = 200, seed: int = 8, scale: float = 0.5)
     return out
 
 
+def driver_numbers(values, real=np.float64) -> str:
+    """Numbers the driver reads back exactly: each rounded to the build's real type and
+    written as the shortest text of that value."""
+    with np.errstate(over="ignore"):
+        v = np.asarray(values, dtype=np.float64).ravel().astype(real).astype(np.float64)
+    return " ".join(repr(float(e)) for e in v)
+
+
+def record(name: str, op: str, expect: str, x, w, ud, ref=(), cap: int = -1, warm: int = 1, init: int = 0,
+           real=np.float64) -> str:
+    """One record of ``driver.c``: ``name op cap warm init expect x... w... ud... [ref...]``
+    (op E, Q or S; expect ok, run, bad, cap or num; see the driver's header)."""
+    return (f"{name} {op} {cap} {warm} {init} {expect} {driver_numbers(x, real)} {driver_numbers(w, real)} "
+            f"{driver_numbers(ud, real)} {driver_numbers(ref, real)}").rstrip()
+
+
 def write_inputs(path: Path, goldens: dict[str, Golden]) -> Path:
-    """The driver's records (see ``driver.c``): per instance ``NAME_explicit`` then ``NAME_qp``
-    (``name E|Q -1 1 0 run x... w... ud...``, %.17g), the controllers interleaved in order
-    (each keeps its own workspace: the QPs are a warm-started sequence, as in flight)."""
+    """The driver's records (:func:`record`): per instance ``NAME_explicit`` then ``NAME_qp``,
+    to run without an expected answer, the controllers interleaved in order (each keeps its own
+    workspace: the QPs are a warm-started sequence, as in flight)."""
     lines = []
     n = max(g.n for g in goldens.values())
     for k in range(n):
         for g in goldens.values():
             if k < g.n:
-                vals = " ".join(f"{v:.17g}" for v in np.concatenate([g.x[k], g.w[k], g.ud[k]]))
-                lines += [f"{g.name} {op} -1 1 0 run {vals}" for op in "EQ"]
+                lines += [record(g.name, op, "run", g.x[k], g.w[k], g.ud[k]) for op in "EQ"]
     Path(path).write_text("\n".join(lines) + "\n")
     return Path(path)
 
