@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_sim.faults.catalogue import Fault
+from firmware_sim.world.plant import PlantParams, soc_for_voltage
 from mpcgen.config.types import Config
 
 
@@ -75,10 +76,8 @@ def realize(cfg: Config, fault: Fault, seed: int, deadline_policy: str | None = 
         inj.motor = int(rng.integers(0, 4))
         inj.motor_gain = float(v)
     elif k == "battery":
-        veh = cfg.vehicle
-        # terminal voltage V = V_cut + (V_full - V_cut) soc - R I; at hover I = sim.hover_current
-        inj.soc_sag = (v + veh.battery_r_internal * sim.hover_current - veh.battery_v_cutoff) / (
-            veh.battery_v_full - veh.battery_v_cutoff)
+        # the state of charge whose voltage at hover (sim.hover_current) is the fault's
+        inj.soc_sag = soc_for_voltage(PlantParams.from_config(cfg.vehicle, sim), v, sim.hover_current)
         inj.end = onset + fault.ramp
     elif k == "tilt":
         from scipy.spatial.transform import Rotation

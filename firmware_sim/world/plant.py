@@ -138,6 +138,12 @@ def battery_expr(P: PlantParams, f, soc):
     return current, v_oc - P.r_internal * current
 
 
+def soc_for_voltage(P: PlantParams, voltage: float, current: float) -> float:
+    """The state of charge whose terminal voltage under ``current`` is ``voltage``
+    (:func:`battery_expr`'s voltage solved for the state of charge)."""
+    return (voltage + P.r_internal * current - P.v_cutoff) / (P.v_full - P.v_cutoff)
+
+
 def _const(v):
     """A number of the plant in an expression: symbolic as it is, numeric as a DM."""
     return v if isinstance(v, (ca.SX, ca.MX)) else ca.DM(v)
