@@ -295,7 +295,8 @@ static const mpcgen_real attitude_obs_L[90] = {
 };
 /* Sss: steady-state innovation variances */
 static const mpcgen_real attitude_obs_Sss[6] = {
-    0.00010789478122527657, 0.00010789319729940746, 0.00010051136911038864, 1.002094597018611, 1.0020100966765402, 1.0004525468944445
+    0.00010789478122527657, 0.00010789319729940746, 0.00010051136911038864, 1.002094597018611,
+    1.0020100966765402, 1.0004525468944445
 };
 /* T (3 x 3): input target shift, ud = u_ref + T d */
 static const mpcgen_real attitude_obs_T[9] = {

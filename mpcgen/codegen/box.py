@@ -123,8 +123,8 @@ class BoxSource:
             f"static const int {p}_block_offset[{P}_NBLOCKS] = {int_vector(block_offsets(self.data))};",
             "/* The controller as the shared solver sees it. */",
             f"static const {c}_controller {p}_problem = {{",
-            f"    .nblocks = {P}_NBLOCKS, .nu = {P}_NU, .nx = {P}_NX, .ny = {P}_NY, .blocks = {p}_blocks,",
-            f"    .offset = {p}_block_offset",
+            f"    .nblocks = {P}_NBLOCKS, .nu = {P}_NU, .nx = {P}_NX, .ny = {P}_NY,",
+            f"    .blocks = {p}_blocks, .offset = {p}_block_offset",
             "};",
             "",
             "/*", *comment(

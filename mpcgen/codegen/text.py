@@ -16,12 +16,26 @@ from mpcgen.config.types import Config
 from mpcgen.precision import Precision
 from mpcgen.version import __version__
 
+COLUMNS = 100  # the width of generated C (and of .clang-format)
+
+
+def wrapped(items: list[str], indent: str, per_line: int, columns: int = COLUMNS) -> list[str]:
+    """``items`` joined by ", " into lines of at most ``per_line`` items and ``columns``
+    characters (indent and trailing comma included; an item longer than that has a line)."""
+    lines, line = [], []
+    for it in items:
+        if line and (len(line) == per_line or len(indent) + len(", ".join(line + [it])) + 1 > columns):
+            lines.append(", ".join(line))
+            line = []
+        line.append(it)
+    return lines + ([", ".join(line)] if line else [])
+
 
 def vector(prec: Precision, values, per_line: int = 6, indent: str = "    ", inward: int = 0) -> str:
-    """A C initialiser of ``values`` (flattened), ``per_line`` literals a line."""
+    """A C initialiser of ``values`` (flattened), at most ``per_line`` literals and COLUMNS
+    characters a line."""
     vals = [prec.literal(v, inward) for v in np.ravel(values)]
-    lines = [", ".join(vals[i : i + per_line]) for i in range(0, len(vals), per_line)]
-    return "{\n" + ",\n".join(indent + ln for ln in lines) + "\n}"
+    return "{\n" + ",\n".join(indent + ln for ln in wrapped(vals, indent, per_line)) + "\n}"
 
 
 def box_literals(prec: Precision, lb, ub) -> tuple[list[str], list[str]]:
