@@ -450,8 +450,9 @@ static void ctl_obs_innovation(const ctl_observer *o, const mpcgen_real *y,
 static int ctl_obs_outlier(const ctl_observer *o, const mpcgen_real *nu, const mpcgen_real *s2,
                            int stride)
 {
-    int i, out = 0;
+    int out = 0;
     if (CTL_OBS_GATE > CTL_OBS_ZERO && o->gated < CTL_OBS_GATE_RESET) {
+        int i;
         for (i = 0; i < CTL_OBS_NM; ++i) {
             out |= nu[i] * nu[i] > CTL_OBS_GATE * CTL_OBS_GATE * s2[i * stride];
         }
@@ -463,10 +464,11 @@ static int ctl_obs_outlier(const ctl_observer *o, const mpcgen_real *nu, const m
  * frame is gated, and the candidate covariance P is P0 after a correction, else Pp. */
 static int ctl_obs_steady_step(ctl_observer *o, int fresh, const mpcgen_real *nu, mpcgen_real *P)
 {
-    int i, j, status;
+    int i, status;
     if (fresh && !ctl_obs_outlier(o, nu, ctl_obs_Sss, 1)) {
         for (i = 0; i < CTL_OBS_NS; ++i) {
             mpcgen_real v = CTL_OBS_ZERO;
+            int j;
             for (j = 0; j < CTL_OBS_NM; ++j) {
                 v += ctl_obs_L[i * CTL_OBS_NM + j] * nu[j];
             }
