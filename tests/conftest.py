@@ -32,7 +32,7 @@ def shipped_module(shipped_cfg, tmp_path_factory):
 
 @pytest.fixture(scope="session", autouse=True)
 def plant_cache(tmp_path_factory):
-    """The compiled SIL plant (firmware_sim/plant_c.py) is built into this session's temporary
+    """The compiled SIL plant (firmware_sim/world/plant_c.py) is built into this session's temporary
     directory (``MPCGEN_PLANT_DIR``, inherited by the CLI subprocesses), not the user's cache."""
     import os
 

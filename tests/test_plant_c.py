@@ -1,4 +1,4 @@
-"""The compiled SIL plant (firmware_sim/plant_c.py) against its references: CasADi's own
+"""The compiled SIL plant (firmware_sim/world/plant_c.py) against its references: CasADi's own
 evaluation of the same functions, the RK4 built with the plant's numbers folded in
 (``rk4_step``), and the sensed quantities' numpy formulas."""
 
@@ -12,9 +12,9 @@ import pytest
 
 from firmware_sim.flight.piv import PIV
 from firmware_sim.harness import World, fly
-from firmware_sim.plant_c import CompiledPlant, build, c_source, default_build_dir, module_name
 from firmware_sim.scenarios import scenario as make_scenario
 from firmware_sim.world.plant import NP, NX, Plant, rk4_step
+from firmware_sim.world.plant_c import CompiledPlant, build, c_source, default_build_dir, module_name
 from mpcgen.build import c_compiler, load_extension
 from mpcgen.config import SimSettings, Vehicle, load
 

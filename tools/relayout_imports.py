@@ -61,6 +61,7 @@ MODULES = {
     "firmware_sim.plant": "firmware_sim.world.plant",
     "firmware_sim.sensors": "firmware_sim.world.sensors",
     "firmware_sim.disturbances": "firmware_sim.world.disturbances",
+    "firmware_sim.plant_c": "firmware_sim.world.plant_c",
     "firmware_sim.piv": "firmware_sim.flight.piv",
     "firmware_sim.piv_ideal": "firmware_sim.flight.piv_ideal",
     "firmware_sim.px4": "firmware_sim.flight.px4",

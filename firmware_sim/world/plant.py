@@ -32,7 +32,7 @@ the ground and the harness treats it as a crash and stops the flight there
 The plant uses ``vehicle.inertia`` (physically consistent), not ``model_inertia``.
 Integration: a CasADi-built fixed-step RK4 ``Function`` with step ``sim.physics_dt``. ``Plant.run``
 integrates many steps with one call: by default of CasADi's C of that function, compiled
-(:mod:`firmware_sim.plant_c`: same instruction sequence, states equal to rounding), else (no C
+(:mod:`firmware_sim.world.plant_c`: same instruction sequence, states equal to rounding), else (no C
 compiler, or ``backend="casadi"``) of a cached ``mapaccum`` of the CasADi function itself, the
 reference the compiled plant is tested against. :meth:`Plant.sense` gives the accelerometer's
 specific force and the battery voltage the same way (``quad_sense``).
@@ -47,6 +47,8 @@ import casadi as ca
 import numpy as np
 
 from firmware_sim.flight.frames import rotation
+from firmware_sim.world.plant_c import compiled_plant
+from mpcgen.build import ToolchainError
 from mpcgen.config.types import Config, SimSettings, Vehicle
 
 NX = 17
@@ -277,7 +279,7 @@ class Plant:
     ----------
     vehicle, sim : the config's tables.
     backend : ``"auto"`` (the compiled plant if a C compiler works, else CasADi), ``"c"``
-        (the compiled plant, :mod:`firmware_sim.plant_c`; no compiler is a ToolchainError) or
+        (the compiled plant, :mod:`firmware_sim.world.plant_c`; no compiler is a ToolchainError) or
         ``"casadi"`` (CasADi's own evaluation of the same functions).
     """
 
@@ -358,12 +360,10 @@ class Plant:
         return np.clip(f, 0.0, P.thrust_max)
 
     def compiled(self):
-        """The compiled plant (:class:`~firmware_sim.plant_c.CompiledPlant`), or None when
+        """The compiled plant (:class:`~firmware_sim.world.plant_c.CompiledPlant`), or None when
         this plant evaluates with CasADi (backend ``"casadi"``, or ``"auto"`` without a
         working C compiler)."""
         if self._c is None and self.backend != "casadi":
-            from firmware_sim.plant_c import compiled_plant
-            from mpcgen.build import ToolchainError
             try:
                 self._c = compiled_plant(self.step_fn, self.sense_fn)
             except (ToolchainError, OSError):  # no compiler, or no place to build
