@@ -12,7 +12,7 @@ every signed multiplier is >= 0: the *critical region* of ``A``, a polyhedron in
 (and so in ``p``). The multi-parametric QP's solution is the union of these regions.
 
 Which active sets occur over a controller's region comes from the certification's partition
-(:mod:`mpcgen.analysis.box_certificate`): each of its final polyhedra ends in the optimal active set of its
+(:mod:`mpcgen.partition.certificate`): each of its final polyhedra ends in the optimal active set of its
 points, so the distinct final sets are the critical regions met inside the region (those
 holding a ball of radius ``EPS`` of the scaled region; thinner ones are not, and a point
 there finds no region: the C then says so and the caller solves the QP).
@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpcgen.analysis.box_partition import _max_last
+from mpcgen.partition.certificate import block_problems, certify_controller
+from mpcgen.partition.regions import max_last
 
 EPS = 1e-7  # smallest Chebyshev radius (scaled region) of a region or a tree cell kept
 TRIES = 64  # facets scored per tree node
@@ -149,7 +150,7 @@ def _cheb(rows_u: np.ndarray, d: int) -> tuple[float, np.ndarray | None]:
     A, b, nrm = A[keep], b[keep], nrm[keep]
     box = np.vstack([np.eye(d), -np.eye(d)])
     Aub = np.vstack([np.hstack([A, nrm[:, None]]), np.hstack([box, np.ones((2 * d, 1))])])
-    x = _max_last(Aub, np.concatenate([b, np.ones(2 * d)]))
+    x = max_last(Aub, np.concatenate([b, np.ones(2 * d)]))
     return (-1.0, None) if x is None else (float(x[-1]), x[:d])
 
 
@@ -157,8 +158,6 @@ def explicit_law(data, region, max_regions: int | None = None, certificate=None,
                  samples: int = 2000, seed: int = 0) -> Explicit:
     """The explicit law of ``data`` (:class:`mpcgen.laws.LawData`) over ``region``
     (:class:`mpcgen.config.region.RegionSpec`); :class:`PwaError` where it does not apply."""
-    from mpcgen.analysis.box_certificate import block_problems, certify_controller
-
     spec = data.spec
     max_regions = MAX_REGIONS if max_regions is None else max_regions
     if spec.general or len(data.blocks) != 1 or spec.optimize != "speed":

@@ -1,4 +1,4 @@
-"""The exact certification of the box QP's iterations (mpcgen/analysis/box_certificate.py) against the
+"""The exact certification of the box QP's iterations (mpcgen/partition/certificate.py) against the
 compiled C: no instance of the region takes more iterations than certified, the witness
 takes exactly that many, and every region's point takes exactly its region's count."""
 
@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpcgen.analysis.box_certificate import block_problems, certify_controller, certify_warm, replay
 from mpcgen.cli import main
 from mpcgen.config import load
 from mpcgen.config.region import region_of_spec, sample
 from mpcgen.laws import law_data
+from mpcgen.partition.certificate import block_problems, certify_controller, certify_warm, replay
 from mpcgen.runtime import CController, compile_config
 
 

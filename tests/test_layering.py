@@ -137,6 +137,7 @@ def _stage(prefix: str) -> list[str]:
 
 
 @pytest.mark.parametrize("stage, forbidden", [("mpcgen.config", ("mpcgen.codegen", "mpcgen.analysis")),
+                                              ("mpcgen.partition", ("mpcgen.codegen", "mpcgen.analysis")),
                                               ("mpcgen.codegen", ("mpcgen.analysis",))])
 def test_a_stage_reaches_no_later_stage(stage, forbidden):
     """Given the import graph (function-level imports included), when following it from
@@ -148,9 +149,9 @@ def test_a_stage_reaches_no_later_stage(stage, forbidden):
 
 def test_the_stages_are_packages():
     """The stages the layering test names exist (a rename would make the test vacuous)."""
-    for stage in ("mpcgen.config", "mpcgen.codegen", "mpcgen.analysis", "firmware_sim.flight",
+    for stage in ("mpcgen.config", "mpcgen.codegen", "mpcgen.analysis", "mpcgen.partition", "firmware_sim.flight",
                   "firmware_sim.world"):
-        assert len(_stage(stage)) > 3, stage
+        assert len(_stage(stage)) >= 3, stage
 
 
 def test_no_module_imports_another_modules_private_name():

@@ -9,7 +9,7 @@ import pytest
 
 from mpcgen.build import STRICT_CFLAGS
 from mpcgen.cli import main
-from mpcgen.codegen_pwa import render_pwa
+from mpcgen.codegen.pwa import render_pwa
 from mpcgen.config import load
 from mpcgen.config.region import region_of_spec, sample
 from mpcgen.laws import PythonLaw, law_data

@@ -51,12 +51,15 @@ MODULES = {
     "mpcgen.codegen_flight": "mpcgen.codegen.flight",
     "mpcgen.codegen_step": "mpcgen.codegen.step",
     "mpcgen.observer_codegen": "mpcgen.codegen.observer",
+    "mpcgen.codegen_pwa": "mpcgen.codegen.pwa",
     "mpcgen.analysis": "mpcgen.analysis.report",
     "mpcgen.cascade": "mpcgen.analysis.cascade",
     "mpcgen.cascade_observers": "mpcgen.analysis.observed_cascade",
     "mpcgen.certify": "mpcgen.analysis.work_bound",
-    "mpcgen.certify_box": "mpcgen.analysis.box_certificate",
-    "mpcgen.certify_partition": "mpcgen.analysis.box_partition",
+    "mpcgen.certify_box": "mpcgen.partition.certificate",
+    "mpcgen.analysis.box_certificate": "mpcgen.partition.certificate",
+    "mpcgen.certify_partition": "mpcgen.partition.regions",
+    "mpcgen.analysis.box_partition": "mpcgen.partition.regions",
     "mpcgen.costs": "mpcgen.analysis.costs",
     "firmware_sim.plant": "firmware_sim.world.plant",
     "firmware_sim.sensors": "firmware_sim.world.sensors",
@@ -84,6 +87,7 @@ _PRECISION = ("Precision", "PRECISION", "PRECISIONS", "PrecisionWarning", "float
               "DOUBLE_KAPPA_WARN", "FLOAT_MAX", "precision_warning")
 _ARGS = ("UsageError", "out_dir", "seed_arg", "count_arg", "MAX_FLIGHTS", "MAX_SEEDS", "max_workers")
 _PUBLIC = {  # module: private names other modules import, made public
+    "mpcgen.partition.regions": ("_max_last",),
     "mpcgen.config.readers": ("_check_keys", "_dataclass_table", "_integer", "_matrix", "_positive",
                               "_vector", "_weight", "_finite_number"),
     "mpcgen.config.types": ("_C_IDENT", "_C_KEYWORDS"),

@@ -15,7 +15,7 @@ The region: ``[controllers.NAME.region]``, completed by the defaults of
 the reference the cascade feeds the loop, a ramp or a held set point; for matrix models every
 state and a constant reference within ±1; ``u^d`` and ``u(k-1)`` at ``u_ref``).
 ``mpcgen check --certify`` proves the exact worst case over the same region
-(:mod:`mpcgen.analysis.box_certificate`, :mod:`mpcgen.analysis.box_partition`).
+(:mod:`mpcgen.partition.certificate`, :mod:`mpcgen.partition.regions`).
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpcgen.analysis.box_certificate import certify_controller, certify_warm, replay
 from mpcgen.config.region import describe, region_of_spec, sample
 from mpcgen.config.types import Config, ControllerSpec
 from mpcgen.laws import law_data
+from mpcgen.partition.certificate import certify_controller, certify_warm, replay
 from mpcgen.runtime import CController
 
 SAFETY = 2
@@ -126,7 +126,7 @@ class CertifiedBound:
 
     name: str
     status: str  # "certified", "stopped" (partition limit) or "not covered"
-    cold: object | None  # mpcgen.analysis.box_certificate.ControllerCertificate
+    cold: object | None  # mpcgen.partition.certificate.ControllerCertificate
     warm: object | None
     replay_cold: int | None  # iterations of the compiled C at the cold witness
     replay_warm: int | None
@@ -145,7 +145,7 @@ class CertifiedBound:
 def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int = 20000,
                      progress=None, max_seconds: float | None = None) -> dict[str, CertifiedBound]:
     """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
-    (:mod:`mpcgen.analysis.box_certificate`, :mod:`mpcgen.analysis.box_partition`), each witness replayed
+    (:mod:`mpcgen.partition.certificate`, :mod:`mpcgen.partition.regions`), each witness replayed
     through the compiled C of ``module``."""
     out = {}
     for name, spec in cfg.controllers.items():
@@ -189,7 +189,7 @@ def _vec(v) -> str:
 def format_certified(bounds: dict[str, CertifiedBound]) -> str:
     """The certified bounds as ``mpcgen check --certify`` prints them."""
     lines = ["QP iterations certified over each region (exact: the solver's own decisions "
-             "over a polyhedral partition, mpcgen/analysis/box_partition.py):"]
+             "over a polyhedral partition, mpcgen/partition/regions.py):"]
     for b in bounds.values():
         if b.status == "not covered":
             lines.append(f"  {b.name:<10} not certified: {b.why}")

@@ -29,6 +29,7 @@ from mpcgen.codegen.flight import flight_or_reason, has_flight, render_flight
 from mpcgen.codegen.general import render_general_header, render_general_source
 from mpcgen.codegen.header import render_header
 from mpcgen.codegen.observer import render_observers
+from mpcgen.codegen.pwa import pwa_files
 from mpcgen.codegen.solver import render_solver
 from mpcgen.codegen.step import render_steps
 from mpcgen.codegen.text import banner
@@ -86,8 +87,6 @@ def generate(cfg: Config, outdir: Path, precision: str = "double", warn: bool = 
             files[f"{name}.h"] = render_header(cfg, d, prec)
             files[f"{name}.c"] = render_source(cfg, d, prec)
         if s.law.value == "pwa":  # explicit MPC beside the QP (mpcgen/pwa.py)
-            from mpcgen.codegen_pwa import pwa_files
-
             files.update(pwa_files(cfg, d, precision))
         sizes[name] = {
             "nx": s.nx, "nu": s.nu, "ny": s.ny, "N": s.N, "nz": s.N * s.nu, "np": d.n_param,

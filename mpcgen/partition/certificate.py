@@ -2,7 +2,7 @@
 and warm-started, and the replay of its witness through the compiled C.
 
 The controller's blocks are grouped by the free parameters they read; each group's region is
-partitioned by the solver's decision sequences (:mod:`mpcgen.analysis.box_partition`, which states
+partitioned by the solver's decision sequences (:mod:`mpcgen.partition.regions`, which states
 the method) and the groups' worst cases add up. The warm start's certificate starts from every
 active set a previous solve of the region can leave (:func:`certify_warm`).
 """
@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpcgen.analysis.box_partition import BlockProblem, Certifier
 from mpcgen.config.region import parameter_map
+from mpcgen.partition.regions import BlockProblem, Certifier
 
 
 @dataclass

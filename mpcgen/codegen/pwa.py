@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpcgen.codegen.text import REAL_TYPE, comment, int_vector, vector
+from mpcgen.codegen.text import REAL_TYPE, banner, comment, int_vector, vector
+from mpcgen.config.readers import ConfigError
+from mpcgen.config.region import region_of_spec
 from mpcgen.precision import PRECISION
+from mpcgen.pwa import PwaError, explicit_law
 from mpcgen.template_names import TEMPLATES, define_block, template_names
 
 TOL = {"double": 1e-9, "float": 1e-4}  # a halfspace holds when row . zu <= TOL (unit rows)
@@ -25,11 +28,6 @@ def pwa_files(cfg, data, precision: str) -> dict[str, str]:
     """The explicit MPC files of controller ``data`` (law "pwa") over its region; a
     :class:`~mpcgen.config.ConfigError` naming ``controllers.NAME.law`` where it does not apply
     (more than :data:`mpcgen.pwa.MAX_REGIONS` critical regions, or not a single block)."""
-    from mpcgen.codegen.text import banner
-    from mpcgen.config.readers import ConfigError
-    from mpcgen.config.region import region_of_spec
-    from mpcgen.pwa import PwaError, explicit_law
-
     spec = data.spec
     try:
         ex = explicit_law(data, region_of_spec(spec))

@@ -1,4 +1,4 @@
-"""The partition behind the certification of the box QP ``NAME_qp`` (:mod:`mpcgen.analysis.box_certificate`).
+"""The partition behind the certification of the box QP ``NAME_qp`` (:mod:`mpcgen.partition.certificate`).
 
 Method: the complexity certification of Arnström and Axehill (IEEE TAC 2022), specialised to
 the generated solver. Over the region the parameter is ``th = c + s u`` with ``u`` in the
@@ -39,7 +39,7 @@ EPS = 1e-7  # smallest Chebyshev radius of a polyhedron that is explored, in u (
 FREE_MAX, FREE_KEPT = 4, 1  # the complement form's limits (templates/solver.c CFG_FREE_MAX, _KEPT)
 
 
-def _max_last(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+def max_last(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     """argmax of the last variable r in [0, 1] subject to A [u; r] <= b, u free (None when
     infeasible): HiGHS, through highspy when installed (an instance kept: a tenth of the
     overhead), else through scipy's linprog."""
@@ -409,7 +409,7 @@ class Certifier:
         Aub = np.vstack([np.hstack([A, nrm[:, None]]), np.hstack([box, np.ones((2 * d, 1))])])
         bub = np.concatenate([b, np.ones(2 * d)])
         self.lps += 1
-        x = _max_last(Aub, bub)
+        x = max_last(Aub, bub)
         return (-1.0, None) if x is None else (float(x[-1]), x[:d])
 
     def run(self) -> Certificate:
