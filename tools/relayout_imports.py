@@ -367,7 +367,9 @@ def files(root: Path):
     """The files of ``root`` the rewriter reads: Python, docs, Makefile."""
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root)
-        if any(part in SKIP_DIRS or part.startswith(".") for part in rel.parts[:-1]) or not p.is_file():
+        skipped = (part in SKIP_DIRS or part.startswith(".") or part.endswith(".egg-info")
+                   for part in rel.parts[:-1])
+        if any(skipped) or not p.is_file():
             continue
         if rel.as_posix() in SKIP_FILES:
             continue
