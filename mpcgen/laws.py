@@ -45,6 +45,7 @@ SOLVED = 0
 SOLVED_ACTIVE = 1
 MAX_ITER = 2
 OUT_OF_BOUNDS = 3  # NAME_explicit only: the unclipped move lies outside the bounds
+QP_FALLBACK = 4  # law "pwa": the explicit law did not apply, the QP solved (optimal)
 BAD_INPUT = -1
 INFEASIBLE = -3
 

@@ -78,6 +78,8 @@ class Explicit:
     nodes: list  # (hyperplane (nz + 1,), left child, right child); child < 0: leaf -child - 1
     leaves: list  # per leaf, the region indices to check in order
     coverage: float  # share of a sample of the region inside some critical region
+    lb: np.ndarray | None = None  # (nz,): the bounds of the block's variables
+    ub: np.ndarray | None = None
 
     @property
     def depth(self) -> int:
@@ -191,7 +193,8 @@ def explicit_law(data, region, max_regions: int | None = None, certificate=None,
         inside = U[np.all(U @ ru[:, :d].T + ru[:, d] <= 0, axis=1)]
         pts.append(np.vstack([c[None, :], inside]))
     nodes, leaves = _tree(regions, rows_u, pts, Zaff, d)
-    ex = Explicit(spec.name, b.G, b.g0, tuple(b.pmap), tuple(b.umap), regions, nodes, leaves, 1.0)
+    ex = Explicit(spec.name, b.G, b.g0, tuple(b.pmap), tuple(b.umap), regions, nodes, leaves, 1.0,
+                  np.tile(b.lb, n // b.lb.size), np.tile(b.ub, n // b.ub.size))
     ex.coverage = float(np.mean([ex.evaluate(*to_param(u)) is not None for u in U]))
     return ex
 

@@ -41,6 +41,9 @@ ${cascade}
 #define ${P}_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define ${P}_OUT_OF_BOUNDS 3       /* ${p}_explicit only: u is returned unclipped and some
 ${sp}                                    entry lies outside [U_MIN, U_MAX]; clip before applying */
+#define ${P}_QP_FALLBACK 4        /* law "pwa" only: the explicit law did not apply (run-time
+${sp}                                    bounds, or no critical region holds the parameter);
+${sp}                                    ${p}_qp solved it (optimal) */
 #define ${P}_BAD_INPUT (-1)        /* non-finite or |value| > ${guard}: safe output */
 #define ${P}_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
@@ -85,7 +88,8 @@ int ${p}_qp(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
 ${sp}        const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "${law}"): "qp" is ${p}_qp; "explicit" is the
- * unconstrained first move clipped to the bounds (${P}_SOLVED_ACTIVE when clipped). Both
+ * unconstrained first move clipped to the bounds (${P}_SOLVED_ACTIVE when clipped); "pwa" is
+ * the explicit MPC of ${p}_pwa.h (ws->iterations 0), else ${p}_qp (${P}_QP_FALLBACK). All
  * leave the plan in ws->z. */
 int ${p}_solve(${p}_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
 ${sp}           const mpcgen_real *ud, mpcgen_real *u);

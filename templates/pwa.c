@@ -8,17 +8,19 @@
  * one hyperplane h . zu with 0 (child 0: <= 0, child 1: > 0; a child < 0 is leaf -child - 1),
  * and the leaf's critical regions are checked in turn, each completely: per variable one row
  * a (its value when free, its signed multiplier when at a bound) with lo <= a . zu <= hi
- * (the data's sides are widened by the tolerance). The first region that holds gives
- * u = L zu. The cost is fixed by
+ * (the data's sides are widened by the tolerance). The first region that holds gives the
+ * plan: a free variable's row is its value (clipped to its bound), an active one sits at its
+ * bound. The cost is fixed by
  * the tree's depth and the leaves' lengths: no loop depends on anything but them. The dot
  * products ctl_pwa_dot (NZ + 1 terms) and ctl_pwa_dot_p (NG terms) are generated straight-line
  * before this file.
  */
 
-int ctl_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u)
+int ctl_pwa_plan(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud,
+                 mpcgen_real *z, signed char *active)
 {
     mpcgen_real p[CTL_PWA_NX + CTL_PWA_NW + CTL_PWA_NUD], pg[CTL_PWA_NG];
-    mpcgen_real zu[CTL_PWA_NZ + 1];
+    mpcgen_real zu[CTL_PWA_NZ + 1], v[CTL_PWA_NZ];
     int i, j, k, node, leaf;
     for (i = 0; i < CTL_PWA_NX; ++i) {
         p[i] = x[i];
@@ -49,16 +51,41 @@ int ctl_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, m
     for (k = ctl_pwa_leaf_first[leaf]; k < ctl_pwa_leaf_first[leaf + 1]; ++k) {
         const int r = ctl_pwa_leaf_region[k];
         int inside = 1;
-        for (j = r * CTL_PWA_NZ; j < (r + 1) * CTL_PWA_NZ && inside; ++j) {
-            const mpcgen_real v = ctl_pwa_dot(&ctl_pwa_row[j * (CTL_PWA_NZ + 1)], zu);
-            inside = v >= ctl_pwa_lo[j] && v <= ctl_pwa_hi[j];
+        for (j = 0; j < CTL_PWA_NZ && inside; ++j) {
+            const int rj = r * CTL_PWA_NZ + j;
+            v[j] = ctl_pwa_dot(&ctl_pwa_row[rj * (CTL_PWA_NZ + 1)], zu);
+            inside = v[j] >= ctl_pwa_lo[rj] && v[j] <= ctl_pwa_hi[rj];
         }
         if (inside) {
-            for (i = 0; i < CTL_PWA_NU; ++i) {
-                u[ctl_pwa_umap[i]] = ctl_pwa_dot(&ctl_pwa_law[(r * CTL_PWA_NU + i) * (CTL_PWA_NZ + 1)], zu);
+            int status = ctl_pwa_bounds_active[r] ? CTL_PWA_SOLVED_ACTIVE : CTL_PWA_SOLVED;
+            for (j = 0; j < CTL_PWA_NZ; ++j) { /* block order j = i NU + a: z[i NU + umap[a]] */
+                const signed char a = ctl_pwa_active[r * CTL_PWA_NZ + j];
+                const int q = (j / CTL_PWA_NU) * CTL_PWA_NU + ctl_pwa_umap[j % CTL_PWA_NU];
+                const mpcgen_real lb = ctl_pwa_lb[j], ub = ctl_pwa_ub[j];
+                mpcgen_real zj = a > 0 ? ub : (a < 0 ? lb : v[j]);
+                if (zj < lb || zj > ub) { /* within the tolerance beyond a bound: clipped */
+                    zj = zj < lb ? lb : ub;
+                    status = CTL_PWA_SOLVED_ACTIVE;
+                }
+                z[q] = zj;
+                active[j] = a;
             }
-            return ctl_pwa_bounds_active[r] ? CTL_PWA_SOLVED_ACTIVE : CTL_PWA_SOLVED;
+            return status;
         }
     }
     return CTL_PWA_OUTSIDE;
+}
+
+int ctl_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u)
+{
+    mpcgen_real z[CTL_PWA_NZ];
+    signed char active[CTL_PWA_NZ];
+    const int status = ctl_pwa_plan(x, w, ud, z, active);
+    int i;
+    if (status == CTL_PWA_SOLVED || status == CTL_PWA_SOLVED_ACTIVE) {
+        for (i = 0; i < CTL_PWA_NU; ++i) {
+            u[i] = z[i];
+        }
+    }
+    return status;
 }

@@ -12,7 +12,7 @@ from mpcgen.cli import main
 from mpcgen.codegen.pwa import render_pwa
 from mpcgen.config import load
 from mpcgen.config.region import region_of_spec, sample
-from mpcgen.laws import PythonLaw, law_data
+from mpcgen.laws import QP_FALLBACK, PythonLaw, law_data
 from mpcgen.pwa import explicit_law
 from mpcgen.runtime import CController, compile_config
 
@@ -128,3 +128,36 @@ def test_pwa_equals_the_qp_law_on_100000_instances(root, tmp_path, name, src):
     err, outside = _agreement(cfg, mod, name, 100_000, seed=5)
     # Then they agree to 1e-9, and (but for thin slivers the partition skips) all find a region
     assert err <= 1e-9 and outside <= 10
+
+
+def test_solve_flies_the_pwa_law_and_falls_back_to_the_qp_outside(root, tmp_path):
+    # Given the double integrator with N = 2 and law "pwa" over a region of states within 1 of
+    # the origin (5 of its 9 critical regions), compiled (NAME_solve, NAME_pwa.c)
+    text = (root / "configs" / "double_integrator.toml").read_text().replace("N = 5 ", "N = 2 ")
+    text = text.replace("state = [[-5.0, 5.0], [-2.0, 2.0]]", "state = [[-1.0, 1.0], [-1.0, 1.0]]")
+    assert "[-1.0, 1.0]]" in text
+    path = _pwa_config(root, tmp_path)
+    path.write_text(text.replace("\nN = ", '\nlaw = "pwa"\nN = ', 1))
+    cfg = load(path)
+    spec = cfg.controllers["dint"]
+    mod = compile_config(cfg, tmp_path / "build")
+    ctl = CController(mod, "dint")
+    ref = PythonLaw(law_data(spec, None))  # the QP by OSQP (polished), not the C
+    # When 300 instances of the region go through dint_solve
+    X, W, UD, _ = sample(spec, region_of_spec(spec), np.random.default_rng(7), 300)
+    for k in range(len(X)):
+        u, st = ctl.solve(X[k], W[k], UD[k])
+        ur, sr = ref.solve(X[k], W[k], UD[k])
+        # Then the explicit law ran (no QP iteration), and its move and plan are the QP's to 1e-9
+        assert st == sr and ctl.iterations == 0, (k, st, sr)
+        assert np.max(np.abs(u - ur)) <= 1e-9 and np.max(np.abs(ctl.plan - ref.plan)) <= 1e-9
+    # and a state outside the region, in a critical region the law lacks (position 4, velocity
+    # -2: the second move at its bound, the first free), is solved by the QP, the status says so
+    x, w, ud = np.array([4.0, -2.0]), np.zeros(2), np.zeros(1)
+    u, st = ctl.solve(x, w, ud)
+    assert st == QP_FALLBACK and ctl.iterations > 0
+    assert abs(u[0] - ref.solve(x, w, ud)[0][0]) <= 1e-9
+    # and so is every instance under input bounds other than the config's
+    assert ctl.set_u_bounds([-0.5], [0.5]) == 0 and ref.set_bounds("u", [-0.5], [0.5]) == 0
+    u, st = ctl.solve(X[0], W[0], UD[0])
+    assert st == QP_FALLBACK and abs(u[0] - ref.solve(X[0], W[0], UD[0])[0][0]) <= 1e-9

@@ -88,6 +88,10 @@ class BoxSource:
         return [
             "/* The configuration of templates/controller.c for this controller. */",
             f"#define CTL_LAW_QP {int(s.law in (Law.QP, Law.PWA))}",
+            f"#define CTL_LAW_PWA {int(s.law is Law.PWA)}"
+            + (f' /* NAME_solve: {self.p}_pwa_plan ({self.p}_pwa.h), else the QP */'
+               if s.law is Law.PWA else ""),
+            *([f'#include "{self.p}_pwa.h"'] if s.law is Law.PWA else []),
             f"#define CTL_FABS {prec.fabs}",
             f"#define CTL_ZERO {lit(0.0)}",
             f"#define CTL_ONE {lit(1.0)}",

@@ -76,6 +76,14 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
         f"#define {P}_PWA_BAD_INPUT (-1)", "",
         "#ifdef __cplusplus", 'extern "C" {', "#endif", "",
         f"int {p}_pwa(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *u);",
+        "", "/*", *comment(
+            f"The whole plan of the same law: z receives {nz} moves (move i of input j at "
+            f"z[i*{sz['NU']} + j]), active the active set by block (+1 upper, -1 lower, 0 free), "
+            f"both untouched unless the status is {P}_PWA_SOLVED or {P}_PWA_SOLVED_ACTIVE. "
+            f"{p}_solve calls it (law \"pwa\") while the config's input bounds are in force."),
+        " */",
+        f"int {p}_pwa_plan(const mpcgen_real *x, const mpcgen_real *w, const mpcgen_real *ud, mpcgen_real *z,",
+        f"{' ' * (len(p) + 14)}signed char *active);",
         "", "#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {P}_PWA_H */", ""]
     body = (TEMPLATES / "pwa.c").read_text()
     defined = [f"CTL_PWA_{k}" for k in ("NX", "NW", "NUD", "NU", "NZ", "NG")]
@@ -84,7 +92,6 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
     def reals(a):
         return vector(prec, np.ravel(a))
 
-    law = np.vstack([r.law for r in ex.regions])
     src = [
         f"/* {banner} */", f'#include "{p}_pwa.h"', "",
         *[f"#define CTL_PWA_{k} {v}" for k, v in sz.items()],
@@ -111,7 +118,11 @@ def render_pwa(spec, ex, precision: str = "double", banner: str = "") -> dict[st
         f"static const mpcgen_real {p}_pwa_hi[{hi.size}] = {reals(hi)};",
         f"static const int {p}_pwa_bounds_active[{len(ex.regions)}] = "
         f"{int_vector([int(any(r.active)) for r in ex.regions])};",
-        f"static const mpcgen_real {p}_pwa_law[{law.size}] = {reals(law)};", "",
+        f"static const signed char {p}_pwa_active[{len(ex.regions) * nz}] = "
+        f"{int_vector([a for r in ex.regions for a in r.active])};",
+        "/* The bounds of the plan's variables (the config's), by block. */",
+        f"static const mpcgen_real {p}_pwa_lb[{nz}] = {reals(ex.lb)};",
+        f"static const mpcgen_real {p}_pwa_ub[{nz}] = {reals(ex.ub)};", "",
         "/* The dot products, straight-line (the loops' fixed lengths, unrolled). */",
         f"static mpcgen_real {p}_pwa_dot(const mpcgen_real *a, const mpcgen_real *zu)", "{",
         *_sum("zu", nz + 1), "}", "",

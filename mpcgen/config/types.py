@@ -20,7 +20,7 @@ class Law(enum.Enum):
 
     EXPLICIT = "explicit"  # unconstrained first move, then clipping (the paper)
     QP = "qp"  # first move of the exact box-constrained optimum
-    PWA = "pwa"  # the QP's first move as explicit MPC (NAME_pwa, mpcgen/pwa.py); NAME_solve: the QP
+    PWA = "pwa"  # the QP's first move as explicit MPC (NAME_pwa, mpcgen/pwa.py); NAME_solve runs it, QP fallback
 
 
 # Named symbolic models: labels of states, inputs and outputs, in the order the generated C

@@ -42,6 +42,7 @@ typedef struct {
 
 /* the configuration NAME.c defines */
 #define CTL_LAW_QP 1
+#define CTL_LAW_PWA 0
 #define CTL_FABS fabs
 #define CTL_ZERO 0.0
 #define CTL_ONE 1.0
