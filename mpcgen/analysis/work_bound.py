@@ -135,6 +135,7 @@ class CertifiedBound:
     budget_us: float
     region: str
     why: str = ""
+    pwa: object | None = None  # law "pwa": its mpcgen.analysis.pwa_cost.PwaCost
 
     @property
     def worst(self) -> int:
@@ -142,12 +143,28 @@ class CertifiedBound:
         return max(c.worst for c in (self.cold, self.warm) if c is not None)
 
 
+def _partitions(d, r, warm: bool, max_regions: int, max_seconds, progress=None):
+    """The cold start's certificate of one controller and, when ``warm`` (and the cold one is
+    complete), the warm start's (a process of its own in :func:`certified_bounds`)."""
+    cold = certify_controller(d, r, max_regions=max_regions, progress=progress,
+                              max_seconds=max_seconds)
+    w = certify_warm(d, r, cold, max_regions=max_regions, progress=progress,
+                     max_seconds=max_seconds) if warm and cold.complete else None
+    return cold, w
+
+
 def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int = 20000,
-                     progress=None, max_seconds: float | None = None) -> dict[str, CertifiedBound]:
+                     progress=None, max_seconds: float | None = None,
+                     workers: int | None = None) -> dict[str, CertifiedBound]:
     """The exact worst-case iterations of every QP controller's ``NAME_qp`` over its region
     (:mod:`mpcgen.partition.certificate`, :mod:`mpcgen.partition.regions`), each witness replayed
-    through the compiled C of ``module``."""
-    out = {}
+    through the compiled C of ``module``. The partitions run in parallel: the largest
+    controller's here (reporting ``progress``), the others in ``workers - 1`` processes
+    (default: one per further core, at most one per controller)."""
+    import concurrent.futures as cf
+    import os
+
+    out, jobs = {}, {}
     for name, spec in cfg.controllers.items():
         r, desc = region_of(spec)
         base = dict(cap=spec.qp_max_iter, budget_us=budget_of(cfg, spec), region=desc)
@@ -157,12 +174,28 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
             out[name] = CertifiedBound(name, "not covered", None, None, None, None, target_us=0.0,
                                        why=why, **base)
             continue
-        d = law_data(spec, cfg.vehicle)
-        cold = certify_controller(d, r, max_regions=max_regions, progress=progress,
-                                  max_seconds=max_seconds)
-        w = certify_warm(d, r, cold, max_regions=max_regions, progress=progress,
-                         max_seconds=max_seconds) \
-            if warm and cold.complete else None
+        jobs[name] = (spec, law_data(spec, cfg.vehicle), r, base)
+    if not jobs:
+        return out
+    main = max(jobs, key=lambda n: (jobs[n][1].nz, n))  # the largest partition, with progress
+    rest = [n for n in jobs if n != main]
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    parts = {}
+    pool = cf.ProcessPoolExecutor(min(workers - 1, len(rest))) if rest and workers > 1 else None
+    try:
+        futs = {n: pool.submit(_partitions, jobs[n][1], jobs[n][2], warm, max_regions,
+                               max_seconds) for n in rest} if pool else {}
+        parts[main] = _partitions(jobs[main][1], jobs[main][2], warm, max_regions, max_seconds,
+                                  progress)
+        for n in rest:
+            parts[n] = futs[n].result() if pool else _partitions(
+                jobs[n][1], jobs[n][2], warm, max_regions, max_seconds, progress)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    for name in jobs:  # in the config's order
+        spec, d, r, base = jobs[name]
+        cold, w = parts[name]
         if not cold.complete or (w is not None and not w.complete):
             why = cold.why if not cold.complete else w.why
             out[name] = CertifiedBound(name, "stopped", cold, w, None, None, target_us=0.0,
@@ -179,7 +212,11 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
             reps.append((time.perf_counter_ns() - t0) / 1e3)
         out[name] = CertifiedBound(name, "certified", cold, w, rc, rw,
                                    target_us=float(np.median(reps)) * cfg.target.scale, **base)
-    return out
+        if spec.law.value == "pwa":  # what NAME_solve runs: the explicit law's worst path
+            from mpcgen.analysis.pwa_cost import pwa_cost
+
+            out[name].pwa = pwa_cost(cfg, spec, d, r, certificate=cold)
+    return {n: out[n] for n in cfg.controllers if n in out}
 
 
 def _vec(v) -> str:
@@ -219,4 +256,8 @@ def format_certified(bounds: dict[str, CertifiedBound]) -> str:
         lines.append(f"             cap {b.cap}{flag}; the witness's solve ~{b.target_us:.0f} us on "
                      f"target vs budget {b.budget_us:.0f} us{over}")
         lines.append(f"             region: {b.region}")
+        if b.pwa is not None:
+            from mpcgen.analysis.pwa_cost import format_pwa_cost
+
+            lines += format_pwa_cost(b.name, b.pwa)
     return "\n".join(lines)
