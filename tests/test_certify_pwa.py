@@ -1,4 +1,4 @@
-"""The explicit law's worst case (mpcgen/certify_pwa.py): a witness on every path of its tree,
+"""The explicit law's worst case (mpcgen/analysis/pwa_cost.py): a witness on every path of its tree,
 each in the critical region it claims (checked against the reference QP's active set), and
 their instructions through the compiled NAME_solve."""
 
@@ -7,9 +7,9 @@ import shutil
 import numpy as np
 import pytest
 
-from mpcgen.certify_pwa import static_count, witness_instructions, witnesses
+from mpcgen.analysis.pwa_cost import static_count, witness_instructions, witnesses
 from mpcgen.config import load
-from mpcgen.config_region import region_of_spec, sample
+from mpcgen.config.region import region_of_spec, sample
 from mpcgen.laws import PythonLaw, law_data
 from mpcgen.pwa import explicit_law
 
