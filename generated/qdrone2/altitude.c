@@ -5,6 +5,7 @@
 
 /* The configuration of templates/controller.c for this controller. */
 #define CTL_LAW_QP 1
+#define CTL_LAW_PWA 0
 #define CTL_FABS fabs
 #define CTL_ZERO 0.0
 #define CTL_ONE 1.0
@@ -153,6 +154,7 @@ static const qdrone2_controller altitude_problem = {
 #define ctl_internal_size altitude_internal_size
 #define ctl_outside altitude_outside
 #define ctl_problem altitude_problem
+#define ctl_pwa_plan altitude_pwa_plan
 #define ctl_qp altitude_qp
 #define ctl_reset altitude_reset
 #define ctl_safe_output altitude_safe_output
@@ -177,6 +179,9 @@ static const qdrone2_controller altitude_problem = {
 #define CTL_NZ ALTITUDE_NZ
 #define CTL_NZB ALTITUDE_NZB
 #define CTL_OUT_OF_BOUNDS ALTITUDE_OUT_OF_BOUNDS
+#define CTL_PWA_SOLVED ALTITUDE_PWA_SOLVED
+#define CTL_PWA_SOLVED_ACTIVE ALTITUDE_PWA_SOLVED_ACTIVE
+#define CTL_QP_FALLBACK ALTITUDE_QP_FALLBACK
 #define CTL_SOLVED ALTITUDE_SOLVED
 #define CTL_SOLVED_ACTIVE ALTITUDE_SOLVED_ACTIVE
 
@@ -184,7 +189,7 @@ static const qdrone2_controller altitude_problem = {
  * mpcgen controller entry points. Copied verbatim into each generated NAME.c, after the
  * controller's data and the #defines that give this file's names the controller's prefix
  * (ctl_qp is NAME_qp, CTL_NX is NAME_NX) and before the functions generated for the
- * controller (declared below). Its configuration, defined in NAME.c: CTL_LAW_QP, CTL_FABS,
+ * controller (declared below). Its configuration, defined in NAME.c: CTL_LAW_QP, CTL_LAW_PWA, CTL_FABS,
  * CTL_ZERO, CTL_ONE, CTL_TOL, CTL_INF, CTL_GUARD, CTL_SPEED. The QP work is done block by
  * block by the shared solver (cfg_blocks_solve).
  */
@@ -457,11 +462,35 @@ int ctl_qp(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w, const 
 }
 
 /* The law of the config: "explicit" clips the unconstrained plan (the paper's law), "qp"
- * solves the box-constrained problem. Both leave the plan in ws->z. */
+ * solves the box-constrained problem, "pwa" evaluates the explicit MPC (NAME_pwa.c) and solves
+ * the QP where it does not apply (run-time bounds other than the config's, or a parameter in
+ * no critical region: CTL_QP_FALLBACK unless the QP reports worse). All leave the plan in
+ * ws->z. */
 int ctl_solve(ctl_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
               const mpcgen_real *ud, mpcgen_real *u)
 {
-#if CTL_LAW_QP
+#if CTL_LAW_PWA
+    int i, status, config_bounds = 1;
+    for (i = 0; i < CTL_NU; ++i) {
+        config_bounds &= ws->u_min[i] == ctl_u_min[i] && ws->u_max[i] == ctl_u_max[i];
+    }
+    if (config_bounds) {
+        if (ctl_check(x, w, ud) != 0) {
+            ctl_safe_output(ws->u_safe, u);
+            return CTL_BAD_INPUT;
+        }
+        status = ctl_pwa_plan(x, w, ud, ws->z, ws->active); /* the QP's warm start follows */
+        if (status == CTL_PWA_SOLVED || status == CTL_PWA_SOLVED_ACTIVE) {
+            for (i = 0; i < CTL_NU; ++i) {
+                u[i] = ws->z[i];
+            }
+            ws->iterations = 0;
+            return status == CTL_PWA_SOLVED ? CTL_SOLVED : CTL_SOLVED_ACTIVE;
+        }
+    }
+    status = ctl_qp(ws, x, w, ud, u);
+    return status == CTL_SOLVED || status == CTL_SOLVED_ACTIVE ? CTL_QP_FALLBACK : status;
+#elif CTL_LAW_QP
     return ctl_qp(ws, x, w, ud, u);
 #else
     mpcgen_real p[CTL_NP];

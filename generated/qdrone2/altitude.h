@@ -62,6 +62,9 @@ extern const mpcgen_real altitude_u_ref[ALTITUDE_NU];
 #define ALTITUDE_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define ALTITUDE_OUT_OF_BOUNDS 3       /* altitude_explicit only: u is returned unclipped and some
                                             entry lies outside [U_MIN, U_MAX]; clip before applying */
+#define ALTITUDE_QP_FALLBACK 4        /* law "pwa" only: the explicit law did not apply (run-time
+                                            bounds, or no critical region holds the parameter);
+                                            altitude_qp solved it (optimal) */
 #define ALTITUDE_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
 #define ALTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
@@ -106,7 +109,8 @@ int altitude_qp(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
                 const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "qp"): "qp" is altitude_qp; "explicit" is the
- * unconstrained first move clipped to the bounds (ALTITUDE_SOLVED_ACTIVE when clipped). Both
+ * unconstrained first move clipped to the bounds (ALTITUDE_SOLVED_ACTIVE when clipped); "pwa" is
+ * the explicit MPC of altitude_pwa.h (ws->iterations 0), else altitude_qp (ALTITUDE_QP_FALLBACK). All
  * leave the plan in ws->z. */
 int altitude_solve(altitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
                    const mpcgen_real *ud, mpcgen_real *u);

@@ -67,6 +67,9 @@ extern const mpcgen_real attitude_u_ref[ATTITUDE_NU];
 #define ATTITUDE_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define ATTITUDE_OUT_OF_BOUNDS 3       /* attitude_explicit only: u is returned unclipped and some
                                             entry lies outside [U_MIN, U_MAX]; clip before applying */
+#define ATTITUDE_QP_FALLBACK 4        /* law "pwa" only: the explicit law did not apply (run-time
+                                            bounds, or no critical region holds the parameter);
+                                            attitude_qp solved it (optimal) */
 #define ATTITUDE_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
 #define ATTITUDE_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
@@ -111,7 +114,8 @@ int attitude_qp(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real 
                 const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "qp"): "qp" is attitude_qp; "explicit" is the
- * unconstrained first move clipped to the bounds (ATTITUDE_SOLVED_ACTIVE when clipped). Both
+ * unconstrained first move clipped to the bounds (ATTITUDE_SOLVED_ACTIVE when clipped); "pwa" is
+ * the explicit MPC of attitude_pwa.h (ws->iterations 0), else attitude_qp (ATTITUDE_QP_FALLBACK). All
  * leave the plan in ws->z. */
 int attitude_solve(attitude_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
                    const mpcgen_real *ud, mpcgen_real *u);

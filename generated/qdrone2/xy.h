@@ -70,6 +70,9 @@ extern const int xy_into_attitude[XY_NU];
 #define XY_MAX_ITER_REACHED 2    /* iteration cap reached; output feasible, not optimal */
 #define XY_OUT_OF_BOUNDS 3       /* xy_explicit only: u is returned unclipped and some
                                       entry lies outside [U_MIN, U_MAX]; clip before applying */
+#define XY_QP_FALLBACK 4        /* law "pwa" only: the explicit law did not apply (run-time
+                                      bounds, or no critical region holds the parameter);
+                                      xy_qp solved it (optimal) */
 #define XY_BAD_INPUT (-1)        /* non-finite or |value| > 1e+06: safe output */
 #define XY_NUMERICAL_ERROR (-2)  /* solver breakdown: safe output, workspace reset (bounds kept) */
 
@@ -114,7 +117,8 @@ int xy_qp(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
           const mpcgen_real *ud, mpcgen_real *u);
 
 /* The law chosen in the config (law = "qp"): "qp" is xy_qp; "explicit" is the
- * unconstrained first move clipped to the bounds (XY_SOLVED_ACTIVE when clipped). Both
+ * unconstrained first move clipped to the bounds (XY_SOLVED_ACTIVE when clipped); "pwa" is
+ * the explicit MPC of xy_pwa.h (ws->iterations 0), else xy_qp (XY_QP_FALLBACK). All
  * leave the plan in ws->z. */
 int xy_solve(xy_workspace *ws, const mpcgen_real *x, const mpcgen_real *w,
              const mpcgen_real *ud, mpcgen_real *u);
