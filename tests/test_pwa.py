@@ -1,4 +1,4 @@
-"""Explicit MPC (law "pwa": mpcgen/pwa.py, codegen_pwa.py, templates/pwa.c) against the
+"""Explicit MPC (law "pwa": mpcgen/pwa.py, mpcgen/codegen/pwa.py, templates/pwa.c) against the
 generated QP solver: the same first move on instances of the region, through the compiled C."""
 
 import ctypes
