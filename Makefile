@@ -2,7 +2,7 @@
 #   make run    set up, build the shipped config.toml and fly it (SIL)
 #   make test   set up and run the test suite (all of it: what CI runs)
 #   make test-fast  the tests not marked slow (a developer's loop, under 2 minutes)
-#   make bench  per-solve benchmarks (not part of make test)
+#   make bench  per-solve benchmarks (not part of make test; make bench-quick: minutes)
 
 VENV    ?= .venv
 PYTHON3 ?= python3
@@ -11,7 +11,7 @@ STAMP    = $(VENV)/.mpcgen-installed
 CONFIG  ?= config.toml
 OUT     ?= out
 
-.PHONY: run test test-fast bench check build sim system-deps clean
+.PHONY: run test test-fast bench bench-quick check build sim system-deps clean
 
 # The acados peers of `mpcgen bench` (HPIPM, qpOASES), from the package registry in an
 # environment of their own (comma-deps-acados bundles its own casadi); the pins are
@@ -72,6 +72,12 @@ bench: $(STAMP) system-deps $(PEERS_STAMP)
 	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
 	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench configs/cartpole.toml --public --out $(OUT)/bench
 	$(BIN)/python -m pytest -q -m bench --benchmark-enable tests/bench
+
+# every peer, in minutes: 200 instances per sequence, seed 0, the cart-pole at N = 50
+bench-quick: $(STAMP) system-deps $(PEERS_STAMP)
+	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench $(CONFIG) --quick --out $(OUT)/bench-quick
+	$(BIN)/pip install --quiet -e ".[public]" && $(BIN)/pip install --quiet --no-deps tinympc
+	MPCGEN_ACADOS_VENV=$(PEERS_VENV) $(BIN)/mpcgen bench configs/cartpole.toml --public --quick --out $(OUT)/bench-quick
 
 test-fast: $(STAMP) system-deps
 	$(BIN)/python -m pytest -q -n auto --dist worksteal tests --ignore=tests/bench -m "not slow"

@@ -606,21 +606,26 @@ static int cfg_warm_start(const cfg_block *b, signed char *active, mpcgen_real *
             }
             while (k > 0) {
                 int worst = -1;
-                mpcgen_real most = CFG_ZERO;
                 cfg_complement_point(b, s, k, active, fidx, f, z);
-                for (j = 0; j < k; ++j) {
+                for (j = 0; j < k && worst < 0; ++j) {
                     const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
-                    if (!(s_nu >= most)) {
-                        most = s_nu;
+                    if (!(s_nu >= CFG_ZERO)) {
                         worst = j;
                     }
                 }
                 if (worst < 0) {
                     return k;
                 }
-                active[s->list[worst]] = 0;
-                cfg_list_remove(s, k, worst);
-                --k;
+                for (j = k - 1; j >= 0; --j) { /* every wrong sign leaves at once (the
+                                                * list's last entry, checked, takes its place) */
+                    const int q = s->list[j];
+                    const mpcgen_real s_nu = active[q] > 0 ? s->mult[j] : -s->mult[j];
+                    if (!(s_nu >= CFG_ZERO)) {
+                        active[q] = 0;
+                        cfg_list_remove(s, k, j);
+                        --k;
+                    }
+                }
                 f = cfg_free_set(n, active, fidx);
                 if (f < 0) { /* too many free now: the factor after all */
                     *cm = 0;
@@ -652,23 +657,52 @@ static int cfg_warm_start(const cfg_block *b, signed char *active, mpcgen_real *
         }
     }
     while (k > 0) {
-        int worst = -1;
+        int worst = -1, wrong = 0;
         mpcgen_real most = CFG_ZERO;
         cfg_multipliers(b, s, k, active);
         for (j = 0; j < k; ++j) {
             const mpcgen_real s_nu = active[s->list[j]] > 0 ? s->mult[j] : -s->mult[j];
-            if (!(s_nu >= most)) { /* negative, or NaN: dropped (a NaN ends as an error) */
-                most = s_nu;
-                worst = j;
+            if (!(s_nu >= CFG_ZERO)) { /* negative, or NaN: dropped (a NaN ends as an error) */
+                ++wrong;
+                if (!(s_nu >= most)) {
+                    most = s_nu;
+                    worst = j;
+                }
             }
         }
         if (worst < 0) {
             cfg_primal(b, s, k, active, z);
             return k;
         }
-        active[s->list[worst]] = 0;
-        cfg_chol_remove(s, k, worst);
-        --k;
+        if (wrong == 1) { /* one wrong sign: its row leaves the factor */
+            active[s->list[worst]] = 0;
+            cfg_chol_remove(s, k, worst);
+            --k;
+            continue;
+        }
+        /* several (a guess from an other regime, e.g. a saturation on the other side): all
+         * of them leave at once, and the factor of the rest is rebuilt in list order */
+        for (j = 0; j < k; ++j) {
+            const int q = s->list[j];
+            const mpcgen_real s_nu = active[q] > 0 ? s->mult[j] : -s->mult[j];
+            if (!(s_nu >= CFG_ZERO)) {
+                active[q] = 0;
+            }
+        }
+        {
+            int kk = 0;
+            for (j = 0; j < k; ++j) {
+                const int q = s->list[j]; /* read before cfg_append writes list[kk], kk <= j */
+                if (active[q] != 0) {
+                    if (cfg_append(b, s, kk, q, cfg_forward(b, s, kk, q)) == 0) {
+                        ++kk;
+                    } else {
+                        active[q] = 0;
+                    }
+                }
+            }
+            k = kk;
+        }
     }
     for (i = 0; i < n; ++i) {
         z[i] = s->zunc[i];

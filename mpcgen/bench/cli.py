@@ -55,14 +55,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="path of the TOML config")
     p.add_argument("--out", help="output directory for bench.json (default out/bench)")
     p.add_argument("--build-dir", help="where everything is built (default build/bench/<name>)")
-    p.add_argument("--instances", type=count_arg, default=1000,
-                   help="instances per controller (default 1000)")
+    p.add_argument("--quick", action="store_true",
+                   help="every peer in minutes, not hours: 200 instances per sequence, 3 "
+                   "repetitions, the comparison on seed 0 only, no flight C (options given "
+                   "explicitly win)")
+    p.add_argument("--instances", type=count_arg, default=None,
+                   help="instances per controller (default 1000; --quick 200)")
     p.add_argument("--seed", type=seed_arg, default=0, help="seed of the instance generator")
     p.add_argument("--sequence", metavar="NPZ",
                    help="use a recorded sequence (NAME.x, NAME.w, NAME.ud arrays) instead of "
                    "generating one; its first --instances instances are used")
-    p.add_argument("--reps", type=count_arg, default=10,
-                   help="repetitions of the timed sequence; per instance the least time is kept")
+    p.add_argument("--reps", type=count_arg, default=None,
+                   help="repetitions of the timed sequence; per instance the least time is kept "
+                   "(default 10; --quick 3)")
     p.add_argument("--no-callgrind", action="store_true", help="skip instruction counts")
     p.add_argument("--no-sizes", action="store_true", help="skip the code-size builds")
     p.add_argument("--no-flight", action="store_true",
@@ -76,12 +81,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the public constrained benchmark instead (the config's one controller, "
                    "e.g. configs/cartpole.toml, at each of --horizons; writes OUT/public.json)")
     p.add_argument("--horizons", type=_horizons, default=None, metavar="N,N",
-                   help="with --public: the horizons (default 50,75,100,125)")
+                   help="with --public: the horizons (default 50,75,100,125; --quick 50)")
     p.add_argument("--active", type=_fractions, default=(0.4, 0.8), metavar="F,F",
                    help="like-for-like comparison with DAQP: fractions of instances with a "
                    "bound active of its generated sequences (default 0.4,0.8)")
-    p.add_argument("--seeds", type=_seeds, default=(0, 1), metavar="S,S",
-                   help="like-for-like comparison: seeds of its sequences (default 0,1)")
+    p.add_argument("--seeds", type=_seeds, default=None, metavar="S,S",
+                   help="like-for-like comparison: seeds of its sequences (default 0,1; "
+                   "--quick 0)")
     p.add_argument("--no-compare", action="store_true",
                    help="skip the like-for-like comparison (only the main sequence)")
 
@@ -337,6 +343,15 @@ def _json_default(o):
 
 def main(args) -> int:
     """``mpcgen bench`` with parsed ``args``: run, print the tables, say where it wrote."""
+    quick = getattr(args, "quick", False)
+    if args.instances is None:
+        args.instances = 200 if quick else 1000
+    if args.reps is None:
+        args.reps = 3 if quick else 10
+    if args.seeds is None:
+        args.seeds = (0,) if quick else (0, 1)
+    if quick:
+        args.no_flight = True
     cfg = load(args.config)
     probe_compiler()  # a missing or broken compiler: one line (mpcgen.cli), before any work
     if args.public:
@@ -397,7 +412,7 @@ def _main_public(cfg, args) -> int:
     unknown = [p for p in peers if p not in PUBLIC_PEERS]
     if unknown:
         raise UsageError(f"--peers: {', '.join(unknown)}: expected {', '.join(PUBLIC_PEERS)} or none")
-    horizons = args.horizons or HORIZONS
+    horizons = args.horizons or ((HORIZONS[0],) if getattr(args, "quick", False) else HORIZONS)
     bench_config(cfg, horizons[0])  # a config the benchmark can take, before any build
     out = out_dir(args.out or Path("out") / "bench", "--out")
     build = out_dir(Path(args.build_dir) if args.build_dir else Path("build") / "bench" / "public",

@@ -33,9 +33,13 @@ class Driver:
 
 
 def generate_sources(cfg: Config, dest: Path, precision: str) -> tuple[list[str], list[str]]:
-    """Generated C of ``cfg`` in ``dest``; returns (controller .c files, shared .c files)."""
+    """Generated C of ``cfg`` in ``dest``; returns (controller .c files, shared .c files:
+    the solver and the observers). The flight software (``CONFIG_flight.c``) and the
+    observed controllers' steps (``NAME_step.c``) call the controllers' entry points, so a
+    driver of one controller cannot link them; :mod:`.flight` measures the flight C."""
     files = generate(cfg, dest, precision=precision, warn=False)
-    csrc = sorted(f for f in files if f.endswith(".c"))
+    csrc = sorted(f for f in files if f.endswith(".c")
+                  and f != f"{cfg.name}_flight.c" and not f.endswith("_step.c"))
     own = [f for f in csrc if f[:-2] in cfg.controllers]
     return own, [f for f in csrc if f not in own]
 

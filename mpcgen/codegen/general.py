@@ -66,15 +66,34 @@ def rollout_pays(data: LawData) -> bool:
 
 
 def _packed(M: np.ndarray) -> tuple[list[int], np.ndarray]:
-    """Each row's span of nonzero entries, row after row, and per row its first and one past
-    its last nonzero column and its offset in the packed array."""
-    span, packed = [], []
+    """Each row's span of nonzero entries, and per row its first and one past its last
+    nonzero column and its offset in the packed array. A span whose values already stand,
+    bit for bit, as a run of the packed array is not stored again: the row points at that run
+    (the rows of one output at successive steps are runs of the last step's row, a Toeplitz
+    form: c'A^d B at lag d). Rows go in by decreasing length, so the longest come first."""
+    spans = []
     for r in range(M.shape[0]):
         nzr = np.flatnonzero(M[r])
-        c0, c1 = (int(nzr[0]), int(nzr[-1]) + 1) if nzr.size else (0, 0)
-        span += [c0, c1, sum(v.size for v in packed)]
-        packed.append(M[r, c0:c1])
-    return span, (np.concatenate(packed) if any(v.size for v in packed) else np.zeros(1))
+        spans.append((int(nzr[0]), int(nzr[-1]) + 1) if nzr.size else (0, 0))
+    offset = [0] * M.shape[0]
+    pool, pool_bytes = [], b""
+    for r in sorted(range(M.shape[0]), key=lambda r: (spans[r][0] - spans[r][1], r)):
+        c0, c1 = spans[r]
+        v = np.ascontiguousarray(M[r, c0:c1], dtype=np.float64)
+        key, at = v.tobytes(), -1
+        start = pool_bytes.find(key) if v.size else 0
+        while start >= 0:  # a run starts on a value's boundary
+            if start % 8 == 0:
+                at = start // 8
+                break
+            start = pool_bytes.find(key, start + 1)
+        if at < 0:
+            at = sum(len(p) for p in pool)
+            pool.append(v)
+            pool_bytes += key
+        offset[r] = at
+    span = [x for r in range(M.shape[0]) for x in (*spans[r], offset[r])]
+    return span, (np.concatenate(pool) if any(v.size for v in pool) else np.zeros(1))
 
 
 def render_general_header(cfg, data: LawData, prec, banner: str, templates) -> str:
