@@ -160,8 +160,10 @@ def run_dask(job: Job, todo: Sequence, on_row: Callable[[dict], None], workers: 
             if scheduler:
                 client = _connect(Client, scheduler)
             else:
+                # dashboard on a free port (None means distributed's default :8787, which a
+                # second campaign or a test worker on the same host already holds)
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
                 client = Client(cluster)
         if build is not None:
             job = build.result() or job  # else the workers build (and report) it themselves
