@@ -8,7 +8,7 @@ reaches the generated C is therefore computed here instead, from double inputs:
 - products exactly, in integer arithmetic (FLINT's ``fmpz_mat``: a double is an integer
   times a power of two), rounded once to the nearest double: the correctly rounded value of
   the exact expression;
-- linear solves, the matrix exponential, the discrete Riccati solution and eigenvalues in
+- linear solves, the matrix exponential and the discrete Riccati solution in
   FLINT's ball arithmetic (``arb_mat``) at ``SOLVE_PREC`` or ``PREC`` bits, by fixed
   algorithms (Taylor series with scaling and squaring; the structure-preserving doubling
   algorithm), whose midpoints are rounded once.
@@ -32,9 +32,9 @@ import math
 from fractions import Fraction
 
 import numpy as np
-from flint import acb_mat, arb, arb_mat, ctx, fmpq_mat, fmpz_mat
+from flint import arb, arb_mat, ctx, fmpq_mat, fmpz_mat
 
-PREC = 256  # bits of the ball arithmetic of expm, dare and cond_spd (results rounded to 53)
+PREC = 256  # bits of the ball arithmetic of expm and dare (results rounded to 53)
 SOLVE_PREC = 128  # bits of the linear solves (κ(H) <= 1e13 leaves more than 80)
 
 
@@ -277,17 +277,32 @@ def dare(A, B, Q, R, S=None, iterations: int = 200) -> np.ndarray:
         ctx.prec = old
 
 
+def rayleigh(H, v) -> float:
+    """``vᵀHv / vᵀv`` of a double vector, exactly (integer arithmetic), rounded once."""
+    Zh, eh = _scaled(H)
+    Zv, ev = _scaled(np.asarray(v, dtype=float).reshape(-1, 1))
+    num = int((Zv.transpose() * Zh * Zv)[0, 0])
+    den = int((Zv.transpose() * Zv)[0, 0])
+    if den == 0:
+        raise ValueError("zero vector")
+    return float(Fraction(num, den) * Fraction(2) ** eh)
+
+
 def cond_spd(H) -> float:
-    """The 2-norm condition number ``λ_max / λ_min`` of a symmetric positive definite H, from
-    FLINT's eigenvalues (``acb_mat.eig``, its QR iteration without enclosures: H may have
-    repeated eigenvalues) at ``PREC`` bits."""
-    old = ctx.prec
-    ctx.prec = PREC
-    try:
-        lam = [_mid_double(z.real) for z in acb_mat(_arb(H)).eig(algorithm="approx")]
-    except (ValueError, ZeroDivisionError):
+    """The 2-norm condition number ``λ_max / λ_min`` of a symmetric positive definite H.
+
+    The extreme eigenvalues are the exact Rayleigh quotients (``rayleigh``) of numpy's
+    extreme eigenvectors, each rounded once. A kernel's last-digit noise ε in an eigenvector
+    moves its Rayleigh quotient by O(ε² κ) relative (κ the condition number), far below the
+    six digits the manifest keeps for κ ≤ 1e13 (the limit mpcgen accepts). The cost is two
+    integer matrix-vector products (H of order 1000 in well under a second), where an
+    eigenvalue iteration in ball arithmetic takes O(n³) multiprecision operations."""
+    H = np.asarray(H, dtype=float)
+    if not np.all(np.isfinite(H)):
         return math.inf
-    finally:
-        ctx.prec = old
-    lo = min(lam)
-    return max(lam) / lo if lo > 0 else math.inf
+    try:
+        _, V = np.linalg.eigh(0.5 * (H + H.T))
+    except np.linalg.LinAlgError:
+        return math.inf
+    lo, hi = rayleigh(H, V[:, 0]), rayleigh(H, V[:, -1])
+    return hi / lo if lo > 0 else math.inf

@@ -131,3 +131,20 @@ def test_cond_spd_agrees_with_numpy():
     H = X @ X.T + 0.1 * np.eye(7)
     assert exact.cond_spd(H) == pytest.approx(np.linalg.cond(H), rel=1e-10)
     assert exact.cond_spd(np.diag([2.0, 2.0, 8.0])) == 4.0  # repeated eigenvalues
+
+
+def test_rayleigh_quotient_is_exact_and_blind_to_eigenvector_noise():
+    from fractions import Fraction
+
+    rng = np.random.default_rng(7)
+    X = rng.standard_normal((30, 30))
+    H = X @ X.T + np.eye(30)
+    v = rng.standard_normal(30)
+    F = [[Fraction(a) for a in row] for row in H.tolist()]
+    fv = [Fraction(a) for a in v.tolist()]
+    num = sum(fv[i] * F[i][j] * fv[j] for i in range(30) for j in range(30))
+    assert exact.rayleigh(H, v) == float(num / sum(a * a for a in fv))  # one correct rounding
+    _, V = np.linalg.eigh(H)
+    for k in (0, -1):  # what another BLAS kernel's eigenvector would be: noise of 1e-15
+        noisy = V[:, k] + 1e-15 * rng.standard_normal(30)
+        assert exact.rayleigh(H, noisy) == exact.rayleigh(H, V[:, k])
