@@ -12,9 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warnings
+
 import clarabel
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 
 @dataclass
@@ -38,6 +41,17 @@ class Problem:
     soft_weight: float = 0.0
     soft_l1: float = 0.0
     x_rows: list | None = None  # [(Ax, lb, ub, steps)] hard state rows on steps 1..N
+
+
+def _kkt_solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """The KKT system by a sparse LU (SuperLU); a least-squares solve where the active rows
+    are dependent and the LU is singular."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", spla.MatrixRankWarning)
+        x = spla.spsolve(sp.csc_matrix(K), rhs)
+    if np.all(np.isfinite(x)) and np.linalg.norm(K @ x - rhs) <= 1e-9 * (1 + np.linalg.norm(rhs)):
+        return x
+    return np.linalg.lstsq(K, rhs, rcond=1e-14)[0]
 
 
 def solve(p: Problem, x0, w, ud, u_prev) -> np.ndarray | None:
@@ -163,7 +177,7 @@ def solve(p: Problem, x0, w, ud, u_prev) -> np.ndarray | None:
         rows = sorted(act)
         Ae = np.vstack([Aeq, Ain[rows]])
         K = np.block([[Pm, Ae.T], [Ae, np.zeros((Ae.shape[0], Ae.shape[0]))]])
-        sol_k = np.linalg.lstsq(K, np.concatenate([-q, beq, hi[rows]]), rcond=1e-14)[0]
+        sol_k = _kkt_solve(K, np.concatenate([-q, beq, hi[rows]]))
         zp, lam = sol_k[:n], sol_k[n + len(eq):]
         viol = Ain @ zp - hi - 1e-10 * (1 + np.abs(hi))
         if viol.max() > 0:
