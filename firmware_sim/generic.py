@@ -120,6 +120,16 @@ def _number(key, v, positive=False) -> float:
     return float(v)
 
 
+def _duration(key, v) -> float:
+    """A flight's length in (0, MAX_SIM_DURATION] s (the harness keeps every step in memory)."""
+    from mpcgen.config.limits import MAX_SIM_DURATION
+
+    d = _number(key, v, positive=True)
+    if d > MAX_SIM_DURATION:
+        raise ConfigError(key, v, f"a duration in (0, {MAX_SIM_DURATION:g}] s")
+    return d
+
+
 def _numbers(key, v, n: int, scalar_ok=False) -> np.ndarray:
     if scalar_ok and not isinstance(v, list):
         return np.full(n, _number(key, v))
@@ -199,7 +209,7 @@ def scenarios(cfg: Config, flying: bool = True) -> list[Scenario]:
             raise ConfigError(f"{key}.reference", terms, "a list of reference terms")
         out.append(Scenario(
             name=name, controller=ctl,
-            duration=_number(f"{key}.duration", t.get("duration", 5.0), positive=True),
+            duration=_duration(f"{key}.duration", t.get("duration", 5.0)),
             x0=_numbers(f"{key}.x0", t["x0"], spec.nx) if "x0" in t else x_op.copy(),
             noise=np.abs(_numbers(f"{key}.noise", t.get("noise", 0.0), spec.nx, scalar_ok=True)),
             offset=(_numbers(f"{key}.offset", t["offset"], spec.ny) if "offset" in t

@@ -58,3 +58,17 @@ def max_workers() -> int:
 def count_arg(text: str) -> int:
     """An argparse type: a whole number >= 1."""
     return _int_at_least(text, 1, "a whole number >= 1")
+
+
+MAX_SAMPLES = 1_000_000  # check --samples: the instances are drawn at once (tens of MB at this bound)
+MAX_CERTIFY = 10_000_000  # check --max-regions, --certify-seconds (115 days)
+
+
+def bounded_count(limit: int):
+    """An argparse type: a whole number in [1, ``limit``]."""
+    def parse(text: str) -> int:
+        v = count_arg(text)
+        if v > limit:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number in [1, {limit}]")
+        return v
+    return parse

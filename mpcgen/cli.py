@@ -18,7 +18,7 @@ from mpcgen.analysis.cascade_check import analyse, format_report as format_casca
 from mpcgen.analysis.costs import CERTIFY_BUDGET_S, build_data_report, certify_plan, samples_within
 from mpcgen.analysis.report import contradictory_rows, controller_report, format_report
 from mpcgen.analysis.work_bound import certified_bounds, format_bounds, format_certified, qp_work_bounds
-from mpcgen.args import UsageError, count_arg, out_dir
+from mpcgen.args import MAX_CERTIFY, MAX_SAMPLES, UsageError, bounded_count, out_dir
 from mpcgen.build import ToolchainError, build_extension, probe_compiler
 from mpcgen.codegen import generate
 from mpcgen.config.loader import load
@@ -266,7 +266,7 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-certify", action="store_true",
                    help="skip the sampled QP work bound (it compiles the C, ~2 s; skipped anyway, "
                    "saying so, where compiling would take check past a minute)")
-    c.add_argument("--samples", type=count_arg, default=None,
+    c.add_argument("--samples", type=bounded_count(MAX_SAMPLES), default=None,
                    help=f"instances per controller for the QP work bound (default {DEFAULT_SAMPLES}, "
                    "fewer where the solves would take check past a minute; given: exactly N)")
     c.add_argument("--certify", action="store_true",
@@ -275,10 +275,10 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--certify-warm", action="store_true",
                    help="with --certify: also the warm start from any final active set of the "
                    "region, as it is and shifted by one move (slower)")
-    c.add_argument("--max-regions", type=count_arg, default=20000,
+    c.add_argument("--max-regions", type=bounded_count(MAX_CERTIFY), default=20000,
                    help="with --certify: stop (and claim no bound) beyond this many regions per "
                    "group of blocks (default 20000)")
-    c.add_argument("--certify-seconds", type=count_arg, default=240,
+    c.add_argument("--certify-seconds", type=bounded_count(MAX_CERTIFY), default=240,
                    help="with --certify: stop (and claim no bound) a controller's certification "
                    "after this many seconds (default 240)")
     c.set_defaults(func=_cmd_check)

@@ -58,12 +58,13 @@ def _round_int(z: int, e: int) -> float:
     """``z · 2^e`` rounded to the nearest double (ties to even)."""
     if z == 0:
         return 0.0
+    bits = abs(z).bit_length()
     try:
-        if abs(z).bit_length() + e > -1000:  # normal range: float(z) rounds once, ldexp is exact
+        if bits + e > -1000 and bits < 1000:  # normal range: float(z) rounds once, ldexp is exact
             return math.ldexp(float(z), e)
-        return float(Fraction(z) * Fraction(2) ** e)  # subnormal: one correct rounding
-    except OverflowError:
-        return math.copysign(math.inf, z)
+        return float(Fraction(z) * Fraction(2) ** e)  # subnormal or a huge z: one correct rounding
+    except OverflowError:  # beyond the double range (z itself may be beyond it: no float(z))
+        return math.inf if z > 0 else -math.inf
 
 
 def _round_ints(Z: fmpz_mat, e: int) -> np.ndarray:

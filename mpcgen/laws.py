@@ -131,15 +131,21 @@ class LawData:
         return s.nx + s.N * s.ny + s.nu
 
     @cached_property
+    def _unconstrained(self) -> np.ndarray:
+        """-H⁻¹ [F1 F2 F3 F4]: G and g0 from one exact solve (the factorisation of H is most
+        of its cost: about 200 s of CPU at nz = 1000)."""
+        q = self.qp
+        return -solve(q.H, np.hstack([q.F1, q.F2, q.F3, np.reshape(q.F4, (-1, 1))]))
+
+    @cached_property
     def G(self) -> np.ndarray:
         """(nz, n_param): ũ_unc = G p + g0."""
-        q = self.qp
-        return -solve(q.H, np.hstack([q.F1, q.F2, q.F3]))
+        return np.ascontiguousarray(self._unconstrained[:, :-1])
 
     @cached_property
     def g0(self) -> np.ndarray:
         """(nz,) constant part of the unconstrained plan (from the model's affine term)."""
-        return -solve(self.qp.H, self.qp.F4)
+        return self._unconstrained[:, -1].copy()
 
     @property
     def lb(self) -> np.ndarray:
@@ -290,16 +296,30 @@ def law_data(spec: ControllerSpec, vehicle: Vehicle | None) -> LawData:
         except (ValueError, np.linalg.LinAlgError):
             ok = False
     if not ok:
-        raise ConfigError(
-            f"controllers.{spec.name}", {"Q": np.diag(spec.Q).tolist(), "R": np.diag(spec.R).tolist()},
-            "weights and a model whose condensed Hessian is finite and positive definite in double",
-        )
+        raise _unusable_data(spec, dm)
     if not d.cond_H <= KAPPA_MAX:
         raise ConfigError(f"controllers.{spec.name}", f"kappa(H) = {d.cond_H:.3g}",
                           f"a condensed Hessian with kappa(H) <= {KAPPA_MAX:g}, which the solver "
                           "can factor (scale the weights, shorten the horizon or stabilise the model)")
     _check_soft_weights(spec, d)
     return d
+
+
+def _unusable_data(spec: ControllerSpec, dm) -> ConfigError:
+    """The error for a controller whose discretised model or condensed data is not finite
+    and positive definite in double, naming the key most likely at fault: Ts (or the model)
+    when the discretisation overflows, else the weight of largest magnitude."""
+    key = f"controllers.{spec.name}"
+    if dm is None or not (np.isfinite(dm.A).all() and np.isfinite(dm.B).all()):
+        return ConfigError(f"{key}.Ts", spec.Ts, "a sample time (and a model) whose discretisation "
+                           "exp(A Ts) is finite in double")
+    weights = {"Q": spec.Q, "R": spec.R, "Rd": spec.Rd,
+               "terminal": spec.terminal if isinstance(spec.terminal, np.ndarray) else None}
+    mag = {k: float(np.abs(W).max()) for k, W in weights.items() if W is not None}
+    worst = max(mag, key=mag.get)
+    return ConfigError(f"{key}.{worst}", np.diag(weights[worst]).tolist(),
+                       "weights that, with the model and the horizon, give a condensed Hessian "
+                       "finite and positive definite in double (scale them down)")
 
 
 # Largest κ of the Hessian with a soft row's slack weight 2ρ: beyond it the slack swamps the

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from mpcgen.config.limits import MAX_OBSERVER_RATE as MAX_RATE, MIN_OBSERVER_RATE as MIN_RATE
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config, ControllerSpec, ObserverSpec
 from mpcgen.discretise import zoh
@@ -59,7 +60,6 @@ HUGE = 1e300  # a covariance entry beyond this is not finite (the double C's CTL
 # a squared Cholesky pivot below PD_TOL times its diagonal entry: not positive definite (a
 # correlation condition number past ~1e10 is singular to rounding); the float C's PD_TOL_FLOAT
 PD_TOL, PD_TOL_FLOAT = 1e-10, 1e-5
-MIN_RATE, MAX_RATE = 0.01, 10_000.0  # Hz, observer rates accepted
 MAX_DELAY_STEPS = 1000  # observer steps of delay the C's input buffer may hold
 MAX_INIT_COND = 1e12  # cond(S) of the first correction from P_init (double keeps ~4 digits)
 RESTART_DECADES, RESTART_COND = 6, 1e8  # the restart covariance's search (restart_covariance)

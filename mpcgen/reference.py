@@ -129,27 +129,42 @@ def kkt_residual_general(H, f, G, lo, hi, z, lam) -> float:
     prim = max(0.0, float(np.max(lo - g, initial=0.0)), float(np.max(g - hi, initial=0.0)))
     with np.errstate(invalid="ignore"):
         dist = np.where(lam > 0, hi - g, np.where(lam < 0, g - lo, 0.0))
-    comp = float(np.max(np.abs(lam) * np.nan_to_num(dist, posinf=1e300), initial=0.0))
-    return max(stat, prim, comp / scale)
+    side = np.isfinite(dist)
+    comp = float(np.max(np.abs(lam[side]) * dist[side], initial=0.0))
+    # a multiplier pushing on a side that is absent (a sign error): its size, as stationarity
+    # (a solver's rounding leaves such multipliers of 1e-30 on one-sided rows)
+    sign = float(np.max(np.abs(lam[~side]), initial=0.0))
+    return max(stat, prim, comp / scale, sign / scale)
 
 
 class GeneralQP:
     """The reference solver of ``min ½ zᵀHz + fᵀz, lo <= Gz <= hi`` (None: infeasible).
 
     OSQP at tight tolerance, then an exact solve of the KKT system on the active set its
-    multipliers show, kept when it meets the optimality conditions at least as well."""
+    multipliers show, kept when it meets the optimality conditions at least as well. OSQP's
+    adaptive step size can stall far from the optimum (residual 1e-4 after 400,000
+    iterations on exact-L1 soft outputs, whose slack multipliers are a thousand times the
+    moves'), where no active set is read off reliably: a solve that ends above
+    ``ACCURATE`` is redone with a fixed step size, which converges there."""
+
+    ACCURATE = 1e-10  # KKT residual (kkt_residual_general) below which no second solve runs
 
     def __init__(self, H: np.ndarray, G: np.ndarray):
         self.H, self.G = H, G
-        self._solver = osqp.OSQP()
-        m = G.shape[0]
-        self._solver.setup(
-            P=sp.csc_matrix(np.triu(H)), q=np.zeros(H.shape[0]), A=sp.csc_matrix(G),
-            l=-np.inf * np.ones(m), u=np.inf * np.ones(m), eps_abs=1e-12, eps_rel=1e-12,
-            eps_prim_inf=1e-9, eps_dual_inf=1e-9, max_iter=400000, polishing=False,
-            verbose=False,
-        )
+        self._solver = self._setup(adaptive=True)
         self.residual = 0.0
+
+    def _setup(self, adaptive: bool, f=None, lo=None, hi=None):
+        s = osqp.OSQP()
+        m = self.G.shape[0]
+        s.setup(
+            P=sp.csc_matrix(np.triu(self.H)), q=np.zeros(self.H.shape[0]) if f is None else f,
+            A=sp.csc_matrix(self.G), l=-np.inf * np.ones(m) if lo is None else lo,
+            u=np.inf * np.ones(m) if hi is None else hi, eps_abs=1e-12, eps_rel=1e-12,
+            eps_prim_inf=1e-9, eps_dual_inf=1e-9, max_iter=50000 if adaptive else 400000,
+            adaptive_rho=adaptive, polishing=False, verbose=False,
+        )
+        return s
 
     def solve(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
         """The optimum for linear term ``f`` and sides ``lo``, ``hi`` (±inf: absent), or None
@@ -158,8 +173,24 @@ class GeneralQP:
         res = self._solver.solve(raise_error=False)
         if "infeasible" in str(res.info.status).lower():
             return None
-        z, lam = res.x, res.y
-        best = (kkt_residual_general(self.H, f, self.G, lo, hi, z, lam), z)
+        best = self._polished(f, lo, hi, res.x, res.y)
+        if best[0] > self.ACCURATE:  # set up for these sides: OSQP sets its step per row type
+            res = self._setup(adaptive=False, f=f, lo=lo, hi=hi).solve(raise_error=False)
+            if "infeasible" not in str(res.info.status).lower() and res.x is not None and \
+                    np.all(np.isfinite(res.x)):
+                best = min(best, self._polished(f, lo, hi, res.x, res.y), key=lambda b: b[0])
+        self.residual = best[0]
+        if best[0] > 1e-8 and not self.feasible(lo, hi):
+            return None  # OSQP may stop without a certificate: a linear program decides
+        return best[1]
+
+    def _polished(self, f, lo, hi, z, lam) -> tuple[float, np.ndarray]:
+        """(KKT residual, point): OSQP's (z, lam) or the KKT solve on an active set read off
+        them, whichever meets the optimality conditions best."""
+        with np.errstate(all="ignore"):
+            best = (kkt_residual_general(self.H, f, self.G, lo, hi, z, lam), z)
+        if not np.isfinite(best[0]):
+            best = (np.inf, z)
         g = self.G @ z
         near = np.maximum(1.0, np.abs(g))
         candidates = []
@@ -173,10 +204,7 @@ class GeneralQP:
                 k = kkt_residual_general(self.H, f, self.G, lo, hi, *r)
                 if k <= best[0]:
                     best = (k, r[0])
-        self.residual = best[0]
-        if best[0] > 1e-8 and not self.feasible(lo, hi):
-            return None  # OSQP may stop without a certificate: a linear program decides
-        return best[1]
+        return best
 
     def feasible(self, lo: np.ndarray, hi: np.ndarray) -> bool:
         """Whether some z meets every row (HiGHS on the feasibility linear program)."""

@@ -107,16 +107,19 @@ def tracking_pass(data: LawData) -> TrackingPass | None:
     Pn = np.zeros((n, n))
     Pn[:nx, :nx] = CQC + (q.P if q.P is not None else 0.0)
     K, Hinv = np.zeros((N, nu, n)), np.zeros((N, nu, nu))
-    for i in range(N - 1, -1, -1):
-        Huu = Ruu + mul(Bh.T, Pn, Bh)
-        G = Nux + mul(Bh.T, Pn, Ah)
-        Hi = inv(0.5 * (Huu + Huu.T))
-        Hinv[i] = 0.5 * (Hi + Hi.T)
-        K[i] = mul(Hinv[i], G)
-        Pn = (Qxx if i >= 1 else 0.0) + mul(Ah.T, Pn, Ah) - mul(G.T, K[i])
-        Pn = 0.5 * (Pn + Pn.T)
-    CQ = mul(C.T, Q)
-    TN = CQ + (mul(q.P, steady_state_map(m, s.nd)[0]) if q.P is not None else 0.0)
+    try:
+        for i in range(N - 1, -1, -1):
+            Huu = Ruu + mul(Bh.T, Pn, Bh)
+            G = Nux + mul(Bh.T, Pn, Ah)
+            Hi = inv(0.5 * (Huu + Huu.T))
+            Hinv[i] = 0.5 * (Hi + Hi.T)
+            K[i] = mul(Hinv[i], G)
+            Pn = (Qxx if i >= 1 else 0.0) + mul(Ah.T, Pn, Ah) - mul(G.T, K[i])
+            Pn = 0.5 * (Pn + Pn.T)
+        CQ = mul(C.T, Q)
+        TN = CQ + (mul(q.P, steady_state_map(m, s.nd)[0]) if q.P is not None else 0.0)
+    except (ValueError, np.linalg.LinAlgError):  # the pass overflows (Q = 1.8e308): no pass
+        return None
     tp = TrackingPass(A=A.copy(), B=B.copy(), K=K, Hinv=Hinv, CQ=CQ, TN=TN, rate=rate)
     Kw = data.G[:, nx:nx + N * m.ny]
     with np.errstate(all="ignore"):

@@ -107,3 +107,65 @@ def test_sampled_bound_on_a_user_region_holds_on_10000_instances(tmp_path):
     # Then none exceeds the bound
     assert worst <= bound.bound
     assert "[config]" in bound.region
+
+
+GENERAL = """
+name = "rg"
+[controllers.c]
+Ts = 0.1
+N = 8
+Q = [10.0]
+R = [0.1]
+u_min = [-1.0]
+u_max = [1.0]
+du_min = [-0.3]
+du_max = [0.3]
+y_min = [-1.5]
+y_max = [1.5]
+[[controllers.c.constraint]]
+Ax = [[0.0, 1.0]]
+lb = [-0.8]
+ub = [0.8]
+[controllers.c.model]
+A = [[0.0, 1.0], [0.0, -0.5]]
+B = [[0.0], [1.0]]
+C = [[1.0, 0.0]]
+[controllers.c.region]
+state = [[-1.2, 1.2], [-0.7, 0.7]]
+reference = [[-1.4, 1.4]]
+previous_input = [[-1.0, 1.0]]
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("text, region", [
+    (BASE, "[controllers.c.region]\nstate = [[-8.0, 8.0], [-3.0, 3.0]]\nreference = [[-2.0, 2.0]]\n"),
+    (GENERAL, ""),
+], ids=["box", "general"])
+def test_the_bound_check_prints_holds_on_10000_fresh_instances_of_the_region(tmp_path, capsys, text, region):
+    """The bound `mpcgen check` prints for a user region (the box solver, and the general
+    solver with output, rate and row constraints and a previous-input range) is at least the
+    most iterations any of 10,000 fresh instances of that region takes, cold or warm."""
+    import re
+
+    p = tmp_path / "r.toml"
+    p.write_text(text + region)
+    # Given the bound check prints
+    assert main(["check", str(p)]) == 0
+    out = capsys.readouterr().out
+    bound = int(re.search(r"-> bound (\d+)", out).group(1))
+    # When 10,000 other instances of the region are solved, cold and warm (after another one)
+    cfg = load(p)
+    spec = cfg.controllers["c"]
+    ctl = CController(compile_config(cfg, tmp_path / "build"), "c")
+    X, W, UD, UP = sample(spec, region_of_spec(spec), np.random.default_rng(12345), 10000)
+    worst = 0
+    for k in range(len(X)):
+        if k % 2 == 0:
+            ctl.init()
+        if spec.general:
+            ctl.set_u_prev(UP[k])
+        ctl.qp(X[k], W[k], UD[k])
+        worst = max(worst, ctl.iterations)
+    # Then none takes more
+    assert 0 < worst <= bound, (worst, bound)

@@ -350,3 +350,40 @@ def test_quadratic_soft_outputs_are_the_independent_soft_qp(soft_outputs):
 def test_bad_soft_output_keys_name_the_key(extra, needle):
     with pytest.raises(ConfigError, match=needle):
         parse({"name": "b", "controllers": {"c": servo(**extra)}})
+
+
+@pytest.mark.slow
+def test_the_python_reference_equals_the_c_on_exact_l1_soft_outputs(soft_outputs):
+    """The Python reference law (OSQP, polished on its active set) on the exact-L1 instances
+    where OSQP's adaptive step stalls (residual 1e-4 after 400,000 iterations, the reference
+    then off by up to 0.3): its plan equals the C's, which equals the sparse reference's (the
+    test above), to 1e-9."""
+    cfg, mod = soft_outputs
+    ctl, law = c_controllers(mod, cfg)["l1"], python_laws(cfg)["l1"]
+    rng = np.random.default_rng(5)
+    worst, active = 0.0, 0
+    for k in range(60):
+        x = rng.normal(size=2) * (0.3 if k % 4 else 1.5)
+        w = np.full(12, rng.uniform(-1.5, 1.5))
+        law.set_u_prev(ctl.u_prev.copy())
+        u, st = ctl.solve(x, w, [0.0])
+        ur, sr = law.solve(x, w, [0.0])
+        assert sr == st, (k, sr, st)
+        active += st == 1
+        worst = max(worst, rel_err(law.plan, ctl.plan))
+    assert worst <= TOL, f"the Python reference differs from the C by {worst:.3g}"
+    assert active >= 20
+
+
+@pytest.mark.slow
+def test_nz_1000_builds_and_equals_the_independent_qp(tmp_path):
+    """nz = N nu = 1000 (two masses, N = 500), output bounds active: the C's plans equal the
+    sparse reference's (Clarabel on the state-space form, polished) to 1e-9."""
+    cfg = parse({"name": "m1000", "controllers": {"c": masses_controller(2, 500, y_min=[-0.9] * 2,
+                                                                          y_max=[0.9] * 2)}})
+    mod = compile_config(cfg, tmp_path)
+    ctl, law = c_controllers(mod, cfg)["c"], python_laws(cfg)["c"]
+    assert ctl.nz == 1000
+    worst, active, _ = fly_against_sparse(ctl, law, np.random.default_rng(1), 4)
+    assert worst <= TOL, f"plan differs by {worst:.3g}"
+    assert active >= 2

@@ -137,6 +137,8 @@ def spec_of(args: argparse.Namespace) -> CampaignSpec:
         raise CampaignError(f"--flights: at most {MAX_FLIGHTS} flights per campaign")
     if args.batch < 1:
         raise CampaignError("--batch: a number of flights per task >= 1")
+    if not 0 <= args.retries <= 100:
+        raise CampaignError("--retries: a number of retries per task in [0, 100]")
     spec = make_spec(args.config, scenario=args.scenario, vary=args.vary, seed=args.seed,
                      duration=args.duration, law=args.law, stack=args.stack,
                      deadline_policy=args.deadline_policy or "count", diverge_m=args.diverge_m)

@@ -247,7 +247,9 @@ def main(a) -> int:
     why = (f"--seeds: a number of seeds in [1, {MAX_SEEDS}]" if not 1 <= a.seeds <= MAX_SEEDS else
            "--duration: a time in (0, 600] s" if not 0 < a.duration <= 600 else
            f"--workers: a number in [1, {max_workers()}] (twice the cores of this host)"
-           if not 1 <= a.workers <= max_workers() else None)
+           if not 1 <= a.workers <= max_workers() else
+           "--pwm-max: a PWM limit > 0" if a.pwm_max is not None and not a.pwm_max > 0 or
+           a.pwm_max is not None and not math.isfinite(a.pwm_max) else None)
     if why:
         print(f"mpcgen: error: faults: {why}", file=sys.stderr)
         return 2

@@ -133,7 +133,9 @@ def check_vehicle(v: Vehicle) -> None:
 
 
 MAX_SIM_DURATION = 600.0  # s: the harness keeps every step of a flight in memory
+MIN_OBSERVER_RATE, MAX_OBSERVER_RATE = 0.01, 10_000.0  # Hz, observer.rate (mpcgen.observer)
 MAX_LATENCY = 1.0  # s, sim.mocap_latency (as observer.delay)
+MAX_SENSOR_RATE = 10_000.0  # Hz, sim.mocap_rate (an observer's default rate: as observer.rate) and piv_rate
 
 
 def check_vehicle_sim(v: Vehicle, sim: SimSettings) -> None:
@@ -168,6 +170,9 @@ def check_sim(sim: SimSettings) -> None:
               "rejoin_time"):
         if getattr(sim, f) < 0:
             raise ConfigError(f"sim.{f}", getattr(sim, f), "a number >= 0")
+    for f in ("mocap_rate", "piv_rate"):
+        if getattr(sim, f) > MAX_SENSOR_RATE:
+            raise ConfigError(f"sim.{f}", getattr(sim, f), f"a rate in (0, {MAX_SENSOR_RATE:g}] Hz")
     if sim.mocap_latency > MAX_LATENCY:
         raise ConfigError("sim.mocap_latency", sim.mocap_latency, f"a latency in [0, {MAX_LATENCY:g}] s "
                           "(the observers' delays are bounded alike)")

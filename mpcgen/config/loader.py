@@ -46,6 +46,8 @@ def _cascade(v: Any, controllers: dict[str, ControllerSpec]) -> tuple[CascadeLin
         for k, c in (("from", src), ("to", dst)):
             if not isinstance(c, str) or c not in controllers:
                 raise ConfigError(f"{key}.{k}", c, f"a controller name, one of {sorted(controllers)}")
+        if src == dst:
+            raise ConfigError(f"{key}.to", dst, f"a controller other than {src!r} (an outer loop feeds an inner one)")
         into = t["into"]
         nu, ny = controllers[src].nu, controllers[dst].ny
         if not isinstance(into, list) or len(into) != nu:
@@ -116,6 +118,9 @@ def _parse(data: dict, name: str, path: Path | None, raw: bytes, base: Path | No
         raise ConfigError("target.scale", target.scale, "a number > 0")
     if target.timing not in TIMINGS:
         raise ConfigError("target.timing", target.timing, f"one of {list(TIMINGS)}")
+    if not 0 < target.default_budget_fraction <= 1:
+        raise ConfigError("target.default_budget_fraction", target.default_budget_fraction,
+                          "a fraction of the sample period in (0, 1]")
     for key in ("clock_mhz", "ipc"):
         v = getattr(target, key)
         if not (math.isfinite(v) and 0 < v <= 1e5):

@@ -26,7 +26,11 @@ def observer_spec(key: str, t: Any, nx: int, nu: int, ny: int) -> ObserverSpec:
     if dist not in DISTURBANCE_MODELS:
         raise ConfigError(f"{key}.disturbance", dist, " or ".join(f'"{c}"' for c in DISTURBANCE_MODELS))
     nd = {"input": nu, "output": ny, "none": 0}[dist]
+    from mpcgen.config.limits import MAX_OBSERVER_RATE as MAX_RATE, MIN_OBSERVER_RATE as MIN_RATE
+
     rate = positive(f"{key}.rate", t["rate"]) if "rate" in t else None
+    if rate is not None and not MIN_RATE <= rate <= MAX_RATE:
+        raise ConfigError(f"{key}.rate", rate, f"an observer rate in [{MIN_RATE:g}, {MAX_RATE:g}] Hz")
     delay = None
     if "delay" in t:
         delay = finite_number(f"{key}.delay", t["delay"])
