@@ -46,6 +46,7 @@ import casadi as ca
 import numpy as np
 
 from firmware_sim.metrics import solve_stats
+from mpcgen.config.limits import MAX_SIM_DURATION
 from mpcgen.config.readers import ConfigError
 from mpcgen.config.types import Config, ControllerSpec, MatrixModel
 from mpcgen.discretise import discrete_model
@@ -122,8 +123,6 @@ def _number(key, v, positive=False) -> float:
 
 def _duration(key, v) -> float:
     """A flight's length in (0, MAX_SIM_DURATION] s (the harness keeps every step in memory)."""
-    from mpcgen.config.limits import MAX_SIM_DURATION
-
     d = _number(key, v, positive=True)
     if d > MAX_SIM_DURATION:
         raise ConfigError(key, v, f"a duration in (0, {MAX_SIM_DURATION:g}] s")

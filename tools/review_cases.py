@@ -45,6 +45,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tree_of(argv: list[str]) -> Path:
+    """The tree of ``--tree PATH`` in ``argv`` (read before mpcgen is imported), else ROOT."""
+    for i, a in enumerate(argv):
+        if a == "--tree" and i + 1 < len(argv):
+            return Path(argv[i + 1]).resolve()
+        if a.startswith("--tree="):
+            return Path(a.split("=", 1)[1]).resolve()
+    return ROOT
+
+
+sys.path.insert(0, str(_tree_of(sys.argv)))  # the tree under test is the mpcgen imported here
+
+import mpcgen.cli  # noqa: E402
+from mpcgen.config import ConfigError, limits, load, parse  # noqa: E402
+from mpcgen.config.constraints import MAX_ROWS  # noqa: E402
+from mpcgen.laws import gradient_extended, law_data, python_laws  # noqa: E402
+from mpcgen.runtime import CController, compile_config, laws_of_module  # noqa: E402
+
 MEM_BUDGET_KB = 2 * 1024 * 1024  # 2 GB of peak resident memory per case
 WALL_FACTOR = 5  # a case's time limit is CPU time (its own and its children's, as on an idle
 # 2-core host); it is stopped after this many times the limit of wall time (a loaded host)
@@ -969,8 +989,6 @@ def file_cases() -> list[Case]:
 
 def size_cases() -> list[Case]:
     """Size-like keys at their biggest accepted values: check and build within 60 s, 2 GB."""
-    from mpcgen.config import limits
-    from mpcgen.config.constraints import MAX_ROWS
 
     def masses(n):
         nx = 2 * n
@@ -1479,11 +1497,10 @@ def _child(case: Case, d: Path) -> None:
         if case.oracle:
             rc = run_oracle(case.oracle)
         else:
-            from mpcgen.cli import main as mpcgen_main
 
             sys.argv = ["mpcgen", *[a.replace("{cfg}", "cfg.toml") for a in case.argv]]
             try:
-                rc = mpcgen_main(sys.argv[1:])
+                rc = mpcgen.cli.main(sys.argv[1:])
             except SystemExit as e:  # argparse's --help and --version, sys.exit in code
                 rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
     except BaseException:  # an uncaught exception: a traceback, as the interpreter prints it
@@ -1605,8 +1622,6 @@ class Wrong(Exception):
 
 
 def _compiled(cfg_dict: dict, tmp: Path):
-    from mpcgen.config import parse
-    from mpcgen.runtime import compile_config
 
     cfg = parse(cfg_dict)
     return cfg, compile_config(cfg, tmp)
@@ -1633,7 +1648,6 @@ def _truthful(ob, where: str) -> None:
 
 
 def _c_observer(cfg, mod, name="c"):
-    from mpcgen.runtime import laws_of_module
 
     return laws_of_module(mod, cfg)[name].observer
 
@@ -1670,7 +1684,6 @@ def oracle_observer_unstable_gap(tmp: Path) -> str:
 def oracle_observer_initial_std(tmp: Path) -> str:
     import numpy as np
 
-    from mpcgen.config import ConfigError
 
     for init in ([0.0, 0.0, 1e15], [1e6] * 3, [1e3, 0.0, 1e3]):
         d = general(observer=dict(servo()["observer"], initial_std=init))
@@ -1743,11 +1756,9 @@ def oracle_observer_fuzz(tmp: Path) -> str:
 def oracle_observer_quad_wind_initial_std(tmp: Path) -> str:
     import numpy as np
 
-    from mpcgen.config import ConfigError, load
 
     p = tmp / "q.toml"
     p.write_text(quad("controllers.altitude.observer", "initial_std", [0.0, 0.0, 1e15, 0.0]))
-    from mpcgen.runtime import compile_config
 
     try:
         cfg = load(p)
@@ -1798,8 +1809,6 @@ def _qp_sweep(cfg, mod, name, rng, n, x_scale=1.0, tol=1e-7) -> tuple[int, int]:
     relative to 1 + the largest move); returns (solved, infeasible)."""
     import numpy as np
 
-    from mpcgen.laws import gradient_extended, law_data
-    from mpcgen.runtime import CController
 
     spec = cfg.controllers[name]
     d = law_data(spec, cfg.vehicle)
@@ -1853,7 +1862,6 @@ def _qp_sweep(cfg, mod, name, rng, n, x_scale=1.0, tol=1e-7) -> tuple[int, int]:
 def oracle_qp_soft_extreme(tmp: Path) -> str:
     import numpy as np
 
-    from mpcgen.config import ConfigError
 
     msgs = []
     for soft in (1e-6, 1.0, 1e3, 1e6, 1e12, 1e300):
@@ -1873,7 +1881,6 @@ def oracle_qp_soft_extreme(tmp: Path) -> str:
 def oracle_qp_hard_au(tmp: Path) -> str:
     import numpy as np
 
-    from mpcgen.config import ConfigError
 
     msgs = []
     for a in (1e-9, 1.0, 1e9, 1e300):
@@ -1893,8 +1900,6 @@ def oracle_qp_hard_au(tmp: Path) -> str:
 def oracle_qp_setters_inf(tmp: Path) -> str:
     import numpy as np
 
-    from mpcgen.laws import python_laws
-    from mpcgen.runtime import CController
 
     cfg, mod = _compiled(general(), tmp)
     ctl, py = CController(mod, "c"), python_laws(cfg)["c"]
@@ -1949,8 +1954,6 @@ def oracle_qp_l1_reference(tmp: Path) -> str:
     """The Python reference's plan on exact-L1 soft outputs against Clarabel."""
     import numpy as np
 
-    from mpcgen.config import parse
-    from mpcgen.laws import gradient_extended, law_data, python_laws
 
     c = soft_servo(soft_l1=1e3, y_min=[-0.5], y_max=[0.6], du_min=[-0.4], du_max=[0.4], N=12)
     del c["constraint"], c["Rd"]
@@ -2008,8 +2011,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tree", help="the mpcgen source tree to test (default: this file's)")
     ap.add_argument("--oracle", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
-    TREE[0] = Path(a.tree).resolve() if a.tree else ROOT
-    sys.path.insert(0, str(TREE[0]))
+    TREE[0] = Path(a.tree).resolve() if a.tree else ROOT  # imported from at the top
     if a.oracle:
         return run_oracle(a.oracle)
     cases = all_cases()
@@ -2020,7 +2022,6 @@ def main(argv=None) -> int:
             print(c.name)
         print(len(cases), "cases")
         return 0
-    import mpcgen.cli
 
     mpcgen.cli.make_parser()  # every subcommand's modules imported once, before the forks
     results = []

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from mpcgen.config.limits import MAX_OBSERVER_RATE, MIN_OBSERVER_RATE
 from mpcgen.config.readers import ConfigError, check_keys, finite_number, integer, positive, weight
 from mpcgen.config.types import DISTURBANCE_MODELS, ObserverSpec
 
@@ -26,11 +27,10 @@ def observer_spec(key: str, t: Any, nx: int, nu: int, ny: int) -> ObserverSpec:
     if dist not in DISTURBANCE_MODELS:
         raise ConfigError(f"{key}.disturbance", dist, " or ".join(f'"{c}"' for c in DISTURBANCE_MODELS))
     nd = {"input": nu, "output": ny, "none": 0}[dist]
-    from mpcgen.config.limits import MAX_OBSERVER_RATE as MAX_RATE, MIN_OBSERVER_RATE as MIN_RATE
-
     rate = positive(f"{key}.rate", t["rate"]) if "rate" in t else None
-    if rate is not None and not MIN_RATE <= rate <= MAX_RATE:
-        raise ConfigError(f"{key}.rate", rate, f"an observer rate in [{MIN_RATE:g}, {MAX_RATE:g}] Hz")
+    if rate is not None and not MIN_OBSERVER_RATE <= rate <= MAX_OBSERVER_RATE:
+        raise ConfigError(f"{key}.rate", rate, f"an observer rate in [{MIN_OBSERVER_RATE:g}, "
+                          f"{MAX_OBSERVER_RATE:g}] Hz")
     delay = None
     if "delay" in t:
         delay = finite_number(f"{key}.delay", t["delay"])
