@@ -1,4 +1,4 @@
-"""The adversarial review of issue #30, as a re-runnable campaign of about 300 cases.
+"""An adversarial review of mpcgen, as a re-runnable campaign of about 500 cases.
 
 Each case is a config (written to its own temporary folder) and an ``mpcgen`` invocation,
 or an oracle (a function of this file run in its own process) that compares the generated
@@ -59,11 +59,11 @@ def _tree_of(argv: list[str]) -> Path:
 
 sys.path.insert(0, str(_tree_of(sys.argv)))  # the tree under test is the mpcgen imported here
 
-import mpcgen.cli  # noqa: E402
-from mpcgen.config import ConfigError, limits, load, parse  # noqa: E402
-from mpcgen.config.constraints import MAX_ROWS  # noqa: E402
-from mpcgen.laws import gradient_extended, law_data, python_laws  # noqa: E402
-from mpcgen.runtime import CController, compile_config, laws_of_module  # noqa: E402
+import mpcgen.cli  # noqa: E402 - after the tree under test is put first on the path
+from mpcgen.config import ConfigError, limits, load, parse  # noqa: E402 - after the tree under test is put first on the path
+from mpcgen.config.constraints import MAX_ROWS  # noqa: E402 - after the tree under test is put first on the path
+from mpcgen.laws import gradient_extended, law_data, python_laws  # noqa: E402 - after the tree under test is put first on the path
+from mpcgen.runtime import CController, compile_config, laws_of_module  # noqa: E402 - after the tree under test is put first on the path
 
 MEM_BUDGET_KB = 2 * 1024 * 1024  # 2 GB of peak resident memory per case
 WALL_FACTOR = 5  # a case's time limit is CPU time (its own and its children's, as on an idle
