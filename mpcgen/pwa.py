@@ -141,7 +141,7 @@ def critical_region(b, active) -> Region:
     return Region(tuple(int(a) for a in active), R, z[:len(b.umap)], aff, lo, hi)
 
 
-def _cheb(rows_u: np.ndarray, d: int) -> tuple[float, np.ndarray | None]:
+def chebyshev_centre(rows_u: np.ndarray, d: int) -> tuple[float, np.ndarray | None]:
     """The Chebyshev ball of {u in [-1, 1]^d : rows_u . [u; 1] <= 0}: (radius, centre);
     (-1, None) when empty."""
     A, b = rows_u[:, :d], -rows_u[:, d]
@@ -181,7 +181,7 @@ def explicit_law(data, region, max_regions: int | None = None, certificate=None,
         reg = critical_region(b, f)
         ru = reg.rows[:, :n] @ Zaff
         ru[:, d] += reg.rows[:, n]
-        rad, ctr = _cheb(ru, d) if d else (1.0, np.zeros(0))
+        rad, ctr = chebyshev_centre(ru, d) if d else (1.0, np.zeros(0))
         if rad > EPS:
             regions.append(reg)
             rows_u.append(ru)
@@ -218,7 +218,7 @@ def _tree(regions, rows_u, points, Zaff, d):
         on = pts[k][pts[k] @ hu[:d] + hu[d] < 0]
         if on.shape[0]:
             return True, on
-        rad, ctr = _cheb(np.vstack([rows_u[k]] + cell + [hu[None, :]]), d)
+        rad, ctr = chebyshev_centre(np.vstack([rows_u[k]] + cell + [hu[None, :]]), d)
         return rad > EPS, (ctr[None, :] if rad > EPS else None)
 
     def build(cands, cell, depth, pts):

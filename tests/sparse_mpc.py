@@ -10,9 +10,8 @@ mpcgen's condensing: it checks the condensed QP, the blocking matrix and the row
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import warnings
+from dataclasses import dataclass
 
 import clarabel
 import numpy as np

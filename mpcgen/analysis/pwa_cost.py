@@ -26,7 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mpcgen.pwa import _cheb
+from mpcgen.bench.drivers import Driver
+from mpcgen.bench.measure import run_callgrind
+from mpcgen.codegen import generate
+from mpcgen.partition.certificate import block_problems
+from mpcgen.pwa import PwaError, chebyshev_centre, explicit_law
 
 WITNESS_RADIUS = 1e-9  # smallest Chebyshev radius (scaled region) of a path kept as a witness
 
@@ -74,8 +78,6 @@ def _paths(ex):
 def witnesses(ex, data, region) -> list[tuple[int, int, tuple]]:
     """A parameter ``(x, w, ud)`` per (leaf, region of the leaf) whose cell meets it over the
     controller's region: ``(leaf, region index, parameter)``."""
-    from mpcgen.partition.certificate import block_problems
-
     probs, d, to_param = block_problems(data, region)
     Zaff = probs[0].Zaff
     n = Zaff.shape[0]
@@ -91,7 +93,7 @@ def witnesses(ex, data, region) -> list[tuple[int, int, tuple]]:
         for k in ex.leaves[leaf]:
             rows = np.vstack(cu + [to_u(h) for h in ex.regions[k].rows]) if cu or len(
                 ex.regions[k].rows) else np.zeros((0, d + 1))
-            rad, ctr = _cheb(rows, d) if d else (1.0, np.zeros(0))
+            rad, ctr = chebyshev_centre(rows, d) if d else (1.0, np.zeros(0))
             if rad > WITNESS_RADIUS:
                 out.append((leaf, k, to_param(ctr)))
     return out
@@ -125,10 +127,6 @@ def witness_instructions(cfg, name: str, params, workdir: Path | None = None) ->
     """Instructions of ``NAME_solve`` on each parameter of ``params`` (callgrind, one dump per
     call; the generated sources compiled with ``cc -O2``); a :class:`RuntimeError` when a
     witness does not run the explicit law or a tool is missing."""
-    from mpcgen.bench.drivers import Driver
-    from mpcgen.bench.measure import run_callgrind
-    from mpcgen.codegen import generate
-
     if not shutil.which("valgrind"):
         raise RuntimeError("valgrind not found")
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
@@ -154,8 +152,6 @@ def pwa_cost(cfg, spec, data, region, count: bool = True, certificate=None) -> P
     """The explicit law of ``spec`` over ``region`` (from the cold start's ``certificate``
     when given): its size, static count and (``count``) the instructions of every witness
     through the compiled ``NAME_solve``."""
-    from mpcgen.pwa import PwaError, explicit_law
-
     try:
         ex = explicit_law(data, region, certificate=certificate)
     except PwaError as e:

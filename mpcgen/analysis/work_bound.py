@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpcgen.analysis.pwa_cost import format_pwa_cost, pwa_cost
 from mpcgen.config.region import describe, region_of_spec, sample
 from mpcgen.config.types import Config, ControllerSpec
 from mpcgen.laws import law_data
@@ -213,8 +214,6 @@ def certified_bounds(cfg: Config, module, warm: bool = False, max_regions: int =
         out[name] = CertifiedBound(name, "certified", cold, w, rc, rw,
                                    target_us=float(np.median(reps)) * cfg.target.scale, **base)
         if spec.law.value == "pwa":  # what NAME_solve runs: the explicit law's worst path
-            from mpcgen.analysis.pwa_cost import pwa_cost
-
             out[name].pwa = pwa_cost(cfg, spec, d, r, certificate=cold)
     return {n: out[n] for n in cfg.controllers if n in out}
 
@@ -257,7 +256,5 @@ def format_certified(bounds: dict[str, CertifiedBound]) -> str:
                      f"target vs budget {b.budget_us:.0f} us{over}")
         lines.append(f"             region: {b.region}")
         if b.pwa is not None:
-            from mpcgen.analysis.pwa_cost import format_pwa_cost
-
             lines += format_pwa_cost(b.name, b.pwa)
     return "\n".join(lines)
