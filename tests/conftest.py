@@ -43,3 +43,14 @@ def plant_cache(tmp_path_factory):
         os.environ.pop("MPCGEN_PLANT_DIR", None)
     else:
         os.environ["MPCGEN_PLANT_DIR"] = old
+
+
+@pytest.fixture
+def record_property(request):
+    """pytest's ``record_property`` with numpy scalars turned into Python numbers: pytest-xdist
+    sends a test's properties from its worker, and its serialiser refuses numpy types."""
+
+    def record(name: str, value) -> None:
+        request.node.user_properties.append((name, value.item() if hasattr(value, "item") else value))
+
+    return record
