@@ -16,7 +16,7 @@ and the timing model of the target.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -124,6 +124,11 @@ class FlightDesign:
     into: tuple[int, ...]  # input j of the x-y MPC -> output into[j] of the attitude MPC
     feedforward: dict  # controller name -> Feedforward (empty: no feed-forward)
     lag_decay: float | None  # quadrotor.attitude_lag: the motors' decay over one attitude period
+    inversion: bool = False  # sim.tilt_inversion (with world-frame x-y moves: observers)
+    load_index: int = -1  # the altitude observer's U1 load in its state (-1: none)
+    # sim.estimate_latency: per mocap observer, its (position, velocity) state pairs, which the
+    # MPC receives moved by the learnt latency's fraction of a frame
+    latency_shift: dict = field(default_factory=dict)
 
     @property
     def history(self) -> int:
@@ -177,9 +182,21 @@ def flight_design(cfg: Config) -> FlightDesign:
     if sim.input_feedforward and sim.preview:
         ff = {s.name: Feedforward.of(s, cfg.vehicle) for s in (alt, xy)}
     lag = math.exp(-att.Ts / cfg.vehicle.motor_tau) if att.nx_model > 6 else None
+    inversion = bool(sim.tilt_inversion and observers)
+    load = -1
+    if alt.name in observers and alt.observer.disturbance == "input":
+        load = alt.nx_model  # its first disturbance: the load on U1 (N)
+    shift = {}
+    if latency:
+        for s in (alt, xy):
+            if s.name in observers:
+                lab = list(s.labels["states"][: s.nx_model])
+                shift[s.name] = tuple((lab.index(a), lab.index(a + "dot")) for a in "xyz"
+                                      if a in lab and a + "dot" in lab)
     return FlightDesign(
         alt=alt, xy=xy, att=att, dt=dt,
         periods=tuple(ticks(s.Ts, dt, f"controllers.{s.name}.Ts") for s in specs),
         budgets_us=tuple(budget_us(cfg, s.name, s.Ts) for s in specs),
         observers=observers, latency=latency, max_lag=max_lag, into=into, feedforward=ff,
-        lag_decay=lag)
+        lag_decay=lag, inversion=inversion, load_index=load,
+        latency_shift=shift)

@@ -95,6 +95,24 @@ static void fl_follow_latency(fl_workspace *ws, int j, const fl_measurements *m,
 
 #endif /* FC_ALT_OBS || FC_POS_OBS */
 
+#if FC_INVERSION
+/* sim.tilt_inversion: the vertical thrust per unit mass the altitude model believes in,
+ * (U1 + d) / m with d its observer's load on U1 (a mass or thrust-map error), within
+ * [g / 2, 2 g] (FlightStack._specific_thrust). */
+static mpcgen_real fl_specific_thrust(const fl_workspace *ws)
+{
+    mpcgen_real f = ws->U1;
+#if FC_ALT_OBS && FC_LOAD_INDEX >= 0
+    f += ws->obs_alt.x[FC_LOAD_INDEX];
+#endif
+    f /= (mpcgen_real)FC_MASS;
+    if (!fl_finite(f)) {
+        return FC_G;
+    }
+    return fl_clip(f, FC_HALF * FC_G, FC_TWO * FC_G);
+}
+#endif
+
 #if FC_ALT_OBS
 static int fl_observe_alt(fl_workspace *ws, const fl_measurements *m)
 {
@@ -150,8 +168,18 @@ static int fl_observe_pos(fl_workspace *ws, const fl_measurements *m)
     yaw = fl_yaw(ws);
     c = FC_COS(yaw);
     s = FC_SIN(yaw);
+#if FC_INVERSION /* as the accelerations they give, over g (frames.tilt_measured) */
+    {
+        mpcgen_real fz = fl_specific_thrust(ws);
+        mpcgen_real fx = fz * FC_TAN(m->attitude[1]);
+        mpcgen_real fy = -fz * FC_TAN(m->attitude[0]) / FC_COS(m->attitude[1]);
+        u[FC_POS_THETA] = (c * fx - s * fy) / FC_G;
+        u[FC_POS_PHI] = -(s * fx + c * fy) / FC_G;
+    }
+#else
     u[FC_POS_THETA] = c * m->attitude[1] + s * m->attitude[0];
     u[FC_POS_PHI] = -s * m->attitude[1] + c * m->attitude[0];
+#endif
     fresh = m->frame != ws->frame_seen[FL_OBS_POS];
     ws->frame_seen[FL_OBS_POS] = m->frame;
     /* the yaw rate of this step joins the latency window */
@@ -343,6 +371,25 @@ static double fl_horizon_time(double t, double Ts, int i)
     return FC_PREVIEW ? t + Ts * (double)(i + 1) : t;
 }
 
+#if FC_LATENCY
+/* The MPC's state from observer j moved by the learnt latency's fraction of a frame that the
+ * observer's whole-frame delay misses: position += (fit - delay) h velocity, the fraction
+ * within one frame (FlightStack._estimate). */
+static void fl_latency_shift(const fl_workspace *ws, int j, const int *pairs, int n, double h,
+                             mpcgen_real *x)
+{
+    mpcgen_real dt;
+    int i;
+    if (!ws->lat_on || !ws->lat_has_fit) {
+        return;
+    }
+    dt = fl_clip(ws->lat_fit - (mpcgen_real)ws->acc_delay[j], -FC_ONE, FC_ONE) * (mpcgen_real)h;
+    for (i = 0; i < n; ++i) {
+        x[pairs[2 * i]] = x[pairs[2 * i]] + dt * x[pairs[2 * i + 1]];
+    }
+}
+#endif
+
 static int fl_run_alt(fl_workspace *ws, double t, const fl_measurements *m,
                       const fl_reference *ref, mpcgen_real *u)
 {
@@ -353,6 +400,9 @@ static int fl_run_alt(fl_workspace *ws, double t, const fl_measurements *m,
                    alt_u_ref, fl_ff_weight(ws, t, ref), ref->altitude_ahead, target);
 #if FC_ALT_OBS
     alt_observer_mpc_input(&ws->obs_alt, target, x, ud);
+#if FC_LATENCY
+    fl_latency_shift(ws, FL_OBS_ALT, fc_alt_shift, FC_ALT_SHIFT_N, FC_ALT_OBS_H, x);
+#endif
 #else
     x[0] = m->position[2];
     x[1] = m->velocity[2];
@@ -380,6 +430,9 @@ static int fl_run_pos(fl_workspace *ws, double t, const fl_measurements *m,
                    pos_u_ref, fl_ff_weight(ws, t, ref), ref->xy_ahead, target);
 #if FC_POS_OBS
     pos_observer_mpc_input(&ws->obs_pos, target, x, ud);
+#if FC_LATENCY
+    fl_latency_shift(ws, FL_OBS_POS, fc_pos_shift, FC_POS_SHIFT_N, FC_POS_OBS_H, x);
+#endif
 #else
     x[0] = m->position[0];
     x[1] = m->velocity[0];
@@ -406,6 +459,9 @@ static int fl_run_pos(fl_workspace *ws, double t, const fl_measurements *m,
 static void fl_att_references(const fl_workspace *ws, double t, mpcgen_real *w)
 {
     mpcgen_real yaw = fl_yaw(ws), c = FC_COS(yaw), s = FC_SIN(yaw);
+#if FC_INVERSION
+    mpcgen_real fz = fl_specific_thrust(ws);
+#endif
     int i, j;
     for (i = 0; i < ATT_N; ++i) {
         const mpcgen_real *mv = ws->ang;
@@ -422,8 +478,15 @@ static void fl_att_references(const fl_workspace *ws, double t, mpcgen_real *w)
             w[i * ATT_NY + j] = FC_ZERO; /* psi's reference stays 0 */
         }
         if (FC_TO_BODY) {
+#if FC_INVERSION /* the moves as accelerations, the thrust pointed along them (frames.tilt_command) */
+            mpcgen_real ax = FC_G * th, ay = -FC_G * ph;
+            mpcgen_real fx = c * ax + s * ay, fy = -s * ax + c * ay;
+            w[i * ATT_NY + fc_into[FC_POS_THETA]] = FC_ATAN2(fx, fz);
+            w[i * ATT_NY + fc_into[FC_POS_PHI]] = FC_ATAN2(-fy, FC_SQRT(fx * fx + fz * fz));
+#else
             w[i * ATT_NY + fc_into[FC_POS_THETA]] = c * th - s * ph;
             w[i * ATT_NY + fc_into[FC_POS_PHI]] = s * th + c * ph;
+#endif
         } else {
             w[i * ATT_NY + fc_into[FC_POS_THETA]] = th;
             w[i * ATT_NY + fc_into[FC_POS_PHI]] = ph;
@@ -631,6 +694,8 @@ void fl_reset(fl_workspace *ws, const fl_measurements *m, long first_tick)
     }
     fl_lat_restart(ws);
     ws->lat_frames = ws->lat_gap = ws->lat_has_a = 0;
+    ws->lat_fit = FC_ZERO;
+    ws->lat_has_fit = 0;
     ws->lat_a_prev[0] = ws->lat_a_prev[1] = FC_ZERO;
     ws->lat_m_prev[0] = ws->lat_m_prev[1] = FC_ZERO;
     ws->out.ran = 0;

@@ -176,6 +176,8 @@ ${observer_fields}
     mpcgen_real lat_hm[2][2], lat_hi[2][2];
     mpcgen_real lat_i[${P}_FLIGHT_LATENCY_LAGS][2]; /* band-passed inertial, newest first */
     int lat_has_m, lat_has_a, lat_frames, lat_hold, lat_gap;
+    mpcgen_real lat_fit;     /* the refined (fractional) lag, frames, once warm */
+    int lat_has_fit;
     ${p}_flight_output out;  /* the last output */
 } ${p}_flight_workspace;
 

@@ -105,6 +105,8 @@ static void fl_lat_fit(fl_workspace *ws, const mpcgen_real *m_now)
             fit = (mpcgen_real)best + FC_HALF * (s0 - s2) / den;
         }
     }
+    ws->lat_fit = fit;
+    ws->lat_has_fit = 1;
     /* move only when the lag fits clearly better than the one in use and explains most of
      * the frames' band-passed motion (in a noise-only hover it cannot) */
     if (FC_FABS(fit - (mpcgen_real)ws->lat_lag) >= FC_ONE

@@ -45,3 +45,30 @@ def to_body(theta_w: float, phi_w: float, yaw: float) -> tuple[float, float]:
     """World-frame tilts (the x-y MPC's moves) as body pitch and roll at ``yaw``."""
     c, s = math.cos(yaw), math.sin(yaw)
     return c * theta_w - s * phi_w, s * theta_w + c * phi_w
+
+
+def tilt_command(theta_w: float, phi_w: float, yaw: float, fz: float,
+                 g: float) -> tuple[float, float]:
+    """``sim.tilt_inversion``: the x-y MPC's world-frame moves, read as the horizontal
+    accelerations ``(g theta_w, -g phi_w)`` its model gives them, as the body pitch and roll
+    that point a thrust of vertical component ``fz`` (m/s^2) along them: with ``f`` the
+    acceleration in the yaw frame, ``theta = atan2(f_x, fz)``,
+    ``phi = atan2(-f_y, sqrt(f_x^2 + fz^2))`` (ZYX Euler angles). Under tilt compensation
+    the vehicle then accelerates by ``(g theta_w, -g phi_w)`` exactly at any tilt, which the
+    linear model assumes; to first order it is :func:`to_body`."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    ax, ay = g * theta_w, -g * phi_w
+    fx, fy = c * ax + s * ay, -s * ax + c * ay
+    return math.atan2(fx, fz), math.atan2(-fy, math.sqrt(fx * fx + fz * fz))
+
+
+def tilt_measured(theta: float, phi: float, yaw: float, fz: float,
+                  g: float) -> tuple[float, float]:
+    """The inverse of :func:`tilt_command`: a measured body pitch and roll as the x-y model's
+    world-frame inputs (the horizontal acceleration a thrust of vertical component ``fz``
+    gives at that attitude, over ``g``); to first order it is :func:`to_world`."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    fx = fz * math.tan(theta)
+    fy = -fz * math.tan(phi) / math.cos(theta)
+    ax, ay = c * fx - s * fy, s * fx + c * fy
+    return ax / g, -ay / g

@@ -50,7 +50,8 @@ import time
 
 import numpy as np
 
-from firmware_sim.flight.frames import to_body, to_world, world_acceleration
+from firmware_sim.flight.frames import (tilt_command, tilt_measured, to_body, to_world,
+                                        world_acceleration)
 from firmware_sim.flight.governor import ReferenceGovernor
 from firmware_sim.flight.latency import LatencyEstimator
 from firmware_sim.flight.stepping import Loop, Measurements, Stepper
@@ -187,8 +188,23 @@ class FlightStack(Stepper):
             self._last_yaw = y
         return self._last_yaw + self._h_obs * float(sum(self._r_buf))
 
+    def _specific_thrust(self) -> float:
+        """``sim.tilt_inversion``: the vertical thrust per unit mass the altitude model
+        believes in, ``(U1 + d) / m`` (``d`` its observer's load on U1, which absorbs a mass
+        or thrust-map error), within ``[g / 2, 2 g]``."""
+        d, g = self.design, self.cfg.vehicle.g
+        f = self.U1
+        if d.load_index >= 0:
+            f += float(self.observers[self.alt.name].x[d.load_index])
+        f /= self.cfg.vehicle.mass
+        return min(max(f, 0.5 * g), 2.0 * g) if math.isfinite(f) else g
+
     def _to_world(self, theta: float, phi: float) -> tuple[float, float]:
-        """Body pitch and roll as the x-y model's world-frame inputs at the carried yaw."""
+        """Body pitch and roll as the x-y model's world-frame inputs at the carried yaw
+        (with ``sim.tilt_inversion`` the accelerations they give, over g)."""
+        if self.design.inversion:
+            return tilt_measured(theta, phi, self._yaw(), self._specific_thrust(),
+                                 self.cfg.vehicle.g)
         return to_world(theta, phi, self._yaw())
 
     def _to_body(self, moves: np.ndarray) -> np.ndarray:
@@ -199,6 +215,11 @@ class FlightStack(Stepper):
         it, ip = lab.index("theta_d"), lab.index("phi_d")
         yaw = self._yaw()
         out = np.array(moves, float)
+        if self.design.inversion:
+            fz, g = self._specific_thrust(), self.cfg.vehicle.g
+            for i in range(out.shape[0]):
+                out[i, it], out[i, ip] = tilt_command(moves[i, it], moves[i, ip], yaw, fz, g)
+            return out
         for i in range(out.shape[0]):
             out[i, it], out[i, ip] = to_body(moves[i, it], moves[i, ip], yaw)
         return out
@@ -297,7 +318,16 @@ class FlightStack(Stepper):
         u_ref = spec.u_ref if t is None else self._feedforward(spec, t)
         if ob is None:
             return fallback, u_ref
-        return ob.mpc_input(u_ref)
+        x, ud = ob.mpc_input(u_ref)
+        pairs = self.design.latency_shift.get(spec.name)
+        if pairs and self.latency is not None and self.latency.fit is not None:
+            # the latency's fraction of a frame that the observer's whole-frame delay misses
+            k = len(self._acc_buf[spec.name]) - 1
+            frac = min(max(self.latency.fit - k, -1.0), 1.0)
+            dt = frac * self.design.observers[spec.name].period_s
+            for ip, iv in pairs:
+                x[ip] = x[ip] + dt * x[iv]
+        return x, ud
 
     def _govern(self, t: float) -> None:
         healthy = all(ob.healthy for ob in self.observers.values())

@@ -52,6 +52,7 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
     obs = d.observers
     xy_h = obs[d.xy.name].period_s if d.xy.name in obs else 0.0
     att_h = obs[d.att.name].period_s if d.att.name in obs else 0.0
+    alt_h = obs[d.alt.name].period_s if d.alt.name in obs else 0.0
     lat_h = xy_h if d.latency else 1.0
     inputs = list(d.xy.labels["inputs"])
     T_m = np.array(veh.pwm_map, float)
@@ -72,6 +73,7 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
         f"#define FC_ATT_OBS {int(d.att.name in obs)}",
         f"#define FC_POS_OBS_H {_d(xy_h)} /* the x-y observer's period, s (0: none) */",
         f"#define FC_ATT_OBS_H {_d(att_h)} /* the attitude observer's period, s */",
+        f"#define FC_ALT_OBS_H {_d(alt_h)} /* the altitude observer's period, s (0: none) */",
         *(f"#define FC_{p.upper()}_OBS_PERIOD {obs[getattr(d, r).name].period if getattr(d, r).name in obs else 1} "
           f"/* ticks */" for p, r in ROLE_PREFIX),
         *(f"#define FC_{p.upper()}_PERIOD {n} /* ticks */" for (p, _), n in zip(ROLE_PREFIX, d.periods)),
@@ -104,6 +106,10 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
         f"#define FC_LAG {int(d.lag_decay is not None)} /* quadrotor.attitude_lag */",
         f"#define FC_LAG_DECAY {lit(d.lag_decay if d.lag_decay is not None else 0.0)}",
         f"#define FC_TILT {int(sim.tilt_compensation)} /* sim.tilt_compensation */",
+        f"#define FC_INVERSION {int(d.inversion)} /* sim.tilt_inversion */",
+        f"#define FC_MASS {_d(veh.mass)} /* vehicle.mass, kg */",
+        f"#define FC_LOAD_INDEX {d.load_index} /* the altitude observer's load on U1 (-1: none) */",
+        f"#define FC_ATAN2 atan2{f}", f"#define FC_SQRT sqrt{f}", f"#define FC_TAN tan{f}",
         f"#define FC_BATTERY {int(sim.battery_compensation)} /* sim.battery_compensation */",
         f"#define FC_V_NOM {_d(veh.pwm_map_voltage)} /* vehicle.pwm_map_voltage, V */",
         f"#define FC_BATTERY_EXPONENT {_d(sim.battery_thrust_exponent)}",
@@ -125,6 +131,12 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
             src = _y_sources(spec)
             lines.append(f"/* {spec.name} observer: mocap axis, or 3 + world-acceleration axis */\n"
                          f"static const int fc_{p}_ysrc[{len(src)}] = {{{', '.join(map(str, src))}}};")
+        pairs = d.latency_shift.get(spec.name, ())
+        flat = [i for pair in pairs for i in pair] or [0, 0]
+        lines.append(f"/* {spec.name}: (position, velocity) state pairs moved by the latency's "
+                     f"fraction of a frame */\n#define FC_{p.upper()}_SHIFT_N {len(pairs)}\n"
+                     f"static const int fc_{p}_shift[{len(flat)}] = "
+                     f"{{{', '.join(map(str, flat))}}};")
         ff = d.feedforward.get(spec.name)
         n, nu = spec.nx_model, spec.nu
         A, Bp, c = (ff.A, ff.Bp, ff.c) if ff else (np.zeros((n, n)), np.zeros((nu, n)), np.zeros(n))

@@ -126,6 +126,9 @@ class SimSettings:
     input_feedforward: bool = True  # the MPCs' input target follows the trajectory's steady input
     estimate_latency: bool = False  # the MPC stack learns the mocap latency in flight
     tilt_compensation: bool = True  # the MPC stack's thrust is U1 / (cos phi cos theta)
+    # the x-y MPC's tilts are accelerations g theta, turned into attitudes by the thrust's
+    # direction (atan) and measured back the same way (firmware_sim.flight.frames.tilt_command)
+    tilt_inversion: bool = False
     takeoff_altitude: float = 1.0  # m; the helix (66) is flown around it
     lemniscate_altitude: float = 1.0  # m; (67) gives no z
     seed: int = 0
