@@ -129,6 +129,7 @@ class FlightDesign:
     # sim.estimate_latency: per mocap observer, its (position, velocity) state pairs, which the
     # MPC receives moved by the learnt latency's fraction of a frame
     latency_shift: dict = field(default_factory=dict)
+    tilt_lead: float = 0.0  # s: tilt compensation at the attitude this far ahead (vehicle.motor_tau)
 
     @property
     def history(self) -> int:
@@ -199,4 +200,4 @@ def flight_design(cfg: Config) -> FlightDesign:
         budgets_us=tuple(budget_us(cfg, s.name, s.Ts) for s in specs),
         observers=observers, latency=latency, max_lag=max_lag, into=into, feedforward=ff,
         lag_decay=lag, inversion=inversion, load_index=load,
-        latency_shift=shift)
+        latency_shift=shift, tilt_lead=float(cfg.vehicle.motor_tau))

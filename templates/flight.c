@@ -581,6 +581,20 @@ static int fl_late(fl_workspace *ws, int loop, int iterations)
     return delay >= fl_period[loop] ? -1 : (int)delay;
 }
 
+/* The tilt compensation's roll and pitch: the IMU's, FC_TILT_LEAD s ahead by the gyro's Euler
+ * rates (the thrust it asks for arrives a motor time constant later; FlightStack._lead_tilt). */
+static void fl_lead_tilt(fl_workspace *ws, const fl_measurements *m)
+{
+    mpcgen_real phi = m->attitude[0], theta = m->attitude[1];
+    mpcgen_real p = m->rates[0], q = m->rates[1], r = m->rates[2];
+    ws->tilt[0] = phi;
+    ws->tilt[1] = theta;
+    if (FC_TILT_LEAD > FC_ZERO && fl_finite(p) && fl_finite(q) && fl_finite(r)) {
+        ws->tilt[0] = phi + FC_TILT_LEAD * (p + (q * FC_SIN(phi) + r * FC_COS(phi)) * FC_TAN(theta));
+        ws->tilt[1] = theta + FC_TILT_LEAD * (q * FC_COS(phi) - r * FC_SIN(phi));
+    }
+}
+
 static void fl_command(fl_workspace *ws, const fl_measurements *m, fl_output *out)
 {
     mpcgen_real U1 = ws->U1, comp = FC_ONE;
@@ -621,8 +635,7 @@ void fl_reset(fl_workspace *ws, const fl_measurements *m, long first_tick)
     ws->last_tick = first_tick;
     ws->policy = FC_POLICY;
     ws->U1 = fl_clip(alt_u_ref[0], ws->alt.u_min[0], ws->alt.u_max[0]);
-    ws->tilt[0] = m->attitude[0];
-    ws->tilt[1] = m->attitude[1];
+    fl_lead_tilt(ws, m);
     for (i = 0; i < POS_NU; ++i) {
         ws->ang[i] = FC_ZERO;
     }
@@ -771,8 +784,7 @@ int fl_step(fl_workspace *ws, long tick, const fl_measurements *m, const fl_refe
     running = fl_due(ws, tick);
     ws->out.ran = running;
     if (running) {
-        ws->tilt[0] = m->attitude[0];
-        ws->tilt[1] = m->attitude[1];
+        fl_lead_tilt(ws, m);
         if (fl_finite(m->yaw)) { /* the latest finite mocap yaw */
             ws->last_yaw = m->yaw;
         }

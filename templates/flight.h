@@ -129,7 +129,7 @@ ${observer_fields}
     long last_tick;          /* tick of the last step */
     /* commands in force */
     mpcgen_real U1;          /* ${alt}'s vertical force, N (before tilt compensation) */
-    mpcgen_real tilt[2];     /* IMU phi, theta at the last step a loop ran */
+    mpcgen_real tilt[2];     /* IMU phi, theta at the last step a loop ran, FC_TILT_LEAD ahead */
     mpcgen_real ang[${POS}_NU]; /* ${pos}'s command */
     mpcgen_real plan[${POS}_N * ${POS}_NU]; /* ${pos}'s plan and when it was made */
     double plan_t;

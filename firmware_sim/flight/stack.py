@@ -426,17 +426,33 @@ class FlightStack(Stepper):
     def _apply_att(self, u) -> None:
         self.tau = u
 
+    def _lead_tilt(self, meas: Measurements) -> tuple[float, float]:
+        """Roll and pitch ``design.tilt_lead`` s ahead: ``phi + tau (p + (q sin phi + r cos phi)
+        tan theta)``, ``theta + tau (q cos phi - r sin phi)`` (the measured ones when a rate is
+        not finite)."""
+        phi, theta = float(meas.attitude[0]), float(meas.attitude[1])
+        p, q, r = (float(v) for v in meas.rates)
+        tau = self.design.tilt_lead
+        if tau > 0.0 and math.isfinite(p) and math.isfinite(q) and math.isfinite(r):
+            return (phi + tau * (p + (q * math.sin(phi) + r * math.cos(phi)) * math.tan(theta)),
+                    theta + tau * (q * math.cos(phi) - r * math.sin(phi)))
+        return phi, theta
+
     def command(self) -> np.ndarray:
         """The command in force, ``[U1, tau_phi, tau_theta, tau_psi]`` (N, N m).
 
         With ``sim.tilt_compensation`` the altitude MPC's U1 is the *vertical* force it asks
         for (its model's input), so the collective thrust is ``U1 / (cos phi cos theta)`` at
         the IMU's attitude (tilts past 60 deg are compensated as 60 deg), within the
-        altitude controller's bounds."""
+        altitude controller's bounds. The attitude is the IMU's predicted one motor time
+        constant ahead (``vehicle.motor_tau``) by the gyro's Euler rates: the thrust the
+        compensation asks for arrives that much later (:meth:`_lead_tilt`)."""
         U1 = self.U1
         if self.cfg.sim.tilt_compensation:
             att = getattr(self, "meas", None)
-            if att is not None and np.all(np.isfinite(att.attitude)):
-                c = math.cos(float(att.attitude[0])) * math.cos(float(att.attitude[1]))
-                U1 = float(np.clip(U1 / max(c, 0.5), self.alt.u_min[0], self.alt.u_max[0]))
+            if att is not None:
+                phi, theta = self._lead_tilt(att)
+                if math.isfinite(phi) and math.isfinite(theta):
+                    c = math.cos(phi) * math.cos(theta)
+                    U1 = float(np.clip(U1 / max(c, 0.5), self.alt.u_min[0], self.alt.u_max[0]))
         return np.array([U1, self.tau[0], self.tau[1], self.tau[2]])

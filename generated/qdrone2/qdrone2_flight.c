@@ -63,6 +63,7 @@
 #define FC_LAG_DECAY 0.53526142851899028
 #define FC_TILT 1 /* sim.tilt_compensation */
 #define FC_INVERSION 1 /* sim.tilt_inversion */
+#define FC_TILT_LEAD 0.040000000000000001 /* s: the tilt compensation's lead (vehicle.motor_tau) */
 #define FC_MASS 1.504 /* vehicle.mass, kg */
 #define FC_LOAD_INDEX 2 /* the altitude observer's load on U1 (-1: none) */
 #define FC_ATAN2 atan2
@@ -148,6 +149,7 @@ static const int fc_pos_rate[4] = {0, 1, 0, 1};
 #define fl_lat_step qdrone2_flight_lat_step
 #define fl_late qdrone2_flight_late
 #define fl_latency_shift qdrone2_flight_latency_shift
+#define fl_lead_tilt qdrone2_flight_lead_tilt
 #define fl_measurements qdrone2_flight_measurements
 #define fl_next_tick qdrone2_flight_next_tick
 #define fl_observe_alt qdrone2_flight_observe_alt
@@ -967,6 +969,20 @@ static int fl_late(fl_workspace *ws, int loop, int iterations)
     return delay >= fl_period[loop] ? -1 : (int)delay;
 }
 
+/* The tilt compensation's roll and pitch: the IMU's, FC_TILT_LEAD s ahead by the gyro's Euler
+ * rates (the thrust it asks for arrives a motor time constant later; FlightStack._lead_tilt). */
+static void fl_lead_tilt(fl_workspace *ws, const fl_measurements *m)
+{
+    mpcgen_real phi = m->attitude[0], theta = m->attitude[1];
+    mpcgen_real p = m->rates[0], q = m->rates[1], r = m->rates[2];
+    ws->tilt[0] = phi;
+    ws->tilt[1] = theta;
+    if (FC_TILT_LEAD > FC_ZERO && fl_finite(p) && fl_finite(q) && fl_finite(r)) {
+        ws->tilt[0] = phi + FC_TILT_LEAD * (p + (q * FC_SIN(phi) + r * FC_COS(phi)) * FC_TAN(theta));
+        ws->tilt[1] = theta + FC_TILT_LEAD * (q * FC_COS(phi) - r * FC_SIN(phi));
+    }
+}
+
 static void fl_command(fl_workspace *ws, const fl_measurements *m, fl_output *out)
 {
     mpcgen_real U1 = ws->U1, comp = FC_ONE;
@@ -1007,8 +1023,7 @@ void fl_reset(fl_workspace *ws, const fl_measurements *m, long first_tick)
     ws->last_tick = first_tick;
     ws->policy = FC_POLICY;
     ws->U1 = fl_clip(alt_u_ref[0], ws->alt.u_min[0], ws->alt.u_max[0]);
-    ws->tilt[0] = m->attitude[0];
-    ws->tilt[1] = m->attitude[1];
+    fl_lead_tilt(ws, m);
     for (i = 0; i < POS_NU; ++i) {
         ws->ang[i] = FC_ZERO;
     }
@@ -1157,8 +1172,7 @@ int fl_step(fl_workspace *ws, long tick, const fl_measurements *m, const fl_refe
     running = fl_due(ws, tick);
     ws->out.ran = running;
     if (running) {
-        ws->tilt[0] = m->attitude[0];
-        ws->tilt[1] = m->attitude[1];
+        fl_lead_tilt(ws, m);
         if (fl_finite(m->yaw)) { /* the latest finite mocap yaw */
             ws->last_yaw = m->yaw;
         }

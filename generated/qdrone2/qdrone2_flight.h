@@ -28,7 +28,7 @@
  *     (a smoothstep).
  *   - input feed-forward: the altitude and x-y input targets hold the model on the reference's p, v, a at t + Ts (u = B^+ (xdot_ref - A x_ref - c))
  *   - attitude references: the x-y command held; rotated into the body frame at the carried yaw.
- *   - thrust: U1 / (cos phi cos theta) at the IMU's attitude (at most 60 deg compensated)
+ *   - thrust: U1 / (cos phi cos theta) at the IMU's attitude predicted vehicle.motor_tau ahead by the gyro (at most 60 deg compensated)
  *   - PWM = T_m U (the vehicle's pwm_map), times (V_nom / V)^exponent (battery compensation), each clipped to [0, 1].
  *
  * Timing on the target: a solve costs 3 us + 0.5 us per QP iteration; over its
@@ -134,7 +134,7 @@ typedef struct {
     long last_tick;          /* tick of the last step */
     /* commands in force */
     mpcgen_real U1;          /* altitude's vertical force, N (before tilt compensation) */
-    mpcgen_real tilt[2];     /* IMU phi, theta at the last step a loop ran */
+    mpcgen_real tilt[2];     /* IMU phi, theta at the last step a loop ran, FC_TILT_LEAD ahead */
     mpcgen_real ang[XY_NU]; /* xy's command */
     mpcgen_real plan[XY_N * XY_NU]; /* xy's plan and when it was made */
     double plan_t;

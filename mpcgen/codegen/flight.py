@@ -107,6 +107,7 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
         f"#define FC_LAG_DECAY {lit(d.lag_decay if d.lag_decay is not None else 0.0)}",
         f"#define FC_TILT {int(sim.tilt_compensation)} /* sim.tilt_compensation */",
         f"#define FC_INVERSION {int(d.inversion)} /* sim.tilt_inversion */",
+        f"#define FC_TILT_LEAD {lit(d.tilt_lead)} /* s: the tilt compensation's lead (vehicle.motor_tau) */",
         f"#define FC_MASS {_d(veh.mass)} /* vehicle.mass, kg */",
         f"#define FC_LOAD_INDEX {d.load_index} /* the altitude observer's load on U1 (-1: none) */",
         f"#define FC_ATAN2 atan2{f}", f"#define FC_SQRT sqrt{f}", f"#define FC_TAN tan{f}",
@@ -182,7 +183,8 @@ def render_flight_header(cfg: Config, d: FlightDesign) -> str:
                      else "off (u_ref)"),
         att_reference=("the x-y plan resampled at the attitude rate"
                        if sim.attitude_reference == "planned" else "the x-y command held"),
-        tilt=("U1 / (cos phi cos theta) at the IMU's attitude (at most 60 deg compensated)"
+        tilt=("U1 / (cos phi cos theta) at the IMU's attitude predicted vehicle.motor_tau ahead "
+              "by the gyro (at most 60 deg compensated)"
               if sim.tilt_compensation else "U1 as the altitude MPC gives it"),
         battery=(", times (V_nom / V)^exponent (battery compensation)"
                  if sim.battery_compensation else ""),
