@@ -19,8 +19,10 @@ from mpcgen.precision import PrecisionWarning
 from mpcgen.runtime import CController
 
 LIBM = {"sqrt", "sqrtf", "fabs", "fabsf"}
-# the flight software (NAME_flight.c) also rotates frames and compensates the battery
-LIBM |= {f + p for f in ("cos", "sin", "sincos", "pow", "remainder", "rint", "floor", "ceil")
+# the flight software (NAME_flight.c) also rotates frames, points the thrust (sim.tilt_inversion)
+# and compensates the battery
+LIBM |= {f + p for f in ("cos", "sin", "sincos", "tan", "atan2", "pow", "remainder", "rint",
+                         "floor", "ceil")
          for p in ("", "f")}
 
 
