@@ -50,8 +50,7 @@ import time
 
 import numpy as np
 
-from firmware_sim.flight.frames import (tilt_command, tilt_measured, to_body, to_world,
-                                        world_acceleration)
+from firmware_sim.flight.frames import tilt_command, tilt_measured, to_body, to_world, world_acceleration
 from firmware_sim.flight.governor import ReferenceGovernor
 from firmware_sim.flight.latency import LatencyEstimator
 from firmware_sim.flight.stepping import Loop, Measurements, Stepper
