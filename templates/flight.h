@@ -129,7 +129,7 @@ ${observer_fields}
     long last_tick;          /* tick of the last step */
     /* commands in force */
     mpcgen_real U1;          /* ${alt}'s vertical force, N (before tilt compensation) */
-    mpcgen_real tilt[2];     /* IMU phi, theta at the last step a loop ran */
+    mpcgen_real tilt[2];     /* IMU phi, theta at the last step a loop ran, FC_TILT_LEAD ahead */
     mpcgen_real ang[${POS}_NU]; /* ${pos}'s command */
     mpcgen_real plan[${POS}_N * ${POS}_NU]; /* ${pos}'s plan and when it was made */
     double plan_t;
@@ -176,6 +176,8 @@ ${observer_fields}
     mpcgen_real lat_hm[2][2], lat_hi[2][2];
     mpcgen_real lat_i[${P}_FLIGHT_LATENCY_LAGS][2]; /* band-passed inertial, newest first */
     int lat_has_m, lat_has_a, lat_frames, lat_hold, lat_gap;
+    mpcgen_real lat_fit;     /* the refined (fractional) lag, frames, once warm */
+    int lat_has_fit;
     ${p}_flight_output out;  /* the last output */
 } ${p}_flight_workspace;
 

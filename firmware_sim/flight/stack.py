@@ -50,7 +50,7 @@ import time
 
 import numpy as np
 
-from firmware_sim.flight.frames import to_body, to_world, world_acceleration
+from firmware_sim.flight.frames import tilt_command, tilt_measured, to_body, to_world, world_acceleration
 from firmware_sim.flight.governor import ReferenceGovernor
 from firmware_sim.flight.latency import LatencyEstimator
 from firmware_sim.flight.stepping import Loop, Measurements, Stepper
@@ -187,8 +187,23 @@ class FlightStack(Stepper):
             self._last_yaw = y
         return self._last_yaw + self._h_obs * float(sum(self._r_buf))
 
+    def _specific_thrust(self) -> float:
+        """``sim.tilt_inversion``: the vertical thrust per unit mass the altitude model
+        believes in, ``(U1 + d) / m`` (``d`` its observer's load on U1, which absorbs a mass
+        or thrust-map error), within ``[g / 2, 2 g]``."""
+        d, g = self.design, self.cfg.vehicle.g
+        f = self.U1
+        if d.load_index >= 0:
+            f += float(self.observers[self.alt.name].x[d.load_index])
+        f /= self.cfg.vehicle.mass
+        return min(max(f, 0.5 * g), 2.0 * g) if math.isfinite(f) else g
+
     def _to_world(self, theta: float, phi: float) -> tuple[float, float]:
-        """Body pitch and roll as the x-y model's world-frame inputs at the carried yaw."""
+        """Body pitch and roll as the x-y model's world-frame inputs at the carried yaw
+        (with ``sim.tilt_inversion`` the accelerations they give, over g)."""
+        if self.design.inversion:
+            return tilt_measured(theta, phi, self._yaw(), self._specific_thrust(),
+                                 self.cfg.vehicle.g)
         return to_world(theta, phi, self._yaw())
 
     def _to_body(self, moves: np.ndarray) -> np.ndarray:
@@ -199,6 +214,11 @@ class FlightStack(Stepper):
         it, ip = lab.index("theta_d"), lab.index("phi_d")
         yaw = self._yaw()
         out = np.array(moves, float)
+        if self.design.inversion:
+            fz, g = self._specific_thrust(), self.cfg.vehicle.g
+            for i in range(out.shape[0]):
+                out[i, it], out[i, ip] = tilt_command(moves[i, it], moves[i, ip], yaw, fz, g)
+            return out
         for i in range(out.shape[0]):
             out[i, it], out[i, ip] = to_body(moves[i, it], moves[i, ip], yaw)
         return out
@@ -297,7 +317,16 @@ class FlightStack(Stepper):
         u_ref = spec.u_ref if t is None else self._feedforward(spec, t)
         if ob is None:
             return fallback, u_ref
-        return ob.mpc_input(u_ref)
+        x, ud = ob.mpc_input(u_ref)
+        pairs = self.design.latency_shift.get(spec.name)
+        if pairs and self.latency is not None and self.latency.fit is not None:
+            # the latency's fraction of a frame that the observer's whole-frame delay misses
+            k = len(self._acc_buf[spec.name]) - 1
+            frac = min(max(self.latency.fit - k, -1.0), 1.0)
+            dt = frac * self.design.observers[spec.name].period_s
+            for ip, iv in pairs:
+                x[ip] = x[ip] + dt * x[iv]
+        return x, ud
 
     def _govern(self, t: float) -> None:
         healthy = all(ob.healthy for ob in self.observers.values())
@@ -396,17 +425,33 @@ class FlightStack(Stepper):
     def _apply_att(self, u) -> None:
         self.tau = u
 
+    def _lead_tilt(self, meas: Measurements) -> tuple[float, float]:
+        """Roll and pitch ``design.tilt_lead`` s ahead: ``phi + tau (p + (q sin phi + r cos phi)
+        tan theta)``, ``theta + tau (q cos phi - r sin phi)`` (the measured ones when a rate is
+        not finite)."""
+        phi, theta = float(meas.attitude[0]), float(meas.attitude[1])
+        p, q, r = (float(v) for v in meas.rates)
+        tau = self.design.tilt_lead
+        if tau > 0.0 and math.isfinite(p) and math.isfinite(q) and math.isfinite(r):
+            return (phi + tau * (p + (q * math.sin(phi) + r * math.cos(phi)) * math.tan(theta)),
+                    theta + tau * (q * math.cos(phi) - r * math.sin(phi)))
+        return phi, theta
+
     def command(self) -> np.ndarray:
         """The command in force, ``[U1, tau_phi, tau_theta, tau_psi]`` (N, N m).
 
         With ``sim.tilt_compensation`` the altitude MPC's U1 is the *vertical* force it asks
         for (its model's input), so the collective thrust is ``U1 / (cos phi cos theta)`` at
         the IMU's attitude (tilts past 60 deg are compensated as 60 deg), within the
-        altitude controller's bounds."""
+        altitude controller's bounds. The attitude is the IMU's predicted one motor time
+        constant ahead (``vehicle.motor_tau``) by the gyro's Euler rates: the thrust the
+        compensation asks for arrives that much later (:meth:`_lead_tilt`)."""
         U1 = self.U1
         if self.cfg.sim.tilt_compensation:
             att = getattr(self, "meas", None)
-            if att is not None and np.all(np.isfinite(att.attitude)):
-                c = math.cos(float(att.attitude[0])) * math.cos(float(att.attitude[1]))
-                U1 = float(np.clip(U1 / max(c, 0.5), self.alt.u_min[0], self.alt.u_max[0]))
+            if att is not None:
+                phi, theta = self._lead_tilt(att)
+                if math.isfinite(phi) and math.isfinite(theta):
+                    c = math.cos(phi) * math.cos(theta)
+                    U1 = float(np.clip(U1 / max(c, 0.5), self.alt.u_min[0], self.alt.u_max[0]))
         return np.array([U1, self.tau[0], self.tau[1], self.tau[2]])
