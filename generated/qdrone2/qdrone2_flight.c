@@ -89,7 +89,9 @@ static const int fc_obs_delay[3] = {1, 1, 0};
 static const int fc_alt_ysrc[2] = {2, 5};
 /* altitude: (position, velocity) state pairs moved by the latency's fraction of a frame */
 #define FC_ALT_SHIFT_N 1
+#if FC_ALT_OBS && FC_LATENCY /* read only there */
 static const int fc_alt_shift[2] = {0, 1};
+#endif
 /* altitude feed-forward: A (2 x 2), B^+ (1 x 2), c; per state its axis and 1 for a rate */
 static const mpcgen_real fc_alt_A[4] = {
     0.0, 1.0, 0.0, -0.19946808510638298
@@ -106,7 +108,9 @@ static const int fc_alt_rate[2] = {0, 1};
 static const int fc_pos_ysrc[4] = {0, 1, 3, 4};
 /* xy: (position, velocity) state pairs moved by the latency's fraction of a frame */
 #define FC_POS_SHIFT_N 2
+#if FC_POS_OBS && FC_LATENCY /* read only there */
 static const int fc_pos_shift[4] = {0, 1, 2, 3};
+#endif
 /* xy feed-forward: A (4 x 4), B^+ (2 x 4), c; per state its axis and 1 for a rate */
 static const mpcgen_real fc_pos_A[16] = {
     0.0, 1.0, 0.0, 0.0, 0.0, -0.33244680851063829,

@@ -136,8 +136,9 @@ def _config(cfg: Config, d: FlightDesign, prec: Precision) -> list[str]:
         flat = [i for pair in pairs for i in pair] or [0, 0]
         lines.append(f"/* {spec.name}: (position, velocity) state pairs moved by the latency's "
                      f"fraction of a frame */\n#define FC_{p.upper()}_SHIFT_N {len(pairs)}\n"
+                     f"#if FC_{p.upper()}_OBS && FC_LATENCY /* read only there */\n"
                      f"static const int fc_{p}_shift[{len(flat)}] = "
-                     f"{{{', '.join(map(str, flat))}}};")
+                     f"{{{', '.join(map(str, flat))}}};\n#endif")
         ff = d.feedforward.get(spec.name)
         n, nu = spec.nx_model, spec.nu
         A, Bp, c = (ff.A, ff.Bp, ff.c) if ff else (np.zeros((n, n)), np.zeros((nu, n)), np.zeros(n))
