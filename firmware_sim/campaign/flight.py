@@ -16,6 +16,7 @@ from firmware_sim.campaign.laws import compiled, flight_laws
 from firmware_sim.campaign.spec import METRIC_COLUMNS, CampaignSpec, flight_scenario, flight_seed, plant_config, sample
 from firmware_sim.harness import FlightLog, fly
 from firmware_sim.metrics import at_clip, deviation, pwm, summarize
+from firmware_sim.run import make_controller as default_make_controller
 from firmware_sim.scenarios import LOG_DT
 
 
@@ -70,7 +71,7 @@ def fly_flight(spec: CampaignSpec, index: int, controller: str, make_controller=
     ``spec.stack = "c"``; a caller's builder gets the laws of ``spec.law``)."""
     custom = make_controller is not None  # a caller's (cfg, name, scenario, laws) builder
     if make_controller is None:
-        pass
+        make_controller = default_make_controller
     t0 = time.perf_counter()
     row = base_row(spec, index, controller)
     log = None
