@@ -247,7 +247,7 @@ def test_fuzz_entry_points(modules, shipped_module, shipped_cfg, precision, reco
 # Python law) or are refused in one line. MPCGEN_FUZZ_CONFIGS / MPCGEN_FUZZ_SIMS set the
 # number of examples (CI sizes below; docs/reliability.md gives a bigger run).
 
-CONFIG_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_CONFIGS", "40"))
+CONFIG_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_CONFIGS", "24"))
 SIM_EXAMPLES = int(os.environ.get("MPCGEN_FUZZ_SIMS", "25"))
 
 

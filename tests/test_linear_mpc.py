@@ -135,7 +135,7 @@ def masses_controller(n: int, N: int, **extra) -> dict:
 
 def test_size_bounds_accept_nz_1000_and_n_500():
     ok = parse({"name": "big", "controllers": {"c": masses_controller(2, 500)}})
-    assert law_data(ok.controllers["c"], None).nz == 1000
+    assert ok.controllers["c"].N * ok.controllers["c"].nu == 1000  # built: test_nz_1000_builds_...
     with pytest.raises(ConfigError, match="N"):
         parse({"name": "big", "controllers": {"c": masses_controller(1, 501)}})
     with pytest.raises(ConfigError, match="1000"):

@@ -54,11 +54,13 @@ def spd(rng, n: int, cond: float = 1e3) -> np.ndarray:
     return (Q * np.geomspace(1.0, cond, n)) @ Q.T
 
 
-def box_optimum(H, f, lb, ub):
+def box_optimum(H, f, lb, ub, first=()):
     """min 1/2 z'Hz + f'z on lb <= z <= ub, by enumerating the active sets: the one point
-    that is feasible with multipliers of the right sign (H positive definite)."""
+    that is feasible with multipliers of the right sign (H positive definite). The sign
+    patterns ``first`` are tried before the enumeration: a pattern that passes the KKT test
+    is the optimum whatever the order, so a good guess only saves time."""
     n = len(f)
-    for signs in itertools.product((0, -1, 1), repeat=n):
+    for signs in itertools.chain(first, itertools.product((0, -1, 1), repeat=n)):
         s = np.array(signs)
         act = s != 0
         z = np.where(s > 0, ub, lb).astype(float)
@@ -169,9 +171,10 @@ def test_block_qp_sequence_with_its_kept_factor(driver, packed):
             for z, e in zip(zuncs, edits))
         outs = run(driver, [cmd])
         assert len(outs) == len(zuncs)
-        repeats = 0
+        repeats, s_ref = 0, np.zeros(nz, int)
         for t, (out, zunc) in enumerate(zip(outs, zuncs)):
-            z_ref, s_ref = box_optimum(H, -H @ zunc, lbz, ubz)
+            guesses = (s_ref, np.concatenate([s_ref[nu:], s_ref[-nu:]]))  # the last set, shifted
+            z_ref, s_ref = box_optimum(H, -H @ zunc, lbz, ubz, first=guesses)
             z = np.array(out[2:2 + nz])
             assert int(out[0]) == (1 if np.any(s_ref) else 0)
             assert np.max(np.abs(z - z_ref)) <= 1e-9 * (1 + np.max(np.abs(z_ref))), (t, z, z_ref)
