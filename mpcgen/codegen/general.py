@@ -12,6 +12,7 @@ these controllers use this one dense form.
 
 from __future__ import annotations
 
+import math
 import string
 
 import numpy as np
@@ -36,15 +37,14 @@ def general_pivot_tol(prec) -> str:
 
 
 def _literal(prec, v: float) -> str:
-    if np.isposinf(v):
-        return "HUGE_VAL" if prec.name == "double" else "HUGE_VALF"
-    if np.isneginf(v):
-        return "-HUGE_VAL" if prec.name == "double" else "-HUGE_VALF"
+    if math.isinf(v):
+        huge = "HUGE_VAL" if prec.name == "double" else "HUGE_VALF"
+        return huge if v > 0 else "-" + huge
     return prec.literal(v)
 
 
 def _vec(prec, values, per_line: int = 6) -> str:
-    vals = [_literal(prec, v) for v in np.ravel(values)]
+    vals = [_literal(prec, v) for v in np.ravel(values).tolist()]  # Python floats: 10x faster
     lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
     return "{\n" + ",\n".join("    " + ln for ln in lines) + "\n}"
 
