@@ -17,10 +17,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
-from firmware_sim.metrics import summarize  # noqa: E402
-from firmware_sim.run import flight_module  # noqa: E402
-from mpcgen.config import load  # noqa: E402
-from test_flight_c import agreement, fly_both  # noqa: E402
+from firmware_sim.metrics import summarize  # noqa: E402 - after the tests folder joins sys.path
+from firmware_sim.run import flight_module  # noqa: E402 - after the tests folder joins sys.path
+from mpcgen.config import load  # noqa: E402 - after the tests folder joins sys.path
+from test_flight_c import agreement, fly_both  # noqa: E402 - after the tests folder joins sys.path
 
 
 def main() -> int:
