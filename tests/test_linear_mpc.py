@@ -8,11 +8,14 @@ dynamics and blocking as equality rows), solved by Clarabel and polished on its 
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import sparse_mpc
 
 from mpcgen.config import ConfigError, parse
+from mpcgen.discretise import discrete_model
 from mpcgen.laws import law_data, python_laws
 from mpcgen.runtime import c_controllers, compile_config
 
@@ -382,7 +385,11 @@ def test_nz_1000_builds_and_equals_the_independent_qp(tmp_path):
     cfg = parse({"name": "m1000", "controllers": {"c": masses_controller(2, 500, y_min=[-0.9] * 2,
                                                                           y_max=[0.9] * 2)}})
     mod = compile_config(cfg, tmp_path)
-    ctl, law = c_controllers(mod, cfg)["c"], python_laws(cfg)["c"]
+    ctl, spec = c_controllers(mod, cfg)["c"], cfg.controllers["c"]
+    # what the sparse reference reads of a law: the spec, the discrete model and the bounds
+    # (python_laws would condense the QP a second time, a minute at nz = 1000)
+    law = SimpleNamespace(spec=spec, data=SimpleNamespace(model=discrete_model(spec, None)),
+                          u_min=spec.u_min.copy(), u_max=spec.u_max.copy())
     assert ctl.nz == 1000
     worst, active, _ = fly_against_sparse(ctl, law, np.random.default_rng(1), 4)
     assert worst <= TOL, f"plan differs by {worst:.3g}"
